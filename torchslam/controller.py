@@ -1,0 +1,200 @@
+"""Controllers that turn a leg (robot -> goal) into odometry commands ``u = (d_trans, d_theta)``.
+
+Both act on the *estimated* pose (the filter mean), as in Kollar & Roy Sec. IV-B, and share one small
+interface: ``start(est_pose, goal, action) -> state``, ``step(state, est_pose) -> (control, state)``,
+``done(state, est_pose) -> (B,) bool``.
+
+* :class:`SplineTracker`: a P-D loop on the heading error towards the spline point a look-ahead
+  distance ``d`` away from the robot; approximately fixed translational speed (reduced
+  by ``max(cos e, min_speed_fraction)`` when the heading error ``e`` is large, so the robot never orbits
+  a goal inside its turning circle); turn rate bounded by ``max_turn_rate``.
+* :class:`HandController`: the paper's distance-optimal baseline: point turn towards the goal at the
+  maximum turn rate, then a straight drive (pure translation commands) to the goal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from .geometry import wrap_angle
+from .spline import spline_coefficients, spline_eval
+from .types import Pose
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Tracking parameters the paper leaves open (values and reasons in docs/model.md)."""
+
+    speed: float = 0.5  # [m/s] nominal translational speed
+    dt: float = 0.5  # [s] control period
+    max_turn_rate: float = 1.0  # [rad/s]
+    lookahead: float = 1.0  # [m] look-ahead distance d along the spline
+    kp: float = 1.5  # [1/s] proportional gain on the heading error
+    kd: float = 0.1  # [-] derivative gain on the heading error
+    goal_tolerance: float = 0.3  # [m] a leg ends when the estimate is this close to the goal
+    min_speed_fraction: float = 0.1  # [-] speed floor as a fraction of `speed` at large heading error
+    path_samples: int = 101  # samples of t in [0, 1] used to track the spline
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "dt", "max_turn_rate", "lookahead", "goal_tolerance"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be finite and > 0, got {v}")
+        for name in ("kp", "kd"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v}")
+        if not 0.0 < self.min_speed_fraction <= 1.0:
+            raise ValueError(f"min_speed_fraction: must be in (0, 1], got {self.min_speed_fraction}")
+        if self.path_samples < 2:
+            raise ValueError(f"path_samples: must be >= 2, got {self.path_samples}")
+
+    @property
+    def step_length(self) -> float:
+        """Nominal translation per control step [m]."""
+        return self.speed * self.dt
+
+    @property
+    def max_turn_step(self) -> float:
+        """Largest rotation per control step [rad]."""
+        return self.max_turn_rate * self.dt
+
+
+class TrackerState(NamedTuple):
+    """State of :class:`SplineTracker` for a batch of legs.
+
+    Attributes:
+        path: ``(B, N, 2)`` spline samples at uniform ``t``; ``path[:, -1]`` is the goal.
+        target_index: ``(B,)`` long, index of the sample the look-ahead point was last taken from
+            (monotone: the robot never aims backwards along the spline).
+        prev_error: ``(B,)`` heading error of the previous step [rad].
+        first: ``(B,)`` bool, no step taken yet (no derivative kick).
+        goal: ``(B, 2)``.
+    """
+
+    path: Tensor
+    target_index: Tensor
+    prev_error: Tensor
+    first: Tensor
+    goal: Tensor
+
+
+class SplineTracker:
+    """P-D look-ahead tracker of a cubic spline leg (Kollar & Roy Sec. IV-B).
+
+    The look-ahead point is the first point of the spline, at or after the previous one, that lies a
+    distance ``d = lookahead`` from the estimated position (pure-pursuit "carrot", linearly interpolated
+    between spline samples so that it is differentiable in the spline and the pose); when no such point
+    remains it is the goal. Because the carrot is never closer than ``d`` until the end of the leg, the
+    robot cannot orbit a look-ahead point inside its turning circle; spline features smaller than ``d``
+    (tight hooks) are cut, as a real look-ahead tracker would.
+    """
+
+    def __init__(self, params: ControllerParams = ControllerParams()) -> None:
+        self.params = params
+
+    def start(self, est_pose: Pose, goal: Tensor, action: Tensor) -> TrackerState:
+        """Build the leg spline from the estimated pose to ``goal`` with ``action (B, 3)``."""
+        p = self.params
+        coeffs = spline_coefficients(start=est_pose[:, :2], heading=est_pose[:, 2], goal=goal, action=action)
+        t = torch.linspace(0.0, 1.0, p.path_samples, dtype=est_pose.dtype, device=est_pose.device)
+        B = est_pose.shape[0]
+        return TrackerState(
+            spline_eval(coeffs, t),
+            torch.zeros(B, dtype=torch.long, device=est_pose.device),
+            est_pose.new_zeros(B),
+            torch.ones(B, dtype=torch.bool, device=est_pose.device),
+            goal,
+        )
+
+    def target(self, state: TrackerState, est_pose: Pose) -> tuple[Tensor, Tensor]:
+        """Look-ahead sample index ``(B,)`` and look-ahead point ``(B, 2)``."""
+        p = self.params
+        N = state.path.shape[1]
+        dist = (state.path - est_pose[:, None, :2]).square().sum(-1).clamp_min(1e-18).sqrt()  # (B, N)
+        ahead = torch.arange(N, device=est_pose.device)[None, :] >= state.target_index[:, None]
+        far = ahead & (dist >= p.lookahead)
+        # first far sample at or after the previous index; the goal sample when none is left
+        hi = torch.where(
+            far.any(-1), far.to(torch.uint8).argmax(-1), torch.full_like(state.target_index, N - 1)
+        )
+        hi = torch.maximum(hi, state.target_index)
+        lo = (hi - 1).clamp_min(0)
+        d_lo, d_hi = dist.gather(1, lo[:, None])[:, 0], dist.gather(1, hi[:, None])[:, 0]
+        w = ((p.lookahead - d_lo) / (d_hi - d_lo).clamp_min(1e-12)).clamp(0.0, 1.0)
+        w = torch.where(hi > lo, w, torch.ones_like(w))[:, None]
+        p_lo = state.path.gather(1, lo[:, None, None].expand(-1, 1, 2))[:, 0]
+        p_hi = state.path.gather(1, hi[:, None, None].expand(-1, 1, 2))[:, 0]
+        return hi, p_lo + w * (p_hi - p_lo)
+
+    def step(self, state: TrackerState, est_pose: Pose) -> tuple[Tensor, TrackerState]:
+        """One control step: ``(B, 2)`` command and the new state."""
+        p = self.params
+        index, target = self.target(state, est_pose)
+        delta = target - est_pose[:, :2]
+        err = wrap_angle(torch.atan2(delta[:, 1], delta[:, 0]) - est_pose[:, 2])
+        prev = torch.where(state.first, err, state.prev_error)
+        omega = p.kp * err + p.kd * wrap_angle(err - prev) / p.dt
+        omega = omega.clamp(-p.max_turn_rate, p.max_turn_rate)
+        v = p.speed * torch.cos(err).clamp(p.min_speed_fraction, 1.0)
+        control = torch.stack((v * p.dt, omega * p.dt), dim=-1)
+        return control, state._replace(
+            target_index=index, prev_error=err, first=torch.zeros_like(state.first)
+        )
+
+    def done(self, state: TrackerState, est_pose: Pose) -> Tensor:
+        """``(B,)`` bool: the estimated position is within ``goal_tolerance`` of the goal."""
+        return (state.goal - est_pose[:, :2]).square().sum(-1) < self.params.goal_tolerance**2
+
+
+class HandState(NamedTuple):
+    """State of :class:`HandController`: ``goal (B, 2)`` and ``turning (B,)`` bool (phase 1)."""
+
+    goal: Tensor
+    turning: Tensor
+
+
+class HandController:
+    """Distance-optimal baseline: turn in place at the maximum rate to face the goal, then drive straight.
+
+    Phase 1 commands pure rotations ``(0, clamp(e, +-max_turn_step))`` until the (estimated) bearing
+    error is closed; phase 2 commands pure translations ``(min(step_length, along), 0)`` where ``along``
+    is the estimated remaining distance along the heading. The leg ends when the estimate is within
+    ``goal_tolerance`` of the goal or no distance remains along the heading.
+    """
+
+    def __init__(self, params: ControllerParams = ControllerParams()) -> None:
+        self.params = params
+
+    def start(self, est_pose: Pose, goal: Tensor, action: Tensor | None = None) -> HandState:
+        B = est_pose.shape[0]
+        return HandState(goal, torch.ones(B, dtype=torch.bool, device=est_pose.device))
+
+    def _geometry(self, state: HandState, est_pose: Pose) -> tuple[Tensor, Tensor]:
+        delta = state.goal - est_pose[:, :2]
+        th = est_pose[:, 2]
+        err = wrap_angle(torch.atan2(delta[:, 1], delta[:, 0]) - th)
+        along = delta[:, 0] * torch.cos(th) + delta[:, 1] * torch.sin(th)
+        return err, along
+
+    def step(self, state: HandState, est_pose: Pose) -> tuple[Tensor, HandState]:
+        p = self.params
+        err, along = self._geometry(state, est_pose)
+        turn = err.clamp(-p.max_turn_step, p.max_turn_step)
+        drive = torch.minimum(along.clamp_min(0.0), torch.full_like(along, p.step_length))
+        zero = torch.zeros_like(err)
+        control = torch.where(
+            state.turning[:, None], torch.stack((zero, turn), -1), torch.stack((drive, zero), -1)
+        )
+        turning = state.turning & (err.abs() > p.max_turn_step)
+        return control, state._replace(turning=turning)
+
+    def done(self, state: HandState, est_pose: Pose) -> Tensor:
+        err, along = self._geometry(state, est_pose)
+        close = (state.goal - est_pose[:, :2]).square().sum(-1) < self.params.goal_tolerance**2
+        return close | (~state.turning & (along <= 1e-6))

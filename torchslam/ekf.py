@@ -1,0 +1,278 @@
+"""Batched EKF-SLAM with range-bearing landmarks (Kollar & Roy Sec. II; Thrun et al., Probabilistic
+Robotics, Ch. 10).
+
+State layout and blocks: see :mod:`torchslam.types`. ``B`` filters run side by side, each with ``L``
+landmark slots; a slot joins the estimate on its first sighting.
+
+Time-index convention
+---------------------
+Step ``k`` maps the posterior of step ``k-1`` to the posterior of step ``k``:
+
+1. ``predict(belief_{k-1|k-1}, u_k)`` -> ``belief_{k|k-1}``. ``u_k`` is the odometry commanded between
+   ``t_{k-1}`` and ``t_k``; the Jacobians G, V are evaluated at the *prior* mean ``mu_{k-1|k-1}``.
+2. ``update(belief_{k|k-1}, z_k, visible_k)`` -> ``belief_{k|k}``. ``z_k`` was taken at the pose reached
+   *after* the motion ``u_k``.
+
+This is the order of eq. (1): ``p(xi_t | z_t, u_t, ...) ∝ p(z_t | xi_t) ∫ p(xi_t | xi_{t-1}, u_t) ...``.
+
+Predict (pose-map cross-covariance propagated, map block untouched)::
+
+    mu_x' = g(mu_x, u)
+    Sxx'  = G Sxx G^T + V M V^T
+    Sxm'  = G Sxm
+
+Update, one visible landmark at a time (sequential updates are exact for independent measurement noise).
+With ``U = Sigma H^T`` (cost O(d), H touches 5 columns) and ``S = H Sigma H^T + R``::
+
+    K      = U S^{-1}
+    mu'    = mu + K (z - h(mu))                                       (bearing innovation wrapped)
+    Sigma' = (I - K H) Sigma (I - K H)^T + K R K^T                    (Joseph form)
+           = Sigma - K U^T - U K^T + K S K^T                          (same, expanded: O(d^2))
+
+followed by symmetrisation ``(Sigma' + Sigma'^T) / 2``. ``joseph="full"`` evaluates the dense product
+form (O(d^3), a reference); ``"expanded"`` (default) is the algebraically identical O(d^2) form. The
+expanded form keeps the Joseph form's first-order insensitivity to errors in K; the long-run SPD tests
+(10,000 steps, float32 and float64) are the evidence that it stays positive definite.
+
+Initialisation on first sight (inverse sensor model ``m = f(x, z)`` with Jacobians Gx, Gz)::
+
+    mu_m  = f(mu_x, z)
+    Smm   = Gx Sxx Gx^T + Gz R Gz^T
+    Sm,*  = Gx Sx,*                                                    (cross-covariance with everything)
+
+A landmark initialised at step ``k`` is not also updated with the same measurement.
+
+Optional innovation gating: a measurement whose NIS ``nu^T S^-1 nu`` exceeds the chi-square(2) quantile
+``-2 ln(1 - gate_prob)`` is rejected (reported in :class:`UpdateInfo`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from .geometry import wrap_angle
+from .motion import MotionModel
+from .sensor import RangeBearingSensor
+from .types import LANDMARK_DIM, POSE_DIM, Belief, Control, Landmarks, Measurement, Pose, landmark_index
+
+
+class UpdateInfo(NamedTuple):
+    """Diagnostics of one measurement update.
+
+    Attributes:
+        innovation: ``(B, L, 2)`` z - h(mu) (zero where not updated).
+        nis: ``(B, L)`` normalised innovation squared (zero where not updated).
+        updated: ``(B, L)`` bool, the landmark measurement was fused.
+        initialized: ``(B, L)`` bool, the landmark was initialised by this measurement.
+        gated: ``(B, L)`` bool, the measurement was rejected by the innovation gate.
+    """
+
+    innovation: Tensor
+    nis: Tensor
+    updated: Tensor
+    initialized: Tensor
+    gated: Tensor
+
+
+def symmetrize(cov: Tensor) -> Tensor:
+    """``(cov + cov^T) / 2`` over the last two dims."""
+    return 0.5 * (cov + cov.mT)
+
+
+def initial_belief(pose_mean: Pose, pose_cov: Tensor, num_landmarks: int) -> Belief:
+    """Belief with a known pose distribution and no landmark initialised yet.
+
+    Args:
+        pose_mean: ``(B, 3)``.
+        pose_cov: ``(B, 3, 3)`` or ``(3, 3)`` (broadcast).
+        num_landmarks: ``L`` slots.
+
+    Returns:
+        :class:`Belief` with mean ``(B, 3 + 2L)`` (landmark entries zero) and covariance zero outside
+        the pose block.
+    """
+    B = pose_mean.shape[0]
+    d = POSE_DIM + LANDMARK_DIM * num_landmarks
+    mean = torch.cat((pose_mean, pose_mean.new_zeros(B, d - POSE_DIM)), dim=-1)
+    cov = pose_mean.new_zeros(B, d, d)
+    cov = cov.clone()
+    cov[:, :POSE_DIM, :POSE_DIM] = pose_cov.to(pose_mean).expand(B, POSE_DIM, POSE_DIM)
+    init = torch.zeros(B, num_landmarks, dtype=torch.bool, device=pose_mean.device)
+    return Belief(mean, cov, init)
+
+
+def _replace_block(cov: Tensor, start: int, rows: Tensor) -> Tensor:
+    """Return ``cov`` with rows and columns ``start:start+2`` replaced by ``rows (B, 2, d)`` / its T."""
+    stop = start + LANDMARK_DIM
+    cov = torch.cat((cov[:, :start], rows, cov[:, stop:]), dim=1)
+    return torch.cat((cov[:, :, :start], rows.mT, cov[:, :, stop:]), dim=2)
+
+
+class EKFSLAM(nn.Module):
+    """Batched EKF-SLAM filter.
+
+    Args:
+        motion: the odometry model (eqs. 5-9) used for prediction.
+        sensor: the range-bearing model used for updates and initialisation.
+        gate_prob: chi-square gate probability (e.g. 0.999); ``None`` disables gating.
+        joseph: ``"expanded"`` (O(d^2) per landmark) or ``"full"`` (dense reference, O(d^3)).
+
+    Example:
+        >>> import torch
+        >>> from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
+        >>> ekf = EKFSLAM(MotionModel(), RangeBearingSensor())
+        >>> bel = initial_belief(torch.zeros(2, 3), 1e-4 * torch.eye(3), num_landmarks=1)
+        >>> bel = ekf.predict(bel, torch.tensor([[0.25, 0.1], [0.25, 0.0]]))
+        >>> z = torch.tensor([[[2.0, 0.3]], [[9.0, 0.0]]])
+        >>> bel, info = ekf.update(bel, z, visible=torch.tensor([[True], [False]]))
+        >>> bel.initialized.tolist()
+        [[True], [False]]
+    """
+
+    def __init__(
+        self,
+        motion: MotionModel,
+        sensor: RangeBearingSensor,
+        gate_prob: float | None = None,
+        joseph: str = "expanded",
+    ) -> None:
+        super().__init__()
+        if joseph not in ("expanded", "full"):
+            raise ValueError(f"joseph: must be 'expanded' or 'full', got {joseph!r}")
+        if gate_prob is not None and not 0.0 < gate_prob < 1.0:
+            raise ValueError(f"gate_prob: must be in (0, 1) or None, got {gate_prob}")
+        self.motion = motion
+        self.sensor = sensor
+        self.joseph = joseph
+        self.gate_prob = gate_prob
+        # chi-square(2) quantile in closed form: CDF(x) = 1 - exp(-x / 2)
+        self.gate_threshold = math.inf if gate_prob is None else -2.0 * math.log(1.0 - gate_prob)
+
+    # 1. predict ---------------------------------------------------------------------------------------
+    def predict(self, belief: Belief, control: Control, active: Tensor | None = None) -> Belief:
+        """Prediction step ``belief_{k-1|k-1} -> belief_{k|k-1}``.
+
+        Args:
+            belief: prior belief, mean ``(B, d)``.
+            control: ``(B, 2)`` commanded odometry ``u_k``.
+            active: optional ``(B,)`` bool; inactive filters are returned unchanged.
+        """
+        mean, cov, init = belief
+        pose = mean[:, :POSE_DIM]
+        G, V = self.motion.jacobians(pose, control)  # at the prior pose
+        Q = V @ self.motion.control_cov(control) @ V.mT
+        new_pose = self.motion(pose, control)
+        Sxx = G @ cov[:, :POSE_DIM, :POSE_DIM] @ G.mT + Q
+        Sxm = G @ cov[:, :POSE_DIM, POSE_DIM:]
+        top = torch.cat((Sxx, Sxm), dim=2)
+        new_cov = torch.cat((top, torch.cat((Sxm.mT, cov[:, POSE_DIM:, POSE_DIM:]), dim=2)), dim=1)
+        new_cov = symmetrize(new_cov)
+        new_mean = torch.cat((new_pose, mean[:, POSE_DIM:]), dim=1)
+        if active is not None:
+            new_mean = torch.where(active[:, None], new_mean, mean)
+            new_cov = torch.where(active[:, None, None], new_cov, cov)
+        return Belief(new_mean, new_cov, init)
+
+    # 2. update ----------------------------------------------------------------------------------------
+    def update(self, belief: Belief, z: Measurement, visible: Tensor) -> tuple[Belief, UpdateInfo]:
+        """Measurement step ``belief_{k|k-1} -> belief_{k|k}`` with known data association.
+
+        Args:
+            belief: predicted belief with ``L`` slots.
+            z: ``(B, L, 2)`` measurements (range, bearing) of every slot; entries with ``visible`` False
+                are ignored (any finite value).
+            visible: ``(B, L)`` bool, which slots were observed at this step.
+
+        Returns:
+            The posterior belief and :class:`UpdateInfo`.
+        """
+        mean, cov, init = belief
+        B, L = init.shape
+        R = self.sensor.noise_cov(mean)
+        eye = None
+        innovations, nises, updated, gated = [], [], [], []
+        new_init = init.clone()
+        for j in range(L):
+            i = landmark_index(j)
+            pose = mean[:, :POSE_DIM]
+            zj = z[:, j]
+            vis_j = visible[:, j]
+            # 2a. fuse landmarks already in the map
+            do_upd = vis_j & init[:, j]
+            m = mean[:, i : i + LANDMARK_DIM]
+            zhat = self.sensor(pose, m[:, None])[:, 0]
+            Hx, Hm = (J[:, 0] for J in self.sensor.jacobians(pose, m[:, None]))
+            U = cov[:, :, :POSE_DIM] @ Hx.mT + cov[:, :, i : i + LANDMARK_DIM] @ Hm.mT  # (B, d, 2)
+            S = Hx @ U[:, :POSE_DIM] + Hm @ U[:, i : i + LANDMARK_DIM] + R  # (B, 2, 2)
+            S = symmetrize(S)
+            nu = zj - zhat
+            nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
+            Sinv_nu = torch.linalg.solve(S, nu[..., None])
+            nis = (nu[:, None, :] @ Sinv_nu)[:, 0, 0]
+            g = do_upd & (nis > self.gate_threshold)
+            do_upd = do_upd & ~g
+            w = do_upd.to(mean.dtype)
+            K = torch.linalg.solve(S, U.mT).mT * w[:, None, None]  # (B, d, 2), zero where not fused
+            mean = mean + (K @ nu[..., None])[..., 0]
+            if self.joseph == "expanded":
+                KUt = K @ U.mT
+                cov = cov - KUt - KUt.mT + K @ S @ K.mT
+            else:
+                d = cov.shape[-1]
+                if eye is None:
+                    eye = torch.eye(d, dtype=cov.dtype, device=cov.device)
+                H = cov.new_zeros(B, LANDMARK_DIM, d)
+                H = torch.cat((Hx, H[:, :, POSE_DIM:i], Hm, H[:, :, i + LANDMARK_DIM :]), dim=2)
+                A = eye - K @ H
+                cov = A @ cov @ A.mT + K @ R @ K.mT
+            cov = symmetrize(cov)
+            # 2b. initialise landmarks seen for the first time (inverse sensor model)
+            do_init = vis_j & ~init[:, j]
+            pose = mean[:, :POSE_DIM]
+            m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
+            Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
+            Smm = Gx @ cov[:, :POSE_DIM, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT
+            cross = Gx @ cov[:, :POSE_DIM, :]  # (B, 2, d); zero at the slot itself (rows were zero)
+            rows = torch.cat((cross[:, :, :i], symmetrize(Smm), cross[:, :, i + LANDMARK_DIM :]), dim=2)
+            rows = torch.where(do_init[:, None, None], rows, cov[:, i : i + LANDMARK_DIM, :])
+            cov = _replace_block(cov, i, rows)
+            m_val = torch.where(do_init[:, None], m_new, mean[:, i : i + LANDMARK_DIM])
+            mean = torch.cat((mean[:, :i], m_val, mean[:, i + LANDMARK_DIM :]), dim=1)
+            new_init[:, j] = init[:, j] | do_init
+            innovations.append(nu * w[:, None])
+            nises.append(nis * w)
+            updated.append(do_upd)
+            gated.append(g)
+        # bearing of the pose stays wrapped
+        mean = torch.cat((mean[:, :2], wrap_angle(mean[:, 2:3]), mean[:, POSE_DIM:]), dim=1)
+        if L == 0:
+            empty = mean.new_zeros(B, 0)
+            info = UpdateInfo(mean.new_zeros(B, 0, 2), empty, init.clone(), init.clone(), init.clone())
+        else:
+            info = UpdateInfo(
+                torch.stack(innovations, 1),
+                torch.stack(nises, 1),
+                torch.stack(updated, 1),
+                new_init & ~init,
+                torch.stack(gated, 1),
+            )
+        return Belief(mean, cov, new_init), info
+
+    def step(
+        self, belief: Belief, control: Control, z: Measurement, visible: Tensor, active: Tensor | None = None
+    ) -> tuple[Belief, UpdateInfo]:
+        """One full filter step: predict with ``u_k``, then update with ``z_k`` (see the convention)."""
+        belief = self.predict(belief, control, active)
+        if active is not None:
+            visible = visible & active[:, None]
+        return self.update(belief, z, visible)
+
+
+def landmark_errors(belief: Belief, landmarks: Landmarks) -> Tensor:
+    """``(B, L)`` squared position error of each initialised landmark estimate (zero if not initialised)."""
+    err = (belief.landmarks - landmarks).square().sum(-1)
+    return torch.where(belief.initialized, err, torch.zeros_like(err))

@@ -1,0 +1,233 @@
+"""Rollout engine: execute legs for a whole batch at once.
+
+Every batch element has its own landmarks, true pose, EKF belief, goal and action. One control step
+for all elements is (time-index convention of :mod:`torchslam.ekf`):
+
+1. the controller computes ``u_k`` from the *estimated* pose ``mu_{k-1|k-1}``;
+2. the true robot moves with the noisy control (eqs. 5-9) using the source's motion draws;
+3. every landmark in range of the *true* pose is measured with the source's sensor draws;
+4. the filter predicts with ``u_k`` and fuses ``z_k``.
+
+Legs end at different times: a finished element is masked (its command, true pose and belief are held)
+while the rest continue. The loop stops when every element is done or after ``max_steps`` control
+steps; elements stopped by the cap are reported in :attr:`LegResult.reached`, never silently.
+
+Metrics per leg (all ``(B,)``): pose-covariance trace and determinant at the end of the leg, map
+covariance trace, map sum-squared error over initialised landmarks, path length (true, realised
+translation), the largest commanded heading change of a single control step, steps taken.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from .controller import ControllerParams, HandController, SplineTracker
+from .ekf import EKFSLAM, landmark_errors
+from .motion import MotionModel
+from .noise import NoiseSource
+from .sensor import RangeBearingSensor
+from .types import POSE_DIM, Belief, Landmarks, Pose
+
+
+class Trajectory(NamedTuple):
+    """Recorded leg(s), time first.
+
+    Attributes:
+        true_pose: ``(T + 1, B, 3)``.
+        est_pose: ``(T + 1, B, 3)``.
+        pose_cov: ``(T + 1, B, 3, 3)``.
+        active: ``(T, B)`` bool, the element moved at that step.
+    """
+
+    true_pose: Tensor
+    est_pose: Tensor
+    pose_cov: Tensor
+    active: Tensor
+
+
+class LegResult(NamedTuple):
+    """Outcome of one leg for a batch (see the module docstring for the metrics)."""
+
+    true_pose: Pose
+    belief: Belief
+    pose_trace: Tensor
+    pose_det: Tensor
+    map_trace: Tensor
+    map_sse: Tensor
+    path_length: Tensor
+    max_abs_turn: Tensor
+    steps: Tensor
+    reached: Tensor
+    trajectory: Trajectory | None = None
+
+
+def pose_uncertainty(belief: Belief) -> tuple[Tensor, Tensor]:
+    """``(B,)`` trace and determinant of the pose covariance."""
+    P = belief.pose_cov
+    return torch.diagonal(P, dim1=-2, dim2=-1).sum(-1), torch.linalg.det(P)
+
+
+def map_uncertainty(belief: Belief) -> Tensor:
+    """``(B,)`` trace of the map block (uninitialised slots contribute zero)."""
+    return torch.diagonal(belief.cov[:, POSE_DIM:, POSE_DIM:], dim1=-2, dim2=-1).sum(-1)
+
+
+# A policy for multi-leg rollouts: (leg index, belief, remaining goals (B, n, 2)) -> action (B, 3) or None
+LegPolicy = Callable[[int, Belief, Tensor], Tensor | None]
+
+
+class Simulator(nn.Module):
+    """Batched, differentiable simulator of EKF-SLAM while following spline (or hand) legs.
+
+    Args:
+        motion: true and filter motion model (the filter knows the true noise model).
+        sensor: true and filter sensor model.
+        controller: tracking parameters shared by the spline tracker and the hand controller.
+        max_steps: control-step cap per leg.
+        gate_prob: optional chi-square gate of the filter.
+
+    Example:
+        >>> import torch
+        >>> from torchslam import MotionModel, RangeBearingSensor, initial_belief
+        >>> from torchslam.noise import GroupedNoise
+        >>> sim = Simulator(MotionModel(), RangeBearingSensor())
+        >>> pose = torch.tensor([[0.0, 0.0, 0.0]], dtype=torch.float64)
+        >>> bel = initial_belief(pose, 1e-4 * torch.eye(3, dtype=torch.float64), num_landmarks=2)
+        >>> lms = torch.tensor([[[3.0, 2.0], [6.0, -1.0]]], dtype=torch.float64)
+        >>> res = sim.leg(true_pose=pose, belief=bel, landmarks=lms, goal=torch.tensor([[8.0, 0.0]]).double(),
+        ...               action=torch.tensor([[0.5, 0.0, 0.5]]).double(), noise=GroupedNoise.independent(1, 0))
+        >>> bool(res.reached[0])
+        True
+    """
+
+    def __init__(
+        self,
+        motion: MotionModel,
+        sensor: RangeBearingSensor,
+        controller: ControllerParams = ControllerParams(),
+        max_steps: int = 400,
+        gate_prob: float | None = None,
+    ) -> None:
+        super().__init__()
+        if max_steps < 1:
+            raise ValueError(f"max_steps: must be >= 1, got {max_steps}")
+        self.motion = motion
+        self.sensor = sensor
+        self.ekf = EKFSLAM(motion, sensor, gate_prob=gate_prob)
+        self.params = controller
+        self.tracker = SplineTracker(controller)
+        self.hand = HandController(controller)
+        self.max_steps = int(max_steps)
+
+    def leg(
+        self,
+        *,
+        true_pose: Pose,
+        belief: Belief,
+        landmarks: Landmarks,
+        goal: Tensor,
+        action: Tensor | None,
+        noise: NoiseSource,
+        record: bool = False,
+    ) -> LegResult:
+        """Run one leg for the batch.
+
+        Args:
+            true_pose: ``(B, 3)``.
+            belief: filter belief with ``L`` slots.
+            landmarks: ``(B, L, 2)`` true landmark positions.
+            goal: ``(B, 2)``.
+            action: ``(B, 3)`` spline action (s_0, alpha, s_1), or ``None`` for the hand controller.
+            noise: per-step draws (see :mod:`torchslam.noise`).
+            record: also return the :class:`Trajectory`.
+        """
+        B, L = belief.initialized.shape
+        dtype, device = true_pose.dtype, true_pose.device
+        ctrl = self.hand if action is None else self.tracker
+        # 1. plan from the estimated pose
+        state = ctrl.start(belief.pose, goal, action)
+        active = ~ctrl.done(state, belief.pose)
+        path = true_pose.new_zeros(B)
+        max_turn = true_pose.new_zeros(B)
+        steps = torch.zeros(B, dtype=torch.long, device=device)
+        rec_true, rec_est, rec_cov, rec_act = [true_pose], [belief.pose], [belief.pose_cov], []
+        for _ in range(self.max_steps):
+            if not bool(active.any()):
+                break
+            # 2. command from the estimate, masked for finished legs
+            control, state = ctrl.step(state, belief.pose)
+            control = control * active[:, None].to(dtype)
+            # 3. true motion and measurements (draws for every element keep the stream aligned)
+            eps_m, eps_z = noise.draw(L, dtype=dtype, device=device)
+            moved, realised = self.motion.sample(true_pose, control, eps_m)
+            true_pose = torch.where(active[:, None], moved, true_pose)
+            z = self.sensor.sample(true_pose, landmarks, eps_z)
+            visible = self.sensor.visible(true_pose, landmarks) & active[:, None]
+            # 4. filter
+            belief = self.ekf.predict(belief, control, active)
+            belief, _ = self.ekf.update(belief, z, visible)
+            # 5. bookkeeping
+            w = active.to(dtype)
+            path = path + realised[:, 0].abs() * w
+            max_turn = torch.maximum(max_turn, control[:, 1].abs() * w)
+            steps = steps + active.long()
+            if record:
+                rec_true.append(true_pose)
+                rec_est.append(belief.pose)
+                rec_cov.append(belief.pose_cov)
+                rec_act.append(active)
+            active = active & ~ctrl.done(state, belief.pose)
+        reached = ctrl.done(state, belief.pose)
+        trace, det = pose_uncertainty(belief)
+        sse = landmark_errors(belief, landmarks).sum(-1)
+        traj = None
+        if record:
+            act = torch.stack(rec_act) if rec_act else torch.zeros(0, B, dtype=torch.bool, device=device)
+            traj = Trajectory(torch.stack(rec_true), torch.stack(rec_est), torch.stack(rec_cov), act)
+        return LegResult(
+            true_pose, belief, trace, det, map_uncertainty(belief), sse, path, max_turn, steps, reached, traj
+        )
+
+    def legs(
+        self,
+        *,
+        true_pose: Pose,
+        belief: Belief,
+        landmarks: Landmarks,
+        goals: Tensor,
+        actions: Tensor | LegPolicy | None,
+        noise: NoiseSource,
+        record: bool = False,
+    ) -> list[LegResult]:
+        """Run a sequence of legs through ``goals (B, N, 2)``.
+
+        Args:
+            actions: ``(B, N, 3)`` fixed actions per leg; a :data:`LegPolicy` called before each leg with
+                the leg index, the current belief and the remaining goals ``(B, N - n, 2)``; or ``None``
+                for the hand controller on every leg.
+
+        Returns:
+            One :class:`LegResult` per leg; each starts from the previous one's true pose and belief.
+        """
+        out = []
+        for n in range(goals.shape[1]):
+            if actions is None or isinstance(actions, Tensor):
+                act = None if actions is None else actions[:, n]
+            else:
+                act = actions(n, belief, goals[:, n:])
+            res = self.leg(
+                true_pose=true_pose,
+                belief=belief,
+                landmarks=landmarks,
+                goal=goals[:, n],
+                action=act,
+                noise=noise,
+                record=record,
+            )
+            out.append(res)
+            true_pose, belief = res.true_pose, res.belief
+        return out

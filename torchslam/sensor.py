@@ -1,0 +1,146 @@
+"""Range-bearing landmark sensor with known data association.
+
+.. math::
+
+    h(x, m) = \\begin{bmatrix} \\sqrt{\\Delta_x^2 + \\Delta_y^2} \\\\
+              \\operatorname{atan2}(\\Delta_y, \\Delta_x) - \\theta \\end{bmatrix},
+    \\qquad \\Delta = m - (x, y), \\qquad z = h(x, m) + \\mathcal N(0, R), \\; R = \\operatorname{diag}(\\sigma_r^2, \\sigma_b^2)
+
+Inverse model (landmark initialisation): ``m = (x + r cos(theta + b), y + r sin(theta + b))``.
+
+A landmark is visible when ``min_range <= r <= max_range`` and ``|b| <= fov / 2``. The minimum range
+keeps the bearing well defined (robot on top of a landmark).
+
+Example:
+    >>> import torch
+    >>> from torchslam.sensor import RangeBearingSensor
+    >>> sensor = RangeBearingSensor(max_range=6.0)
+    >>> sensor(torch.zeros(1, 3), torch.tensor([[[3.0, 4.0]]]))[0, 0, 0]
+    tensor(5.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from .geometry import wrap_angle
+from .types import Landmarks, Measurement, Pose
+
+_EPS_SQ = 1e-12  # [m^2] keeps sqrt/atan2 differentiable for a robot exactly on a landmark
+
+
+class RangeBearingSensor(nn.Module):
+    """Range-bearing sensor.
+
+    Args:
+        sigma_range: range noise std [m].
+        sigma_bearing: bearing noise std [rad].
+        max_range: maximum sensing range [m].
+        fov: full field of view [rad]; ``2 pi`` means omnidirectional.
+        min_range: minimum sensing range [m].
+    """
+
+    sigma_range: Tensor
+    sigma_bearing: Tensor
+
+    def __init__(
+        self,
+        sigma_range: float | Tensor = 0.1,
+        sigma_bearing: float | Tensor = 0.035,
+        max_range: float = 6.0,
+        fov: float = 2 * math.pi,
+        min_range: float = 0.05,
+    ) -> None:
+        super().__init__()
+        for name, value in (("sigma_range", sigma_range), ("sigma_bearing", sigma_bearing)):
+            buf = value.detach().clone() if isinstance(value, Tensor) else torch.tensor(float(value))
+            if not torch.isfinite(buf).all() or (buf <= 0).any():
+                raise ValueError(f"{name}: must be finite and > 0, got {float(buf)}")
+            self.register_buffer(name, buf)
+        for name, value in (("max_range", max_range), ("fov", fov), ("min_range", min_range)):
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name}: must be finite and >= 0, got {value}")
+        if min_range > max_range:
+            raise ValueError(f"min_range: must be <= max_range={max_range}, got {min_range}")
+        self.max_range = float(max_range)  # [m]
+        self.fov = float(fov)  # [rad]
+        self.min_range = float(min_range)  # [m]
+
+    def noise_cov(self, like: Tensor) -> Tensor:
+        """``(2, 2)`` measurement noise covariance R in the dtype/device of ``like``."""
+        return torch.diag(torch.stack((self.sigma_range, self.sigma_bearing)).square()).to(like)
+
+    def forward(self, pose: Pose, landmarks: Landmarks) -> Measurement:
+        """Expected measurement h(x, m).
+
+        Args:
+            pose: ``(B, 3)``.
+            landmarks: ``(B, L, 2)``.
+
+        Returns:
+            ``(B, L, 2)`` (range [m], bearing [rad] in ``(-pi, pi]``).
+        """
+        d = landmarks - pose[:, None, :2]
+        q = (d.square().sum(-1)).clamp_min(_EPS_SQ)
+        r = q.sqrt()
+        b = wrap_angle(torch.atan2(d[..., 1], d[..., 0]) - pose[:, None, 2])
+        return torch.stack((r, b), dim=-1)
+
+    def jacobians(self, pose: Pose, landmarks: Landmarks) -> tuple[Tensor, Tensor]:
+        """Jacobians of h.
+
+        Returns:
+            Hx: ``(B, L, 2, 3)`` d h / d pose.
+            Hm: ``(B, L, 2, 2)`` d h / d landmark (equals ``-Hx[..., :2]``).
+        """
+        d = landmarks - pose[:, None, :2]
+        dx, dy = d.unbind(-1)
+        q = (dx.square() + dy.square()).clamp_min(_EPS_SQ)
+        r = q.sqrt()
+        zero = torch.zeros_like(dx)
+        Hx = torch.stack(
+            (
+                torch.stack((-dx / r, -dy / r, zero), -1),
+                torch.stack((dy / q, -dx / q, -torch.ones_like(dx)), -1),
+            ),
+            dim=-2,
+        )
+        Hm = -Hx[..., :2]
+        return Hx, Hm
+
+    def visible(self, pose: Pose, landmarks: Landmarks) -> Tensor:
+        """``(B, L)`` bool: inside ``[min_range, max_range]`` and the field of view."""
+        z = self(pose, landmarks)
+        vis = (z[..., 0] <= self.max_range) & (z[..., 0] >= self.min_range)
+        if self.fov < 2 * math.pi:
+            vis = vis & (z[..., 1].abs() <= 0.5 * self.fov)
+        return vis
+
+    def sample(self, pose: Pose, landmarks: Landmarks, eps: Tensor) -> Measurement:
+        """Noisy measurement ``h(x, m) + R^{1/2} eps`` with caller-held standard normals ``eps (B, L, 2)``."""
+        std = torch.stack((self.sigma_range, self.sigma_bearing)).to(pose)
+        z = self(pose, landmarks) + std * eps
+        return torch.stack((z[..., 0], wrap_angle(z[..., 1])), dim=-1)
+
+    def inverse(self, pose: Pose, z: Measurement) -> Landmarks:
+        """Inverse sensor model: landmark positions ``(B, L, 2)`` from measurements ``(B, L, 2)``."""
+        ang = pose[:, None, 2] + z[..., 1]
+        return pose[:, None, :2] + z[..., :1] * torch.stack((torch.cos(ang), torch.sin(ang)), -1)
+
+    def inverse_jacobians(self, pose: Pose, z: Measurement) -> tuple[Tensor, Tensor]:
+        """Jacobians of the inverse model.
+
+        Returns:
+            Gx: ``(B, L, 2, 3)`` d m / d pose.
+            Gz: ``(B, L, 2, 2)`` d m / d (range, bearing).
+        """
+        r = z[..., 0]
+        ang = pose[:, None, 2] + z[..., 1]
+        c, s = torch.cos(ang), torch.sin(ang)
+        one, zero = torch.ones_like(c), torch.zeros_like(c)
+        Gx = torch.stack((torch.stack((one, zero, -r * s), -1), torch.stack((zero, one, r * c), -1)), dim=-2)
+        Gz = torch.stack((torch.stack((c, -r * s), -1), torch.stack((s, r * c), -1)), dim=-2)
+        return Gx, Gz

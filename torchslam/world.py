@@ -1,0 +1,143 @@
+"""The simulated world: a square arena with uniformly scattered point landmarks (Kollar & Roy Sec. V).
+
+All samplers are batched and take an explicit ``torch.Generator`` so that runs are reproducible and
+common random numbers are the caller's choice. Coordinates are in ``[0, size]^2`` [m].
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from .types import Landmarks, Pose
+
+
+def _uniform(
+    shape: tuple[int, ...],
+    low: float,
+    high: float,
+    generator: torch.Generator | None,
+    dtype: torch.dtype,
+    device: torch.device | str | None,
+) -> Tensor:
+    u = torch.rand(shape, generator=generator, dtype=dtype, device=device)
+    return low + (high - low) * u
+
+
+def sample_landmarks(
+    batch: int,
+    num_landmarks: int,
+    size: float,
+    *,
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+) -> Landmarks:
+    """Landmarks uniform over the ``size x size`` world.
+
+    Returns:
+        ``(B, L, 2)`` [m].
+    """
+    return _uniform((batch, num_landmarks, 2), 0.0, size, generator, dtype, device)
+
+
+def sample_poses(
+    batch: int,
+    size: float,
+    *,
+    margin: float = 0.0,
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+) -> Pose:
+    """Robot poses: position uniform over ``[margin, size - margin]^2``, heading uniform in ``[-pi, pi)``.
+
+    Returns:
+        ``(B, 3)`` [m, m, rad].
+    """
+    if not 0.0 <= margin < 0.5 * size:
+        raise ValueError(f"margin: must be in [0, size/2) = [0, {0.5 * size}), got {margin}")
+    xy = _uniform((batch, 2), margin, size - margin, generator, dtype, device)
+    th = _uniform((batch, 1), -math.pi, math.pi, generator, dtype, device)
+    return torch.cat((xy, th), dim=-1)
+
+
+def check_travel_range(min_dist: float, max_dist: float, size: float) -> None:
+    """Raise ``ValueError`` unless every point of the world has a reachable next waypoint.
+
+    From the centre the farthest point of the world is ``size / sqrt(2)`` away, so ``min_dist`` must be
+    below that; ``max_dist >= min_dist > 0`` is required as well.
+    """
+    if not (math.isfinite(min_dist) and min_dist >= 0):
+        raise ValueError(f"min_dist: must be finite and >= 0, got {min_dist}")
+    if not (math.isfinite(max_dist) and max_dist >= min_dist and max_dist > 0):
+        raise ValueError(f"max_dist: must be finite and >= min_dist={min_dist} and > 0, got {max_dist}")
+    if min_dist >= size / math.sqrt(2.0):
+        raise ValueError(
+            f"min_dist: {min_dist} m cannot fit a {size} x {size} m world (must be < {size / math.sqrt(2):.3f})"
+        )
+
+
+def sample_next_waypoint(
+    current: Tensor,
+    min_dist: float,
+    max_dist: float,
+    size: float,
+    *,
+    generator: torch.Generator | None = None,
+    max_rounds: int = 200,
+) -> Tensor:
+    """Next waypoint uniform (by area) over the annulus ``min_dist <= |w - current| <= max_dist``,
+    restricted to the world (rejection sampling, vectorised).
+
+    Args:
+        current: ``(B, 2)`` current waypoint or robot position [m].
+
+    Returns:
+        ``(B, 2)`` [m].
+    """
+    check_travel_range(min_dist, max_dist, size)
+    B = current.shape[0]
+    out = current.clone()
+    todo = torch.ones(B, dtype=torch.bool, device=current.device)
+    for _ in range(max_rounds):
+        # draw for every element (keeps the generator stream independent of which elements are done)
+        r = torch.sqrt(_uniform((B,), min_dist**2, max_dist**2, generator, current.dtype, current.device))
+        a = _uniform((B,), -math.pi, math.pi, generator, current.dtype, current.device)
+        cand = current + r[:, None] * torch.stack((torch.cos(a), torch.sin(a)), -1)
+        ok = todo & (cand >= 0).all(-1) & (cand <= size).all(-1)
+        out = torch.where(ok[:, None], cand, out)
+        todo = todo & ~ok
+        if not bool(todo.any()):
+            return out
+    raise RuntimeError(
+        f"sample_next_waypoint: {int(todo.sum())} waypoints not placed after {max_rounds} rounds"
+    )
+
+
+def sample_waypoints(
+    start: Tensor,
+    num_waypoints: int,
+    min_dist: float,
+    max_dist: float,
+    size: float,
+    *,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """Ordered waypoint sequences, each uniformly within the travel range of the previous one.
+
+    Args:
+        start: ``(B, 2)`` start positions [m].
+
+    Returns:
+        ``(B, N, 2)`` [m].
+    """
+    pts, cur = [], start
+    for _ in range(num_waypoints):
+        cur = sample_next_waypoint(cur, min_dist, max_dist, size, generator=generator)
+        pts.append(cur)
+    if not pts:
+        return start.new_zeros(start.shape[0], 0, 2)
+    return torch.stack(pts, dim=1)
