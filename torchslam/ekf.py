@@ -83,6 +83,14 @@ def symmetrize(cov: Tensor) -> Tensor:
     return 0.5 * (cov + cov.mT)
 
 
+def inv2x2(S: Tensor) -> Tensor:
+    """Closed-form inverse of a batch of 2x2 matrices ``(..., 2, 2)`` (cheaper than a batched LAPACK call;
+    the innovation covariance is SPD, so the determinant is positive)."""
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    det = a * d - b * c
+    return torch.stack((torch.stack((d, -b), -1), torch.stack((-c, a), -1)), -2) / det[..., None, None]
+
+
 def initial_belief(pose_mean: Pose, pose_cov: Tensor, num_landmarks: int) -> Belief:
     """Belief with a known pose distribution and no landmark initialised yet.
 
@@ -211,12 +219,13 @@ class EKFSLAM(nn.Module):
             S = symmetrize(S)
             nu = zj - zhat
             nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
-            Sinv_nu = torch.linalg.solve(S, nu[..., None])
+            S_inv = inv2x2(S)
+            Sinv_nu = S_inv @ nu[..., None]
             nis = (nu[:, None, :] @ Sinv_nu)[:, 0, 0]
             g = do_upd & (nis > self.gate_threshold)
             do_upd = do_upd & ~g
             w = do_upd.to(mean.dtype)
-            K = torch.linalg.solve(S, U.mT).mT * w[:, None, None]  # (B, d, 2), zero where not fused
+            K = (U @ S_inv) * w[:, None, None]  # (B, d, 2), zero where not fused
             mean = mean + (K @ nu[..., None])[..., 0]
             if self.joseph == "expanded":
                 KUt = K @ U.mT

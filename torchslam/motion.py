@@ -37,7 +37,8 @@ from .types import Control, Pose
 
 
 def _buffer(value: float | Tensor) -> Tensor:
-    return value.detach().clone() if isinstance(value, Tensor) else torch.tensor(float(value))
+    # a tensor is kept as given (not detached) so that gradients flow back to the caller's parameter
+    return value if isinstance(value, Tensor) else torch.tensor(float(value))
 
 
 class MotionModel(nn.Module):
@@ -49,8 +50,9 @@ class MotionModel(nn.Module):
         floor_trans: additive translational noise std per control step [m].
         floor_theta: additive rotational noise std per control step [rad].
 
-    The four parameters are registered buffers (float64 scalars); they follow the dtype and device of
-    the inputs at call time. To differentiate with respect to them, call ``requires_grad_()`` on them.
+    The four parameters are registered buffers (scalars); they follow the dtype and device of the inputs
+    at call time. To differentiate with respect to them, pass tensors that require grad (they are kept,
+    not copied) or call ``requires_grad_()`` on the buffers.
     """
 
     sigma_trans: Tensor

@@ -40,12 +40,14 @@ class Trajectory(NamedTuple):
         true_pose: ``(T + 1, B, 3)``.
         est_pose: ``(T + 1, B, 3)``.
         pose_cov: ``(T + 1, B, 3, 3)``.
+        control: ``(T, B, 2)`` commanded odometry (zero where inactive).
         active: ``(T, B)`` bool, the element moved at that step.
     """
 
     true_pose: Tensor
     est_pose: Tensor
     pose_cov: Tensor
+    control: Tensor
     active: Tensor
 
 
@@ -154,7 +156,7 @@ class Simulator(nn.Module):
         path = true_pose.new_zeros(B)
         max_turn = true_pose.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=device)
-        rec_true, rec_est, rec_cov, rec_act = [true_pose], [belief.pose], [belief.pose_cov], []
+        rec_true, rec_est, rec_cov, rec_u, rec_act = [true_pose], [belief.pose], [belief.pose_cov], [], []
         for _ in range(self.max_steps):
             if not bool(active.any()):
                 break
@@ -179,6 +181,7 @@ class Simulator(nn.Module):
                 rec_true.append(true_pose)
                 rec_est.append(belief.pose)
                 rec_cov.append(belief.pose_cov)
+                rec_u.append(control)
                 rec_act.append(active)
             active = active & ~ctrl.done(state, belief.pose)
         reached = ctrl.done(state, belief.pose)
@@ -186,8 +189,12 @@ class Simulator(nn.Module):
         sse = landmark_errors(belief, landmarks).sum(-1)
         traj = None
         if record:
-            act = torch.stack(rec_act) if rec_act else torch.zeros(0, B, dtype=torch.bool, device=device)
-            traj = Trajectory(torch.stack(rec_true), torch.stack(rec_est), torch.stack(rec_cov), act)
+            if rec_act:
+                act, ctl = torch.stack(rec_act), torch.stack(rec_u)
+            else:
+                act = torch.zeros(0, B, dtype=torch.bool, device=device)
+                ctl = true_pose.new_zeros(0, B, 2)
+            traj = Trajectory(torch.stack(rec_true), torch.stack(rec_est), torch.stack(rec_cov), ctl, act)
         return LegResult(
             true_pose, belief, trace, det, map_uncertainty(belief), sse, path, max_turn, steps, reached, traj
         )
