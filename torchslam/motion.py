@@ -38,7 +38,7 @@ from .types import Control, Pose
 
 def _buffer(value: float | Tensor) -> Tensor:
     # a tensor is kept as given (not detached) so that gradients flow back to the caller's parameter
-    return value if isinstance(value, Tensor) else torch.tensor(float(value))
+    return value if isinstance(value, Tensor) else torch.tensor(float(value), dtype=torch.float64)
 
 
 class MotionModel(nn.Module):

@@ -56,7 +56,7 @@ class RangeBearingSensor(nn.Module):
     ) -> None:
         super().__init__()
         for name, value in (("sigma_range", sigma_range), ("sigma_bearing", sigma_bearing)):
-            buf = value if isinstance(value, Tensor) else torch.tensor(float(value))
+            buf = value if isinstance(value, Tensor) else torch.tensor(float(value), dtype=torch.float64)
             if not torch.isfinite(buf).all() or (buf <= 0).any():
                 raise ValueError(f"{name}: must be finite and > 0, got {float(buf)}")
             self.register_buffer(name, buf)

@@ -1,0 +1,13 @@
+# P-D look-ahead tracker and hand controller (paper: not specified). docs/model.md.
+defaults:
+  - controller_schema
+speed: 0.5          # [m/s]
+dt: 0.5             # [s] control and sensing period
+max_turn_rate: 1.0  # [rad/s]
+lookahead: 1.0      # [m] d
+kp: 1.5             # [1/s]
+kd: 0.1             # [-]
+goal_tolerance: 0.3 # [m]
+min_speed_fraction: 0.1  # [-]
+path_samples: 101   # [-]
+max_steps: 400      # [-] per leg, reported when hit

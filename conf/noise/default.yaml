@@ -1,0 +1,7 @@
+# Odometry noise, eqs. (5)-(6): std = sigma * |command| + floor. docs/model.md.
+defaults:
+  - noise_schema
+sigma_trans: 0.05   # [m/m]
+sigma_theta: 0.3    # [rad/rad]
+floor_trans: 0.0    # [m] per control step
+floor_theta: 0.0    # [rad] per control step

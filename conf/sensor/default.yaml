@@ -1,0 +1,8 @@
+# Range-bearing sensor (paper: not specified). docs/model.md.
+defaults:
+  - sensor_schema
+sigma_range: 0.1    # [m]
+sigma_bearing: 0.035  # [rad] (2 deg)
+max_range: 6.0      # [m]
+min_range: 0.05     # [m]
+fov: 6.283185307179586  # [rad] omnidirectional
