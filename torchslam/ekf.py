@@ -174,15 +174,19 @@ class EKFSLAM(nn.Module):
         G, V = self.motion.jacobians(pose, control)  # at the prior pose
         Q = V @ self.motion.control_cov(control) @ V.mT
         new_pose = self.motion(pose, control)
-        Sxx = G @ cov[:, :POSE_DIM, :POSE_DIM] @ G.mT + Q
+        Sxx = symmetrize(G @ cov[:, :POSE_DIM, :POSE_DIM] @ G.mT + Q)
         Sxm = G @ cov[:, :POSE_DIM, POSE_DIM:]
-        top = torch.cat((Sxx, Sxm), dim=2)
-        new_cov = torch.cat((top, torch.cat((Sxm.mT, cov[:, POSE_DIM:, POSE_DIM:]), dim=2)), dim=1)
-        new_cov = symmetrize(new_cov)
-        new_mean = torch.cat((new_pose, mean[:, POSE_DIM:]), dim=1)
         if active is not None:
-            new_mean = torch.where(active[:, None], new_mean, mean)
-            new_cov = torch.where(active[:, None, None], new_cov, cov)
+            a = active[:, None, None]
+            new_pose = torch.where(active[:, None], new_pose, pose)
+            Sxx = torch.where(a, Sxx, cov[:, :POSE_DIM, :POSE_DIM])
+            Sxm = torch.where(a, Sxm, cov[:, :POSE_DIM, POSE_DIM:])
+        # the map block is untouched: copy once, then overwrite the pose rows and columns
+        new_cov = cov.clone()
+        new_cov[:, :POSE_DIM, :POSE_DIM] = Sxx
+        new_cov[:, :POSE_DIM, POSE_DIM:] = Sxm
+        new_cov[:, POSE_DIM:, :POSE_DIM] = Sxm.mT
+        new_mean = torch.cat((new_pose, mean[:, POSE_DIM:]), dim=1)
         return Belief(new_mean, new_cov, init)
 
     # 2. update ----------------------------------------------------------------------------------------
@@ -201,61 +205,31 @@ class EKFSLAM(nn.Module):
         mean, cov, init = belief
         B, L = init.shape
         R = self.sensor.noise_cov(mean)
-        eye = None
+        zeros_f, zeros_b = mean.new_zeros(B), torch.zeros(B, dtype=torch.bool, device=mean.device)
         innovations, nises, updated, gated = [], [], [], []
         new_init = init.clone()
+        cloned = False
         for j in range(L):
-            i = landmark_index(j)
-            pose = mean[:, :POSE_DIM]
-            zj = z[:, j]
-            vis_j = visible[:, j]
-            # 2a. fuse landmarks already in the map
-            do_upd = vis_j & init[:, j]
-            m = mean[:, i : i + LANDMARK_DIM]
-            zhat = self.sensor(pose, m[:, None])[:, 0]
-            Hx, Hm = (J[:, 0] for J in self.sensor.jacobians(pose, m[:, None]))
-            U = cov[:, :, :POSE_DIM] @ Hx.mT + cov[:, :, i : i + LANDMARK_DIM] @ Hm.mT  # (B, d, 2)
-            S = Hx @ U[:, :POSE_DIM] + Hm @ U[:, i : i + LANDMARK_DIM] + R  # (B, 2, 2)
-            S = symmetrize(S)
-            nu = zj - zhat
-            nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
-            S_inv = inv2x2(S)
-            Sinv_nu = S_inv @ nu[..., None]
-            nis = (nu[:, None, :] @ Sinv_nu)[:, 0, 0]
-            g = do_upd & (nis > self.gate_threshold)
-            do_upd = do_upd & ~g
-            w = do_upd.to(mean.dtype)
-            K = (U @ S_inv) * w[:, None, None]  # (B, d, 2), zero where not fused
-            mean = mean + (K @ nu[..., None])[..., 0]
-            if self.joseph == "expanded":
-                KUt = K @ U.mT
-                cov = cov - KUt - KUt.mT + K @ S @ K.mT
-            else:
-                d = cov.shape[-1]
-                if eye is None:
-                    eye = torch.eye(d, dtype=cov.dtype, device=cov.device)
-                H = cov.new_zeros(B, LANDMARK_DIM, d)
-                H = torch.cat((Hx, H[:, :, POSE_DIM:i], Hm, H[:, :, i + LANDMARK_DIM :]), dim=2)
-                A = eye - K @ H
-                cov = A @ cov @ A.mT + K @ R @ K.mT
-            cov = symmetrize(cov)
-            # 2b. initialise landmarks seen for the first time (inverse sensor model)
-            do_init = vis_j & ~init[:, j]
-            pose = mean[:, :POSE_DIM]
-            m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
-            Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
-            Smm = Gx @ cov[:, :POSE_DIM, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT
-            cross = Gx @ cov[:, :POSE_DIM, :]  # (B, 2, d); zero at the slot itself (rows were zero)
-            rows = torch.cat((cross[:, :, :i], symmetrize(Smm), cross[:, :, i + LANDMARK_DIM :]), dim=2)
-            rows = torch.where(do_init[:, None, None], rows, cov[:, i : i + LANDMARK_DIM, :])
-            cov = _replace_block(cov, i, rows)
-            m_val = torch.where(do_init[:, None], m_new, mean[:, i : i + LANDMARK_DIM])
-            mean = torch.cat((mean[:, :i], m_val, mean[:, i + LANDMARK_DIM :]), dim=1)
-            new_init[:, j] = init[:, j] | do_init
-            innovations.append(nu * w[:, None])
-            nises.append(nis * w)
-            updated.append(do_upd)
-            gated.append(g)
+            # Only the filters that see landmark j do any work: gather them, fuse, scatter back. The
+            # result is the same as masking the whole batch, at the cost of the visible subset.
+            sel = visible[:, j]
+            idx = sel.nonzero()[:, 0]
+            if idx.numel() == 0:
+                innovations.append(mean.new_zeros(B, 2))
+                nises.append(zeros_f)
+                updated.append(zeros_b)
+                gated.append(zeros_b)
+                continue
+            if not cloned:  # one copy per call, then in-place scatters of the subsets
+                mean, cov, cloned = mean.clone(), cov.clone(), True
+            m_sub, c_sub, nu, nis, upd, g = self._fuse(mean[idx], cov[idx], j, z[idx, j], init[idx, j], R)
+            mean[idx] = m_sub
+            cov[idx] = c_sub
+            new_init[idx, j] = True
+            innovations.append(mean.new_zeros(B, 2).index_put((idx,), nu))
+            nises.append(zeros_f.index_put((idx,), nis))
+            updated.append(zeros_b.index_put((idx,), upd))
+            gated.append(zeros_b.index_put((idx,), g))
         # bearing of the pose stays wrapped
         mean = torch.cat((mean[:, :2], wrap_angle(mean[:, 2:3]), mean[:, POSE_DIM:]), dim=1)
         if L == 0:
@@ -270,6 +244,61 @@ class EKFSLAM(nn.Module):
                 torch.stack(gated, 1),
             )
         return Belief(mean, cov, new_init), info
+
+    def _fuse(
+        self, mean: Tensor, cov: Tensor, j: int, zj: Tensor, known: Tensor, R: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
+        """Fuse (``known``) or initialise (``~known``) landmark ``j`` for filters that all observed it.
+
+        Args:
+            mean: ``(b, d)``, cov: ``(b, d, d)``, zj: ``(b, 2)``, known: ``(b,)`` bool, R: ``(2, 2)``.
+
+        Returns:
+            mean, cov, innovation ``(b, 2)`` and NIS ``(b,)`` (zero where not fused), fused ``(b,)``,
+            gated ``(b,)``.
+        """
+        i = landmark_index(j)
+        b = mean.shape[0]
+        pose = mean[:, :POSE_DIM]
+        # 2a. fuse landmarks already in the map
+        m = mean[:, i : i + LANDMARK_DIM]
+        zhat = self.sensor(pose, m[:, None])[:, 0]
+        Hx, Hm = (J[:, 0] for J in self.sensor.jacobians(pose, m[:, None]))
+        U = cov[:, :, :POSE_DIM] @ Hx.mT + cov[:, :, i : i + LANDMARK_DIM] @ Hm.mT  # (b, d, 2)
+        S = symmetrize(Hx @ U[:, :POSE_DIM] + Hm @ U[:, i : i + LANDMARK_DIM] + R)  # (b, 2, 2)
+        nu = zj - zhat
+        nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
+        S_inv = inv2x2(S)
+        nis = (nu[:, None, :] @ S_inv @ nu[..., None])[:, 0, 0]
+        g = known & (nis > self.gate_threshold)
+        upd = known & ~g
+        w = upd.to(mean.dtype)
+        K = (U @ S_inv) * w[:, None, None]  # (b, d, 2), zero where not fused
+        mean = mean + (K @ nu[..., None])[..., 0]
+        if self.joseph == "expanded":
+            KUt = K @ U.mT
+            cov = cov - KUt - KUt.mT + K @ S @ K.mT
+        else:
+            d = cov.shape[-1]
+            H = cov.new_zeros(b, LANDMARK_DIM, d)
+            H = torch.cat((Hx, H[:, :, POSE_DIM:i], Hm, H[:, :, i + LANDMARK_DIM :]), dim=2)
+            A = torch.eye(d, dtype=cov.dtype, device=cov.device) - K @ H
+            cov = A @ cov @ A.mT + K @ R @ K.mT
+        cov = symmetrize(cov)
+        # 2b. initialise landmarks seen for the first time (inverse sensor model)
+        do_init = ~known
+        if bool(do_init.any()):
+            pose = mean[:, :POSE_DIM]
+            m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
+            Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
+            Smm = Gx @ cov[:, :POSE_DIM, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT
+            cross = Gx @ cov[:, :POSE_DIM, :]  # (b, 2, d); zero at the slot itself (rows were zero)
+            rows = torch.cat((cross[:, :, :i], symmetrize(Smm), cross[:, :, i + LANDMARK_DIM :]), dim=2)
+            rows = torch.where(do_init[:, None, None], rows, cov[:, i : i + LANDMARK_DIM, :])
+            cov = _replace_block(cov, i, rows)
+            m_val = torch.where(do_init[:, None], m_new, mean[:, i : i + LANDMARK_DIM])
+            mean = torch.cat((mean[:, :i], m_val, mean[:, i + LANDMARK_DIM :]), dim=1)
+        return mean, cov, nu * w[:, None], nis * w, upd, g
 
     def step(
         self, belief: Belief, control: Control, z: Measurement, visible: Tensor, active: Tensor | None = None
