@@ -1,0 +1,39 @@
+# PSDP training (Kollar & Roy Fig. 2); schema: torchslam/config/psdp.py, choices: docs/model.md.
+#   python train/psdp.py policy=svm horizon=4
+#   python train/psdp.py -m noise.sigma_theta=0.05,0.5 horizon=1
+defaults:
+  - psdp_schema
+  - _self_
+  - policy: svm
+  - world: default
+  - noise: default
+  - sensor: default
+  - controller: default
+  - actions: default
+  - filter: default
+  - optional experiment: null  # last, so that a preset overrides the values above
+
+horizon: 1
+seed: 0
+device: cpu
+dtype: float32
+num_threads: 0
+example_episodes: 4
+log_every_s: 10.0
+psdp:
+  m1: 1000
+  m2: 1
+  num_actions: 160
+  chunk_size: 20000
+  cv_folds: 3
+reward:
+  metric: trace
+
+hydra:
+  run:
+    dir: logs/psdp/${now:%Y-%m-%d_%H-%M-%S}_${policy.name}_h${horizon}
+  sweep:
+    dir: logs/psdp_multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

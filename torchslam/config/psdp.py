@@ -1,0 +1,78 @@
+"""Schema of ``train/psdp.py`` (Hydra structured configs registered in the ConfigStore).
+
+``conf/psdp.yaml`` extends :class:`TrainConfig`; the groups ``policy/{svm,mlp}`` extend
+:class:`SVMPolicyConfig` / :class:`MLPPolicyConfig`; the simulator groups come from
+:mod:`torchslam.config.sim`. A mistyped key fails in Hydra with its own "not in struct" error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from . import sim
+
+
+@dataclass
+class PSDPConfig:
+    m1: int = 1000  # start states per step (paper: 1,000)
+    m2: int = 1  # rollouts per (state, action) (paper: 1)
+    num_actions: int = 160  # sampled spline actions (paper: 160)
+    chunk_size: int = 20000  # [legs] simulated in one batch (bounds memory)
+    cv_folds: int = 3  # cross-validated accuracy of each step's classifier; 0 disables
+
+
+@dataclass
+class RewardConfig:
+    metric: str = "trace"  # "trace" (paper) or "det"
+
+
+@dataclass
+class SVMPolicyConfig:
+    name: str = "svm"
+    C: float = 5.0  # paper
+    gamma: float = 0.2  # paper
+    standardize: bool = False  # features as given: range [m], bearing [rad]
+
+
+@dataclass
+class MLPPolicyConfig:
+    name: str = "mlp"
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    epochs: int = 200
+    lr: float = 3e-3
+    batch_size: int = 256
+    weight_decay: float = 1e-4
+    soft_labels: bool = False  # train on softmax(values / temperature) instead of the argmax label
+    temperature: float = 0.5
+
+
+@dataclass
+class TrainConfig:
+    horizon: int = 1  # T, number of PSDP steps (legs optimised jointly)
+    seed: int = 0
+    device: str = "cpu"  # "cpu" or "cuda"
+    dtype: str = "float32"  # simulation dtype
+    num_threads: int = 0  # torch intra-op threads; 0 keeps torch's default
+    example_episodes: int = 4  # learned-vs-hand trajectories drawn into TensorBoard at the end
+    log_every_s: float = 10.0  # [s] progress line period
+    psdp: PSDPConfig = field(default_factory=PSDPConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    policy: Any = MISSING
+    world: sim.WorldConfig = field(default_factory=sim.WorldConfig)
+    noise: sim.NoiseConfig = field(default_factory=sim.NoiseConfig)
+    sensor: sim.SensorConfig = field(default_factory=sim.SensorConfig)
+    controller: sim.ControllerConfig = field(default_factory=sim.ControllerConfig)
+    actions: sim.ActionConfig = field(default_factory=sim.ActionConfig)
+    filter: sim.FilterConfig = field(default_factory=sim.FilterConfig)
+
+
+def register(cs: ConfigStore | None = None) -> None:
+    cs = ConfigStore.instance() if cs is None else cs
+    sim.register(cs)
+    cs.store(name="psdp_schema", node=TrainConfig)
+    cs.store(group="policy", name="svm_schema", node=SVMPolicyConfig)
+    cs.store(group="policy", name="mlp_schema", node=MLPPolicyConfig)

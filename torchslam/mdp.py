@@ -1,0 +1,134 @@
+"""The exploration MDP of Kollar & Roy Sec. IV.
+
+State
+    The estimated robot pose and the ordered list of the next ``K`` waypoints the planner has handed
+    over. The policy sees them as robot-frame polar coordinates (the paper's footnote 1): for every
+    waypoint its range [m] and bearing [rad] from the estimated pose, ``features (B, 2K)`` ordered
+    ``[r_1, b_1, r_2, b_2, ...]``.
+Transition
+    After a leg to waypoint 1 the list shifts by one and a new waypoint is drawn uniformly (by area)
+    within ``[min_travel, max_travel]`` of the last one, inside the world (Sec. IV-C).
+Reward
+    ``r = u_before - u_after`` with ``u`` the trace (or determinant) of the pose covariance (Sec. IV-D).
+    The return of legs ``t..T`` telescopes to ``u_t - u_{T+1}``.
+
+Start states (PSDP's proposal distribution, "sampled uniformly over the size of the world")
+    Robot position uniform over the world less a margin, heading uniform; the ``K`` waypoints chained by
+    the transition rule from the robot position; landmarks uniform. The EKF belief is *fresh*: mean at
+    the sampled pose, covariance ``diag(filter.initial_pose_std)^2`` on the pose and no landmark mapped
+    yet; the true pose is drawn from that belief, so the filter is consistent from the start.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from .ekf import initial_belief
+from .geometry import wrap_angle
+from .types import Belief, Landmarks, Pose
+from .world import sample_landmarks, sample_next_waypoint, sample_poses, sample_waypoints
+
+
+class StartStates(NamedTuple):
+    """A batch of sampled MDP states with their hidden world.
+
+    Attributes:
+        true_pose: ``(B, 3)``.
+        belief: fresh EKF belief with ``L`` slots.
+        landmarks: ``(B, L, 2)`` true landmarks.
+        waypoints: ``(B, K, 2)``.
+    """
+
+    true_pose: Pose
+    belief: Belief
+    landmarks: Landmarks
+    waypoints: Tensor
+
+    def index(self, idx: Tensor) -> StartStates:
+        """Select (or repeat) batch elements."""
+        return StartStates(
+            self.true_pose[idx],
+            Belief(*(x[idx] for x in self.belief)),
+            self.landmarks[idx],
+            self.waypoints[idx],
+        )
+
+
+def waypoint_features(pose: Pose, waypoints: Tensor) -> Tensor:
+    """Robot-frame polar coordinates of the waypoints.
+
+    Args:
+        pose: ``(B, 3)`` estimated pose.
+        waypoints: ``(B, K, 2)``.
+
+    Returns:
+        ``(B, 2K)`` ``[r_1, b_1, ..., r_K, b_K]`` (range [m], bearing in ``(-pi, pi]`` [rad]).
+    """
+    d = waypoints - pose[:, None, :2]
+    r = d.square().sum(-1).sqrt()
+    b = wrap_angle(torch.atan2(d[..., 1], d[..., 0]) - pose[:, None, 2])
+    return torch.stack((r, b), dim=-1).flatten(1)
+
+
+def sample_start_states(
+    n: int,
+    *,
+    num_waypoints: int,
+    num_landmarks: int,
+    size: float,
+    min_travel: float,
+    max_travel: float,
+    margin: float,
+    pose_cov: Tensor,
+    generator: torch.Generator,
+    dtype: torch.dtype = torch.float64,
+) -> StartStates:
+    """``n`` states from the proposal distribution (module docstring)."""
+    est = sample_poses(n, size, margin=margin, generator=generator, dtype=dtype)
+    wps = sample_waypoints(est[:, :2], num_waypoints, min_travel, max_travel, size, generator=generator)
+    lms = sample_landmarks(n, num_landmarks, size, generator=generator, dtype=dtype)
+    P0 = pose_cov.to(dtype)
+    chol = torch.linalg.cholesky(P0 + 1e-300 * torch.eye(3, dtype=dtype)) if P0.abs().sum() > 0 else P0
+    eps = torch.randn(n, 3, generator=generator, dtype=dtype)
+    true = est + eps @ chol.mT
+    true = torch.cat((true[:, :2], wrap_angle(true[:, 2:])), dim=-1)
+    return StartStates(true, initial_belief(est, P0, num_landmarks), lms, wps)
+
+
+def shift_waypoints(
+    waypoints: Tensor,
+    groups: Tensor,
+    representatives: Tensor,
+    *,
+    min_travel: float,
+    max_travel: float,
+    size: float,
+    generator: torch.Generator,
+) -> Tensor:
+    """The transition of the waypoint list, with one new waypoint per group (common random numbers).
+
+    Args:
+        waypoints: ``(B, K, 2)``.
+        groups: ``(B,)`` group of every element (elements of a group share their waypoint list).
+        representatives: ``(G,)`` one element index per group.
+
+    Returns:
+        ``(B, K, 2)``: ``waypoints[:, 1:]`` followed by the new waypoint.
+    """
+    new = sample_next_waypoint(
+        waypoints[representatives, -1], min_travel, max_travel, size, generator=generator
+    )
+    return torch.cat((waypoints[:, 1:], new[groups][:, None]), dim=1)
+
+
+def uncertainty(belief: Belief, metric: str) -> Tensor:
+    """``(B,)`` trace or determinant of the pose covariance (the paper's ``u``)."""
+    P = belief.pose_cov
+    if metric == "trace":
+        return torch.diagonal(P, dim1=-2, dim2=-1).sum(-1)
+    if metric == "det":
+        return torch.linalg.det(P)
+    raise ValueError(f"reward.metric: must be 'trace' or 'det', got {metric!r}")

@@ -1,0 +1,1 @@
+"""Figures (matplotlib, Agg backend); the numerical modules never import this package."""

@@ -1,0 +1,61 @@
+"""The per-step classifier interface shared by the SVM and the MLP (house style: ``fit(X, y)``,
+``predict(X)``), and the plain-array (de)serialisation that policy files use.
+
+A classifier maps features ``X (n, f)`` to action labels ``y (n,)`` in ``[0, num_actions)``. Saved state
+is a dict of named numpy arrays plus JSON-able metadata: no pickled objects anywhere.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+
+class Classifier(Protocol):
+    kind: str
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> Classifier:
+        """Fit on features ``(n, f)`` and integer labels ``(n,)``."""
+        ...
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """``(n,)`` int64 labels for ``(n, f)`` features (reference path, numpy)."""
+        ...
+
+    def predict_torch(self, X: Tensor) -> Tensor:
+        """``(n,)`` long labels for ``(n, f)`` features, batched in torch (the rollout path)."""
+        ...
+
+    def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Arrays and JSON metadata that :func:`from_arrays` of the same class restores."""
+        ...
+
+
+class ConstantClassifier:
+    """Predicts one label: what a step degenerates to when every training state has the same best action."""
+
+    kind = "constant"
+
+    def __init__(self, label: int = 0) -> None:
+        self.label = int(label)
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ConstantClassifier:
+        values, counts = np.unique(np.asarray(y), return_counts=True)
+        self.label = int(values[counts.argmax()])
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return np.full(len(X), self.label, dtype=np.int64)
+
+    def predict_torch(self, X: Tensor) -> Tensor:
+        return torch.full((X.shape[0],), self.label, dtype=torch.long, device=X.device)
+
+    def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return {}, {"kind": self.kind, "label": self.label}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> ConstantClassifier:
+        return cls(int(meta["label"]))

@@ -1,0 +1,133 @@
+"""Policy files: one ``.npz`` of plain arrays per PSDP step plus a JSON manifest; nothing is unpickled.
+
+Layout of ``<run_dir>/policy/``::
+
+    manifest.json     config, package version, action set, per-step metadata and statistics,
+                      and the SHA-256 of every step file
+    step_1.npz ...    arrays of pi_1 ... pi_T (``np.load(..., allow_pickle=False)``)
+
+Every file is written atomically (temporary file in the same directory, fsync, rename), so a killed run
+never leaves a half-written policy behind. Loading verifies the checksums and refuses a truncated or
+tampered file with a one-line error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..psdp import Policy
+from .base import Classifier, ConstantClassifier
+from .mlp import MLPClassifier
+from .svm import SVMClassifier
+
+MANIFEST = "manifest.json"
+KINDS: dict[str, Any] = {"svm": SVMClassifier, "mlp": MLPClassifier, "constant": ConstantClassifier}
+
+
+class PolicyFileError(ValueError):
+    """A policy directory or file that cannot be trusted (missing, truncated, tampered, unknown kind)."""
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same directory, fsync and rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def save_step(policy_dir: Path, t: int, clf: Classifier) -> dict[str, Any]:
+    """Write ``step_<t>.npz``; returns the manifest entry (file name, checksum, classifier metadata)."""
+    arrays, meta = clf.to_arrays()
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.ascontiguousarray(v) for k, v in arrays.items()})
+    data = buf.getvalue()
+    name = f"step_{t}.npz"
+    atomic_write_bytes(Path(policy_dir) / name, data)
+    return {"file": name, "sha256": sha256(data), "classifier": meta}
+
+
+def load_classifier(policy_dir: Path, entry: dict[str, Any], device: str = "cpu") -> Classifier:
+    """Load and verify one step file described by its manifest ``entry``."""
+    path = Path(policy_dir) / entry["file"]
+    if not path.is_file():
+        raise PolicyFileError(f"{path}: policy file missing")
+    data = path.read_bytes()
+    if sha256(data) != entry["sha256"]:
+        raise PolicyFileError(f"{path}: checksum mismatch (truncated or modified since it was written)")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as e:  # a valid checksum makes this unlikely, but never trust a parser blindly
+        raise PolicyFileError(f"{path}: not a readable npz file ({e})") from None
+    meta = entry["classifier"]
+    kind = meta.get("kind")
+    if kind not in KINDS:
+        raise PolicyFileError(f"{path}: unknown classifier kind {kind!r}")
+    if kind == "mlp":
+        return MLPClassifier.from_arrays(arrays, meta, device=device)
+    return KINDS[kind].from_arrays(arrays, meta)
+
+
+def read_manifest(run_dir: str | Path) -> tuple[Path, dict[str, Any]]:
+    """``(policy_dir, manifest)`` of a run directory (or of its ``policy/`` directory)."""
+    p = Path(run_dir)
+    policy_dir = p if (p / MANIFEST).is_file() else p / "policy"
+    mpath = policy_dir / MANIFEST
+    if not mpath.is_file():
+        raise PolicyFileError(f"{mpath}: no policy manifest (is {run_dir} a PSDP run directory?)")
+    try:
+        manifest = json.loads(mpath.read_text())
+    except json.JSONDecodeError as e:
+        raise PolicyFileError(f"{mpath}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    return policy_dir, manifest
+
+
+def load_policy(run_dir: str | Path, device: str = "cpu", dtype: torch.dtype = torch.float32) -> Policy:
+    """Load the learned non-stationary policy of a PSDP run.
+
+    Args:
+        run_dir: the Hydra run directory (or its ``policy/`` subdirectory).
+
+    Returns:
+        :class:`~torchslam.psdp.Policy` with ``horizon`` steps; ``policy.act(t, pose, waypoints)``.
+    """
+    policy_dir, manifest = read_manifest(run_dir)
+    steps = manifest.get("steps", {})
+    horizon = int(manifest["horizon"])
+    missing = [t for t in range(1, horizon + 1) if str(t) not in steps]
+    if missing:
+        raise PolicyFileError(f"{policy_dir}: steps {missing} of horizon {horizon} not trained yet")
+    clfs = [load_classifier(policy_dir, steps[str(t)], device) for t in range(1, horizon + 1)]
+    actions = torch.tensor(manifest["actions"], dtype=dtype, device=device)
+    return Policy(clfs, actions)

@@ -1,0 +1,177 @@
+"""Multi-class RBF SVM policy (Kollar & Roy Sec. III-A, V: Gaussian kernel, C = 5, gamma = 0.2).
+
+Fitting uses scikit-learn's ``SVC`` (libsvm, one-vs-one). Inference inside rollouts evaluates the same
+one-vs-one decision functions in torch from the support vectors, dual coefficients and intercepts:
+
+.. math::
+
+    f_{ij}(x) = \\sum_{s \\in SV_i} \\alpha^{(j)}_s K(s, x) + \\sum_{s \\in SV_j} \\alpha^{(i)}_s K(s, x) + b_{ij},
+    \\qquad K(s, x) = \\exp(-\\gamma \\lVert s - x \\rVert^2)
+
+and votes as libsvm does (``f_ij > 0`` votes for ``i``, else ``j``; ties go to the lowest class index),
+so the labels equal ``SVC.predict`` (tested on random inputs).
+
+Features are used as given (robot-frame range [m] and bearing [rad], see :mod:`torchslam.mdp`); with
+``standardize=True`` they are centred and scaled by the training mean and std first (the scaling is part
+of the saved model).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from sklearn.svm import SVC
+from torch import Tensor
+
+
+class SVMClassifier:
+    """RBF-kernel multi-class SVM with a batched torch decision function.
+
+    Args:
+        C: soft-margin penalty.
+        gamma: RBF width ``exp(-gamma |x - x'|^2)``.
+        standardize: scale features to zero mean, unit std before the kernel.
+        cache_size: libsvm kernel cache [MB].
+    """
+
+    kind = "svm"
+
+    def __init__(
+        self, C: float = 5.0, gamma: float = 0.2, standardize: bool = False, cache_size: float = 500.0
+    ):
+        if not C > 0:
+            raise ValueError(f"policy.C: must be > 0, got {C}")
+        if not gamma > 0:
+            raise ValueError(f"policy.gamma: must be > 0, got {gamma}")
+        self.C, self.gamma, self.standardize, self.cache_size = (
+            float(C),
+            float(gamma),
+            bool(standardize),
+            cache_size,
+        )
+        self._set_empty()
+
+    def _set_empty(self) -> None:
+        self.classes = np.zeros(0, dtype=np.int64)
+        self.support_vectors = np.zeros((0, 0))
+        self.dual_coef = np.zeros((0, 0))
+        self.intercept = np.zeros(0)
+        self.n_support = np.zeros(0, dtype=np.int64)
+        self.mean = np.zeros(0)
+        self.scale = np.zeros(0)
+        self._torch_cache: dict[tuple[str, torch.dtype], tuple[Tensor, ...]] = {}
+
+    # fitting -------------------------------------------------------------------------------------------
+    def fit(self, X: np.ndarray, y: np.ndarray) -> SVMClassifier:
+        X = np.asarray(X, dtype=np.float64)
+        y = np.asarray(y, dtype=np.int64)
+        if len(np.unique(y)) < 2:
+            raise ValueError("SVMClassifier.fit: need at least two classes (use ConstantClassifier)")
+        self.mean = X.mean(0) if self.standardize else np.zeros(X.shape[1])
+        std = X.std(0) if self.standardize else np.ones(X.shape[1])
+        self.scale = np.where(std > 0, std, 1.0)
+        svc = SVC(C=self.C, kernel="rbf", gamma=self.gamma, cache_size=self.cache_size)
+        svc.fit((X - self.mean) / self.scale, y)
+        self._svc = svc
+        self.classes = svc.classes_.astype(np.int64)
+        self.support_vectors = svc.support_vectors_.astype(np.float64)
+        self.dual_coef = svc.dual_coef_.astype(np.float64)
+        self.intercept = svc.intercept_.astype(np.float64)
+        self.n_support = svc.n_support_.astype(np.int64)
+        self._torch_cache = {}
+        return self
+
+    @property
+    def num_support_vectors(self) -> int:
+        return int(self.support_vectors.shape[0])
+
+    # inference -----------------------------------------------------------------------------------------
+    def _pair_tables(self, device: torch.device, dtype: torch.dtype) -> tuple[Tensor, ...]:
+        key = (str(device), dtype)
+        if key not in self._torch_cache:
+            k = len(self.classes)
+            start = np.concatenate(([0], np.cumsum(self.n_support)))
+            sv_class = np.repeat(np.arange(k), self.n_support)  # class of every support vector
+            # W[s, p]: weight of support vector s in the decision function of pair p = (i, j)
+            pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
+            W = np.zeros((self.num_support_vectors, len(pairs)))
+            for p, (i, j) in enumerate(pairs):
+                si, sj = slice(start[i], start[i + 1]), slice(start[j], start[j + 1])
+                W[si, p] = self.dual_coef[j - 1, si]
+                W[sj, p] = self.dual_coef[i, sj]
+            del sv_class
+            pi = np.array([i for i, _ in pairs], dtype=np.int64)
+            pj = np.array([j for _, j in pairs], dtype=np.int64)
+            t = lambda a, dt=dtype: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
+            self._torch_cache[key] = (
+                t(self.support_vectors),
+                t(W),
+                t(self.intercept),
+                t(pi, torch.long),
+                t(pj, torch.long),
+                t(self.mean),
+                t(self.scale),
+                t(self.classes, torch.long),
+            )
+        return self._torch_cache[key]
+
+    def decision_function_torch(self, X: Tensor) -> Tensor:
+        """``(n, k(k-1)/2)`` one-vs-one decision values (libsvm's pair order)."""
+        sv, W, b, _, _, mean, scale, _ = self._pair_tables(X.device, X.dtype)
+        Xs = (X - mean) / scale
+        d2 = (Xs.square().sum(-1, keepdim=True) - 2.0 * Xs @ sv.T + sv.square().sum(-1)).clamp_min(0.0)
+        return torch.exp(-self.gamma * d2) @ W + b
+
+    def predict_torch(self, X: Tensor, chunk: int = 65536) -> Tensor:
+        """``(n,)`` labels, evaluated in chunks of ``chunk`` rows to bound the kernel matrix."""
+        _, _, _, pi, pj, _, _, classes = self._pair_tables(X.device, X.dtype)
+        k = len(self.classes)
+        out = []
+        for X_c in X.split(chunk):
+            dec = self.decision_function_torch(X_c)
+            winner = torch.where(dec > 0, pi, pj)  # (n, pairs)
+            votes = torch.zeros(X_c.shape[0], k, dtype=torch.long, device=X.device)
+            votes.scatter_add_(1, winner, torch.ones_like(winner))
+            out.append(classes[votes.argmax(-1)])  # argmax returns the first maximum, as libsvm
+        return torch.cat(out) if out else torch.zeros(0, dtype=torch.long, device=X.device)
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Reference labels from scikit-learn (only available on the fitted object, not after loading)."""
+        X = np.asarray(X, dtype=np.float64)
+        if hasattr(self, "_svc"):
+            return self._svc.predict((X - self.mean) / self.scale).astype(np.int64)
+        return self.predict_torch(torch.as_tensor(X)).numpy()
+
+    # (de)serialisation ---------------------------------------------------------------------------------
+    def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        arrays = {
+            "classes": self.classes,
+            "support_vectors": self.support_vectors,
+            "dual_coef": self.dual_coef,
+            "intercept": self.intercept,
+            "n_support": self.n_support,
+            "mean": self.mean,
+            "scale": self.scale,
+        }
+        meta = {"kind": self.kind, "C": self.C, "gamma": self.gamma, "standardize": self.standardize}
+        return arrays, meta
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> SVMClassifier:
+        obj = cls(C=meta["C"], gamma=meta["gamma"], standardize=meta["standardize"])
+        obj.classes = arrays["classes"].astype(np.int64)
+        obj.support_vectors = arrays["support_vectors"].astype(np.float64)
+        obj.dual_coef = arrays["dual_coef"].astype(np.float64)
+        obj.intercept = arrays["intercept"].astype(np.float64)
+        obj.n_support = arrays["n_support"].astype(np.int64)
+        obj.mean = arrays["mean"].astype(np.float64)
+        obj.scale = arrays["scale"].astype(np.float64)
+        k = len(obj.classes)
+        if obj.n_support.sum() != obj.support_vectors.shape[0] or obj.dual_coef.shape != (
+            k - 1,
+            obj.support_vectors.shape[0],
+        ):
+            raise ValueError("svm policy file: inconsistent support-vector arrays")
+        return obj

@@ -1,0 +1,287 @@
+"""Policy Search by Dynamic Programming (Bagnell et al. 2003) as used by Kollar & Roy (Fig. 2).
+
+For ``t = T`` down to ``1``:
+
+1. sample ``m1`` start states from the proposal distribution (:func:`torchslam.mdp.sample_start_states`);
+2. value every action ``a`` of the fixed action set by ``m2`` rollouts that take ``a`` for leg ``t`` and
+   then follow the already learned ``pi_{t+1..T}``: ``V(s, a) = u_t - u_{T+1}`` (the telescoped sum of
+   the per-leg rewards ``u_k - u_{k+1}``);
+3. label each state with ``argmax_a V(s, a)``;
+4. fit the step's classifier on (features, labels): ``pi_t``.
+
+All ``states x rollouts x actions`` of a chunk run as one batch. Common random numbers: the ``A``
+actions of one (state, rollout) pair form a noise group, so they see the same landmarks, the same
+motion and sensor draws at every control step of every leg, and the same newly drawn waypoints. Draws
+are keyed by (step t, chunk, leg), so the hand-controller baseline of a state sees exactly the same
+stream as its actions. The cost is ``sum_t (T - t + 1) * A * m1 * m2 = T(T+1)/2 * A * m1 * m2`` legs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .mdp import StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
+from .noise import GroupedNoise
+from .policy.base import Classifier, ConstantClassifier
+from .rollout import Simulator
+
+
+def derive_seed(*parts: object) -> int:
+    """A 63-bit seed from a tuple of plain values (stable across runs and platforms)."""
+    digest = hashlib.sha256(repr(parts).encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+@dataclass(frozen=True)
+class PSDPSettings:
+    """Everything PSDP needs besides the simulator and the action set (plain values, no config files)."""
+
+    horizon: int = 1
+    m1: int = 1000
+    m2: int = 1
+    chunk_size: int = 20000  # [legs] batch elements simulated at once
+    metric: str = "trace"
+    size: float = 35.0  # [m]
+    num_landmarks: int = 10
+    min_travel: float = 7.0  # [m]
+    max_travel: float = 15.0  # [m]
+    margin: float = 2.0  # [m]
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "m1", "m2", "chunk_size"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(
+                    f"psdp.{name}: must be an integer >= 1, got {v!r}"
+                    if name != "horizon"
+                    else f"horizon: must be an integer >= 1, got {v!r}"
+                )
+        if self.metric not in ("trace", "det"):
+            raise ValueError(f"reward.metric: must be 'trace' or 'det', got {self.metric!r}")
+
+
+class StepData(NamedTuple):
+    """What one PSDP step produced (numpy, for logging and the manifest)."""
+
+    t: int
+    features: np.ndarray  # (m1, 2K)
+    values: np.ndarray  # (m1, A) mean value of every action
+    hand_values: np.ndarray  # (m1,) hand controller on leg t, then pi_{t+1..T}
+    labels: np.ndarray  # (m1,)
+    capped_legs: int  # legs stopped by the step cap
+    sim_seconds: float
+    inference_seconds: float
+
+
+class Policy:
+    """A non-stationary policy ``pi_1..pi_T`` over a fixed action set.
+
+    Args:
+        classifiers: ``T`` classifiers; ``classifiers[t - 1]`` is ``pi_t``.
+        actions: ``(A, 3)`` the action set the labels index.
+    """
+
+    def __init__(self, classifiers: Sequence[Classifier], actions: Tensor) -> None:
+        self.classifiers = list(classifiers)
+        self.actions = actions
+
+    @property
+    def horizon(self) -> int:
+        return len(self.classifiers)
+
+    def labels(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
+        """``(B,)`` action labels of ``pi_t`` (1-based ``t``) for estimated poses and ``(B, K, 2)`` waypoints."""
+        return self.classifiers[t - 1].predict_torch(waypoint_features(pose, waypoints))
+
+    def act(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
+        """``(B, 3)`` spline actions of ``pi_t``."""
+        labels = self.labels(t, pose, waypoints)
+        return self.actions.to(device=pose.device, dtype=pose.dtype)[labels.to(pose.device)]
+
+
+class PSDP:
+    """The learner of Fig. 2.
+
+    Args:
+        sim: the simulator (filter, controllers).
+        actions: ``(A, 3)`` action set.
+        settings: :class:`PSDPSettings`.
+        pose_cov: ``(3, 3)`` initial pose covariance of sampled start states.
+        make_classifier: ``t -> Classifier`` for step ``t``.
+        progress: optional ``callback(t, states_done, states_total)`` called after every chunk.
+        dtype, device: of the simulation.
+    """
+
+    def __init__(
+        self,
+        sim: Simulator,
+        actions: Tensor,
+        settings: PSDPSettings,
+        *,
+        pose_cov: Tensor,
+        make_classifier: Callable[[int], Classifier],
+        progress: Callable[[int, int, int], None] | None = None,
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        self.sim, self.settings = sim, settings
+        self.actions = actions.to(dtype=dtype, device=device)
+        self.pose_cov = pose_cov
+        self.make_classifier = make_classifier
+        self.progress = progress
+        self.dtype, self.device = dtype, torch.device(device)
+
+    # sampling -------------------------------------------------------------------------------------------
+    def start_states(self, t: int) -> StartStates:
+        s = self.settings
+        g = torch.Generator().manual_seed(derive_seed(s.seed, "states", t))
+        st = sample_start_states(
+            s.m1,
+            num_waypoints=s.horizon,
+            num_landmarks=s.num_landmarks,
+            size=s.size,
+            min_travel=s.min_travel,
+            max_travel=s.max_travel,
+            margin=s.margin,
+            pose_cov=self.pose_cov.double(),
+            generator=g,
+        )
+
+        def f(x: Tensor) -> Tensor:
+            return x.to(device=self.device, dtype=self.dtype) if x.is_floating_point() else x.to(self.device)
+
+        return StartStates(
+            f(st.true_pose), type(st.belief)(*(f(x) for x in st.belief)), f(st.landmarks), f(st.waypoints)
+        )
+
+    # rollouts -------------------------------------------------------------------------------------------
+    def rollout(
+        self,
+        t: int,
+        states: StartStates,
+        first: Tensor | None,
+        groups: Tensor,
+        policies: Sequence[Classifier],
+        key: tuple,
+    ) -> tuple[Tensor, int, float]:
+        """Value ``u_t - u_{T+1}`` of taking ``first`` (``(B, 3)`` or ``None`` = hand) at leg ``t`` and
+        following ``policies`` (``pi_{t+1..T}``) after it.
+
+        Returns:
+            ``(B,)`` values, number of capped legs, seconds spent in classifier inference.
+        """
+        s = self.settings
+        G = int(groups.max()) + 1
+        reps = torch.zeros(G, dtype=torch.long, device=self.device).scatter_(
+            0, groups.flip(0), torch.arange(len(groups) - 1, -1, -1, device=self.device)
+        )
+        u0 = uncertainty(states.belief, s.metric)
+        true_pose, belief, wps = states.true_pose, states.belief, states.waypoints
+        capped, infer = 0, 0.0
+        act_set = self.actions
+        for k in range(t, s.horizon + 1):
+            if k == t:
+                action = first
+            else:
+                t0 = time.perf_counter()
+                labels = policies[k - t - 1].predict_torch(waypoint_features(belief.pose, wps))
+                action = act_set[labels.to(self.device)]
+                infer += time.perf_counter() - t0
+            gen = torch.Generator().manual_seed(derive_seed(*key, "leg", k))
+            res = self.sim.leg(
+                true_pose=true_pose,
+                belief=belief,
+                landmarks=states.landmarks,
+                goal=wps[:, 0],
+                action=action,
+                noise=GroupedNoise(groups, gen, G),
+            )
+            capped += int((~res.reached).sum())
+            true_pose, belief = res.true_pose, res.belief
+            if k < s.horizon:
+                wps = shift_waypoints(
+                    wps,
+                    groups,
+                    reps,
+                    min_travel=s.min_travel,
+                    max_travel=s.max_travel,
+                    size=s.size,
+                    generator=gen,
+                )
+        return u0 - uncertainty(belief, s.metric), capped, infer
+
+    def value_states(self, t: int, states: StartStates, policies: Sequence[Classifier]) -> StepData:
+        """Values of every action (and of the hand controller) for ``states`` at step ``t``."""
+        s = self.settings
+        A, m2, n = self.actions.shape[0], s.m2, states.true_pose.shape[0]
+        per_chunk = max(1, s.chunk_size // (A * m2))
+        values = np.zeros((n, A))
+        hand = np.zeros(n)
+        capped, sim_s, inf_s = 0, 0.0, 0.0
+        with torch.no_grad():
+            for c0 in range(0, n, per_chunk):
+                c1 = min(n, c0 + per_chunk)
+                ns = c1 - c0
+                t0 = time.perf_counter()
+                # element (state i, rollout r, action a) -> index ((i * m2) + r) * A + a
+                pair = torch.arange(ns * m2, device=self.device)
+                idx = c0 + pair.repeat_interleave(A) // m2
+                groups = pair.repeat_interleave(A)
+                first = self.actions.repeat(ns * m2, 1)
+                key = (s.seed, "noise", t, c0)
+                v, cap, inf = self.rollout(t, states.index(idx), first, groups, policies, key)
+                # hand controller on the same (state, rollout) pairs and the same draws
+                vh, caph, infh = self.rollout(t, states.index(c0 + pair // m2), None, pair, policies, key)
+                if not bool(torch.isfinite(v).all()):
+                    bad = int((~torch.isfinite(v)).nonzero()[0, 0])
+                    raise FloatingPointError(
+                        f"PSDP step {t}: non-finite value for state {c0 + bad // (A * m2)}"
+                    )
+                values[c0:c1] = v.reshape(ns, m2, A).mean(1).double().cpu().numpy()
+                hand[c0:c1] = vh.reshape(ns, m2).mean(1).double().cpu().numpy()
+                capped += cap + caph
+                inf_s += inf + infh
+                sim_s += time.perf_counter() - t0 - inf - infh
+                if self.progress is not None:
+                    self.progress(t, c1, n)
+        feats = waypoint_features(states.belief.pose, states.waypoints).double().cpu().numpy()
+        return StepData(t, feats, values, hand, values.argmax(-1), capped, sim_s, inf_s)
+
+    def fit(self, t: int, data: StepData) -> Classifier:
+        """Fit ``pi_t`` (a constant classifier when every state has the same label)."""
+        if len(np.unique(data.labels)) < 2:
+            return ConstantClassifier().fit(data.features, data.labels)
+        clf = self.make_classifier(t)
+        try:
+            return clf.fit(data.features, data.labels, values=data.values)  # type: ignore[call-arg]
+        except TypeError:
+            return clf.fit(data.features, data.labels)
+
+    def train(
+        self,
+        on_step: Callable[[StepData, Classifier, float], None] | None = None,
+        start_from: Sequence[Classifier] = (),
+    ) -> Policy:
+        """Run PSDP for ``t = T..1``; ``on_step(data, classifier, fit_seconds)`` after every step.
+
+        ``start_from`` holds already learned ``pi_{t+1..T}`` (e.g. from a resumed run).
+        """
+        later: list[Classifier] = list(start_from)
+        for t in range(self.settings.horizon - len(later), 0, -1):
+            data = self.value_states(t, self.start_states(t), later)
+            t0 = time.perf_counter()
+            clf = self.fit(t, data)
+            fit_s = time.perf_counter() - t0
+            if on_step is not None:
+                on_step(data, clf, fit_s)
+            later.insert(0, clf)
+        return Policy(later, self.actions)

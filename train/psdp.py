@@ -1,0 +1,346 @@
+#!/usr/bin/env python
+"""Train a non-stationary spline policy by PSDP (Kollar & Roy 2006, Fig. 2).
+
+    python train/psdp.py policy=svm horizon=4
+    python train/psdp.py policy=mlp horizon=1 psdp.m1=200
+    python train/psdp.py -m noise.sigma_theta=0.05,0.5 horizon=1
+    python train/psdp.py experiment=paper_four_step
+
+Reads top to bottom: config and validation, seeding, the simulator and the action set, the algorithm
+(torchslam.psdp.PSDP), then logging (policy files + manifest, TensorBoard) and example trajectories.
+Everything goes to the Hydra run directory (``logs/psdp/...`` unless ``hydra.run.dir=...``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+import torchslam
+from torchslam.config import psdp as schema
+from torchslam.config.sim import action_set, build_simulator, initial_pose_cov
+from torchslam.episodes import concat_trajectories, run_episodes
+from torchslam.mdp import sample_start_states
+from torchslam.policy import MLPClassifier, SVMClassifier
+from torchslam.policy.base import ConstantClassifier
+from torchslam.policy.io import MANIFEST, atomic_write_json, save_step
+from torchslam.psdp import PSDP, PSDPSettings, StepData, derive_seed
+
+log = logging.getLogger("psdp")
+schema.register()
+
+
+class ConfigError(ValueError):
+    """A config value that cannot run; its message names the field and the value."""
+
+
+# 1. config validation (before any expensive work) ---------------------------------------------------------
+def validate(cfg: DictConfig) -> None:
+    def need(cond: bool, msg: str) -> None:
+        if not cond:
+            raise ConfigError(msg)
+
+    need(
+        isinstance(cfg.horizon, int) and cfg.horizon >= 1,
+        f"horizon: must be an integer >= 1, got {cfg.horizon}",
+    )
+    for k in ("m1", "m2", "num_actions", "chunk_size"):
+        v = cfg.psdp[k]
+        need(isinstance(v, int) and v >= 1, f"psdp.{k}: must be an integer >= 1, got {v}")
+    need(
+        cfg.psdp.cv_folds == 0 or cfg.psdp.cv_folds >= 2,
+        f"psdp.cv_folds: must be 0 or >= 2, got {cfg.psdp.cv_folds}",
+    )
+    need(cfg.dtype in ("float32", "float64"), f"dtype: must be float32 or float64, got {cfg.dtype}")
+    need(
+        cfg.reward.metric in ("trace", "det"),
+        f"reward.metric: must be 'trace' or 'det', got {cfg.reward.metric}",
+    )
+    need(
+        cfg.device in ("cpu", "cuda") or str(cfg.device).startswith("cuda:"),
+        f"device: unknown device {cfg.device}",
+    )
+    if str(cfg.device).startswith("cuda"):
+        need(
+            torch.cuda.is_available(),
+            f"device: {cfg.device} requested but CUDA is not available on this machine",
+        )
+    for group in ("noise", "sensor", "controller", "world"):
+        for k, v in cfg[group].items():
+            if isinstance(v, float):
+                need(math.isfinite(v), f"{group}.{k}: must be finite, got {v}")
+    need(cfg.world.num_landmarks >= 0, f"world.num_landmarks: must be >= 0, got {cfg.world.num_landmarks}")
+    need(cfg.num_threads >= 0, f"num_threads: must be >= 0, got {cfg.num_threads}")
+
+
+def make_classifier_factory(cfg: DictConfig, num_actions: int):
+    p = cfg.policy
+    if p.name == "svm":
+        return lambda t: SVMClassifier(C=p.C, gamma=p.gamma, standardize=p.standardize)
+    if p.name == "mlp":
+        return lambda t: MLPClassifier(
+            num_actions,
+            hidden=tuple(p.hidden),
+            epochs=p.epochs,
+            lr=p.lr,
+            batch_size=p.batch_size,
+            weight_decay=p.weight_decay,
+            soft_labels=p.soft_labels,
+            temperature=p.temperature,
+            seed=derive_seed(cfg.seed, "mlp", t),
+            device=str(cfg.device),
+        )
+    raise ConfigError(f"policy.name: unknown policy {p.name}")
+
+
+def cross_validated_accuracy(make, data: StepData, folds: int, seed: int) -> float | None:
+    if folds == 0 or len(data.labels) < folds:
+        return None
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(data.labels))
+    correct = 0
+    for f in range(folds):
+        test = perm[f::folds]
+        train = np.setdiff1d(perm, test)
+        y = data.labels[train]
+        clf = ConstantClassifier() if len(np.unique(y)) < 2 else make(data.t)
+        try:
+            clf.fit(data.features[train], y, values=data.values[train])
+        except TypeError:
+            clf.fit(data.features[train], y)
+        correct += int((clf.predict(data.features[test]) == data.labels[test]).sum())
+    return correct / len(data.labels)
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="psdp")
+def main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        validate(cfg)
+        sim = build_simulator(
+            world=cfg.world, noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter
+        )
+        pose_cov = initial_pose_cov(cfg.filter)
+        settings = PSDPSettings(
+            horizon=cfg.horizon,
+            m1=cfg.psdp.m1,
+            m2=cfg.psdp.m2,
+            chunk_size=cfg.psdp.chunk_size,
+            metric=cfg.reward.metric,
+            size=cfg.world.size,
+            num_landmarks=cfg.world.num_landmarks,
+            min_travel=cfg.world.min_travel,
+            max_travel=cfg.world.max_travel,
+            margin=cfg.world.start_margin,
+            seed=cfg.seed,
+        )
+        make = make_classifier_factory(cfg, cfg.psdp.num_actions)
+        actions = action_set(cfg.actions, cfg.psdp.num_actions)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+    # 2. seeding: one seed drives torch, numpy, python and (through derived seeds) every sampler
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed % 2**32)
+    torch.manual_seed(cfg.seed)
+    if cfg.num_threads > 0:
+        torch.set_num_threads(cfg.num_threads)
+    dtype = getattr(torch, cfg.dtype)
+    device = torch.device(cfg.device)
+    sim = sim.to(device)
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    tb_dir = run_dir / "tb"
+    writer = SummaryWriter(str(tb_dir))
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    writer.add_text("hparams", "```\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```", 0)
+    print(
+        f"PSDP horizon={cfg.horizon} policy={cfg.policy.name} m1={cfg.psdp.m1} m2={cfg.psdp.m2} "
+        f"actions={cfg.psdp.num_actions} -> {run_dir}"
+    )
+    print(f"TensorBoard: tensorboard --logdir {tb_dir}")
+    sys.stdout.flush()
+
+    policy_dir = run_dir / "policy"
+    manifest = {
+        "format": 1,
+        "torchslam_version": torchslam.__version__,
+        "torch_version": torch.__version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "horizon": cfg.horizon,
+        "policy": cfg.policy.name,
+        "features": "robot-frame polar coordinates of the next K=horizon waypoints: [r_1 (m), b_1 (rad), ...]",
+        "num_actions": cfg.psdp.num_actions,
+        "actions": actions.tolist(),
+        "action_layout": "[s_0 (start tangent / D), alpha (arrival heading - start-goal bearing, rad), s_1 (end tangent / D)]",
+        "config": resolved,
+        "steps": {},
+        "complete": False,
+    }
+    atomic_write_json(policy_dir / MANIFEST, manifest)
+
+    # 3. the algorithm, with a progress line every log_every_s seconds
+    T = cfg.horizon
+    total_work = sum(T - t + 1 for t in range(1, T + 1)) * cfg.psdp.m1
+    finished_work = 0
+    t_start = time.perf_counter()
+    last_print = [0.0]
+
+    def progress(t: int, done: int, total: int) -> None:
+        now = time.perf_counter() - t_start
+        work = finished_work + done * (T - t + 1)
+        if now - last_print[0] >= cfg.log_every_s or done == total:
+            eta = now * (total_work - work) / max(work, 1)
+            print(f"  step t={t}/{T}: {done}/{total} states valued, elapsed {now:.0f} s, ETA {eta:.0f} s")
+            sys.stdout.flush()
+            last_print[0] = now
+
+    def on_step(data: StepData, clf, fit_s: float) -> None:
+        nonlocal finished_work
+        t = data.t
+        finished_work += (T - t + 1) * cfg.psdp.m1
+        t0 = time.perf_counter()
+        cv = cross_validated_accuracy(make, data, cfg.psdp.cv_folds, derive_seed(cfg.seed, "cv", t))
+        cv_s = time.perf_counter() - t0
+        pred = clf.predict(data.features)
+        n = len(data.labels)
+        hist = np.bincount(data.labels, minlength=cfg.psdp.num_actions)
+        stats = {
+            "label_histogram": hist.tolist(),
+            "distinct_labels": int((hist > 0).sum()),
+            "train_accuracy": float((pred == data.labels).mean()),
+            "cv_accuracy": cv,
+            "value_best_mean": float(data.values[np.arange(n), data.labels].mean()),
+            "value_policy_mean": float(data.values[np.arange(n), pred].mean()),
+            "value_all_actions_mean": float(data.values.mean()),
+            "value_hand_mean": float(data.hand_values.mean()),
+            "policy_beats_hand_fraction": float((data.values[np.arange(n), pred] > data.hand_values).mean()),
+            "capped_legs": data.capped_legs,
+            "seconds": {
+                "simulation": data.sim_seconds,
+                "inference": data.inference_seconds,
+                "fit": fit_s,
+                "cross_validation": cv_s,
+            },
+        }
+        entry = save_step(policy_dir, t, clf)
+        entry.update(stats)
+        manifest["steps"][str(t)] = entry
+        atomic_write_json(policy_dir / MANIFEST, manifest)
+        step = T - t  # TensorBoard x-axis: training order
+        writer.add_histogram("train/labels", data.labels, step)
+        for k in (
+            "train_accuracy",
+            "value_best_mean",
+            "value_policy_mean",
+            "value_all_actions_mean",
+            "value_hand_mean",
+            "policy_beats_hand_fraction",
+            "distinct_labels",
+            "capped_legs",
+        ):
+            writer.add_scalar(f"train/{k}", stats[k], step)
+        if cv is not None:
+            writer.add_scalar("train/cv_accuracy", cv, step)
+        writer.add_scalar("train/value_std", float(data.values.std()), step)
+        for k, v in stats["seconds"].items():
+            writer.add_scalar(f"time/{k}_s", v, step)
+        writer.flush()
+        print(
+            f"  pi_{t}: {stats['distinct_labels']} distinct labels, train acc {stats['train_accuracy']:.3f}, "
+            f"cv acc {'-' if cv is None else f'{cv:.3f}'}, value policy {stats['value_policy_mean']:.4f} "
+            f"vs hand {stats['value_hand_mean']:.4f}, sim {data.sim_seconds:.1f} s, fit {fit_s:.2f} s"
+            + (f", {data.capped_legs} legs hit the step cap" if data.capped_legs else "")
+        )
+        sys.stdout.flush()
+
+    learner = PSDP(
+        sim,
+        actions,
+        settings,
+        pose_cov=pose_cov,
+        make_classifier=make,
+        progress=progress,
+        dtype=dtype,
+        device=device,
+    )
+    policy = learner.train(on_step)
+    manifest["complete"] = True
+    manifest["wall_seconds"] = time.perf_counter() - t_start
+    atomic_write_json(policy_dir / MANIFEST, manifest)
+
+    # 4. example trajectories, learned vs hand on the same trials
+    if cfg.example_episodes > 0:
+        from torchslam.plotting.trajectories import figure_to_array, plot_episode_pairs
+
+        g = torch.Generator().manual_seed(derive_seed(cfg.seed, "examples"))
+        n = cfg.example_episodes
+        st = sample_start_states(
+            n,
+            num_waypoints=2 * T - 1,
+            num_landmarks=cfg.world.num_landmarks,
+            size=cfg.world.size,
+            min_travel=cfg.world.min_travel,
+            max_travel=cfg.world.max_travel,
+            margin=cfg.world.start_margin,
+            pose_cov=pose_cov,
+            generator=g,
+        )
+        sim64 = sim.to("cpu")
+        pol64 = type(policy)(policy.classifiers, policy.actions.double().cpu())
+        runs = {}
+        for key, pol in (("learned", pol64), ("hand", None)):
+            runs[key] = run_episodes(
+                sim64,
+                pol,
+                true_pose=st.true_pose,
+                belief=st.belief,
+                landmarks=st.landmarks,
+                waypoints=st.waypoints,
+                num_legs=T,
+                window=T,
+                noise_seed=derive_seed(cfg.seed, "examples-noise"),
+                record=True,
+            )
+        episodes = []
+        for b in range(n):
+            ep = {}
+            for key, res in runs.items():
+                tr = concat_trajectories(res)
+                final = res[-1]
+                ep[key] = {
+                    "true": tr["true"][:, b].numpy(),
+                    "est": tr["est"][:, b].numpy(),
+                    "pose_cov": tr["pose_cov"][:, b].numpy(),
+                    "landmarks": st.landmarks[b].numpy(),
+                    "waypoints": st.waypoints[b, :T].numpy(),
+                    "start": st.true_pose[b].numpy(),
+                    "landmark_est": final.belief.landmarks[b].numpy(),
+                    "mapped": final.belief.initialized[b].numpy(),
+                    "label": f"pose trace {float(final.pose_trace[b]):.3f}, map trace {float(final.map_trace[b]):.3f}",
+                }
+            episodes.append(ep)
+        fig = plot_episode_pairs(episodes, size=cfg.world.size, ellipse_every=8)
+        fig.savefig(run_dir / "examples.png", dpi=80)
+        writer.add_image("eval/example_trajectories", figure_to_array(fig), 0, dataformats="HWC")
+    writer.close()
+    print(
+        f"done in {manifest['wall_seconds']:.1f} s: policy in {policy_dir}; "
+        f"load with torchslam.policy.io.load_policy('{run_dir}')"
+    )
+
+
+if __name__ == "__main__":
+    main()
