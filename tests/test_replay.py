@@ -1,0 +1,327 @@
+"""Replay runner, metrics, configs and the ``train/replay.py`` entry point (seeded; tolerances explicit)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
+from torchslam.config.replay import register
+from torchslam.datasets import SlamLog, save_npz_log
+from torchslam.replay import FUSED, GATED, INITIALIZED, replay, replay_metrics
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+DATASET6 = SHARED / "data" / "mrclam" / "dataset6"
+F64 = torch.float64
+
+# the noise of the simulated robot (and of the filter that replays it)
+SIM_MOTION = dict(sigma_trans=0.1, sigma_theta=0.1, floor_trans=0.005, floor_theta=0.01)
+SIM_SENSOR = dict(sigma_range=0.05, sigma_bearing=0.01)
+
+
+def simulate_log(seed: int, *, T: int = 400, L: int = 16, max_range: float = 5.0) -> SlamLog:
+    """A robot driving loops among random landmarks, simulated with the package's own noisy models."""
+    g = torch.Generator().manual_seed(seed)
+    motion, sensor = MotionModel(**SIM_MOTION), RangeBearingSensor(**SIM_SENSOR, max_range=max_range)
+    landmarks = (torch.rand(1, L, 2, generator=g, dtype=F64) - 0.5) * 14.0  # [m] in a 14 m square
+    k = torch.arange(T, dtype=F64)
+    controls = torch.stack(
+        (torch.full((T,), 0.1, dtype=F64), 0.02 + 0.03 * torch.sin(2 * math.pi * k / 150)), -1
+    )
+    pose = torch.tensor([[0.0, -5.0, 0.0]], dtype=F64)  # on a 5 m circle around the square centre
+    poses, steps, slots, zs = [pose], [], [], []
+    for t in range(T + 1):
+        if t > 0:
+            pose, _ = motion.sample(pose, controls[t - 1 : t], torch.randn(1, 2, generator=g, dtype=F64))
+            poses.append(pose)
+        vis = sensor.visible(pose, landmarks)[0]
+        z = sensor.sample(pose, landmarks, torch.randn(1, L, 2, generator=g, dtype=F64))[0]
+        for j in torch.nonzero(vis)[:, 0].tolist():
+            steps.append(t)
+            slots.append(j)
+            zs.append(z[j].tolist())
+    z = np.asarray(zs)
+    return SlamLog(
+        initial_pose=poses[0][0].numpy(),
+        initial_cov=np.diag([1e-4, 1e-4, 1e-4]),
+        controls=controls.numpy(),
+        meas_step=np.asarray(steps),
+        meas_landmark=np.asarray(slots),
+        meas_range=z[:, 0],
+        meas_bearing=z[:, 1],
+        landmark_ids=np.arange(100, 100 + L),
+        step_times=0.1 * np.arange(T + 1),
+        true_poses=torch.cat(poses).numpy(),
+        true_landmarks=landmarks[0].numpy(),
+        source=f"<simulated seed {seed}>",
+    )
+
+
+def sim_ekf(gate_prob: float | None = None) -> EKFSLAM:
+    return EKFSLAM(MotionModel(**SIM_MOTION), RangeBearingSensor(**SIM_SENSOR), gate_prob=gate_prob)
+
+
+# --------------------------------------------------------------------------------------------------
+# the runner
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_simulated_log_replays_with_small_error(seed: int) -> None:
+    log = simulate_log(seed)
+    with torch.inference_mode():
+        result = replay(log, sim_ekf())
+    m = replay_metrics(log, result)
+    assert m["landmarks_seen"] >= 10 and m["measurements_initialized"] == m["landmarks_seen"]
+    assert m["measurements_fused"] + m["measurements_initialized"] == m["measurements"]
+    assert m["pose_rmse_m"] < 0.1 and m["landmark_rmse_m"] < 0.1 and m["heading_rmse_rad"] < 0.05, m
+    # the filter beats dead reckoning by a wide margin and is roughly consistent (3 dof pose NEES, NIS 2 dof)
+    assert m["dead_reckoning_pose_rmse_m"] > 8 * m["pose_rmse_m"], m
+    # evenly spaced steps: the time-weighted RMSE is the trapezoidal version of the same number
+    assert m["pose_rmse_time_weighted_m"] == pytest.approx(m["pose_rmse_m"], rel=0.05)
+    assert 0.5 < m["pose_nees_mean"] < 5.0 and 1.7 < m["mean_nis"] < 2.3, m
+    assert result.poses.shape == (log.num_steps + 1, 3) and result.pose_covs.shape == (
+        log.num_steps + 1,
+        3,
+        3,
+    )
+    assert result.final.mean.shape == (1, 3 + 2 * log.num_landmarks)
+    assert torch.all(result.pose_cov_trace > 0)
+
+
+def _small_log(**truth) -> SlamLog:
+    """Two steps; readings at step 0, two of landmark 0 at step 1 (one round each), one at step 2."""
+    return SlamLog(
+        initial_pose=np.array([0.0, 0.0, 0.1]),
+        initial_cov=np.diag([1e-3, 1e-3, 1e-3]),
+        controls=np.array([[0.2, 0.05], [0.3, -0.1]]),
+        meas_step=np.array([0, 1, 1, 1, 2]),
+        meas_landmark=np.array([1, 0, 1, 0, 0]),
+        meas_range=np.array([2.0, 3.0, 1.9, 3.05, 2.8]),
+        meas_bearing=np.array([0.5, -0.2, 0.4, -0.22, -0.25]),
+        landmark_ids=np.array([3, 8]),
+        **truth,
+    )
+
+
+def test_replay_order_of_operations_matches_manual_filter() -> None:
+    log = _small_log()
+    ekf = sim_ekf()
+    result = replay(log, ekf)
+    # by hand: update(step 0) -> predict -> update(round 0: lm 0 and lm 1) -> update(round 1: lm 0) -> ...
+    bel = initial_belief(torch.tensor([[0.0, 0.0, 0.1]], dtype=F64), torch.eye(3, dtype=F64) * 1e-3, 2)
+
+    def upd(bel, readings):
+        z = torch.zeros(1, 2, 2, dtype=F64)
+        vis = torch.zeros(1, 2, dtype=torch.bool)
+        for j, r, b in readings:
+            z[0, j] = torch.tensor([r, b], dtype=F64)
+            vis[0, j] = True
+        return ekf.update(bel, z, vis)[0]
+
+    bel = upd(bel, [(1, 2.0, 0.5)])
+    bel = ekf.predict(bel, torch.tensor([[0.2, 0.05]], dtype=F64))
+    bel = upd(bel, [(0, 3.0, -0.2), (1, 1.9, 0.4)])
+    bel = upd(bel, [(0, 3.05, -0.22)])
+    pose1 = bel.mean[0, :3].clone()
+    bel = ekf.predict(bel, torch.tensor([[0.3, -0.1]], dtype=F64))
+    bel = upd(bel, [(0, 2.8, -0.25)])
+    torch.testing.assert_close(result.poses[1], pose1, rtol=0, atol=0)
+    torch.testing.assert_close(result.final.mean, bel.mean, rtol=0, atol=0)
+    torch.testing.assert_close(result.final.cov, bel.cov, rtol=0, atol=0)
+    assert result.status.tolist() == [INITIALIZED, INITIALIZED, FUSED, FUSED, FUSED]
+    assert math.isnan(result.nis[0]) and math.isnan(result.nis[1]) and torch.all(result.nis[2:] > 0)
+    # dead reckoning: the noise-free motion model from the initial pose
+    dead = torch.tensor([[0.0, 0.0, 0.1]], dtype=F64)
+    for u in log.controls:
+        dead = ekf.motion(dead, torch.as_tensor(u)[None])
+    torch.testing.assert_close(result.dead_reckoning[-1], dead[0])
+    torch.testing.assert_close(result.dead_reckoning[0], torch.tensor([0.0, 0.0, 0.1], dtype=F64))
+
+
+def test_gating_rejects_an_outlier() -> None:
+    log = simulate_log(3, T=150)
+    bad = log.meas_range.copy()
+    i = int(np.flatnonzero(log.meas_step > 100)[0])  # a landmark seen before
+    bad[i] += 2.0  # [m]
+    log_bad = dataclasses.replace(log, meas_range=bad)
+    with torch.inference_mode():
+        gated = replay(log_bad, sim_ekf(gate_prob=0.999))
+        plain = replay(log_bad, sim_ekf())
+    assert gated.status[i] == GATED and math.isnan(gated.nis[i])
+    assert plain.status[i] == FUSED and plain.nis[i] > 100
+    m_gated, m_plain = replay_metrics(log_bad, gated), replay_metrics(log_bad, plain)
+    assert m_gated["measurements_gated"] >= 1 and m_plain["measurements_gated"] == 0
+    assert m_gated["pose_rmse_m"] < m_plain["pose_rmse_m"]
+
+
+def test_metrics_without_truth_and_by_hand() -> None:
+    result = replay(_small_log(), sim_ekf())
+    m = replay_metrics(_small_log(), result)
+    assert "pose_rmse_m" not in m and "landmark_rmse_m" not in m and m["landmarks_seen"] == 2
+    json.dumps(m)  # serialisable
+    # truth equal to the estimate except one landmark off by (0.3, 0.4): RMSE over 2 landmarks = 0.5/sqrt(2)
+    est = result.final.landmarks[0].numpy()
+    truth = est + np.array([[0.3, 0.4], [0.0, 0.0]])
+    poses = result.poses.numpy().copy()
+    poses[:, 0] += 0.1  # [m]
+    poses[1] = np.nan  # no truth at step 1
+    m = replay_metrics(_small_log(true_poses=poses, true_landmarks=truth), result)
+    assert m["landmark_rmse_m"] == pytest.approx(0.5 / math.sqrt(2)) and m[
+        "landmark_max_error_m"
+    ] == pytest.approx(0.5)
+    assert m["landmark_errors_m"] == {"3": pytest.approx(0.5), "8": pytest.approx(0.0, abs=1e-12)}
+    assert m["pose_rmse_m"] == pytest.approx(0.1) and m["heading_rmse_rad"] == pytest.approx(0.0, abs=1e-12)
+    assert "pose_rmse_time_weighted_m" not in m  # no step_times
+    assert m["pose_truth_steps"] == 2
+
+
+def test_replay_float32_runs() -> None:
+    log = simulate_log(4, T=100)
+    m64 = replay_metrics(log, replay(log, sim_ekf()))
+    m32 = replay_metrics(log, replay(log, sim_ekf(), dtype=torch.float32))
+    assert m32["pose_rmse_m"] == pytest.approx(m64["pose_rmse_m"], abs=5e-3)
+
+
+# --------------------------------------------------------------------------------------------------
+# configs
+
+
+@pytest.fixture()
+def conf():
+    register()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        yield compose
+
+
+def test_configs_compose(conf) -> None:
+    cfg = conf("replay")
+    assert cfg.dataset.name == "mrclam" and cfg.dataset.path == "../shared/data/mrclam/dataset6"
+    assert cfg.gate_prob is None and cfg.dtype == "float64"
+    MotionModel(**OmegaConf.to_container(cfg.dataset.motion))
+    RangeBearingSensor(**OmegaConf.to_container(cfg.dataset.sensor))
+    cfg = conf("replay", overrides=["dataset=npz", "dataset.path=x.npz", "gate_prob=0.999"])
+    assert cfg.dataset.name == "npz" and cfg.gate_prob == 0.999
+    with pytest.raises(ConfigCompositionException):
+        conf("replay", overrides=["dataset.robott=Robot2"])  # typo: no such key
+    with pytest.raises(ConfigCompositionException):
+        conf("replay", overrides=["dataset.max_period=fast"])  # wrong type
+
+
+# --------------------------------------------------------------------------------------------------
+# the entry point, end to end
+
+
+def run_script(*overrides: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    env.pop("HYDRA_FULL_ERROR", None)
+    return subprocess.run(
+        [sys.executable, str(REPO / "train" / "replay.py"), *overrides],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_train_replay_npz_end_to_end(tmp_path: Path) -> None:
+    log = simulate_log(5, T=200)
+    save_npz_log(log, tmp_path / "sim.npz")
+    out = tmp_path / "run"
+    noise = [f"dataset.motion.{k}={v}" for k, v in SIM_MOTION.items()]
+    noise += [f"dataset.sensor.{k}={v}" for k, v in SIM_SENSOR.items()]
+    proc = run_script("dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", f"hydra.run.dir={out}", *noise)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "pose_rmse_m",
+        "landmark_rmse_m",
+        "dead_reckoning_pose_rmse_m",
+        "landmarks_seen",
+        "heading_rmse_rad",
+    ):
+        assert key in m, key
+    assert m["pose_rmse_m"] < 0.15 and m["dead_reckoning_pose_rmse_m"] > m["pose_rmse_m"]
+    assert m["noise"]["motion"] == SIM_MOTION and m["noise"]["sensor"] == SIM_SENSOR
+    assert m["steps"] == 200 and m["wall_time_s"] > 0
+    # the script's numbers are the library's
+    with torch.inference_mode():
+        ref = replay_metrics(log, replay(log, sim_ekf()))
+    assert m["pose_rmse_m"] == pytest.approx(ref["pose_rmse_m"], rel=1e-9)
+    est = np.load(out / "estimate.npz")
+    L = log.num_landmarks
+    assert est["final_mean"].shape == (3 + 2 * L,) and est["final_cov"].shape == (3 + 2 * L, 3 + 2 * L)
+    assert est["landmark_ids"].tolist() == log.landmark_ids.tolist()
+    assert (out / "replay.png").stat().st_size > 10_000
+    assert (out / ".hydra" / "config.yaml").is_file()
+
+
+@pytest.mark.parametrize("kind", ["npz", "mrclam", "no_path"])
+def test_train_replay_malformed_log_is_one_line(tmp_path: Path, kind: str) -> None:
+    if kind == "no_path":
+        args = ["dataset=npz"]
+        words = "dataset.path: required for dataset=npz"
+    elif kind == "npz":
+        np.savez(tmp_path / "bad.npz", controls=np.zeros((3, 2)))
+        args = ["dataset=npz", f"dataset.path={tmp_path / 'bad.npz'}"]
+        words = "bad.npz, key 'initial_pose': required key missing"
+    else:
+        (tmp_path / "ds").mkdir()
+        args = ["dataset=mrclam", f"dataset.path={tmp_path / 'ds'}"]
+        words = "Barcodes.dat: file not found"
+    proc = run_script(*args, f"hydra.run.dir={tmp_path / 'run'}")
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
+    """The shipped defaults on MRCLAM dataset 6, Robot1: the issue's targets (docs/replay.md)."""
+    if not DATASET6.is_dir():
+        pytest.skip(f"MRCLAM dataset 6 not found at {DATASET6}")
+    out = tmp_path / "run"
+    proc = run_script(
+        "dataset=mrclam", f"dataset.path={DATASET6}", "dataset.robot=Robot1", f"hydra.run.dir={out}"
+    )
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["landmarks_seen"] == 15 and m["log"]["skipped"]["other_robot"] == 407
+    assert m["pose_rmse_m"] < 0.3 and m["landmark_rmse_m"] < 0.3, m
+    assert m["dead_reckoning_pose_rmse_m"] > 5 * m["pose_rmse_m"], m
+    assert m["replay_time_s"] < 60
+    est = np.load(out / "estimate.npz")
+    assert est["landmark_ids"].tolist() == list(range(6, 21)) and est["final_mean"].shape == (33,)
+    assert (out / "replay.png").is_file()
+
+
+def test_replay_is_differentiable_in_the_noise() -> None:
+    """Gradients flow through the whole replay (no .item(), no value branching): autograd == finite diff."""
+    log = simulate_log(6, T=60)
+    truth = torch.as_tensor(log.true_poses[:, :2])
+
+    def loss(sigma_range: float, track: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        ekf = EKFSLAM(MotionModel(**SIM_MOTION), RangeBearingSensor(sigma_range, SIM_SENSOR["sigma_bearing"]))
+        param = ekf.sensor.sigma_range.requires_grad_(track)
+        return (replay(log, ekf).poses[:, :2] - truth).square().sum(), param
+
+    value, param = loss(0.05, track=True)
+    (grad,) = torch.autograd.grad(value, param)
+    eps = 1e-6
+    with torch.no_grad():
+        fd = (loss(0.05 + eps)[0] - loss(0.05 - eps)[0]) / (2 * eps)
+    assert torch.isfinite(grad) and grad.abs() > 0
+    torch.testing.assert_close(grad, fd.to(grad), rtol=1e-4, atol=1e-8)

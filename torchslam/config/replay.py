@@ -1,0 +1,91 @@
+"""Schema of ``train/replay.py``: dataclasses registered in Hydra's ConfigStore.
+
+The YAML files extend these schemas (``conf/replay.yaml`` -> :class:`ReplayConfig`,
+``conf/dataset/mrclam.yaml`` -> :class:`MrclamDatasetConfig`, ``conf/dataset/npz.yaml`` ->
+:class:`NpzDatasetConfig`), so a mistyped key fails with Hydra's own error. Call :func:`register` once
+before composing (the train script does).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+__all__ = [
+    "DatasetConfig",
+    "MotionNoiseConfig",
+    "MrclamDatasetConfig",
+    "NpzDatasetConfig",
+    "ReplayConfig",
+    "SensorNoiseConfig",
+    "register",
+]
+
+
+@dataclass
+class MotionNoiseConfig:
+    """:class:`torchslam.motion.MotionModel` noise: std = sigma * |command| + floor, per control step."""
+
+    sigma_trans: float = 0.05  # [m/m]
+    sigma_theta: float = 0.3  # [rad/rad]
+    floor_trans: float = 0.0  # [m] per step
+    floor_theta: float = 0.0  # [rad] per step
+
+
+@dataclass
+class SensorNoiseConfig:
+    """:class:`torchslam.sensor.RangeBearingSensor` noise std."""
+
+    sigma_range: float = 0.1  # [m]
+    sigma_bearing: float = 0.035  # [rad]
+
+
+@dataclass
+class DatasetConfig:
+    """A log to replay and the noise model that suits the robot that recorded it."""
+
+    name: str = MISSING
+    path: str = MISSING  # relative paths are resolved against the directory the script was started in
+    motion: MotionNoiseConfig = field(default_factory=MotionNoiseConfig)
+    sensor: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
+
+
+@dataclass
+class MrclamDatasetConfig(DatasetConfig):
+    """UTIAS MRCLAM dataset directory (see :func:`torchslam.datasets.load_mrclam`)."""
+
+    name: str = "mrclam"
+    robot: str = "Robot1"
+    max_period: float = 0.1  # [s] longest control period
+    odometry_delay: float = 0.0  # [s] the robot executes a logged velocity this much later
+    initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
+    unknown_barcode: str = "error"  # "error" refuses, "skip" skips readings of barcodes not in Barcodes.dat
+    clip_to_groundtruth: bool = True
+
+
+@dataclass
+class NpzDatasetConfig(DatasetConfig):
+    """Generic ``.npz`` log (see :mod:`torchslam.datasets.npzlog`)."""
+
+    name: str = "npz"
+
+
+@dataclass
+class ReplayConfig:
+    """Top level of ``conf/replay.yaml``."""
+
+    dataset: DatasetConfig = MISSING
+    gate_prob: float | None = None  # chi-square innovation gate probability, e.g. 0.999; null disables
+    dtype: str = "float64"  # "float64" or "float32"
+    num_threads: int = 1  # torch intra-op threads (B = 1: more threads only add overhead)
+    plot: bool = True  # write replay.png
+
+
+def register() -> None:
+    """Store the schemas in Hydra's ConfigStore (idempotent)."""
+    cs = ConfigStore.instance()
+    cs.store(name="replay_schema", node=ReplayConfig)
+    cs.store(group="dataset", name="mrclam_schema", node=MrclamDatasetConfig)
+    cs.store(group="dataset", name="npz_schema", node=NpzDatasetConfig)

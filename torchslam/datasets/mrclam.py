@@ -1,0 +1,351 @@
+"""Parser of the UTIAS Multi-Robot Cooperative Localization and Mapping dataset (MRCLAM) -> :class:`SlamLog`.
+
+Leung, Halpern, Barfoot, Liu, "The UTIAS multi-robot cooperative localization and mapping dataset",
+IJRR 30(8), 2011. A dataset directory holds, for robots ``Robot1``..``Robot5``::
+
+    Barcodes.dat               subject, barcode                      (subjects 1-5 robots, 6-20 landmarks)
+    Landmark_Groundtruth.dat   subject, x [m], y [m], x std [m], y std [m]
+    RobotN_Odometry.dat        time [s], forward velocity [m/s], angular velocity [rad/s]   (~100 Hz)
+    RobotN_Measurement.dat     time [s], barcode, range [m], bearing [rad]
+    RobotN_Groundtruth.dat     time [s], x [m], y [m], orientation [rad]                   (Vicon)
+
+Lines starting with ``#`` and blank lines are comments. (The measurement file's header says "Subject #"
+but the column holds barcodes; ``Barcodes.dat`` maps them to subjects.)
+
+Conversion to control steps
+---------------------------
+The replay window is ``[t_0, t_end]`` with ``t_0`` the later of the first odometry and the first
+ground-truth time (the filter starts at the true pose) and ``t_end`` the earlier of the last odometry and
+the last ground-truth time (``clip_to_groundtruth=True``) or the last odometry time. Step boundaries are
+``t_0``, ``t_end`` and every distinct measurement time in between; a gap longer than ``max_period`` is
+split evenly so that no control period exceeds it. Each odometry sample is held until the next one
+(zero-order hold), so per period::
+
+    d_trans = integral of v dt,    d_theta = integral of omega dt
+
+computed exactly from the cumulative integrals. With periods of ``max_period = 0.1 s`` the
+translate-then-rotate model of :mod:`torchslam.motion` lags the arc's heading by at most
+``omega * dt / 2 <= 0.02 rad`` within a period; this is not cumulative.
+
+What is skipped and what is refused
+-----------------------------------
+Skipped (counted in ``SlamLog.info["skipped"]``): readings of other robots (subjects ``1..num_robots``),
+readings outside the replay window, and, with ``unknown_barcode="skip"``, readings of barcodes missing
+from ``Barcodes.dat`` (Dataset 6, Robot1 has one: barcode 43, a misread). Refused with
+:class:`LogFormatError` naming the file and line: a missing file, a line with the wrong number of
+columns, a non-numeric or non-finite cell, a non-integer subject or barcode, timestamps that go backwards
+(odometry and ground truth must be strictly increasing, measurements non-decreasing), duplicate subjects
+or barcodes, a landmark ground-truth row of an unknown subject or of a robot, and, with
+``unknown_barcode="error"`` (the default), a reading of an unknown barcode.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .log import LogFormatError, SlamLog
+
+__all__ = ["load_mrclam", "read_table"]
+
+NUM_ROBOTS = 5  # subjects 1..5 are robots in every MRCLAM dataset
+
+
+def read_table(
+    path: str | Path,
+    columns: Sequence[str],
+    *,
+    integer_columns: Sequence[int] = (),
+    time_order: str | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Read a whitespace-separated numeric table with ``#`` comments, checking every cell.
+
+    Args:
+        path: the text file.
+        columns: column names, used in error messages; their number is the required column count.
+        integer_columns: 0-based columns that must hold integers.
+        time_order: check column 0: ``"strict"`` (increasing), ``"nondecreasing"`` or ``None``.
+
+    Returns:
+        ``values (N, C)`` float64 and ``lines (N,)`` int64, the 1-based line number of each row.
+
+    Raises:
+        LogFormatError: naming the file and line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise LogFormatError("file not found" if not path.exists() else "not a regular file", path=str(path))
+    ncol = len(columns)
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    with path.open("r", encoding="utf-8", errors="replace") as f:
+        for lineno, raw in enumerate(f, start=1):
+            text = raw.strip()
+            if not text or text.startswith("#"):
+                continue
+            cells = text.split()
+            if len(cells) != ncol:
+                raise LogFormatError(
+                    f"expected {ncol} columns ({', '.join(columns)}), got {len(cells)}",
+                    path=str(path),
+                    line=lineno,
+                )
+            row = []
+            for c, cell in enumerate(cells):
+                try:
+                    value = float(cell)
+                except ValueError:
+                    raise LogFormatError(
+                        f"non-numeric value {cell!r} in column {c + 1} ({columns[c]})",
+                        path=str(path),
+                        line=lineno,
+                    ) from None
+                if not math.isfinite(value):
+                    raise LogFormatError(
+                        f"non-finite value {cell!r} in column {c + 1} ({columns[c]})",
+                        path=str(path),
+                        line=lineno,
+                    )
+                if c in integer_columns and value != round(value):
+                    raise LogFormatError(
+                        f"expected an integer in column {c + 1} ({columns[c]}), got {cell!r}",
+                        path=str(path),
+                        line=lineno,
+                    )
+                row.append(value)
+            if time_order is not None and rows:
+                prev = rows[-1][0]
+                if row[0] < prev or (time_order == "strict" and row[0] == prev):
+                    word = "is not after" if time_order == "strict" else "is before"
+                    raise LogFormatError(
+                        f"non-monotonic timestamp: {cells[0]} {word} the previous {prev!r} "
+                        f"(line {lines[-1]})",
+                        path=str(path),
+                        line=lineno,
+                    )
+            rows.append(row)
+            lines.append(lineno)
+    if not rows:
+        raise LogFormatError("no data rows", path=str(path))
+    return np.asarray(rows, dtype=np.float64), np.asarray(lines, dtype=np.int64)
+
+
+def _robot_number(robot: str) -> int:
+    m = re.fullmatch(r"Robot([1-9][0-9]*)", robot)
+    if m is None or not 1 <= int(m.group(1)) <= NUM_ROBOTS:
+        raise ValueError(f"robot: expected 'Robot1'..'Robot{NUM_ROBOTS}', got {robot!r}")
+    return int(m.group(1))
+
+
+def _step_boundaries(t0: float, t_end: float, knots: np.ndarray, max_period: float) -> np.ndarray:
+    """``(T + 1,)`` increasing times: ``t0``, ``knots``, ``t_end``; gaps split to ``<= max_period``."""
+    knots = np.unique(np.concatenate(([t0], knots[(knots > t0) & (knots < t_end)], [t_end])))
+    pieces = [knots[:1]]
+    for a, b in zip(knots[:-1], knots[1:]):
+        n = max(1, math.ceil((b - a) / max_period - 1e-9))
+        inner = a + (b - a) * np.arange(1, n) / n
+        pieces.append(inner)
+        pieces.append(np.array([b]))
+    return np.concatenate(pieces)
+
+
+def _interp_poses(t: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """``(len(t), 3)`` ground truth linearly interpolated (heading unwrapped); NaN outside its span."""
+    th = np.unwrap(gt[:, 3])
+    out = np.stack(
+        (np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2]), np.interp(t, gt[:, 0], th)),
+        axis=-1,
+    )
+    out[:, 2] = np.arctan2(np.sin(out[:, 2]), np.cos(out[:, 2]))
+    out[(t < gt[0, 0]) | (t > gt[-1, 0])] = np.nan
+    return out
+
+
+def load_mrclam(
+    path: str | Path,
+    robot: str = "Robot1",
+    *,
+    max_period: float = 0.1,
+    odometry_delay: float = 0.0,
+    initial_pose_std: Sequence[float] = (0.01, 0.01, 0.01),
+    unknown_barcode: str = "error",
+    clip_to_groundtruth: bool = True,
+) -> SlamLog:
+    """Load one robot of an MRCLAM dataset as a :class:`SlamLog` (landmark slots by ascending subject).
+
+    Args:
+        path: the dataset directory (e.g. ``.../MRCLAM_Dataset6``).
+        robot: ``"Robot1"`` .. ``"Robot5"``.
+        max_period: longest control period [s] (see the module docstring).
+        odometry_delay: the robot executes a logged velocity this much later [s] (odometry times are
+            shifted by it; MRCLAM logs commanded velocities).
+        initial_pose_std: ``(3,)`` std of the initial pose (x [m], y [m], theta [rad]); the initial mean is
+            the ground truth interpolated at ``t_0``.
+        unknown_barcode: ``"error"`` (refuse) or ``"skip"`` readings of barcodes missing from
+            ``Barcodes.dat``.
+        clip_to_groundtruth: end the replay at the last ground-truth time (else at the last odometry
+            time; later steps then have NaN truth).
+
+    Returns:
+        The log, with ``step_times`` in seconds since ``t_0`` (``info["t0"]`` holds the absolute time),
+        ``true_poses`` and ``true_landmarks``; ``info`` counts the readings used and skipped.
+
+    Raises:
+        LogFormatError: malformed files (see the module docstring); ``ValueError``: bad arguments.
+    """
+    if unknown_barcode not in ("error", "skip"):
+        raise ValueError(f"unknown_barcode: expected 'error' or 'skip', got {unknown_barcode!r}")
+    if not math.isfinite(odometry_delay):
+        raise ValueError(f"odometry_delay: must be finite [s], got {odometry_delay}")
+    if not max_period > 0:
+        raise ValueError(f"max_period: must be > 0 [s], got {max_period}")
+    std = np.asarray(initial_pose_std, dtype=np.float64)
+    if std.shape != (3,) or not np.all(np.isfinite(std)) or np.any(std < 0):
+        raise ValueError(f"initial_pose_std: expected 3 finite values >= 0, got {list(initial_pose_std)}")
+    robot_no = _robot_number(robot)
+    root = Path(path)
+    if not root.is_dir():
+        raise LogFormatError("dataset directory not found", path=str(root))
+    files = {
+        "barcodes": root / "Barcodes.dat",
+        "landmarks": root / "Landmark_Groundtruth.dat",
+        "odometry": root / f"{robot}_Odometry.dat",
+        "measurement": root / f"{robot}_Measurement.dat",
+        "groundtruth": root / f"{robot}_Groundtruth.dat",
+    }
+
+    # 1. subjects and barcodes
+    bc, bc_lines = read_table(files["barcodes"], ("subject", "barcode"), integer_columns=(0, 1))
+    subject_of: dict[int, int] = {}
+    seen_subjects: dict[int, int] = {}
+    for (subject, barcode), line in zip(bc.astype(np.int64).tolist(), bc_lines.tolist()):
+        if barcode in subject_of:
+            raise LogFormatError(f"duplicate barcode {barcode}", path=str(files["barcodes"]), line=line)
+        if subject in seen_subjects:
+            raise LogFormatError(f"duplicate subject {subject}", path=str(files["barcodes"]), line=line)
+        subject_of[barcode] = subject
+        seen_subjects[subject] = line
+    landmark_ids = np.array(sorted(s for s in seen_subjects if s > NUM_ROBOTS), dtype=np.int64)
+    slot_of = {int(s): j for j, s in enumerate(landmark_ids)}
+
+    # 2. landmark ground truth (rows of subjects that are not landmarks are refused)
+    lm, lm_lines = read_table(
+        files["landmarks"], ("subject", "x", "y", "x std", "y std"), integer_columns=(0,), time_order=None
+    )
+    true_landmarks = np.full((len(landmark_ids), 2), np.nan)
+    filled: set[int] = set()
+    for row, line in zip(lm, lm_lines.tolist()):
+        subject = int(row[0])
+        if subject not in slot_of:
+            what = "a robot" if subject in seen_subjects else "not in Barcodes.dat"
+            raise LogFormatError(
+                f"unknown landmark subject {subject} ({what})", path=str(files["landmarks"]), line=line
+            )
+        if subject in filled:
+            raise LogFormatError(
+                f"duplicate landmark subject {subject}", path=str(files["landmarks"]), line=line
+            )
+        filled.add(subject)
+        true_landmarks[slot_of[subject]] = row[1:3]
+
+    # 3. time series
+    odo, _ = read_table(
+        files["odometry"], ("time", "forward velocity", "angular velocity"), time_order="strict"
+    )
+    odo[:, 0] += odometry_delay
+    gt, _ = read_table(files["groundtruth"], ("time", "x", "y", "orientation"), time_order="strict")
+    meas, meas_lines = read_table(
+        files["measurement"],
+        ("time", "barcode", "range", "bearing"),
+        integer_columns=(1,),
+        time_order="nondecreasing",
+    )
+    t0 = max(odo[0, 0], gt[0, 0])
+    t_end = min(odo[-1, 0], gt[-1, 0]) if clip_to_groundtruth else odo[-1, 0]
+    if not t_end > t0:
+        raise LogFormatError(
+            f"odometry ({odo[0, 0]}..{odo[-1, 0]} s) and ground truth ({gt[0, 0]}..{gt[-1, 0]} s) "
+            "do not overlap",
+            path=str(files["odometry"]),
+        )
+
+    for table in (odo, gt, meas):  # seconds since t_0 from here on
+        table[:, 0] -= t0
+    t0, t_end, t_abs0 = 0.0, t_end - t0, t0
+
+    # 4. classify readings: landmark (kept), robot (skipped), unknown barcode (refused or skipped), outside
+    skipped = {"other_robot": 0, "unknown_barcode": 0, "outside_window": 0}
+    keep_rows: list[int] = []
+    for i, (barcode, line) in enumerate(zip(meas[:, 1].astype(np.int64).tolist(), meas_lines.tolist())):
+        subject = subject_of.get(barcode)
+        if subject is None:
+            if unknown_barcode == "error":
+                raise LogFormatError(
+                    f"unknown barcode {barcode} (not in Barcodes.dat; dataset.unknown_barcode=skip skips it)",
+                    path=str(files["measurement"]),
+                    line=line,
+                )
+            skipped["unknown_barcode"] += 1
+        elif subject <= NUM_ROBOTS:
+            skipped["other_robot"] += 1
+        elif not t0 <= meas[i, 0] <= t_end:
+            skipped["outside_window"] += 1
+        else:
+            keep_rows.append(i)
+    kept = meas[keep_rows]
+    bad = np.flatnonzero(kept[:, 2] <= 0)
+    if bad.size:
+        line = int(meas_lines[keep_rows[bad[0]]])
+        raise LogFormatError(
+            f"range must be > 0, got {kept[bad[0], 2]}", path=str(files["measurement"]), line=line
+        )
+
+    # 5. control steps: boundaries at measurement times, odometry integrated exactly (zero-order hold)
+    times = _step_boundaries(t0, t_end, kept[:, 0], max_period)
+    dt = np.diff(odo[:, 0])
+    cum_trans = np.concatenate(([0.0], np.cumsum(odo[:-1, 1] * dt)))  # [m] at the odometry times
+    cum_theta = np.concatenate(([0.0], np.cumsum(odo[:-1, 2] * dt)))  # [rad]
+    controls = np.stack(
+        (np.diff(np.interp(times, odo[:, 0], cum_trans)), np.diff(np.interp(times, odo[:, 0], cum_theta))),
+        axis=-1,
+    )
+    meas_step = np.searchsorted(times, kept[:, 0])
+    assert np.array_equal(times[meas_step], kept[:, 0]), "measurement times are step boundaries"
+
+    # 6. truth at the step times; start at the true pose
+    true_poses = _interp_poses(times, gt)
+    info = {
+        "dataset": "mrclam",
+        "path": str(root),
+        "robot": robot,
+        "robot_subject": robot_no,
+        "t0": float(t_abs0),
+        "t_end": float(t_abs0 + t_end),
+        "duration_s": float(t_end),
+        "max_period_s": float(max_period),
+        "odometry_delay_s": float(odometry_delay),
+        "odometry_samples": int(odo.shape[0]),
+        "measurements_in_file": int(meas.shape[0]),
+        "measurements_kept": len(keep_rows),
+        "skipped": skipped,
+        "unknown_barcode": unknown_barcode,
+    }
+    return SlamLog(
+        initial_pose=true_poses[0],
+        initial_cov=np.diag(std**2),
+        controls=controls,
+        meas_step=meas_step,
+        meas_landmark=np.array([slot_of[subject_of[int(b)]] for b in kept[:, 1]], dtype=np.int64),
+        meas_range=kept[:, 2],
+        meas_bearing=kept[:, 3],
+        landmark_ids=landmark_ids,
+        step_times=times,
+        true_poses=true_poses,
+        true_landmarks=true_landmarks,
+        source=str(root),
+        info=info,
+    )

@@ -1,0 +1,246 @@
+"""Replay of a recorded log through EKF-SLAM with known data association, and its metrics.
+
+The numerical core of ``train/replay.py``: it takes a validated :class:`~torchslam.datasets.SlamLog` and
+an :class:`~torchslam.ekf.EKFSLAM` and returns tensors; it reads no files, plots nothing and knows nothing
+of Hydra.
+
+Step ``k = 0..T`` of the replay (the convention of :mod:`torchslam.ekf` and :mod:`torchslam.datasets.log`):
+
+1. ``k > 0``: ``predict`` with ``u_k = controls[k - 1]``.
+2. ``update`` with the readings taken at the end of step ``k``, in rounds: round ``r`` fuses the ``r``-th
+   reading of every landmark seen at this step (at most one per landmark and round, landmarks in slot
+   order), so several readings of one landmark at one step are processed in turn. A landmark's first
+   reading initialises it (inverse sensor model) and is not fused as well.
+3. Record the posterior pose mean and covariance.
+
+Dead reckoning integrates the same controls through the noise-free motion model from the same initial
+pose: ``p_k = g(p_{k-1}, u_k)``.
+
+Example:
+    >>> import numpy as np
+    >>> from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
+    >>> from torchslam.datasets import SlamLog
+    >>> log = SlamLog(initial_pose=np.zeros(3), initial_cov=1e-4 * np.eye(3), controls=np.full((2, 2), 0.1),
+    ...               meas_step=np.array([1, 2]), meas_landmark=np.array([0, 0]),
+    ...               meas_range=np.array([2.0, 1.9]), meas_bearing=np.array([0.5, 0.4]),
+    ...               landmark_ids=np.array([7]))
+    >>> result = replay(log, EKFSLAM(MotionModel(), RangeBearingSensor()))
+    >>> tuple(result.poses.shape), result.status.tolist()
+    ((3, 3), [1, 0])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .datasets.log import SlamLog
+from .ekf import EKFSLAM, initial_belief
+from .types import POSE_DIM, Belief
+
+__all__ = ["FUSED", "GATED", "INITIALIZED", "ReplayResult", "replay", "replay_metrics"]
+
+# per-reading status codes of ReplayResult.status
+FUSED = 0  # fused into an initialised landmark
+INITIALIZED = 1  # initialised the landmark (first sighting)
+GATED = 2  # rejected by the chi-square innovation gate
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Output of :func:`replay` (``T`` steps, ``M`` readings, ``L`` landmarks; B-less, one robot).
+
+    Attributes:
+        poses: ``(T + 1, 3)`` posterior pose mean after each step (x [m], y [m], theta [rad]).
+        pose_covs: ``(T + 1, 3, 3)`` posterior pose covariance ``Sxx`` after each step.
+        dead_reckoning: ``(T + 1, 3)`` the controls integrated without measurements.
+        final: the final :class:`Belief` (``B = 1``), state ``[x, y, theta, x_1, y_1, ...]`` with landmark
+            slots in the order of ``SlamLog.landmark_ids``.
+        nis: ``(M,)`` normalised innovation squared of each reading (NaN where it initialised a landmark).
+        status: ``(M,)`` int64, :data:`FUSED`, :data:`INITIALIZED` or :data:`GATED`.
+        landmark_ids: ``(L,)`` the log's landmark ids.
+    """
+
+    poses: Tensor
+    pose_covs: Tensor
+    dead_reckoning: Tensor
+    final: Belief
+    nis: Tensor
+    status: Tensor
+    landmark_ids: np.ndarray
+
+    @property
+    def pose_cov_trace(self) -> Tensor:
+        """``(T + 1,)`` trace of the posterior pose covariance (the paper's pose uncertainty)."""
+        return self.pose_covs.diagonal(dim1=-2, dim2=-1).sum(-1)
+
+
+def _update_rounds(log: SlamLog, dtype: torch.dtype, device: torch.device | None) -> dict[int, list]:
+    """Per step, the update rounds ``(z (1, L, 2), visible (1, L), reading index (L,) or -1)``."""
+    L = log.num_landmarks
+    rounds: dict[int, list] = {}
+    bounds = np.flatnonzero(np.diff(log.meas_step)) + 1
+    for group in np.split(np.arange(log.num_measurements), bounds):
+        if group.size == 0:
+            continue
+        k = int(log.meas_step[group[0]])
+        slots = log.meas_landmark[group]
+        # occurrence number of each reading among the readings of its landmark at this step
+        occurrence = np.zeros(group.size, dtype=np.int64)
+        counts: dict[int, int] = {}
+        for n, j in enumerate(slots.tolist()):
+            occurrence[n] = counts.get(j, 0)
+            counts[j] = occurrence[n] + 1
+        for r in range(int(occurrence.max()) + 1):
+            sel = group[occurrence == r]
+            z = np.zeros((1, L, 2))
+            which = np.full(L, -1, dtype=np.int64)
+            z[0, log.meas_landmark[sel], 0] = log.meas_range[sel]
+            z[0, log.meas_landmark[sel], 1] = log.meas_bearing[sel]
+            which[log.meas_landmark[sel]] = sel
+            visible = torch.from_numpy(which >= 0)[None].to(device)
+            rounds.setdefault(k, []).append((torch.as_tensor(z, dtype=dtype, device=device), visible, which))
+    return rounds
+
+
+def replay(
+    log: SlamLog,
+    ekf: EKFSLAM,
+    *,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+) -> ReplayResult:
+    """Run ``ekf`` over ``log`` (see the module docstring for the order of operations).
+
+    Args:
+        log: a validated log.
+        ekf: the filter (its motion and sensor noise are the replay's noise model; gating is its option).
+        dtype: computation dtype (float64 recommended for long logs).
+        device: computation device.
+
+    Returns:
+        :class:`ReplayResult`.
+    """
+    device = torch.device(device) if device is not None else None
+    T, L, M = log.num_steps, log.num_landmarks, log.num_measurements
+    kw = {"dtype": dtype, "device": device}
+    controls = torch.as_tensor(log.controls, **kw)
+    pose0 = torch.as_tensor(log.initial_pose, **kw)[None]
+    belief = initial_belief(pose0, torch.as_tensor(log.initial_cov, **kw), L)
+    rounds = _update_rounds(log, dtype, device)
+    nis = torch.full((M,), math.nan, **kw)
+    status = torch.full((M,), -1, dtype=torch.int64, device=device)
+    poses, covs, dead = [], [], [pose0]
+    for k in range(T + 1):
+        # 1. predict with u_k
+        if k > 0:
+            u = controls[k - 1 : k]
+            belief = ekf.predict(belief, u)
+            dead.append(ekf.motion(dead[-1], u))
+        # 2. update with the readings taken at the end of step k, one reading per landmark and round
+        for z, visible, which in rounds.get(k, ()):
+            belief, info = ekf.update(belief, z, visible)
+            slots = np.flatnonzero(which >= 0)
+            idx = torch.as_tensor(which[slots], device=device)
+            sl = torch.as_tensor(slots, device=device)
+            code = torch.where(
+                info.initialized[0, sl], INITIALIZED, torch.where(info.gated[0, sl], GATED, FUSED)
+            )
+            status[idx] = code
+            nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[0, sl])
+        # 3. record the posterior pose
+        poses.append(belief.mean[0, :POSE_DIM])
+        covs.append(belief.cov[0, :POSE_DIM, :POSE_DIM])
+    # gated readings carry NIS zero in UpdateInfo; report theirs as NaN too (it was not fused)
+    nis = torch.where(status == GATED, math.nan, nis)
+    return ReplayResult(
+        poses=torch.stack(poses),
+        pose_covs=torch.stack(covs),
+        dead_reckoning=torch.cat(dead),
+        final=belief,
+        nis=nis,
+        status=status,
+        landmark_ids=log.landmark_ids.copy(),
+    )
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
+    """Error and bookkeeping metrics of a replay; JSON-serialisable (floats, ints, dicts).
+
+    Pose errors are evaluated at every step ``0..T`` with ground truth (``true_poses`` rows not NaN),
+    uniformly weighted; ``pose_rmse_m`` is the RMS of the position error ``||(x, y) - (x*, y*)||``,
+    ``heading_rmse_rad`` that of the wrapped heading error. With ``step_times``,
+    ``pose_rmse_time_weighted_m`` weights the squared error by time instead (trapezoidal rule), so that
+    stretches with many short steps (e.g. frequent readings) do not dominate. ``landmark_rmse_m`` is the
+    RMS position error over the landmarks that were initialised and have truth, in the log's frame (no
+    alignment: the replay starts at the logged initial pose). Keys whose truth is absent are omitted.
+
+    Returns:
+        A dict with (always) ``steps``, ``measurements``, ``measurements_fused``,
+        ``measurements_initialized``, ``measurements_gated``, ``mean_nis``, ``landmarks_total``,
+        ``landmarks_seen``, ``final_pose_cov_trace``; (with pose truth) ``pose_rmse_m``, ``heading_rmse_rad``,
+        ``pose_mean_error_m``, ``pose_max_error_m``, ``pose_final_error_m``, ``pose_rmse_time_weighted_m``
+        (with ``step_times``), ``pose_nees_mean`` (3 dof), the same prefixed ``dead_reckoning_`` (except
+        NEES), ``pose_truth_steps``; (with landmark truth) ``landmark_rmse_m``,
+        ``landmark_max_error_m``, ``landmark_errors_m`` (by id), ``landmarks_evaluated``.
+    """
+    status = result.status.cpu().numpy()
+    nis = result.nis.detach().cpu().numpy()
+    init = result.final.initialized[0].cpu().numpy()
+    fused = status == FUSED
+    out: dict[str, Any] = {
+        "steps": log.num_steps,
+        "measurements": log.num_measurements,
+        "measurements_fused": int(fused.sum()),
+        "measurements_initialized": int((status == INITIALIZED).sum()),
+        "measurements_gated": int((status == GATED).sum()),
+        "mean_nis": float(nis[fused].mean()) if fused.any() else None,
+        "landmarks_total": log.num_landmarks,
+        "landmarks_seen": int(init.sum()),
+        "final_pose_cov_trace": float(result.pose_cov_trace[-1]),
+    }
+    if log.has_pose_truth:
+        truth = log.true_poses
+        ok = np.isfinite(truth).all(axis=1)
+        out["pose_truth_steps"] = int(ok.sum())
+        for prefix, traj in (("", result.poses), ("dead_reckoning_", result.dead_reckoning)):
+            est = traj.detach().cpu().numpy()[ok]
+            pos = np.linalg.norm(est[:, :2] - truth[ok, :2], axis=1)
+            head = _wrap(est[:, 2] - truth[ok, 2])
+            out[f"{prefix}pose_rmse_m"] = float(np.sqrt(np.mean(pos**2)))
+            out[f"{prefix}heading_rmse_rad"] = float(np.sqrt(np.mean(head**2)))
+            out[f"{prefix}pose_mean_error_m"] = float(pos.mean())
+            out[f"{prefix}pose_max_error_m"] = float(pos.max())
+            out[f"{prefix}pose_final_error_m"] = float(pos[-1])
+            if log.step_times is not None and ok.sum() > 1:  # steps are not evenly spaced in time
+                t = log.step_times[ok]
+                mean_sq = np.sum(0.5 * (pos[1:] ** 2 + pos[:-1] ** 2) * np.diff(t)) / (t[-1] - t[0])
+                out[f"{prefix}pose_rmse_time_weighted_m"] = float(np.sqrt(mean_sq))
+        # pose NEES with the filter's own covariance: ~3 for a consistent filter
+        est = result.poses.detach().cpu().numpy()[ok]
+        err = np.concatenate((est[:, :2] - truth[ok, :2], _wrap(est[:, 2:] - truth[ok, 2:])), axis=1)
+        P = result.pose_covs.detach().cpu().numpy()[ok]
+        nees = np.einsum("ti,tij,tj->t", err, np.linalg.pinv(P, hermitian=True), err)
+        out["pose_nees_mean"] = float(nees.mean())
+    if log.has_landmark_truth:
+        ok = init & np.isfinite(log.true_landmarks).all(axis=1)
+        est = result.final.landmarks[0].detach().cpu().numpy()
+        errs = np.linalg.norm(est - log.true_landmarks, axis=1)
+        out["landmarks_evaluated"] = int(ok.sum())
+        if ok.any():
+            out["landmark_rmse_m"] = float(np.sqrt(np.mean(errs[ok] ** 2)))
+            out["landmark_max_error_m"] = float(errs[ok].max())
+        else:
+            out["landmark_rmse_m"] = None
+            out["landmark_max_error_m"] = None
+        out["landmark_errors_m"] = {str(int(i)): float(e) for i, e, s in zip(log.landmark_ids, errs, ok) if s}
+    return out
