@@ -102,13 +102,17 @@ class SVMClassifier:
                 W[si, p] = self.dual_coef[j - 1, si]
                 W[sj, p] = self.dual_coef[i, sj]
             del sv_class
+            if k == 2:  # scikit-learn flips the sign of the binary problem; back to libsvm's convention
+                W, intercept = -W, -self.intercept
+            else:
+                intercept = self.intercept
             pi = np.array([i for i, _ in pairs], dtype=np.int64)
             pj = np.array([j for _, j in pairs], dtype=np.int64)
             t = lambda a, dt=dtype: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
             self._torch_cache[key] = (
                 t(self.support_vectors),
                 t(W),
-                t(self.intercept),
+                t(intercept),
                 t(pi, torch.long),
                 t(pj, torch.long),
                 t(self.mean),
@@ -118,7 +122,8 @@ class SVMClassifier:
         return self._torch_cache[key]
 
     def decision_function_torch(self, X: Tensor) -> Tensor:
-        """``(n, k(k-1)/2)`` one-vs-one decision values (libsvm's pair order)."""
+        """``(n, k(k-1)/2)`` one-vs-one decision values in libsvm's pair order and sign convention
+        (positive votes for the lower class; scikit-learn's binary ``decision_function`` is the negative)."""
         sv, W, b, _, _, mean, scale, _ = self._pair_tables(X.device, X.dtype)
         Xs = (X - mean) / scale
         d2 = (Xs.square().sum(-1, keepdim=True) - 2.0 * Xs @ sv.T + sv.square().sum(-1)).clamp_min(0.0)

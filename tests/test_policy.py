@@ -1,0 +1,140 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from torchslam.policy import ConstantClassifier, MLPClassifier, SVMClassifier
+from torchslam.policy.io import MANIFEST, PolicyFileError, atomic_write_json, load_policy, save_step
+
+
+def _data(n=600, k=12, seed=0):
+    rng = np.random.default_rng(seed)
+    X = np.c_[
+        rng.uniform(7, 15, n), rng.uniform(-np.pi, np.pi, n), rng.uniform(7, 15, n), rng.uniform(-3, 3, n)
+    ]
+    # a structured but noisy labelling with k classes
+    y = (
+        np.floor((X[:, 1] + np.pi) / (2 * np.pi) * k).astype(int)
+        + (rng.random(n) < 0.3) * rng.integers(0, k, n)
+    ) % k
+    return X, y
+
+
+@pytest.mark.parametrize("standardize", [False, True])
+@pytest.mark.parametrize("k", [2, 3, 12])
+def test_torch_svm_labels_equal_sklearn(k, standardize):
+    X, y = _data(k=k, seed=k)
+    clf = SVMClassifier(C=5.0, gamma=0.2, standardize=standardize).fit(X, y)
+    rng = np.random.default_rng(100 + k)
+    Xt = np.c_[
+        rng.uniform(0, 25, 4000), rng.uniform(-4, 4, 4000), rng.uniform(0, 25, 4000), rng.uniform(-4, 4, 4000)
+    ]
+    ref = clf._svc.predict((Xt - clf.mean) / clf.scale)
+    got64 = clf.predict_torch(torch.as_tensor(Xt)).numpy()
+    assert (got64 == ref).all()
+    # the decision values agree with libsvm's one-vs-one decision function
+    dec = clf._svc.decision_function((Xt - clf.mean) / clf.scale) if k == 2 else None
+    if dec is not None:
+        np.testing.assert_allclose(
+            -clf.decision_function_torch(torch.as_tensor(Xt))[:, 0].numpy(), dec, rtol=1e-8, atol=1e-10
+        )
+    # float32 inference (the rollout dtype) agrees except at numerical ties
+    got32 = clf.predict_torch(torch.as_tensor(Xt, dtype=torch.float32)).numpy()
+    assert (got32 == ref).mean() > 0.995
+
+
+def test_svm_arrays_round_trip_and_chunking():
+    X, y = _data()
+    clf = SVMClassifier().fit(X, y)
+    arrays, meta = clf.to_arrays()
+    back = SVMClassifier.from_arrays(arrays, json.loads(json.dumps(meta)))
+    Xt = torch.as_tensor(X)
+    assert torch.equal(back.predict_torch(Xt, chunk=97), clf.predict_torch(Xt))
+
+
+def test_mlp_fits_round_trips_and_soft_labels():
+    X, y = _data(k=4, seed=3)
+    clf = MLPClassifier(4, hidden=(32,), epochs=40, seed=1).fit(X, y)
+    acc = (clf.predict(X) == y).mean()
+    assert acc > 0.6, acc
+    arrays, meta = clf.to_arrays()
+    back = MLPClassifier.from_arrays(arrays, meta)
+    assert (back.predict(X) == clf.predict(X)).all()
+    # deterministic for a seed
+    again = MLPClassifier(4, hidden=(32,), epochs=40, seed=1).fit(X, y)
+    assert (again.predict(X) == clf.predict(X)).all()
+    values = -np.abs(np.arange(4)[None, :] - y[:, None]).astype(float)
+    soft = MLPClassifier(4, hidden=(32,), epochs=40, seed=1, soft_labels=True).fit(X, y, values=values)
+    assert (soft.predict(X) == y).mean() > 0.6
+
+
+def test_constant_classifier():
+    c = ConstantClassifier().fit(np.zeros((5, 2)), np.array([3, 3, 1, 3, 2]))
+    assert (c.predict(np.zeros((4, 2))) == 3).all()
+    assert (c.predict_torch(torch.zeros(4, 2)) == 3).all()
+
+
+def _write_run(tmp_path, clfs):
+    pdir = tmp_path / "policy"
+    steps = {str(t + 1): save_step(pdir, t + 1, c) for t, c in enumerate(clfs)}
+    actions = np.random.default_rng(0).uniform(size=(12, 3)).tolist()
+    atomic_write_json(pdir / MANIFEST, {"horizon": len(clfs), "actions": actions, "steps": steps})
+    return pdir
+
+
+def test_policy_files_load_and_act(tmp_path):
+    X, y = _data()
+    clfs = [SVMClassifier().fit(X, y), ConstantClassifier(4)]
+    _write_run(tmp_path, clfs)
+    pol = load_policy(tmp_path)
+    assert pol.horizon == 2
+    pose = torch.zeros(7, 3)
+    wps = torch.rand(7, 2, 2) * 10 + 5
+    a = pol.act(1, pose, wps)
+    assert a.shape == (7, 3)
+    assert torch.equal(pol.act(2, pose, wps), pol.actions[torch.full((7,), 4)])
+
+
+def test_tampered_truncated_and_missing_files_are_refused(tmp_path):
+    X, y = _data()
+    pdir = _write_run(tmp_path, [SVMClassifier().fit(X, y)])
+    f = pdir / "step_1.npz"
+    data = f.read_bytes()
+    f.write_bytes(data[: len(data) // 2])
+    with pytest.raises(PolicyFileError, match="checksum"):
+        load_policy(tmp_path)
+    flipped = bytearray(data)
+    flipped[len(flipped) // 3] ^= 0xFF
+    f.write_bytes(bytes(flipped))
+    with pytest.raises(PolicyFileError, match="checksum"):
+        load_policy(tmp_path)
+    f.unlink()
+    with pytest.raises(PolicyFileError, match="missing"):
+        load_policy(tmp_path)
+    with pytest.raises(PolicyFileError, match="manifest"):
+        load_policy(tmp_path / "nowhere")
+    (pdir / MANIFEST).write_text("{ not json")
+    with pytest.raises(PolicyFileError, match="JSON"):
+        load_policy(tmp_path)
+
+
+def test_pickled_arrays_are_never_loaded(tmp_path):
+    """A file whose checksum matches but which holds an object array is refused by np.load."""
+    import hashlib
+    import io
+
+    pdir = tmp_path / "policy"
+    pdir.mkdir()
+    buf = io.BytesIO()
+    np.savez(buf, label=np.array([object()], dtype=object))
+    data = buf.getvalue()
+    (pdir / "step_1.npz").write_bytes(data)
+    entry = {
+        "file": "step_1.npz",
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "classifier": {"kind": "constant", "label": 0},
+    }
+    atomic_write_json(pdir / MANIFEST, {"horizon": 1, "actions": [[1, 0, 1]], "steps": {"1": entry}})
+    with pytest.raises(PolicyFileError, match="npz"):
+        load_policy(tmp_path)

@@ -1,0 +1,100 @@
+import numpy as np
+import pytest
+import torch
+
+from torchslam import MotionModel, RangeBearingSensor
+from torchslam.episodes import policy_step, run_episodes
+from torchslam.mdp import sample_start_states, uncertainty, waypoint_features
+from torchslam.policy.svm import SVMClassifier
+from torchslam.psdp import PSDP, Policy, PSDPSettings
+from torchslam.rollout import Simulator
+from torchslam.spline import sample_action_set
+
+P0 = torch.diag(torch.tensor([0.01, 0.01, 0.0025], dtype=torch.float64))
+
+
+def _sim():
+    return Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
+
+
+def test_features_are_robot_frame_polar():
+    pose = torch.tensor([[1.0, 2.0, 0.5 * np.pi]], dtype=torch.float64)
+    wps = torch.tensor([[[1.0, 5.0], [4.0, 2.0]]], dtype=torch.float64)
+    f = waypoint_features(pose, wps)
+    torch.testing.assert_close(f, torch.tensor([[3.0, 0.0, 3.0, -0.5 * np.pi]], dtype=torch.float64))
+
+
+def test_common_random_numbers_make_identical_actions_identical():
+    """Two copies of the same action in the set must get exactly the same value from every state."""
+    acts = sample_action_set(6, seed=1)
+    acts = torch.cat((acts, acts[2:3]))  # action 6 == action 2
+    s = PSDPSettings(horizon=2, m1=8, m2=2, num_landmarks=6, seed=3)
+    learner = PSDP(
+        _sim(), acts, s, pose_cov=P0, make_classifier=lambda t: SVMClassifier(), dtype=torch.float64
+    )
+    data = learner.value_states(2, learner.start_states(2), [])
+    np.testing.assert_array_equal(data.values[:, 6], data.values[:, 2])
+    assert data.values.std(1).min() > 0, "different actions should have different values"
+
+
+def test_learned_one_step_policy_beats_random_and_hand_on_held_out_states():
+    A = 16
+    s = PSDPSettings(horizon=1, m1=300, m2=1, num_landmarks=10, seed=0)
+    learner = PSDP(_sim(), sample_action_set(A), s, pose_cov=P0, make_classifier=lambda t: SVMClassifier())
+    policy = learner.train()
+    policy = Policy(policy.classifiers, policy.actions.double())
+    # held-out states and noise: seeds differ from training
+    g = torch.Generator().manual_seed(12345)
+    st = sample_start_states(
+        300,
+        num_waypoints=1,
+        num_landmarks=10,
+        size=35.0,
+        min_travel=7.0,
+        max_travel=15.0,
+        margin=2.0,
+        pose_cov=P0,
+        generator=g,
+    )
+
+    def reward(pol):
+        res = run_episodes(
+            _sim(),
+            pol,
+            true_pose=st.true_pose,
+            belief=st.belief,
+            landmarks=st.landmarks,
+            waypoints=st.waypoints,
+            num_legs=1,
+            window=1,
+            noise_seed=777,
+        )
+        return (uncertainty(st.belief, "trace") - res[-1].pose_trace).numpy()
+
+    class Random:
+        def predict_torch(self, X):
+            return torch.randint(0, A, (X.shape[0],), generator=torch.Generator().manual_seed(5))
+
+    learned, hand, rand = reward(policy), reward(None), reward(Policy([Random()], policy.actions))
+    for other, name in ((hand, "hand"), (rand, "random")):
+        d = learned - other  # paired by common random numbers
+        se = d.std(ddof=1) / np.sqrt(len(d))
+        assert d.mean() > 3 * se and d.mean() > 0.1, (
+            f"learned vs {name}: mean gain {d.mean():.3f} (se {se:.3f})"
+        )
+
+
+def test_policy_step_schedule():
+    assert [policy_step(n, 4) for n in range(6)] == [1, 2, 3, 4, 1, 1]
+    assert [policy_step(n, 2, "restart") for n in range(5)] == [1, 2, 1, 2, 1]
+    with pytest.raises(ValueError, match="iterate"):
+        policy_step(3, 2, "bogus")
+
+
+def test_settings_validation():
+    with pytest.raises(ValueError, match="psdp.m1"):
+        PSDPSettings(m1=-1)
+    with pytest.raises(ValueError, match="horizon"):
+        PSDPSettings(horizon=0)
+    with pytest.raises(ValueError, match="reward.metric"):
+        PSDPSettings(metric="max")
