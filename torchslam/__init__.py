@@ -9,6 +9,16 @@ from .motion import MotionModel
 from .sensor import RangeBearingSensor
 from .types import Belief
 
+
+def load_policy(run_dir, device: str = "cpu", dtype=None):
+    """Load the learned policy of a PSDP run directory (see :func:`torchslam.policy.io.load_policy`)."""
+    import torch
+
+    from .policy.io import load_policy as _load
+
+    return _load(run_dir, device=device, dtype=torch.float32 if dtype is None else dtype)
+
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -19,6 +29,7 @@ __all__ = [
     "UpdateInfo",
     "initial_belief",
     "landmark_errors",
+    "load_policy",
     "symmetrize",
     "__version__",
 ]
