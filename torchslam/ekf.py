@@ -113,13 +113,6 @@ def initial_belief(pose_mean: Pose, pose_cov: Tensor, num_landmarks: int) -> Bel
     return Belief(mean, cov, init)
 
 
-def _replace_block(cov: Tensor, start: int, rows: Tensor) -> Tensor:
-    """Return ``cov`` with rows and columns ``start:start+2`` replaced by ``rows (B, 2, d)`` / its T."""
-    stop = start + LANDMARK_DIM
-    cov = torch.cat((cov[:, :start], rows, cov[:, stop:]), dim=1)
-    return torch.cat((cov[:, :, :start], rows.mT, cov[:, :, stop:]), dim=2)
-
-
 class EKFSLAM(nn.Module):
     """Batched EKF-SLAM filter.
 
@@ -190,7 +183,9 @@ class EKFSLAM(nn.Module):
         return Belief(new_mean, new_cov, init)
 
     # 2. update ----------------------------------------------------------------------------------------
-    def update(self, belief: Belief, z: Measurement, visible: Tensor) -> tuple[Belief, UpdateInfo]:
+    def update(
+        self, belief: Belief, z: Measurement, visible: Tensor, *, overwrite: bool = False
+    ) -> tuple[Belief, UpdateInfo]:
         """Measurement step ``belief_{k|k-1} -> belief_{k|k}`` with known data association.
 
         Args:
@@ -198,6 +193,8 @@ class EKFSLAM(nn.Module):
             z: ``(B, L, 2)`` measurements (range, bearing) of every slot; entries with ``visible`` False
                 are ignored (any finite value).
             visible: ``(B, L)`` bool, which slots were observed at this step.
+            overwrite: the caller hands ``belief``'s tensors over (e.g. fresh from :meth:`predict`), so
+                they are updated in place instead of copied first.
 
         Returns:
             The posterior belief and :class:`UpdateInfo`.
@@ -208,28 +205,39 @@ class EKFSLAM(nn.Module):
         zeros_f, zeros_b = mean.new_zeros(B), torch.zeros(B, dtype=torch.bool, device=mean.device)
         innovations, nises, updated, gated = [], [], [], []
         new_init = init.clone()
-        cloned = False
+        owned = overwrite
         for j in range(L):
             # Only the filters that see landmark j do any work: gather them, fuse, scatter back. The
             # result is the same as masking the whole batch, at the cost of the visible subset.
-            sel = visible[:, j]
-            idx = sel.nonzero()[:, 0]
-            if idx.numel() == 0:
-                innovations.append(mean.new_zeros(B, 2))
-                nises.append(zeros_f)
-                updated.append(zeros_b)
-                gated.append(zeros_b)
-                continue
-            if not cloned:  # one copy per call, then in-place scatters of the subsets
-                mean, cov, cloned = mean.clone(), cov.clone(), True
-            m_sub, c_sub, nu, nis, upd, g = self._fuse(mean[idx], cov[idx], j, z[idx, j], init[idx, j], R)
-            mean[idx] = m_sub
-            cov[idx] = c_sub
-            new_init[idx, j] = True
-            innovations.append(mean.new_zeros(B, 2).index_put((idx,), nu))
-            nises.append(zeros_f.index_put((idx,), nis))
-            updated.append(zeros_b.index_put((idx,), upd))
-            gated.append(zeros_b.index_put((idx,), g))
+            i = landmark_index(j)
+            vis_j = visible[:, j]
+            upd_idx = (vis_j & init[:, j]).nonzero()[:, 0]
+            new_idx = (vis_j & ~init[:, j]).nonzero()[:, 0]
+            if (upd_idx.numel() or new_idx.numel()) and not owned:  # one copy per call at most
+                mean, cov, owned = mean.clone(), cov.clone(), True
+            nu_j, nis_j, upd_j, g_j = mean.new_zeros(B, 2), zeros_f, zeros_b, zeros_b
+            if upd_idx.numel():
+                # 2a. fuse landmarks already in the map
+                m_sub, c_sub, nu, nis, upd, g = self._fuse(mean[upd_idx], cov[upd_idx], i, z[upd_idx, j], R)
+                mean[upd_idx] = m_sub
+                cov[upd_idx] = c_sub
+                nu_j = nu_j.index_put((upd_idx,), nu)
+                nis_j = zeros_f.index_put((upd_idx,), nis)
+                upd_j = zeros_b.index_put((upd_idx,), upd)
+                g_j = zeros_b.index_put((upd_idx,), g)
+            if new_idx.numel():
+                # 2b. initialise landmarks seen for the first time (inverse sensor model)
+                m_new, rows = self._initialise(
+                    mean[new_idx, :POSE_DIM], cov[new_idx, :POSE_DIM], i, z[new_idx, j], R
+                )
+                mean[new_idx, i : i + LANDMARK_DIM] = m_new
+                cov[new_idx, i : i + LANDMARK_DIM, :] = rows
+                cov[new_idx, :, i : i + LANDMARK_DIM] = rows.mT
+                new_init[new_idx, j] = True
+            innovations.append(nu_j)
+            nises.append(nis_j)
+            updated.append(upd_j)
+            gated.append(g_j)
         # bearing of the pose stays wrapped
         mean = torch.cat((mean[:, :2], wrap_angle(mean[:, 2:3]), mean[:, POSE_DIM:]), dim=1)
         if L == 0:
@@ -246,21 +254,19 @@ class EKFSLAM(nn.Module):
         return Belief(mean, cov, new_init), info
 
     def _fuse(
-        self, mean: Tensor, cov: Tensor, j: int, zj: Tensor, known: Tensor, R: Tensor
+        self, mean: Tensor, cov: Tensor, i: int, zj: Tensor, R: Tensor
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """Fuse (``known``) or initialise (``~known``) landmark ``j`` for filters that all observed it.
+        """Fuse the measurement of the landmark at state index ``i`` for filters that all observed it.
 
         Args:
-            mean: ``(b, d)``, cov: ``(b, d, d)``, zj: ``(b, 2)``, known: ``(b,)`` bool, R: ``(2, 2)``.
+            mean: ``(b, d)``, cov: ``(b, d, d)``, zj: ``(b, 2)``, R: ``(2, 2)``.
 
         Returns:
-            mean, cov, innovation ``(b, 2)`` and NIS ``(b,)`` (zero where not fused), fused ``(b,)``,
+            mean, cov, innovation ``(b, 2)`` and NIS ``(b,)`` (zero where gated), fused ``(b,)``,
             gated ``(b,)``.
         """
-        i = landmark_index(j)
         b = mean.shape[0]
         pose = mean[:, :POSE_DIM]
-        # 2a. fuse landmarks already in the map
         m = mean[:, i : i + LANDMARK_DIM]
         zhat = self.sensor(pose, m[:, None])[:, 0]
         Hx, Hm = (J[:, 0] for J in self.sensor.jacobians(pose, m[:, None]))
@@ -270,35 +276,41 @@ class EKFSLAM(nn.Module):
         nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
         S_inv = inv2x2(S)
         nis = (nu[:, None, :] @ S_inv @ nu[..., None])[:, 0, 0]
-        g = known & (nis > self.gate_threshold)
-        upd = known & ~g
-        w = upd.to(mean.dtype)
-        K = (U @ S_inv) * w[:, None, None]  # (b, d, 2), zero where not fused
+        g = nis > self.gate_threshold
+        w = (~g).to(mean.dtype)
+        K = (U @ S_inv) * w[:, None, None]  # (b, d, 2), zero where gated
         mean = mean + (K @ nu[..., None])[..., 0]
         if self.joseph == "expanded":
-            KUt = K @ U.mT
-            cov = cov - KUt - KUt.mT + K @ S @ K.mT
+            # Sigma - K U^T - U K^T + K S K^T  ==  Sigma + K (K S - U)^T - U K^T   (two fused bmm-adds)
+            cov = torch.baddbmm(cov, K, (K @ S - U).mT)
+            cov = torch.baddbmm(cov, U, K.mT, alpha=-1.0)
         else:
             d = cov.shape[-1]
             H = cov.new_zeros(b, LANDMARK_DIM, d)
             H = torch.cat((Hx, H[:, :, POSE_DIM:i], Hm, H[:, :, i + LANDMARK_DIM :]), dim=2)
             A = torch.eye(d, dtype=cov.dtype, device=cov.device) - K @ H
             cov = A @ cov @ A.mT + K @ R @ K.mT
-        cov = symmetrize(cov)
-        # 2b. initialise landmarks seen for the first time (inverse sensor model)
-        do_init = ~known
-        if bool(do_init.any()):
-            pose = mean[:, :POSE_DIM]
-            m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
-            Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
-            Smm = Gx @ cov[:, :POSE_DIM, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT
-            cross = Gx @ cov[:, :POSE_DIM, :]  # (b, 2, d); zero at the slot itself (rows were zero)
-            rows = torch.cat((cross[:, :, :i], symmetrize(Smm), cross[:, :, i + LANDMARK_DIM :]), dim=2)
-            rows = torch.where(do_init[:, None, None], rows, cov[:, i : i + LANDMARK_DIM, :])
-            cov = _replace_block(cov, i, rows)
-            m_val = torch.where(do_init[:, None], m_new, mean[:, i : i + LANDMARK_DIM])
-            mean = torch.cat((mean[:, :i], m_val, mean[:, i + LANDMARK_DIM :]), dim=1)
-        return mean, cov, nu * w[:, None], nis * w, upd, g
+        return mean, symmetrize(cov), nu * w[:, None], nis * w, ~g, g
+
+    def _initialise(
+        self, pose: Tensor, pose_rows: Tensor, i: int, zj: Tensor, R: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """Inverse-sensor-model initialisation of the landmark at state index ``i``.
+
+        Args:
+            pose: ``(b, 3)`` pose mean; pose_rows: ``(b, 3, d)`` pose rows of the covariance (the slot's
+                own columns are zero: not initialised yet); zj: ``(b, 2)``; R: ``(2, 2)``.
+
+        Returns:
+            The landmark mean ``(b, 2)`` and its covariance rows ``(b, 2, d)`` (cross-covariances with
+            every state, ``Smm`` at the slot itself).
+        """
+        m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
+        Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
+        Smm = Gx @ pose_rows[:, :, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT
+        cross = Gx @ pose_rows  # (b, 2, d); zero at the slot itself (its columns were zero)
+        rows = torch.cat((cross[:, :, :i], symmetrize(Smm), cross[:, :, i + LANDMARK_DIM :]), dim=2)
+        return m_new, rows
 
     def step(
         self, belief: Belief, control: Control, z: Measurement, visible: Tensor, active: Tensor | None = None
@@ -307,7 +319,7 @@ class EKFSLAM(nn.Module):
         belief = self.predict(belief, control, active)
         if active is not None:
             visible = visible & active[:, None]
-        return self.update(belief, z, visible)
+        return self.update(belief, z, visible, overwrite=True)
 
 
 def landmark_errors(belief: Belief, landmarks: Landmarks) -> Tensor:

@@ -171,7 +171,7 @@ class Simulator(nn.Module):
             visible = self.sensor.visible(true_pose, landmarks) & active[:, None]
             # 4. filter
             belief = self.ekf.predict(belief, control, active)
-            belief, _ = self.ekf.update(belief, z, visible)
+            belief, _ = self.ekf.update(belief, z, visible, overwrite=True)  # predict's output is fresh
             # 5. bookkeeping
             w = active.to(dtype)
             path = path + realised[:, 0].abs() * w

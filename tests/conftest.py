@@ -1,0 +1,88 @@
+"""Shared fixtures: a seeded simulator of the true robot, its odometry and its range-bearing measurements.
+
+Every tensor is built with an explicit dtype; the global default dtype is never changed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import pytest
+import torch
+from torch import Tensor
+
+from torchslam import MotionModel, RangeBearingSensor
+
+
+class Drive(NamedTuple):
+    """A simulated run of ``T`` steps for ``B`` robots.
+
+    Attributes:
+        controls: ``(T, B, 2)`` commanded odometry ``u_k`` (what the filter is told).
+        poses: ``(T + 1, B, 3)`` true poses; ``poses[0]`` is the start, ``poses[k]`` is reached by ``u_k``.
+        z: ``(T, B, L, 2)`` noisy range-bearing measurements taken at ``poses[k + 1]``.
+        visible: ``(T, B, L)`` bool, from the true pose.
+    """
+
+    controls: Tensor
+    poses: Tensor
+    z: Tensor
+    visible: Tensor
+
+
+def _simulate(
+    motion: MotionModel,
+    sensor: RangeBearingSensor,
+    landmarks: Tensor,
+    start: Tensor,
+    steps: int,
+    gen: torch.Generator,
+    controls: Tensor | None = None,
+    centre: tuple[float, float] = (0.0, 0.0),
+    radius: float = 4.0,  # [m] the random drive steers back towards ``centre`` outside this radius
+) -> Drive:
+    """Simulate ``steps`` noisy motions and measurements; ``controls (T, B, 2)`` or a random drive."""
+    dtype = start.dtype
+    B = start.shape[0]
+    L = landmarks.shape[1]
+    pose = start
+    us, poses, zs, vis = [], [pose], [], []
+    for k in range(steps):
+        if controls is None:
+            d_trans = 0.1 + 0.2 * torch.rand(B, generator=gen, dtype=dtype)  # [m]
+            to_c = torch.atan2(centre[1] - pose[:, 1], centre[0] - pose[:, 0]) - pose[:, 2]
+            to_c = torch.atan2(torch.sin(to_c), torch.cos(to_c))
+            far = (pose[:, :2] - pose.new_tensor(centre)).norm(dim=-1) > radius
+            wander = 0.3 * (2.0 * torch.rand(B, generator=gen, dtype=dtype) - 1.0)  # [rad]
+            d_theta = torch.where(far, (0.5 * to_c).clamp(-0.4, 0.4), wander)
+            u = torch.stack((d_trans, d_theta), dim=-1)
+        else:
+            u = controls[k]
+        eps_m = torch.randn(B, 2, generator=gen, dtype=dtype)
+        pose, _ = motion.sample(pose, u, eps_m)
+        eps_z = torch.randn(B, L, 2, generator=gen, dtype=dtype)
+        zs.append(sensor.sample(pose, landmarks, eps_z))
+        vis.append(sensor.visible(pose, landmarks))
+        us.append(u)
+        poses.append(pose)
+    return Drive(torch.stack(us), torch.stack(poses), torch.stack(zs), torch.stack(vis))
+
+
+@pytest.fixture
+def simulate() -> Callable[..., Drive]:
+    """The seeded simulator :func:`_simulate` (randomness only through the caller's generator)."""
+    return _simulate
+
+
+@pytest.fixture
+def ring_landmarks() -> Callable[[int, int, torch.dtype], Tensor]:
+    """``(B, L, 2)`` landmarks on a ring of radius 3 m (same map in every batch element)."""
+
+    def make(B: int, L: int, dtype: torch.dtype) -> Tensor:
+        ang = torch.arange(L, dtype=dtype) * (2 * math.pi / L)
+        lm = 3.0 * torch.stack((torch.cos(ang), torch.sin(ang)), dim=-1)  # [m]
+        return lm.expand(B, L, 2).clone()
+
+    return make
