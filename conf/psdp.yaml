@@ -18,6 +18,7 @@ seed: 0
 device: cpu
 dtype: float32
 num_threads: 0
+resume: false       # true: continue the run in hydra.run.dir from its last completed step
 example_episodes: 4
 log_every_s: 10.0
 psdp:
@@ -37,3 +38,5 @@ hydra:
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false
+  # one snapshot per launch: resuming (or a refused relaunch) never overwrites an earlier launch's record
+  output_subdir: .hydra/${launch_id:}

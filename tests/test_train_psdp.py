@@ -53,7 +53,8 @@ def test_end_to_end_training_writes_a_loadable_policy(tmp_path, policy):
     assert manifest["config"]["psdp"]["m1"] == 24
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").iterdir())
     assert (tmp_path / "examples.png").stat().st_size > 1000
-    assert (tmp_path / ".hydra" / "config.yaml").is_file()
+    assert (tmp_path / "config.yaml").is_file()  # the run's resolved config, written once
+    assert len(list((tmp_path / ".hydra").glob("*/config.yaml"))) == 1  # Hydra's snapshot of this launch
     from torchslam.policy.io import load_policy
 
     pol = load_policy(tmp_path)

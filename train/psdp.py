@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import random
 import sys
 import time
@@ -33,11 +34,25 @@ from torchslam.episodes import concat_trajectories, run_episodes
 from torchslam.mdp import sample_start_states
 from torchslam.policy import MLPClassifier, SVMClassifier
 from torchslam.policy.base import ConstantClassifier
-from torchslam.policy.io import MANIFEST, atomic_write_json, save_step
+from torchslam.policy.io import (
+    MANIFEST,
+    PolicyFileError,
+    atomic_write_bytes,
+    atomic_write_json,
+    load_classifier,
+    read_manifest,
+    save_step,
+)
 from torchslam.psdp import PSDP, PSDPSettings, StepData, derive_seed
 
 log = logging.getLogger("psdp")
 schema.register()
+# a unique id per launch, for .hydra/<launch_id>/ (see conf/psdp.yaml)
+OmegaConf.register_new_resolver(
+    "launch_id", lambda: time.strftime("%Y-%m-%d_%H-%M-%S") + f"_{os.getpid()}", use_cache=True, replace=True
+)
+# config keys that may differ between a run and its resumption (they do not change the policy)
+RESUME_FREE_KEYS = {"resume", "num_threads", "log_every_s", "example_episodes"}
 
 
 class ConfigError(ValueError):
@@ -80,6 +95,12 @@ def validate(cfg: DictConfig) -> None:
             if isinstance(v, float):
                 need(math.isfinite(v), f"{group}.{k}: must be finite, got {v}")
     need(cfg.world.num_landmarks >= 0, f"world.num_landmarks: must be >= 0, got {cfg.world.num_landmarks}")
+    for k in ("sigma_trans", "sigma_theta", "floor_trans", "floor_theta"):
+        need(cfg.noise[k] >= 0, f"noise.{k}: must be >= 0, got {cfg.noise[k]}")
+    for k in ("sigma_range", "sigma_bearing", "max_range"):
+        need(cfg.sensor[k] > 0, f"sensor.{k}: must be > 0, got {cfg.sensor[k]}")
+    need(cfg.world.size > 0, f"world.size: must be > 0, got {cfg.world.size}")
+    need(cfg.controller.max_steps >= 1, f"controller.max_steps: must be >= 1, got {cfg.controller.max_steps}")
     need(cfg.num_threads >= 0, f"num_threads: must be >= 0, got {cfg.num_threads}")
 
 
@@ -122,6 +143,60 @@ def cross_validated_accuracy(make, data: StepData, folds: int, seed: int) -> flo
     return correct / len(data.labels)
 
 
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def config_differences(saved: dict, current: dict) -> list[str]:
+    """Dotted keys whose values differ between two resolved configs (ignoring RESUME_FREE_KEYS)."""
+    a, b = _flatten(saved), _flatten(current)
+    keys = sorted(set(a) | set(b))
+    return [
+        k
+        for k in keys
+        if k.split(".")[0] not in RESUME_FREE_KEYS and a.get(k, "<absent>") != b.get(k, "<absent>")
+    ]
+
+
+def resume_state(policy_dir: Path, resolved: dict, cfg: DictConfig):
+    """``(manifest, classifiers pi_{t+1..T})`` of an existing run, or ``(None, [])`` for a new one.
+
+    Raises ConfigError when the directory holds a run and ``resume`` is false, or when the saved config
+    differs from the current one.
+    """
+    mpath = policy_dir / MANIFEST
+    if not mpath.exists():
+        return None, []
+    if not cfg.resume:
+        raise ConfigError(
+            f"hydra.run.dir: {policy_dir.parent} already holds a PSDP run; add resume=true to continue it "
+            f"or choose a new hydra.run.dir (nothing was overwritten)"
+        )
+    _, manifest = read_manifest(policy_dir.parent)
+    diff = config_differences(manifest["config"], resolved)
+    if diff:
+        shown = ", ".join(
+            f"{k} (saved {_flatten(manifest['config']).get(k)!r}, now {_flatten(resolved).get(k)!r})"
+            for k in diff[:6]
+        )
+        raise ConfigError(f"resume: config differs from the saved run in {len(diff)} key(s): {shown}")
+    done, clfs = [], []
+    for t in range(cfg.horizon, 0, -1):  # completed steps run from T downwards
+        if str(t) not in manifest["steps"]:
+            break
+        clfs.insert(0, load_classifier(policy_dir, manifest["steps"][str(t)], str(cfg.device)))
+        done.append(t)
+    manifest["steps"] = {str(t): manifest["steps"][str(t)] for t in done}  # a partial step is redone
+    return manifest, clfs
+
+
 @hydra.main(version_base="1.3", config_path="../conf", config_name="psdp")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
@@ -160,40 +235,57 @@ def main(cfg: DictConfig) -> None:
     device = torch.device(cfg.device)
     sim = sim.to(device)
 
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    policy_dir = run_dir / "policy"
+    try:
+        manifest, learned = resume_state(policy_dir, resolved, cfg)
+    except (ConfigError, PolicyFileError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    if manifest is not None and manifest.get("complete"):
+        print(f"{run_dir}: the run is already complete ({cfg.horizon} steps); nothing to do")
+        return
+
     from torch.utils.tensorboard import SummaryWriter
 
     tb_dir = run_dir / "tb"
-    writer = SummaryWriter(str(tb_dir))
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    writer.add_text("hparams", "```\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```", 0)
-    print(
-        f"PSDP horizon={cfg.horizon} policy={cfg.policy.name} m1={cfg.psdp.m1} m2={cfg.psdp.m2} "
-        f"actions={cfg.psdp.num_actions} -> {run_dir}"
-    )
+    writer = SummaryWriter(str(tb_dir))  # a new events file per launch: a resumed run appends
+    if manifest is None:
+        writer.add_text("hparams", "```\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```", 0)
+        atomic_write_bytes(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True).encode())
+        manifest = {
+            "format": 1,
+            "torchslam_version": torchslam.__version__,
+            "torch_version": torch.__version__,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "horizon": cfg.horizon,
+            "policy": cfg.policy.name,
+            "features": "robot-frame polar coordinates of the next K=horizon waypoints: [r_1 (m), b_1 (rad), ...]",
+            "num_actions": cfg.psdp.num_actions,
+            "actions": actions.tolist(),
+            "action_layout": "[s_0 (start tangent / D), alpha (arrival heading - start-goal bearing, rad), "
+            "s_1 (end tangent / D)]",
+            "config": resolved,
+            "steps": {},
+            "complete": False,
+        }
+        atomic_write_json(policy_dir / MANIFEST, manifest)
+        print(
+            f"PSDP horizon={cfg.horizon} policy={cfg.policy.name} m1={cfg.psdp.m1} m2={cfg.psdp.m2} "
+            f"actions={cfg.psdp.num_actions} -> {run_dir}"
+        )
+    else:
+        manifest["resumed"] = manifest.get("resumed", []) + [time.strftime("%Y-%m-%dT%H:%M:%S%z")]
+        print(
+            f"resuming {run_dir}: steps {sorted(int(t) for t in manifest['steps'])} already done, "
+            f"continuing at t={cfg.horizon - len(learned)}"
+        )
     print(f"TensorBoard: tensorboard --logdir {tb_dir}")
     sys.stdout.flush()
 
-    policy_dir = run_dir / "policy"
-    manifest = {
-        "format": 1,
-        "torchslam_version": torchslam.__version__,
-        "torch_version": torch.__version__,
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "horizon": cfg.horizon,
-        "policy": cfg.policy.name,
-        "features": "robot-frame polar coordinates of the next K=horizon waypoints: [r_1 (m), b_1 (rad), ...]",
-        "num_actions": cfg.psdp.num_actions,
-        "actions": actions.tolist(),
-        "action_layout": "[s_0 (start tangent / D), alpha (arrival heading - start-goal bearing, rad), s_1 (end tangent / D)]",
-        "config": resolved,
-        "steps": {},
-        "complete": False,
-    }
-    atomic_write_json(policy_dir / MANIFEST, manifest)
-
     # 3. the algorithm, with a progress line every log_every_s seconds
     T = cfg.horizon
-    total_work = sum(T - t + 1 for t in range(1, T + 1)) * cfg.psdp.m1
+    total_work = sum(T - t + 1 for t in range(1, T - len(learned) + 1)) * cfg.psdp.m1
     finished_work = 0
     t_start = time.perf_counter()
     last_print = [0.0]
@@ -276,9 +368,13 @@ def main(cfg: DictConfig) -> None:
         dtype=dtype,
         device=device,
     )
-    policy = learner.train(on_step)
+    try:
+        policy = learner.train(on_step, start_from=learned)
+    except FloatingPointError as e:  # a NaN in a batch: report it, never train on it
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(3)
     manifest["complete"] = True
-    manifest["wall_seconds"] = time.perf_counter() - t_start
+    manifest["wall_seconds"] = manifest.get("wall_seconds", 0.0) + time.perf_counter() - t_start
     atomic_write_json(policy_dir / MANIFEST, manifest)
 
     # 4. example trajectories, learned vs hand on the same trials

@@ -18,6 +18,7 @@ import io
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -66,12 +67,25 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """A deterministic ``.npz`` (fixed entry order and timestamps), readable by ``np.load``: the same
+    arrays always give the same bytes, so a resumed run reproduces the checksums of an uninterrupted one."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name in sorted(arrays):
+            arr = np.ascontiguousarray(arrays[name])
+            if arr.dtype == object:
+                raise TypeError(f"{name}: object arrays are not allowed in policy files")
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, arr, allow_pickle=False)
+    return buf.getvalue()
+
+
 def save_step(policy_dir: Path, t: int, clf: Classifier) -> dict[str, Any]:
     """Write ``step_<t>.npz``; returns the manifest entry (file name, checksum, classifier metadata)."""
     arrays, meta = clf.to_arrays()
-    buf = io.BytesIO()
-    np.savez(buf, **{k: np.ascontiguousarray(v) for k, v in arrays.items()})
-    data = buf.getvalue()
+    data = npz_bytes(arrays)
     name = f"step_{t}.npz"
     atomic_write_bytes(Path(policy_dir) / name, data)
     return {"file": name, "sha256": sha256(data), "classifier": meta}
