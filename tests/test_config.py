@@ -60,7 +60,7 @@ def test_mistyped_key_and_bad_values_fail_with_field_name(groups):
         )
     cfg = OmegaConf.to_object(groups)
     cfg["world"].min_travel = 30.0
-    with pytest.raises(ValueError, match="min_dist"):
+    with pytest.raises(ValueError, match="world.min_travel"):
         sim.build_simulator(
             world=cfg["world"],
             noise=cfg["noise"],

@@ -92,7 +92,7 @@ def test_multirun_sweep(tmp_path):
         (["horizon=0"], "horizon"),
         (["noise.sigma_theta=nan"], "noise.sigma_theta"),
         (["reward.metric=max"], "reward.metric"),
-        (["world.min_travel=40"], "min_dist"),
+        (["world.min_travel=40"], "world.max_travel: must be finite, > 0 and >= world.min_travel=40.0"),
     ],
 )
 def test_bad_config_fails_fast_with_a_clear_message(tmp_path, args, needle):

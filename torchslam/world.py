@@ -64,19 +64,23 @@ def sample_poses(
     return torch.cat((xy, th), dim=-1)
 
 
-def check_travel_range(min_dist: float, max_dist: float, size: float) -> None:
+def check_travel_range(
+    min_dist: float, max_dist: float, size: float, names: tuple[str, str] = ("min_dist", "max_dist")
+) -> None:
     """Raise ``ValueError`` unless every point of the world has a reachable next waypoint.
 
     From the centre the farthest point of the world is ``size / sqrt(2)`` away, so ``min_dist`` must be
-    below that; ``max_dist >= min_dist > 0`` is required as well.
+    below that; ``max_dist >= min_dist >= 0`` and ``max_dist > 0`` are required as well. ``names`` are
+    the field names the messages use (e.g. the config keys).
     """
+    lo, hi = names
     if not (math.isfinite(min_dist) and min_dist >= 0):
-        raise ValueError(f"min_dist: must be finite and >= 0, got {min_dist}")
+        raise ValueError(f"{lo}: must be finite and >= 0, got {min_dist}")
     if not (math.isfinite(max_dist) and max_dist >= min_dist and max_dist > 0):
-        raise ValueError(f"max_dist: must be finite and >= min_dist={min_dist} and > 0, got {max_dist}")
+        raise ValueError(f"{hi}: must be finite, > 0 and >= {lo}={min_dist}, got {max_dist}")
     if min_dist >= size / math.sqrt(2.0):
         raise ValueError(
-            f"min_dist: {min_dist} m cannot fit a {size} x {size} m world (must be < {size / math.sqrt(2):.3f})"
+            f"{lo}: {min_dist} m cannot fit a {size} x {size} m world (must be < {size / math.sqrt(2):.3f})"
         )
 
 

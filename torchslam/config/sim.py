@@ -123,7 +123,9 @@ def build_simulator(
         raise ValueError(f"world.size: must be finite and > 0, got {world.size}")
     if world.num_landmarks < 0:
         raise ValueError(f"world.num_landmarks: must be >= 0, got {world.num_landmarks}")
-    check_travel_range(world.min_travel, world.max_travel, world.size)
+    check_travel_range(
+        world.min_travel, world.max_travel, world.size, ("world.min_travel", "world.max_travel")
+    )
     motion = MotionModel(noise.sigma_trans, noise.sigma_theta, noise.floor_trans, noise.floor_theta)
     sens = RangeBearingSensor(
         sensor.sigma_range, sensor.sigma_bearing, sensor.max_range, sensor.fov, sensor.min_range
