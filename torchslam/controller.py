@@ -39,6 +39,7 @@ class ControllerParams:
     goal_tolerance: float = 0.3  # [m] a leg ends when the estimate is this close to the goal
     min_speed_fraction: float = 0.1  # [-] speed floor as a fraction of `speed` at large heading error
     path_samples: int = 101  # samples of t in [0, 1] used to track the spline
+    carrot_window: int = 32  # samples searched for the carrot each step, from the previous one on
 
     def __post_init__(self) -> None:
         for name in ("speed", "dt", "max_turn_rate", "lookahead", "goal_tolerance"):
@@ -51,6 +52,8 @@ class ControllerParams:
                 raise ValueError(f"{name}: must be finite and >= 0, got {v}")
         if not 0.0 < self.min_speed_fraction <= 1.0:
             raise ValueError(f"min_speed_fraction: must be in (0, 1], got {self.min_speed_fraction}")
+        if self.carrot_window < 2:
+            raise ValueError(f"carrot_window: must be >= 2, got {self.carrot_window}")
         if self.path_samples < 2:
             raise ValueError(f"path_samples: must be >= 2, got {self.path_samples}")
 
@@ -113,23 +116,32 @@ class SplineTracker:
         )
 
     def target(self, state: TrackerState, est_pose: Pose) -> tuple[Tensor, Tensor]:
-        """Look-ahead sample index ``(B,)`` and look-ahead point ``(B, 2)``."""
+        """Look-ahead sample index ``(B,)`` and look-ahead point ``(B, 2)``.
+
+        Only the ``carrot_window`` samples from the previous index on are searched; when none of them is
+        ``d`` away the window's last sample is the carrot (the search moves on from there next step).
+        """
         p = self.params
         N = state.path.shape[1]
-        dist = (state.path - est_pose[:, None, :2]).square().sum(-1).clamp_min(1e-18).sqrt()  # (B, N)
-        ahead = torch.arange(N, device=est_pose.device)[None, :] >= state.target_index[:, None]
-        far = ahead & (dist >= p.lookahead)
-        # first far sample at or after the previous index; the goal sample when none is left
-        hi = torch.where(
-            far.any(-1), far.to(torch.uint8).argmax(-1), torch.full_like(state.target_index, N - 1)
+        W = min(N, p.carrot_window)
+        pos = est_pose[:, None, :2]
+        idx = (state.target_index[:, None] + torch.arange(W, device=est_pose.device)).clamp_max(
+            N - 1
+        )  # (B, W)
+        pts = state.path.gather(1, idx[..., None].expand(-1, -1, 2))
+        dist = (pts - pos).square().sum(-1).clamp_min(1e-18).sqrt()  # (B, W)
+        far = dist >= p.lookahead
+        k = torch.where(
+            far.any(-1), far.to(torch.uint8).argmax(-1), torch.full_like(state.target_index, W - 1)
         )
-        hi = torch.maximum(hi, state.target_index)
+        hi = idx.gather(1, k[:, None])[:, 0]
         lo = (hi - 1).clamp_min(0)
-        d_lo, d_hi = dist.gather(1, lo[:, None])[:, 0], dist.gather(1, hi[:, None])[:, 0]
+        p_hi = pts.gather(1, k[:, None, None].expand(-1, 1, 2))[:, 0]
+        p_lo = state.path.gather(1, lo[:, None, None].expand(-1, 1, 2))[:, 0]
+        d_hi = dist.gather(1, k[:, None])[:, 0]
+        d_lo = (p_lo - pos[:, 0]).square().sum(-1).clamp_min(1e-18).sqrt()
         w = ((p.lookahead - d_lo) / (d_hi - d_lo).clamp_min(1e-12)).clamp(0.0, 1.0)
         w = torch.where(hi > lo, w, torch.ones_like(w))[:, None]
-        p_lo = state.path.gather(1, lo[:, None, None].expand(-1, 1, 2))[:, 0]
-        p_hi = state.path.gather(1, hi[:, None, None].expand(-1, 1, 2))[:, 0]
         return hi, p_lo + w * (p_hi - p_lo)
 
     def step(self, state: TrackerState, est_pose: Pose) -> tuple[Tensor, TrackerState]:

@@ -154,31 +154,38 @@ class EKFSLAM(nn.Module):
         self.gate_threshold = math.inf if gate_prob is None else -2.0 * math.log(1.0 - gate_prob)
 
     # 1. predict ---------------------------------------------------------------------------------------
-    def predict(self, belief: Belief, control: Control, active: Tensor | None = None) -> Belief:
+    def predict(
+        self, belief: Belief, control: Control, active: Tensor | None = None, *, overwrite: bool = False
+    ) -> Belief:
         """Prediction step ``belief_{k-1|k-1} -> belief_{k|k-1}``.
 
         Args:
             belief: prior belief, mean ``(B, d)``.
             control: ``(B, 2)`` commanded odometry ``u_k``.
             active: optional ``(B,)`` bool; inactive filters are returned unchanged.
+            overwrite: the caller hands ``belief``'s covariance over, so its pose rows and columns are
+                updated in place instead of copying the whole matrix first (the map block is untouched).
         """
         mean, cov, init = belief
         pose = mean[:, :POSE_DIM]
         G, V = self.motion.jacobians(pose, control)  # at the prior pose
         Q = V @ self.motion.control_cov(control) @ V.mT
         new_pose = self.motion(pose, control)
-        Sxx = symmetrize(G @ cov[:, :POSE_DIM, :POSE_DIM] @ G.mT + Q)
-        Sxm = G @ cov[:, :POSE_DIM, POSE_DIM:]
+        Pxx = cov[:, :POSE_DIM, :POSE_DIM].clone()  # small copies: autograd keeps them, cov changes in place
+        Sxx = symmetrize(G @ Pxx @ G.mT + Q)
+        # G = I except G[0, 2] and G[1, 2]: G Sxm adds multiples of the heading row to the x and y rows
+        g02, g12 = G[:, 0, 2:3], G[:, 1, 2:3]
         if active is not None:
-            a = active[:, None, None]
+            w = active.to(mean.dtype)[:, None]
+            g02, g12 = g02 * w, g12 * w
             new_pose = torch.where(active[:, None], new_pose, pose)
-            Sxx = torch.where(a, Sxx, cov[:, :POSE_DIM, :POSE_DIM])
-            Sxm = torch.where(a, Sxm, cov[:, :POSE_DIM, POSE_DIM:])
-        # the map block is untouched: copy once, then overwrite the pose rows and columns
-        new_cov = cov.clone()
+            Sxx = torch.where(active[:, None, None], Sxx, Pxx)
+        heading_row = cov[:, 2, POSE_DIM:].clone()  # (B, 2L), read before the rows change
+        new_cov = cov if overwrite else cov.clone()
+        new_cov[:, 0, POSE_DIM:] += g02 * heading_row
+        new_cov[:, 1, POSE_DIM:] += g12 * heading_row
+        new_cov[:, POSE_DIM:, :2] = new_cov[:, :2, POSE_DIM:].mT
         new_cov[:, :POSE_DIM, :POSE_DIM] = Sxx
-        new_cov[:, :POSE_DIM, POSE_DIM:] = Sxm
-        new_cov[:, POSE_DIM:, :POSE_DIM] = Sxm.mT
         new_mean = torch.cat((new_pose, mean[:, POSE_DIM:]), dim=1)
         return Belief(new_mean, new_cov, init)
 
@@ -316,7 +323,7 @@ class EKFSLAM(nn.Module):
         self, belief: Belief, control: Control, z: Measurement, visible: Tensor, active: Tensor | None = None
     ) -> tuple[Belief, UpdateInfo]:
         """One full filter step: predict with ``u_k``, then update with ``z_k`` (see the convention)."""
-        belief = self.predict(belief, control, active)
+        belief = self.predict(belief, control, active)  # a fresh copy, owned from here on
         if active is not None:
             visible = visible & active[:, None]
         return self.update(belief, z, visible, overwrite=True)

@@ -149,6 +149,8 @@ class Simulator(nn.Module):
         """
         B, L = belief.initialized.shape
         dtype, device = true_pose.dtype, true_pose.device
+        # one copy per leg; the filter then updates its own belief in place every step
+        belief = Belief(belief.mean.clone(), belief.cov.clone(), belief.initialized.clone())
         ctrl = self.hand if action is None else self.tracker
         # 1. plan from the estimated pose
         state = ctrl.start(belief.pose, goal, action)
@@ -170,8 +172,8 @@ class Simulator(nn.Module):
             z = self.sensor.sample(true_pose, landmarks, eps_z)
             visible = self.sensor.visible(true_pose, landmarks) & active[:, None]
             # 4. filter
-            belief = self.ekf.predict(belief, control, active)
-            belief, _ = self.ekf.update(belief, z, visible, overwrite=True)  # predict's output is fresh
+            belief = self.ekf.predict(belief, control, active, overwrite=True)
+            belief, _ = self.ekf.update(belief, z, visible, overwrite=True)
             # 5. bookkeeping
             w = active.to(dtype)
             path = path + realised[:, 0].abs() * w

@@ -10,4 +10,5 @@ kd: 0.1             # [-]
 goal_tolerance: 0.3 # [m]
 min_speed_fraction: 0.1  # [-]
 path_samples: 101   # [-]
+carrot_window: 32   # [-] spline samples searched for the look-ahead point per step
 max_steps: 400      # [-] per leg, reported when hit

@@ -60,6 +60,7 @@ class ControllerConfig:
     goal_tolerance: float = 0.3  # [m]
     min_speed_fraction: float = 0.1  # [-]
     path_samples: int = 101  # [-]
+    carrot_window: int = 32  # [-] spline samples searched for the look-ahead point per step
     max_steps: int = 400  # [-] control-step cap per leg (reported when hit)
 
 
@@ -107,6 +108,7 @@ def controller_params(cfg: ControllerConfig) -> ControllerParams:
         goal_tolerance=cfg.goal_tolerance,
         min_speed_fraction=cfg.min_speed_fraction,
         path_samples=cfg.path_samples,
+        carrot_window=cfg.carrot_window,
     )
 
 
