@@ -158,7 +158,14 @@ class Simulator(nn.Module):
         path = true_pose.new_zeros(B)
         max_turn = true_pose.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=device)
-        rec_true, rec_est, rec_cov, rec_u, rec_act = [true_pose], [belief.pose], [belief.pose_cov], [], []
+        # the filter updates its belief in place: record copies, not views
+        rec_true, rec_est, rec_cov, rec_u, rec_act = (
+            [true_pose],
+            [belief.pose.clone()],
+            [belief.pose_cov.clone()],
+            [],
+            [],
+        )
         for _ in range(self.max_steps):
             if not bool(active.any()):
                 break
@@ -181,8 +188,8 @@ class Simulator(nn.Module):
             steps = steps + active.long()
             if record:
                 rec_true.append(true_pose)
-                rec_est.append(belief.pose)
-                rec_cov.append(belief.pose_cov)
+                rec_est.append(belief.pose.clone())
+                rec_cov.append(belief.pose_cov.clone())
                 rec_u.append(control)
                 rec_act.append(active)
             active = active & ~ctrl.done(state, belief.pose)

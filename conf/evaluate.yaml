@@ -1,0 +1,49 @@
+# Evaluate a learned policy against the hand controller on common random numbers (Kollar & Roy Figs. 3, 5).
+# Schema: torchslam/config/evaluate.py; metrics and figures: docs/results.md.
+#   python train/evaluate.py checkpoint=logs/psdp/<run> eval.trials=300 eval.waypoints=4 seed=1
+#   python train/evaluate.py checkpoint=hand                               # hand vs hand: win rates 0
+#   python train/evaluate.py checkpoint=<4-step run> baseline=<1-step run>  # C6: two policies, same trials
+#   python train/evaluate.py -m eval_experiment=fig3 checkpoint=<1-step run>
+# world/noise/sensor/controller/filter: 'from_checkpoint' leaves every key '???', which means "the value the
+# checkpoint was trained with"; a preset or the command line (world.num_landmarks=40) sets single keys;
+# 'world=default' takes the repository defaults for the whole group.
+defaults:
+  - evaluate_schema
+  - _self_
+  - world: from_checkpoint
+  - noise: from_checkpoint
+  - sensor: from_checkpoint
+  - controller: from_checkpoint
+  - filter: from_checkpoint
+  - optional eval_experiment: null  # last, so that a preset overrides the values above
+
+checkpoint: ???        # PSDP run directory (or its policy/ directory), or 'hand'
+baseline: hand         # the other side: 'hand', or a second checkpoint (then the hand controller runs too)
+seed: 1                # eval seed (trial and noise seeds derive from it); must differ from the training seed
+dtype: float64
+device: cpu
+num_threads: 1
+eval:
+  trials: 300
+  waypoints: 4
+  iterate: receding    # horizon T < waypoints: 'receding' (pi_1 after leg T) or 'restart' (pi_1..pi_T again)
+  allow_train_seed: false
+  require_baseline: false
+plot:
+  enabled: true
+  example_trial: 0
+  ellipse_every: 8
+  landmark_ellipses: true
+  dpi: 80
+
+hydra:
+  run:
+    dir: logs/eval/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: logs/eval_multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [checkpoint, baseline, eval_experiment]

@@ -1,0 +1,299 @@
+"""train/evaluate.py and torchslam.evaluation: metrics, common random numbers, iterated policies, figures,
+bad input. One tiny policy is trained per module by the real training script (CleanRL style)."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from torchslam.config import evaluate as eval_schema
+from torchslam.config import sim as sim_schema
+from torchslam.evaluation import (
+    METRICS,
+    WIN_METRICS,
+    SideResult,
+    TrialSettings,
+    compare,
+    eval_seeds,
+    evaluate,
+    flatten,
+    sample_trials,
+)
+from torchslam.policy.base import ConstantClassifier
+from torchslam.psdp import Policy
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+TRAIN_SEED = 0
+TRAINED_NOISE = 0.2  # [rad/rad] sigma_theta of the tiny checkpoint, not the default: tests inheritance
+
+
+def _script(name: str, args: list[str], timeout: int = 120) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HYDRA_FULL_ERROR="0")
+    return subprocess.run(
+        [sys.executable, str(ROOT / "train" / name), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("ckpt")
+    r = _script(
+        "psdp.py",
+        [
+            "experiment=smoke",
+            "psdp.m1=16",
+            "psdp.num_actions=6",
+            "horizon=1",
+            "example_episodes=0",
+            "psdp.cv_folds=0",
+            "num_threads=1",
+            f"seed={TRAIN_SEED}",
+            f"noise.sigma_theta={TRAINED_NOISE}",
+            f"hydra.run.dir={run}",
+        ],
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    return run
+
+
+def _sim(num_landmarks: int = 3):
+    cfg = eval_schema.effective_sim_config(None, {"world": {"num_landmarks": num_landmarks}})
+    return cfg, sim_schema.build_simulator(**cfg)
+
+
+def _trials(cfg, n: int, legs: int, window: int, seed: int = 5):
+    w = cfg["world"]
+    s = TrialSettings(n, legs, window, w.size, w.num_landmarks, w.min_travel, w.max_travel, w.start_margin)
+    return sample_trials(s, pose_cov=sim_schema.initial_pose_cov(cfg["filter"]), seed=seed)
+
+
+def _two_step_policy() -> Policy:
+    """pi_1 always takes action 0 (a wide curve), pi_2 always action 1 (almost a point turn)."""
+    actions = torch.tensor([[1.2, 0.8, 1.2], [0.05, 0.0, 0.05]], dtype=torch.float64)
+    return Policy([ConstantClassifier(0), ConstantClassifier(1)], actions)
+
+
+# the script, end to end -------------------------------------------------------------------------------
+def test_end_to_end_writes_every_key_in_range(checkpoint, tmp_path):
+    r = _script(
+        "evaluate.py",
+        [
+            f"checkpoint={checkpoint}",
+            "eval.trials=10",
+            "eval.waypoints=2",  # > horizon 1: the iterated policy
+            "seed=3",
+            "world.num_landmarks=4",
+            f"hydra.run.dir={tmp_path}",
+        ],
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    flat = flatten(m)
+    assert m["trials"] == 10 and m["waypoints"] == 2
+    for k in WIN_METRICS:
+        assert 0.0 <= flat[f"win_rate.{k}"] <= 1.0
+        assert flat[f"win_rate.{k}"] == m["win_rate"][k] == m["comparisons"]["rl_vs_hand"]["win_rate"][k]
+    for side in ("rl", "hand"):
+        s = m[side]
+        for k in ("pose_trace", "map_trace", "map_sse"):
+            assert s[k] >= 0 and s["std"][k] >= 0 and s["sem"][k] >= 0
+            assert len(s["per_leg"][k]) == 2
+        assert 0.9 < s["path_length_ratio"] < 3.0  # the goal tolerance lets the hand controller stop short
+        assert 0 < s["max_abs_turn_rad"] <= 0.5 + 1e-9  # max_turn_rate * dt
+        assert s["capped_legs"] >= 0 and len(s["capped_legs_per_leg"]) == 2
+    # the checkpoint's training config is the default; the command line overrides single keys
+    eff = m["config"]["effective"]
+    assert eff["noise"]["sigma_theta"] == TRAINED_NOISE and eff["world"]["num_landmarks"] == 4
+    assert m["config"]["training"]["noise"]["sigma_theta"] == TRAINED_NOISE
+    assert m["config"]["training"]["world"]["num_landmarks"] == 10
+    assert m["seeds"]["training"]["checkpoint"] == TRAIN_SEED and m["seeds"]["eval"] == 3
+    assert m["sides"]["rl"]["horizon"] == 1
+    for f in ("summary.png", "example_trial.png"):
+        assert (tmp_path / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").iterdir())
+    with np.load(tmp_path / "trials.npz") as z:
+        assert z["rl/pose_trace"].shape == (10,) and z["hand/per_leg/map_sse"].shape == (2, 10)
+        np.testing.assert_allclose(z["rl/pose_trace"].mean(), m["rl"]["pose_trace"])
+
+
+def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path):
+    """Common random numbers: the same controller on the same trials and noise gives the same numbers."""
+    r = _script(
+        "evaluate.py",
+        [
+            "checkpoint=hand",
+            "eval.trials=6",
+            "eval.waypoints=2",
+            "plot.enabled=false",
+            f"hydra.run.dir={tmp_path}",
+        ],
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert all(m["win_rate"][k] == 0.0 for k in WIN_METRICS)
+    assert all(m["comparisons"]["rl_vs_hand"]["tie_rate"][k] == 1.0 for k in WIN_METRICS)
+    for k in METRICS:
+        assert m["rl"][k] == m["hand"][k]
+        assert m["rl"]["per_leg"][k] == m["hand"]["per_leg"][k]
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        ([], "error: checkpoint: required"),
+        (["checkpoint=/nonexistent/run"], "error: checkpoint: not a directory"),
+        (["checkpoint={tmp}"], "error: checkpoint: "),  # a directory without a policy manifest
+        (["checkpoint=hand", "eval.trials=0"], "error: eval.trials: must be an integer >= 1, got 0"),
+        (["checkpoint=hand", "eval.waypoints=0"], "error: eval.waypoints: must be an integer >= 1, got 0"),
+        (["checkpoint={ckpt}", f"seed={TRAIN_SEED}"], f"error: seed: {TRAIN_SEED} equals the training seed"),
+    ],
+)
+def test_bad_input_fails_fast_with_one_line(checkpoint, tmp_path, args, needle):
+    args = [a.format(tmp=tmp_path, ckpt=checkpoint) for a in args]
+    out = tmp_path / "run"
+    r = _script("evaluate.py", [*args, f"hydra.run.dir={out}"])
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    err = r.stderr.strip()
+    assert err.startswith(needle) and "\n" not in err and "Traceback" not in err, err
+    assert not (out / "metrics.json").exists()
+
+
+# the numerical core -------------------------------------------------------------------------------
+def test_iterated_policy_receding_and_restart():
+    """Horizon 2 on 4 legs: legs 1-3 use pi_1, pi_2, pi_1 in both modes (identical numbers under common
+    random numbers); leg 4 uses pi_1 (receding) or pi_2 (restart)."""
+    cfg, sim = _sim()
+    pol = _two_step_policy()
+    trials = _trials(cfg, 4, 4, window=2)
+    seed = eval_seeds(5)["noise"]
+    res = {
+        mode: evaluate(sim, {"rl": pol, "hand": None}, trials, num_legs=4, noise_seed=seed, iterate=mode)[0]
+        for mode in ("receding", "restart")
+    }
+    a, b = res["receding"]["rl"], res["restart"]["rl"]
+    np.testing.assert_array_equal(a.per_leg["pose_trace"][:3], b.per_leg["pose_trace"][:3])
+    assert not np.array_equal(a.per_leg["pose_trace"][3], b.per_leg["pose_trace"][3])
+    np.testing.assert_array_equal(
+        res["receding"]["hand"].per_trial["map_sse"], res["restart"]["hand"].per_trial["map_sse"]
+    )
+    with pytest.raises(ValueError, match="needs 5 waypoints"):
+        evaluate(sim, {"rl": pol}, _trials(cfg, 2, 4, window=1), num_legs=4, noise_seed=seed)
+
+
+def test_trials_do_not_depend_on_the_policy_horizon():
+    cfg, _ = _sim()
+    a, b = _trials(cfg, 3, 2, window=1), _trials(cfg, 3, 2, window=4)
+    assert b.waypoints.shape == (3, 5, 2)
+    torch.testing.assert_close(a.waypoints, b.waypoints[:, :2])
+    torch.testing.assert_close(a.landmarks, b.landmarks)
+    torch.testing.assert_close(a.true_pose, b.true_pose)
+    assert not torch.equal(_trials(cfg, 3, 2, window=1, seed=6).landmarks, a.landmarks)
+
+
+def test_two_policies_on_the_same_trials_and_the_win_rate_definition():
+    cfg, sim = _sim()
+    pol = _two_step_policy()
+    trials = _trials(cfg, 3, 2, window=2)
+    _, s = evaluate(
+        sim,
+        {"rl": pol, "baseline": pol, "hand": None},
+        trials,
+        num_legs=2,
+        noise_seed=1,
+        pairs=(("rl", "hand"), ("rl", "baseline"), ("baseline", "hand")),
+    )
+    c = s["comparisons"]
+    assert set(c) == {"rl_vs_hand", "rl_vs_baseline", "baseline_vs_hand"}
+    assert all(c["rl_vs_baseline"]["win_rate"][k] == 0.0 for k in WIN_METRICS)
+    assert c["rl_vs_hand"]["win_rate"] == c["baseline_vs_hand"]["win_rate"] == s["win_rate"]
+
+    def side(x):
+        x = np.asarray(x, dtype=float)
+        return SideResult(
+            [], {k: x for k in METRICS}, {k: x[None] for k in METRICS}, np.ones((1, len(x)), bool)
+        )
+
+    w = compare(side([1.0, 2.0, 3.0, 4.0]), side([2.0, 2.0, 1.0, 6.0]))
+    assert w["win_rate"]["pose_trace"] == 0.5 and w["tie_rate"]["pose_trace"] == 0.25  # strictly lower wins
+    assert w["difference_mean"]["map_sse"] == pytest.approx(-0.25)
+
+
+def test_plots_render_to_png_without_a_display():
+    from torchslam.plotting.evaluation import episode_pair, plot_noise_sweep, plot_summary, plot_sweep
+    from torchslam.plotting.trajectories import plot_episode_pairs
+
+    cfg, sim = _sim()
+    trials = _trials(cfg, 2, 2, window=2)
+    results, s = evaluate(
+        sim, {"rl": _two_step_policy(), "hand": None}, trials, num_legs=2, noise_seed=1, record=True
+    )
+    s["config"] = {"effective": eval_schema.as_plain(cfg)}
+    ep = episode_pair(trials, results, 1, landmark_ellipses=True)
+    assert ep["learned"]["landmark_cov"].shape == (3, 2, 2) and ep["hand"]["true"].shape[1] == 3
+    figs = [
+        plot_summary(s),
+        plot_sweep([5, 10], [s, s], xlabel="landmarks"),
+        plot_noise_sweep([s]),
+        plot_episode_pairs([ep], size=35.0, ellipse_every=4),
+    ]
+    for fig in figs:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=40)
+        assert buf.getvalue()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_recorded_trajectories_keep_every_step():
+    """Fig. 4 draws the pose ellipses of the recorded legs: the recorded covariances must be those of each
+    step (not views of a covariance the filter later updates in place)."""
+    cfg, sim = _sim()
+    trials = _trials(cfg, 2, 1, window=1)
+    results, _ = evaluate(sim, {"rl": None, "hand": None}, trials, num_legs=1, noise_seed=1, record=True)
+    tr = results["hand"].legs[0].trajectory
+    trace = tr.pose_cov.diagonal(dim1=-2, dim2=-1).sum(-1)  # (T + 1, B)
+    torch.testing.assert_close(trace[0], sim_schema.initial_pose_cov(cfg["filter"]).trace().expand(2))
+    assert (trace[1:] != trace[:-1]).any(), "recorded pose covariances alias one tensor"
+    torch.testing.assert_close(tr.est_pose[0], trials.belief.pose)
+
+
+# config ------------------------------------------------------------------------------------------
+def test_config_composes_and_the_checkpoint_is_the_default():
+    eval_schema.register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        d = compose(config_name="evaluate", overrides=["checkpoint=hand"])
+        assert OmegaConf.is_missing(d.noise, "sigma_theta") and eval_schema.set_keys(d.world) == {}
+        for preset in ("fig3", "fig4", "fig5a", "fig5b", "c3", "c6"):
+            c = compose(config_name="evaluate", overrides=["checkpoint=hand", f"eval_experiment={preset}"])
+            assert c.eval.trials == 300
+        assert compose(config_name="evaluate", overrides=["eval_experiment=fig5a"]).eval.waypoints == 6
+        assert compose(config_name="evaluate", overrides=["eval_experiment=c6"]).eval.require_baseline
+        f3 = compose(config_name="evaluate", overrides=["eval_experiment=fig3", "world.max_travel=12"])
+        assert eval_schema.set_keys(f3.world) == {"min_travel": 7.0, "max_travel": 12.0}
+        full = compose(config_name="evaluate", overrides=["world=default"])  # the repository defaults
+        assert eval_schema.set_keys(full.world)["num_landmarks"] == 10
+        with pytest.raises(Exception, match="sigma_thetta"):
+            compose(config_name="evaluate", overrides=["noise.sigma_thetta=0.1"])
+        with pytest.raises(Exception, match="sigma_theta"):
+            compose(config_name="evaluate", overrides=["noise.sigma_theta=abc"])
+    training = {"noise": {"sigma_theta": 0.9, "sigma_trans": 0.01}, "world": {"num_landmarks": 7}}
+    eff = eval_schema.effective_sim_config(training, {"world": f3.world})
+    assert (eff["noise"].sigma_theta, eff["noise"].sigma_trans) == (0.9, 0.01)
+    assert (eff["world"].num_landmarks, eff["world"].min_travel, eff["world"].max_travel) == (7, 7.0, 12.0)
+    assert eff["sensor"] == sim_schema.SensorConfig()  # absent from training and not set: the default
+    with pytest.raises(ValueError, match="checkpoint: training config group 'noise'"):
+        eval_schema.effective_sim_config({"noise": {"sigma_thetaa": 1.0}}, {})

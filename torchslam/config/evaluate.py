@@ -1,0 +1,134 @@
+"""Schema of ``train/evaluate.py`` and the rule that makes the checkpoint's training config the default.
+
+``conf/evaluate.yaml`` extends :class:`EvalRunConfig`. The simulator groups are those of
+:mod:`torchslam.config.sim`, plus one extra option per group, ``from_checkpoint``, registered here:
+
+    world: from_checkpoint      # every key '???': take the checkpoint's training value
+    world: default              # conf/world/default.yaml: the repository defaults, whatever was trained
+
+``from_checkpoint`` (the default of every group in ``conf/evaluate.yaml``) is the group's schema with every
+value MISSING (``???``). Whatever sets a key -- an ``eval_experiment`` preset or the command line
+(``world.num_landmarks=40``) -- replaces the MISSING value; :func:`effective_sim_config` then takes the
+checkpoint's ``policy/manifest.json`` ``config`` group by group and overwrites exactly the keys that are
+set. Keys stay typed (``noise.sigma_theta=abc`` fails in Hydra) and a mistyped key fails with Hydra's
+"not in struct" error. With ``checkpoint=hand`` there is no training config, and the repository defaults
+(the schema defaults, equal to ``conf/<group>/default.yaml``) take its place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from . import sim
+
+# the groups an evaluation inherits from the checkpoint (the action set comes with the policy itself)
+SIM_GROUPS = ("world", "noise", "sensor", "controller", "filter")
+HAND = "hand"  # checkpoint=hand / baseline=hand: the hand controller instead of a learned policy
+
+
+def _from_checkpoint_schema(schema: type) -> type:
+    """A copy of a simulator schema whose every field defaults to MISSING (same names and types)."""
+    hints = typing.get_type_hints(schema)
+    fields = [(f.name, hints[f.name], field(default=MISSING)) for f in dataclasses.fields(schema)]
+    return dataclasses.make_dataclass(f"FromCheckpoint{schema.__name__}", fields)
+
+
+FROM_CHECKPOINT = {g: _from_checkpoint_schema(sim.GROUPS[g]) for g in SIM_GROUPS}
+
+
+@dataclass
+class EvalConfig:
+    trials: int = 300  # [-] test trials (paper Fig. 5b: 300)
+    waypoints: int = 4  # [-] legs per trial (waypoints visited after the start)
+    iterate: str = "receding"  # policy of horizon T on more than T legs: "receding" or "restart"
+    allow_train_seed: bool = False  # permit seed == the checkpoint's training seed
+    require_baseline: bool = False  # refuse baseline=hand (presets that compare two checkpoints: C6)
+
+
+@dataclass
+class PlotConfig:
+    enabled: bool = True  # write summary.png and example_trial.png
+    example_trial: int = 0  # [-] index of the trial drawn learned vs hand
+    ellipse_every: int = 8  # [steps] pose 2-sigma ellipses along the drawn trajectory; 0 disables
+    landmark_ellipses: bool = True  # 2-sigma ellipses of the mapped landmarks at the end of the trial
+    dpi: int = 80
+
+
+@dataclass
+class EvalRunConfig:
+    """Top level of ``conf/evaluate.yaml``."""
+
+    checkpoint: str = MISSING  # PSDP run directory (or its policy/), or "hand"
+    baseline: str = HAND  # a second checkpoint evaluated on the same trials (C6), or "hand"
+    seed: int = 1  # eval seed; trial and noise seeds are derived from it and must differ from training
+    dtype: str = "float64"
+    device: str = "cpu"
+    num_threads: int = 1  # torch intra-op threads; 0 keeps torch's default
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    plot: PlotConfig = field(default_factory=PlotConfig)
+    world: Any = MISSING
+    noise: Any = MISSING
+    sensor: Any = MISSING
+    controller: Any = MISSING
+    filter: Any = MISSING
+
+
+def register(cs: ConfigStore | None = None) -> None:
+    """Store the schemas (``evaluate_schema``, ``<group>/from_checkpoint``) in the ConfigStore."""
+    cs = ConfigStore.instance() if cs is None else cs
+    sim.register(cs)
+    cs.store(name="evaluate_schema", node=EvalRunConfig)
+    for group, node in FROM_CHECKPOINT.items():
+        cs.store(group=group, name="from_checkpoint", node=node)
+
+
+def set_keys(node: DictConfig) -> dict[str, Any]:
+    """The keys of a group node that are set (not MISSING), as plain values."""
+    plain = OmegaConf.to_container(node)
+    return {k: plain[k] for k in node if not OmegaConf.is_missing(node, k)}
+
+
+def effective_sim_config(
+    training: dict[str, Any] | None, overrides: dict[str, DictConfig | dict[str, Any]]
+) -> dict[str, Any]:
+    """The simulator config an evaluation runs with.
+
+    Args:
+        training: the checkpoint's training config (``manifest["config"]``), or ``None`` (hand controller:
+            the schema defaults).
+        overrides: ``{group: node}``; the set (non-MISSING) keys of each node replace the training values.
+
+    Returns:
+        ``{group: schema instance}`` for :data:`SIM_GROUPS` (typed and validated by OmegaConf).
+
+    Raises:
+        ValueError: a training group that does not fit the current schema (``checkpoint: ...``).
+    """
+    out = {}
+    for group in SIM_GROUPS:
+        base = OmegaConf.structured(sim.GROUPS[group])
+        if training is not None and group in training:
+            try:
+                base = OmegaConf.merge(base, training[group])
+            except Exception as e:  # a manifest from another version of the schema
+                msg = " ".join(str(e).split("\n")[:1])
+                raise ValueError(
+                    f"checkpoint: training config group {group!r} does not fit the schema ({msg})"
+                ) from None
+        node = overrides.get(group)
+        if node is not None:
+            keys = set_keys(node) if isinstance(node, DictConfig) else dict(node)
+            base = OmegaConf.merge(base, keys)
+        out[group] = OmegaConf.to_object(base)
+    return out
+
+
+def as_plain(cfg: dict[str, Any]) -> dict[str, Any]:
+    """``{group: dict}`` of :func:`effective_sim_config`'s dataclasses (for JSON)."""
+    return {g: dataclasses.asdict(v) for g, v in cfg.items()}

@@ -1,0 +1,338 @@
+"""Evaluation of learned policies against the hand controller on common random numbers.
+
+Every side (the learned policy ``rl``, the hand controller ``hand``, optionally a second policy
+``baseline``) drives the *same* trials: the same start pose and belief, landmarks and waypoints, and the
+same per-leg noise stream (:func:`torchslam.episodes.run_episodes`, one noise group per trial, seeded by
+``(noise_seed, leg)``). Differences between sides are then due to the controllers alone, and evaluating
+the hand controller against itself gives identical numbers (win rates exactly 0).
+
+A trial is a start state of :func:`torchslam.mdp.sample_start_states` with ``N + K - 1`` waypoints: the
+robot visits the first ``N`` (``eval.waypoints``) and a policy of horizon ``K`` always sees the next
+``K``. A policy of horizon ``T < N`` is applied as the paper's iterated policy
+(:func:`torchslam.episodes.policy_step`, ``iterate="receding"`` or ``"restart"``).
+
+Metrics per trial (lower is better for the first three; all at the end of the trial unless per leg):
+
+* ``pose_trace``: trace of the pose covariance [m^2 + rad^2];
+* ``map_trace``: trace of the map covariance over the mapped landmarks [m^2];
+* ``map_sse``: sum of squared errors of the mapped landmark estimates [m^2];
+* ``path_length_ratio``: true path length / the sum of straight-line leg lengths from the start through
+  the waypoints [-];
+* ``max_abs_turn_rad``: largest commanded heading change of one control step over the trial [rad].
+
+The win rate of side ``a`` over side ``b`` is the fraction of trials where ``a``'s final value is strictly
+lower than ``b``'s. Numerical core only: no config files, no file I/O, no plotting.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .episodes import run_episodes
+from .mdp import StartStates, sample_start_states
+from .psdp import Policy, derive_seed
+from .rollout import LegResult, Simulator
+from .world import sample_waypoints
+
+METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
+WIN_METRICS = ("pose_trace", "map_trace", "map_sse")  # the paper's win-rate metrics (Figs. 3b, 5)
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """The test trials: how many, how long, in which world (plain values)."""
+
+    trials: int = 300  # [-]
+    waypoints: int = 4  # [-] legs per trial
+    window: int = 1  # [-] waypoints a policy sees: the largest horizon among the sides
+    size: float = 35.0  # [m]
+    num_landmarks: int = 10
+    min_travel: float = 7.0  # [m]
+    max_travel: float = 15.0  # [m]
+    margin: float = 2.0  # [m]
+
+    def __post_init__(self) -> None:
+        for name, key in (("trials", "eval.trials"), ("waypoints", "eval.waypoints"), ("window", "window")):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{key}: must be an integer >= 1, got {v!r}")
+
+
+def eval_seeds(seed: int) -> dict[str, int]:
+    """Seeds of the test trials, of the look-ahead waypoints and of the noise, derived from the eval seed
+    (never the training ones: training derives ``(seed, "states", t)`` and ``(seed, "noise", ...)``)."""
+    return {
+        "trials": derive_seed(seed, "eval", "trials"),
+        "lookahead": derive_seed(seed, "eval", "lookahead"),
+        "noise": derive_seed(seed, "eval", "noise"),
+    }
+
+
+def sample_trials(
+    settings: TrialSettings, *, pose_cov: Tensor, seed: int, dtype: torch.dtype = torch.float64
+) -> StartStates:
+    """``settings.trials`` start states with ``waypoints + window - 1`` waypoints each.
+
+    The start poses, beliefs, landmarks and the ``waypoints`` visited come from one stream, the
+    ``window - 1`` look-ahead waypoints after them (seen by policies, never visited) from another, so the
+    visited part of a trial depends only on ``seed``, ``trials``, ``waypoints`` and the world: policies of
+    different horizons evaluated with the same seed see the same trials.
+    """
+    s = settings
+    seeds = eval_seeds(seed)
+    g = torch.Generator().manual_seed(seeds["trials"])
+    st = sample_start_states(
+        s.trials,
+        num_waypoints=s.waypoints,
+        num_landmarks=s.num_landmarks,
+        size=s.size,
+        min_travel=s.min_travel,
+        max_travel=s.max_travel,
+        margin=s.margin,
+        pose_cov=pose_cov.double(),
+        generator=g,
+    )
+    if s.window > 1:
+        g = torch.Generator().manual_seed(seeds["lookahead"])
+        extra = sample_waypoints(
+            st.waypoints[:, -1], s.window - 1, s.min_travel, s.max_travel, s.size, generator=g
+        )
+        st = st._replace(waypoints=torch.cat((st.waypoints, extra), dim=1))
+    return st if dtype == torch.float64 else _cast(st, dtype)
+
+
+def _cast(st: StartStates, dtype: torch.dtype) -> StartStates:
+    def f(x: Tensor) -> Tensor:
+        return x.to(dtype) if x.is_floating_point() else x
+
+    return StartStates(
+        f(st.true_pose), type(st.belief)(*(f(x) for x in st.belief)), f(st.landmarks), f(st.waypoints)
+    )
+
+
+class SideResult(NamedTuple):
+    """One side's outcome on the trials.
+
+    Attributes:
+        legs: the :class:`~torchslam.rollout.LegResult` of every leg (with trajectories if recorded).
+        per_trial: ``{metric: (B,)}`` for :data:`METRICS`.
+        per_leg: ``{metric: (N, B)}``: uncertainties and SSE after leg ``n``, and the leg's own path
+            length ratio and largest turn.
+        reached: ``(N, B)`` bool, the leg ended at its goal (``False``: stopped by the step cap).
+    """
+
+    legs: list[LegResult]
+    per_trial: dict[str, np.ndarray]
+    per_leg: dict[str, np.ndarray]
+    reached: np.ndarray
+
+
+def straight_line_lengths(start: Tensor, waypoints: Tensor) -> Tensor:
+    """``(N, B)`` straight-line length of every leg: start -> waypoint 1 -> ... -> waypoint N.
+
+    Args:
+        start: ``(B, 2)`` start positions [m].
+        waypoints: ``(B, N, 2)`` the visited waypoints [m].
+    """
+    pts = torch.cat((start[:, None], waypoints), dim=1)
+    return (pts[:, 1:] - pts[:, :-1]).square().sum(-1).sqrt().T
+
+
+def side_metrics(legs: list[LegResult], trials: StartStates) -> SideResult:
+    """Per-trial and per-leg metrics of one side's legs on ``trials`` (module docstring)."""
+    N = len(legs)
+
+    def np_(x: Tensor) -> np.ndarray:
+        return x.detach().double().cpu().numpy()
+
+    straight = np_(straight_line_lengths(trials.true_pose[:, :2], trials.waypoints[:, :N]))  # (N, B)
+    path = np.stack([np_(r.path_length) for r in legs])
+    turn = np.stack([np_(r.max_abs_turn) for r in legs])
+    per_leg = {
+        "pose_trace": np.stack([np_(r.pose_trace) for r in legs]),
+        "map_trace": np.stack([np_(r.map_trace) for r in legs]),
+        "map_sse": np.stack([np_(r.map_sse) for r in legs]),
+        "path_length_ratio": path / straight,
+        "max_abs_turn_rad": turn,
+    }
+    per_trial = {
+        "pose_trace": per_leg["pose_trace"][-1],
+        "map_trace": per_leg["map_trace"][-1],
+        "map_sse": per_leg["map_sse"][-1],
+        "path_length_ratio": path.sum(0) / straight.sum(0),
+        "max_abs_turn_rad": turn.max(0),
+    }
+    reached = np.stack([r.reached.detach().cpu().numpy() for r in legs])
+    return SideResult(legs, per_trial, per_leg, reached)
+
+
+def run_side(
+    sim: Simulator,
+    policy: Policy | None,
+    trials: StartStates,
+    *,
+    num_legs: int,
+    noise_seed: int,
+    iterate: str = "receding",
+    record: bool = False,
+) -> SideResult:
+    """Drive ``num_legs`` legs of every trial with ``policy`` (``None``: the hand controller)."""
+    window = 1 if policy is None else policy.horizon
+    with torch.no_grad():
+        legs = run_episodes(
+            sim,
+            policy,
+            true_pose=trials.true_pose,
+            belief=trials.belief,
+            landmarks=trials.landmarks,
+            waypoints=trials.waypoints,
+            num_legs=num_legs,
+            window=window,
+            noise_seed=noise_seed,
+            iterate=iterate,
+            record=record,
+        )
+    return side_metrics(legs, trials)
+
+
+def _stats(x: np.ndarray) -> tuple[float, float, float]:
+    """Mean, sample std (ddof 1; 0 for one value) and standard error of the mean."""
+    n = x.shape[0]
+    std = float(x.std(ddof=1)) if n > 1 else 0.0
+    return float(x.mean()), std, std / math.sqrt(n)
+
+
+def summarize_side(res: SideResult) -> dict[str, Any]:
+    """``{metric: mean, "std": {...}, "sem": {...}, "per_leg": {metric: [N means]}, "capped_legs": ...}``."""
+    out: dict[str, Any] = {"std": {}, "sem": {}, "per_leg": {}, "per_leg_sem": {}}
+    for m in METRICS:
+        mean, std, sem = _stats(res.per_trial[m])
+        out[m], out["std"][m], out["sem"][m] = mean, std, sem
+        leg = [_stats(v) for v in res.per_leg[m]]
+        out["per_leg"][m] = [s[0] for s in leg]
+        out["per_leg_sem"][m] = [s[2] for s in leg]
+    capped = ~res.reached
+    out["capped_legs"] = int(capped.sum())
+    out["capped_legs_per_leg"] = [int(c) for c in capped.sum(1)]
+    out["trials_with_capped_leg"] = int(capped.any(0).sum())
+    return out
+
+
+def compare(a: SideResult, b: SideResult) -> dict[str, Any]:
+    """Paired comparison of side ``a`` against side ``b`` on the same trials.
+
+    Returns:
+        ``win_rate`` (fraction ``a < b``), ``tie_rate``, ``win_rate_sem`` (binomial), ``sign_test_p``
+        (two-sided sign test over the untied trials), ``per_leg_win_rate``, and the paired difference
+        ``a - b`` (``difference_mean``, ``difference_sem``) for every metric.
+    """
+    from scipy.stats import binomtest  # imported here: scipy.stats is slow to import
+
+    out: dict[str, Any] = {
+        k: {}
+        for k in (
+            "win_rate",
+            "tie_rate",
+            "win_rate_sem",
+            "sign_test_p",
+            "per_leg_win_rate",
+            "difference_mean",
+            "difference_sem",
+        )
+    }
+    for m in METRICS:
+        d = a.per_trial[m] - b.per_trial[m]
+        mean, _, sem = _stats(d)
+        out["difference_mean"][m], out["difference_sem"][m] = mean, sem
+    for m in WIN_METRICS:
+        x, y = a.per_trial[m], b.per_trial[m]
+        n = x.shape[0]
+        wins, ties = int((x < y).sum()), int((x == y).sum())
+        p = wins / n
+        out["win_rate"][m] = p
+        out["tie_rate"][m] = ties / n
+        out["win_rate_sem"][m] = math.sqrt(p * (1 - p) / n)
+        untied = n - ties
+        out["sign_test_p"][m] = float(binomtest(wins, untied, 0.5).pvalue) if untied > 0 else 1.0
+        out["per_leg_win_rate"][m] = [float((u < v).mean()) for u, v in zip(a.per_leg[m], b.per_leg[m])]
+    return out
+
+
+def evaluate(
+    sim: Simulator,
+    sides: dict[str, Policy | None],
+    trials: StartStates,
+    *,
+    num_legs: int,
+    noise_seed: int,
+    iterate: str = "receding",
+    record: bool = False,
+    pairs: tuple[tuple[str, str], ...] = (("rl", "hand"),),
+) -> tuple[dict[str, SideResult], dict[str, Any]]:
+    """Run every side on the same trials and noise and summarise.
+
+    Args:
+        sides: ``{name: policy or None (hand)}``, e.g. ``{"rl": policy, "hand": None}``.
+        trials: from :func:`sample_trials` with ``window`` >= every policy's horizon.
+        pairs: ``(a, b)`` comparisons; ``("rl", "hand")`` fills the top-level ``win_rate``.
+
+    Returns:
+        ``({name: SideResult}, summary)``; the summary holds ``trials``, ``waypoints``, ``iterate``,
+        ``win_rate`` (of the first pair), ``comparisons`` (``"<a>_vs_<b>"``: :func:`compare`) and one
+        :func:`summarize_side` block per side.
+    """
+    have = trials.waypoints.shape[1]
+    for name, pol in sides.items():
+        k = 1 if pol is None else pol.horizon
+        if have < num_legs + k - 1:
+            raise ValueError(
+                f"trials: side {name!r} (horizon {k}) needs {num_legs + k - 1} waypoints per trial "
+                f"for {num_legs} legs, got {have}"
+            )
+    results, seconds = {}, {}
+    for name, pol in sides.items():
+        t0 = time.perf_counter()
+        results[name] = run_side(
+            sim, pol, trials, num_legs=num_legs, noise_seed=noise_seed, iterate=iterate, record=record
+        )
+        seconds[name] = time.perf_counter() - t0
+    summary: dict[str, Any] = {
+        "trials": int(trials.true_pose.shape[0]),
+        "waypoints": int(num_legs),
+        "iterate": iterate,
+        "comparisons": {f"{a}_vs_{b}": compare(results[a], results[b]) for a, b in pairs},
+    }
+    if pairs:
+        first = summary["comparisons"][f"{pairs[0][0]}_vs_{pairs[0][1]}"]
+        summary["win_rate"] = dict(first["win_rate"])
+    for name, res in results.items():
+        summary[name] = summarize_side(res)
+        summary[name]["seconds"] = seconds[name]
+    return results, summary
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted names of a nested summary: ``flatten(s)["win_rate.pose_trace"] == s["win_rate"]["pose_trace"]``
+    (lists stay lists)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def landmark_covariances(cov: Tensor, num_landmarks: int) -> Tensor:
+    """``(B, L, 2, 2)`` marginal covariance of every landmark from the state covariance ``(B, 3+2L, 3+2L)``."""
+    idx = 3 + 2 * torch.arange(num_landmarks, device=cov.device)
+    rows = torch.stack((idx, idx + 1), dim=-1)  # (L, 2)
+    return cov[:, rows[:, :, None], rows[:, None, :]]

@@ -1,0 +1,261 @@
+#!/usr/bin/env python
+"""The paper's figures from evaluation runs (``train/evaluate.py``); exact commands in docs/results.md.
+
+    python train/figures.py fig3 --runs logs/paper/eval_fig3 --out docs/figures/fig3.png       # Fig. 3, C1/C2
+    python train/figures.py summary --run logs/paper/eval_fig5a --out docs/figures/fig5a.png   # Fig. 5a, C4
+    python train/figures.py summary --run logs/paper/eval_fig5b --out docs/figures/fig5b.png   # Fig. 5b, C5
+    python train/figures.py c6 --run logs/paper/eval_c6 --out docs/figures/c6.png              # C6
+    python train/figures.py fig4 --checkpoint logs/paper/four_step --seed 1 --trial 0 \
+        --out docs/figures/fig4.png                                                            # Fig. 4, C8
+    python train/figures.py timing --runs logs/paper/one_step logs/paper/four_step             # C7
+
+``fig3``, ``summary`` and ``c6`` only read ``metrics.json`` files and print the numbers they plot as a
+Markdown table. ``fig4`` simulates: it evaluates the checkpoint (with its training config) on the trials
+of ``train/evaluate.py ... seed=<seed> eval.trials=<trials> eval.waypoints=4`` (same trials, same noise)
+and draws trial ``--trial`` learned vs hand with pose and landmark covariance ellipses. Fig. 1 / C3 is
+``train/sweep_c3.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+METRIC_COLUMNS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
+
+
+def load_metrics(run: Path) -> dict[str, Any]:
+    path = run / "metrics.json" if run.is_dir() else run
+    if not path.is_file():
+        raise SystemExit(f"error: --run: no metrics.json in {run}")
+    return json.loads(path.read_text())
+
+
+def sweep_metrics(runs: Path) -> list[dict[str, Any]]:
+    """Every job's metrics.json of an evaluation multirun directory (sorted by path)."""
+    found = sorted(runs.glob("*/metrics.json"))
+    if not found:
+        raise SystemExit(f"error: --runs: no */metrics.json under {runs}")
+    return [json.loads(p.read_text()) for p in found]
+
+
+def side_row(m: dict[str, Any], side: str) -> str:
+    s = m[side]
+    cells = [f"{s[k]:.4g} +- {s['sem'][k]:.2g}" for k in METRIC_COLUMNS]
+    return f"| {side} | " + " | ".join(cells) + f" | {s['capped_legs']} |"
+
+
+def print_summary(m: dict[str, Any]) -> None:
+    sides = [s for s in ("rl", "baseline", "hand") if s in m]
+    print(f"{m['trials']} trials x {m['waypoints']} waypoints, iterate={m['iterate']}")
+    print("| side | " + " | ".join(METRIC_COLUMNS) + " | capped legs |")
+    print("|" + " --- |" * (len(METRIC_COLUMNS) + 2))
+    for s in sides:
+        print(side_row(m, s))
+    print("\n| comparison | " + " | ".join(f"win rate {k} (sign-test p)" for k in m["win_rate"]) + " |")
+    print("|" + " --- |" * (len(m["win_rate"]) + 1))
+    for name, c in m["comparisons"].items():
+        cells = [f"{c['win_rate'][k]:.3f} ({c['sign_test_p'][k]:.2g})" for k in m["win_rate"]]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+
+
+def save(fig, out: Path, dpi: int) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    print(f"wrote {out}")
+
+
+def cmd_summary(args: argparse.Namespace) -> None:
+    from torchslam.plotting.evaluation import plot_summary
+
+    m = load_metrics(args.run)
+    print_summary(m)
+    sides = [s for s in ("rl", "baseline", "hand") if s in m]
+    labels = [{"rl": "learned", "baseline": "baseline"}.get(s, s) for s in sides]
+    fig = plot_summary(m, sides=sides, labels=labels, comparison=args.comparison, title=args.title)
+    save(fig, args.out, args.dpi)
+
+
+def cmd_c6(args: argparse.Namespace) -> None:
+    m = load_metrics(args.run)
+    if "rl_vs_baseline" not in m["comparisons"]:
+        raise SystemExit(f"error: --run: {args.run} was not evaluated with baseline=<checkpoint>")
+    args.comparison = args.comparison or "rl_vs_baseline"
+    cmd_summary(args)
+    c = m["comparisons"]["rl_vs_baseline"]
+    print("\npaired difference rl - baseline (mean +- sem):")
+    for k in METRIC_COLUMNS:
+        print(f"  {k}: {c['difference_mean'][k]:.4g} +- {c['difference_sem'][k]:.2g}")
+
+
+def cmd_fig3(args: argparse.Namespace) -> None:
+    from torchslam.plotting.evaluation import plot_sweep
+
+    rows = sweep_metrics(args.runs)
+    x = [r["config"]["effective"]["world"]["num_landmarks"] for r in rows]
+    order = np.argsort(x)
+    print(
+        "| landmarks | trials | rl pose trace | hand pose trace | rl map trace | hand map trace | "
+        "win pose | win map | win SSE |"
+    )
+    print("|" + " --- |" * 9)
+    for i in order:
+        r = rows[i]
+        w = r["win_rate"]
+        print(
+            f"| {x[i]} | {r['trials']} | {r['rl']['pose_trace']:.4g} | {r['hand']['pose_trace']:.4g} | "
+            f"{r['rl']['map_trace']:.4g} | {r['hand']['map_trace']:.4g} | {w['pose_trace']:.3f} | "
+            f"{w['map_trace']:.3f} | {w['map_sse']:.3f} |"
+        )
+    fig = plot_sweep(
+        x,
+        rows,
+        xlabel="number of landmarks",
+        labels=("learned", "hand"),
+        metrics=("pose_trace", "map_trace", "map_sse"),
+        title=args.title or "Fig. 3: one-step policy vs hand controller",
+    )
+    save(fig, args.out, args.dpi)
+
+
+def cmd_fig4(args: argparse.Namespace) -> None:
+    from torchslam.config.evaluate import effective_sim_config
+    from torchslam.config.sim import build_simulator, initial_pose_cov
+    from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
+    from torchslam.plotting.evaluation import episode_pair
+    from torchslam.plotting.trajectories import plot_episode_pairs
+    from torchslam.policy.io import PolicyFileError, load_policy, read_manifest
+
+    torch.set_num_threads(args.num_threads)
+    try:
+        _, manifest = read_manifest(args.checkpoint)
+        policy = load_policy(args.checkpoint, dtype=torch.float64)
+    except PolicyFileError as e:
+        raise SystemExit(f"error: --checkpoint: {e}") from None
+    if not 0 <= args.trial < args.trials:
+        raise SystemExit(f"error: --trial: must be in [0, --trials = {args.trials}), got {args.trial}")
+    if manifest.get("config", {}).get("seed") == args.seed:
+        raise SystemExit(f"error: --seed: {args.seed} equals the checkpoint's training seed")
+    cfg = effective_sim_config(manifest.get("config"), {})
+    sim = build_simulator(**cfg)
+    w = cfg["world"]
+    settings = TrialSettings(
+        trials=args.trials,
+        waypoints=args.waypoints,
+        window=policy.horizon,
+        size=w.size,
+        num_landmarks=w.num_landmarks,
+        min_travel=w.min_travel,
+        max_travel=w.max_travel,
+        margin=w.start_margin,
+    )
+    trials = sample_trials(settings, pose_cov=initial_pose_cov(cfg["filter"]), seed=args.seed)
+    t0 = time.perf_counter()
+    results, summary = evaluate(
+        sim,
+        {"rl": policy, "hand": None},
+        trials,
+        num_legs=args.waypoints,
+        noise_seed=eval_seeds(args.seed)["noise"],
+        iterate=args.iterate,
+        record=True,
+    )
+    b = args.trial
+    print(f"simulated {args.trials} trials in {time.perf_counter() - t0:.1f} s; trial {b}:")
+    for side in ("rl", "hand"):
+        vals = ", ".join(f"{k} {results[side].per_trial[k][b]:.4g}" for k in METRIC_COLUMNS)
+        print(f"  {side}: {vals}")
+    ep = episode_pair(trials, results, b, landmark_ellipses=True)
+    fig = plot_episode_pairs(
+        [ep],
+        size=w.size,
+        titles=(f"learned, horizon {policy.horizon} (trial {b})", "hand"),
+        ellipse_every=args.ellipse_every,
+    )
+    save(fig, args.out, args.dpi)
+
+
+def cmd_timing(args: argparse.Namespace) -> None:
+    from torchslam.mdp import waypoint_features
+    from torchslam.policy.io import load_policy, read_manifest
+
+    torch.set_num_threads(1)
+    print(
+        "| run | horizon | m1 | actions | wall [s] | simulation [s] | SVM fit [s] (max step) | "
+        "classify one state [ms] |"
+    )
+    print("|" + " --- |" * 8)
+    for run in args.runs:
+        _, man = read_manifest(run)
+        pol = load_policy(run, dtype=torch.float64)
+        steps = man.get("steps", {}).values()
+        sim_s = sum(s["seconds"]["simulation"] for s in steps)
+        fit_s = max((s["seconds"]["fit"] for s in steps), default=float("nan"))
+        pose = torch.zeros(1, 3, dtype=torch.float64)
+        wps = torch.tensor([[[5.0 + 2.0 * k, 3.0] for k in range(pol.horizon)]], dtype=torch.float64)
+        feats = waypoint_features(pose, wps)
+        times = []
+        for _ in range(50):
+            t0 = time.perf_counter()
+            pol.classifiers[0].predict_torch(feats)
+            times.append(time.perf_counter() - t0)
+        print(
+            f"| {run} | {man['horizon']} | {man['config']['psdp']['m1']} | {man['num_actions']} | "
+            f"{man.get('wall_seconds', float('nan')):.0f} | {sim_s:.0f} | {fit_s:.2f} | "
+            f"{1e3 * float(np.median(times)):.2f} |"
+        )
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    def common(sp: argparse.ArgumentParser, out: bool = True) -> None:
+        if out:
+            sp.add_argument(
+                "--out", type=Path, required=True, help="PNG to write, e.g. docs/figures/fig3.png"
+            )
+            sp.add_argument("--dpi", type=int, default=110)
+            sp.add_argument("--title", default="")
+
+    s = sub.add_parser("summary", help="bar chart of one evaluation (Fig. 5a, 5b)")
+    s.add_argument("--run", type=Path, required=True, help="evaluation run directory")
+    s.add_argument("--comparison", default=None, help="e.g. rl_vs_hand (default: the first)")
+    common(s)
+    s.set_defaults(func=cmd_summary)
+    s = sub.add_parser("c6", help="four-step vs iterated one-step (evaluate.py baseline=<run>)")
+    s.add_argument("--run", type=Path, required=True)
+    s.add_argument("--comparison", default=None)
+    common(s)
+    s.set_defaults(func=cmd_c6)
+    s = sub.add_parser("fig3", help="means and win rates over landmark counts (an evaluate.py multirun)")
+    s.add_argument("--runs", type=Path, required=True, help="the multirun's hydra.sweep.dir")
+    common(s)
+    s.set_defaults(func=cmd_fig3)
+    s = sub.add_parser("fig4", help="one trial, learned vs hand, with covariance ellipses")
+    s.add_argument("--checkpoint", type=Path, required=True)
+    s.add_argument("--seed", type=int, default=1, help="eval seed (as evaluate.py seed=)")
+    s.add_argument("--trials", type=int, default=300, help="as evaluate.py eval.trials (same trials)")
+    s.add_argument("--waypoints", type=int, default=4)
+    s.add_argument("--trial", type=int, default=0)
+    s.add_argument("--iterate", default="receding", choices=("receding", "restart"))
+    s.add_argument("--ellipse-every", type=int, default=8)
+    s.add_argument("--num-threads", type=int, default=1)
+    common(s)
+    s.set_defaults(func=cmd_fig4)
+    s = sub.add_parser("timing", help="training and classification times of PSDP runs (C7)")
+    s.add_argument("--runs", type=Path, nargs="+", required=True)
+    s.set_defaults(func=cmd_timing)
+    args = p.parse_args(argv)
+    args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
