@@ -33,7 +33,7 @@ from omegaconf import DictConfig, OmegaConf
 
 import torchslam
 from torchslam.config import evaluate as schema
-from torchslam.config.sim import build_simulator, initial_pose_cov
+from torchslam.config.sim import build_simulator, check_device, initial_pose_cov
 from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, flatten, sample_trials
 from torchslam.policy.io import PolicyFileError, atomic_write_bytes, atomic_write_json, read_manifest
 from torchslam.psdp import Policy
@@ -111,15 +111,10 @@ def validate(cfg: DictConfig) -> None:
     )
     need(cfg.plot.ellipse_every >= 0, f"plot.ellipse_every: must be >= 0, got {cfg.plot.ellipse_every}")
     need(cfg.dtype in ("float32", "float64"), f"dtype: must be float32 or float64, got {cfg.dtype}")
-    need(
-        cfg.device in ("cpu", "cuda") or str(cfg.device).startswith("cuda:"),
-        f"device: unknown device {cfg.device}",
-    )
-    if str(cfg.device).startswith("cuda"):
-        need(
-            torch.cuda.is_available(),
-            f"device: {cfg.device} requested but CUDA is not available on this machine",
-        )
+    try:
+        check_device(cfg.device)
+    except ValueError as e:
+        need(False, str(e))
     need(cfg.num_threads >= 0, f"num_threads: must be >= 0, got {cfg.num_threads}")
 
 

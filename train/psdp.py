@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 import torchslam
 from torchslam.config import psdp as schema
-from torchslam.config.sim import action_set, build_simulator, initial_pose_cov
+from torchslam.config.sim import action_set, build_simulator, check_device, initial_pose_cov
 from torchslam.episodes import concat_trajectories, run_episodes
 from torchslam.mdp import sample_start_states
 from torchslam.policy import MLPClassifier, SVMClassifier
@@ -81,15 +81,10 @@ def validate(cfg: DictConfig) -> None:
         cfg.reward.metric in ("trace", "det"),
         f"reward.metric: must be 'trace' or 'det', got {cfg.reward.metric}",
     )
-    need(
-        cfg.device in ("cpu", "cuda") or str(cfg.device).startswith("cuda:"),
-        f"device: unknown device {cfg.device}",
-    )
-    if str(cfg.device).startswith("cuda"):
-        need(
-            torch.cuda.is_available(),
-            f"device: {cfg.device} requested but CUDA is not available on this machine",
-        )
+    try:
+        check_device(cfg.device)
+    except ValueError as e:
+        need(False, str(e))
     for group in ("noise", "sensor", "controller", "world"):
         for k, v in cfg[group].items():
             if isinstance(v, float):

@@ -97,6 +97,15 @@ def register(cs: ConfigStore | None = None) -> None:
         cs.store(group=group, name=f"{group}_schema", node=node)
 
 
+def check_device(device: str) -> None:
+    """Raise ``ValueError`` naming ``device`` unless it is ``cpu`` or an available ``cuda[:n]``."""
+    device = str(device)
+    if not (device == "cpu" or device == "cuda" or device.startswith("cuda:")):
+        raise ValueError(f"device: unknown device {device}")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device: {device} requested but CUDA is not available on this machine")
+
+
 def controller_params(cfg: ControllerConfig) -> ControllerParams:
     return ControllerParams(
         speed=cfg.speed,
