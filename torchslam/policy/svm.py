@@ -88,57 +88,83 @@ class SVMClassifier:
         return int(self.support_vectors.shape[0])
 
     # inference -----------------------------------------------------------------------------------------
-    def _pair_tables(self, device: torch.device, dtype: torch.dtype) -> tuple[Tensor, ...]:
+    def _tables(self, device: torch.device, dtype: torch.dtype) -> tuple[Tensor, ...]:
+        """Per-class coefficient tables in libsvm's convention, cached per device and dtype.
+
+        ``C[s, c']`` is the weight of support vector ``s`` (of class ``c``) in the decision function of the
+        pair ``(c, c')`` (libsvm's ``dual_coef[c' if c' < c else c' - 1, s]``), zero for ``c' = c``;
+        ``B[i, j] = B[j, i]`` the intercept of pair ``(i, j)``.
+        """
         key = (str(device), dtype)
         if key not in self._torch_cache:
             k = len(self.classes)
             start = np.concatenate(([0], np.cumsum(self.n_support)))
-            sv_class = np.repeat(np.arange(k), self.n_support)  # class of every support vector
-            # W[s, p]: weight of support vector s in the decision function of pair p = (i, j)
-            pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
-            W = np.zeros((self.num_support_vectors, len(pairs)))
-            for p, (i, j) in enumerate(pairs):
-                si, sj = slice(start[i], start[i + 1]), slice(start[j], start[j + 1])
-                W[si, p] = self.dual_coef[j - 1, si]
-                W[sj, p] = self.dual_coef[i, sj]
-            del sv_class
-            if k == 2:  # scikit-learn flips the sign of the binary problem; back to libsvm's convention
-                W, intercept = -W, -self.intercept
-            else:
-                intercept = self.intercept
-            pi = np.array([i for i, _ in pairs], dtype=np.int64)
-            pj = np.array([j for _, j in pairs], dtype=np.int64)
+            sign = -1.0 if k == 2 else 1.0  # scikit-learn flips the binary problem; back to libsvm's sign
+            C = np.zeros((self.num_support_vectors, k))
+            B = np.zeros((k, k))
+            p = 0
+            for i in range(k):
+                si = slice(start[i], start[i + 1])
+                for j in range(k):
+                    if j != i:
+                        C[si, j] = sign * self.dual_coef[j if j < i else j - 1, si]
+                for j in range(i + 1, k):
+                    B[i, j] = B[j, i] = sign * self.intercept[p]
+                    p += 1
             t = lambda a, dt=dtype: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
+            iu, ju = np.triu_indices(k, 1)  # libsvm's pair order (0,1), (0,2), ..., (1,2), ...
+            # votes = [dec > 0] @ D + (pairs won by j when they are lost by i): D[p, i_p] = 1, D[p, j_p] = -1
+            D = np.zeros((len(iu), k))
+            D[np.arange(len(iu)), iu] = 1.0
+            D[np.arange(len(iu)), ju] = -1.0
+            base = np.bincount(ju, minlength=k).astype(float)
             self._torch_cache[key] = (
                 t(self.support_vectors),
-                t(W),
-                t(intercept),
-                t(pi, torch.long),
-                t(pj, torch.long),
+                t(C),
+                t(B[iu, ju]),
+                t(iu * k + ju, torch.long),
+                t(ju * k + iu, torch.long),
+                t(D),
+                t(base),
                 t(self.mean),
                 t(self.scale),
                 t(self.classes, torch.long),
+                t(start, torch.long),
             )
         return self._torch_cache[key]
 
     def decision_function_torch(self, X: Tensor) -> Tensor:
         """``(n, k(k-1)/2)`` one-vs-one decision values in libsvm's pair order and sign convention
-        (positive votes for the lower class; scikit-learn's binary ``decision_function`` is the negative)."""
-        sv, W, b, _, _, mean, scale, _ = self._pair_tables(X.device, X.dtype)
+        (positive votes for the lower class; scikit-learn's binary ``decision_function`` is the negative).
+
+        The kernel row of a support vector of class ``c`` only enters the pairs ``(c, .)``, so the pair
+        decisions cost ``n * nSV * k`` (per-class partial sums ``Q[n, c, c']``, then
+        ``f_ij = Q[i, j] + Q[j, i] + b_ij``) rather than ``n * nSV * k(k-1)/2``.
+        """
+        sv, C, b, ij, ji, _, _, mean, scale, _, start = self._tables(X.device, X.dtype)
         Xs = (X - mean) / scale
         d2 = (Xs.square().sum(-1, keepdim=True) - 2.0 * Xs @ sv.T + sv.square().sum(-1)).clamp_min(0.0)
-        return torch.exp(-self.gamma * d2) @ W + b
+        Kx = torch.exp(-self.gamma * d2)  # (n, nSV)
+        k = C.shape[1]
+        st = start.tolist()
+        Q = Kx.new_empty(X.shape[0], k, k)
+        for c in range(k):
+            torch.mm(Kx[:, st[c] : st[c + 1]], C[st[c] : st[c + 1]], out=Q[:, c])
+        Q = Q.reshape(X.shape[0], k * k)
+        return Q.index_select(1, ij) + Q.index_select(1, ji) + b  # index_select: much faster than Q[:, ij]
 
-    def predict_torch(self, X: Tensor, chunk: int = 65536) -> Tensor:
-        """``(n,)`` labels, evaluated in chunks of ``chunk`` rows to bound the kernel matrix."""
-        _, _, _, pi, pj, _, _, classes = self._pair_tables(X.device, X.dtype)
-        k = len(self.classes)
+    def predict_torch(self, X: Tensor, chunk: int = 4096) -> Tensor:
+        """``(n,)`` labels, evaluated in chunks of ``chunk`` rows to bound the ``(chunk, k(k-1)/2)`` decisions.
+
+        libsvm's vote: the pair ``(i, j)``, ``i < j``, votes for ``i`` when its decision value is positive,
+        else for ``j``; the first class with the most votes wins. The votes are one matrix product
+        (exact: small integers in floating point).
+        """
+        D, base, classes = (self._tables(X.device, X.dtype)[i] for i in (5, 6, 9))
         out = []
         for X_c in X.split(chunk):
-            dec = self.decision_function_torch(X_c)
-            winner = torch.where(dec > 0, pi, pj)  # (n, pairs)
-            votes = torch.zeros(X_c.shape[0], k, dtype=torch.long, device=X.device)
-            votes.scatter_add_(1, winner, torch.ones_like(winner))
+            won = (self.decision_function_torch(X_c) > 0).to(X.dtype)
+            votes = won @ D + base
             out.append(classes[votes.argmax(-1)])  # argmax returns the first maximum, as libsvm
         return torch.cat(out) if out else torch.zeros(0, dtype=torch.long, device=X.device)
 
