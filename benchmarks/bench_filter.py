@@ -1,0 +1,397 @@
+#!/usr/bin/env python
+"""EKF-SLAM filter steps per second: the batched filter against a per-filter NumPy loop.
+
+    .venv/bin/python benchmarks/bench_filter.py            # full table, updates docs/performance.md
+    .venv/bin/python benchmarks/bench_filter.py --quick    # seconds (CI)
+
+One *filter step* is one predict plus the measurement updates (or initialisations) of the landmarks
+visible at that step, for one filter. ``B`` robots drive circles (0.25 m per step, a constant turn of
+0.05-0.15 rad per step, noisy odometry) among ``L`` landmarks; the default sensor (6 m range,
+omnidirectional) sees
+
+* ``sparse``: landmarks uniform over the paper's 35 x 35 m world (about one landmark in view at L = 10),
+* ``dense``: landmarks uniform over 15 x 15 m (several in view at every step).
+
+The truth (odometry, measurements, visibility) is generated outside the timed region; only
+``EKFSLAM.predict`` + ``EKFSLAM.update`` (under ``torch.no_grad``) are timed. The comparison is the same
+work written as a typical user would write it: one filter at a time in NumPy, dense ``(d, d)``
+Jacobians, ``np.linalg.inv`` of the innovation covariance and the textbook Joseph-form update per
+visible landmark (Thrun et al., Probabilistic Robotics, Table 10.1 with the paper's odometry model). It
+runs on at most ``--loop-filters`` filters and is reported per filter step; both are measured side by
+side for every row. Before timing, the two are checked to give the same beliefs on a small case.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import time
+
+import common
+import numpy as np
+import torch
+
+from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor, initial_belief
+from torchslam.config.sim import FilterConfig, NoiseConfig, SensorConfig, initial_pose_cov
+
+SETTINGS = {"sparse": 35.0, "dense": 15.0}  # [m] side of the square the landmarks are drawn from
+STEP_LENGTH = 0.25  # [m] per control step (controller.speed * controller.dt)
+
+
+# scenario -----------------------------------------------------------------------------------------------
+class Drive:
+    """``B`` robots driving circles among ``L`` landmarks; :meth:`next` yields one step of truth."""
+
+    def __init__(
+        self, B: int, L: int, size: float, motion: MotionModel, sensor: RangeBearingSensor, seed: int
+    ):
+        self.g = torch.Generator().manual_seed(seed)
+        g, f64 = self.g, torch.float64
+        self.motion, self.sensor = motion, sensor
+        self.landmarks = size * torch.rand(B, L, 2, generator=g, dtype=f64)
+        xy = 2.0 + (size - 4.0) * torch.rand(B, 2, generator=g, dtype=f64)
+        th = math.pi * (2.0 * torch.rand(B, 1, generator=g, dtype=f64) - 1.0)
+        self.pose = torch.cat((xy, th), -1)
+        sign = torch.where(torch.rand(B, generator=g, dtype=f64) < 0.5, -1.0, 1.0)
+        turn = sign * (0.05 + 0.1 * torch.rand(B, generator=g, dtype=f64))  # [rad] per step
+        self.control = torch.stack((torch.full_like(turn, STEP_LENGTH), turn), -1)
+
+    def next(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(B, 2)`` commanded odometry, ``(B, L, 2)`` measurements, ``(B, L)`` visibility (float64)."""
+        B, L = self.landmarks.shape[:2]
+        eps_m = torch.randn(B, 2, generator=self.g, dtype=torch.float64)
+        eps_z = torch.randn(B, L, 2, generator=self.g, dtype=torch.float64)
+        self.pose, _ = self.motion.sample(self.pose, self.control, eps_m)
+        z = self.sensor.sample(self.pose, self.landmarks, eps_z)
+        return self.control, z, self.sensor.visible(self.pose, self.landmarks)
+
+
+def models() -> tuple[MotionModel, RangeBearingSensor, torch.Tensor]:
+    """The default noise and sensor config (torchslam/config/sim.py) and the initial pose covariance."""
+    n, s = NoiseConfig(), SensorConfig()
+    motion = MotionModel(n.sigma_trans, n.sigma_theta, n.floor_trans, n.floor_theta)
+    sensor = RangeBearingSensor(s.sigma_range, s.sigma_bearing, s.max_range, s.fov, s.min_range)
+    return motion, sensor, initial_pose_cov(FilterConfig())
+
+
+# the per-filter NumPy loop a user would write -----------------------------------------------------------
+def wrap(a):
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def numpy_filter_step(mu, S, init, u, z, vis, R, sigma, floor):
+    """One predict + sequential textbook updates for one filter (dense matrices, in place on ``init``).
+
+    ``mu (d,)``, ``S (d, d)``, ``init (L,)`` bool, ``u (2,)``, ``z (L, 2)``, ``vis (L,)`` bool.
+    """
+    d = mu.shape[0]
+    L = (d - 3) // 2
+    dt = mu.dtype
+    # predict: mu' = g(mu, u), S' = G S G^T + Fx^T V M V^T Fx
+    th = mu[2]
+    c, s = math.cos(th), math.sin(th)
+    Fx = np.hstack((np.eye(3, dtype=dt), np.zeros((3, 2 * L), dtype=dt)))
+    jG = np.array([[0.0, 0.0, -u[0] * s], [0.0, 0.0, u[0] * c], [0.0, 0.0, 0.0]], dtype=dt)
+    G = np.eye(d, dtype=dt) + Fx.T @ jG @ Fx
+    V = np.array([[c, 0.0], [s, 0.0], [0.0, 1.0]], dtype=dt)
+    M = np.diag((sigma * np.abs(u) + floor) ** 2).astype(dt)
+    mu = mu.copy()
+    mu[0] += u[0] * c
+    mu[1] += u[0] * s
+    mu[2] = wrap(th + u[1])
+    S = G @ S @ G.T + Fx.T @ (V @ M @ V.T) @ Fx
+    # update, one visible landmark at a time
+    for j in range(L):
+        if not vis[j]:
+            continue
+        i = 3 + 2 * j
+        if not init[j]:  # initialise from the inverse sensor model, with the full cross-covariance
+            r, b = z[j]
+            ang = mu[2] + b
+            ca, sa = math.cos(ang), math.sin(ang)
+            mu[i] = mu[0] + r * ca
+            mu[i + 1] = mu[1] + r * sa
+            Gx = np.array([[1.0, 0.0, -r * sa], [0.0, 1.0, r * ca]], dtype=dt)
+            Gz = np.array([[ca, -r * sa], [sa, r * ca]], dtype=dt)
+            rows = Gx @ S[:3, :]
+            S[i : i + 2, :] = rows
+            S[:, i : i + 2] = rows.T
+            Smm = Gx @ S[:3, :3] @ Gx.T + Gz @ R @ Gz.T
+            S[i : i + 2, i : i + 2] = 0.5 * (Smm + Smm.T)
+            init[j] = True
+            continue
+        delta = mu[i : i + 2] - mu[:2]
+        q = max(float(delta @ delta), 1e-12)
+        r = math.sqrt(q)
+        zhat = np.array([r, wrap(math.atan2(delta[1], delta[0]) - mu[2])], dtype=dt)
+        H = np.zeros((2, d), dtype=dt)
+        H[:, :3] = [[-delta[0] / r, -delta[1] / r, 0.0], [delta[1] / q, -delta[0] / q, -1.0]]
+        H[:, i : i + 2] = [[delta[0] / r, delta[1] / r], [-delta[1] / q, delta[0] / q]]
+        Sin = H @ S @ H.T + R
+        K = S @ H.T @ np.linalg.inv(Sin)
+        nu = z[j] - zhat
+        nu[1] = wrap(nu[1])
+        mu = mu + K @ nu
+        IKH = np.eye(d, dtype=dt) - K @ H
+        S = IKH @ S @ IKH.T + K @ R @ K.T
+        S = 0.5 * (S + S.T)
+    mu[2] = wrap(mu[2])
+    return mu, S
+
+
+def numpy_run(bel: Belief, steps: list, R: np.ndarray, sigma: np.ndarray, floor: np.ndarray):
+    """Every filter of ``bel`` through ``steps`` (numpy tuples), one filter at a time; returns the
+    final means, covariances and masks and the seconds spent filtering."""
+    means, covs, inits = bel.mean.numpy().copy(), bel.cov.numpy().copy(), bel.initialized.numpy().copy()
+    t0 = time.perf_counter()
+    for b in range(means.shape[0]):
+        mu, S, init = means[b], covs[b], inits[b]
+        for u, z, vis in steps:
+            mu, S = numpy_filter_step(mu, S, init, u[b], z[b], vis[b], R, sigma, floor)
+        means[b], covs[b] = mu, S
+    return means, covs, inits, time.perf_counter() - t0
+
+
+def numpy_params(motion: MotionModel, sensor: RangeBearingSensor, dtype: torch.dtype):
+    R = sensor.noise_cov(torch.zeros((), dtype=dtype)).numpy()
+    sigma = torch.stack((motion.sigma_trans, motion.sigma_theta)).to(dtype).numpy()
+    floor = torch.stack((motion.floor_trans, motion.floor_theta)).to(dtype).numpy()
+    return R, sigma, floor
+
+
+def start_belief(drive: Drive, L: int, P0: torch.Tensor, dtype: torch.dtype, device: str) -> Belief:
+    bel = initial_belief(drive.pose.clone(), P0, L)
+    return Belief(bel.mean.to(device, dtype), bel.cov.to(device, dtype), bel.initialized.to(device))
+
+
+def check_equal(ekf: EKFSLAM, motion, sensor, P0) -> float:
+    """Batched filter == NumPy loop on 6 filters, L = 10, 60 steps, dense map, float64 (asserted)."""
+    L, steps = 10, 60
+    drive = Drive(6, L, SETTINGS["dense"], motion, sensor, seed=123)
+    bel = start_belief(drive, L, P0, torch.float64, "cpu")
+    rec = []
+    with torch.no_grad():
+        out = bel
+        for _ in range(steps):
+            u, z, vis = drive.next()
+            rec.append((u.numpy(), z.numpy(), vis.numpy()))
+            out, _ = ekf.step(out, u, z, vis)
+    means, covs, inits, _ = numpy_run(bel, rec, *numpy_params(motion, sensor, torch.float64))
+    assert inits.sum() > 0 and (inits == out.initialized.numpy()).all(), "landmark masks differ"
+    np.testing.assert_allclose(out.mean.numpy(), means, rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(out.cov.numpy(), covs, rtol=1e-6, atol=1e-10)
+    return float(np.abs(out.cov.numpy() - covs).max())
+
+
+# measurement --------------------------------------------------------------------------------------------
+def predict_in_place(ekf: EKFSLAM) -> bool:
+    """Whether this version of ``EKFSLAM.predict`` can update a belief it is handed in place."""
+    return "overwrite" in inspect.signature(ekf.predict).parameters
+
+
+def bench_batched(
+    ekf, motion, sensor, P0, *, B, L, size, dtype, device, min_time, min_steps, max_steps, in_place
+):
+    """Filter steps per second of the batched filter and mean visible landmarks per filter step.
+
+    ``in_place``: ``predict(..., overwrite=True)`` + ``update(..., overwrite=True)`` on a belief this loop
+    owns (what ``Simulator.leg`` does); otherwise ``EKFSLAM.step`` (predict returns a fresh copy).
+    """
+    drive = Drive(B, L, size, motion, sensor, seed=1000 + B + L)
+    bel = start_belief(drive, L, P0, dtype, device)
+
+    def step(bel, u, z, vis):
+        if in_place:
+            return ekf.update(ekf.predict(bel, u, overwrite=True), z, vis, overwrite=True)
+        return ekf.step(bel, u, z, vis)
+
+    def data():
+        u, z, vis = drive.next()
+        return u.to(device, dtype), z.to(device, dtype), vis.to(device)
+
+    timed_s, steps, visible = 0.0, 0, 0.0
+    with torch.no_grad():
+        bel, _ = step(bel, *data())  # warm-up (first sightings, allocator)
+        while steps < max_steps and (steps < min_steps or timed_s < min_time):
+            u, z, vis = data()
+            if device != "cpu":
+                torch.cuda.synchronize()
+            t0 = time.perf_counter()
+            bel, _ = step(bel, u, z, vis)
+            if device != "cpu":
+                torch.cuda.synchronize()
+            timed_s += time.perf_counter() - t0
+            steps += 1
+            visible += float(vis.sum()) / B
+    assert torch.isfinite(bel.cov).all()
+    return B * steps / timed_s, visible / steps, steps
+
+
+def bench_loop(motion, sensor, P0, *, n, L, size, dtype, min_time):
+    """Filter steps per second of the per-filter NumPy loop on ``n`` filters."""
+    drive = Drive(n, L, size, motion, sensor, seed=2000 + n + L)
+    bel = start_belief(drive, L, P0, dtype, "cpu")
+    params = numpy_params(motion, sensor, dtype)
+    with torch.no_grad():
+        u, z, vis = drive.next()  # the same warm-up as the batched run
+        bel, _ = EKFSLAM(motion, sensor).step(bel, u.to(dtype), z.to(dtype), vis)
+    steps, total = 0, 0.0
+    while total < min_time or steps == 0:
+        rec = []
+        for _ in range(5):
+            u, z, vis = drive.next()
+            rec.append((u.to(dtype).numpy(), z.to(dtype).numpy(), vis.numpy()))
+        means, covs, inits, sec = numpy_run(bel, rec, *params)
+        bel = Belief(torch.from_numpy(means), torch.from_numpy(covs), torch.from_numpy(inits))
+        total += sec
+        steps += len(rec)
+    return n * steps / total
+
+
+def main() -> None:
+    p = common.parser(__doc__.split("\n")[0])
+    p.add_argument("--loop-filters", type=int, default=32, help="filters the NumPy loop runs (max)")
+    p.add_argument("--max-gib", type=float, default=4.0, help="skip batches whose working set is larger")
+    p.add_argument("--batch", type=int, nargs="+", help="batch sizes B (default 1 .. 100000)")
+    p.add_argument("--landmarks", type=int, nargs="+", help="landmark counts L (default 10 30)")
+    p.add_argument("--dtypes", nargs="+", choices=["float32", "float64"], help="default both")
+    p.add_argument("--maps", nargs="+", choices=list(SETTINGS), help="default sparse dense")
+    args = p.parse_args()
+    common.set_threads(args.threads)
+    info = common.machine_info(args.threads, args.device)
+    motion, sensor, P0 = models()
+    ekf = EKFSLAM(motion, sensor).to(args.device)
+    in_place = predict_in_place(ekf)
+
+    if args.quick:
+        Bs, Ls, dtypes, settings = [1, 100], [10], ["float32"], ["sparse", "dense"]
+        min_time, min_steps, max_steps, loop_time = 0.02, 2, 50, 0.02
+    else:
+        Bs, Ls, dtypes, settings = (
+            [1, 100, 1000, 10000, 100000],
+            [10, 30],
+            ["float32", "float64"],
+            list(SETTINGS),
+        )
+        min_time, min_steps, max_steps, loop_time = 0.25, 2, 400, 0.2
+    Bs, Ls = args.batch or Bs, args.landmarks or Ls
+    dtypes = [getattr(torch, n) for n in (args.dtypes or dtypes)]
+    settings = args.maps or settings
+
+    err = check_equal(EKFSLAM(motion, sensor), motion, sensor, P0)
+    print(f"check: batched filter == NumPy loop (6 filters, L=10, 60 steps, float64), max |dSigma| {err:.1e}")
+
+    rows, results = [], []
+    for setting in settings:
+        for L in Ls:
+            d = 3 + 2 * L
+            for dtype in dtypes:
+                item = torch.finfo(dtype).bits // 8
+                for B in Bs:
+                    name = str(dtype).replace("torch.", "")
+                    if 3 * B * d * d * item > args.max_gib * common.GIB:
+                        rows.append(
+                            [setting, L, name, B, "-", "skipped (working set > --max-gib)"] + ["-"] * 5
+                        )
+                        continue
+                    n_loop = min(B, args.loop_filters)
+                    loop = bench_loop(
+                        motion,
+                        sensor,
+                        P0,
+                        n=n_loop,
+                        L=L,
+                        size=SETTINGS[setting],
+                        dtype=dtype,
+                        min_time=loop_time,
+                    )
+                    kw = dict(
+                        B=B, L=L, size=SETTINGS[setting], dtype=dtype, device=args.device, min_time=min_time,
+                        min_steps=min_steps, max_steps=max_steps,
+                    )  # fmt: skip
+                    rate, vis, steps = bench_batched(ekf, motion, sensor, P0, in_place=False, **kw)
+                    rate_ip = (
+                        bench_batched(ekf, motion, sensor, P0, in_place=True, **kw)[0] if in_place else None
+                    )
+                    fastest = max(rate, rate_ip or 0.0)
+                    results.append(dict(setting=setting, L=L, dtype=name, B=B, rate=fastest, loop=loop))
+                    rows.append(
+                        [setting, L, name, B, vis, rate, rate_ip, loop, rate / loop]
+                        + [None if rate_ip is None else rate_ip / loop, steps]
+                    )
+                    print(
+                        f"  {setting:6s} L={L:2d} {name} B={B:6d}: {rate:12,.0f} filter-steps/s"
+                        + ("" if rate_ip is None else f" ({rate_ip:,.0f} in place)")
+                        + f", loop {loop:8,.0f}/s, x{fastest / loop:.1f}",
+                        flush=True,
+                    )
+    headers = [
+        "map",
+        "L",
+        "dtype",
+        "B",
+        "visible / step",
+        "`step` filter-steps/s",
+        "in-place filter-steps/s",
+        "NumPy loop filter-steps/s",
+        "`step` / loop",
+        "in place / loop",
+        "steps timed",
+    ]
+    md = common.print_table("EKF-SLAM filter steps per second", headers, rows)
+
+    # targets
+    big = [r for r in results if r["setting"] == "sparse" and r["L"] == 10 and r["B"] >= 10000]
+    ratio = min((r["rate"] / r["loop"] for r in big), default=None)
+    l10 = [r for r in results if r["L"] == 10 and r["setting"] == "sparse"]
+    best = max(l10, key=lambda r: r["rate"], default=None)
+    src = "bench_filter" + (" (--quick)" if args.quick else "")
+    targets = [
+        [
+            "batched filter vs per-filter NumPy loop, L=10, B >= 10,000",
+            ">= 50x",
+            "not measured"
+            if ratio is None
+            else f"{ratio:.1f}x (sparse map; lowest over float32/float64 and B = 10^4, 10^5; "
+            "faster of `step` "
+            "and in place)",
+            common.status(ratio, 50, higher_is_better=True),
+            src,
+        ],
+        [
+            "stretch: filter-steps/s at L=10",
+            ">= 1,000,000",
+            "not measured" if best is None else f"{best['rate']:,.0f} ({best['dtype']}, B={best['B']:,})",
+            common.status(None if best is None else best["rate"], 1e6, higher_is_better=True),
+            src,
+        ],
+    ]
+    print("\n" + "\n".join(" | ".join(t) for t in targets))
+
+    if not args.no_write:
+        body = (
+            "## EKF-SLAM filter throughput (`benchmarks/bench_filter.py`)\n\n"
+            + common.info_block(info)
+            + "\n\nOne filter step = one predict plus the updates (or initialisations) of the landmarks "
+            "visible at that step, per filter; `EKFSLAM.predict` + `EKFSLAM.update` under `torch.no_grad`, "
+            "truth generated outside the timed region. Robots drive circles (0.25 m/step) with the "
+            "default noise and a 6 m omnidirectional sensor; `sparse`: landmarks uniform over 35 x 35 m "
+            "(the paper's world), `dense`: over 15 x 15 m. *`step`*: `EKFSLAM.step` (its predict returns "
+            "a fresh copy of the covariance); *in place*: `predict(..., overwrite=True)` + "
+            "`update(..., overwrite=True)` on a belief the loop owns, as `Simulator.leg` runs it. "
+            "The NumPy loop is the same work one filter at a "
+            "time, written as a textbook user would (dense `(d, d)` Jacobians, `np.linalg.inv`, the full "
+            f"Joseph form per landmark); it runs on at most {args.loop_filters} filters, right before the "
+            "batched run of the same row, and is reported per filter step. The two were asserted to give "
+            f"the same beliefs first (6 filters, 60 steps, float64: max covariance difference {err:.1e}).\n\n"
+            "Part of the gain is algorithmic, not batching: the library's expanded Joseph update is O(d^2) "
+            "per landmark where the textbook dense form is O(d^3), and its predict touches only the pose "
+            "rows; at these sizes (d = 23, 63) the loop is dominated by NumPy's per-call overhead "
+            "either way.\n\n" + md
+        )
+        common.write_section(args.out, "bench_filter", body)
+        common.update_targets(args.out, targets)
+
+
+if __name__ == "__main__":
+    main()
