@@ -20,8 +20,8 @@ When ``m1`` or the action count is not the paper's, the script extrapolates to t
 clearly labelled: simulation seconds per leg times the paper's leg count (valid when the measured run
 fills its chunks: ``m1 * A >= chunk_size``, e.g. ``m1 = 125``); inference and fit from a probe SVM of
 the paper's size (1,000 states, labels uniform over the 160 actions, as realistic for ``m2 = 1``, see
-``bench_classifier``) timed here; peak memory as the measured peak (one full chunk) plus the SVM's
-inference temporaries at one chunk of rows, computed from the probe's size.
+``bench_classifier``) timed in a child process on one chunk of rows; peak memory as the measured peak
+of the T = 1 run (one full chunk) plus the RSS the probe's inference of one chunk added.
 """
 
 from __future__ import annotations
@@ -125,13 +125,15 @@ def child(cfg: dict) -> None:
     common.child_result(run_psdp(cfg))
 
 
-def probe_paper_classifier(policy: str, rows: int = 5000) -> dict:
-    """Fit and inference cost of a paper-size classifier (1,000 states, labels uniform over 160 actions)."""
+def probe_paper_classifier(policy: str, rows: int) -> dict:
+    """Fit and inference cost of a paper-size classifier (1,000 states, labels uniform over 160 actions):
+    fit seconds, inference seconds per row and the RSS its inference of ``rows`` rows (one chunk of legs,
+    one ``predict_torch`` call as in a rollout) adds. Run in a child process."""
     w = WorldConfig()
     st = sample_start_states(
-        PAPER["m1"],
+        PAPER["m1"] + rows,
         num_waypoints=1,
-        num_landmarks=w.num_landmarks,
+        num_landmarks=0,  # only the pose and the waypoints are needed
         size=w.size,
         min_travel=w.min_travel,
         max_travel=w.max_travel,
@@ -143,31 +145,28 @@ def probe_paper_classifier(policy: str, rows: int = 5000) -> dict:
     y = np.random.default_rng(0).integers(0, PAPER["actions"], PAPER["m1"])
     clf = make_factory(policy, PAPER["actions"])(1)
     t0 = time.perf_counter()
-    clf.fit(X.numpy(), y)
+    clf.fit(X[: PAPER["m1"]].numpy(), y)
     fit_s = time.perf_counter() - t0
-    Xq = X.float()[torch.randint(0, PAPER["m1"], (rows,), generator=torch.Generator().manual_seed(1))]
+    Xq = X[PAPER["m1"] :].float()
     clf.predict_torch(Xq[:8])
+    rss_before = common.current_rss_bytes()
     t0 = time.perf_counter()
     clf.predict_torch(Xq)
     per_row = (time.perf_counter() - t0) / rows
-    out = dict(fit=fit_s, per_row=per_row)
-    if isinstance(clf, SVMClassifier):
-        k, nsv = len(clf.classes), clf.num_support_vectors
-        pairs = k * (k - 1) // 2
-        # predict_torch temporaries for one call of n rows: kernel (n, nSV) and its exp, decision values
-        # (n, pairs) float32, their sign (bool), the int64 winner table and the int64 ones scatter-added
-        # from it, int64 votes (n, k)
-        out.update(
-            classes=k, support_vectors=nsv, bytes_per_row=2 * 4 * nsv + pairs * (4 + 1 + 8 + 8) + 8 * k
-        )
-    else:
-        out.update(classes=PAPER["actions"], support_vectors=0, bytes_per_row=4 * (128 + 128 + 160) * 2)
-    return out
+    k = len(getattr(clf, "classes", range(PAPER["actions"])))
+    return dict(
+        fit=fit_s,
+        per_row=per_row,
+        classes=k,
+        support_vectors=int(getattr(clf, "num_support_vectors", 0)),
+        rss_before=rss_before,
+    )
 
 
 def main() -> None:
     p = common.parser(__doc__.split("\n")[0])
     p.add_argument("--child", help=__import__("argparse").SUPPRESS)
+    p.add_argument("--probe", help=__import__("argparse").SUPPRESS)
     p.add_argument("--m1", type=int, default=PAPER["m1"])
     p.add_argument("--m2", type=int, default=PAPER["m2"])
     p.add_argument("--actions", type=int, default=PAPER["actions"])
@@ -178,6 +177,11 @@ def main() -> None:
     args = p.parse_args()
     if args.child:
         child(json.loads(args.child))
+        return
+    if args.probe:
+        cfg = json.loads(args.probe)
+        common.set_threads(cfg["threads"])
+        common.child_result(probe_paper_classifier(cfg["policy"], cfg["rows"]))
         return
     common.set_threads(args.threads)
     if args.quick:
@@ -249,7 +253,14 @@ def main() -> None:
         for T, r in runs.items():
             paper_rows[T] = dict(wall=r["wall"], rss=r["peak_rss_bytes"], kind="measured")
     elif not args.quick:
-        probe = probe_paper_classifier(args.policy)
+        probe = common.run_child(
+            [
+                sys.argv[0],
+                "--probe",
+                json.dumps(dict(policy=args.policy, rows=args.chunk_size, threads=args.threads)),
+            ]
+        )
+        probe["extra_rss"] = max(0, probe["peak_rss_bytes"] - probe["rss_before"])
         ext = []
         # simulation seconds per leg; the simulation memory of one full chunk is the peak of the
         # smallest-horizon run (T = 1 has no inference)
@@ -266,7 +277,7 @@ def main() -> None:
             P_legs = legs(T, PAPER["m1"], PAPER["m2"], PAPER["actions"])
             P_rows = inferred_rows(T, PAPER["m1"], PAPER["m2"], PAPER["actions"])
             sim_p, inf_p, fit_p = per_leg(T) * P_legs, probe["per_row"] * P_rows, probe["fit"] * T
-            rss_p = base_rss + (probe["bytes_per_row"] * args.chunk_size if T > 1 else 0)
+            rss_p = base_rss + (probe["extra_rss"] if T > 1 else 0)
             paper_rows[T] = dict(wall=sim_p + inf_p + fit_p, rss=rss_p, kind=f"extrapolated from m1={m1}")
             ext.append([T, P_legs, sim_p, P_rows, inf_p, fit_p, sim_p + inf_p + fit_p, rss_p / common.GIB])
         probe_desc = (
@@ -278,10 +289,9 @@ def main() -> None:
             f"\n\n**Extrapolated to the paper's scale** (m1 = 1000, m2 = 1, 160 actions; not measured): "
             f"simulation at the seconds per leg measured above for the same horizon (pooled over the "
             "measured horizons otherwise); inference and fit from a "
-            f"{probe_desc}; peak RSS = the T = {min(runs)} run's peak (simulation of one chunk) + the "
-            "classifier's inference temporaries at one chunk of "
-            f"{args.chunk_size:,} rows ({probe['bytes_per_row'] * args.chunk_size / common.GIB:.2f} GiB, "
-            "only where T > 1).\n\n"
+            f"{probe_desc}; peak RSS = the T = {min(runs)} run's peak (simulation of one chunk) + what the "
+            f"probe's inference of one chunk ({args.chunk_size:,} rows, one `predict_torch` call) added to "
+            f"its process's RSS ({probe['extra_rss'] / common.GIB:.2f} GiB, only where T > 1).\n\n"
             + common.table(
                 [
                     "T",

@@ -7,9 +7,9 @@
 Kollar & Roy state the cost as ``O(n (n + 1) / 2 * a * m1 * m2)`` legs for horizon ``n``, ``a``
 actions, ``m1`` states and ``m2`` rollouts (our count adds one hand-controller leg per (state, rollout)
 for the baseline: ``a + 1``). Small configurations around a base one vary one axis at a time; each runs
-``PSDP.train`` (SVM, float32) in its own child process. ``psdp.chunk_size`` is set to one base chunk
-(``m1 * a`` legs of the base), so every configuration runs full chunks and the wall time should follow
-the leg count; the fitted exponent of simulation time against predicted legs along each axis is then
+``PSDP.train`` (SVM, float32) in its own child process, the fastest of three runs. ``psdp.chunk_size``
+is one base chunk (``m1 * a`` legs of the base), so every configuration runs full chunks and the time
+should follow the leg count; the fitted exponent of simulation time against predicted legs along each axis is then
 about 1. The landmark count is not in the formula: it sets the cost per leg (the state has ``3 + 2L``
 entries, the covariance ``(3 + 2L)^2``), shown as seconds per leg.
 """
@@ -39,13 +39,14 @@ def main() -> None:
     if args.child:
         cfg = json.loads(args.child)
         common.set_threads(cfg["threads"])
-        common.child_result(bench_psdp.run_psdp(cfg))
+        runs = [bench_psdp.run_psdp(cfg) for _ in range(cfg["repeats"])]  # the fastest of a few (noise)
+        common.child_result(min(runs, key=lambda r: sum(s["sim"] for s in r["steps"])))
         return
     common.set_threads(args.threads)
     info = common.machine_info(args.threads, args.device)
     if args.quick:
         base = dict(m1=8, actions=4, num_landmarks=10, horizon=1)
-        axes = {"m1": [8, 16], "horizon": [1, 2]}
+        axes = {"horizon": [1, 2]}
     else:
         base = dict(m1=40, actions=16, num_landmarks=10, horizon=1)
         axes = {
@@ -62,6 +63,7 @@ def main() -> None:
         key = tuple(sorted(cfg.items()))
         if key not in cache:
             full = dict(cfg, m2=1, chunk_size=chunk, policy="svm", dtype="float32", threads=args.threads)
+            full["repeats"] = 1 if args.quick else 3
             r = common.run_child([sys.argv[0], "--child", json.dumps(full)], timeout=1800)
             r["sim"] = sum(s["sim"] for s in r["steps"])
             r["legs"] = bench_psdp.legs(cfg["horizon"], cfg["m1"], 1, cfg["actions"])
@@ -135,7 +137,8 @@ def main() -> None:
             + "\n\nOne axis at a time around the base configuration (m1 = "
             f"{base['m1']}, {base['actions']} actions, L = {base['num_landmarks']}, T = {base['horizon']}, "
             f"m2 = 1), `PSDP.train` with the SVM, float32, `chunk_size` = {chunk} legs (one base chunk, so "
-            "every run fills its chunks), one child process per configuration. The paper's cost is "
+            "every run fills its chunks), one child process per configuration, the fastest of "
+            f"{1 if args.quick else 3} runs (the machine is shared). The paper's cost is "
             "`n(n+1)/2 a m1 m2` legs; we also run one hand-controller leg per (state, rollout) per leg "
             "level (`a + 1`). A fitted exponent of 1 along m1, actions and T means simulation time grows "
             "as the predicted leg count; L is not in the count and sets the cost per leg.\n\n"

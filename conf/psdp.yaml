@@ -17,7 +17,7 @@ horizon: 1
 seed: 0
 device: cpu
 dtype: float32
-num_threads: 0
+num_threads: 1       # torch intra-op threads (0: torch default); more threads were slower on the shared 2-core machine (docs/performance.md)
 resume: false       # true: continue the run in hydra.run.dir from its last completed step
 example_episodes: 4
 log_every_s: 10.0

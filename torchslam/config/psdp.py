@@ -56,7 +56,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # "cpu" or "cuda"
     dtype: str = "float32"  # simulation dtype
-    num_threads: int = 0  # torch intra-op threads; 0 keeps torch's default
+    num_threads: int = 1  # torch intra-op threads; 0 keeps torch's default (see docs/performance.md)
     resume: bool = False  # continue the run in hydra.run.dir from its last completed step
     example_episodes: int = 4  # learned-vs-hand trajectories drawn into TensorBoard at the end
     log_every_s: float = 10.0  # [s] progress line period
