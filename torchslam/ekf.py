@@ -107,7 +107,6 @@ def initial_belief(pose_mean: Pose, pose_cov: Tensor, num_landmarks: int) -> Bel
     d = POSE_DIM + LANDMARK_DIM * num_landmarks
     mean = torch.cat((pose_mean, pose_mean.new_zeros(B, d - POSE_DIM)), dim=-1)
     cov = pose_mean.new_zeros(B, d, d)
-    cov = cov.clone()
     cov[:, :POSE_DIM, :POSE_DIM] = pose_cov.to(pose_mean).expand(B, POSE_DIM, POSE_DIM)
     init = torch.zeros(B, num_landmarks, dtype=torch.bool, device=pose_mean.device)
     return Belief(mean, cov, init)

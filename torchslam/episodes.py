@@ -10,7 +10,6 @@ policy on ``N <= T`` legs), and for ``N > T`` the *iterated* policy: ``"restart"
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 
 from .noise import GroupedNoise
@@ -77,16 +76,3 @@ def run_episodes(
         out.append(res)
         true_pose, belief = res.true_pose, res.belief
     return out
-
-
-def concat_trajectories(results: list[LegResult]) -> dict[str, Tensor]:
-    """Join the recorded legs of :func:`run_episodes` into ``true``, ``est`` ``(T, B, 3)`` and
-    ``pose_cov`` ``(T, B, 3, 3)`` (only steps where each element moved are kept per element by the
-    caller's slicing of ``active``; here the held poses of finished legs are kept, which plot as points)."""
-    trajs = [r.trajectory for r in results]
-    if any(t is None for t in trajs):
-        raise ValueError("concat_trajectories: run_episodes(record=True) is needed")
-    true = torch.cat([trajs[0].true_pose] + [t.true_pose[1:] for t in trajs[1:]])
-    est = torch.cat([trajs[0].est_pose] + [t.est_pose[1:] for t in trajs[1:]])
-    cov = torch.cat([trajs[0].pose_cov] + [t.pose_cov[1:] for t in trajs[1:]])
-    return {"true": true, "est": est, "pose_cov": cov}

@@ -16,11 +16,3 @@ def wrap_angle(angle: Tensor) -> Tensor:
         Same shape [rad].
     """
     return torch.atan2(torch.sin(angle), torch.cos(angle))
-
-
-def check_shape(name: str, tensor: Tensor, shape: tuple[int | None, ...]) -> None:
-    """Raise ``ValueError`` naming ``name`` unless ``tensor.shape`` matches ``shape`` (None = any)."""
-    ok = tensor.dim() == len(shape) and all(s is None or s == t for s, t in zip(shape, tensor.shape))
-    if not ok:
-        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(tensor.shape)}")

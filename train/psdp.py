@@ -30,8 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 import torchslam
 from torchslam.config import psdp as schema
 from torchslam.config.sim import action_set, build_simulator, check_device, initial_pose_cov
-from torchslam.episodes import concat_trajectories, run_episodes
-from torchslam.mdp import sample_start_states
+from torchslam.evaluation import TrialSettings, run_side, sample_trials
 from torchslam.policy import MLPClassifier, SVMClassifier
 from torchslam.policy.base import ConstantClassifier
 from torchslam.policy.io import (
@@ -374,55 +373,32 @@ def main(cfg: DictConfig) -> None:
 
     # 4. example trajectories, learned vs hand on the same trials
     if cfg.example_episodes > 0:
+        from torchslam.plotting.evaluation import episode_pair
         from torchslam.plotting.trajectories import figure_to_array, plot_episode_pairs
 
-        g = torch.Generator().manual_seed(derive_seed(cfg.seed, "examples"))
         n = cfg.example_episodes
-        st = sample_start_states(
-            n,
-            num_waypoints=2 * T - 1,
-            num_landmarks=cfg.world.num_landmarks,
-            size=cfg.world.size,
-            min_travel=cfg.world.min_travel,
-            max_travel=cfg.world.max_travel,
-            margin=cfg.world.start_margin,
+        trials = sample_trials(
+            TrialSettings(
+                trials=n,
+                waypoints=T,
+                window=T,
+                size=cfg.world.size,
+                num_landmarks=cfg.world.num_landmarks,
+                min_travel=cfg.world.min_travel,
+                max_travel=cfg.world.max_travel,
+                margin=cfg.world.start_margin,
+            ),
             pose_cov=pose_cov,
-            generator=g,
+            seed=derive_seed(cfg.seed, "examples"),
         )
         sim64 = sim.to("cpu")
         pol64 = type(policy)(policy.classifiers, policy.actions.double().cpu())
-        runs = {}
-        for key, pol in (("learned", pol64), ("hand", None)):
-            runs[key] = run_episodes(
-                sim64,
-                pol,
-                true_pose=st.true_pose,
-                belief=st.belief,
-                landmarks=st.landmarks,
-                waypoints=st.waypoints,
-                num_legs=T,
-                window=T,
-                noise_seed=derive_seed(cfg.seed, "examples-noise"),
-                record=True,
-            )
-        episodes = []
-        for b in range(n):
-            ep = {}
-            for key, res in runs.items():
-                tr = concat_trajectories(res)
-                final = res[-1]
-                ep[key] = {
-                    "true": tr["true"][:, b].numpy(),
-                    "est": tr["est"][:, b].numpy(),
-                    "pose_cov": tr["pose_cov"][:, b].numpy(),
-                    "landmarks": st.landmarks[b].numpy(),
-                    "waypoints": st.waypoints[b, :T].numpy(),
-                    "start": st.true_pose[b].numpy(),
-                    "landmark_est": final.belief.landmarks[b].numpy(),
-                    "mapped": final.belief.initialized[b].numpy(),
-                    "label": f"pose trace {float(final.pose_trace[b]):.3f}, map trace {float(final.map_trace[b]):.3f}",
-                }
-            episodes.append(ep)
+        noise_seed = derive_seed(cfg.seed, "examples-noise")
+        sides = {
+            key: run_side(sim64, pol, trials, num_legs=T, noise_seed=noise_seed, record=True)
+            for key, pol in (("rl", pol64), ("hand", None))
+        }
+        episodes = [episode_pair(trials, sides, b) for b in range(n)]
         fig = plot_episode_pairs(episodes, size=cfg.world.size, ellipse_every=8)
         fig.savefig(run_dir / "examples.png", dpi=80)
         writer.add_image("eval/example_trajectories", figure_to_array(fig), 0, dataformats="HWC")
