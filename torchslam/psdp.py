@@ -82,6 +82,14 @@ class StepData(NamedTuple):
     inference_seconds: float
 
 
+def fit_classifier(
+    make: Callable[[int], Classifier], t: int, X: np.ndarray, y: np.ndarray, values: np.ndarray
+) -> Classifier:
+    """``make(t)`` fitted on ``(X, y, values)``, or a constant classifier when ``y`` has one class."""
+    clf = ConstantClassifier() if len(np.unique(y)) < 2 else make(t)
+    return clf.fit(X, y, values=values)
+
+
 class Policy:
     """A non-stationary policy ``pi_1..pi_T`` over a fixed action set.
 
@@ -258,13 +266,7 @@ class PSDP:
 
     def fit(self, t: int, data: StepData) -> Classifier:
         """Fit ``pi_t`` (a constant classifier when every state has the same label)."""
-        if len(np.unique(data.labels)) < 2:
-            return ConstantClassifier().fit(data.features, data.labels)
-        clf = self.make_classifier(t)
-        try:
-            return clf.fit(data.features, data.labels, values=data.values)  # type: ignore[call-arg]
-        except TypeError:
-            return clf.fit(data.features, data.labels)
+        return fit_classifier(self.make_classifier, t, data.features, data.labels, data.values)
 
     def train(
         self,

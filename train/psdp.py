@@ -32,7 +32,6 @@ from torchslam.config import psdp as schema
 from torchslam.config.sim import action_set, build_simulator, check_device, initial_pose_cov
 from torchslam.evaluation import TrialSettings, run_side, sample_trials
 from torchslam.policy import MLPClassifier, SVMClassifier
-from torchslam.policy.base import ConstantClassifier
 from torchslam.policy.io import (
     MANIFEST,
     PolicyFileError,
@@ -42,7 +41,7 @@ from torchslam.policy.io import (
     read_manifest,
     save_step,
 )
-from torchslam.psdp import PSDP, PSDPSettings, StepData, derive_seed
+from torchslam.psdp import PSDP, PSDPSettings, StepData, derive_seed, fit_classifier
 
 log = logging.getLogger("psdp")
 schema.register()
@@ -127,12 +126,7 @@ def cross_validated_accuracy(make, data: StepData, folds: int, seed: int) -> flo
     for f in range(folds):
         test = perm[f::folds]
         train = np.setdiff1d(perm, test)
-        y = data.labels[train]
-        clf = ConstantClassifier() if len(np.unique(y)) < 2 else make(data.t)
-        try:
-            clf.fit(data.features[train], y, values=data.values[train])
-        except TypeError:
-            clf.fit(data.features[train], y)
+        clf = fit_classifier(make, data.t, data.features[train], data.labels[train], data.values[train])
         correct += int((clf.predict(data.features[test]) == data.labels[test]).sum())
     return correct / len(data.labels)
 

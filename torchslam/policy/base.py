@@ -17,8 +17,9 @@ from torch import Tensor
 class Classifier(Protocol):
     kind: str
 
-    def fit(self, X: np.ndarray, y: np.ndarray) -> Classifier:
-        """Fit on features ``(n, f)`` and integer labels ``(n,)``."""
+    def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> Classifier:
+        """Fit on features ``(n, f)`` and integer labels ``(n,)``; ``values (n, A)`` (the value of every
+        action) may be used for soft labels and may be ignored."""
         ...
 
     def predict(self, X: np.ndarray) -> np.ndarray:
@@ -42,7 +43,7 @@ class ConstantClassifier:
     def __init__(self, label: int = 0) -> None:
         self.label = int(label)
 
-    def fit(self, X: np.ndarray, y: np.ndarray) -> ConstantClassifier:
+    def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> ConstantClassifier:
         values, counts = np.unique(np.asarray(y), return_counts=True)
         self.label = int(values[counts.argmax()])
         return self

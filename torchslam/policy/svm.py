@@ -64,7 +64,8 @@ class SVMClassifier:
         self._torch_cache: dict[tuple[str, torch.dtype], tuple[Tensor, ...]] = {}
 
     # fitting -------------------------------------------------------------------------------------------
-    def fit(self, X: np.ndarray, y: np.ndarray) -> SVMClassifier:
+    def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> SVMClassifier:
+        """Fit on features ``(n, f)`` and labels ``(n,)``; ``values`` is not used (hard labels)."""
         X = np.asarray(X, dtype=np.float64)
         y = np.asarray(y, dtype=np.int64)
         if len(np.unique(y)) < 2:
