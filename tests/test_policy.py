@@ -39,6 +39,11 @@ def test_torch_svm_labels_equal_sklearn(k, standardize):
         np.testing.assert_allclose(
             -clf.decision_function_torch(torch.as_tensor(Xt))[:, 0].numpy(), dec, rtol=1e-8, atol=1e-10
         )
+    # the few-row path (a single policy decision: one scatter-add) gives the same labels, row by row
+    one = torch.cat([clf.predict_torch(torch.as_tensor(Xt[i : i + 1])) for i in range(200)]).numpy()
+    assert (one == ref[:200]).all()
+    few = clf.predict_torch(torch.as_tensor(Xt[:500]), chunk=clf.small_batch).numpy()
+    assert (few == ref[:500]).all()
     # float32 inference (the rollout dtype) agrees except at numerical ties
     got32 = clf.predict_torch(torch.as_tensor(Xt, dtype=torch.float32)).numpy()
     assert (got32 == ref).mean() > 0.995

@@ -37,6 +37,7 @@ class SVMClassifier:
     """
 
     kind = "svm"
+    small_batch = 32  # rows up to which the pair sums use one scatter-add (see _pair_matrix)
 
     def __init__(
         self, C: float = 5.0, gamma: float = 0.2, standardize: bool = False, cache_size: float = 500.0
@@ -61,7 +62,7 @@ class SVMClassifier:
         self.n_support = np.zeros(0, dtype=np.int64)
         self.mean = np.zeros(0)
         self.scale = np.zeros(0)
-        self._torch_cache: dict[tuple[str, torch.dtype], tuple[Tensor, ...]] = {}
+        self._torch_cache: dict[tuple[str, torch.dtype], dict[str, Tensor]] = {}
 
     # fitting -------------------------------------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> SVMClassifier:
@@ -89,7 +90,7 @@ class SVMClassifier:
         return int(self.support_vectors.shape[0])
 
     # inference -----------------------------------------------------------------------------------------
-    def _tables(self, device: torch.device, dtype: torch.dtype) -> tuple[Tensor, ...]:
+    def _tables(self, device: torch.device, dtype: torch.dtype) -> dict[str, Tensor]:
         """Per-class coefficient tables in libsvm's convention, cached per device and dtype.
 
         ``C[s, c']`` is the weight of support vector ``s`` (of class ``c``) in the decision function of the
@@ -114,59 +115,86 @@ class SVMClassifier:
                     p += 1
             t = lambda a, dt=dtype: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
             iu, ju = np.triu_indices(k, 1)  # libsvm's pair order (0,1), (0,2), ..., (1,2), ...
-            # votes = [dec > 0] @ D + (pairs won by j when they are lost by i): D[p, i_p] = 1, D[p, j_p] = -1
+            # pair (i, j), i < j, votes for i when f_ij > 0: class c wins pair (c, c') when c < c' and
+            # f > 0, or c > c' and f <= 0, i.e. (f > 0) XOR (c > c'), off the diagonal
+            lower = np.tril(np.ones((k, k), dtype=bool), -1)
+            sv_class = np.repeat(np.arange(k), self.n_support)
+            # padded per-class layout for one batched product: slot (c, r) holds support vector
+            # start[c] + r, or the zero row appended at index nSV where class c has fewer
+            width = int(self.n_support.max())
+            pos = np.full((k, width), self.num_support_vectors, dtype=np.int64)
+            for c in range(k):
+                pos[c, : self.n_support[c]] = np.arange(start[c], start[c + 1])
+            C_pad = np.concatenate((C, np.zeros((1, k))))[pos]  # (k, width, k)
+            # votes = [f > 0] @ D + base: D[p, i_p] = 1, D[p, j_p] = -1, base = pairs where j is the loser
             D = np.zeros((len(iu), k))
             D[np.arange(len(iu)), iu] = 1.0
             D[np.arange(len(iu)), ju] = -1.0
             base = np.bincount(ju, minlength=k).astype(float)
-            self._torch_cache[key] = (
-                t(self.support_vectors),
-                t(C),
-                t(B[iu, ju]),
-                t(iu * k + ju, torch.long),
-                t(ju * k + iu, torch.long),
-                t(D),
-                t(base),
-                t(self.mean),
-                t(self.scale),
-                t(self.classes, torch.long),
-                t(start, torch.long),
-            )
+            self._torch_cache[key] = {
+                "sv": t(self.support_vectors),
+                "C": t(C),
+                "C_pad": t(C_pad),
+                "pos": t(pos, torch.long),
+                "sv_class": t(sv_class, torch.long),
+                "B": t(B),
+                "b": t(B[iu, ju]),
+                "ij": t(iu * k + ju, torch.long),
+                "ji": t(ju * k + iu, torch.long),
+                "lower": t(lower, torch.bool),
+                "offdiag": t(~np.eye(k, dtype=bool), torch.bool),
+                "D": t(D),
+                "base": t(base),
+                "mean": t(self.mean),
+                "scale": t(self.scale),
+                "classes": t(self.classes, torch.long),
+            }
         return self._torch_cache[key]
+
+    def _pair_sums(self, X: Tensor) -> Tensor:
+        """``(n, k, k)`` per-class partial sums ``Q[n, c, c'] = sum_{s in SV_c} C[s, c'] K(s, x_n)``.
+
+        The kernel row of a support vector of class ``c`` only enters the pairs ``(c, .)``, so the pair
+        decisions ``f_cc' = Q[c, c'] + Q[c', c] + b_cc'`` cost ``n * nSV * k`` rather than
+        ``n * nSV * k(k-1)/2``. Few rows (one policy decision) use one scatter-add over the support
+        vectors' classes; batches one batched product over the classes' padded support vectors.
+        """
+        tb = self._tables(X.device, X.dtype)
+        sv = tb["sv"]
+        Xs = (X - tb["mean"]) / tb["scale"]
+        d2 = (Xs.square().sum(-1, keepdim=True) - 2.0 * Xs @ sv.T + sv.square().sum(-1)).clamp_min(0.0)
+        Kx = torch.exp(-self.gamma * d2)  # (n, nSV)
+        n, k = X.shape[0], tb["C"].shape[1]
+        if n <= self.small_batch:
+            return Kx.new_zeros(n, k, k).index_add_(1, tb["sv_class"], Kx[:, :, None] * tb["C"])
+        K_pad = torch.cat((Kx, Kx.new_zeros(n, 1)), 1)[:, tb["pos"]]  # (n, k, width)
+        return torch.bmm(K_pad.transpose(0, 1), tb["C_pad"]).transpose(0, 1)  # (n, k, k)
 
     def decision_function_torch(self, X: Tensor) -> Tensor:
         """``(n, k(k-1)/2)`` one-vs-one decision values in libsvm's pair order and sign convention
         (positive votes for the lower class; scikit-learn's binary ``decision_function`` is the negative).
-
-        The kernel row of a support vector of class ``c`` only enters the pairs ``(c, .)``, so the pair
-        decisions cost ``n * nSV * k`` (per-class partial sums ``Q[n, c, c']``, then
-        ``f_ij = Q[i, j] + Q[j, i] + b_ij``) rather than ``n * nSV * k(k-1)/2``.
         """
-        sv, C, b, ij, ji, _, _, mean, scale, _, start = self._tables(X.device, X.dtype)
-        Xs = (X - mean) / scale
-        d2 = (Xs.square().sum(-1, keepdim=True) - 2.0 * Xs @ sv.T + sv.square().sum(-1)).clamp_min(0.0)
-        Kx = torch.exp(-self.gamma * d2)  # (n, nSV)
-        k = C.shape[1]
-        st = start.tolist()
-        Q = Kx.new_empty(X.shape[0], k, k)
-        for c in range(k):
-            torch.mm(Kx[:, st[c] : st[c + 1]], C[st[c] : st[c + 1]], out=Q[:, c])
-        Q = Q.reshape(X.shape[0], k * k)
-        return Q.index_select(1, ij) + Q.index_select(1, ji) + b  # index_select: much faster than Q[:, ij]
+        tb = self._tables(X.device, X.dtype)
+        Q = self._pair_sums(X).reshape(X.shape[0], -1)
+        return Q.index_select(1, tb["ij"]) + Q.index_select(1, tb["ji"]) + tb["b"]  # faster than Q[:, ij]
 
-    def predict_torch(self, X: Tensor, chunk: int = 4096) -> Tensor:
-        """``(n,)`` labels, evaluated in chunks of ``chunk`` rows to bound the ``(chunk, k(k-1)/2)`` decisions.
+    def predict_torch(self, X: Tensor, chunk: int = 512) -> Tensor:
+        """``(n,)`` labels, evaluated in chunks of ``chunk`` rows to bound the ``(chunk, k, k)`` sums.
 
         libsvm's vote: the pair ``(i, j)``, ``i < j``, votes for ``i`` when its decision value is positive,
-        else for ``j``; the first class with the most votes wins. The votes are one matrix product
-        (exact: small integers in floating point).
+        else for ``j``; the first class with the most votes wins. Batches count the votes with one matrix
+        product (exact: small integers in floating point); a few rows on the symmetric pair matrix
+        ``M = Q + Q^T + B``, where class ``c`` has ``sum_{c' != c} [(M[c, c'] > 0) XOR (c > c')]`` votes.
         """
-        D, base, classes = (self._tables(X.device, X.dtype)[i] for i in (5, 6, 9))
+        tb = self._tables(X.device, X.dtype)
         out = []
         for X_c in X.split(chunk):
-            won = (self.decision_function_torch(X_c) > 0).to(X.dtype)
-            votes = won @ D + base
-            out.append(classes[votes.argmax(-1)])  # argmax returns the first maximum, as libsvm
+            if X_c.shape[0] <= self.small_batch:
+                Q = self._pair_sums(X_c)
+                votes = (((Q + Q.mT + tb["B"] > 0) ^ tb["lower"]) & tb["offdiag"]).sum(-1)
+            else:
+                votes = (self.decision_function_torch(X_c) > 0).to(X.dtype) @ tb["D"] + tb["base"]
+            out.append(tb["classes"][votes.argmax(-1)])  # argmax returns the first maximum, as libsvm
         return torch.cat(out) if out else torch.zeros(0, dtype=torch.long, device=X.device)
 
     def predict(self, X: np.ndarray) -> np.ndarray:
