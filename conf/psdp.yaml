@@ -27,6 +27,9 @@ psdp:
   num_actions: 160
   chunk_size: 20000
   cv_folds: 3
+  labels: argmax       # argmax: the paper's best-action labels; smoothed: kernel-smoothed values (docs/training.md)
+  label_bandwidth: 0.0 # smoothed labels only: kernel width in feature std units; 0 = leave-one-out choice per step
+  save_data: true      # write policy/data_<t>.npz (features, action values, hand values, labels) per step
 reward:
   metric: trace
 

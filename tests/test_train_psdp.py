@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -50,6 +51,10 @@ def test_end_to_end_training_writes_a_loadable_policy(tmp_path, policy):
         assert 0 <= st["train_accuracy"] <= 1 and 0 <= st["cv_accuracy"] <= 1
         assert set(st["seconds"]) == {"simulation", "inference", "fit", "cross_validation"}
         assert st["value_best_mean"] >= st["value_policy_mean"] - 1e-12
+        assert st["labels"] == "argmax" and st["label_bandwidth"] is None
+        with np.load(tmp_path / "policy" / st["data"]["file"], allow_pickle=False) as d:
+            assert d["values"].shape == (24, 8) and d["features"].shape == (24, 4)
+            assert (d["labels"] == d["values"].argmax(1)).all() and d["hand_values"].shape == (24,)
     assert manifest["config"]["psdp"]["m1"] == 24
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").iterdir())
     assert (tmp_path / "examples.png").stat().st_size > 1000
@@ -129,3 +134,34 @@ def test_every_config_group_composes():
         assert (d.psdp.m1, d.psdp.m2, d.psdp.num_actions, d.world.size) == (1000, 1, 160, 35.0)
         assert (d.policy.C, d.policy.gamma) == (5.0, 0.2)
         assert compose(config_name="psdp", overrides=["experiment=paper_four_step"]).horizon == 4
+
+
+def test_smoothed_labels_and_the_refit_tool(tmp_path):
+    run = tmp_path / "run"
+    r = _run([*TINY, "horizon=1", "psdp.m1=40", "psdp.labels=smoothed", f"hydra.run.dir={run}"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    st = json.loads((run / "policy" / "manifest.json").read_text())["steps"]["1"]
+    assert st["labels"] == "smoothed" and st["label_bandwidth"] > 0
+    assert st["value_label_mean"] <= st["value_best_mean"] + 1e-12
+    assert 0 <= st["cv_policy_beats_hand_fraction"] <= 1
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "train" / "refit.py"), str(run), "--json", str(tmp_path / "r.json")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = json.loads((tmp_path / "r.json").read_text())
+    assert {(r["labels"], r["classifier"]) for r in rows} == {
+        (lab, c) for lab in ("argmax", "smoothed") for c in ("svm", "svm_std (gamma=0.2)")
+    }
+    assert "| t | labels |" in out.stdout
+    bad = subprocess.run(
+        [sys.executable, str(ROOT / "train" / "refit.py"), str(tmp_path)], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "psdp.save_data" in bad.stderr
+
+
+def test_bad_label_mode_is_one_line(tmp_path):
+    r = _run([*TINY, "psdp.labels=best", f"hydra.run.dir={tmp_path}"])
+    assert r.returncode == 2 and "psdp.labels" in r.stderr and "best" in r.stderr

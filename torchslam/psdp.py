@@ -6,7 +6,8 @@ For ``t = T`` down to ``1``:
 2. value every action ``a`` of the fixed action set by ``m2`` rollouts that take ``a`` for leg ``t`` and
    then follow the already learned ``pi_{t+1..T}``: ``V(s, a) = u_t - u_{T+1}`` (the telescoped sum of
    the per-leg rewards ``u_k - u_{k+1}``);
-3. label each state with ``argmax_a V(s, a)``;
+3. label each state with ``argmax_a V(s, a)`` (or with the argmax of kernel-smoothed values,
+   :mod:`torchslam.labels`);
 4. fit the step's classifier on (features, labels): ``pi_t``.
 
 All ``states x rollouts x actions`` of a chunk run as one batch. Common random numbers: the ``A``
@@ -28,6 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .labels import LABEL_MODES, make_labels
 from .mdp import StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
 from .noise import GroupedNoise
 from .policy.base import Classifier, ConstantClassifier
@@ -55,6 +57,8 @@ class PSDPSettings:
     max_travel: float = 15.0  # [m]
     margin: float = 2.0  # [m]
     seed: int = 0
+    labels: str = "argmax"  # "argmax" (paper) or "smoothed" (torchslam.labels)
+    label_bandwidth: float = 0.0  # smoothed labels: h > 0, or 0 = leave-one-out choice per step
 
     def __post_init__(self) -> None:
         for name in ("horizon", "m1", "m2", "chunk_size"):
@@ -65,6 +69,10 @@ class PSDPSettings:
                     if name != "horizon"
                     else f"horizon: must be an integer >= 1, got {v!r}"
                 )
+        if self.labels not in LABEL_MODES:
+            raise ValueError(f"psdp.labels: must be one of {LABEL_MODES}, got {self.labels!r}")
+        if not self.label_bandwidth >= 0:
+            raise ValueError(f"psdp.label_bandwidth: must be >= 0, got {self.label_bandwidth}")
         if self.metric not in ("trace", "det"):
             raise ValueError(f"reward.metric: must be 'trace' or 'det', got {self.metric!r}")
 
@@ -76,16 +84,26 @@ class StepData(NamedTuple):
     features: np.ndarray  # (m1, 2K)
     values: np.ndarray  # (m1, A) mean value of every action
     hand_values: np.ndarray  # (m1,) hand controller on leg t, then pi_{t+1..T}
-    labels: np.ndarray  # (m1,)
+    labels: np.ndarray  # (m1,) the labels the classifier is fitted on (torchslam.labels)
     capped_legs: int  # legs stopped by the step cap
     sim_seconds: float
     inference_seconds: float
+    label_bandwidth: float | None = None  # smoothed labels: the bandwidth used
 
 
 def fit_classifier(
-    make: Callable[[int], Classifier], t: int, X: np.ndarray, y: np.ndarray, values: np.ndarray
+    make: Callable[[int], Classifier],
+    t: int,
+    X: np.ndarray,
+    values: np.ndarray,
+    *,
+    labels: str = "argmax",
+    bandwidth: float = 0.0,
 ) -> Classifier:
-    """``make(t)`` fitted on ``(X, y, values)``, or a constant classifier when ``y`` has one class."""
+    """``make(t)`` fitted on the features ``X (n, f)`` and the labels :func:`torchslam.labels.make_labels`
+    derives from ``values (n, A)`` (so cross-validation relabels from its training folds only), or a
+    constant classifier when every state has the same label."""
+    y, _ = make_labels(X, values, labels, bandwidth)
     clf = ConstantClassifier() if len(np.unique(y)) < 2 else make(t)
     return clf.fit(X, y, values=values)
 
@@ -262,11 +280,15 @@ class PSDP:
                 if self.progress is not None:
                     self.progress(t, c1, n)
         feats = waypoint_features(states.belief.pose, states.waypoints).double().cpu().numpy()
-        return StepData(t, feats, values, hand, values.argmax(-1), capped, sim_s, inf_s)
+        labels, h = make_labels(feats, values, s.labels, s.label_bandwidth)
+        return StepData(t, feats, values, hand, labels, capped, sim_s, inf_s, h)
 
     def fit(self, t: int, data: StepData) -> Classifier:
         """Fit ``pi_t`` (a constant classifier when every state has the same label)."""
-        return fit_classifier(self.make_classifier, t, data.features, data.labels, data.values)
+        s = self.settings
+        return fit_classifier(
+            self.make_classifier, t, data.features, data.values, labels=s.labels, bandwidth=s.label_bandwidth
+        )
 
     def train(
         self,

@@ -38,8 +38,10 @@ from torchslam.policy.io import (
     atomic_write_bytes,
     atomic_write_json,
     load_classifier,
+    npz_bytes,
     read_manifest,
     save_step,
+    sha256,
 )
 from torchslam.psdp import PSDP, PSDPSettings, StepData, derive_seed, fit_classifier
 
@@ -117,18 +119,30 @@ def make_classifier_factory(cfg: DictConfig, num_actions: int):
     raise ConfigError(f"policy.name: unknown policy {p.name}")
 
 
-def cross_validated_accuracy(make, data: StepData, folds: int, seed: int) -> float | None:
-    if folds == 0 or len(data.labels) < folds:
+def cross_validate(make, data: StepData, folds: int, seed: int, labels: str, bandwidth: float) -> dict | None:
+    """K-fold cross-validation of one step's classifier on its own training data (labels derived from
+    the training folds only). Returns the held-out agreement with the step's labels, the held-out mean
+    raw value ``V(s, pi(s))`` and the held-out fraction of states where ``pi`` beats the hand controller;
+    ``None`` when disabled or too few states."""
+    n = len(data.labels)
+    if folds == 0 or n < folds:
         return None
     rng = np.random.default_rng(seed)
-    perm = rng.permutation(len(data.labels))
-    correct = 0
+    perm = rng.permutation(n)
+    pred = np.zeros(n, dtype=np.int64)
     for f in range(folds):
         test = perm[f::folds]
         train = np.setdiff1d(perm, test)
-        clf = fit_classifier(make, data.t, data.features[train], data.labels[train], data.values[train])
-        correct += int((clf.predict(data.features[test]) == data.labels[test]).sum())
-    return correct / len(data.labels)
+        clf = fit_classifier(
+            make, data.t, data.features[train], data.values[train], labels=labels, bandwidth=bandwidth
+        )
+        pred[test] = clf.predict(data.features[test])
+    v = data.values[np.arange(n), pred]
+    return {
+        "accuracy": float((pred == data.labels).mean()),
+        "value_policy_mean": float(v.mean()),
+        "policy_beats_hand_fraction": float((v > data.hand_values).mean()),
+    }
 
 
 def _flatten(d, prefix=""):
@@ -206,6 +220,8 @@ def main(cfg: DictConfig) -> None:
             max_travel=cfg.world.max_travel,
             margin=cfg.world.start_margin,
             seed=cfg.seed,
+            labels=cfg.psdp.labels,
+            label_bandwidth=cfg.psdp.label_bandwidth,
         )
         make = make_classifier_factory(cfg, cfg.psdp.num_actions)
         actions = action_set(cfg.actions, cfg.psdp.num_actions)
@@ -292,7 +308,14 @@ def main(cfg: DictConfig) -> None:
         t = data.t
         finished_work += (T - t + 1) * cfg.psdp.m1
         t0 = time.perf_counter()
-        cv = cross_validated_accuracy(make, data, cfg.psdp.cv_folds, derive_seed(cfg.seed, "cv", t))
+        cv = cross_validate(
+            make,
+            data,
+            cfg.psdp.cv_folds,
+            derive_seed(cfg.seed, "cv", t),
+            cfg.psdp.labels,
+            cfg.psdp.label_bandwidth,
+        )
         cv_s = time.perf_counter() - t0
         pred = clf.predict(data.features)
         n = len(data.labels)
@@ -301,8 +324,13 @@ def main(cfg: DictConfig) -> None:
             "label_histogram": hist.tolist(),
             "distinct_labels": int((hist > 0).sum()),
             "train_accuracy": float((pred == data.labels).mean()),
-            "cv_accuracy": cv,
-            "value_best_mean": float(data.values[np.arange(n), data.labels].mean()),
+            "cv_accuracy": None if cv is None else cv["accuracy"],
+            "cv_value_policy_mean": None if cv is None else cv["value_policy_mean"],
+            "cv_policy_beats_hand_fraction": None if cv is None else cv["policy_beats_hand_fraction"],
+            "labels": cfg.psdp.labels,
+            "label_bandwidth": data.label_bandwidth,
+            "value_best_mean": float(data.values.max(1).mean()),
+            "value_label_mean": float(data.values[np.arange(n), data.labels].mean()),
             "value_policy_mean": float(data.values[np.arange(n), pred].mean()),
             "value_all_actions_mean": float(data.values.mean()),
             "value_hand_mean": float(data.hand_values.mean()),
@@ -316,6 +344,18 @@ def main(cfg: DictConfig) -> None:
             },
         }
         entry = save_step(policy_dir, t, clf)
+        if cfg.psdp.save_data:
+            # the step's training set, for re-fitting classifiers without re-simulating
+            blob = npz_bytes(
+                {
+                    "features": data.features,
+                    "values": data.values,
+                    "hand_values": data.hand_values,
+                    "labels": data.labels,
+                }
+            )
+            atomic_write_bytes(policy_dir / f"data_{t}.npz", blob)
+            entry["data"] = {"file": f"data_{t}.npz", "sha256": sha256(blob)}
         entry.update(stats)
         manifest["steps"][str(t)] = entry
         atomic_write_json(policy_dir / MANIFEST, manifest)
@@ -324,6 +364,7 @@ def main(cfg: DictConfig) -> None:
         for k in (
             "train_accuracy",
             "value_best_mean",
+            "value_label_mean",
             "value_policy_mean",
             "value_all_actions_mean",
             "value_hand_mean",
@@ -333,14 +374,20 @@ def main(cfg: DictConfig) -> None:
         ):
             writer.add_scalar(f"train/{k}", stats[k], step)
         if cv is not None:
-            writer.add_scalar("train/cv_accuracy", cv, step)
+            for k, v in cv.items():
+                writer.add_scalar(f"train/cv_{k}", v, step)
+        if data.label_bandwidth is not None:
+            writer.add_scalar("train/label_bandwidth", data.label_bandwidth, step)
         writer.add_scalar("train/value_std", float(data.values.std()), step)
         for k, v in stats["seconds"].items():
             writer.add_scalar(f"time/{k}_s", v, step)
         writer.flush()
+        cv_acc = "-" if cv is None else f"{cv['accuracy']:.3f}"
+        cv_val = "-" if cv is None else f"{cv['value_policy_mean']:.4f}"
         print(
             f"  pi_{t}: {stats['distinct_labels']} distinct labels, train acc {stats['train_accuracy']:.3f}, "
-            f"cv acc {'-' if cv is None else f'{cv:.3f}'}, value policy {stats['value_policy_mean']:.4f} "
+            f"cv acc {cv_acc}, cv value {cv_val}, "
+            f"value policy {stats['value_policy_mean']:.4f} "
             f"vs hand {stats['value_hand_mean']:.4f}, sim {data.sim_seconds:.1f} s, fit {fit_s:.2f} s"
             + (f", {data.capped_legs} legs hit the step cap" if data.capped_legs else "")
         )

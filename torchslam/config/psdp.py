@@ -23,6 +23,9 @@ class PSDPConfig:
     num_actions: int = 160  # sampled spline actions (paper: 160)
     chunk_size: int = 20000  # [legs] simulated in one batch (bounds memory)
     cv_folds: int = 3  # cross-validated accuracy of each step's classifier; 0 disables
+    labels: str = "argmax"  # "argmax" (paper: best action per state) or "smoothed" (torchslam.labels)
+    label_bandwidth: float = 0.0  # smoothed labels: kernel width h > 0 [std units], 0 = leave-one-out choice
+    save_data: bool = True  # also write each step's features, action values and labels (policy/data_t.npz)
 
 
 @dataclass

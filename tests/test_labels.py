@@ -1,0 +1,81 @@
+"""PSDP training labels: the paper's argmax and kernel-smoothed values (torchslam.labels)."""
+
+import numpy as np
+import pytest
+
+from torchslam.labels import choose_bandwidth, make_labels, smoothed_values
+from torchslam.policy import SVMClassifier
+from torchslam.psdp import PSDPSettings, fit_classifier
+
+
+def _noisy_problem(n=600, A=12, noise=2.0, seed=0):
+    """States x in [0, 1]^2 whose best action index grows with x_0; one noisy draw per (state, action)."""
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(0, 1, (n, 2))
+    best = np.minimum((X[:, 0] * A).astype(int), A - 1)
+    a = np.arange(A)
+    true = -0.5 * (a[None, :] - best[:, None]) ** 2 / A
+    return X, true, true + noise * rng.standard_normal((n, A)) / A, best
+
+
+def test_argmax_labels_are_the_best_action():
+    X, _, values, _ = _noisy_problem()
+    y, h = make_labels(X, values, "argmax")
+    assert h is None and (y == values.argmax(1)).all()
+
+
+def test_a_tiny_bandwidth_gives_back_the_argmax():
+    X, _, values, _ = _noisy_problem()
+    y, h = make_labels(X, values, "smoothed", bandwidth=1e-4)
+    assert h == 1e-4 and (y == values.argmax(1)).all()
+
+
+def test_smoothing_recovers_the_true_best_action_from_noisy_values():
+    X, true, values, best = _noisy_problem()
+    raw = values.argmax(1)
+    y, h = make_labels(X, values, "smoothed")  # leave-one-out bandwidth
+    n = len(y)
+    # the raw value of the chosen actions under the noise-free values: smoothing is much closer to best
+    regret_raw = (true.max(1) - true[np.arange(n), raw]).mean()
+    regret_smooth = (true.max(1) - true[np.arange(n), y]).mean()
+    assert regret_smooth < 0.5 * regret_raw, (regret_smooth, regret_raw, h)
+    assert (np.abs(y - best) <= 1).mean() > 0.9
+    # the leave-one-out choice is an interior point of the grid here, and the best of its scores
+    h_best, scores = choose_bandwidth(X, values)
+    assert h_best == h and scores[h] == max(scores.values())
+    assert min(scores) < h < max(scores)
+
+
+def test_leave_one_out_excludes_the_state_itself():
+    X = np.array([[0.0, 0.0], [10.0, 10.0], [10.1, 10.0]])
+    values = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    loo = smoothed_values(X, values, 0.05, leave_one_out=True)
+    # state 1's nearest other state is state 2, whose best action is 0
+    assert loo[1].argmax() == 0 and loo[2].argmax() == 1
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [({"mode": "best"}, "psdp.labels"), ({"mode": "smoothed", "bandwidth": -1.0}, "psdp.label_bandwidth")],
+)
+def test_bad_label_settings_name_the_field(kwargs, field):
+    X, _, values, _ = _noisy_problem(n=20)
+    with pytest.raises(ValueError, match=field):
+        make_labels(X, values, **kwargs)
+
+
+def test_settings_validate_the_label_fields():
+    with pytest.raises(ValueError, match="psdp.labels"):
+        PSDPSettings(labels="best")
+    with pytest.raises(ValueError, match="psdp.label_bandwidth"):
+        PSDPSettings(labels="smoothed", label_bandwidth=-0.1)
+
+
+def test_fit_classifier_labels_from_the_rows_it_is_given():
+    X, _, values, _ = _noisy_problem(n=300)
+    clf = fit_classifier(
+        lambda t: SVMClassifier(standardize=True), 1, X[:200], values[:200], labels="smoothed"
+    )
+    y, _ = make_labels(X[:200], values[:200], "smoothed")
+    ref = SVMClassifier(standardize=True).fit(X[:200], y)
+    assert (clf.predict(X[200:]) == ref.predict(X[200:])).all()

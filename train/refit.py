@@ -1,0 +1,145 @@
+"""Re-fit a PSDP run's classifiers from its saved step data and compare labellings and classifiers.
+
+    python train/refit.py logs/psdp/<run> --labels argmax smoothed --classifiers svm svm_std mlp_soft
+
+Reads ``policy/data_<t>.npz`` (written by ``train/psdp.py`` with ``psdp.save_data=true``) and, for
+every (step, labelling, classifier), runs K-fold cross-validation on the step's own training states:
+labels are derived from the training folds only, and the held-out states score the fitted classifier
+by their *raw* rollout values. Prints a table (markdown) and optionally writes it as JSON. No simulation
+and no test trials are involved, so it is a fair way to choose training settings.
+
+Caveat: the data of step ``t < T`` was valued with the run's own ``pi_{t+1..T}``; re-fitting step ``t``
+under other settings does not revalue it (run ``train/psdp.py`` again for that).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from torchslam.labels import make_labels  # noqa: E402
+from torchslam.policy import MLPClassifier, SVMClassifier  # noqa: E402
+from torchslam.psdp import fit_classifier  # noqa: E402
+
+CLASSIFIERS = {
+    "svm": lambda A, g: SVMClassifier(C=5.0, gamma=0.2),  # the paper's
+    "svm_std": lambda A, g: SVMClassifier(C=5.0, gamma=g, standardize=True),
+    "mlp": lambda A, g: MLPClassifier(A, hidden=(128, 128), epochs=100, seed=0),
+    "mlp_soft": lambda A, g: MLPClassifier(A, hidden=(128, 128), epochs=100, soft_labels=True, seed=0),
+}
+
+
+def cross_validate(make, X, values, hand, labels: str, bandwidth: float, folds: int, seed: int) -> dict:
+    n = len(X)
+    perm = np.random.default_rng(seed).permutation(n)
+    pred = np.zeros(n, dtype=np.int64)
+    for f in range(folds):
+        test = perm[f::folds]
+        train = np.setdiff1d(perm, test)
+        clf = fit_classifier(lambda t: make(), 1, X[train], values[train], labels=labels, bandwidth=bandwidth)
+        pred[test] = clf.predict(X[test])
+    v = values[np.arange(n), pred]
+    return {
+        "cv_value_policy_mean": float(v.mean()),
+        "cv_policy_beats_hand_fraction": float((v > hand).mean()),
+        "cv_distinct_predictions": int(len(np.unique(pred))),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path, help="a train/psdp.py run directory")
+    ap.add_argument("--steps", type=int, nargs="*", help="steps t to study (default: all saved)")
+    ap.add_argument("--labels", nargs="+", default=["argmax", "smoothed"], choices=["argmax", "smoothed"])
+    ap.add_argument("--bandwidth", type=float, default=0.0, help="smoothed labels: h (0 = leave-one-out)")
+    ap.add_argument("--classifiers", nargs="+", default=["svm", "svm_std"], choices=sorted(CLASSIFIERS))
+    ap.add_argument("--gamma", type=float, nargs="+", default=[0.2], help="gamma(s) of svm_std")
+    ap.add_argument("--folds", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, help="also write the rows here")
+    args = ap.parse_args(argv)
+
+    pdir = args.run / "policy"
+    files = sorted(pdir.glob("data_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
+    if not files:
+        print(
+            f"error: run: no policy/data_<t>.npz in {args.run} (train with psdp.save_data=true)",
+            file=sys.stderr,
+        )
+        return 2
+    rows = []
+    for path in files:
+        t = int(path.stem.split("_")[1])
+        if args.steps and t not in args.steps:
+            continue
+        with np.load(path, allow_pickle=False) as d:
+            X, values, hand = d["features"], d["values"], d["hand_values"]
+        n, A = values.shape
+        base = {
+            "t": t,
+            "states": n,
+            "value_best_mean": float(values.max(1).mean()),
+            "value_hand_mean": float(hand.mean()),
+        }
+        for labels in args.labels:
+            y, h = make_labels(X, values, labels, args.bandwidth)
+            for name in args.classifiers:
+                for g in args.gamma if name == "svm_std" else [None]:
+                    t0 = time.perf_counter()
+                    cv = cross_validate(
+                        lambda name=name, A=A, g=g: CLASSIFIERS[name](A, g),
+                        X,
+                        values,
+                        hand,
+                        labels,
+                        args.bandwidth,
+                        args.folds,
+                        args.seed,
+                    )
+                    rows.append(
+                        {
+                            **base,
+                            "labels": labels,
+                            "bandwidth": h,
+                            "distinct_labels": int(len(np.unique(y))),
+                            "value_label_mean": float(values[np.arange(n), y].mean()),
+                            "classifier": name if g is None else f"{name} (gamma={g:g})",
+                            **cv,
+                            "seconds": time.perf_counter() - t0,
+                        }
+                    )
+                    print(f"t={t} {labels} {rows[-1]['classifier']}: {cv}", file=sys.stderr)
+    cols = [
+        "t",
+        "labels",
+        "bandwidth",
+        "distinct_labels",
+        "value_label_mean",
+        "classifier",
+        "cv_value_policy_mean",
+        "cv_policy_beats_hand_fraction",
+        "cv_distinct_predictions",
+        "value_best_mean",
+        "value_hand_mean",
+    ]
+    fmt = lambda v: "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))  # noqa: E731
+    print(f"{args.folds}-fold cross-validation on the saved training states of {args.run}")
+    print("| " + " | ".join(cols) + " |")
+    print("| " + " | ".join("---" for _ in cols) + " |")
+    for r in rows:
+        print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
