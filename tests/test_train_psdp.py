@@ -145,7 +145,14 @@ def test_smoothed_labels_and_the_refit_tool(tmp_path):
     assert st["value_label_mean"] <= st["value_best_mean"] + 1e-12
     assert 0 <= st["cv_policy_beats_hand_fraction"] <= 1
     out = subprocess.run(
-        [sys.executable, str(ROOT / "train" / "refit.py"), str(run), "--json", str(tmp_path / "r.json")],
+        [
+            sys.executable,
+            str(ROOT / "train" / "refit.py"),
+            str(run),
+            "--json",
+            str(tmp_path / "r.json"),
+            "--win-bound",
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -155,7 +162,10 @@ def test_smoothed_labels_and_the_refit_tool(tmp_path):
     assert {(r["labels"], r["classifier"]) for r in rows} == {
         (lab, c) for lab in ("argmax", "smoothed") for c in ("svm", "svm_std (gamma=0.2)")
     }
-    assert "| t | labels |" in out.stdout
+    assert (
+        "| t | labels |" in out.stdout
+        and "| t | bandwidth | loo_win_fraction | oracle_win_fraction |" in out.stdout
+    )
     bad = subprocess.run(
         [sys.executable, str(ROOT / "train" / "refit.py"), str(tmp_path)], capture_output=True, text=True
     )

@@ -25,7 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from torchslam.labels import make_labels  # noqa: E402
+from torchslam.labels import BANDWIDTH_GRID, make_labels, smoothed_values  # noqa: E402
 from torchslam.policy import MLPClassifier, SVMClassifier  # noqa: E402
 from torchslam.psdp import fit_classifier  # noqa: E402
 
@@ -54,6 +54,23 @@ def cross_validate(make, X, values, hand, labels: str, bandwidth: float, folds: 
     }
 
 
+def win_bound(X, values, hand, grid=BANDWIDTH_GRID) -> list[dict]:
+    """How often a policy of the features alone can beat the hand controller on these states.
+
+    Smooths the win indicator ``[V(s, a) > V_hand(s)]`` over neighbouring states instead of the value
+    and reports, per bandwidth, the leave-one-out fraction of states where the chosen action beats the
+    hand controller, next to the per-draw oracle ``max_a V(s, a) > V_hand(s)`` (which sees the draw).
+    """
+    n = len(X)
+    wins = (values > hand[:, None]).astype(np.float64)
+    rows = []
+    for h in grid:
+        y = smoothed_values(X, wins, h, leave_one_out=True).argmax(1)
+        rows.append({"bandwidth": h, "loo_win_fraction": float(wins[np.arange(n), y].mean())})
+    oracle = float((values.max(1) > hand).mean())
+    return [dict(r, oracle_win_fraction=oracle) for r in rows]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path, help="a train/psdp.py run directory")
@@ -65,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="also write the rows here")
+    ap.add_argument("--win-bound", action="store_true", help="also print the win-indicator bound (win_bound)")
     args = ap.parse_args(argv)
 
     pdir = args.run / "policy"
@@ -136,6 +154,20 @@ def main(argv: list[str] | None = None) -> int:
     print("| " + " | ".join("---" for _ in cols) + " |")
     for r in rows:
         print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    if args.win_bound:
+        print("\nwin-indicator bound: leave-one-out fraction of states where the action chosen from the")
+        print("smoothed win indicator beats the hand controller (oracle: the best action of each draw)")
+        print("| t | bandwidth | loo_win_fraction | oracle_win_fraction |")
+        print("| --- | --- | --- | --- |")
+        for path in files:
+            t = int(path.stem.split("_")[1])
+            if args.steps and t not in args.steps:
+                continue
+            with np.load(path, allow_pickle=False) as d:
+                for r in win_bound(d["features"], d["values"], d["hand_values"]):
+                    print(
+                        f"| {t} | {r['bandwidth']:g} | {r['loo_win_fraction']:.3f} | {r['oracle_win_fraction']:.3f} |"
+                    )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0
