@@ -262,6 +262,9 @@ def main() -> None:
     motion, sensor, P0 = models()
     ekf = EKFSLAM(motion, sensor).to(args.device)
     in_place = predict_in_place(ekf)
+    # the joint (stacked) measurement update, where this version of the library has it
+    has_joint = "update" in inspect.signature(EKFSLAM).parameters
+    ekf_joint = EKFSLAM(motion, sensor, update="joint").to(args.device) if has_joint else None
 
     if args.quick:
         Bs, Ls, dtypes, settings = [1, 100], [10], ["float32"], ["sparse", "dense"]
@@ -291,7 +294,7 @@ def main() -> None:
                     name = str(dtype).replace("torch.", "")
                     if 3 * B * d * d * item > args.max_gib * common.GIB:
                         rows.append(
-                            [setting, L, name, B, "-", "skipped (working set > --max-gib)"] + ["-"] * 5
+                            [setting, L, name, B, "-", "skipped (working set > --max-gib)"] + ["-"] * 7
                         )
                         continue
                     n_loop = min(B, args.loop_filters)
@@ -313,15 +316,22 @@ def main() -> None:
                     rate_ip = (
                         bench_batched(ekf, motion, sensor, P0, in_place=True, **kw)[0] if in_place else None
                     )
+                    rate_joint = (
+                        bench_batched(ekf_joint, motion, sensor, P0, in_place=in_place, **kw)[0]
+                        if has_joint
+                        else None
+                    )
                     fastest = max(rate, rate_ip or 0.0)
                     results.append(dict(setting=setting, L=L, dtype=name, B=B, rate=fastest, loop=loop))
                     rows.append(
-                        [setting, L, name, B, vis, rate, rate_ip, loop, rate / loop]
-                        + [None if rate_ip is None else rate_ip / loop, steps]
+                        [setting, L, name, B, vis, rate, rate_ip, rate_joint, loop, rate / loop]
+                        + [None if rate_ip is None else rate_ip / loop]
+                        + [None if rate_joint is None else rate_joint / loop, steps]
                     )
                     print(
                         f"  {setting:6s} L={L:2d} {name} B={B:6d}: {rate:12,.0f} filter-steps/s"
                         + ("" if rate_ip is None else f" ({rate_ip:,.0f} in place)")
+                        + ("" if rate_joint is None else f", joint {rate_joint:,.0f}")
                         + f", loop {loop:8,.0f}/s, x{fastest / loop:.1f}",
                         flush=True,
                     )
@@ -333,9 +343,11 @@ def main() -> None:
         "visible / step",
         "`step` filter-steps/s",
         "in-place filter-steps/s",
+        "joint in-place filter-steps/s",
         "NumPy loop filter-steps/s",
         "`step` / loop",
         "in place / loop",
+        "joint / loop",
         "steps timed",
     ]
     md = common.print_table("EKF-SLAM filter steps per second", headers, rows)
@@ -378,7 +390,10 @@ def main() -> None:
             "default noise and a 6 m omnidirectional sensor; `sparse`: landmarks uniform over 35 x 35 m "
             "(the paper's world), `dense`: over 15 x 15 m. *`step`*: `EKFSLAM.step` (its predict returns "
             "a fresh copy of the covariance); *in place*: `predict(..., overwrite=True)` + "
-            "`update(..., overwrite=True)` on a belief the loop owns, as `Simulator.leg` runs it. "
+            "`update(..., overwrite=True)` on a belief the loop owns, as `Simulator.leg` runs it; "
+            '*joint*: the same in place with `EKFSLAM(update="joint")` (all visible, initialised '
+            "landmarks of a step in one stacked update; the targets below use `step` and in place, the "
+            "sequential reference). "
             "The NumPy loop is the same work one filter at a "
             "time, written as a textbook user would (dense `(d, d)` Jacobians, `np.linalg.inv`, the full "
             f"Joseph form per landmark); it runs on at most {args.loop_filters} filters, right before the "

@@ -68,3 +68,17 @@ def test_mistyped_key_and_bad_values_fail_with_field_name(groups):
             controller=cfg["controller"],
             filter=cfg["filter"],
         )
+
+
+def test_build_simulator_reads_filter_update_from_a_dictconfig(groups):
+    # on a DictConfig, ``filter.update`` is the mapping's own method: the key must be read by item
+    cfg = OmegaConf.merge(groups, {"filter": {"update": "joint"}})
+    s = sim.build_simulator(
+        world=cfg.world, noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter
+    )
+    assert s.ekf.update_mode == "joint"
+    with pytest.raises(ValueError, match="filter.update.*stacked"):
+        bad = OmegaConf.merge(groups, {"filter": {"update": "stacked"}})
+        sim.build_simulator(
+            world=bad.world, noise=bad.noise, sensor=bad.sensor, controller=bad.controller, filter=bad.filter
+        )

@@ -13,12 +13,14 @@ with probability 5%; and the pose errors of a run are strongly correlated in tim
 that is atypical at one step stays atypical), so the NEES rule is looser than the NIS rule, whose steps
 see fresh measurement noise. Over 200 other seeds this filter failed the NEES rule in 3.5% of them and the
 NIS rule in none (a 90% rule: 14% and 7.5%); its mean NEES over 40 seeds was 3.04, its mean NIS 2.00.
+(Those numbers are for ``update="sequential"``; the joint update runs the same rule on the same seed.)
 """
 
 from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 from scipy.stats import chi2
 
@@ -47,12 +49,13 @@ def _fraction_inside(avg: torch.Tensor, dof_per_sample: int, n: torch.Tensor) ->
     return inside.double().mean().item(), report
 
 
-def test_pose_nees_and_nis_are_consistent(simulate) -> None:
+@pytest.mark.parametrize("update", ["sequential", "joint"])
+def test_pose_nees_and_nis_are_consistent(simulate, update: str) -> None:
     gen = torch.Generator().manual_seed(2006)
     # moderate noise so that the linearisation is good
     motion = MotionModel(sigma_trans=0.05, sigma_theta=0.05, floor_trans=0.005, floor_theta=0.005)
     sensor = RangeBearingSensor(sigma_range=0.05, sigma_bearing=0.01, max_range=4.0)
-    ekf = EKFSLAM(motion, sensor)
+    ekf = EKFSLAM(motion, sensor, update=update)  # joint: NIS is the marginal one, same chi-square(2)
     L = 6
     ang = torch.arange(L, dtype=F64) * (2 * math.pi / L)
     landmarks = (3.5 * torch.stack((torch.cos(ang), torch.sin(ang)), -1)).expand(N_RUNS, L, 2)  # [m]

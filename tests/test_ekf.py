@@ -22,12 +22,12 @@ SIG_R, SIG_B = 0.1, 0.035  # [m, rad]
 
 
 def _models(
-    gate_prob: float | None = None, joseph: str = "expanded", **motion_kw: float
+    gate_prob: float | None = None, joseph: str = "expanded", update: str = "sequential", **motion_kw: float
 ) -> tuple[MotionModel, RangeBearingSensor, EKFSLAM]:
     kw = dict(sigma_trans=SIG_T, sigma_theta=SIG_TH, floor_trans=FLOOR_T, floor_theta=FLOOR_TH) | motion_kw
     motion = MotionModel(**kw)
     sensor = RangeBearingSensor(sigma_range=SIG_R, sigma_bearing=SIG_B, max_range=4.0)
-    return motion, sensor, EKFSLAM(motion, sensor, gate_prob=gate_prob, joseph=joseph)
+    return motion, sensor, EKFSLAM(motion, sensor, gate_prob=gate_prob, joseph=joseph, update=update)
 
 
 def _random_belief(init: torch.Tensor, dtype: torch.dtype, seed: int) -> Belief:
@@ -459,8 +459,8 @@ def test_bearing_innovation_is_wrapped() -> None:
 
 
 # (g) long runs stay symmetric positive definite -------------------------------------------------------
-def _long_run_spd(simulate, ring_landmarks, dtype: torch.dtype, steps: int) -> None:
-    motion, sensor, ekf = _models()
+def _long_run_spd(simulate, ring_landmarks, dtype: torch.dtype, steps: int, update: str) -> None:
+    motion, sensor, ekf = _models(update=update)
     B, L = 4, 4
     gen = torch.Generator().manual_seed(23)
     start = torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, -1.0, 2.0], [-1.0, 1.0, -2.0]], dtype=dtype)
@@ -481,15 +481,17 @@ def _long_run_spd(simulate, ring_landmarks, dtype: torch.dtype, steps: int) -> N
     assert (err.norm(dim=-1) < 1.0).all()
 
 
+@pytest.mark.parametrize("update", ["sequential", "joint"])
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_long_run_stays_spd(simulate, ring_landmarks, dtype: torch.dtype) -> None:
-    _long_run_spd(simulate, ring_landmarks, dtype, steps=2000)
+def test_long_run_stays_spd(simulate, ring_landmarks, dtype: torch.dtype, update: str) -> None:
+    _long_run_spd(simulate, ring_landmarks, dtype, steps=2000, update=update)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("update", ["sequential", "joint"])
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_very_long_run_stays_spd(simulate, ring_landmarks, dtype: torch.dtype) -> None:
-    _long_run_spd(simulate, ring_landmarks, dtype, steps=10_000)
+def test_very_long_run_stays_spd(simulate, ring_landmarks, dtype: torch.dtype, update: str) -> None:
+    _long_run_spd(simulate, ring_landmarks, dtype, steps=10_000, update=update)
 
 
 # (h) no landmarks -------------------------------------------------------------------------------------
@@ -529,6 +531,8 @@ def test_initial_belief_and_landmark_errors() -> None:
 
 def test_invalid_options_raise() -> None:
     motion, sensor, _ = _models()
+    with pytest.raises(ValueError, match="update"):
+        EKFSLAM(motion, sensor, update="parallel")
     with pytest.raises(ValueError, match="joseph"):
         EKFSLAM(motion, sensor, joseph="dense")
     with pytest.raises(ValueError, match="gate_prob"):

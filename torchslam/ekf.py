@@ -21,7 +21,8 @@ Predict (pose-map cross-covariance propagated, map block untouched)::
     Sxx'  = G Sxx G^T + V M V^T
     Sxm'  = G Sxm
 
-Update, one visible landmark at a time (sequential updates are exact for independent measurement noise).
+Update (``update="sequential"``, the default and the reference), one visible landmark at a time
+(sequential updates are exact for independent measurement noise).
 With ``U = Sigma H^T`` (cost O(d), H touches 5 columns) and ``S = H Sigma H^T + R``::
 
     K      = U S^{-1}
@@ -44,6 +45,36 @@ A landmark initialised at step ``k`` is not also updated with the same measureme
 
 Optional innovation gating: a measurement whose NIS ``nu^T S^-1 nu`` exceeds the chi-square(2) quantile
 ``-2 ln(1 - gate_prob)`` is rejected (reported in :class:`UpdateInfo`).
+
+Joint update (``update="joint"``)
+---------------------------------
+All ``m`` landmarks of a filter that are visible *and* already initialised are fused in one update with
+the stacked measurement (Thrun et al., Table 10.1 with every measurement at once), linearised at the
+predicted mean. ``H`` is ``(2m, d)``, row block ``k`` touching the pose columns and landmark ``k``'s two
+columns; only those ``c = 3 + 2m`` columns are gathered (``P[cols, :]``, contiguous rows: ``P`` is
+symmetric)::
+
+    U      = P H^T                                      (d, 2m)
+    S      = H P H^T + blockdiag(R, ..., R)             (2m, 2m)
+    K      = U S^{-1}                                   (closed form for m = 1, Cholesky solve otherwise)
+    mu'    = mu + K nu,   nu = z - h(mu)                 (bearings wrapped)
+    Sigma' = Sigma - K U^T - U K^T + K S K^T            (Joseph form, expanded)
+           = Sigma + A + A^T,   A = (K S / 2 - U) K^T
+
+``A + A^T`` is exactly symmetric, so a symmetric prior gives an exactly symmetric posterior: this is the
+symmetrisation. ``joseph="full"`` evaluates ``(I - K H) Sigma (I - K H)^T + K R K^T`` with the dense ``H``.
+A batch is padded to its largest ``m``: padded rows have ``H = 0``, an identity block in ``S`` and a zero
+innovation, so they change nothing. Only the filters that fuse something are touched (the whole batch in
+place, or a subset through ``index_add_``).
+
+Differences from the sequential update, all of second order in the innovation (equal when the mean does
+not move, e.g. zero innovation; tested): the sequential update relinearises ``h`` after each landmark, the
+joint one does not. The NIS reported (and gated on) is each landmark's *marginal* NIS
+``nu_k^T S_kk^{-1} nu_k`` from its own block of ``S`` at the predicted mean, not the NIS after the
+landmarks before it; a gated landmark is dropped from the stack. Landmarks seen for the first time are
+initialised *after* the joint fusion, from the posterior (the sequential update initialises slot ``j``
+from the posterior of slots ``< j``); several new landmarks of one filter are initialised one after
+another in slot order, so their cross-covariances are those of the sequential initialisation.
 """
 
 from __future__ import annotations
@@ -58,6 +89,8 @@ from .geometry import wrap_angle
 from .motion import MotionModel
 from .sensor import RangeBearingSensor
 from .types import LANDMARK_DIM, POSE_DIM, Belief, Control, Landmarks, Measurement, Pose, landmark_index
+
+UPDATE_MODES = ("sequential", "joint")
 
 
 class UpdateInfo(NamedTuple):
@@ -91,6 +124,15 @@ def inv2x2(S: Tensor) -> Tensor:
     return torch.stack((torch.stack((d, -b), -1), torch.stack((-c, a), -1)), -2) / det[..., None, None]
 
 
+def _block_diag(blocks: Tensor) -> Tensor:
+    """``(b, m, r, s)`` blocks -> ``(b, m, r, m s)``: row block ``k`` holds ``blocks[:, k]`` in column block
+    ``k`` and zeros elsewhere (reshape to ``(b, m r, m s)`` for the block-diagonal matrix)."""
+    b, m, r, s = blocks.shape
+    out = blocks.new_zeros(b, m, r, m, s)
+    torch.diagonal(out, dim1=1, dim2=3).copy_(blocks.permute(0, 2, 3, 1))  # out[:, k, :, k] = blocks[:, k]
+    return out.reshape(b, m, r, m * s)
+
+
 def initial_belief(pose_mean: Pose, pose_cov: Tensor, num_landmarks: int) -> Belief:
     """Belief with a known pose distribution and no landmark initialised yet.
 
@@ -120,6 +162,8 @@ class EKFSLAM(nn.Module):
         sensor: the range-bearing model used for updates and initialisation.
         gate_prob: chi-square gate probability (e.g. 0.999); ``None`` disables gating.
         joseph: ``"expanded"`` (O(d^2) per landmark) or ``"full"`` (dense reference, O(d^3)).
+        update: ``"sequential"`` (one visible landmark at a time, the reference) or ``"joint"`` (all
+            visible, initialised landmarks of a step in one stacked update; faster for large batches).
 
     Example:
         >>> import torch
@@ -139,15 +183,19 @@ class EKFSLAM(nn.Module):
         sensor: RangeBearingSensor,
         gate_prob: float | None = None,
         joseph: str = "expanded",
+        update: str = "sequential",
     ) -> None:
         super().__init__()
         if joseph not in ("expanded", "full"):
             raise ValueError(f"joseph: must be 'expanded' or 'full', got {joseph!r}")
+        if update not in UPDATE_MODES:
+            raise ValueError(f"update: must be one of {', '.join(map(repr, UPDATE_MODES))}, got {update!r}")
         if gate_prob is not None and not 0.0 < gate_prob < 1.0:
             raise ValueError(f"gate_prob: must be in (0, 1) or None, got {gate_prob}")
         self.motion = motion
         self.sensor = sensor
         self.joseph = joseph
+        self.update_mode = update
         self.gate_prob = gate_prob
         # chi-square(2) quantile in closed form: CDF(x) = 1 - exp(-x / 2)
         self.gate_threshold = math.inf if gate_prob is None else -2.0 * math.log(1.0 - gate_prob)
@@ -205,6 +253,14 @@ class EKFSLAM(nn.Module):
         Returns:
             The posterior belief and :class:`UpdateInfo`.
         """
+        if self.update_mode == "joint":
+            return self._update_joint(belief, z, visible, overwrite)
+        return self._update_sequential(belief, z, visible, overwrite)
+
+    def _update_sequential(
+        self, belief: Belief, z: Measurement, visible: Tensor, overwrite: bool
+    ) -> tuple[Belief, UpdateInfo]:
+        """``update="sequential"``: one visible landmark at a time, in slot order (the reference)."""
         mean, cov, init = belief
         B, L = init.shape
         R = self.sensor.noise_cov(mean)
@@ -212,9 +268,16 @@ class EKFSLAM(nn.Module):
         innovations, nises, updated, gated = [], [], [], []
         new_init = init.clone()
         owned = overwrite
+        seen = visible.any(0).tolist()  # one host sync: slots nobody sees cost nothing below
         for j in range(L):
             # Only the filters that see landmark j do any work: gather them, fuse, scatter back. The
             # result is the same as masking the whole batch, at the cost of the visible subset.
+            if not seen[j]:
+                innovations.append(mean.new_zeros(B, 2))
+                nises.append(zeros_f)
+                updated.append(zeros_b)
+                gated.append(zeros_b)
+                continue
             i = landmark_index(j)
             vis_j = visible[:, j]
             upd_idx = (vis_j & init[:, j]).nonzero()[:, 0]
@@ -257,6 +320,128 @@ class EKFSLAM(nn.Module):
                 new_init & ~init,
                 torch.stack(gated, 1),
             )
+        return Belief(mean, cov, new_init), info
+
+    def _update_joint(
+        self, belief: Belief, z: Measurement, visible: Tensor, overwrite: bool
+    ) -> tuple[Belief, UpdateInfo]:
+        """``update="joint"``: one stacked update of every visible, initialised landmark (module docstring).
+
+        Shapes: ``b`` filters fuse something, each at most ``m`` landmarks; ``c = 3 + 2m`` compact columns
+        (the pose, then the fused landmarks' columns in slot order, padding last).
+        """
+        mean, cov, init = belief
+        B, L = init.shape
+        d = mean.shape[1]
+        R = self.sensor.noise_cov(mean)
+        fuse = visible & init  # candidates; the gate may still drop some
+        new = visible & ~init
+        innovation = mean.new_zeros(B, L, 2)
+        nis = mean.new_zeros(B, L)
+        updated = torch.zeros_like(init)
+        gated = torch.zeros_like(init)
+        count = fuse.sum(1)
+        m = int(count.max()) if B and L else 0  # one host sync per step
+        n_new = new.sum(1)
+        rounds = int(n_new.max()) if B and L else 0  # new landmarks of the busiest filter
+        if (m or rounds) and not overwrite:  # one copy per call at most
+            cov = cov.clone()
+        if m:
+            # 1. the filters that fuse anything: the whole batch (in place) or a gathered subset
+            whole = bool((count > 0).all())
+            rows = None if whole else (count > 0).nonzero()[:, 0]
+            sel = (lambda t: t) if rows is None else (lambda t: t[rows])  # noqa: E731
+            mean_s, fuse_s, cnt_s, z_s = sel(mean), sel(fuse), sel(count), sel(z)
+            b = mean_s.shape[0]
+            # 2. slots to fuse first, in slot order (a stable sort keeps them distinct), padding after
+            slots = torch.argsort((~fuse_s).to(torch.int8), dim=1, stable=True)[:, :m]  # (b, m)
+            valid = torch.arange(m, device=mean.device) < cnt_s[:, None]  # (b, m)
+            pose = mean_s[:, :POSE_DIM]
+            lm = mean_s[:, POSE_DIM:].reshape(b, L, LANDMARK_DIM)
+            lm = lm.gather(1, slots[..., None].expand(b, m, LANDMARK_DIM))
+            # padding: a benign point 1 m from the pose keeps h and its Jacobians finite; H is zeroed
+            lm = torch.where(valid[..., None], lm, pose[:, None, :2] + 1.0)
+            zj = z_s.gather(1, slots[..., None].expand(b, m, 2))
+            # 3. stacked H in compact columns, innovation, S = H P H^T + blockdiag(R) (identity padding)
+            zhat = self.sensor(pose, lm)
+            Hx, Hm = self.sensor.jacobians(pose, lm)  # (b, m, 2, 3), (b, m, 2, 2)
+            vmask = valid[..., None, None].to(mean.dtype)
+            Hx, Hm = Hx * vmask, Hm * vmask
+            ar2 = torch.arange(LANDMARK_DIM, device=mean.device)
+            lm_cols = (POSE_DIM + LANDMARK_DIM * slots[..., None] + ar2).reshape(b, 2 * m)
+            cols = torch.cat((torch.arange(POSE_DIM, device=mean.device).expand(b, POSE_DIM), lm_cols), 1)
+            c = cols.shape[1]  # (b, c): the state indices H touches
+            Hc = torch.cat((Hx, _block_diag(Hm)), -1).reshape(b, 2 * m, c)  # H on those columns
+            # rows of P at those indices (P is symmetric: P[cols, :] = P[:, cols]^T), contiguous gathers
+            filt = torch.arange(B, device=mean.device) if rows is None else rows
+            Pr = cov.reshape(B * d, d).index_select(0, (cols + d * filt[:, None]).reshape(-1))
+            Pr = Pr.reshape(b, c, d)
+            Ut = Hc @ Pr  # (b, 2m, d) = (P H^T)^T
+            S = Ut.gather(2, cols[:, None, :].expand(b, 2 * m, c)) @ Hc.mT  # (b, 2m, 2m) = H P H^T
+            eye2 = torch.eye(2, dtype=mean.dtype, device=mean.device)
+            Rb = torch.where(valid[..., None, None], R, eye2)  # (b, m, 2, 2): R, identity for padding
+            Rblk = _block_diag(Rb).reshape(b, 2 * m, 2 * m)
+            S = symmetrize(S + Rblk)
+            nu = zj - zhat
+            nu = torch.stack((nu[..., 0], wrap_angle(nu[..., 1])), dim=-1) * valid[..., None]  # (b, m, 2)
+            # 4. marginal NIS of each landmark from its own 2x2 block of S; the gate drops landmarks
+            Sk = torch.diagonal(S.reshape(b, m, 2, m, 2), dim1=1, dim2=3).permute(0, 3, 1, 2)
+            nis_s = (nu[..., :, None] * inv2x2(Sk) * nu[..., None, :]).sum((-2, -1))  # (b, m)
+            g_s = valid & (nis_s > self.gate_threshold)
+            keep = valid & ~g_s
+            if self.gate_prob is not None:
+                # a gated landmark leaves the stack: its rows of U^T and its rows/cols of S become padding
+                w2 = keep.repeat_interleave(2, dim=1).to(mean.dtype)  # (b, 2m)
+                Ut = Ut * w2[:, :, None]
+                S = S * (w2[:, :, None] * w2[:, None, :]) + torch.diag_embed(1.0 - w2)
+                nu = nu * keep[..., None]
+            # 5. gain K^T = S^-1 U^T (closed form for one landmark, Cholesky otherwise)
+            if m == 1:
+                Kt = inv2x2(S) @ Ut
+            else:
+                Kt = torch.cholesky_solve(Ut, torch.linalg.cholesky_ex(S).L)  # (b, 2m, d)
+            dmean = (nu.reshape(b, 1, 2 * m) @ Kt)[:, 0]  # (b, d) = K nu
+            # 6. Joseph form: Sigma - K U^T - U K^T + K S K^T = Sigma + A + A^T with A = (K S / 2 - U) K^T;
+            #    A + A^T is exactly symmetric, so a symmetric prior stays exactly symmetric
+            if self.joseph == "expanded":
+                A = (0.5 * (S @ Kt) - Ut).mT @ Kt
+                D = A + A.mT
+                if rows is None:
+                    cov.add_(D)
+                else:
+                    cov.index_add_(0, rows, D)
+            else:
+                H = Hc.new_zeros(b, 2 * m, d).scatter_add(2, cols[:, None, :].expand(b, 2 * m, c), Hc)
+                IKH = torch.eye(d, dtype=mean.dtype, device=mean.device) - Kt.mT @ H
+                P = sel(cov)
+                P = symmetrize(IKH @ P @ IKH.mT + Kt.mT @ Rblk @ Kt)
+                if rows is None:
+                    cov.copy_(P)
+                else:
+                    cov.index_copy_(0, rows, P)
+            mean = mean + dmean if rows is None else mean.index_add(0, rows, dmean)
+            # 7. diagnostics back into (B, L) slot layout
+            bidx = (
+                torch.arange(b, device=mean.device)[:, None].expand(b, m)
+                if rows is None
+                else rows[:, None].expand(b, m)
+            )
+            innovation = innovation.index_put((bidx, slots), nu)
+            nis = nis.index_put((bidx, slots), nis_s * keep)
+            updated = updated.index_put((bidx, slots), keep)
+            gated = gated.index_put((bidx, slots), g_s)
+        elif rounds and not overwrite:
+            mean = mean.clone()
+        # 8. initialise new landmarks from the posterior; round r takes every filter's r-th new slot (slot
+        #    order), so landmarks new at the same step join one after another, as in the sequential loop
+        if rounds:
+            rank = torch.cumsum(new.to(torch.int8), dim=1) * new  # (B, L): 1, 2, ... on the new slots
+            for r in range(1, rounds + 1):
+                f_idx, j_idx = (rank == r).nonzero(as_tuple=True)  # at most one slot per filter
+                mean, cov = self._initialise_rows(mean, cov, f_idx, j_idx, z[f_idx, j_idx], R)
+        new_init = init | new
+        mean = torch.cat((mean[:, :2], wrap_angle(mean[:, 2:3]), mean[:, POSE_DIM:]), dim=1)
+        info = UpdateInfo(innovation, nis, updated, new, gated)
         return Belief(mean, cov, new_init), info
 
     def _fuse(
@@ -317,6 +502,25 @@ class EKFSLAM(nn.Module):
         cross = Gx @ pose_rows  # (b, 2, d); zero at the slot itself (its columns were zero)
         rows = torch.cat((cross[:, :, :i], symmetrize(Smm), cross[:, :, i + LANDMARK_DIM :]), dim=2)
         return m_new, rows
+
+    def _initialise_rows(
+        self, mean: Tensor, cov: Tensor, f_idx: Tensor, j_idx: Tensor, zj: Tensor, R: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """:meth:`_initialise` of slot ``j_idx[n]`` in filter ``f_idx[n]`` (``(n,)`` long each, distinct
+        filters; ``zj (n, 2)``). Returns the new mean ``(B, d)``; ``cov (B, d, d)`` is written in place."""
+        d = mean.shape[1]
+        n = f_idx.shape[0]
+        pose = mean[f_idx, :POSE_DIM]
+        m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
+        Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
+        pose_rows = cov[f_idx, :POSE_DIM]  # (n, 3, d); the slot's own columns are zero
+        Smm = symmetrize(Gx @ pose_rows[:, :, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT)
+        cols = POSE_DIM + LANDMARK_DIM * j_idx[:, None] + torch.arange(LANDMARK_DIM, device=mean.device)
+        rows = (Gx @ pose_rows).scatter(2, cols[:, None, :].expand(n, LANDMARK_DIM, LANDMARK_DIM), Smm)
+        mean = mean.index_put((f_idx[:, None], cols), m_new)
+        cov[f_idx[:, None], cols] = rows  # (n, 2, d): the slot's rows
+        cov[f_idx[:, None, None], torch.arange(d, device=mean.device)[:, None], cols[:, None, :]] = rows.mT
+        return mean, cov
 
     def step(
         self, belief: Belief, control: Control, z: Measurement, visible: Tensor, active: Tensor | None = None

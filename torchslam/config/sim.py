@@ -14,6 +14,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 
 from ..controller import ControllerParams
+from ..ekf import UPDATE_MODES
 from ..motion import MotionModel
 from ..rollout import Simulator
 from ..sensor import RangeBearingSensor
@@ -78,6 +79,7 @@ class ActionConfig:
 class FilterConfig:
     initial_pose_std: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.05])  # [m, m, rad]
     gate_prob: float | None = None  # chi-square innovation gate; null disables it
+    update: str = "sequential"  # measurement update: sequential (per landmark) or joint (stacked)
 
 
 GROUPS = {
@@ -141,7 +143,18 @@ def build_simulator(
     sens = RangeBearingSensor(
         sensor.sigma_range, sensor.sigma_bearing, sensor.max_range, sensor.fov, sensor.min_range
     )
-    return Simulator(motion, sens, controller_params(controller), controller.max_steps, filter.gate_prob)
+    # item access: on a DictConfig, ``filter.update`` is the mapping's own ``update`` method
+    update = filter["update"] if hasattr(filter, "keys") else filter.update
+    if update not in UPDATE_MODES:
+        raise ValueError(f"filter.update: expected one of {', '.join(UPDATE_MODES)}, got {update!r}")
+    return Simulator(
+        motion,
+        sens,
+        controller_params(controller),
+        controller.max_steps,
+        filter.gate_prob,
+        update=update,
+    )
 
 
 def initial_pose_cov(cfg: FilterConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
