@@ -12,7 +12,10 @@ common random numbers within a state, simulated ``chunk`` legs per ``Simulator.l
 ``ru_maxrss`` is its own; the table gives the RSS after set-up (imports, states) and the peak.
 
 *Batch utilisation* is the mean number of control steps of a leg over the number of loop iterations
-of its chunk (the longest leg): finished legs stay in the batch, masked, until the chunk ends.
+of its chunk (the longest leg). Without active-set compaction (``--compact-below 0``) finished legs stay
+in the batch, masked, until the chunk ends; with it (the simulator's default ``compact_below``) the loop
+gathers the running legs into a smaller working set whenever fewer than that fraction still run. The full
+run adds a row with compaction off at the default chunk, so the two are compared in one run.
 
 ``--profile`` (on by default) runs one chunk under ``torch.profiler`` with the simulator's phases
 (controller, motion, sensing, predict, update, noise) annotated by wrapping the instances' methods in
@@ -46,12 +49,22 @@ from torchslam.noise import GroupedNoise
 from torchslam.types import Belief
 
 
-def setup(num_states: int, num_actions: int, dtype: torch.dtype, device: str, seed: int = 0):
-    """The default simulator, the action set and ``num_states`` start states (PSDP's proposal)."""
+def setup(
+    num_states: int,
+    num_actions: int,
+    dtype: torch.dtype,
+    device: str,
+    seed: int = 0,
+    compact_below: float | None = None,
+):
+    """The default simulator, the action set and ``num_states`` start states (PSDP's proposal).
+    ``compact_below`` overrides the simulator's active-set compaction threshold (``None``: default)."""
     w, flt = WorldConfig(), FilterConfig()
     sim = build_simulator(
         world=w, noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=flt
     ).to(device)
+    if compact_below is not None:
+        sim.compact_below = float(compact_below)
     actions = action_set(ActionConfig(), num_actions).to(device=device, dtype=dtype)
     st = sample_start_states(
         num_states,
@@ -94,7 +107,8 @@ def child(cfg: dict) -> None:
     A, chunk = cfg["actions"], cfg["chunk"]
     per_chunk = max(1, chunk // A)
     num_states = cfg["states"]
-    sim, actions, st = setup(num_states, A, dtype, cfg["device"])
+    sim, actions, st = setup(num_states, A, dtype, cfg["device"], compact_below=cfg.get("compact_below"))
+    cfg["compact_below"] = sim.compact_below
     setup_rss = common.current_rss_bytes()
     legs, steps_sum, iters, chunks = 0, 0, 0, 0
     with torch.no_grad():
@@ -144,9 +158,11 @@ def annotate(sim, noise_cls) -> None:
     noise_cls.draw = draw
 
 
-def where_the_time_goes(num_states: int, A: int, dtype: torch.dtype, device: str, top: int):
+def where_the_time_goes(
+    num_states: int, A: int, dtype: torch.dtype, device: str, top: int, compact_below: float | None = None
+):
     """Profile one chunk; returns (phase rows, op rows, seconds, legs)."""
-    sim, actions, st = setup(num_states, A, dtype, device)
+    sim, actions, st = setup(num_states, A, dtype, device, compact_below=compact_below)
     annotate(sim, GroupedNoise)
     with torch.no_grad():
         run_chunk(sim, actions, st, 0, 1, seed=99)
@@ -176,6 +192,12 @@ def main() -> None:
     p.add_argument("--actions", type=int, default=160)
     p.add_argument("--no-profile", action="store_true", help="skip the torch.profiler run")
     p.add_argument("--child-timeout", type=float, default=600.0, help="seconds per configuration")
+    p.add_argument(
+        "--compact-below",
+        type=float,
+        default=None,
+        help="Simulator.compact_below for every row (default: the simulator's; 0 disables compaction)",
+    )
     args = p.parse_args()
     if args.child:
         child(json.loads(args.child))
@@ -186,14 +208,22 @@ def main() -> None:
     base_states = 4 if args.quick else 125
     chunks = [32] if args.quick else [1600, 5000, 20000, 40000]
     default_chunk = 32 if args.quick else 20000
-    configs = [dict(chunk=c, threads=args.threads, states=max(base_states, c // A)) for c in chunks]
+    cb = args.compact_below
+    configs = [
+        dict(chunk=c, threads=args.threads, states=max(base_states, c // A), compact_below=cb) for c in chunks
+    ]
+    # the same chunk without compaction, in the same run (skipped when every row already runs without it)
+    off_cfg = dict(chunk=default_chunk, threads=args.threads, states=max(base_states, default_chunk // A))
+    off_cfg["compact_below"] = 0.0
+    if cb != 0.0:
+        configs.append(off_cfg)
     # 1 vs 2 threads once, on one small chunk (two threads can be many times slower when other processes
     # load the CPU, so the comparison is kept short); the second 2-thread run lets OpenMP's idle threads
     # sleep instead of spin (OMP_WAIT_POLICY=PASSIVE, read when the child process starts)
     other = 2 if args.threads == 1 else 1
     thread_chunk = chunks[0]
     thread_cfgs = [
-        dict(chunk=thread_chunk, threads=n, states=max(1, thread_chunk // A), env=env)
+        dict(chunk=thread_chunk, threads=n, states=max(1, thread_chunk // A), env=env, compact_below=cb)
         for n, env in ((args.threads, ""), (other, ""), (other, "OMP_WAIT_POLICY=PASSIVE"))
     ]
     if not args.quick:
@@ -213,6 +243,7 @@ def main() -> None:
                     c["chunk"],
                     c["threads"],
                     c.get("env", ""),
+                    "default" if c.get("compact_below") is None else c["compact_below"],
                     cfg["states"] * A,
                     "-",
                     f"> {args.child_timeout:.0f}",
@@ -221,13 +252,14 @@ def main() -> None:
             )
             print(f"  chunk {c['chunk']:6d} threads {c['threads']}: timed out", flush=True)
             continue
-        measured[(c["chunk"], c["threads"], c["states"], c.get("env", ""))] = r
+        measured[(c["chunk"], c["threads"], c["states"], c.get("env", ""), c.get("compact_below"))] = r
         rate = r["legs"] / r["seconds"]
         rows.append(
             [
                 r["chunk"],
                 r["threads"],
                 c.get("env") or "-",
+                r["compact_below"],
                 r["legs"],
                 r["chunks"],
                 r["seconds"],
@@ -238,11 +270,16 @@ def main() -> None:
                 r["peak_rss_bytes"] / common.MIB,
             ]
         )
-        print(f"  chunk {r['chunk']:6d} threads {r['threads']}: {rate:8.0f} legs/s", flush=True)
+        print(
+            f"  chunk {r['chunk']:6d} threads {r['threads']} compact_below {r['compact_below']}: "
+            f"{rate:8.0f} legs/s",
+            flush=True,
+        )
     headers = [
         "chunk [legs]",
         "threads",
         "environment",
+        "compact_below",
         "legs",
         "chunks",
         "seconds",
@@ -255,7 +292,10 @@ def main() -> None:
     md = common.print_table(f"Simulator.leg, {A} actions, {args.dtype}", headers, rows)
     thr_line = ""
     if not args.quick:
-        a, b, c = (measured.get((t["chunk"], t["threads"], t["states"], t["env"])) for t in thread_cfgs)
+        a, b, c = (
+            measured.get((t["chunk"], t["threads"], t["states"], t["env"], t["compact_below"]))
+            for t in thread_cfgs
+        )
         if a is None or b is None or c is None:
             thr_line = f"1 vs 2 threads: a run timed out after {args.child_timeout:.0f} s (see the table)."
         else:
@@ -269,12 +309,24 @@ def main() -> None:
                 f"speed of {args.threads}."
             )
     print(thr_line)
+    compact_line = ""
+    if cb != 0.0:
+        on = measured.get((default_chunk, args.threads, off_cfg["states"], "", cb))
+        off = measured.get((default_chunk, args.threads, off_cfg["states"], "", 0.0))
+        if on is not None and off is not None:
+            r_on, r_off = on["legs"] / on["seconds"], off["legs"] / off["seconds"]
+            compact_line = (
+                f"Active-set compaction (chunk {default_chunk}, same run): `compact_below` "
+                f"{on['compact_below']} ran {r_on:,.0f} legs/s, compaction off {r_off:,.0f} legs/s "
+                f"({r_on / r_off:.2f}x)."
+            )
+    print(compact_line)
 
     prof_md = ""
     if not args.no_profile:
         ns = base_states if args.quick else default_chunk // A
         phase_rows, op_rows, sec, legs, mean_steps, max_steps = where_the_time_goes(
-            ns, A, getattr(torch, args.dtype), args.device, top=15
+            ns, A, getattr(torch, args.dtype), args.device, top=15, compact_below=cb
         )
         pm = common.print_table(
             "phases (cpu time incl. children)", ["phase", "calls", "seconds", "% of total"], phase_rows
@@ -300,8 +352,16 @@ def main() -> None:
             "of `torchslam/config/sim.py`: 10 landmarks, 35 x 35 m, 6 m sensor, 400-step cap), "
             "`Simulator.leg` on `chunk` legs at a time under `torch.no_grad`. Each row is a fresh child "
             "process (its own `ru_maxrss`). *leg-steps/s* counts control steps of unfinished legs; "
-            "*batch utilisation* is that over the steps the batch ran (legs that finish early stay in the "
-            "batch, masked).\n\n" + md + "\n\n" + thr_line + "\n\n" + prof_md
+            "*batch utilisation* is that over the loop iterations of the chunk (its longest leg); "
+            "*compact_below* is `Simulator.compact_below` (active-set compaction: the loop gathers the "
+            "running legs into a smaller working set when fewer than that fraction of it still run; 0: "
+            "finished legs stay in the batch, masked).\n\n"
+            + md
+            + "\n\n"
+            + thr_line
+            + ("\n\n" + compact_line if compact_line else "")
+            + "\n\n"
+            + prof_md
         )
         common.write_section(args.out, "bench_rollout", body)
 

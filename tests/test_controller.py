@@ -1,5 +1,6 @@
 import math
 
+import pytest
 import torch
 
 from torchslam import MotionModel, RangeBearingSensor, initial_belief
@@ -112,3 +113,53 @@ def test_controller_params_validation():
     for field, value in (("speed", 0.0), ("dt", -1.0), ("lookahead", float("nan")), ("kp", -1.0)):
         with pytest.raises(ValueError, match=field):
             ControllerParams(**{field: value})
+
+
+def _target_reference(params, state, est_pose):
+    """The carrot search as first written (gather of the clamped window, sqrt distances): the reference
+    that :meth:`SplineTracker.target` must reproduce bit for bit."""
+    p = params
+    N = state.path.shape[1]
+    W = min(N, p.carrot_window)
+    pos = est_pose[:, None, :2]
+    idx = (state.target_index[:, None] + torch.arange(W)).clamp_max(N - 1)
+    pts = state.path.gather(1, idx[..., None].expand(-1, -1, 2))
+    dist = (pts - pos).square().sum(-1).clamp_min(1e-18).sqrt()
+    far = dist >= p.lookahead
+    k = torch.where(far.any(-1), far.to(torch.uint8).argmax(-1), torch.full_like(state.target_index, W - 1))
+    hi = idx.gather(1, k[:, None])[:, 0]
+    lo = (hi - 1).clamp_min(0)
+    p_hi = pts.gather(1, k[:, None, None].expand(-1, 1, 2))[:, 0]
+    p_lo = state.path.gather(1, lo[:, None, None].expand(-1, 1, 2))[:, 0]
+    d_hi = dist.gather(1, k[:, None])[:, 0]
+    d_lo = (p_lo - pos[:, 0]).square().sum(-1).clamp_min(1e-18).sqrt()
+    w = ((p.lookahead - d_lo) / (d_hi - d_lo).clamp_min(1e-12)).clamp(0.0, 1.0)
+    w = torch.where(hi > lo, w, torch.ones_like(w))[:, None]
+    return hi, p_lo + w * (p_hi - p_lo)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("lookahead, window, samples", [(1.0, 32, 101), (0.7, 5, 40), (1.3, 64, 40)])
+def test_carrot_search_matches_reference_bitwise(dtype, lookahead, window, samples):
+    """Strided-window search == the gather reference, bit for bit, including windows that run past the
+    end of the path (clamped), windows longer than the path, no sample far enough, and samples exactly
+    ``d`` away."""
+    from torchslam.controller import SplineTracker
+
+    params = ControllerParams(lookahead=lookahead, carrot_window=window, path_samples=samples)
+    tracker = SplineTracker(params)
+    B = 3000
+    pose, goal = _states(B, seed=11, min_dist=0.5, max_dist=12.0)
+    g = torch.Generator().manual_seed(12)
+    state = tracker.start(pose.to(dtype), goal.to(dtype), sample_action_set(B, seed=3).to(dtype))
+    ti = torch.randint(0, samples, (B,), generator=g)
+    est = pose.to(dtype) + 0.5 * torch.randn(B, 3, generator=g, dtype=dtype)
+    # some estimates exactly `lookahead` from a sample of their window: the >= boundary
+    k = ti.clamp_max(samples - 1)
+    on = torch.arange(B) % 7 == 0
+    est[on, :2] = state.path[on, k[on]] - torch.tensor([lookahead, 0.0], dtype=dtype)
+    state = state._replace(target_index=ti)
+    hi, carrot = tracker.target(state, est)
+    hi_ref, carrot_ref = _target_reference(params, state, est)
+    assert torch.equal(hi, hi_ref)
+    assert torch.equal(carrot, carrot_ref)

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from torchslam import MotionModel, RangeBearingSensor, initial_belief
@@ -190,3 +191,142 @@ def test_float32_runs_and_tracks_float64():
     same = r32.steps == r64.steps
     assert same.float().mean() >= 0.5
     torch.testing.assert_close(r32.pose_trace[same].double(), r64.pose_trace[same], rtol=1e-3, atol=1e-5)
+
+
+# --- active-set compaction (Simulator.compact_below) ----------------------------------------------------
+
+
+def _count_write_backs(monkeypatch):
+    """Count the working-set write-backs of ``Simulator.leg`` (every compaction and the final one)."""
+    import torchslam.rollout as rollout
+
+    calls = []
+    orig = rollout._write_back
+
+    def counted(out, rows, work, in_place):
+        calls.append(0 if rows is None else int(rows.numel()))
+        return orig(out, rows, work, in_place)
+
+    monkeypatch.setattr(rollout, "_write_back", counted)
+    return calls
+
+
+def _leg_pair(B, L, seed, act, make_noise, compact_below, update="sequential", **leg_kw):
+    pose, goal, lms, actions, bel = _mixed_batch(B, L, seed=seed)
+    runs = []
+    for c in (0.0, compact_below):
+        sim = Simulator(
+            MotionModel(0.05, 0.3),
+            RangeBearingSensor(max_range=6.0),
+            max_steps=150,
+            compact_below=c,
+            update=update,
+        )
+        runs.append(
+            sim.leg(
+                true_pose=pose,
+                belief=bel,
+                landmarks=lms,
+                goal=goal,
+                action=None if act == "hand" else actions,
+                noise=make_noise(),
+                **leg_kw,
+            )
+        )
+    return runs, pose
+
+
+NOISES = {
+    "grouped": lambda B, L: lambda: GroupedNoise(torch.arange(B) // 4, torch.Generator().manual_seed(3)),
+    "independent": lambda B, L: lambda: GroupedNoise.independent(B, 4),
+    "fixed": lambda B, L: lambda: FixedNoise.sample(150, B, L, seed=5),
+}
+
+
+@pytest.mark.parametrize("act", ["spline", "hand"])
+@pytest.mark.parametrize("noise_kind", list(NOISES))
+@pytest.mark.parametrize(
+    "compact_below, update", [(0.75, "sequential"), (1.0, "sequential"), (0.75, "joint")]
+)
+def test_compaction_equals_uncompacted_loop(monkeypatch, act, noise_kind, compact_below, update):
+    """Compacted and uncompacted legs agree: steps, reached exactly; floats to 1e-10 relative (float64).
+
+    Bitwise equality is not guaranteed: a row at another position of a smaller batch can take the scalar
+    instead of the vectorised path of ``atan2`` (1 ulp)."""
+    B, L = 24, 8
+    calls = _count_write_backs(monkeypatch)
+    (off, on), pose = _leg_pair(B, L, 7, act, NOISES[noise_kind](B, L), compact_below, update)
+    assert off.steps.unique().numel() > 2, "the batch should finish at different times"
+    assert len(calls) >= 3 and min(calls[1:]) < B, f"compaction did not shrink the working set: {calls}"
+    assert torch.equal(on.steps, off.steps) and torch.equal(on.reached, off.reached)
+    for f in FIELDS[:-2]:
+        torch.testing.assert_close(getattr(on, f), getattr(off, f), rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(on.true_pose, off.true_pose, rtol=1e-10, atol=1e-12)
+    for a, b in zip(on.belief, off.belief):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    assert on.true_pose.shape == (B, 3) and on.belief.cov.shape == off.belief.cov.shape
+
+
+def test_compaction_float32_and_inputs_untouched():
+    """float32 under no_grad (PSDP's setting, in-place write-backs): the caller's tensors are not written;
+    results agree to the float32 filter's precision (1-ulp differences grow to ~1e-4 relative over a leg;
+    the tolerance of ``test_float32_runs_and_tracks_float64``)."""
+    B, L = 32, 8
+    pose, goal, lms, actions, bel = _mixed_batch(B, L, seed=8)
+    f = lambda x: x.float() if x.is_floating_point() else x  # noqa: E731
+    pose, goal, lms, actions, bel = f(pose), f(goal), f(lms), f(actions), type(bel)(*(f(x) for x in bel))
+    before = [x.clone() for x in (pose, *bel, lms, goal, actions)]
+    res = []
+    with torch.no_grad():
+        for c in (0.0, 0.9):
+            sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0), compact_below=c)
+            noise = GroupedNoise(torch.arange(B) // 8, torch.Generator().manual_seed(1))
+            res.append(
+                sim.leg(true_pose=pose, belief=bel, landmarks=lms, goal=goal, action=actions, noise=noise)
+            )
+    for x, y in zip(before, (pose, *bel, lms, goal, actions)):
+        assert torch.equal(x, y)
+    off, on = res
+    assert torch.equal(on.steps, off.steps)
+    for fld in FIELDS[:-2]:
+        torch.testing.assert_close(getattr(on, fld), getattr(off, fld), rtol=1e-3, atol=1e-5)
+
+
+def test_record_disables_compaction_and_keeps_full_batch_trajectory(monkeypatch):
+    B, L = 12, 6
+    calls = _count_write_backs(monkeypatch)
+    (off, on), _ = _leg_pair(B, L, 9, "spline", NOISES["independent"](B, L), 0.75, record=True)
+    assert calls == [], "record=True must not compact"
+    T = int(off.steps.max())
+    assert on.trajectory.true_pose.shape == (T + 1, B, 3) and on.trajectory.active.shape == (T, B)
+    for a, b in zip(on.trajectory, off.trajectory):
+        assert torch.equal(a, b)
+    for f in FIELDS:
+        assert torch.equal(getattr(on, f), getattr(off, f))
+
+
+def test_compaction_keeps_gradients():
+    """Gradients through the gathers and (out-of-place) write-backs equal the uncompacted loop's."""
+    B, L, K = 6, 6, 120
+    pose, goal, lms, actions, bel = _mixed_batch(B, L, seed=10)
+    noise = FixedNoise.sample(K, B, L, seed=2)
+    grads, steps = [], []
+    for c in (0.0, 1.0):
+        a = actions.clone().requires_grad_(True)
+        s_th = torch.tensor(0.3, dtype=F64, requires_grad=True)
+        sim = Simulator(
+            MotionModel(0.05, s_th), RangeBearingSensor(max_range=6.0), max_steps=K, compact_below=c
+        )
+        res = sim.leg(true_pose=pose, belief=bel, landmarks=lms, goal=goal, action=a, noise=noise.reset())
+        (res.pose_trace.sum() + res.map_trace.sum()).backward()
+        grads.append((a.grad, s_th.grad))
+        steps.append(res.steps)
+    assert steps[0].unique().numel() > 1 and torch.equal(steps[0], steps[1])
+    for g_off, g_on in zip(*grads):
+        assert g_on is not None and torch.isfinite(g_on).all()
+        torch.testing.assert_close(g_on, g_off, rtol=1e-8, atol=1e-12)
+
+
+def test_compact_below_validation():
+    with pytest.raises(ValueError, match="compact_below"):
+        Simulator(MotionModel(), RangeBearingSensor(), compact_below=1.5)

@@ -208,3 +208,56 @@ def test_invalid_geometry_raises_naming_the_field(field: str) -> None:
 def test_min_range_above_max_range_raises() -> None:
     with pytest.raises(ValueError, match="min_range"):
         RangeBearingSensor(max_range=1.0, min_range=2.0)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("max_range, min_range", [(6.0, 0.05), (0.3, 0.1), (5.0, 0.0), (1e-7, 0.0)])
+def test_visible_squared_ranges_match_sqrt_ranges_at_the_boundary(dtype, max_range, min_range) -> None:
+    """The omnidirectional ``visible`` (squared ranges vs :func:`sqrt_bound`) selects exactly what the
+    ranges of ``forward`` compared with the limits select, for the floats either side of each limit."""
+    from torchslam.sensor import sqrt_bound
+
+    sensor = RangeBearingSensor(max_range=max_range, min_range=min_range)
+    inf = torch.tensor(math.inf, dtype=dtype)
+    qs = [torch.tensor([0.0, 1e-13, 1e-12, 2e-12], dtype=dtype)]
+    for v in (max_range, min_range):
+        c = torch.tensor(v, dtype=dtype).square().repeat(64)
+        up, down = [c], [c]
+        for _ in range(63):
+            up.append(torch.nextafter(up[-1], inf))
+            down.append(torch.nextafter(down[-1], -inf))
+        qs += [torch.stack(up)[:, 0], torch.stack(down)[:, 0].clamp_min(0.0)]
+    q = torch.cat(qs)
+    # landmarks whose squared distance from the origin is exactly q: (x, 0) with x = sqrt(q) is not
+    # exact, so compare on the q the sensor itself computes
+    lm = torch.stack((q.sqrt(), torch.zeros_like(q)), -1)[None]
+    pose = torch.zeros(1, 3, dtype=dtype)
+    r = sensor(pose, lm)[..., 0]
+    expected = (r <= max_range) & (r >= min_range)
+    assert torch.equal(sensor.visible(pose, lm), expected)
+    # the bounds themselves: fl(sqrt(c_hi)) <= v < fl(sqrt(next(c_hi))), likewise for c_lo
+    v = torch.tensor(max_range, dtype=dtype)
+    c_hi = torch.tensor(sqrt_bound(max_range, dtype, upper=True), dtype=dtype)
+    assert c_hi.sqrt() <= v < torch.nextafter(c_hi, inf).sqrt()
+    v = torch.tensor(min_range, dtype=dtype)
+    c_lo = torch.tensor(sqrt_bound(min_range, dtype, upper=False), dtype=dtype)
+    assert c_lo.sqrt() >= v and (c_lo == 0 or torch.nextafter(c_lo, -inf).sqrt() < v)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_visible_and_sample_match_forward(dtype) -> None:
+    """Random scenes: ``visible`` equals the range test on ``forward``; ``sample`` equals ``forward`` plus
+    the scaled noise, the range bit for bit and the bearing to 1 ulp (vectorised ``atan2``)."""
+    sensor = RangeBearingSensor(max_range=4.0, min_range=0.7)
+    pose, landmarks = _scene(200, 12, dtype, seed=4)
+    z = sensor(pose, landmarks)
+    assert torch.equal(sensor.visible(pose, landmarks), (z[..., 0] <= 4.0) & (z[..., 0] >= 0.7))
+    eps = torch.randn(200, 12, 2, generator=torch.Generator().manual_seed(6), dtype=dtype)
+    s = sensor.sample(pose, landmarks, eps)
+    std = torch.stack((sensor.sigma_range, sensor.sigma_bearing)).to(dtype)
+    ref = z + std * eps
+    assert torch.equal(s[..., 0], ref[..., 0])
+    ulp = torch.finfo(dtype).eps * math.pi
+    torch.testing.assert_close(
+        s[..., 1], torch.atan2(ref[..., 1].sin(), ref[..., 1].cos()), rtol=0, atol=2 * ulp
+    )

@@ -2,7 +2,8 @@
 
 Both act on the *estimated* pose (the filter mean), as in Kollar & Roy Sec. IV-B, and share one small
 interface: ``start(est_pose, goal, action) -> state``, ``step(state, est_pose) -> (control, state)``,
-``done(state, est_pose) -> (B,) bool``.
+``done(state, est_pose) -> (B,) bool``. Every field of a state is batch-first ``(B, ...)``: the
+simulator gathers subsets of legs from it (active-set compaction in :meth:`Simulator.leg`).
 
 * :class:`SplineTracker`: a P-D loop on the heading error towards the spline point a look-ahead
   distance ``d`` away from the robot; approximately fixed translational speed (reduced
@@ -22,8 +23,11 @@ import torch
 from torch import Tensor
 
 from .geometry import wrap_angle
+from .sensor import sqrt_bound
 from .spline import spline_coefficients, spline_eval
 from .types import Pose
+
+_SQRT_DTYPES = (torch.float32, torch.float64)  # dtypes whose sqrt bounds :func:`sqrt_bound` computes
 
 
 @dataclass(frozen=True)
@@ -120,26 +124,39 @@ class SplineTracker:
 
         Only the ``carrot_window`` samples from the previous index on are searched; when none of them is
         ``d`` away the window's last sample is the carrot (the search moves on from there next step).
+        The window is a row of one strided ``unfold`` view of the path and the distance test compares
+        squared distances with :func:`~torchslam.sensor.sqrt_bound` (no ``sqrt`` over the window): the
+        same index and point, bit for bit, as gathering the window and comparing ``sqrt`` distances.
         """
         p = self.params
-        N = state.path.shape[1]
+        path, ti = state.path, state.target_index
+        B, N = path.shape[:2]
         W = min(N, p.carrot_window)
-        pos = est_pose[:, None, :2]
-        idx = (state.target_index[:, None] + torch.arange(W, device=est_pose.device)).clamp_max(
-            N - 1
-        )  # (B, W)
-        pts = state.path.gather(1, idx[..., None].expand(-1, -1, 2))
-        dist = (pts - pos).square().sum(-1).clamp_min(1e-18).sqrt()  # (B, W)
-        far = dist >= p.lookahead
-        k = torch.where(
-            far.any(-1), far.to(torch.uint8).argmax(-1), torch.full_like(state.target_index, W - 1)
-        )
-        hi = idx.gather(1, k[:, None])[:, 0]
+        rows = torch.arange(B, device=path.device)
+        pos = est_pose[:, :2]
+        # 1. the window: samples ti .. ti + W - 1 (the goal repeated past the end). One strided view of
+        #    every length-W window, (B, N - W + 1, 2, W); a window that would run past the end starts at
+        #    N - W instead and its samples before ti are masked.
+        start = ti.clamp_max(N - W)
+        win = path.detach().unfold(1, W, 1)[rows, start]  # (B, 2, W); the search is discrete: no graph
+        dx, dy = win[:, 0] - pos[:, :1].detach(), win[:, 1] - pos[:, 1:].detach()
+        # 2. first sample at least d away: ``sqrt(max(q, 1e-18)) >= d`` as a bound on q (no sqrt); the
+        #    window's last sample is forced "far" so that the first maximum also covers "none is far"
+        c = sqrt_bound(p.lookahead, path.dtype, upper=False) if path.dtype in _SQRT_DTYPES else None
+        if c is None:
+            far = (dx * dx + dy * dy).clamp_min(1e-18).sqrt() >= p.lookahead
+        elif float(torch.tensor(1e-18, dtype=path.dtype)) >= c:
+            far = torch.ones_like(dx, dtype=torch.bool)
+        else:
+            far = dx * dx + dy * dy >= c
+        far &= torch.arange(W, device=path.device) >= (ti - start)[:, None]
+        far[:, -1] = True
+        hi = start + far.to(torch.uint8).max(-1).indices  # first maximum (faster than argmax on CPU)
+        # 3. interpolate between the samples either side of distance d
         lo = (hi - 1).clamp_min(0)
-        p_hi = pts.gather(1, k[:, None, None].expand(-1, 1, 2))[:, 0]
-        p_lo = state.path.gather(1, lo[:, None, None].expand(-1, 1, 2))[:, 0]
-        d_hi = dist.gather(1, k[:, None])[:, 0]
-        d_lo = (p_lo - pos[:, 0]).square().sum(-1).clamp_min(1e-18).sqrt()
+        p_hi, p_lo = path[rows, hi], path[rows, lo]
+        d_hi = (p_hi - pos).square().sum(-1).clamp_min(1e-18).sqrt()
+        d_lo = (p_lo - pos).square().sum(-1).clamp_min(1e-18).sqrt()
         w = ((p.lookahead - d_lo) / (d_hi - d_lo).clamp_min(1e-12)).clamp(0.0, 1.0)
         w = torch.where(hi > lo, w, torch.ones_like(w))[:, None]
         return hi, p_lo + w * (p_hi - p_lo)

@@ -78,6 +78,20 @@ def map_uncertainty(belief: Belief) -> Tensor:
     return torch.diagonal(belief.cov[:, POSE_DIM:, POSE_DIM:], dim1=-2, dim2=-1).sum(-1)
 
 
+def _write_back(
+    out: list[Tensor] | None, rows: Tensor | None, work: list[Tensor], in_place: bool
+) -> list[Tensor]:
+    """Full-batch tensors with the rows ``rows (b,)`` replaced by the working set ``work`` (``(b, ...)``
+    each). ``out is None``: the working set is the whole batch and is returned as it is. ``in_place``
+    writes into ``out`` (autograd off), otherwise out-of-place ``index_copy`` keeps the graph."""
+    if out is None:
+        return list(work)
+    assert rows is not None
+    if in_place:
+        return [o.index_copy_(0, rows, w) for o, w in zip(out, work)]
+    return [o.index_copy(0, rows, w) for o, w in zip(out, work)]
+
+
 # A policy for multi-leg rollouts: (leg index, belief, remaining goals (B, n, 2)) -> action (B, 3) or None
 LegPolicy = Callable[[int, Belief, Tensor], Tensor | None]
 
@@ -91,6 +105,11 @@ class Simulator(nn.Module):
         controller: tracking parameters shared by the spline tracker and the hand controller.
         max_steps: control-step cap per leg.
         gate_prob: optional chi-square gate of the filter.
+        update: the filter's measurement update, ``"sequential"`` or ``"joint"`` (see :class:`EKFSLAM`).
+        compact_below: active-set compaction in :meth:`leg`: when fewer than this fraction of the working
+            set's legs are still running, the running ones are gathered into a smaller working set (the
+            finished ones are written back to the batch). ``0`` disables it. Results equal the
+            uncompacted loop up to the last bits of vectorised float kernels (see :meth:`leg`).
 
     Example:
         >>> import torch
@@ -113,17 +132,22 @@ class Simulator(nn.Module):
         controller: ControllerParams = ControllerParams(),
         max_steps: int = 400,
         gate_prob: float | None = None,
+        compact_below: float = 0.75,
+        update: str = "sequential",
     ) -> None:
         super().__init__()
         if max_steps < 1:
             raise ValueError(f"max_steps: must be >= 1, got {max_steps}")
         self.motion = motion
         self.sensor = sensor
-        self.ekf = EKFSLAM(motion, sensor, gate_prob=gate_prob)
+        self.ekf = EKFSLAM(motion, sensor, gate_prob=gate_prob, update=update)
         self.params = controller
         self.tracker = SplineTracker(controller)
         self.hand = HandController(controller)
         self.max_steps = int(max_steps)
+        if not 0.0 <= compact_below <= 1.0:
+            raise ValueError(f"compact_below: must be in [0, 1], got {compact_below}")
+        self.compact_below = float(compact_below)  # [-] fraction of running legs that triggers compaction
 
     def leg(
         self,
@@ -146,6 +170,19 @@ class Simulator(nn.Module):
             action: ``(B, 3)`` spline action (s_0, alpha, s_1), or ``None`` for the hand controller.
             noise: per-step draws (see :mod:`torchslam.noise`).
             record: also return the :class:`Trajectory`.
+
+        Active-set compaction (``compact_below > 0`` and ``record`` False): the loop runs on a *working
+        set* of batch rows. When fewer than ``compact_below`` of its legs are still running, the working
+        set (true pose, belief, controller state, landmarks, metrics) is written back to the full batch
+        and only the running rows are kept; everything is written back once more at the end. The noise
+        source still draws for the full batch every step and the working set takes its rows, so common
+        random numbers are unchanged. Finished legs are held either way, so the results are those of the
+        uncompacted loop up to rounding: a row at another position of a smaller batch can take the scalar
+        instead of the vectorised ``atan2`` (1 ulp), and a held leg's heading is no longer re-wrapped every
+        step. Measured on PSDP's workload: steps and ``reached`` identical, floats within a few 1e-14
+        relative in float64 and 1e-4 in float32 (the float32 filter amplifies 1-ulp differences); a leg
+        ending one step earlier or later is possible in principle. Gathers and write-backs are
+        differentiable (in place only under ``torch.no_grad``).
         """
         B, L = belief.initialized.shape
         dtype, device = true_pose.dtype, true_pose.device
@@ -158,6 +195,15 @@ class Simulator(nn.Module):
         path = true_pose.new_zeros(B)
         max_turn = true_pose.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=device)
+        # working set: batch rows `rows` (None: the whole batch); `out` the full-batch results (None: not
+        # compacted yet), written back in place only when autograd is off
+        compact = self.compact_below > 0.0 and not record
+        rows: Tensor | None = None
+        out: list[Tensor] | None = None
+        in_place = not torch.is_grad_enabled()
+        if compact and in_place:
+            true_pose = true_pose.clone()  # written back in place: not the caller's tensor
+        lms = landmarks
         # the filter updates its belief in place: record copies, not views
         rec_true, rec_est, rec_cov, rec_u, rec_act = (
             [true_pose],
@@ -167,22 +213,35 @@ class Simulator(nn.Module):
             [],
         )
         for _ in range(self.max_steps):
-            if not bool(active.any()):
+            running = int(active.sum())  # the loop's one host sync per step
+            if running == 0:
                 break
+            if compact and running < self.compact_below * active.shape[0]:
+                # 1b. compaction: write the working set back, keep its running rows
+                work = [true_pose, *belief, path, max_turn, steps, ctrl.done(state, belief.pose)]
+                out = _write_back(out, rows, work, in_place)
+                keep = active.nonzero()[:, 0]
+                rows = keep if rows is None else rows[keep]
+                true_pose, mean, cov, init, path, max_turn, steps = (x[keep] for x in work[:-1])
+                belief = Belief(mean, cov, init)
+                state = type(state)(*(x[keep] for x in state))
+                lms, active = lms[keep], active[keep]
             # 2. command from the estimate, masked for finished legs
             control, state = ctrl.step(state, belief.pose)
-            control = control * active[:, None].to(dtype)
+            w = active.to(dtype)
+            control = control * w[:, None]
             # 3. true motion and measurements (draws for every element keep the stream aligned)
             eps_m, eps_z = noise.draw(L, dtype=dtype, device=device)
+            if rows is not None:
+                eps_m, eps_z = eps_m[rows], eps_z[rows]
             moved, realised = self.motion.sample(true_pose, control, eps_m)
             true_pose = torch.where(active[:, None], moved, true_pose)
-            z = self.sensor.sample(true_pose, landmarks, eps_z)
-            visible = self.sensor.visible(true_pose, landmarks) & active[:, None]
+            z = self.sensor.sample(true_pose, lms, eps_z)
+            visible = self.sensor.visible(true_pose, lms) & active[:, None]
             # 4. filter
             belief = self.ekf.predict(belief, control, active, overwrite=True)
             belief, _ = self.ekf.update(belief, z, visible, overwrite=True)
             # 5. bookkeeping
-            w = active.to(dtype)
             path = path + realised[:, 0].abs() * w
             max_turn = torch.maximum(max_turn, control[:, 1].abs() * w)
             steps = steps + active.long()
@@ -194,6 +253,11 @@ class Simulator(nn.Module):
                 rec_act.append(active)
             active = active & ~ctrl.done(state, belief.pose)
         reached = ctrl.done(state, belief.pose)
+        if rows is not None:
+            true_pose, mean, cov, init, path, max_turn, steps, reached = _write_back(
+                out, rows, [true_pose, *belief, path, max_turn, steps, reached], in_place
+            )
+            belief = Belief(mean, cov, init)
         trace, det = pose_uncertainty(belief)
         sse = landmark_errors(belief, landmarks).sum(-1)
         traj = None

@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -30,6 +31,35 @@ from .geometry import wrap_angle
 from .types import Landmarks, Measurement, Pose
 
 _EPS_SQ = 1e-12  # [m^2] keeps sqrt/atan2 differentiable for a robot exactly on a landmark
+
+
+@functools.lru_cache(maxsize=256)
+def sqrt_bound(value: float, dtype: torch.dtype, *, upper: bool) -> float:
+    """Bound ``c`` on ``q`` that reproduces a comparison of the rounded ``sqrt(q)`` with ``value``.
+
+    With ``v = value`` rounded to ``dtype`` and ``fl`` the (correctly rounded, monotone) ``sqrt`` of
+    ``dtype``: ``upper=True`` gives the largest ``c`` with ``fl(sqrt(c)) <= v``, so that
+    ``fl(sqrt(q)) <= v  <=>  q <= c``; ``upper=False`` the smallest ``c`` with ``fl(sqrt(c)) >= v``, so that
+    ``fl(sqrt(q)) >= v  <=>  q >= c``. Squared ranges compared with ``c`` therefore select exactly what the
+    ranges compared with ``value`` select (``value**2`` alone can differ at the boundary by a rounding).
+    Computed once per ``(value, dtype)`` (a few ``nextafter`` steps from ``v * v``).
+    """
+    if not math.isfinite(value):
+        return value
+    v = torch.tensor(value, dtype=dtype)
+    x = v * v
+    inf = torch.tensor(math.inf, dtype=dtype)
+    if upper:
+        while bool(x.sqrt() > v):
+            x = torch.nextafter(x, -inf)
+        while bool((nx := torch.nextafter(x, inf)).sqrt() <= v):
+            x = nx
+    else:
+        while bool(x.sqrt() < v):
+            x = torch.nextafter(x, inf)
+        while bool((nx := torch.nextafter(x, -inf)).sqrt() >= v):
+            x = nx
+    return float(x)
 
 
 class RangeBearingSensor(nn.Module):
@@ -112,18 +142,45 @@ class RangeBearingSensor(nn.Module):
         return Hx, Hm
 
     def visible(self, pose: Pose, landmarks: Landmarks) -> Tensor:
-        """``(B, L)`` bool: inside ``[min_range, max_range]`` and the field of view."""
-        z = self(pose, landmarks)
-        vis = (z[..., 0] <= self.max_range) & (z[..., 0] >= self.min_range)
-        if self.fov < 2 * math.pi:
-            vis = vis & (z[..., 1].abs() <= 0.5 * self.fov)
-        return vis
+        """``(B, L)`` bool: inside ``[min_range, max_range]`` and the field of view.
+
+        The range test compares the squared range with :func:`sqrt_bound` thresholds (no ``sqrt``): the
+        same selection as comparing the range ``r = sqrt(max(q, eps))`` of :meth:`forward`, ties included.
+        The bearing (``atan2``) is computed only for a field of view narrower than the full circle.
+        """
+        if self.fov < 2 * math.pi or pose.dtype not in (torch.float32, torch.float64):
+            z = self(pose, landmarks)
+            vis = (z[..., 0] <= self.max_range) & (z[..., 0] >= self.min_range)
+            if self.fov < 2 * math.pi:
+                vis = vis & (z[..., 1].abs() <= 0.5 * self.fov)
+            return vis
+        # r <= max  <=>  max(q, eps) <= c_hi;   r >= min  <=>  max(q, eps) >= c_lo
+        dx = landmarks[..., 0] - pose[:, None, 0]
+        dy = landmarks[..., 1] - pose[:, None, 1]
+        q = dx * dx + dy * dy  # == d.square().sum(-1) of forward(), bit for bit
+        c_hi = sqrt_bound(self.max_range, pose.dtype, upper=True)
+        c_lo = sqrt_bound(self.min_range, pose.dtype, upper=False)
+        eps = float(torch.tensor(_EPS_SQ, dtype=pose.dtype))  # the clamp value as forward() rounds it
+        if eps > c_hi:  # every clamped range exceeds max_range
+            return torch.zeros_like(q, dtype=torch.bool)
+        vis = q <= c_hi
+        return vis if eps >= c_lo else vis & (q >= c_lo)
 
     def sample(self, pose: Pose, landmarks: Landmarks, eps: Tensor) -> Measurement:
-        """Noisy measurement ``h(x, m) + R^{1/2} eps`` with caller-held standard normals ``eps (B, L, 2)``."""
-        std = torch.stack((self.sigma_range, self.sigma_bearing)).to(pose)
-        z = self(pose, landmarks) + std * eps
-        return torch.stack((z[..., 0], wrap_angle(z[..., 1])), dim=-1)
+        """Noisy measurement ``h(x, m) + R^{1/2} eps`` with caller-held standard normals ``eps (B, L, 2)``.
+
+        Range and bearing are computed on contiguous ``(B, L)`` planes: the float operations of
+        :meth:`forward` plus the noise, without its strided ``(B, L, 2)`` intermediates (several times
+        faster). ``atan2`` then runs vectorised, which can differ from :meth:`forward`'s strided, scalar
+        evaluation in the last bit.
+        """
+        dx = landmarks[..., 0] - pose[:, None, 0]
+        dy = landmarks[..., 1] - pose[:, None, 1]
+        r = (dx * dx + dy * dy).clamp_min(_EPS_SQ).sqrt()
+        b = wrap_angle(torch.atan2(dy, dx) - pose[:, None, 2])
+        r = r + self.sigma_range.to(pose) * eps[..., 0]
+        b = wrap_angle(b + self.sigma_bearing.to(pose) * eps[..., 1])
+        return torch.stack((r, b), dim=-1)
 
     def inverse(self, pose: Pose, z: Measurement) -> Landmarks:
         """Inverse sensor model: landmark positions ``(B, L, 2)`` from measurements ``(B, L, 2)``."""
