@@ -56,6 +56,7 @@ def test_end_to_end_training_writes_a_loadable_policy(tmp_path, policy):
             assert d["values"].shape == (24, 8) and d["features"].shape == (24, 4)
             assert (d["labels"] == d["values"].argmax(1)).all() and d["hand_values"].shape == (24,)
     assert manifest["config"]["psdp"]["m1"] == 24
+    assert 50 < manifest["peak_rss_mib"] < 16384
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").iterdir())
     assert (tmp_path / "examples.png").stat().st_size > 1000
     assert (tmp_path / "config.yaml").is_file()  # the run's resolved config, written once

@@ -17,6 +17,7 @@ import logging
 import math
 import os
 import random
+import resource
 import sys
 import time
 from pathlib import Path
@@ -410,6 +411,9 @@ def main(cfg: DictConfig) -> None:
         sys.exit(3)
     manifest["complete"] = True
     manifest["wall_seconds"] = manifest.get("wall_seconds", 0.0) + time.perf_counter() - t_start
+    # peak resident memory of this process (Linux: KiB), the largest over launches of a resumed run
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    manifest["peak_rss_mib"] = max(manifest.get("peak_rss_mib", 0.0), rss)
     atomic_write_json(policy_dir / MANIFEST, manifest)
 
     # 4. example trajectories, learned vs hand on the same trials
