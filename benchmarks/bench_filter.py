@@ -260,11 +260,21 @@ def main() -> None:
     common.set_threads(args.threads)
     info = common.machine_info(args.threads, args.device)
     motion, sensor, P0 = models()
-    ekf = EKFSLAM(motion, sensor).to(args.device)
+    # the compiled sequential update (backend="cpp"), where this version has it and it builds; the
+    # other columns pin the torch reference
+    has_backend = "backend" in inspect.signature(EKFSLAM).parameters
+    torch_kw = dict(backend="torch") if has_backend else {}
+    ekf = EKFSLAM(motion, sensor, **torch_kw).to(args.device)
+    ekf_cpp = None
+    if has_backend and args.device == "cpu":
+        try:
+            ekf_cpp = EKFSLAM(motion, sensor, backend="cpp")
+        except RuntimeError as exc:
+            print(f"compiled backend unavailable: {exc}")
     in_place = predict_in_place(ekf)
     # the joint (stacked) measurement update, where this version of the library has it
     has_joint = "update" in inspect.signature(EKFSLAM).parameters
-    ekf_joint = EKFSLAM(motion, sensor, update="joint").to(args.device) if has_joint else None
+    ekf_joint = EKFSLAM(motion, sensor, update="joint", **torch_kw).to(args.device) if has_joint else None
 
     if args.quick:
         Bs, Ls, dtypes, settings = [1, 100], [10], ["float32"], ["sparse", "dense"]
@@ -281,7 +291,10 @@ def main() -> None:
     dtypes = [getattr(torch, n) for n in (args.dtypes or dtypes)]
     settings = args.maps or settings
 
-    err = check_equal(EKFSLAM(motion, sensor), motion, sensor, P0)
+    err = check_equal(EKFSLAM(motion, sensor, **torch_kw), motion, sensor, P0)
+    if ekf_cpp is not None:
+        err_cpp = check_equal(ekf_cpp, motion, sensor, P0)
+        print(f"check: compiled backend == NumPy loop, max |dSigma| {err_cpp:.1e}")
     print(f"check: batched filter == NumPy loop (6 filters, L=10, 60 steps, float64), max |dSigma| {err:.1e}")
 
     rows, results = [], []
@@ -294,7 +307,7 @@ def main() -> None:
                     name = str(dtype).replace("torch.", "")
                     if 3 * B * d * d * item > args.max_gib * common.GIB:
                         rows.append(
-                            [setting, L, name, B, "-", "skipped (working set > --max-gib)"] + ["-"] * 7
+                            [setting, L, name, B, "-", "skipped (working set > --max-gib)"] + ["-"] * 9
                         )
                         continue
                     n_loop = min(B, args.loop_filters)
@@ -321,17 +334,24 @@ def main() -> None:
                         if has_joint
                         else None
                     )
-                    fastest = max(rate, rate_ip or 0.0)
+                    rate_cpp = (
+                        bench_batched(ekf_cpp, motion, sensor, P0, in_place=True, **kw)[0]
+                        if ekf_cpp is not None
+                        else None
+                    )
+                    fastest = max(rate, rate_ip or 0.0, rate_cpp or 0.0)
                     results.append(dict(setting=setting, L=L, dtype=name, B=B, rate=fastest, loop=loop))
                     rows.append(
-                        [setting, L, name, B, vis, rate, rate_ip, rate_joint, loop, rate / loop]
+                        [setting, L, name, B, vis, rate, rate_ip, rate_joint, rate_cpp, loop, rate / loop]
                         + [None if rate_ip is None else rate_ip / loop]
-                        + [None if rate_joint is None else rate_joint / loop, steps]
+                        + [None if rate_joint is None else rate_joint / loop]
+                        + [None if rate_cpp is None else rate_cpp / loop, steps]
                     )
                     print(
                         f"  {setting:6s} L={L:2d} {name} B={B:6d}: {rate:12,.0f} filter-steps/s"
                         + ("" if rate_ip is None else f" ({rate_ip:,.0f} in place)")
                         + ("" if rate_joint is None else f", joint {rate_joint:,.0f}")
+                        + ("" if rate_cpp is None else f", cpp {rate_cpp:,.0f}")
                         + f", loop {loop:8,.0f}/s, x{fastest / loop:.1f}",
                         flush=True,
                     )
@@ -344,10 +364,12 @@ def main() -> None:
         "`step` filter-steps/s",
         "in-place filter-steps/s",
         "joint in-place filter-steps/s",
+        "cpp in-place filter-steps/s",
         "NumPy loop filter-steps/s",
         "`step` / loop",
         "in place / loop",
         "joint / loop",
+        "cpp / loop",
         "steps timed",
     ]
     md = common.print_table("EKF-SLAM filter steps per second", headers, rows)
@@ -365,8 +387,7 @@ def main() -> None:
             "not measured"
             if ratio is None
             else f"{ratio:.1f}x (sparse map; lowest over float32/float64 and B = 10^4, 10^5; "
-            "faster of `step` "
-            "and in place)",
+            "fastest of `step`, in place and cpp)",
             common.status(ratio, 50, higher_is_better=True),
             src,
         ],
@@ -392,8 +413,10 @@ def main() -> None:
             "a fresh copy of the covariance); *in place*: `predict(..., overwrite=True)` + "
             "`update(..., overwrite=True)` on a belief the loop owns, as `Simulator.leg` runs it; "
             '*joint*: the same in place with `EKFSLAM(update="joint")` (all visible, initialised '
-            "landmarks of a step in one stacked update; the targets below use `step` and in place, the "
-            "sequential reference). "
+            "landmarks of a step in one stacked update); *cpp*: the same in place with "
+            '`EKFSLAM(backend="cpp")`, the compiled sequential update and prediction writes (one C++ loop '
+            'over filters, torchslam/csrc; the other columns pin `backend="torch"`). The targets below '
+            "use the sequential filter (`step`, in place or cpp, the fastest). "
             "The NumPy loop is the same work one filter at a "
             "time, written as a textbook user would (dense `(d, d)` Jacobians, `np.linalg.inv`, the full "
             f"Joseph form per landmark); it runs on at most {args.loop_filters} filters, right before the "

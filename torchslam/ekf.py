@@ -43,6 +43,16 @@ Initialisation on first sight (inverse sensor model ``m = f(x, z)`` with Jacobia
 
 A landmark initialised at step ``k`` is not also updated with the same measurement.
 
+Compiled backend (``backend="auto"`` or ``"cpp"``): the sequential update above, fusion and
+initialisation in slot order, written as one C++ loop over filters (:mod:`torchslam.csrc`,
+``ekf_update.cpp``) that keeps a filter's covariance in cache for all its landmarks. It is used only where
+it computes the same thing as the torch code: CPU, float32/float64, contiguous tensors, no autograd
+(``torch.is_grad_enabled()`` and an input requiring grad sends the call to torch), ``joseph="expanded"``,
+``update="sequential"`` (the other modes run torch throughout). The torch code stays the reference; the two agree to rounding (float64 to
+~1e-12, tested). It assumes, as every step of the filter guarantees, a symmetric covariance. The
+prediction's covariance writes (heading-row multiples into the x, y rows, mirrored pose columns, the new
+pose block) run in the same module under the same conditions; its pose-block algebra stays in torch.
+
 Optional innovation gating: a measurement whose NIS ``nu^T S^-1 nu`` exceeds the chi-square(2) quantile
 ``-2 ln(1 - gate_prob)`` is rejected (reported in :class:`UpdateInfo`).
 
@@ -80,17 +90,21 @@ another in slot order, so their cross-covariances are those of the sequential in
 from __future__ import annotations
 
 import math
+import warnings
 from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
 
+from . import csrc
 from .geometry import wrap_angle
 from .motion import MotionModel
 from .sensor import RangeBearingSensor
 from .types import LANDMARK_DIM, POSE_DIM, Belief, Control, Landmarks, Measurement, Pose, landmark_index
 
 UPDATE_MODES = ("sequential", "joint")
+BACKENDS = ("auto", "torch", "cpp")
+_fallback_warned = False  # "auto" warns once per process when the compiled update cannot be built
 
 
 class UpdateInfo(NamedTuple):
@@ -164,6 +178,10 @@ class EKFSLAM(nn.Module):
         joseph: ``"expanded"`` (O(d^2) per landmark) or ``"full"`` (dense reference, O(d^3)).
         update: ``"sequential"`` (one visible landmark at a time, the reference) or ``"joint"`` (all
             visible, initialised landmarks of a step in one stacked update; faster for large batches).
+        backend: the sequential update's implementation: ``"torch"`` (the reference), ``"cpp"`` (the
+            compiled loop; raises if it cannot be built) or ``"auto"`` (compiled when it can be built,
+            one warning and torch otherwise). Either compiled choice runs torch where the compiled loop
+            does not apply (module docstring); ``TORCHSLAM_NO_EXT=1`` forces torch.
 
     Example:
         >>> import torch
@@ -184,6 +202,7 @@ class EKFSLAM(nn.Module):
         gate_prob: float | None = None,
         joseph: str = "expanded",
         update: str = "sequential",
+        backend: str = "auto",
     ) -> None:
         super().__init__()
         if joseph not in ("expanded", "full"):
@@ -192,6 +211,14 @@ class EKFSLAM(nn.Module):
             raise ValueError(f"update: must be one of {', '.join(map(repr, UPDATE_MODES))}, got {update!r}")
         if gate_prob is not None and not 0.0 < gate_prob < 1.0:
             raise ValueError(f"gate_prob: must be in (0, 1) or None, got {gate_prob}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: must be one of {', '.join(map(repr, BACKENDS))}, got {backend!r}")
+        if backend == "cpp" and not csrc.disabled() and csrc.ekf_extension() is None:
+            raise RuntimeError(
+                f"backend='cpp': the compiled EKF update could not be built ({csrc.ekf_extension_error()}); "
+                "use backend='auto' or 'torch'"
+            )
+        self.backend = backend
         self.motion = motion
         self.sensor = sensor
         self.joseph = joseph
@@ -227,6 +254,13 @@ class EKFSLAM(nn.Module):
             g02, g12 = g02 * w, g12 * w
             new_pose = torch.where(active[:, None], new_pose, pose)
             Sxx = torch.where(active[:, None, None], Sxx, Pxx)
+        ext = self._extension(mean, cov, control, Sxx)
+        if ext is not None:  # the same writes in one pass over each filter's covariance
+            new_cov = cov if overwrite else cov.clone()
+            with torch.no_grad():
+                g02, g12 = g02.reshape(-1).contiguous(), g12.reshape(-1).contiguous()
+                ext.predict_cov(new_cov, g02, g12, Sxx.contiguous())
+            return Belief(torch.cat((new_pose, mean[:, POSE_DIM:]), dim=1), new_cov, init)
         heading_row = cov[:, 2, POSE_DIM:].clone()  # (B, 2L), read before the rows change
         new_cov = cov if overwrite else cov.clone()
         new_cov[:, 0, POSE_DIM:] += g02 * heading_row
@@ -264,6 +298,9 @@ class EKFSLAM(nn.Module):
         mean, cov, init = belief
         B, L = init.shape
         R = self.sensor.noise_cov(mean)
+        ext = self._extension(mean, cov, z, R)
+        if ext is not None:
+            return self._update_compiled(ext, belief, z, visible, R, overwrite)
         zeros_f, zeros_b = mean.new_zeros(B), torch.zeros(B, dtype=torch.bool, device=mean.device)
         innovations, nises, updated, gated = [], [], [], []
         new_init = init.clone()
@@ -319,6 +356,55 @@ class EKFSLAM(nn.Module):
                 torch.stack(updated, 1),
                 new_init & ~init,
                 torch.stack(gated, 1),
+            )
+        return Belief(mean, cov, new_init), info
+
+    def _extension(self, mean: Tensor, cov: Tensor, *others: Tensor):
+        """The compiled module if this call can use it (module docstring), else ``None``. ``others``: the
+        call's further tensors (same dtype; none may require grad)."""
+        if self.backend == "torch" or self.update_mode != "sequential" or self.joseph != "expanded":
+            return None
+        if csrc.disabled():
+            return None
+        if mean.device.type != "cpu" or mean.dtype not in (torch.float32, torch.float64):
+            return None
+        if any(t.dtype != mean.dtype for t in (cov, *others)):
+            return None
+        if not (mean.is_contiguous() and cov.is_contiguous()):
+            return None
+        if torch.is_grad_enabled() and any(t.requires_grad for t in (mean, cov, *others)):
+            return None
+        global _fallback_warned
+        ext = csrc.ekf_extension()
+        if ext is None and self.backend == "auto" and not _fallback_warned:
+            _fallback_warned = True  # once per process
+            warnings.warn(
+                f"torchslam: compiled EKF update unavailable, using torch ({csrc.ekf_extension_error()})",
+                RuntimeWarning,
+                stacklevel=4,
+            )
+        return ext
+
+    def _update_compiled(
+        self, ext, belief: Belief, z: Measurement, visible: Tensor, R: Tensor, overwrite: bool
+    ) -> tuple[Belief, UpdateInfo]:
+        """:meth:`_update_sequential` by the compiled loop: ``mean``, ``cov`` (copies unless ``overwrite``)
+        and the new mask are written in place, the diagnostics into fresh zeros."""
+        mean, cov, init = belief
+        B, L = init.shape
+        if not overwrite:
+            mean, cov = mean.clone(), cov.clone()
+        new_init = init.clone()
+        info = UpdateInfo(
+            mean.new_zeros(B, L, 2),
+            mean.new_zeros(B, L),
+            torch.zeros_like(init),
+            torch.zeros_like(init),
+            torch.zeros_like(init),
+        )
+        with torch.no_grad():  # in place on tensors that need no grad (checked by the caller)
+            ext.sequential_update(
+                mean, cov, new_init, z.contiguous(), visible.contiguous(), R, self.gate_threshold, *info
             )
         return Belief(mean, cov, new_init), info
 

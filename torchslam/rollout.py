@@ -106,6 +106,7 @@ class Simulator(nn.Module):
         max_steps: control-step cap per leg.
         gate_prob: optional chi-square gate of the filter.
         update: the filter's measurement update, ``"sequential"`` or ``"joint"`` (see :class:`EKFSLAM`).
+        backend: the filter's implementation, ``"auto"``, ``"torch"`` or ``"cpp"`` (see :class:`EKFSLAM`).
         compact_below: active-set compaction in :meth:`leg`: when fewer than this fraction of the working
             set's legs are still running, the running ones are gathered into a smaller working set (the
             finished ones are written back to the batch). ``0`` disables it. Results equal the
@@ -134,13 +135,14 @@ class Simulator(nn.Module):
         gate_prob: float | None = None,
         compact_below: float = 0.75,
         update: str = "sequential",
+        backend: str = "auto",
     ) -> None:
         super().__init__()
         if max_steps < 1:
             raise ValueError(f"max_steps: must be >= 1, got {max_steps}")
         self.motion = motion
         self.sensor = sensor
-        self.ekf = EKFSLAM(motion, sensor, gate_prob=gate_prob, update=update)
+        self.ekf = EKFSLAM(motion, sensor, gate_prob=gate_prob, update=update, backend=backend)
         self.params = controller
         self.tracker = SplineTracker(controller)
         self.hand = HandController(controller)

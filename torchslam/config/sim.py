@@ -14,7 +14,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 
 from ..controller import ControllerParams
-from ..ekf import UPDATE_MODES
+from ..ekf import BACKENDS, UPDATE_MODES
 from ..motion import MotionModel
 from ..rollout import Simulator
 from ..sensor import RangeBearingSensor
@@ -80,6 +80,7 @@ class FilterConfig:
     initial_pose_std: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.05])  # [m, m, rad]
     gate_prob: float | None = None  # chi-square innovation gate; null disables it
     update: str = "sequential"  # measurement update: sequential (per landmark) or joint (stacked)
+    backend: str = "auto"  # sequential filter on CPU: auto (compiled if it builds), torch, cpp
 
 
 GROUPS = {
@@ -147,6 +148,9 @@ def build_simulator(
     update = filter["update"] if hasattr(filter, "keys") else filter.update
     if update not in UPDATE_MODES:
         raise ValueError(f"filter.update: expected one of {', '.join(UPDATE_MODES)}, got {update!r}")
+    backend = filter["backend"] if hasattr(filter, "keys") else filter.backend
+    if backend not in BACKENDS:
+        raise ValueError(f"filter.backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     return Simulator(
         motion,
         sens,
@@ -154,6 +158,7 @@ def build_simulator(
         controller.max_steps,
         filter.gate_prob,
         update=update,
+        backend=backend,
     )
 
 

@@ -1,0 +1,227 @@
+"""The compiled sequential EKF update (``EKFSLAM(backend="cpp")``, torchslam/csrc) against the torch
+reference, the rules that choose between them, and ``Simulator.leg`` on either.
+
+The extension is built once per test session (30-90 s, into torch's per-user extension cache); where it
+cannot be built the tests that need it are skipped with the build error.
+"""
+
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, csrc
+from torchslam.config import sim as sim_config
+from torchslam.noise import GroupedNoise
+from torchslam.rollout import Simulator
+from torchslam.types import Belief
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from bench_filter import SETTINGS, Drive, models, start_belief  # noqa: E402
+
+F32, F64 = torch.float32, torch.float64
+# float32: the compiled loop and torch's kernels round differently; over 50 steps the differences stay
+# below this (relative to 1 + |value|), far below the filter's own float32 noise
+F32_TOL = 2e-3
+
+
+@pytest.fixture(scope="module")
+def ext():
+    if csrc.disabled():
+        pytest.skip("TORCHSLAM_NO_EXT is set")
+    module = csrc.ekf_extension()
+    if module is None:
+        pytest.skip(f"compiled EKF update could not be built: {csrc.ekf_extension_error()}")
+    return module
+
+
+def _close(a, b, tol):
+    err = float(((a - b).abs() / (1.0 + a.abs())).max()) if a.numel() else 0.0
+    assert err <= tol, f"max relative difference {err:.2e} > {tol:.0e}"
+
+
+def _run_pair(dtype, gate_prob, setting, B=64, L=10, steps=50, seed=7):
+    """Torch and compiled filters through the same ``steps`` of a benchmark drive; yields both results."""
+    motion, sensor, P0 = models()
+    drive = Drive(B, L, SETTINGS[setting], motion, sensor, seed=seed)
+    bel = start_belief(drive, L, P0, dtype, "cpu")
+    ref = EKFSLAM(motion, sensor, gate_prob=gate_prob, backend="torch")
+    fast = EKFSLAM(motion, sensor, gate_prob=gate_prob, backend="cpp")
+    bt = bc = bel
+    with torch.no_grad():
+        for k in range(steps):
+            u, z, vis = drive.next()
+            u, z = u.to(dtype), z.to(dtype)
+            if k % 2:  # both entry points: step() (copies) and predict/update in place
+                bt, it = ref.step(bt, u, z, vis)
+                bc, ic = fast.step(bc, u, z, vis)
+            else:
+                bt, it = ref.update(ref.predict(bt, u, overwrite=True), z, vis, overwrite=True)
+                bc, ic = fast.update(fast.predict(bc, u, overwrite=True), z, vis, overwrite=True)
+            yield bt, it, bc, ic
+
+
+@pytest.mark.parametrize("gate_prob", [None, 0.9])
+@pytest.mark.parametrize("setting", ["dense", "sparse"])
+def test_compiled_equals_torch_float64(ext, gate_prob, setting):
+    seen = {"updated": 0, "initialized": 0, "gated": 0}
+    for bt, it, bc, ic in _run_pair(F64, gate_prob, setting):
+        assert torch.equal(bt.initialized, bc.initialized)
+        for f in ("updated", "initialized", "gated"):
+            assert torch.equal(getattr(it, f), getattr(ic, f)), f
+            seen[f] += int(getattr(it, f).sum())
+        torch.testing.assert_close(bc.mean, bt.mean, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(bc.cov, bt.cov, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(ic.innovation, it.innovation, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(ic.nis, it.nis, rtol=1e-11, atol=1e-12)  # NIS ~ nu^2 / S: 1/S amplifies
+    assert seen["updated"] > 100 and seen["initialized"] > 50  # the scenario exercises both branches
+    assert (seen["gated"] > 0) == (gate_prob is not None)
+
+
+def test_compiled_float32_within_tolerance(ext):
+    for bt, it, bc, ic in _run_pair(F32, 0.99, "dense"):
+        assert torch.equal(bt.initialized, bc.initialized)
+        _close(bt.mean, bc.mean, F32_TOL)
+        _close(bt.cov, bc.cov, F32_TOL)
+        assert torch.equal(it.updated | it.gated, ic.updated | ic.gated)  # a gate decision may flip at 1 ulp
+    assert bc.cov.dtype == F32 and torch.isfinite(bc.cov).all()
+
+
+def test_initialisation_before_a_later_update_in_one_step(ext):
+    # filter 0 initialises slot 0 and updates slot 1 at the same step: the compiled loop keeps slot order
+    motion, sensor, P0 = models()
+    drive = Drive(4, 3, 8.0, motion, sensor, seed=1)
+    bel = start_belief(drive, 3, P0, F64, "cpu")
+    init = torch.tensor([[False, True, True]] * 4)
+    bel = Belief(bel.mean.clone(), bel.cov.clone(), init)
+    bel.mean[:, 3:] = drive.landmarks.reshape(4, -1) + 0.05
+    for j in (1, 2):
+        i = 3 + 2 * j
+        bel.cov[:, i : i + 2, i : i + 2] = 0.04 * torch.eye(2, dtype=F64)
+    u, z, _ = drive.next()
+    vis = torch.ones(4, 3, dtype=torch.bool)
+    with torch.no_grad():
+        bt, it = EKFSLAM(motion, sensor, backend="torch").step(bel, u, z, vis)
+        bc, ic = EKFSLAM(motion, sensor, backend="cpp").step(bel, u, z, vis)
+    assert ic.initialized[:, 0].all() and ic.updated[:, 1:].all()
+    torch.testing.assert_close(bc.mean, bt.mean, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(bc.cov, bt.cov, rtol=1e-12, atol=1e-12)
+    assert torch.equal(bel.initialized, init)  # inputs untouched without overwrite
+
+
+def _leg(backend, dtype):
+    motion, sensor = MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0)
+    s = Simulator(motion, sensor, max_steps=150, backend=backend, gate_prob=0.999)
+    st = sim_config.initial_pose_cov(sim_config.FilterConfig(), dtype)
+    g = torch.Generator().manual_seed(4)
+    B, L = 48, 8
+    from torchslam import initial_belief
+    from torchslam.spline import sample_action_set
+    from torchslam.world import sample_landmarks, sample_next_waypoint, sample_poses
+
+    pose = sample_poses(B, 20.0, margin=2.0, generator=g).to(dtype)
+    goal = sample_next_waypoint(pose[:, :2].double(), 3.0, 6.0, 20.0, generator=g).to(dtype)
+    lms = sample_landmarks(B, L, 20.0, generator=g).to(dtype)
+    action = sample_action_set(B, seed=2).to(dtype)
+    bel = initial_belief(pose, st, L)
+    with torch.no_grad():
+        return s.leg(
+            true_pose=pose,
+            belief=bel,
+            landmarks=lms,
+            goal=goal,
+            action=action,
+            noise=GroupedNoise(torch.arange(B) // 4, torch.Generator().manual_seed(3)),
+        )
+
+
+@pytest.mark.parametrize("dtype, tol", [(F64, 1e-9), (F32, 1e-2)])
+def test_simulator_leg_compiled_equals_torch(ext, dtype, tol):
+    ref, fast = _leg("torch", dtype), _leg("cpp", dtype)
+    assert torch.equal(ref.steps, fast.steps) and torch.equal(ref.reached, fast.reached)
+    for f in ("pose_trace", "map_trace", "map_sse", "path_length", "max_abs_turn"):
+        _close(getattr(ref, f), getattr(fast, f), tol)
+    _close(ref.belief.cov, fast.belief.cov, tol)
+
+
+def test_autograd_uses_torch_and_keeps_gradients(ext, monkeypatch):
+    calls = []
+    monkeypatch.setattr(csrc, "ekf_extension", lambda: calls.append(1) or ext)
+    motion, sensor, P0 = models()
+    drive = Drive(3, 4, 10.0, motion, sensor, seed=2)
+    bel = start_belief(drive, 4, P0, F64, "cpu")
+    mean = bel.mean.clone().requires_grad_()
+    ekf = EKFSLAM(motion, sensor, backend="cpp")
+    calls.clear()  # the constructor builds (or finds) the extension
+    out = Belief(mean, bel.cov, bel.initialized)
+    for _ in range(5):
+        u, z, vis = drive.next()
+        out, _ = ekf.step(out, u, z, vis)
+    out.cov.diagonal(dim1=-2, dim2=-1).sum().backward()
+    assert not calls and mean.grad is not None and torch.isfinite(mean.grad).all()
+    with torch.no_grad():  # the same filter without autograd takes the compiled path
+        ekf.step(bel, *drive.next())
+    assert calls
+
+
+def test_torch_backend_and_environment_force_the_reference(ext, monkeypatch):
+    called = []
+    monkeypatch.setattr(csrc, "ekf_extension", lambda: called.append(1) or ext)
+    motion, sensor, P0 = models()
+    drive = Drive(2, 3, 10.0, motion, sensor, seed=0)
+    bel = start_belief(drive, 3, P0, F64, "cpu")
+    with torch.no_grad():
+        EKFSLAM(motion, sensor, backend="torch").step(bel, *drive.next())
+        EKFSLAM(motion, sensor, joseph="full").step(bel, *drive.next())
+        EKFSLAM(motion, sensor, update="joint").update(bel, *drive.next()[1:])
+        assert not called
+        monkeypatch.setenv("TORCHSLAM_NO_EXT", "1")
+        assert csrc.ekf_extension_error() == "disabled by TORCHSLAM_NO_EXT"
+        EKFSLAM(motion, sensor, backend="cpp").step(bel, *drive.next())  # the variable wins over "cpp"
+        assert not called
+        monkeypatch.setenv("TORCHSLAM_NO_EXT", "0")
+        EKFSLAM(motion, sensor).step(bel, *drive.next())
+        assert called
+
+
+def test_auto_falls_back_with_one_warning(monkeypatch):
+    monkeypatch.setattr(csrc, "ekf_extension", lambda: None)
+    monkeypatch.setattr(csrc, "ekf_extension_error", lambda: "RuntimeError: no compiler")
+    import torchslam.ekf as ekf_module
+
+    monkeypatch.setattr(ekf_module, "_fallback_warned", False)
+    motion, sensor, P0 = models()
+    drive = Drive(2, 3, 10.0, motion, sensor, seed=0)
+    bel = start_belief(drive, 3, P0, F64, "cpu")
+    ekf = EKFSLAM(motion, sensor)
+    with warnings.catch_warnings(record=True) as caught, torch.no_grad():
+        warnings.simplefilter("always")
+        for _ in range(3):
+            bel, _ = ekf.step(bel, *drive.next())
+    msgs = [str(w.message) for w in caught if "compiled EKF update" in str(w.message)]
+    assert len(msgs) == 1 and "no compiler" in msgs[0]
+    with pytest.raises(RuntimeError, match="backend='cpp'.*no compiler"):
+        EKFSLAM(motion, sensor, backend="cpp")
+
+
+def test_backend_values_are_validated():
+    motion, sensor, _ = models()
+    with pytest.raises(ValueError, match="backend: must be one of"):
+        EKFSLAM(motion, sensor, backend="fast")
+    d = {
+        k: OmegaConf.structured(v)
+        for k, v in (
+            ("world", sim_config.WorldConfig),
+            ("noise", sim_config.NoiseConfig),
+            ("sensor", sim_config.SensorConfig),
+            ("controller", sim_config.ControllerConfig),
+        )
+    }
+    good = OmegaConf.structured(sim_config.FilterConfig(backend="torch"))  # a DictConfig: item access
+    assert sim_config.build_simulator(**d, filter=good).ekf.backend == "torch"
+    bad = OmegaConf.structured(sim_config.FilterConfig(backend="gpu"))
+    with pytest.raises(ValueError, match=r"^filter\.backend: expected one of auto, torch, cpp, got 'gpu'$"):
+        sim_config.build_simulator(**d, filter=bad)

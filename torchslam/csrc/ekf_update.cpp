@@ -1,0 +1,251 @@
+// Fused sequential EKF-SLAM measurement update, one filter at a time (torchslam.ekf, backend "cpp").
+//
+// The same algorithm as EKFSLAM._update_sequential / _fuse / _initialise (torchslam/ekf.py), written
+// per filter so that one filter's covariance (d x d, d = 3 + 2L) stays in L1 cache while every visible
+// landmark of the step is processed, in slot order. State layout [x, y, theta, x_1, y_1, ...].
+//
+// Per visible slot j (state index i = 3 + 2j):
+//   initialised:  h = (|m - p|, wrap(atan2(dy, dx) - theta)),  H = [Hx | 0 | Hm | 0]
+//                 U = P H^T (5 nonzero columns of H),  S = sym(H U + R),  S^-1 in closed form,
+//                 nu = z - h (bearing wrapped),  NIS = nu^T S^-1 nu,  gate: NIS > threshold -> skip,
+//                 K = U S^-1,  mu += K nu,  P <- sym(P + K (K S - U)^T - U K^T)   (expanded Joseph)
+//   otherwise:    mu_m = p + r (cos(theta + b), sin(theta + b)),  Gx, Gz of the inverse model,
+//                 P_mm = sym(Gx Pxx Gx^T + Gz R Gz^T),  P_m,* = Gx P_x,*  (rows and columns)
+// and finally theta <- wrap(theta). P must be symmetric on entry (every step of the filter keeps it
+// exactly symmetric); the symmetrisation then reads P[k, l] for P[l, k].
+#include <torch/extension.h>
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace {
+
+constexpr double kEpsSq = 1e-12;  // [m^2] the range clamp of torchslam.sensor (_EPS_SQ)
+
+template <typename T>
+inline T wrap(T a) {
+  return std::atan2(std::sin(a), std::cos(a));
+}
+
+template <typename T>
+void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
+                   T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch) {
+  const int64_t d = 3 + 2 * L;
+  T* U0 = scratch;  // columns of U = P H^T
+  T* U1 = U0 + d;
+  T* K0 = U1 + d;  // columns of K = U S^-1
+  T* K1 = K0 + d;
+  T* W0 = K1 + d;  // columns of W = K S - U
+  T* W1 = W0 + d;
+  const T eps = static_cast<T>(kEpsSq);
+  for (int64_t j = 0; j < L; ++j) {
+    if (!vis[j]) continue;
+    const int64_t i = 3 + 2 * j;
+    const T* Pp0 = P;          // pose rows of P (= pose columns, P symmetric)
+    const T* Pp1 = P + d;
+    const T* Pp2 = P + 2 * d;
+    if (init[j]) {
+      // 1. h(mu) and its Jacobians (RangeBearingSensor.forward / jacobians)
+      const T dx = mu[i] - mu[0], dy = mu[i + 1] - mu[1];
+      const T q = std::max(dx * dx + dy * dy, eps);
+      const T r = std::sqrt(q);
+      const T zr = r, zb = wrap(std::atan2(dy, dx) - mu[2]);
+      const T hx00 = -dx / r, hx01 = -dy / r;              // Hx row 0: (-dx/r, -dy/r, 0)
+      const T hx10 = dy / q, hx11 = -dx / q;               // Hx row 1: (dy/q, -dx/q, -1)
+      const T hm00 = -hx00, hm01 = -hx01, hm10 = -hx10, hm11 = -hx11;  // Hm = -Hx[:, :2]
+      // 2. U = P H^T from the rows 0, 1, 2, i, i+1 of P
+      const T* Pm0 = P + i * d;
+      const T* Pm1 = Pm0 + d;
+      for (int64_t k = 0; k < d; ++k) {
+        U0[k] = (Pp0[k] * hx00 + Pp1[k] * hx01) + (Pm0[k] * hm00 + Pm1[k] * hm01);
+        U1[k] = (Pp0[k] * hx10 + Pp1[k] * hx11 - Pp2[k]) + (Pm0[k] * hm10 + Pm1[k] * hm11);
+      }
+      // 3. S = sym(Hx U[:3] + Hm U[i:i+2] + R) and its closed-form inverse
+      const T s00 = (hx00 * U0[0] + hx01 * U0[1]) + (hm00 * U0[i] + hm01 * U0[i + 1]) + R[0];
+      const T s01 = (hx00 * U1[0] + hx01 * U1[1]) + (hm00 * U1[i] + hm01 * U1[i + 1]) + R[1];
+      const T s10 = (hx10 * U0[0] + hx11 * U0[1] - U0[2]) + (hm10 * U0[i] + hm11 * U0[i + 1]) + R[2];
+      const T s11 = (hx10 * U1[0] + hx11 * U1[1] - U1[2]) + (hm10 * U1[i] + hm11 * U1[i + 1]) + R[3];
+      const T a = s00, b = T(0.5) * (s01 + s10), c = b, e = s11;
+      const T det = a * e - b * c;
+      const T i00 = e / det, i01 = -b / det, i10 = -c / det, i11 = a / det;
+      // 4. innovation, NIS, gate
+      const T nu0 = z[2 * j] - zr;
+      const T nu1 = wrap(z[2 * j + 1] - zb);
+      const T g = (nu0 * i00 + nu1 * i10) * nu0 + (nu0 * i01 + nu1 * i11) * nu1;
+      if (g > gate) {  // rejected: K = 0, the belief is unchanged
+        gated[j] = true;
+        continue;
+      }
+      innov[2 * j] = nu0;
+      innov[2 * j + 1] = nu1;
+      nis[j] = g;
+      updated[j] = true;
+      // 5. K = U S^-1, mu += K nu, W = K S - U
+      for (int64_t k = 0; k < d; ++k) {
+        const T k0 = U0[k] * i00 + U1[k] * i10;
+        const T k1 = U0[k] * i01 + U1[k] * i11;
+        K0[k] = k0;
+        K1[k] = k1;
+        W0[k] = (k0 * a + k1 * c) - U0[k];
+        W1[k] = (k0 * b + k1 * e) - U1[k];
+      }
+      for (int64_t k = 0; k < d; ++k) mu[k] += K0[k] * nu0 + K1[k] * nu1;
+      // 6. P <- sym(P + K W^T - U K^T); with P symmetric, entry (k, l) of the transpose reads P[k, l]
+      for (int64_t k = 0; k < d; ++k) {
+        T* row = P + k * d;
+        const T ka = K0[k], kb = K1[k], wa = W0[k], wb = W1[k], ua = U0[k], ub = U1[k];
+        for (int64_t l = 0; l < d; ++l) {
+          const T p = row[l];
+          const T fwd = (p + (ka * W0[l] + kb * W1[l])) - (ua * K0[l] + ub * K1[l]);
+          const T bwd = (p + (K0[l] * wa + K1[l] * wb)) - (U0[l] * ka + U1[l] * kb);
+          row[l] = T(0.5) * (fwd + bwd);
+        }
+      }
+    } else {
+      // 7. first sighting: inverse sensor model (RangeBearingSensor.inverse / inverse_jacobians)
+      const T r = z[2 * j], br = z[2 * j + 1];
+      const T ang = mu[2] + br;
+      const T ca = std::cos(ang), sa = std::sin(ang);
+      mu[i] = mu[0] + r * ca;
+      mu[i + 1] = mu[1] + r * sa;
+      const T g02 = -r * sa, g12 = r * ca;  // Gx = [[1, 0, g02], [0, 1, g12]]
+      const T z00 = ca, z01 = -r * sa, z10 = sa, z11 = r * ca;  // Gz
+      // cross-covariance rows Gx P_x,* (slot columns replaced by P_mm below)
+      for (int64_t k = 0; k < d; ++k) {
+        W0[k] = Pp0[k] + g02 * Pp2[k];
+        W1[k] = Pp1[k] + g12 * Pp2[k];
+      }
+      // P_mm = (Gx Pxx) Gx^T + (Gz R) Gz^T, symmetrised; (Gx Pxx) rows are W0[:3], W1[:3]
+      const T m00 = (W0[0] + W0[2] * g02) + ((z00 * R[0] + z01 * R[2]) * z00 + (z00 * R[1] + z01 * R[3]) * z01);
+      const T m01 = (W0[1] + W0[2] * g12) + ((z00 * R[0] + z01 * R[2]) * z10 + (z00 * R[1] + z01 * R[3]) * z11);
+      const T m10 = (W1[0] + W1[2] * g02) + ((z10 * R[0] + z11 * R[2]) * z00 + (z10 * R[1] + z11 * R[3]) * z01);
+      const T m11 = (W1[1] + W1[2] * g12) + ((z10 * R[0] + z11 * R[2]) * z10 + (z10 * R[1] + z11 * R[3]) * z11);
+      const T off = T(0.5) * (m01 + m10);
+      W0[i] = m00;
+      W0[i + 1] = off;
+      W1[i] = off;
+      W1[i + 1] = m11;
+      T* r0 = P + i * d;
+      T* r1 = r0 + d;
+      for (int64_t k = 0; k < d; ++k) {
+        r0[k] = W0[k];
+        r1[k] = W1[k];
+        P[k * d + i] = W0[k];
+        P[k * d + i + 1] = W1[k];
+      }
+      init[j] = true;
+      initialized[j] = true;
+    }
+  }
+  mu[2] = wrap(mu[2]);  // the pose heading stays wrapped
+}
+
+template <typename T>
+void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor& z,
+                const torch::Tensor& visible, const torch::Tensor& R, double gate, torch::Tensor& innovation,
+                torch::Tensor& nis, torch::Tensor& updated, torch::Tensor& initialized, torch::Tensor& gated) {
+  const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
+  T* mu = mean.data_ptr<T>();
+  T* P = cov.data_ptr<T>();
+  bool* in = init.data_ptr<bool>();
+  const T* zz = z.data_ptr<T>();
+  const bool* vis = visible.data_ptr<bool>();
+  const T Rv[4] = {R[0][0].item<T>(), R[0][1].item<T>(), R[1][0].item<T>(), R[1][1].item<T>()};
+  const T thr = static_cast<T>(gate);
+  T* inn = innovation.data_ptr<T>();
+  T* ni = nis.data_ptr<T>();
+  bool* up = updated.data_ptr<bool>();
+  bool* ini = initialized.data_ptr<bool>();
+  bool* ga = gated.data_ptr<bool>();
+  at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
+    std::vector<T> scratch(6 * d);
+    for (int64_t b = lo; b < hi; ++b) {
+      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, vis + b * L, Rv, thr, L,
+                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data());
+    }
+  });
+}
+
+// In place on mean (B, d), cov (B, d, d), init (B, L) and the zero-filled outputs innovation (B, L, 2),
+// nis (B, L), updated / initialized / gated (B, L); z (B, L, 2), visible (B, L), R (2, 2). All CPU,
+// contiguous, one floating dtype (float32 or float64); masks bool.
+void sequential_update(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor z,
+                       torch::Tensor visible, torch::Tensor R, double gate, torch::Tensor innovation,
+                       torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized, torch::Tensor gated) {
+  const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
+  TORCH_CHECK(mean.sizes() == torch::IntArrayRef({B, d}) && cov.sizes() == torch::IntArrayRef({B, d, d}),
+              "sequential_update: need mean (B, 3 + 2L) and cov (B, d, d)");
+  TORCH_CHECK(z.sizes() == torch::IntArrayRef({B, L, 2}) && visible.sizes() == init.sizes(),
+              "sequential_update: need z (B, L, 2) and visible (B, L)");
+  for (const auto* t : {&mean, &cov, &init, &z, &visible, &innovation, &nis, &updated, &initialized, &gated}) {
+    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous(), "sequential_update: CPU contiguous tensors only");
+  }
+  TORCH_CHECK(init.scalar_type() == torch::kBool && visible.scalar_type() == torch::kBool,
+              "sequential_update: bool masks");
+  TORCH_CHECK(cov.scalar_type() == mean.scalar_type() && z.scalar_type() == mean.scalar_type() &&
+                  nis.scalar_type() == mean.scalar_type() && innovation.scalar_type() == mean.scalar_type(),
+              "sequential_update: one floating dtype");
+  if (mean.scalar_type() == torch::kFloat64) {
+    update_all<double>(mean, cov, init, z, visible, R, gate, innovation, nis, updated, initialized, gated);
+  } else if (mean.scalar_type() == torch::kFloat32) {
+    update_all<float>(mean, cov, init, z, visible, R, gate, innovation, nis, updated, initialized, gated);
+  } else {
+    TORCH_CHECK(false, "sequential_update: float32 or float64 only");
+  }
+}
+
+// The covariance part of EKFSLAM.predict, in place on cov (B, d, d): with the heading row h = P[2, 3:]
+// (read first), P[0, 3:] += g02 h, P[1, 3:] += g12 h, the pose columns mirror the pose rows, and the
+// pose block becomes Sxx (B, 3, 3). g02, g12 (B,) are G[0, 2], G[1, 2] (zero for inactive filters).
+template <typename T>
+void predict_all(torch::Tensor& cov, const torch::Tensor& g02, const torch::Tensor& g12, const torch::Tensor& Sxx) {
+  const int64_t B = cov.size(0), d = cov.size(1);
+  T* P = cov.data_ptr<T>();
+  const T* a = g02.data_ptr<T>();
+  const T* c = g12.data_ptr<T>();
+  const T* S = Sxx.data_ptr<T>();
+  at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
+    for (int64_t b = lo; b < hi; ++b) {
+      T* Pb = P + b * d * d;
+      T* r0 = Pb;
+      T* r1 = Pb + d;
+      const T* r2 = Pb + 2 * d;
+      const T ga = a[b], gc = c[b];
+      for (int64_t k = 3; k < d; ++k) {
+        r0[k] += ga * r2[k];
+        r1[k] += gc * r2[k];
+        Pb[k * d] = r0[k];
+        Pb[k * d + 1] = r1[k];
+      }
+      for (int64_t u = 0; u < 3; ++u)
+        for (int64_t v = 0; v < 3; ++v) Pb[u * d + v] = S[b * 9 + u * 3 + v];
+    }
+  });
+}
+
+void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch::Tensor Sxx) {
+  const int64_t B = cov.size(0), d = cov.size(1);
+  TORCH_CHECK(cov.dim() == 3 && cov.size(2) == d && d >= 3, "predict_cov: need cov (B, d, d)");
+  TORCH_CHECK(g02.numel() == B && g12.numel() == B && Sxx.numel() == 9 * B, "predict_cov: need (B,) and (B, 3, 3)");
+  for (const auto* t : {&cov, &g02, &g12, &Sxx}) {
+    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == cov.scalar_type(),
+                "predict_cov: CPU contiguous tensors of one dtype only");
+  }
+  if (cov.scalar_type() == torch::kFloat64) {
+    predict_all<double>(cov, g02, g12, Sxx);
+  } else if (cov.scalar_type() == torch::kFloat32) {
+    predict_all<float>(cov, g02, g12, Sxx);
+  } else {
+    TORCH_CHECK(false, "predict_cov: float32 or float64 only");
+  }
+}
+
+}  // namespace
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("sequential_update", &sequential_update, "Fused sequential EKF-SLAM update (in place)");
+  m.def("predict_cov", &predict_cov, "Covariance part of the EKF-SLAM prediction (in place)");
+}
