@@ -143,3 +143,38 @@ def test_pickled_arrays_are_never_loaded(tmp_path):
     atomic_write_json(pdir / MANIFEST, {"horizon": 1, "actions": [[1, 0, 1]], "steps": {"1": entry}})
     with pytest.raises(PolicyFileError, match="npz"):
         load_policy(tmp_path)
+
+
+@pytest.mark.parametrize("k", [2, 3, 12])
+def test_compiled_svm_inference_equals_sklearn(k):
+    from torchslam import csrc
+
+    if csrc.svm_extension() is None:
+        pytest.skip(f"compiled SVM inference could not be built: {csrc.svm_extension_error()}")
+    X, y = _data(k=k, seed=k)
+    clf = SVMClassifier(C=5.0, gamma=0.2, standardize=k == 3).fit(X, y)
+    rng = np.random.default_rng(200 + k)
+    Xt = np.c_[
+        rng.uniform(0, 25, 3000), rng.uniform(-4, 4, 3000), rng.uniform(0, 25, 3000), rng.uniform(-4, 4, 3000)
+    ]
+    ref = clf._svc.predict((Xt - clf.mean) / clf.scale)
+    fast = clf.predict_torch(torch.as_tensor(Xt), backend="auto").numpy()
+    assert (fast == ref).all()
+    assert (clf.predict_torch(torch.as_tensor(Xt), backend="torch").numpy() == ref).all()
+    # float32 features: the kernel computes in float64, so it agrees with sklearn except at ties
+    fast32 = clf.predict_torch(torch.as_tensor(Xt, dtype=torch.float32)).numpy()
+    assert (fast32 == ref).mean() > 0.995
+    assert clf.predict_torch(torch.zeros(0, 4, dtype=torch.float64)).shape == (0,)
+
+
+def test_svm_backend_is_validated_and_env_var_forces_torch(monkeypatch):
+    from torchslam import csrc
+
+    X, y = _data(k=3, seed=1)
+    clf = SVMClassifier().fit(X, y)
+    with pytest.raises(ValueError, match="policy.backend"):
+        clf.predict_torch(torch.as_tensor(X), backend="gpu")
+    monkeypatch.setenv("TORCHSLAM_NO_EXT", "1")
+    monkeypatch.setattr(csrc, "svm_extension", lambda: pytest.fail("extension used despite TORCHSLAM_NO_EXT"))
+    got = clf.predict_torch(torch.as_tensor(X))
+    assert (got.numpy() == clf.predict(X)).all()

@@ -3,8 +3,9 @@ compiler) into torch's per-user extension cache (``$TORCH_EXTENSIONS_DIR``, defa
 ``~/.cache/torch_extensions``).
 
 :func:`ekf_extension` returns the fused sequential EKF-SLAM update of ``ekf_update.cpp`` (see
-:class:`torchslam.ekf.EKFSLAM`, ``backend``), or ``None`` when it cannot be built; :func:`ekf_extension_error`
-then says why. ``TORCHSLAM_NO_EXT=1`` disables it without trying. The build runs at most once per process.
+:class:`torchslam.ekf.EKFSLAM`, ``backend``) and :func:`svm_extension` the SVM inference of
+``svm_predict.cpp`` (see :class:`torchslam.policy.SVMClassifier`), or ``None`` when they cannot be built;
+:func:`ekf_extension_error` / :func:`svm_extension_error` then say why. ``TORCHSLAM_NO_EXT=1`` disables it without trying. The build runs at most once per process.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
-_SOURCE = Path(__file__).with_name("ekf_update.cpp")
-_NAME = "torchslam_ekf_update"
-_state: dict[str, object] = {}  # "module" or "error", once tried
+_SOURCES = {
+    "ekf": ("torchslam_ekf_update", "ekf_update.cpp"),
+    "svm": ("torchslam_svm_predict", "svm_predict.cpp"),
+}
+_states: dict[str, dict[str, object]] = {name: {} for name in _SOURCES}  # "module" or "error", once tried
 
 
 def disabled() -> bool:
@@ -25,32 +28,53 @@ def disabled() -> bool:
     return os.environ.get("TORCHSLAM_NO_EXT", "") not in ("", "0")
 
 
-def ekf_extension() -> ModuleType | None:
-    """The compiled module (building it on the first call), or ``None`` if disabled or unbuildable."""
+def _extension(kind: str) -> ModuleType | None:
     if disabled():
         return None
-    if not _state:
+    state = _states[kind]
+    if not state:
+        name, file = _SOURCES[kind]
+        source = Path(__file__).with_name(file)
         try:
             from torch.utils.cpp_extension import load
 
-            if not _SOURCE.is_file():
-                raise FileNotFoundError(f"{_SOURCE} is missing from this installation")
+            if not source.is_file():
+                raise FileNotFoundError(f"{source} is missing from this installation")
             # `pip install ninja` puts ninja beside the interpreter, which is not on PATH when a
             # virtualenv's python is run without activating it; torch looks for ninja on PATH
             bin_dir = str(Path(sys.executable).parent)
             if shutil.which("ninja") is None and shutil.which("ninja", path=bin_dir) is not None:
                 os.environ["PATH"] = bin_dir + os.pathsep + os.environ.get("PATH", "")
-            _state["module"] = load(
-                name=_NAME, sources=[str(_SOURCE)], extra_cflags=["-O3", "-fno-math-errno"], verbose=False
+            state["module"] = load(
+                name=name, sources=[str(source)], extra_cflags=["-O3", "-fno-math-errno"], verbose=False
             )
         except Exception as exc:  # no compiler, no ninja, read-only cache, ...: the caller falls back
             msg = " ".join(str(exc).split())
-            _state["error"] = f"{type(exc).__name__}: {msg[:300]}"
-    return _state.get("module")  # type: ignore[return-value]
+            state["error"] = f"{type(exc).__name__}: {msg[:300]}"
+    return state.get("module")  # type: ignore[return-value]
+
+
+def _error(kind: str) -> str | None:
+    if disabled():
+        return "disabled by TORCHSLAM_NO_EXT"
+    return _states[kind].get("error")  # type: ignore[return-value]
+
+
+def ekf_extension() -> ModuleType | None:
+    """The compiled EKF module (building it on the first call), or ``None`` if disabled or unbuildable."""
+    return _extension("ekf")
 
 
 def ekf_extension_error() -> str | None:
     """Why :func:`ekf_extension` returned ``None`` (``None`` if it was built or not tried yet)."""
-    if disabled():
-        return "disabled by TORCHSLAM_NO_EXT"
-    return _state.get("error")  # type: ignore[return-value]
+    return _error("ekf")
+
+
+def svm_extension() -> ModuleType | None:
+    """The compiled SVM inference of ``svm_predict.cpp`` (see :class:`torchslam.policy.SVMClassifier`)."""
+    return _extension("svm")
+
+
+def svm_extension_error() -> str | None:
+    """Why :func:`svm_extension` returned ``None``."""
+    return _error("svm")

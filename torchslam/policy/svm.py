@@ -9,7 +9,10 @@ one-vs-one decision functions in torch from the support vectors, dual coefficien
     \\qquad K(s, x) = \\exp(-\\gamma \\lVert s - x \\rVert^2)
 
 and votes as libsvm does (``f_ij > 0`` votes for ``i``, else ``j``; ties go to the lowest class index),
-so the labels equal ``SVC.predict`` (tested on random inputs).
+so the labels equal ``SVC.predict`` (tested on random inputs). On the CPU the same decision runs, by
+default, in a compiled kernel (``torchslam/csrc/svm_predict.cpp``, float64, one row at a time, ~4x faster
+than the batched torch code at 155 classes); ``backend="torch"`` or ``TORCHSLAM_NO_EXT=1`` keeps the
+torch code, which is the tested reference and the fallback when the kernel cannot be built.
 
 Features are used as given (robot-frame range [m] and bearing [rad], see :mod:`torchslam.mdp`); with
 ``standardize=True`` they are centred and scaled by the training mean and std first (the scaling is part
@@ -25,6 +28,8 @@ import torch
 from sklearn.svm import SVC
 from torch import Tensor
 
+from .. import csrc
+
 
 class SVMClassifier:
     """RBF-kernel multi-class SVM with a batched torch decision function.
@@ -37,6 +42,7 @@ class SVMClassifier:
     """
 
     kind = "svm"
+    backend = "auto"  # predict_torch: compiled kernel when available ("auto") or the torch reference
     small_batch = 32  # rows up to which the pair sums use one scatter-add (see _pair_matrix)
 
     def __init__(
@@ -178,14 +184,28 @@ class SVMClassifier:
         Q = self._pair_sums(X).reshape(X.shape[0], -1)
         return Q.index_select(1, tb["ij"]) + Q.index_select(1, tb["ji"]) + tb["b"]  # faster than Q[:, ij]
 
-    def predict_torch(self, X: Tensor, chunk: int = 512) -> Tensor:
+    def predict_torch(self, X: Tensor, chunk: int = 512, backend: str | None = None) -> Tensor:
         """``(n,)`` labels, evaluated in chunks of ``chunk`` rows to bound the ``(chunk, k, k)`` sums.
 
         libsvm's vote: the pair ``(i, j)``, ``i < j``, votes for ``i`` when its decision value is positive,
         else for ``j``; the first class with the most votes wins. Batches count the votes with one matrix
         product (exact: small integers in floating point); a few rows on the symmetric pair matrix
         ``M = Q + Q^T + B``, where class ``c`` has ``sum_{c' != c} [(M[c, c'] > 0) XOR (c > c')]`` votes.
+
+        ``backend`` (default :attr:`backend`): ``"auto"`` evaluates CPU inputs with the compiled kernel of
+        ``torchslam/csrc/svm_predict.cpp`` when it builds (the same decision, one row at a time, in
+        float64), else this torch code; ``"torch"`` always runs the torch code (the reference).
         """
+        backend = self.backend if backend is None else backend
+        if backend not in ("auto", "torch"):
+            raise ValueError(f"policy.backend: must be 'auto' or 'torch', got {backend!r}")
+        if backend == "auto" and X.device.type == "cpu" and X.shape[0] > 0 and not csrc.disabled():
+            ext = csrc.svm_extension()
+            if ext is not None:
+                tb = self._tables(X.device, torch.float64)
+                Xs = ((X.double() - tb["mean"]) / tb["scale"]).contiguous()
+                idx = ext.svm_predict(Xs, tb["sv"], tb["C"], tb["B"], tb["sv_class"], self.gamma)
+                return tb["classes"][idx]
         tb = self._tables(X.device, X.dtype)
         out = []
         for X_c in X.split(chunk):
