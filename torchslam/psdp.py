@@ -108,6 +108,47 @@ def fit_classifier(
     return clf.fit(X, y, values=values)
 
 
+def cross_validate(
+    make: Callable[[int], Classifier],
+    t: int,
+    X: np.ndarray,
+    values: np.ndarray,
+    hand_values: np.ndarray,
+    *,
+    folds: int,
+    seed: int,
+    labels: str = "argmax",
+    bandwidth: float = 0.0,
+    target: np.ndarray | None = None,
+) -> dict[str, float] | None:
+    """K-fold cross-validation of step ``t``'s classifier on its own training states ``X (n, f)``, labels
+    derived from the training folds only (:func:`fit_classifier`).
+
+    Returns the held-out agreement with ``target (n,)`` (default: the labels of all ``n`` states), mean
+    raw value ``V(s, pi(s))``, fraction of states where ``pi`` beats ``hand_values (n,)`` and number of
+    distinct predictions; ``None`` when ``folds`` is 0 or exceeds ``n``.
+    """
+    n = len(X)
+    if folds == 0 or n < folds:
+        return None
+    if target is None:
+        target = make_labels(X, values, labels, bandwidth)[0]
+    perm = np.random.default_rng(seed).permutation(n)
+    pred = np.zeros(n, dtype=np.int64)
+    for f in range(folds):
+        test = perm[f::folds]
+        train = np.setdiff1d(perm, test)
+        clf = fit_classifier(make, t, X[train], values[train], labels=labels, bandwidth=bandwidth)
+        pred[test] = clf.predict(X[test])
+    v = values[np.arange(n), pred]
+    return {
+        "accuracy": float((pred == target).mean()),
+        "value_policy_mean": float(v.mean()),
+        "policy_beats_hand_fraction": float((v > hand_values).mean()),
+        "distinct_predictions": int(len(np.unique(pred))),
+    }
+
+
 class Policy:
     """A non-stationary policy ``pi_1..pi_T`` over a fixed action set.
 

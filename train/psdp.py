@@ -44,7 +44,7 @@ from torchslam.policy.io import (
     save_step,
     sha256,
 )
-from torchslam.psdp import PSDP, PSDPSettings, StepData, derive_seed, fit_classifier
+from torchslam.psdp import PSDP, PSDPSettings, StepData, cross_validate, derive_seed
 
 log = logging.getLogger("psdp")
 schema.register()
@@ -118,32 +118,6 @@ def make_classifier_factory(cfg: DictConfig, num_actions: int):
             device=str(cfg.device),
         )
     raise ConfigError(f"policy.name: unknown policy {p.name}")
-
-
-def cross_validate(make, data: StepData, folds: int, seed: int, labels: str, bandwidth: float) -> dict | None:
-    """K-fold cross-validation of one step's classifier on its own training data (labels derived from
-    the training folds only). Returns the held-out agreement with the step's labels, the held-out mean
-    raw value ``V(s, pi(s))`` and the held-out fraction of states where ``pi`` beats the hand controller;
-    ``None`` when disabled or too few states."""
-    n = len(data.labels)
-    if folds == 0 or n < folds:
-        return None
-    rng = np.random.default_rng(seed)
-    perm = rng.permutation(n)
-    pred = np.zeros(n, dtype=np.int64)
-    for f in range(folds):
-        test = perm[f::folds]
-        train = np.setdiff1d(perm, test)
-        clf = fit_classifier(
-            make, data.t, data.features[train], data.values[train], labels=labels, bandwidth=bandwidth
-        )
-        pred[test] = clf.predict(data.features[test])
-    v = data.values[np.arange(n), pred]
-    return {
-        "accuracy": float((pred == data.labels).mean()),
-        "value_policy_mean": float(v.mean()),
-        "policy_beats_hand_fraction": float((v > data.hand_values).mean()),
-    }
 
 
 def _flatten(d, prefix=""):
@@ -311,11 +285,15 @@ def main(cfg: DictConfig) -> None:
         t0 = time.perf_counter()
         cv = cross_validate(
             make,
-            data,
-            cfg.psdp.cv_folds,
-            derive_seed(cfg.seed, "cv", t),
-            cfg.psdp.labels,
-            cfg.psdp.label_bandwidth,
+            t,
+            data.features,
+            data.values,
+            data.hand_values,
+            folds=cfg.psdp.cv_folds,
+            seed=derive_seed(cfg.seed, "cv", t),
+            labels=cfg.psdp.labels,
+            bandwidth=cfg.psdp.label_bandwidth,
+            target=data.labels,
         )
         cv_s = time.perf_counter() - t0
         pred = clf.predict(data.features)

@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from torchslam.labels import BANDWIDTH_GRID, make_labels, smoothed_values  # noqa: E402
 from torchslam.policy import MLPClassifier, SVMClassifier  # noqa: E402
-from torchslam.psdp import fit_classifier  # noqa: E402
+from torchslam.psdp import cross_validate  # noqa: E402
 
 CLASSIFIERS = {
     "svm": lambda A, g: SVMClassifier(C=5.0, gamma=0.2),  # the paper's
@@ -35,23 +35,6 @@ CLASSIFIERS = {
     "mlp": lambda A, g: MLPClassifier(A, hidden=(128, 128), epochs=100, seed=0),
     "mlp_soft": lambda A, g: MLPClassifier(A, hidden=(128, 128), epochs=100, soft_labels=True, seed=0),
 }
-
-
-def cross_validate(make, X, values, hand, labels: str, bandwidth: float, folds: int, seed: int) -> dict:
-    n = len(X)
-    perm = np.random.default_rng(seed).permutation(n)
-    pred = np.zeros(n, dtype=np.int64)
-    for f in range(folds):
-        test = perm[f::folds]
-        train = np.setdiff1d(perm, test)
-        clf = fit_classifier(lambda t: make(), 1, X[train], values[train], labels=labels, bandwidth=bandwidth)
-        pred[test] = clf.predict(X[test])
-    v = values[np.arange(n), pred]
-    return {
-        "cv_value_policy_mean": float(v.mean()),
-        "cv_policy_beats_hand_fraction": float((v > hand).mean()),
-        "cv_distinct_predictions": int(len(np.unique(pred))),
-    }
 
 
 def win_bound(X, values, hand, grid=BANDWIDTH_GRID) -> list[dict]:
@@ -85,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--win-bound", action="store_true", help="also print the win-indicator bound (win_bound)")
     args = ap.parse_args(argv)
 
+    if args.folds < 2:
+        print(f"error: --folds: must be >= 2, got {args.folds}", file=sys.stderr)
+        return 2
     pdir = args.run / "policy"
     files = sorted(pdir.glob("data_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
     if not files:
@@ -112,16 +98,22 @@ def main(argv: list[str] | None = None) -> int:
             for name in args.classifiers:
                 for g in args.gamma if name == "svm_std" else [None]:
                     t0 = time.perf_counter()
-                    cv = cross_validate(
-                        lambda name=name, A=A, g=g: CLASSIFIERS[name](A, g),
+                    res = cross_validate(
+                        lambda t, name=name, A=A, g=g: CLASSIFIERS[name](A, g),
+                        t,
                         X,
                         values,
                         hand,
-                        labels,
-                        args.bandwidth,
-                        args.folds,
-                        args.seed,
+                        folds=args.folds,
+                        seed=args.seed,
+                        labels=labels,
+                        bandwidth=args.bandwidth,
                     )
+                    cv = {
+                        "cv_value_policy_mean": res["value_policy_mean"],
+                        "cv_policy_beats_hand_fraction": res["policy_beats_hand_fraction"],
+                        "cv_distinct_predictions": res["distinct_predictions"],
+                    }
                     rows.append(
                         {
                             **base,
