@@ -327,8 +327,10 @@ class PSDP:
     def fit(self, t: int, data: StepData) -> Classifier:
         """Fit ``pi_t`` (a constant classifier when every state has the same label)."""
         s = self.settings
+        # the bandwidth value_states chose: the same labels, without repeating the leave-one-out search
+        h = s.label_bandwidth if data.label_bandwidth is None else data.label_bandwidth
         return fit_classifier(
-            self.make_classifier, t, data.features, data.values, labels=s.labels, bandwidth=s.label_bandwidth
+            self.make_classifier, t, data.features, data.values, labels=s.labels, bandwidth=h
         )
 
     def train(

@@ -43,7 +43,7 @@ class SVMClassifier:
 
     kind = "svm"
     backend = "auto"  # predict_torch: compiled kernel when available ("auto") or the torch reference
-    small_batch = 32  # rows up to which the pair sums use one scatter-add (see _pair_matrix)
+    small_batch = 32  # rows up to which the pair sums use one scatter-add (see _pair_sums)
 
     def __init__(
         self, C: float = 5.0, gamma: float = 0.2, standardize: bool = False, cache_size: float = 500.0
