@@ -107,10 +107,49 @@ def test_hand_controller_is_point_turn_then_straight():
     assert ((res.path_length - straight).abs() <= sim.params.goal_tolerance + 1e-9).all()
 
 
+def test_hand_single_turn_is_one_rotation_command():
+    """``hand_turn="single"``: the whole point turn is one odometry command, then pure translations; the
+    straight segment is the same as with the rate-limited turn (noise free, so the headings agree)."""
+    S = 16
+    pose, goal = _states(S, seed=3)
+    lms = pose.new_zeros(S, 0, 2)
+    bearing = torch.atan2(goal[:, 1] - pose[:, 1], goal[:, 0] - pose[:, 0])
+    phi = torch.remainder(bearing - pose[:, 2] + math.pi, 2 * math.pi) - math.pi
+    runs = {}
+    for mode in ("rate", "single"):
+        sim = Simulator(MotionModel(0.0, 0.0), RangeBearingSensor(), ControllerParams(hand_turn=mode))
+        runs[mode] = res = sim.leg(
+            true_pose=pose,
+            belief=initial_belief(pose, torch.zeros(3, 3, dtype=F64), 0),
+            landmarks=lms,
+            goal=goal,
+            action=None,
+            noise=GroupedNoise.independent(S, 3),
+            record=True,
+        )
+        assert bool(res.reached.all())
+    traj = runs["single"].trajectory
+    for b in range(S):
+        u = traj.control[traj.active[:, b], b]
+        torch.testing.assert_close(u[0], torch.stack((torch.zeros((), dtype=F64), phi[b])))
+        assert (u[1:, 1] == 0).all() and (u[1:, 0] > 0).all()
+    torch.testing.assert_close(runs["single"].max_abs_turn, phi.abs())
+    # the rate-limited turn needs ceil(|phi| / max_turn_step) commands; the drives are the same
+    k = torch.ceil(phi.abs() / ControllerParams().max_turn_step).long()
+    torch.testing.assert_close(runs["rate"].steps, runs["single"].steps + (k - 1).clamp_min(0))
+    torch.testing.assert_close(runs["rate"].path_length, runs["single"].path_length)
+
+
 def test_controller_params_validation():
     import pytest
 
-    for field, value in (("speed", 0.0), ("dt", -1.0), ("lookahead", float("nan")), ("kp", -1.0)):
+    for field, value in (
+        ("speed", 0.0),
+        ("dt", -1.0),
+        ("lookahead", float("nan")),
+        ("kp", -1.0),
+        ("hand_turn", "fast"),
+    ):
         with pytest.raises(ValueError, match=field):
             ControllerParams(**{field: value})
 

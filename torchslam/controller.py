@@ -27,6 +27,7 @@ from .sensor import sqrt_bound
 from .spline import spline_coefficients, spline_eval
 from .types import Pose
 
+HAND_TURNS = ("rate", "single")  # ControllerParams.hand_turn
 _SQRT_DTYPES = (torch.float32, torch.float64)  # dtypes whose sqrt bounds :func:`sqrt_bound` computes
 
 
@@ -44,6 +45,7 @@ class ControllerParams:
     min_speed_fraction: float = 0.1  # [-] speed floor as a fraction of `speed` at large heading error
     path_samples: int = 101  # samples of t in [0, 1] used to track the spline
     carrot_window: int = 32  # samples searched for the carrot each step, from the previous one on
+    hand_turn: str = "rate"  # hand point turn: "rate" (at max_turn_rate) or "single" (one odometry command)
 
     def __post_init__(self) -> None:
         for name in ("speed", "dt", "max_turn_rate", "lookahead", "goal_tolerance"):
@@ -60,6 +62,10 @@ class ControllerParams:
             raise ValueError(f"carrot_window: must be >= 2, got {self.carrot_window}")
         if self.path_samples < 2:
             raise ValueError(f"path_samples: must be >= 2, got {self.path_samples}")
+        if self.hand_turn not in HAND_TURNS:
+            raise ValueError(
+                f"hand_turn: must be one of {', '.join(map(repr, HAND_TURNS))}, got {self.hand_turn!r}"
+            )
 
     @property
     def step_length(self) -> float:
@@ -70,6 +76,12 @@ class ControllerParams:
     def max_turn_step(self) -> float:
         """Largest rotation per control step [rad]."""
         return self.max_turn_rate * self.dt
+
+    @property
+    def hand_turn_step(self) -> float:
+        """Largest rotation per control step of the hand controller's point turn [rad]: ``max_turn_step``,
+        or ``inf`` for ``hand_turn="single"`` (the whole turn is one odometry command)."""
+        return math.inf if self.hand_turn == "single" else self.max_turn_step
 
 
 class TrackerState(NamedTuple):
@@ -191,7 +203,7 @@ class HandState(NamedTuple):
 class HandController:
     """Distance-optimal baseline: turn in place at the maximum rate to face the goal, then drive straight.
 
-    Phase 1 commands pure rotations ``(0, clamp(e, +-max_turn_step))`` until the (estimated) bearing
+    Phase 1 commands pure rotations ``(0, clamp(e, +-hand_turn_step))`` until the (estimated) bearing
     error is closed; phase 2 commands pure translations ``(min(step_length, along), 0)`` where ``along``
     is the estimated remaining distance along the heading. The leg ends when the estimate is within
     ``goal_tolerance`` of the goal or no distance remains along the heading.
@@ -214,13 +226,13 @@ class HandController:
     def step(self, state: HandState, est_pose: Pose) -> tuple[Tensor, HandState]:
         p = self.params
         err, along = self._geometry(state, est_pose)
-        turn = err.clamp(-p.max_turn_step, p.max_turn_step)
+        turn = err.clamp(-p.hand_turn_step, p.hand_turn_step)
         drive = torch.minimum(along.clamp_min(0.0), torch.full_like(along, p.step_length))
         zero = torch.zeros_like(err)
         control = torch.where(
             state.turning[:, None], torch.stack((zero, turn), -1), torch.stack((drive, zero), -1)
         )
-        turning = state.turning & (err.abs() > p.max_turn_step)
+        turning = state.turning & (err.abs() > p.hand_turn_step)
         return control, state._replace(turning=turning)
 
     def done(self, state: HandState, est_pose: Pose) -> Tensor:

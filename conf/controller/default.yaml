@@ -12,3 +12,4 @@ min_speed_fraction: 0.1  # [-]
 path_samples: 101   # [-]
 carrot_window: 32   # [-] spline samples searched for the look-ahead point per step
 max_steps: 400      # [-] per leg, reported when hit
+hand_turn: rate     # hand controller's point turn: rate (at max_turn_rate) or single (one odometry command)

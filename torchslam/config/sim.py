@@ -63,6 +63,7 @@ class ControllerConfig:
     path_samples: int = 101  # [-]
     carrot_window: int = 32  # [-] spline samples searched for the look-ahead point per step
     max_steps: int = 400  # [-] control-step cap per leg (reported when hit)
+    hand_turn: str = "rate"  # hand point turn: rate (at max_turn_rate) or single (one odometry command)
 
 
 @dataclass
@@ -121,6 +122,7 @@ def controller_params(cfg: ControllerConfig) -> ControllerParams:
         min_speed_fraction=cfg.min_speed_fraction,
         path_samples=cfg.path_samples,
         carrot_window=cfg.carrot_window,
+        hand_turn=cfg.hand_turn,
     )
 
 
