@@ -12,8 +12,8 @@ omnidirectional) sees
 * ``sparse``: landmarks uniform over the paper's 35 x 35 m world (about one landmark in view at L = 10),
 * ``dense``: landmarks uniform over 15 x 15 m (several in view at every step).
 
-The truth (odometry, measurements, visibility) is generated outside the timed region; only
-``EKFSLAM.predict`` + ``EKFSLAM.update`` (under ``torch.no_grad``) are timed. The comparison is the same
+The truth (odometry, measurements, visibility) is generated outside the timed region; only the filter
+(``EKFSLAM.step``, i.e. predict + update, under ``torch.no_grad``) is timed. The comparison is the same
 work written as a typical user would write it: one filter at a time in NumPy, dense ``(d, d)``
 Jacobians, ``np.linalg.inv`` of the innovation covariance and the textbook Joseph-form update per
 visible landmark (Thrun et al., Probabilistic Robotics, Table 10.1 with the paper's odometry model). It
@@ -189,18 +189,29 @@ def predict_in_place(ekf: EKFSLAM) -> bool:
     return "overwrite" in inspect.signature(ekf.predict).parameters
 
 
+def step_in_place(ekf: EKFSLAM) -> bool:
+    """Whether this version of ``EKFSLAM.step`` can update a belief it is handed in place (and, with the
+    compiled backend, runs the fused predict + update kernel)."""
+    return "overwrite" in inspect.signature(ekf.step).parameters
+
+
 def bench_batched(
     ekf, motion, sensor, P0, *, B, L, size, dtype, device, min_time, min_steps, max_steps, in_place
 ):
     """Filter steps per second of the batched filter and mean visible landmarks per filter step.
 
-    ``in_place``: ``predict(..., overwrite=True)`` + ``update(..., overwrite=True)`` on a belief this loop
-    owns (what ``Simulator.leg`` does); otherwise ``EKFSLAM.step`` (predict returns a fresh copy).
+    ``in_place``: ``step(..., overwrite=True)`` on a belief this loop owns (what ``Simulator.leg`` does; the
+    fused compiled step where it applies), or ``predict(..., overwrite=True)`` + ``update(...,
+    overwrite=True)`` in versions whose ``step`` has no ``overwrite``; otherwise ``EKFSLAM.step`` (predict
+    returns a fresh copy).
     """
     drive = Drive(B, L, size, motion, sensor, seed=1000 + B + L)
     bel = start_belief(drive, L, P0, dtype, device)
+    fused = step_in_place(ekf)
 
     def step(bel, u, z, vis):
+        if in_place and fused:
+            return ekf.step(bel, u, z, vis, overwrite=True)
         if in_place:
             return ekf.update(ekf.predict(bel, u, overwrite=True), z, vis, overwrite=True)
         return ekf.step(bel, u, z, vis)
@@ -406,16 +417,17 @@ def main() -> None:
             "## EKF-SLAM filter throughput (`benchmarks/bench_filter.py`)\n\n"
             + common.info_block(info)
             + "\n\nOne filter step = one predict plus the updates (or initialisations) of the landmarks "
-            "visible at that step, per filter; `EKFSLAM.predict` + `EKFSLAM.update` under `torch.no_grad`, "
+            "visible at that step, per filter; `EKFSLAM.step` (predict + update) under `torch.no_grad`, "
             "truth generated outside the timed region. Robots drive circles (0.25 m/step) with the "
             "default noise and a 6 m omnidirectional sensor; `sparse`: landmarks uniform over 35 x 35 m "
             "(the paper's world), `dense`: over 15 x 15 m. *`step`*: `EKFSLAM.step` (its predict returns "
-            "a fresh copy of the covariance); *in place*: `predict(..., overwrite=True)` + "
-            "`update(..., overwrite=True)` on a belief the loop owns, as `Simulator.leg` runs it; "
+            "a fresh copy of the covariance); *in place*: `step(..., overwrite=True)` (predict + update "
+            "with `overwrite=True`) on a belief the loop owns, as `Simulator.leg` runs it; "
             '*joint*: the same in place with `EKFSLAM(update="joint")` (all visible, initialised '
             "landmarks of a step in one stacked update); *cpp*: the same in place with "
-            '`EKFSLAM(backend="cpp")`, the compiled sequential update and prediction writes (one C++ loop '
-            'over filters, torchslam/csrc; the other columns pin `backend="torch"`). The targets below '
+            '`EKFSLAM(backend="cpp")`, the fused compiled step (prediction and sequential update of each '
+            "filter in one pass over its covariance: one C++ loop over filters, torchslam/csrc; the other "
+            'columns pin `backend="torch"`). The targets below '
             "use the sequential filter (`step`, in place or cpp, the fastest). "
             "The NumPy loop is the same work one filter at a "
             "time, written as a textbook user would (dense `(d, d)` Jacobians, `np.linalg.inv`, the full "

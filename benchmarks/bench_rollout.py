@@ -147,6 +147,7 @@ def annotate(sim, noise_cls) -> None:
     wrap(sim.motion, "sample", "phase: motion.sample (truth)")
     wrap(sim.sensor, "sample", "phase: sensor.sample (truth)")
     wrap(sim.sensor, "visible", "phase: sensor.visible (truth)")
+    wrap(sim.ekf, "step", "phase: ekf.step")  # fused predict + update; otherwise the two below, nested
     wrap(sim.ekf, "predict", "phase: ekf.predict")
     wrap(sim.ekf, "update", "phase: ekf.update")
     orig = noise_cls.draw

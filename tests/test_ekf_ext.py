@@ -1,5 +1,6 @@
-"""The compiled sequential EKF update (``EKFSLAM(backend="cpp")``, torchslam/csrc) against the torch
-reference, the rules that choose between them, and ``Simulator.leg`` on either.
+"""The compiled EKF kernels (``EKFSLAM(backend="cpp")``, torchslam/csrc: the sequential update, the
+prediction's covariance writes and the fused ``step``) against the torch reference, the rules that choose
+between them, and ``Simulator.leg`` on either.
 
 The extension is built once per test session (30-90 s, into torch's per-user extension cache); where it
 cannot be built the tests that need it are skipped with the build error.
@@ -225,3 +226,159 @@ def test_backend_values_are_validated():
     bad = OmegaConf.structured(sim_config.FilterConfig(backend="gpu"))
     with pytest.raises(ValueError, match=r"^filter\.backend: expected one of auto, torch, cpp, got 'gpu'$"):
         sim_config.build_simulator(**d, filter=bad)
+
+
+# the fused step (EKFSLAM.step with the compiled backend: kernel ``step``) -------------------------------
+class _Counting:
+    """The extension module, recording which kernels are called."""
+
+    def __init__(self, module):
+        self.module, self.calls = module, []
+
+    def __getattr__(self, name):
+        self.calls.append(name)
+        return getattr(self.module, name)
+
+
+@pytest.fixture
+def counting(ext, monkeypatch):
+    proxy = _Counting(ext)
+    monkeypatch.setattr(csrc, "ekf_extension", lambda: proxy)
+    return proxy
+
+
+FIELDS = ("innovation", "nis", "updated", "initialized", "gated")
+
+
+def _run_fused_pair(dtype, gate_prob, setting, floors=(0.01, 0.02), B=64, L=10, steps=50, seed=11):
+    """The torch reference (predict, then update of ``visible & active``) and the fused compiled step
+    through the same ``steps`` of a drive with nonzero noise floors and random ``active`` masks (about a
+    third of the filters inactive at each step); yields both results and ``active``."""
+    _, sensor, P0 = models()
+    motion = MotionModel(0.05, 0.3, *floors)
+    drive = Drive(B, L, SETTINGS[setting], motion, sensor, seed=seed)
+    bel = start_belief(drive, L, P0, dtype, "cpu")
+    ref = EKFSLAM(motion, sensor, gate_prob=gate_prob, backend="torch")
+    fast = EKFSLAM(motion, sensor, gate_prob=gate_prob, backend="cpp")
+    g = torch.Generator().manual_seed(seed)
+    bt = bc = bel
+    with torch.no_grad():
+        for k in range(steps):
+            u, z, vis = drive.next()
+            u, z = u.to(dtype), z.to(dtype)
+            active = None if k == 0 else torch.rand(B, generator=g) < 0.65
+            pred = ref.predict(bt, u, active)
+            bt, it = ref.update(pred, z, vis if active is None else vis & active[:, None])
+            # both ownership modes: a copy (the caller's belief untouched) and in place
+            bc, ic = fast.step(bc, u, z, vis, active, overwrite=bool(k % 2))
+            yield bt, it, bc, ic, active
+
+
+@pytest.mark.parametrize("gate_prob", [None, 0.9])
+@pytest.mark.parametrize("setting", ["dense", "sparse"])
+def test_fused_step_equals_torch_float64(counting, gate_prob, setting):
+    seen = {"updated": 0, "initialized": 0, "gated": 0, "inactive": 0}
+    counting.calls.clear()
+    for bt, it, bc, ic, active in _run_fused_pair(F64, gate_prob, setting):
+        assert torch.equal(bt.initialized, bc.initialized)
+        for f in ("updated", "initialized", "gated"):
+            assert torch.equal(getattr(it, f), getattr(ic, f)), f
+            seen[f] += int(getattr(it, f).sum())
+        torch.testing.assert_close(bc.mean, bt.mean, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(bc.cov, bt.cov, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(ic.innovation, it.innovation, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(ic.nis, it.nis, rtol=1e-11, atol=1e-12)  # NIS ~ nu^2 / S: 1/S amplifies
+        if active is not None:
+            seen["inactive"] += int((~active).sum())
+            assert not (ic.updated | ic.initialized | ic.gated)[~active].any()
+    assert set(counting.calls) == {"step"}  # every step fused: no predict_cov / sequential_update
+    assert seen["updated"] > 100 and seen["initialized"] > 50 and seen["inactive"] > 500
+    assert (seen["gated"] > 0) == (gate_prob is not None)
+
+
+def test_fused_step_float32_within_tolerance(counting):
+    counting.calls.clear()
+    for bt, it, bc, ic, _ in _run_fused_pair(F32, 0.99, "dense"):
+        assert torch.equal(bt.initialized, bc.initialized)
+        _close(bt.mean, bc.mean, F32_TOL)
+        _close(bt.cov, bc.cov, F32_TOL)
+        assert torch.equal(it.updated | it.gated, ic.updated | ic.gated)  # a gate decision may flip at 1 ulp
+        assert torch.equal(it.initialized, ic.initialized)
+    assert set(counting.calls) == {"step"}
+    assert bc.cov.dtype == F32 and torch.isfinite(bc.cov).all()
+
+
+def test_fused_step_ownership_and_inactive_filters(counting):
+    # without overwrite the inputs are untouched; with it the tensors are updated in place; inactive
+    # filters keep their covariance exactly and their mean up to the heading's re-wrap
+    motion, sensor, P0 = models()
+    drive = Drive(6, 4, 10.0, motion, sensor, seed=5)
+    bel = start_belief(drive, 4, P0, F64, "cpu")
+    fast = EKFSLAM(motion, sensor, backend="cpp")
+    u, z, vis = drive.next()
+    vis = torch.ones_like(vis)
+    active = torch.tensor([True, False, True, True, False, True])
+    with torch.no_grad():
+        prior = Belief(bel.mean.clone(), bel.cov.clone(), bel.initialized.clone())
+        out, info = fast.step(bel, u, z, vis, active)
+        assert all(torch.equal(a, b) for a, b in zip(bel, prior))
+        assert torch.equal(out.cov[~active], prior.cov[~active])
+        torch.testing.assert_close(out.mean[~active], prior.mean[~active], rtol=0, atol=1e-15)
+        assert info.initialized[active].all() and not info.initialized[~active].any()
+        owned = Belief(bel.mean.clone(), bel.cov.clone(), bel.initialized.clone())
+        again, _ = fast.step(owned, u, z, vis, active, overwrite=True)
+        assert again.mean is owned.mean and again.cov is owned.cov
+        assert torch.equal(again.mean, out.mean) and torch.equal(again.cov, out.cov)
+        assert torch.equal(owned.initialized, prior.initialized)  # the mask is a new tensor either way
+    assert set(counting.calls) == {"step"}
+
+
+def test_fused_step_falls_back_when_motion_parameters_require_grad(counting):
+    # gradients with respect to the motion noise: step is torch's predict + update (no kernel at all)
+    _, sensor, P0 = models()
+    s_t = torch.tensor(0.05, dtype=F64, requires_grad=True)
+    f_th = torch.tensor(0.01, dtype=F64, requires_grad=True)
+    motion = MotionModel(s_t, 0.3, 0.0, f_th)
+    drive = Drive(3, 4, 10.0, MotionModel(0.05, 0.3, 0.0, 0.01), sensor, seed=2)  # data without grad
+    bel = start_belief(drive, 4, P0, F64, "cpu")
+    ekf = EKFSLAM(motion, sensor, backend="cpp")
+    ref = EKFSLAM(motion, sensor, backend="torch")
+    steps = [drive.next() for _ in range(5)]
+    counting.calls.clear()
+    out = Belief(bel.mean.clone(), bel.cov.clone(), bel.initialized.clone())  # handed over below
+    out_ref = bel
+    for u, z, vis in steps:
+        out, _ = ekf.step(out, u, z, vis, overwrite=True)
+        out_ref, _ = ref.step(out_ref, u, z, vis)
+    assert not counting.calls
+    loss = out.cov.diagonal(dim1=-2, dim2=-1).sum()
+    g_t, g_th = torch.autograd.grad(loss, (s_t, f_th))
+    g_t_ref, g_th_ref = torch.autograd.grad(out_ref.cov.diagonal(dim1=-2, dim2=-1).sum(), (s_t, f_th))
+    assert torch.isfinite(g_t) and float(g_t) > 0 and float(g_th) > 0
+    torch.testing.assert_close((g_t, g_th), (g_t_ref, g_th_ref), rtol=1e-12, atol=0)
+    with torch.no_grad():  # without autograd the same parameters are plain numbers: fused
+        ekf.step(bel, *steps[0])
+    assert set(counting.calls) == {"step"}
+
+
+def test_fused_step_needs_the_motion_model_it_hard_codes(counting):
+    class Slower(MotionModel):
+        def forward(self, pose, control):
+            return super().forward(pose, 0.5 * control)
+
+    _, sensor, P0 = models()
+    drive = Drive(2, 3, 10.0, MotionModel(), sensor, seed=0)
+    bel = start_belief(drive, 3, P0, F64, "cpu")
+    u, z, vis = drive.next()
+    with torch.no_grad():
+        counting.calls.clear()
+        out, _ = EKFSLAM(Slower(), sensor, backend="cpp").step(bel, u, z, vis)
+        assert "step" not in counting.calls and "predict_cov" in counting.calls  # predict + update instead
+        ref, _ = EKFSLAM(Slower(), sensor, backend="torch").step(bel, u, z, vis)
+    torch.testing.assert_close(out.mean, ref.mean, rtol=1e-12, atol=1e-12)
+
+
+def test_simulator_leg_uses_the_fused_step(counting):
+    counting.calls.clear()
+    _leg("cpp", F64)
+    assert set(counting.calls) == {"step"}

@@ -43,15 +43,24 @@ Initialisation on first sight (inverse sensor model ``m = f(x, z)`` with Jacobia
 
 A landmark initialised at step ``k`` is not also updated with the same measurement.
 
-Compiled backend (``backend="auto"`` or ``"cpp"``): the sequential update above, fusion and
-initialisation in slot order, written as one C++ loop over filters (:mod:`torchslam.csrc`,
-``ekf_update.cpp``) that keeps a filter's covariance in cache for all its landmarks. It is used only where
-it computes the same thing as the torch code: CPU, float32/float64, contiguous tensors, no autograd
-(``torch.is_grad_enabled()`` and an input requiring grad sends the call to torch), ``joseph="expanded"``,
-``update="sequential"`` (the other modes run torch throughout). The torch code stays the reference; the two agree to rounding (float64 to
-~1e-12, tested). It assumes, as every step of the filter guarantees, a symmetric covariance. The
-prediction's covariance writes (heading-row multiples into the x, y rows, mirrored pose columns, the new
-pose block) run in the same module under the same conditions; its pose-block algebra stays in torch.
+Compiled backend (``backend="auto"`` or ``"cpp"``): the filter written as one C++ loop over filters
+(:mod:`torchslam.csrc`, ``ekf_update.cpp``) that keeps a filter's covariance in cache while it works on
+it. It is used only where it computes the same thing as the torch code: CPU, float32/float64, one dtype
+and contiguous tensors, no autograd (``torch.is_grad_enabled()`` and an input requiring grad sends the
+call to torch), ``joseph="expanded"``, ``update="sequential"`` (the other modes run torch throughout).
+The torch code stays the reference; the two agree to rounding (float64 to ~1e-12, tested). It assumes, as
+every step of the filter guarantees, a symmetric covariance. Where it applies:
+
+* :meth:`EKFSLAM.step` runs the prediction and the sequential update of each filter in one pass over its
+  covariance (kernel ``step``), provided the motion model is a :class:`MotionModel` whose prediction
+  methods are not overridden (eqs. 5-9 are hard-coded) and its four noise parameters can be read as
+  plain numbers: scalars that do not require grad while autograd is on (otherwise ``step`` is
+  ``predict`` followed by ``update``, each on its own rules below);
+* :meth:`EKFSLAM.update` runs the sequential update (fusion and initialisation in slot order) as one loop
+  (kernel ``sequential_update``);
+* :meth:`EKFSLAM.predict` keeps its pose-block algebra in torch and runs the covariance writes
+  (heading-row multiples into the x, y rows, mirrored pose columns, the new pose block) compiled
+  (kernel ``predict_cov``).
 
 Optional innovation gating: a measurement whose NIS ``nu^T S^-1 nu`` exceeds the chi-square(2) quantile
 ``-2 ln(1 - gate_prob)`` is rejected (reported in :class:`UpdateInfo`).
@@ -147,6 +156,15 @@ def _block_diag(blocks: Tensor) -> Tensor:
     return out.reshape(b, m, r, m * s)
 
 
+def _new_info(mean: Tensor, init: Tensor, *, zero: bool = True) -> UpdateInfo:
+    """:class:`UpdateInfo` tensors for ``B`` filters with ``L`` slots (``mean (B, d)``, ``init (B, L)``)
+    for the compiled kernels to fill in: zero-filled, or uninitialised where the kernel writes every
+    entry."""
+    B, L = init.shape
+    new, like = (mean.new_zeros, torch.zeros_like) if zero else (mean.new_empty, torch.empty_like)
+    return UpdateInfo(new(B, L, 2), new(B, L), like(init), like(init), like(init))
+
+
 def initial_belief(pose_mean: Pose, pose_cov: Tensor, num_landmarks: int) -> Belief:
     """Belief with a known pose distribution and no landmark initialised yet.
 
@@ -178,10 +196,11 @@ class EKFSLAM(nn.Module):
         joseph: ``"expanded"`` (O(d^2) per landmark) or ``"full"`` (dense reference, O(d^3)).
         update: ``"sequential"`` (one visible landmark at a time, the reference) or ``"joint"`` (all
             visible, initialised landmarks of a step in one stacked update; faster for large batches).
-        backend: the sequential update's implementation: ``"torch"`` (the reference), ``"cpp"`` (the
-            compiled loop; raises if it cannot be built) or ``"auto"`` (compiled when it can be built,
-            one warning and torch otherwise). Either compiled choice runs torch where the compiled loop
-            does not apply (module docstring); ``TORCHSLAM_NO_EXT=1`` forces torch.
+        backend: the sequential filter's implementation: ``"torch"`` (the reference), ``"cpp"`` (the
+            compiled loops, :meth:`step` fused into one pass; raises if they cannot be built) or ``"auto"``
+            (compiled when it can be built, one warning and torch otherwise). Either compiled choice
+            runs torch where the compiled loops do not apply (module docstring); ``TORCHSLAM_NO_EXT=1``
+            forces torch.
 
     Example:
         >>> import torch
@@ -391,17 +410,10 @@ class EKFSLAM(nn.Module):
         """:meth:`_update_sequential` by the compiled loop: ``mean``, ``cov`` (copies unless ``overwrite``)
         and the new mask are written in place, the diagnostics into fresh zeros."""
         mean, cov, init = belief
-        B, L = init.shape
         if not overwrite:
             mean, cov = mean.clone(), cov.clone()
         new_init = init.clone()
-        info = UpdateInfo(
-            mean.new_zeros(B, L, 2),
-            mean.new_zeros(B, L),
-            torch.zeros_like(init),
-            torch.zeros_like(init),
-            torch.zeros_like(init),
-        )
+        info = _new_info(mean, init)
         with torch.no_grad():  # in place on tensors that need no grad (checked by the caller)
             ext.sequential_update(
                 mean, cov, new_init, z.contiguous(), visible.contiguous(), R, self.gate_threshold, *info
@@ -609,13 +621,100 @@ class EKFSLAM(nn.Module):
         return mean, cov
 
     def step(
-        self, belief: Belief, control: Control, z: Measurement, visible: Tensor, active: Tensor | None = None
+        self,
+        belief: Belief,
+        control: Control,
+        z: Measurement,
+        visible: Tensor,
+        active: Tensor | None = None,
+        *,
+        overwrite: bool = False,
     ) -> tuple[Belief, UpdateInfo]:
-        """One full filter step: predict with ``u_k``, then update with ``z_k`` (see the convention)."""
-        belief = self.predict(belief, control, active)  # a fresh copy, owned from here on
+        """One full filter step ``belief_{k-1|k-1} -> belief_{k|k}``: predict with ``u_k``, then update with
+        ``z_k`` (see the time-index convention).
+
+        Args:
+            belief: prior belief, mean ``(B, d)``.
+            control: ``(B, 2)`` commanded odometry ``u_k``.
+            z: ``(B, L, 2)`` measurements taken after the motion; see :meth:`update`.
+            visible: ``(B, L)`` bool, which slots were observed.
+            active: optional ``(B,)`` bool; inactive filters are returned unchanged and update nothing
+                (their ``visible`` slots are masked out).
+            overwrite: the caller hands ``belief``'s tensors over, so they are updated in place instead of
+                copied first.
+
+        Returns:
+            The posterior belief and the :class:`UpdateInfo` of the update.
+
+        Where the compiled kernel applies (module docstring; the motion model's parameters must also be
+        plain values: no autograd through them) both steps run in one pass over each filter's covariance
+        (``ekf_update.cpp``, ``step``); otherwise this is ``predict`` followed by ``update``.
+        """
+        mean, cov, init = belief
+        if self.update_mode == "sequential":
+            R = self.sensor.noise_cov(mean)
+            ext = self._extension(mean, cov, control, z, R)
+            motion = None if ext is None else self._motion_params()
+            if motion is not None and hasattr(ext, "step"):  # (an extension built before `step` existed)
+                return self._step_compiled(ext, belief, control, z, visible, active, R, motion, overwrite)
+        belief = self.predict(belief, control, active, overwrite=overwrite)  # a fresh copy unless overwrite
         if active is not None:
             visible = visible & active[:, None]
         return self.update(belief, z, visible, overwrite=True)
+
+    def _motion_params(self) -> tuple[float, float, float, float] | None:
+        """``(sigma_trans, sigma_theta, floor_trans, floor_theta)`` of eqs. (5)-(6) as floats for the compiled
+        step, or ``None`` where it must not take them: a motion model whose prediction is not
+        :class:`MotionModel`'s (the kernel hard-codes eqs. 5-9), non-scalar parameters, or parameters that
+        require grad while autograd is on (their gradients would be lost)."""
+        m = self.motion
+        if not isinstance(m, MotionModel) or any(
+            getattr(type(m), f) is not getattr(MotionModel, f)
+            for f in ("forward", "jacobians", "noise_std", "control_cov")
+        ):
+            return None
+        params = (m.sigma_trans, m.sigma_theta, m.floor_trans, m.floor_theta)
+        if any(p.numel() != 1 for p in params):
+            return None
+        if torch.is_grad_enabled() and any(p.requires_grad for p in params):
+            return None
+        return tuple(float(p) for p in params)  # type: ignore[return-value]
+
+    def _step_compiled(
+        self,
+        ext,
+        belief: Belief,
+        control: Control,
+        z: Measurement,
+        visible: Tensor,
+        active: Tensor | None,
+        R: Tensor,
+        motion: tuple[float, float, float, float],
+        overwrite: bool,
+    ) -> tuple[Belief, UpdateInfo]:
+        """:meth:`step` by the compiled kernel: ``mean``, ``cov`` (copies unless ``overwrite``) and the new
+        mask are written in place, the diagnostics into fresh tensors (the kernel writes every entry)."""
+        mean, cov, init = belief
+        if not overwrite:
+            mean, cov = mean.clone(), cov.clone()
+        new_init = init.clone()
+        info = _new_info(mean, init, zero=False)  # the kernel writes every entry
+        act = None if active is None else active.contiguous()
+        with torch.no_grad():  # in place on tensors that need no grad (checked by the caller)
+            ext.step(
+                mean,
+                cov,
+                new_init,
+                control.contiguous(),
+                z.contiguous(),
+                visible.contiguous(),
+                act,
+                R,
+                *motion,
+                self.gate_threshold,
+                *info,
+            )
+        return Belief(mean, cov, new_init), info
 
 
 def landmark_errors(belief: Belief, landmarks: Landmarks) -> Tensor:

@@ -240,9 +240,9 @@ class Simulator(nn.Module):
             true_pose = torch.where(active[:, None], moved, true_pose)
             z = self.sensor.sample(true_pose, lms, eps_z)
             visible = self.sensor.visible(true_pose, lms) & active[:, None]
-            # 4. filter
-            belief = self.ekf.predict(belief, control, active, overwrite=True)
-            belief, _ = self.ekf.update(belief, z, visible, overwrite=True)
+            # 4. filter: predict + update in one call (fused into one pass where the compiled kernel
+            #    applies); `visible` is already masked by `active`, as step masks it
+            belief, _ = self.ekf.step(belief, control, z, visible, active, overwrite=True)
             # 5. bookkeeping
             path = path + realised[:, 0].abs() * w
             max_turn = torch.maximum(max_turn, control[:, 1].abs() * w)

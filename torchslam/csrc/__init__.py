@@ -2,10 +2,13 @@
 compiler) into torch's per-user extension cache (``$TORCH_EXTENSIONS_DIR``, default
 ``~/.cache/torch_extensions``).
 
-:func:`ekf_extension` returns the fused sequential EKF-SLAM update of ``ekf_update.cpp`` (see
-:class:`torchslam.ekf.EKFSLAM`, ``backend``) and :func:`svm_extension` the SVM inference of
-``svm_predict.cpp`` (see :class:`torchslam.policy.SVMClassifier`), or ``None`` when they cannot be built;
-:func:`ekf_extension_error` / :func:`svm_extension_error` then say why. ``TORCHSLAM_NO_EXT=1`` disables it without trying. The build runs at most once per process.
+:func:`ekf_extension` returns the EKF-SLAM kernels of ``ekf_update.cpp`` (``step``: prediction and
+sequential update of each filter in one pass, used by ``EKFSLAM.step``; ``sequential_update`` and
+``predict_cov``, used by ``EKFSLAM.update`` and ``EKFSLAM.predict``; when each applies: see
+:mod:`torchslam.ekf` and :class:`torchslam.ekf.EKFSLAM`, ``backend``) and :func:`svm_extension` the SVM
+inference of ``svm_predict.cpp`` (see :class:`torchslam.policy.SVMClassifier`), or ``None`` when they
+cannot be built; :func:`ekf_extension_error` / :func:`svm_extension_error` then say why.
+``TORCHSLAM_NO_EXT=1`` disables them without trying. The build runs at most once per process.
 """
 
 from __future__ import annotations
@@ -45,8 +48,14 @@ def _extension(kind: str) -> ModuleType | None:
             bin_dir = str(Path(sys.executable).parent)
             if shutil.which("ninja") is None and shutil.which("ninja", path=bin_dir) is not None:
                 os.environ["PATH"] = bin_dir + os.pathsep + os.environ.get("PATH", "")
+            # -fopenmp: at::parallel_for (OpenMP in torch's CPU builds) splits the batch over
+            # torch.get_num_threads() threads; without it the loops run on one thread
             state["module"] = load(
-                name=name, sources=[str(source)], extra_cflags=["-O3", "-fno-math-errno"], verbose=False
+                name=name,
+                sources=[str(source)],
+                extra_cflags=["-O3", "-fno-math-errno", "-fopenmp"],
+                extra_ldflags=["-fopenmp"],
+                verbose=False,
             )
         except Exception as exc:  # no compiler, no ninja, read-only cache, ...: the caller falls back
             msg = " ".join(str(exc).split())

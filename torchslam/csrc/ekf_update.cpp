@@ -1,10 +1,18 @@
-// Fused sequential EKF-SLAM measurement update, one filter at a time (torchslam.ekf, backend "cpp").
+// Fused EKF-SLAM filter kernels, one filter at a time (torchslam.ekf, backend "cpp").
 //
-// The same algorithm as EKFSLAM._update_sequential / _fuse / _initialise (torchslam/ekf.py), written
-// per filter so that one filter's covariance (d x d, d = 3 + 2L) stays in L1 cache while every visible
-// landmark of the step is processed, in slot order. State layout [x, y, theta, x_1, y_1, ...].
+// The same algorithm as EKFSLAM.predict / _update_sequential / _fuse / _initialise (torchslam/ekf.py),
+// written per filter so that one filter's covariance (d x d, d = 3 + 2L) stays in L1 cache while its
+// prediction and every visible landmark of the step are processed, in slot order. State layout
+// [x, y, theta, x_1, y_1, ...], blocks Sxx (pose), Sxm (pose-map), Smm (map).
 //
-// Per visible slot j (state index i = 3 + 2j):
+// Prediction (torchslam/motion.py, eqs. (5)-(9); G, V at the *prior* pose):
+//   mu_x' = (x + dt cos(theta), y + dt sin(theta), wrap(theta + dth)),   u = (dt, dth)
+//   G = I + [[0, 0, -dt sin(theta)], [0, 0, dt cos(theta)], [0, 0, 0]],  V = [[c, 0], [s, 0], [0, 1]]
+//   M = diag((sigma_trans |dt| + floor_trans)^2, (sigma_theta |dth| + floor_theta)^2)
+//   Sxx' = sym(G Sxx G^T + V M V^T),  Sxm' = G Sxm  (heading-row multiples added to the x, y rows;
+//   the pose columns mirror the pose rows),  Smm untouched.  Inactive filters are left unchanged.
+//
+// Update, per visible slot j (state index i = 3 + 2j):
 //   initialised:  h = (|m - p|, wrap(atan2(dy, dx) - theta)),  H = [Hx | 0 | Hm | 0]
 //                 U = P H^T (5 nonzero columns of H),  S = sym(H U + R),  S^-1 in closed form,
 //                 nu = z - h (bearing wrapped),  NIS = nu^T S^-1 nu,  gate: NIS > threshold -> skip,
@@ -12,13 +20,20 @@
 //   otherwise:    mu_m = p + r (cos(theta + b), sin(theta + b)),  Gx, Gz of the inverse model,
 //                 P_mm = sym(Gx Pxx Gx^T + Gz R Gz^T),  P_m,* = Gx P_x,*  (rows and columns)
 // and finally theta <- wrap(theta). P must be symmetric on entry (every step of the filter keeps it
-// exactly symmetric); the symmetrisation then reads P[k, l] for P[l, k].
+// exactly symmetric); the symmetrisation then reads P[k, l] for P[l, k]. Arithmetic is in the tensors'
+// dtype (float32 or float64), as in torch.
+//
+// Entry points: sequential_update (EKFSLAM.update), predict_cov (the covariance writes of
+// EKFSLAM.predict) and step (EKFSLAM.step: prediction and update of each filter in one pass).
 #include <torch/extension.h>
 
 #include <ATen/Parallel.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <memory>
+#include <optional>
 #include <vector>
 
 namespace {
@@ -30,9 +45,87 @@ inline T wrap(T a) {
   return std::atan2(std::sin(a), std::cos(a));
 }
 
+// Asks for one filter's covariance (d x d) to be brought into cache ahead of its use (a hint; the next
+// filter's, while this one computes: the pass is otherwise bound by fetching each covariance).
 template <typename T>
-void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
-                   T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch) {
+inline void prefetch_cov(const T* P, int64_t d) {
+#if defined(__GNUC__) || defined(__clang__)
+  const char* p = reinterpret_cast<const char*>(P);
+  const int64_t bytes = d * d * static_cast<int64_t>(sizeof(T));
+  for (int64_t o = 0; o < bytes; o += 64) __builtin_prefetch(p + o, 1, 3);
+#else
+  (void)P;
+  (void)d;
+#endif
+}
+
+// Noise parameters of the odometry model (torchslam/motion.py), eqs. (5)-(6), in the filter's dtype.
+template <typename T>
+struct Motion {
+  T sigma_trans, sigma_theta, floor_trans, floor_theta;
+};
+
+// The covariance writes of the prediction for one filter, in place on P (d x d): with the heading row
+// h = P[2, 3:] (unchanged), P[0, 3:] += g02 h, P[1, 3:] += g12 h, the pose columns mirror the pose rows,
+// and the pose block becomes S (3 x 3, row-major). g02, g12 are G[0, 2], G[1, 2].
+template <typename T>
+inline void filter_predict_cov(T* P, int64_t d, T g02, T g12, const T* S) {
+  T* r0 = P;
+  T* r1 = P + d;
+  const T* r2 = P + 2 * d;
+  for (int64_t k = 3; k < d; ++k) {
+    r0[k] += g02 * r2[k];
+    r1[k] += g12 * r2[k];
+    P[k * d] = r0[k];
+    P[k * d + 1] = r1[k];
+  }
+  for (int64_t a = 0; a < 3; ++a)
+    for (int64_t b = 0; b < 3; ++b) P[a * d + b] = S[a * 3 + b];
+}
+
+// EKFSLAM.predict for one active filter, in place on mu (d) and P (d x d); u = (dt, dth).
+// The same products as the torch code: Q = (V M) V^T, G Pxx G^T = (G Pxx) G^T, Sxx = (A + A^T) / 2.
+template <typename T>
+inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& m) {
+  const T th = mu[2], dt = u[0], dth = u[1];
+  const T c = std::cos(th), s = std::sin(th);
+  // 1. Jacobians at the prior pose (MotionModel.jacobians): G = I + g02 e0 e2^T + g12 e1 e2^T
+  const T g02 = -dt * s, g12 = dt * c;
+  // 2. M = diag(std^2), std = sigma |u| + floor (MotionModel.noise_std, eqs. (5)-(6)); Q = V M V^T
+  const T n0 = m.sigma_trans * std::abs(dt) + m.floor_trans;
+  const T n1 = m.sigma_theta * std::abs(dth) + m.floor_theta;
+  const T m0 = n0 * n0, m1 = n1 * n1;
+  const T cm = c * m0, sm = s * m0;  // V M = [[c m0, 0], [s m0, 0], [0, m1]]
+  const T Q[9] = {cm * c, cm * s, T(0), sm * c, sm * s, T(0), T(0), T(0), m1};
+  // 3. A = (G Pxx) G^T + Q, Sxx = sym(A); the pose block is read before any write
+  T GP[9];
+  for (int64_t k = 0; k < 3; ++k) {
+    GP[k] = P[k] + g02 * P[2 * d + k];
+    GP[3 + k] = P[d + k] + g12 * P[2 * d + k];
+    GP[6 + k] = P[2 * d + k];
+  }
+  T A[9];
+  for (int64_t a = 0; a < 3; ++a) {
+    A[3 * a] = (GP[3 * a] + GP[3 * a + 2] * g02) + Q[3 * a];
+    A[3 * a + 1] = (GP[3 * a + 1] + GP[3 * a + 2] * g12) + Q[3 * a + 1];
+    A[3 * a + 2] = GP[3 * a + 2] + Q[3 * a + 2];
+  }
+  T S[9];
+  for (int64_t a = 0; a < 3; ++a)
+    for (int64_t b = 0; b < 3; ++b) S[3 * a + b] = T(0.5) * (A[3 * a + b] + A[3 * b + a]);
+  // 4. the mean (MotionModel.forward, eqs. (7)-(9)) and the covariance writes
+  mu[0] += dt * c;
+  mu[1] += dt * s;
+  mu[2] = wrap(th + dth);
+  filter_predict_cov(P, d, g02, g12, S);
+}
+
+// The sequential update of one filter (EKFSLAM._update_sequential), in place on mu (d), P (d x d) and
+// init (L); writes the diagnostics of the visible slots into innov (L, 2), nis, updated, initialized,
+// gated (L), which the caller zero-filled. scratch: 6 d values.
+template <typename T>
+inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
+                          T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch) {
   const int64_t d = 3 + 2 * L;
   T* U0 = scratch;  // columns of U = P H^T
   T* U1 = U0 + d;
@@ -93,17 +186,21 @@ void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T
         W1[k] = (k0 * b + k1 * e) - U1[k];
       }
       for (int64_t k = 0; k < d; ++k) mu[k] += K0[k] * nu0 + K1[k] * nu1;
-      // 6. P <- sym(P + K W^T - U K^T); with P symmetric, entry (k, l) of the transpose reads P[k, l]
+      // 6. P <- sym(P + K W^T - U K^T); with P symmetric, entry (k, l) of the transpose reads P[k, l].
+      //    Entry (l, k) would swap fwd and bwd, and + and * commute exactly, so it equals entry (k, l)
+      //    bit for bit: the upper triangle is computed (rows k, l >= k, untouched so far) and mirrored.
       for (int64_t k = 0; k < d; ++k) {
         T* row = P + k * d;
         const T ka = K0[k], kb = K1[k], wa = W0[k], wb = W1[k], ua = U0[k], ub = U1[k];
-        for (int64_t l = 0; l < d; ++l) {
+        for (int64_t l = k; l < d; ++l) {
           const T p = row[l];
           const T fwd = (p + (ka * W0[l] + kb * W1[l])) - (ua * K0[l] + ub * K1[l]);
           const T bwd = (p + (K0[l] * wa + K1[l] * wb)) - (U0[l] * ka + U1[l] * kb);
           row[l] = T(0.5) * (fwd + bwd);
         }
       }
+      for (int64_t k = 1; k < d; ++k)
+        for (int64_t l = 0; l < k; ++l) P[k * d + l] = P[l * d + k];
     } else {
       // 7. first sighting: inverse sensor model (RangeBearingSensor.inverse / inverse_jacobians)
       const T r = z[2 * j], br = z[2 * j + 1];
@@ -143,6 +240,15 @@ void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T
   mu[2] = wrap(mu[2]);  // the pose heading stays wrapped
 }
 
+// R (2, 2) of the filter's dtype, row-major.
+template <typename T>
+inline std::array<T, 4> matrix2(const torch::Tensor& R) {
+  TORCH_CHECK(R.sizes() == torch::IntArrayRef({2, 2}), "need R (2, 2)");
+  const torch::Tensor Rc = R.to(torch::kCPU, c10::CppTypeToScalarType<T>::value).contiguous();
+  const T* r = Rc.data_ptr<T>();
+  return {r[0], r[1], r[2], r[3]};
+}
+
 template <typename T>
 void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor& z,
                 const torch::Tensor& visible, const torch::Tensor& R, double gate, torch::Tensor& innovation,
@@ -153,7 +259,7 @@ void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, co
   bool* in = init.data_ptr<bool>();
   const T* zz = z.data_ptr<T>();
   const bool* vis = visible.data_ptr<bool>();
-  const T Rv[4] = {R[0][0].item<T>(), R[0][1].item<T>(), R[1][0].item<T>(), R[1][1].item<T>()};
+  const std::array<T, 4> Rv = matrix2<T>(R);
   const T thr = static_cast<T>(gate);
   T* inn = innovation.data_ptr<T>();
   T* ni = nis.data_ptr<T>();
@@ -163,7 +269,7 @@ void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, co
   at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
     std::vector<T> scratch(6 * d);
     for (int64_t b = lo; b < hi; ++b) {
-      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, vis + b * L, Rv, thr, L,
+      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, vis + b * L, Rv.data(), thr, L,
                        inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data());
     }
   });
@@ -172,22 +278,38 @@ void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, co
 // In place on mean (B, d), cov (B, d, d), init (B, L) and the zero-filled outputs innovation (B, L, 2),
 // nis (B, L), updated / initialized / gated (B, L); z (B, L, 2), visible (B, L), R (2, 2). All CPU,
 // contiguous, one floating dtype (float32 or float64); masks bool.
+// The shapes, devices and dtypes sequential_update and step need (see there); `name` prefixes the errors.
+void check_update_args(const char* name, const torch::Tensor& mean, const torch::Tensor& cov,
+                       const torch::Tensor& init, const torch::Tensor& z, const torch::Tensor& visible,
+                       const torch::Tensor& innovation, const torch::Tensor& nis, const torch::Tensor& updated,
+                       const torch::Tensor& initialized, const torch::Tensor& gated) {
+  TORCH_CHECK(init.dim() == 2, name, ": need init (B, L)");
+  const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
+  TORCH_CHECK(mean.sizes() == torch::IntArrayRef({B, d}) && cov.sizes() == torch::IntArrayRef({B, d, d}), name,
+              ": need mean (B, 3 + 2L) and cov (B, d, d)");
+  TORCH_CHECK(z.sizes() == torch::IntArrayRef({B, L, 2}) && visible.sizes() == init.sizes(), name,
+              ": need z (B, L, 2) and visible (B, L)");
+  TORCH_CHECK(innovation.sizes() == z.sizes() && nis.sizes() == init.sizes() && updated.sizes() == init.sizes() &&
+                  initialized.sizes() == init.sizes() && gated.sizes() == init.sizes(),
+              name, ": need innovation (B, L, 2) and nis / updated / initialized / gated (B, L)");
+  for (const auto* t : {&mean, &cov, &init, &z, &visible, &innovation, &nis, &updated, &initialized, &gated}) {
+    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous(), name, ": CPU contiguous tensors only");
+  }
+  for (const auto* t : {&init, &visible, &updated, &initialized, &gated}) {
+    TORCH_CHECK(t->scalar_type() == torch::kBool, name, ": bool masks");
+  }
+  TORCH_CHECK(cov.scalar_type() == mean.scalar_type() && z.scalar_type() == mean.scalar_type() &&
+                  nis.scalar_type() == mean.scalar_type() && innovation.scalar_type() == mean.scalar_type(),
+              name, ": one floating dtype");
+}
+
+// In place on mean (B, d), cov (B, d, d), init (B, L) and the zero-filled outputs innovation (B, L, 2),
+// nis (B, L), updated / initialized / gated (B, L); z (B, L, 2), visible (B, L), R (2, 2). All CPU,
+// contiguous, one floating dtype (float32 or float64); masks bool.
 void sequential_update(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor z,
                        torch::Tensor visible, torch::Tensor R, double gate, torch::Tensor innovation,
                        torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized, torch::Tensor gated) {
-  const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
-  TORCH_CHECK(mean.sizes() == torch::IntArrayRef({B, d}) && cov.sizes() == torch::IntArrayRef({B, d, d}),
-              "sequential_update: need mean (B, 3 + 2L) and cov (B, d, d)");
-  TORCH_CHECK(z.sizes() == torch::IntArrayRef({B, L, 2}) && visible.sizes() == init.sizes(),
-              "sequential_update: need z (B, L, 2) and visible (B, L)");
-  for (const auto* t : {&mean, &cov, &init, &z, &visible, &innovation, &nis, &updated, &initialized, &gated}) {
-    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous(), "sequential_update: CPU contiguous tensors only");
-  }
-  TORCH_CHECK(init.scalar_type() == torch::kBool && visible.scalar_type() == torch::kBool,
-              "sequential_update: bool masks");
-  TORCH_CHECK(cov.scalar_type() == mean.scalar_type() && z.scalar_type() == mean.scalar_type() &&
-                  nis.scalar_type() == mean.scalar_type() && innovation.scalar_type() == mean.scalar_type(),
-              "sequential_update: one floating dtype");
+  check_update_args("sequential_update", mean, cov, init, z, visible, innovation, nis, updated, initialized, gated);
   if (mean.scalar_type() == torch::kFloat64) {
     update_all<double>(mean, cov, init, z, visible, R, gate, innovation, nis, updated, initialized, gated);
   } else if (mean.scalar_type() == torch::kFloat32) {
@@ -208,21 +330,7 @@ void predict_all(torch::Tensor& cov, const torch::Tensor& g02, const torch::Tens
   const T* c = g12.data_ptr<T>();
   const T* S = Sxx.data_ptr<T>();
   at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
-    for (int64_t b = lo; b < hi; ++b) {
-      T* Pb = P + b * d * d;
-      T* r0 = Pb;
-      T* r1 = Pb + d;
-      const T* r2 = Pb + 2 * d;
-      const T ga = a[b], gc = c[b];
-      for (int64_t k = 3; k < d; ++k) {
-        r0[k] += ga * r2[k];
-        r1[k] += gc * r2[k];
-        Pb[k * d] = r0[k];
-        Pb[k * d + 1] = r1[k];
-      }
-      for (int64_t u = 0; u < 3; ++u)
-        for (int64_t v = 0; v < 3; ++v) Pb[u * d + v] = S[b * 9 + u * 3 + v];
-    }
+    for (int64_t b = lo; b < hi; ++b) filter_predict_cov<T>(P + b * d * d, d, a[b], c[b], S + b * 9);
   });
 }
 
@@ -243,9 +351,86 @@ void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch:
   }
 }
 
+// EKFSLAM.step, each filter's prediction and sequential update in one pass over its covariance: an
+// active filter is predicted (filter_predict) and then updated with its visible slots (filter_update);
+// an inactive one keeps its belief and updates no slot (its visible slots are masked out), only its
+// heading is re-wrapped as the update does.
+template <typename T>
+void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor& control,
+              const torch::Tensor& z, const torch::Tensor& visible, const bool* act, const torch::Tensor& R,
+              const Motion<T>& motion, double gate, torch::Tensor& innovation, torch::Tensor& nis,
+              torch::Tensor& updated, torch::Tensor& initialized, torch::Tensor& gated) {
+  const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
+  T* mu = mean.data_ptr<T>();
+  T* P = cov.data_ptr<T>();
+  bool* in = init.data_ptr<bool>();
+  const T* u = control.data_ptr<T>();
+  const T* zz = z.data_ptr<T>();
+  const bool* vis = visible.data_ptr<bool>();
+  const std::array<T, 4> Rv = matrix2<T>(R);
+  const T thr = static_cast<T>(gate);
+  T* inn = innovation.data_ptr<T>();
+  T* ni = nis.data_ptr<T>();
+  bool* up = updated.data_ptr<bool>();
+  bool* ini = initialized.data_ptr<bool>();
+  bool* ga = gated.data_ptr<bool>();
+  at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
+    std::vector<T> scratch(6 * d);
+    const std::unique_ptr<bool[]> hidden(new bool[std::max<int64_t>(L, 1)]());  // an inactive filter's mask
+    for (int64_t b = lo; b < hi; ++b) {
+      const bool on = act == nullptr || act[b];
+      if (b + 1 < hi) prefetch_cov(P + (b + 1) * d * d, d);
+      if (on) filter_predict<T>(mu + b * d, P + b * d * d, d, u + 2 * b, motion);
+      std::fill_n(inn + b * 2 * L, 2 * L, T(0));  // the diagnostics arrive unfilled (torch.empty)
+      std::fill_n(ni + b * L, L, T(0));
+      std::fill_n(up + b * L, L, false);
+      std::fill_n(ini + b * L, L, false);
+      std::fill_n(ga + b * L, L, false);
+      const bool* seen = on ? vis + b * L : hidden.get();
+      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, seen, Rv.data(), thr, L,
+                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data());
+    }
+  });
+}
+
+// One filter step in place: the arguments of sequential_update (the diagnostics innovation ... gated
+// need not be zero-filled: every entry is written) plus control (B, 2) of the same dtype,
+// active (B,) bool or None (all active), and the motion model's sigma_trans, sigma_theta, floor_trans,
+// floor_theta (eqs. (5)-(6), rounded to the dtype as MotionModel.noise_std rounds them).
+void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor control, torch::Tensor z,
+          torch::Tensor visible, std::optional<torch::Tensor> active, torch::Tensor R, double sigma_trans,
+          double sigma_theta, double floor_trans, double floor_theta, double gate, torch::Tensor innovation,
+          torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized, torch::Tensor gated) {
+  check_update_args("step", mean, cov, init, z, visible, innovation, nis, updated, initialized, gated);
+  const int64_t B = init.size(0);
+  TORCH_CHECK(control.sizes() == torch::IntArrayRef({B, 2}) && control.device().is_cpu() &&
+                  control.is_contiguous() && control.scalar_type() == mean.scalar_type(),
+              "step: need control (B, 2), CPU, contiguous, of the mean's dtype");
+  const bool* act = nullptr;
+  if (active.has_value()) {
+    TORCH_CHECK(active->sizes() == torch::IntArrayRef({B}) && active->device().is_cpu() && active->is_contiguous() &&
+                    active->scalar_type() == torch::kBool,
+                "step: need active (B,) bool, CPU, contiguous");
+    act = active->data_ptr<bool>();
+  }
+  if (mean.scalar_type() == torch::kFloat64) {
+    const Motion<double> m{sigma_trans, sigma_theta, floor_trans, floor_theta};
+    step_all<double>(mean, cov, init, control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
+                     gated);
+  } else if (mean.scalar_type() == torch::kFloat32) {
+    const Motion<float> m{static_cast<float>(sigma_trans), static_cast<float>(sigma_theta),
+                          static_cast<float>(floor_trans), static_cast<float>(floor_theta)};
+    step_all<float>(mean, cov, init, control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
+                    gated);
+  } else {
+    TORCH_CHECK(false, "step: float32 or float64 only");
+  }
+}
+
 }  // namespace
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("sequential_update", &sequential_update, "Fused sequential EKF-SLAM update (in place)");
   m.def("predict_cov", &predict_cov, "Covariance part of the EKF-SLAM prediction (in place)");
+  m.def("step", &step, "Fused EKF-SLAM prediction and sequential update, one pass per filter (in place)");
 }
