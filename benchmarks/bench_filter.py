@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 import time
 
 import common
@@ -198,7 +199,8 @@ def step_in_place(ekf: EKFSLAM) -> bool:
 def bench_batched(
     ekf, motion, sensor, P0, *, B, L, size, dtype, device, min_time, min_steps, max_steps, in_place
 ):
-    """Filter steps per second of the batched filter and mean visible landmarks per filter step.
+    """Filter steps per second of the batched filter, mean visible landmarks per filter step, steps timed
+    and mean initialised landmarks per filter over the timed steps (the compiled step skips the others).
 
     ``in_place``: ``step(..., overwrite=True)`` on a belief this loop owns (what ``Simulator.leg`` does; the
     fused compiled step where it applies), or ``predict(..., overwrite=True)`` + ``update(...,
@@ -220,7 +222,7 @@ def bench_batched(
         u, z, vis = drive.next()
         return u.to(device, dtype), z.to(device, dtype), vis.to(device)
 
-    timed_s, steps, visible = 0.0, 0, 0.0
+    timed_s, steps, visible, initialised = 0.0, 0, 0.0, 0.0
     with torch.no_grad():
         bel, _ = step(bel, *data())  # warm-up (first sightings, allocator)
         while steps < max_steps and (steps < min_steps or timed_s < min_time):
@@ -234,8 +236,9 @@ def bench_batched(
             timed_s += time.perf_counter() - t0
             steps += 1
             visible += float(vis.sum()) / B
+            initialised += float(bel.initialized.sum()) / B
     assert torch.isfinite(bel.cov).all()
-    return B * steps / timed_s, visible / steps, steps
+    return B * steps / timed_s, visible / steps, steps, initialised / steps
 
 
 def bench_loop(motion, sensor, P0, *, n, L, size, dtype, min_time):
@@ -267,6 +270,13 @@ def main() -> None:
     p.add_argument("--landmarks", type=int, nargs="+", help="landmark counts L (default 10 30)")
     p.add_argument("--dtypes", nargs="+", choices=["float32", "float64"], help="default both")
     p.add_argument("--maps", nargs="+", choices=list(SETTINGS), help="default sparse dense")
+    p.add_argument(
+        "--cpp-threads",
+        type=int,
+        nargs="*",
+        default=sorted({1, os.cpu_count() or 1}),
+        help="also time the compiled step on these thread counts, B >= 10,000 (default 1 and all cores)",
+    )
     args = p.parse_args()
     common.set_threads(args.threads)
     info = common.machine_info(args.threads, args.device)
@@ -318,7 +328,7 @@ def main() -> None:
                     name = str(dtype).replace("torch.", "")
                     if 3 * B * d * d * item > args.max_gib * common.GIB:
                         rows.append(
-                            [setting, L, name, B, "-", "skipped (working set > --max-gib)"] + ["-"] * 9
+                            [setting, L, name, B, "-", "-", "skipped (working set > --max-gib)"] + ["-"] * 9
                         )
                         continue
                     n_loop = min(B, args.loop_filters)
@@ -336,7 +346,7 @@ def main() -> None:
                         B=B, L=L, size=SETTINGS[setting], dtype=dtype, device=args.device, min_time=min_time,
                         min_steps=min_steps, max_steps=max_steps,
                     )  # fmt: skip
-                    rate, vis, steps = bench_batched(ekf, motion, sensor, P0, in_place=False, **kw)
+                    rate, vis, steps, n_init = bench_batched(ekf, motion, sensor, P0, in_place=False, **kw)
                     rate_ip = (
                         bench_batched(ekf, motion, sensor, P0, in_place=True, **kw)[0] if in_place else None
                     )
@@ -351,9 +361,33 @@ def main() -> None:
                         else None
                     )
                     fastest = max(rate, rate_ip or 0.0, rate_cpp or 0.0)
-                    results.append(dict(setting=setting, L=L, dtype=name, B=B, rate=fastest, loop=loop))
+                    results.append(
+                        dict(
+                            setting=setting,
+                            L=L,
+                            dtype=name,
+                            B=B,
+                            rate=fastest,
+                            loop=loop,
+                            cpp=rate_cpp,
+                            init=n_init,
+                        )  # fmt: skip
+                    )
                     rows.append(
-                        [setting, L, name, B, vis, rate, rate_ip, rate_joint, rate_cpp, loop, rate / loop]
+                        [
+                            setting,
+                            L,
+                            name,
+                            B,
+                            vis,
+                            n_init,
+                            rate,
+                            rate_ip,
+                            rate_joint,
+                            rate_cpp,
+                            loop,
+                            rate / loop,
+                        ]
                         + [None if rate_ip is None else rate_ip / loop]
                         + [None if rate_joint is None else rate_joint / loop]
                         + [None if rate_cpp is None else rate_cpp / loop, steps]
@@ -372,6 +406,7 @@ def main() -> None:
         "dtype",
         "B",
         "visible / step",
+        "initialised / filter",
         "`step` filter-steps/s",
         "in-place filter-steps/s",
         "joint in-place filter-steps/s",
@@ -385,9 +420,46 @@ def main() -> None:
     ]
     md = common.print_table("EKF-SLAM filter steps per second", headers, rows)
 
+    # the compiled step on more threads (at::parallel_for over filters), for the large batches; the
+    # NumPy loop and the columns above stay on --threads
+    thread_rows, multi = [], []
+    counts = [n for n in args.cpp_threads if n != args.threads] if ekf_cpp is not None else []
+    for r in results:
+        if not counts or r["B"] < 10000 or r["cpp"] is None:
+            continue
+        rates = []
+        for n in counts:
+            common.set_threads(n)
+            kw = dict(
+                B=r["B"], L=r["L"], size=SETTINGS[r["setting"]], dtype=getattr(torch, r["dtype"]),
+                device=args.device, min_time=min_time, min_steps=min_steps, max_steps=max_steps,
+            )  # fmt: skip
+            rates.append(bench_batched(ekf_cpp, motion, sensor, P0, in_place=True, **kw)[0])
+            multi.append(dict(r, threads=n, rate=rates[-1]))
+        common.set_threads(args.threads)
+        thread_rows.append(
+            [r["setting"], r["L"], r["dtype"], r["B"], r["cpp"], *rates, r["loop"]]
+            + [r["cpp"] / r["loop"]]
+            + [x / r["loop"] for x in rates]
+        )
+    md_threads = ""
+    if thread_rows:
+        th_headers = (
+            ["map", "L", "dtype", "B", f"cpp, {args.threads} thread" + ("s" if args.threads > 1 else "")]
+            + [f"cpp, {n} threads" for n in counts]
+            + ["NumPy loop (1 thread)", f"cpp {args.threads} / loop"]
+            + [f"cpp {n} / loop" for n in counts]
+        )
+        md_threads = common.print_table("compiled step vs threads", th_headers, thread_rows)
+
     # targets
     big = [r for r in results if r["setting"] == "sparse" and r["L"] == 10 and r["B"] >= 10000]
     ratio = min((r["rate"] / r["loop"] for r in big), default=None)
+    dense = [r for r in results if r["setting"] == "dense" and r["L"] == 10 and r["B"] >= 10000]
+    ratio_dense = min((r["rate"] / r["loop"] for r in dense), default=None)
+    big_multi = [r for r in multi if r["setting"] == "sparse" and r["L"] == 10]
+    ratio_multi = min((r["rate"] / r["loop"] for r in big_multi), default=None)
+    best_multi = max(big_multi, key=lambda r: r["rate"], default=None)
     l10 = [r for r in results if r["L"] == 10 and r["setting"] == "sparse"]
     best = max(l10, key=lambda r: r["rate"], default=None)
     src = "bench_filter" + (" (--quick)" if args.quick else "")
@@ -397,15 +469,34 @@ def main() -> None:
             ">= 50x",
             "not measured"
             if ratio is None
-            else f"{ratio:.1f}x (sparse map; lowest over float32/float64 and B = 10^4, 10^5; "
-            "fastest of `step`, in place and cpp)",
-            common.status(ratio, 50, higher_is_better=True),
+            else f"{ratio:.1f}x (sparse map, {max(r['init'] for r in big):.1f} of 10 landmarks initialised "
+            "per filter; lowest over float32/float64 and B = 10^4, 10^5; fastest of `step`, in place and cpp"
+            + (
+                ""
+                if ratio_dense is None
+                else f"; dense map, {min(r['init'] for r in dense):.1f} initialised: {ratio_dense:.1f}x"
+            )
+            + ")",
+            common.status(ratio, 50, higher_is_better=True)
+            + (
+                ""
+                if ratio_multi is None
+                else f" ({best_multi['threads']} threads: {ratio_multi:.1f}x, "
+                + common.status(ratio_multi, 50, higher_is_better=True)
+                + ")"
+            ),
             src,
         ],
         [
             "stretch: filter-steps/s at L=10",
             ">= 1,000,000",
-            "not measured" if best is None else f"{best['rate']:,.0f} ({best['dtype']}, B={best['B']:,})",
+            ("not measured" if best is None else f"{best['rate']:,.0f} ({best['dtype']}, B={best['B']:,})")
+            + (
+                ""
+                if best_multi is None
+                else f"; {best_multi['threads']} threads: {best_multi['rate']:,.0f} "
+                f"({best_multi['dtype']}, B={best_multi['B']:,})"
+            ),
             common.status(None if best is None else best["rate"], 1e6, higher_is_better=True),
             src,
         ],
@@ -437,7 +528,15 @@ def main() -> None:
             "Part of the gain is algorithmic, not batching: the library's expanded Joseph update is O(d^2) "
             "per landmark where the textbook dense form is O(d^3), and its predict touches only the pose "
             "rows; at these sizes (d = 23, 63) the loop is dominated by NumPy's per-call overhead "
-            "either way.\n\n" + md
+            "either way.\n\n"
+            + md
+            + (
+                ""
+                if not md_threads
+                else "\n\nThe compiled step splits the batch over torch's threads (`at::parallel_for`, one "
+                "filter per thread at a time, results independent of the thread count). The same rows "
+                "on more threads; the NumPy loop is the single-threaded one above:\n\n" + md_threads
+            )
         )
         common.write_section(args.out, "bench_filter", body)
         common.update_targets(args.out, targets)

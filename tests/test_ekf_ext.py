@@ -382,3 +382,31 @@ def test_simulator_leg_uses_the_fused_step(counting):
     counting.calls.clear()
     _leg("cpp", F64)
     assert set(counting.calls) == {"step"}
+
+
+def test_fused_step_is_the_same_on_two_threads(ext):
+    """The kernels split the batch over torch's threads (at::parallel_for, built with -fopenmp); each
+    filter is computed by one thread, so the result does not depend on the thread count, bit for bit."""
+    _, sensor, P0 = models()
+    motion = MotionModel(0.05, 0.3)
+    B, L = 600, 10  # several parallel_for grains of 256 filters
+    drive = Drive(B, L, SETTINGS["dense"], motion, sensor, seed=5)
+    start = start_belief(drive, L, P0, F64, "cpu")
+    data = [drive.next() for _ in range(20)]
+    ekf = EKFSLAM(motion, sensor, backend="cpp")
+    out = []
+    threads = torch.get_num_threads()
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            bel = start
+            with torch.no_grad():
+                for u, z, vis in data:
+                    bel, info = ekf.step(bel, u.to(F64), z.to(F64), vis)
+            out.append((bel, info))
+    finally:
+        torch.set_num_threads(threads)
+    (b1, i1), (b2, i2) = out
+    assert torch.equal(b1.mean, b2.mean) and torch.equal(b1.cov, b2.cov)
+    assert torch.equal(b1.initialized, b2.initialized) and torch.equal(i1.nis, i2.nis)
+    assert int(i1.updated.sum()) > 0

@@ -45,18 +45,44 @@ inline T wrap(T a) {
   return std::atan2(std::sin(a), std::cos(a));
 }
 
-// Asks for one filter's covariance (d x d) to be brought into cache ahead of its use (a hint; the next
-// filter's, while this one computes: the pass is otherwise bound by fetching each covariance).
+// Asks for the rows of one filter's covariance (d x d) that its step touches, the pose rows and those
+// of initialised slots, to be brought into cache ahead of their use (a hint; the next filter's, while
+// this one computes: the pass is otherwise bound by fetching each covariance).
 template <typename T>
-inline void prefetch_cov(const T* P, int64_t d) {
+inline void prefetch_cov(const T* P, int64_t d, const bool* init, int64_t L) {
 #if defined(__GNUC__) || defined(__clang__)
-  const char* p = reinterpret_cast<const char*>(P);
-  const int64_t bytes = d * d * static_cast<int64_t>(sizeof(T));
-  for (int64_t o = 0; o < bytes; o += 64) __builtin_prefetch(p + o, 1, 3);
+  const int64_t row = d * static_cast<int64_t>(sizeof(T));
+  const auto rows = [&](int64_t first, int64_t n) {
+    const char* p = reinterpret_cast<const char*>(P + first * d);
+    for (int64_t o = 0; o < n * row; o += 64) __builtin_prefetch(p + o, 1, 3);
+  };
+  rows(0, 3);
+  for (int64_t j = 0; j < L; ++j)
+    if (init[j]) rows(3 + 2 * j, 2);
 #else
   (void)P;
   (void)d;
+  (void)init;
+  (void)L;
 #endif
+}
+
+// The state indices a filter's step can change: the pose (0, 1, 2) and both coordinates of every
+// initialised slot, in slot order; returns their number. Rows and columns of the other slots are exactly
+// zero (the Belief invariant), stay zero under the prediction and the update (their entries of U, K, W
+// vanish) and are skipped; a slot initialised during the step is appended to the list.
+inline int64_t active_indices(const bool* init, int64_t L, int64_t* idx) {
+  int64_t n = 0;
+  idx[n++] = 0;
+  idx[n++] = 1;
+  idx[n++] = 2;
+  for (int64_t j = 0; j < L; ++j) {
+    if (init[j]) {
+      idx[n++] = 3 + 2 * j;
+      idx[n++] = 4 + 2 * j;
+    }
+  }
+  return n;
 }
 
 // Noise parameters of the odometry model (torchslam/motion.py), eqs. (5)-(6), in the filter's dtype.
@@ -67,13 +93,15 @@ struct Motion {
 
 // The covariance writes of the prediction for one filter, in place on P (d x d): with the heading row
 // h = P[2, 3:] (unchanged), P[0, 3:] += g02 h, P[1, 3:] += g12 h, the pose columns mirror the pose rows,
-// and the pose block becomes S (3 x 3, row-major). g02, g12 are G[0, 2], G[1, 2].
+// and the pose block becomes S (3 x 3, row-major). g02, g12 are G[0, 2], G[1, 2]. Only the map indices
+// idx[3..n) are visited (active_indices; elsewhere h is zero and nothing changes).
 template <typename T>
-inline void filter_predict_cov(T* P, int64_t d, T g02, T g12, const T* S) {
+inline void filter_predict_cov(T* P, int64_t d, T g02, T g12, const T* S, const int64_t* idx, int64_t n) {
   T* r0 = P;
   T* r1 = P + d;
   const T* r2 = P + 2 * d;
-  for (int64_t k = 3; k < d; ++k) {
+  for (int64_t t = 3; t < n; ++t) {
+    const int64_t k = idx[t];
     r0[k] += g02 * r2[k];
     r1[k] += g12 * r2[k];
     P[k * d] = r0[k];
@@ -86,7 +114,8 @@ inline void filter_predict_cov(T* P, int64_t d, T g02, T g12, const T* S) {
 // EKFSLAM.predict for one active filter, in place on mu (d) and P (d x d); u = (dt, dth).
 // The same products as the torch code: Q = (V M) V^T, G Pxx G^T = (G Pxx) G^T, Sxx = (A + A^T) / 2.
 template <typename T>
-inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& m) {
+inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& m, const int64_t* idx,
+                           int64_t n) {
   const T th = mu[2], dt = u[0], dth = u[1];
   const T c = std::cos(th), s = std::sin(th);
   // 1. Jacobians at the prior pose (MotionModel.jacobians): G = I + g02 e0 e2^T + g12 e1 e2^T
@@ -117,15 +146,18 @@ inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& 
   mu[0] += dt * c;
   mu[1] += dt * s;
   mu[2] = wrap(th + dth);
-  filter_predict_cov(P, d, g02, g12, S);
+  filter_predict_cov(P, d, g02, g12, S, idx, n);
 }
 
 // The sequential update of one filter (EKFSLAM._update_sequential), in place on mu (d), P (d x d) and
 // init (L); writes the diagnostics of the visible slots into innov (L, 2), nis, updated, initialized,
-// gated (L), which the caller zero-filled. scratch: 6 d values.
+// gated (L), which the caller zero-filled. scratch: 6 d values; idx (d) holds the n active indices
+// (active_indices) and gains those of the slots initialised here. Loops run over the active indices
+// only: the entries they skip are those of U, K, W that are zero, so the result is the full update's.
 template <typename T>
 inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
-                          T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch) {
+                          T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch,
+                          int64_t* idx, int64_t n) {
   const int64_t d = 3 + 2 * L;
   T* U0 = scratch;  // columns of U = P H^T
   T* U1 = U0 + d;
@@ -152,7 +184,8 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       // 2. U = P H^T from the rows 0, 1, 2, i, i+1 of P
       const T* Pm0 = P + i * d;
       const T* Pm1 = Pm0 + d;
-      for (int64_t k = 0; k < d; ++k) {
+      for (int64_t t = 0; t < n; ++t) {
+        const int64_t k = idx[t];
         U0[k] = (Pp0[k] * hx00 + Pp1[k] * hx01) + (Pm0[k] * hm00 + Pm1[k] * hm01);
         U1[k] = (Pp0[k] * hx10 + Pp1[k] * hx11 - Pp2[k]) + (Pm0[k] * hm10 + Pm1[k] * hm11);
       }
@@ -177,7 +210,8 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       nis[j] = g;
       updated[j] = true;
       // 5. K = U S^-1, mu += K nu, W = K S - U
-      for (int64_t k = 0; k < d; ++k) {
+      for (int64_t t = 0; t < n; ++t) {
+        const int64_t k = idx[t];
         const T k0 = U0[k] * i00 + U1[k] * i10;
         const T k1 = U0[k] * i01 + U1[k] * i11;
         K0[k] = k0;
@@ -185,22 +219,25 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
         W0[k] = (k0 * a + k1 * c) - U0[k];
         W1[k] = (k0 * b + k1 * e) - U1[k];
       }
-      for (int64_t k = 0; k < d; ++k) mu[k] += K0[k] * nu0 + K1[k] * nu1;
+      for (int64_t t = 0; t < n; ++t) mu[idx[t]] += K0[idx[t]] * nu0 + K1[idx[t]] * nu1;
       // 6. P <- sym(P + K W^T - U K^T); with P symmetric, entry (k, l) of the transpose reads P[k, l].
       //    Entry (l, k) would swap fwd and bwd, and + and * commute exactly, so it equals entry (k, l)
-      //    bit for bit: the upper triangle is computed (rows k, l >= k, untouched so far) and mirrored.
-      for (int64_t k = 0; k < d; ++k) {
+      //    bit for bit: each pair of active indices is computed once, from P[k, l], and written to both
+      //    entries (every pair reads and writes only its own two entries).
+      for (int64_t t = 0; t < n; ++t) {
+        const int64_t k = idx[t];
         T* row = P + k * d;
         const T ka = K0[k], kb = K1[k], wa = W0[k], wb = W1[k], ua = U0[k], ub = U1[k];
-        for (int64_t l = k; l < d; ++l) {
+        for (int64_t t2 = t; t2 < n; ++t2) {
+          const int64_t l = idx[t2];
           const T p = row[l];
           const T fwd = (p + (ka * W0[l] + kb * W1[l])) - (ua * K0[l] + ub * K1[l]);
           const T bwd = (p + (K0[l] * wa + K1[l] * wb)) - (U0[l] * ka + U1[l] * kb);
-          row[l] = T(0.5) * (fwd + bwd);
+          const T v = T(0.5) * (fwd + bwd);
+          row[l] = v;
+          P[l * d + k] = v;
         }
       }
-      for (int64_t k = 1; k < d; ++k)
-        for (int64_t l = 0; l < k; ++l) P[k * d + l] = P[l * d + k];
     } else {
       // 7. first sighting: inverse sensor model (RangeBearingSensor.inverse / inverse_jacobians)
       const T r = z[2 * j], br = z[2 * j + 1];
@@ -211,7 +248,8 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       const T g02 = -r * sa, g12 = r * ca;  // Gx = [[1, 0, g02], [0, 1, g12]]
       const T z00 = ca, z01 = -r * sa, z10 = sa, z11 = r * ca;  // Gz
       // cross-covariance rows Gx P_x,* (slot columns replaced by P_mm below)
-      for (int64_t k = 0; k < d; ++k) {
+      for (int64_t t = 0; t < n; ++t) {
+        const int64_t k = idx[t];
         W0[k] = Pp0[k] + g02 * Pp2[k];
         W1[k] = Pp1[k] + g12 * Pp2[k];
       }
@@ -227,7 +265,10 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       W1[i + 1] = m11;
       T* r0 = P + i * d;
       T* r1 = r0 + d;
-      for (int64_t k = 0; k < d; ++k) {
+      idx[n++] = i;  // the slot joins the active indices (its other entries stay zero)
+      idx[n++] = i + 1;
+      for (int64_t t = 0; t < n; ++t) {
+        const int64_t k = idx[t];
         r0[k] = W0[k];
         r1[k] = W1[k];
         P[k * d + i] = W0[k];
@@ -268,9 +309,12 @@ void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, co
   bool* ga = gated.data_ptr<bool>();
   at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
     std::vector<T> scratch(6 * d);
+    std::vector<int64_t> idx(d);
     for (int64_t b = lo; b < hi; ++b) {
+      const int64_t n = active_indices(in + b * L, L, idx.data());
       filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, vis + b * L, Rv.data(), thr, L,
-                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data());
+                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data(),
+                       idx.data(), n);
     }
   });
 }
@@ -330,7 +374,9 @@ void predict_all(torch::Tensor& cov, const torch::Tensor& g02, const torch::Tens
   const T* c = g12.data_ptr<T>();
   const T* S = Sxx.data_ptr<T>();
   at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
-    for (int64_t b = lo; b < hi; ++b) filter_predict_cov<T>(P + b * d * d, d, a[b], c[b], S + b * 9);
+    std::vector<int64_t> all(d);  // no mask here: every index
+    for (int64_t k = 0; k < d; ++k) all[k] = k;
+    for (int64_t b = lo; b < hi; ++b) filter_predict_cov<T>(P + b * d * d, d, a[b], c[b], S + b * 9, all.data(), d);
   });
 }
 
@@ -376,11 +422,13 @@ void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, cons
   bool* ga = gated.data_ptr<bool>();
   at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
     std::vector<T> scratch(6 * d);
+    std::vector<int64_t> idx(d);
     const std::unique_ptr<bool[]> hidden(new bool[std::max<int64_t>(L, 1)]());  // an inactive filter's mask
     for (int64_t b = lo; b < hi; ++b) {
       const bool on = act == nullptr || act[b];
-      if (b + 1 < hi) prefetch_cov(P + (b + 1) * d * d, d);
-      if (on) filter_predict<T>(mu + b * d, P + b * d * d, d, u + 2 * b, motion);
+      if (b + 1 < hi) prefetch_cov(P + (b + 1) * d * d, d, in + (b + 1) * L, L);
+      const int64_t n = active_indices(in + b * L, L, idx.data());
+      if (on) filter_predict<T>(mu + b * d, P + b * d * d, d, u + 2 * b, motion, idx.data(), n);
       std::fill_n(inn + b * 2 * L, 2 * L, T(0));  // the diagnostics arrive unfilled (torch.empty)
       std::fill_n(ni + b * L, L, T(0));
       std::fill_n(up + b * L, L, false);
@@ -388,7 +436,8 @@ void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, cons
       std::fill_n(ga + b * L, L, false);
       const bool* seen = on ? vis + b * L : hidden.get();
       filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, seen, Rv.data(), thr, L,
-                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data());
+                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data(),
+                       idx.data(), n);
     }
   });
 }
