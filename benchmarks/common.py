@@ -262,7 +262,10 @@ def _section_body(text: str, name: str) -> str | None:
 
 
 def update_targets(path: Path, rows: Sequence[Sequence[str]]) -> None:
-    """Merge ``rows`` (``TARGETS_HEADER`` columns) into the targets table, keyed by the first column."""
+    """Merge ``rows`` (``TARGETS_HEADER`` columns) into the targets table, keyed by the first column.
+
+    A row whose status starts with "not measured" (e.g. an extrapolation from a smaller run) does not
+    replace a row that holds a measurement ("met" or "missed")."""
     with _locked(path):
         text = _read_page(path)
         old = _section_body(text, "targets") or ""
@@ -271,8 +274,14 @@ def update_targets(path: Path, rows: Sequence[Sequence[str]]) -> None:
             cols = [c.strip() for c in line.strip().strip("|").split("|")]
             if line.startswith("|") and len(cols) == len(TARGETS_HEADER) and cols[0] not in ("target", "---"):
                 merged[cols[0]] = cols
+        status_col = TARGETS_HEADER.index("status")
         for r in rows:
-            merged[str(r[0])] = [str(c) for c in r]
+            r = [str(c) for c in r]
+            kept = merged.get(r[0])
+            measured = kept is not None and not kept[status_col].startswith("not measured")
+            if measured and r[status_col].startswith("not measured"):
+                continue
+            merged[r[0]] = r
         body = (
             "## Targets\n\nMeasured against the project targets; each row names the script (and section) "
             'that measured it. "not measured" means what it says.\n\n'

@@ -56,3 +56,22 @@ def test_sections_and_targets_are_updated_in_place(tmp_path):
     assert text.count("<!-- a:start -->") == 1 and text.count("<!-- targets:start -->") == 1
     assert "| t1 | >= 1 | 0.5 | missed | a |" in text and "| t2 | <= 1 | 3 | missed | b |" in text
     assert text.index("<!-- targets:start -->") < text.index("<!-- a:start -->")
+
+
+def test_an_extrapolation_does_not_replace_a_measurement(tmp_path):
+    page = tmp_path / "p.md"
+    common.update_targets(
+        page, [["t1", "<= 1", "0.4 (measured)", "met", "runs"], ["t2", "<= 1", "-", "not measured", "x"]]
+    )
+    common.update_targets(
+        page,
+        [
+            ["t1", "<= 1", "extrapolated: 0.3", "not measured (extrapolated: would meet)", "bench"],
+            ["t2", "<= 1", "extrapolated: 2", "not measured (extrapolated: would miss)", "bench"],
+        ],
+    )
+    text = page.read_text()
+    assert "| t1 | <= 1 | 0.4 (measured) | met | runs |" in text  # the measurement stays
+    assert "| t2 | <= 1 | extrapolated: 2 | not measured (extrapolated: would miss) | bench |" in text
+    common.update_targets(page, [["t1", "<= 1", "1.5", "missed", "bench"]])  # a new measurement replaces it
+    assert "| t1 | <= 1 | 1.5 | missed | bench |" in page.read_text()
