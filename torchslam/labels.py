@@ -26,13 +26,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from .policy.base import feature_scaling
+
 LABEL_MODES = ("argmax", "smoothed")
 BANDWIDTH_GRID = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 0.8, 1.2, 1.6, 2.4)  # standardised feature units
 
 
 def _standardise(X: np.ndarray) -> np.ndarray:
-    std = X.std(0)
-    return (X - X.mean(0)) / np.where(std > 0, std, 1.0)
+    mean, scale = feature_scaling(X)
+    return (X - mean) / scale
 
 
 def smoothed_values(X: np.ndarray, values: np.ndarray, bandwidth: float, leave_one_out: bool = False):

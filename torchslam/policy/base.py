@@ -14,6 +14,13 @@ import torch
 from torch import Tensor
 
 
+def feature_scaling(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(mean, scale)``, each ``(f,)``, that standardise features ``X (n, f)`` as ``(X - mean) / scale``:
+    the column means and standard deviations, a zero std replaced by 1 (a constant feature stays 0)."""
+    std = X.std(0)
+    return X.mean(0), np.where(std > 0, std, 1.0)
+
+
 class Classifier(Protocol):
     kind: str
 

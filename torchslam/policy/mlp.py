@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from .base import feature_scaling
+
 
 class MLPClassifier:
     """MLP with ReLU hidden layers over standardised features.
@@ -79,8 +81,7 @@ class MLPClassifier:
     def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> MLPClassifier:
         X = np.asarray(X, dtype=np.float64)
         y = np.asarray(y, dtype=np.int64)
-        self.mean, std = X.mean(0), X.std(0)
-        self.scale = np.where(std > 0, std, 1.0)
+        self.mean, self.scale = feature_scaling(X)
         g = torch.Generator().manual_seed(self.seed)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)

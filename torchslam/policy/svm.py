@@ -29,6 +29,7 @@ from sklearn.svm import SVC
 from torch import Tensor
 
 from .. import csrc
+from .base import feature_scaling
 
 
 class SVMClassifier:
@@ -77,9 +78,10 @@ class SVMClassifier:
         y = np.asarray(y, dtype=np.int64)
         if len(np.unique(y)) < 2:
             raise ValueError("SVMClassifier.fit: need at least two classes (use ConstantClassifier)")
-        self.mean = X.mean(0) if self.standardize else np.zeros(X.shape[1])
-        std = X.std(0) if self.standardize else np.ones(X.shape[1])
-        self.scale = np.where(std > 0, std, 1.0)
+        if self.standardize:
+            self.mean, self.scale = feature_scaling(X)
+        else:
+            self.mean, self.scale = np.zeros(X.shape[1]), np.ones(X.shape[1])
         svc = SVC(C=self.C, kernel="rbf", gamma=self.gamma, cache_size=self.cache_size)
         svc.fit((X - self.mean) / self.scale, y)
         self._svc = svc
