@@ -581,6 +581,18 @@ class EKFSLAM(nn.Module):
             cov = A @ cov @ A.mT + K @ R @ K.mT
         return mean, symmetrize(cov), nu * w[:, None], nis * w, ~g, g
 
+    def _sighting(
+        self, pose: Tensor, pose_rows: Tensor, zj: Tensor, R: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The inverse sensor model's new landmark for a first sighting ``zj (b, 2)`` from ``pose (b, 3)``:
+        its mean ``(b, 2)``, its covariance ``Smm = sym(Gx Pxx Gx^T + Gz R Gz^T)`` ``(b, 2, 2)`` and its
+        cross-covariance rows ``Gx P_x,* (b, 2, d)`` from the covariance's pose rows ``pose_rows (b, 3, d)``
+        (zero at the slot itself, whose columns are zero before initialisation)."""
+        m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
+        Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
+        Smm = symmetrize(Gx @ pose_rows[:, :, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT)
+        return m_new, Smm, Gx @ pose_rows
+
     def _initialise(
         self, pose: Tensor, pose_rows: Tensor, i: int, zj: Tensor, R: Tensor
     ) -> tuple[Tensor, Tensor]:
@@ -594,11 +606,8 @@ class EKFSLAM(nn.Module):
             The landmark mean ``(b, 2)`` and its covariance rows ``(b, 2, d)`` (cross-covariances with
             every state, ``Smm`` at the slot itself).
         """
-        m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
-        Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
-        Smm = Gx @ pose_rows[:, :, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT
-        cross = Gx @ pose_rows  # (b, 2, d); zero at the slot itself (its columns were zero)
-        rows = torch.cat((cross[:, :, :i], symmetrize(Smm), cross[:, :, i + LANDMARK_DIM :]), dim=2)
+        m_new, Smm, cross = self._sighting(pose, pose_rows, zj, R)
+        rows = torch.cat((cross[:, :, :i], Smm, cross[:, :, i + LANDMARK_DIM :]), dim=2)
         return m_new, rows
 
     def _initialise_rows(
@@ -608,13 +617,9 @@ class EKFSLAM(nn.Module):
         filters; ``zj (n, 2)``). Returns the new mean ``(B, d)``; ``cov (B, d, d)`` is written in place."""
         d = mean.shape[1]
         n = f_idx.shape[0]
-        pose = mean[f_idx, :POSE_DIM]
-        m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
-        Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
-        pose_rows = cov[f_idx, :POSE_DIM]  # (n, 3, d); the slot's own columns are zero
-        Smm = symmetrize(Gx @ pose_rows[:, :, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT)
+        m_new, Smm, cross = self._sighting(mean[f_idx, :POSE_DIM], cov[f_idx, :POSE_DIM], zj, R)
         cols = POSE_DIM + LANDMARK_DIM * j_idx[:, None] + torch.arange(LANDMARK_DIM, device=mean.device)
-        rows = (Gx @ pose_rows).scatter(2, cols[:, None, :].expand(n, LANDMARK_DIM, LANDMARK_DIM), Smm)
+        rows = cross.scatter(2, cols[:, None, :].expand(n, LANDMARK_DIM, LANDMARK_DIM), Smm)
         mean = mean.index_put((f_idx[:, None], cols), m_new)
         cov[f_idx[:, None], cols] = rows  # (n, 2, d): the slot's rows
         cov[f_idx[:, None, None], torch.arange(d, device=mean.device)[:, None], cols[:, None, :]] = rows.mT
