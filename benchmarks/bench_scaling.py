@@ -100,6 +100,7 @@ def main() -> None:
                     r["legs"] / b["legs"],
                     r["sim"] / b["sim"],
                     r["peak_rss_bytes"] / common.MIB,
+                    sum(st.get("capped", 0) for st in r["steps"]),
                 ]
             )
         if len(pts) > 1:
@@ -127,6 +128,7 @@ def main() -> None:
         "legs / base",
         "simulation / base",
         "peak RSS [MiB]",
+        "legs at the step cap",
     ]
     md = common.print_table("PSDP scaling", headers, rows)
     fm = common.print_table("fitted log-log exponents", ["axis", "fit", "exponent"], fits)
@@ -141,10 +143,9 @@ def main() -> None:
             f"{1 if args.quick else 3} runs (the machine is shared). The paper's cost is "
             "`n(n+1)/2 a m1 m2` legs; we also run one hand-controller leg per (state, rollout) per leg "
             "level (`a + 1`). A fitted exponent of 1 along m1, actions and T means simulation time grows "
-            "as the predicted leg count; L is not in the count and sets the cost per leg.\n\n"
-            + md
-            + "\n\n"
-            + fm
+            "as the predicted leg count; L is not in the count and sets the cost per leg. A leg that runs to "
+            "the step cap (`controller.max_steps`, last column) keeps the loop going for hundreds of steps "
+            "on a batch of one, which can dominate a small run's seconds.\n\n" + md + "\n\n" + fm
         )
         common.write_section(args.out, "bench_scaling", body)
 
