@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 from torchslam.config import evaluate as eval_schema
 from torchslam.config import sim as sim_schema
 from torchslam.evaluation import (
+    COMPARED_METRICS,
     METRICS,
     WIN_METRICS,
     SideResult,
@@ -146,8 +147,9 @@ def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert all(m["win_rate"][k] == 0.0 for k in WIN_METRICS)
-    assert all(m["comparisons"]["rl_vs_hand"]["tie_rate"][k] == 1.0 for k in WIN_METRICS)
+    assert set(m["win_rate"]) == set(COMPARED_METRICS) and set(WIN_METRICS) < set(COMPARED_METRICS)
+    assert all(m["win_rate"][k] == 0.0 for k in COMPARED_METRICS)
+    assert all(m["comparisons"]["rl_vs_hand"]["tie_rate"][k] == 1.0 for k in COMPARED_METRICS)
     for k in METRICS:
         assert m["rl"][k] == m["hand"][k]
         assert m["rl"]["per_leg"][k] == m["hand"]["per_leg"][k]

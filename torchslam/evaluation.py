@@ -18,10 +18,16 @@ Metrics per trial (lower is better for the first three; all at the end of the tr
 * ``map_sse``: sum of squared errors of the mapped landmark estimates [m^2];
 * ``path_length_ratio``: true path length / the sum of straight-line leg lengths from the start through
   the waypoints [-];
-* ``max_abs_turn_rad``: largest commanded heading change of one control step over the trial [rad].
+* ``max_abs_turn_rad``: largest commanded heading change of one control step over the trial [rad];
+* ``pose_sq_error``: squared error of the estimated position against the truth [m^2] (what the position
+  part of ``pose_trace`` claims to bound, on average);
+* ``pose_nees``: normalised estimation error squared of the pose, ``e^T P^-1 e`` with ``e`` the true
+  minus the estimated pose (heading wrapped) and ``P`` the pose covariance; its mean is 3 for a
+  consistent filter (Bar-Shalom, Li & Kirubarajan 2001, Sec. 5.4). Far above 3, the filter is
+  overconfident and its covariance trace understates the error.
 
 The win rate of side ``a`` over side ``b`` is the fraction of trials where ``a``'s final value is strictly
-lower than ``b``'s. Numerical core only: no config files, no file I/O, no plotting.
+lower than ``b``'s; it is reported for the paper's three (:data:`WIN_METRICS`) and for ``pose_sq_error``. Numerical core only: no config files, no file I/O, no plotting.
 """
 
 from __future__ import annotations
@@ -41,8 +47,11 @@ from .psdp import Policy, derive_seed
 from .rollout import LegResult, Simulator
 from .world import sample_waypoints
 
-METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
+PAPER_METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
+CONSISTENCY_METRICS = ("pose_sq_error", "pose_nees")  # is the pose covariance believable?
+METRICS = PAPER_METRICS + CONSISTENCY_METRICS
 WIN_METRICS = ("pose_trace", "map_trace", "map_sse")  # the paper's win-rate metrics (Figs. 3b, 5)
+COMPARED_METRICS = WIN_METRICS + ("pose_sq_error",)  # win rates in every comparison (the pose's truth check)
 
 
 @dataclass(frozen=True)
@@ -145,6 +154,20 @@ def straight_line_lengths(start: Tensor, waypoints: Tensor) -> Tensor:
     return (pts[:, 1:] - pts[:, :-1]).square().sum(-1).sqrt().T
 
 
+def pose_consistency(res: LegResult) -> tuple[Tensor, Tensor]:
+    """``(B,)`` squared position error [m^2] and ``(B,)`` pose NEES at the end of a leg (module
+    docstring). The pseudo-inverse keeps a singular covariance (a noise-free run) finite: zero error in a
+    zero-variance direction adds nothing."""
+    from .geometry import wrap_angle
+
+    est = res.belief.mean[:, :3]
+    err = torch.cat((res.true_pose[:, :2] - est[:, :2], wrap_angle(res.true_pose[:, 2:] - est[:, 2:])), -1)
+    P = res.belief.cov[:, :3, :3].double()
+    e = err.double()
+    nees = (e[:, None, :] @ torch.linalg.pinv(P, hermitian=True) @ e[:, :, None])[:, 0, 0]
+    return e[:, :2].square().sum(-1), nees
+
+
 def side_metrics(legs: list[LegResult], trials: StartStates) -> SideResult:
     """Per-trial and per-leg metrics of one side's legs on ``trials`` (module docstring)."""
     N = len(legs)
@@ -155,12 +178,15 @@ def side_metrics(legs: list[LegResult], trials: StartStates) -> SideResult:
     straight = np_(straight_line_lengths(trials.true_pose[:, :2], trials.waypoints[:, :N]))  # (N, B)
     path = np.stack([np_(r.path_length) for r in legs])
     turn = np.stack([np_(r.max_abs_turn) for r in legs])
+    consistency = [pose_consistency(r) for r in legs]
     per_leg = {
         "pose_trace": np.stack([np_(r.pose_trace) for r in legs]),
         "map_trace": np.stack([np_(r.map_trace) for r in legs]),
         "map_sse": np.stack([np_(r.map_sse) for r in legs]),
         "path_length_ratio": path / straight,
         "max_abs_turn_rad": turn,
+        "pose_sq_error": np.stack([np_(c[0]) for c in consistency]),
+        "pose_nees": np.stack([np_(c[1]) for c in consistency]),
     }
     per_trial = {
         "pose_trace": per_leg["pose_trace"][-1],
@@ -168,6 +194,8 @@ def side_metrics(legs: list[LegResult], trials: StartStates) -> SideResult:
         "map_sse": per_leg["map_sse"][-1],
         "path_length_ratio": path.sum(0) / straight.sum(0),
         "max_abs_turn_rad": turn.max(0),
+        "pose_sq_error": per_leg["pose_sq_error"][-1],
+        "pose_nees": per_leg["pose_nees"][-1],
     }
     reached = np.stack([r.reached.detach().cpu().numpy() for r in legs])
     return SideResult(legs, per_trial, per_leg, reached)
@@ -251,7 +279,7 @@ def compare(a: SideResult, b: SideResult) -> dict[str, Any]:
         d = a.per_trial[m] - b.per_trial[m]
         mean, _, sem = _stats(d)
         out["difference_mean"][m], out["difference_sem"][m] = mean, sem
-    for m in WIN_METRICS:
+    for m in COMPARED_METRICS:
         x, y = a.per_trial[m], b.per_trial[m]
         n = x.shape[0]
         wins, ties = int((x < y).sum()), int((x == y).sum())

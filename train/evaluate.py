@@ -291,7 +291,7 @@ def main(cfg: DictConfig) -> None:
             f"  {side:8s} pose trace {s['pose_trace']:.4f} +- {s['sem']['pose_trace']:.4f}, map trace "
             f"{s['map_trace']:.4f} +- {s['sem']['map_trace']:.4f}, SSE {s['map_sse']:.4f}, path ratio "
             f"{s['path_length_ratio']:.3f}, max turn {s['max_abs_turn_rad']:.3f} rad, "
-            f"{s['capped_legs']} capped legs"
+            f"pose NEES {s['pose_nees']:.1f}, {s['capped_legs']} capped legs"
         )
 
     for side in sides:

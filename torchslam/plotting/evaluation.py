@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from ..evaluation import METRICS, WIN_METRICS, SideResult, landmark_covariances  # noqa: E402
+from ..evaluation import PAPER_METRICS, WIN_METRICS, SideResult, landmark_covariances  # noqa: E402
 from ..mdp import StartStates  # noqa: E402
 
 UNITS = {
@@ -24,6 +24,8 @@ UNITS = {
     "map_sse": "map SSE [m^2]",
     "path_length_ratio": "path / straight line [-]",
     "max_abs_turn_rad": "max turn per step [rad]",
+    "pose_sq_error": "pose squared error [m^2]",
+    "pose_nees": "pose NEES (3: consistent) [-]",
 }
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 
@@ -33,7 +35,7 @@ def plot_summary(
     *,
     sides: Sequence[str] = ("rl", "hand"),
     labels: Sequence[str] | None = None,
-    metrics: Sequence[str] = METRICS,
+    metrics: Sequence[str] = PAPER_METRICS,
     comparison: str | None = None,
     title: str = "",
 ) -> Figure:
@@ -83,7 +85,7 @@ def plot_sweep(
     xlabel: str,
     sides: Sequence[str] = ("rl", "hand"),
     labels: Sequence[str] | None = None,
-    metrics: Sequence[str] = METRICS,
+    metrics: Sequence[str] = PAPER_METRICS,
     comparison: str | None = "rl_vs_hand",
     logx: bool = False,
     title: str = "",
