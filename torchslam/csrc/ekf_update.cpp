@@ -290,14 +290,20 @@ inline std::array<T, 4> matrix2(const torch::Tensor& R) {
   return {r[0], r[1], r[2], r[3]};
 }
 
+// EKFSLAM.step, each filter's prediction and sequential update in one pass over its covariance: an
+// active filter is predicted (filter_predict) and then updated with its visible slots (filter_update);
+// an inactive one keeps its belief and updates no slot (its visible slots are masked out), only its
+// heading is re-wrapped as the update does. control == nullptr: no prediction (sequential_update).
 template <typename T>
-void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor& z,
-                const torch::Tensor& visible, const torch::Tensor& R, double gate, torch::Tensor& innovation,
-                torch::Tensor& nis, torch::Tensor& updated, torch::Tensor& initialized, torch::Tensor& gated) {
+void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor* control,
+              const torch::Tensor& z, const torch::Tensor& visible, const bool* act, const torch::Tensor& R,
+              const Motion<T>& motion, double gate, torch::Tensor& innovation, torch::Tensor& nis,
+              torch::Tensor& updated, torch::Tensor& initialized, torch::Tensor& gated) {
   const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
   T* mu = mean.data_ptr<T>();
   T* P = cov.data_ptr<T>();
   bool* in = init.data_ptr<bool>();
+  const T* u = control == nullptr ? nullptr : control->data_ptr<T>();
   const T* zz = z.data_ptr<T>();
   const bool* vis = visible.data_ptr<bool>();
   const std::array<T, 4> Rv = matrix2<T>(R);
@@ -310,18 +316,25 @@ void update_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, co
   at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
     std::vector<T> scratch(6 * d);
     std::vector<int64_t> idx(d);
+    const std::unique_ptr<bool[]> hidden(new bool[std::max<int64_t>(L, 1)]());  // an inactive filter's mask
     for (int64_t b = lo; b < hi; ++b) {
+      const bool on = act == nullptr || act[b];
+      if (b + 1 < hi) prefetch_cov(P + (b + 1) * d * d, d, in + (b + 1) * L, L);
       const int64_t n = active_indices(in + b * L, L, idx.data());
-      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, vis + b * L, Rv.data(), thr, L,
+      if (on && u != nullptr) filter_predict<T>(mu + b * d, P + b * d * d, d, u + 2 * b, motion, idx.data(), n);
+      std::fill_n(inn + b * 2 * L, 2 * L, T(0));  // the diagnostics arrive unfilled (torch.empty)
+      std::fill_n(ni + b * L, L, T(0));
+      std::fill_n(up + b * L, L, false);
+      std::fill_n(ini + b * L, L, false);
+      std::fill_n(ga + b * L, L, false);
+      const bool* seen = on ? vis + b * L : hidden.get();
+      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, seen, Rv.data(), thr, L,
                        inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data(),
                        idx.data(), n);
     }
   });
 }
 
-// In place on mean (B, d), cov (B, d, d), init (B, L) and the zero-filled outputs innovation (B, L, 2),
-// nis (B, L), updated / initialized / gated (B, L); z (B, L, 2), visible (B, L), R (2, 2). All CPU,
-// contiguous, one floating dtype (float32 or float64); masks bool.
 // The shapes, devices and dtypes sequential_update and step need (see there); `name` prefixes the errors.
 void check_update_args(const char* name, const torch::Tensor& mean, const torch::Tensor& cov,
                        const torch::Tensor& init, const torch::Tensor& z, const torch::Tensor& visible,
@@ -355,9 +368,11 @@ void sequential_update(torch::Tensor mean, torch::Tensor cov, torch::Tensor init
                        torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized, torch::Tensor gated) {
   check_update_args("sequential_update", mean, cov, init, z, visible, innovation, nis, updated, initialized, gated);
   if (mean.scalar_type() == torch::kFloat64) {
-    update_all<double>(mean, cov, init, z, visible, R, gate, innovation, nis, updated, initialized, gated);
+    step_all<double>(mean, cov, init, nullptr, z, visible, nullptr, R, Motion<double>{}, gate, innovation, nis, updated,
+                     initialized, gated);
   } else if (mean.scalar_type() == torch::kFloat32) {
-    update_all<float>(mean, cov, init, z, visible, R, gate, innovation, nis, updated, initialized, gated);
+    step_all<float>(mean, cov, init, nullptr, z, visible, nullptr, R, Motion<float>{}, gate, innovation, nis, updated,
+                    initialized, gated);
   } else {
     TORCH_CHECK(false, "sequential_update: float32 or float64 only");
   }
@@ -397,51 +412,6 @@ void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch:
   }
 }
 
-// EKFSLAM.step, each filter's prediction and sequential update in one pass over its covariance: an
-// active filter is predicted (filter_predict) and then updated with its visible slots (filter_update);
-// an inactive one keeps its belief and updates no slot (its visible slots are masked out), only its
-// heading is re-wrapped as the update does.
-template <typename T>
-void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor& control,
-              const torch::Tensor& z, const torch::Tensor& visible, const bool* act, const torch::Tensor& R,
-              const Motion<T>& motion, double gate, torch::Tensor& innovation, torch::Tensor& nis,
-              torch::Tensor& updated, torch::Tensor& initialized, torch::Tensor& gated) {
-  const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
-  T* mu = mean.data_ptr<T>();
-  T* P = cov.data_ptr<T>();
-  bool* in = init.data_ptr<bool>();
-  const T* u = control.data_ptr<T>();
-  const T* zz = z.data_ptr<T>();
-  const bool* vis = visible.data_ptr<bool>();
-  const std::array<T, 4> Rv = matrix2<T>(R);
-  const T thr = static_cast<T>(gate);
-  T* inn = innovation.data_ptr<T>();
-  T* ni = nis.data_ptr<T>();
-  bool* up = updated.data_ptr<bool>();
-  bool* ini = initialized.data_ptr<bool>();
-  bool* ga = gated.data_ptr<bool>();
-  at::parallel_for(0, B, 256, [&](int64_t lo, int64_t hi) {
-    std::vector<T> scratch(6 * d);
-    std::vector<int64_t> idx(d);
-    const std::unique_ptr<bool[]> hidden(new bool[std::max<int64_t>(L, 1)]());  // an inactive filter's mask
-    for (int64_t b = lo; b < hi; ++b) {
-      const bool on = act == nullptr || act[b];
-      if (b + 1 < hi) prefetch_cov(P + (b + 1) * d * d, d, in + (b + 1) * L, L);
-      const int64_t n = active_indices(in + b * L, L, idx.data());
-      if (on) filter_predict<T>(mu + b * d, P + b * d * d, d, u + 2 * b, motion, idx.data(), n);
-      std::fill_n(inn + b * 2 * L, 2 * L, T(0));  // the diagnostics arrive unfilled (torch.empty)
-      std::fill_n(ni + b * L, L, T(0));
-      std::fill_n(up + b * L, L, false);
-      std::fill_n(ini + b * L, L, false);
-      std::fill_n(ga + b * L, L, false);
-      const bool* seen = on ? vis + b * L : hidden.get();
-      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, seen, Rv.data(), thr, L,
-                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data(),
-                       idx.data(), n);
-    }
-  });
-}
-
 // One filter step in place: the arguments of sequential_update (the diagnostics innovation ... gated
 // need not be zero-filled: every entry is written) plus control (B, 2) of the same dtype,
 // active (B,) bool or None (all active), and the motion model's sigma_trans, sigma_theta, floor_trans,
@@ -464,12 +434,12 @@ void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tens
   }
   if (mean.scalar_type() == torch::kFloat64) {
     const Motion<double> m{sigma_trans, sigma_theta, floor_trans, floor_theta};
-    step_all<double>(mean, cov, init, control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
+    step_all<double>(mean, cov, init, &control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
                      gated);
   } else if (mean.scalar_type() == torch::kFloat32) {
     const Motion<float> m{static_cast<float>(sigma_trans), static_cast<float>(sigma_theta),
                           static_cast<float>(floor_trans), static_cast<float>(floor_theta)};
-    step_all<float>(mean, cov, init, control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
+    step_all<float>(mean, cov, init, &control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
                     gated);
   } else {
     TORCH_CHECK(false, "step: float32 or float64 only");
