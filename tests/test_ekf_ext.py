@@ -410,3 +410,16 @@ def test_fused_step_is_the_same_on_two_threads(ext):
     assert torch.equal(b1.mean, b2.mean) and torch.equal(b1.cov, b2.cov)
     assert torch.equal(b1.initialized, b2.initialized) and torch.equal(i1.nis, i2.nis)
     assert int(i1.updated.sum()) > 0
+
+
+def test_other_devices_and_dtypes_take_the_torch_code(ext):
+    """The compiled kernels are CPU float32/float64 only: any other device (a GPU run; ``meta`` stands in
+    for it here, it has no data), a mixed dtype or a non-contiguous covariance gets ``None`` from
+    ``_extension``, so the call runs the torch reference."""
+    ekf = EKFSLAM(MotionModel(), RangeBearingSensor(), backend="cpp")
+    mean, cov = torch.zeros(2, 7, dtype=F64), torch.eye(7, dtype=F64).expand(2, 7, 7).contiguous()
+    assert ekf._extension(mean, cov) is not None
+    assert ekf._extension(mean.to("meta"), cov.to("meta")) is None
+    assert ekf._extension(mean.half(), cov.half()) is None
+    assert ekf._extension(mean, cov, torch.zeros(2, 2, dtype=F32)) is None
+    assert ekf._extension(mean, cov.mT) is None  # not contiguous
