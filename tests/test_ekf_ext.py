@@ -65,19 +65,25 @@ def _run_pair(dtype, gate_prob, setting, B=64, L=10, steps=50, seed=7):
             yield bt, it, bc, ic
 
 
+def _assert_same_float64(bt, it, bc, ic, seen):
+    """Torch belief/info ``bt, it`` == compiled ``bc, ic`` to 1e-12 (float64), masks exactly; counts the
+    updated / initialized / gated slots into ``seen``."""
+    assert torch.equal(bt.initialized, bc.initialized)
+    for f in ("updated", "initialized", "gated"):
+        assert torch.equal(getattr(it, f), getattr(ic, f)), f
+        seen[f] += int(getattr(it, f).sum())
+    torch.testing.assert_close(bc.mean, bt.mean, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(bc.cov, bt.cov, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(ic.innovation, it.innovation, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(ic.nis, it.nis, rtol=1e-11, atol=1e-12)  # NIS ~ nu^2 / S: 1/S amplifies
+
+
 @pytest.mark.parametrize("gate_prob", [None, 0.9])
 @pytest.mark.parametrize("setting", ["dense", "sparse"])
 def test_compiled_equals_torch_float64(ext, gate_prob, setting):
     seen = {"updated": 0, "initialized": 0, "gated": 0}
     for bt, it, bc, ic in _run_pair(F64, gate_prob, setting):
-        assert torch.equal(bt.initialized, bc.initialized)
-        for f in ("updated", "initialized", "gated"):
-            assert torch.equal(getattr(it, f), getattr(ic, f)), f
-            seen[f] += int(getattr(it, f).sum())
-        torch.testing.assert_close(bc.mean, bt.mean, rtol=1e-12, atol=1e-12)
-        torch.testing.assert_close(bc.cov, bt.cov, rtol=1e-12, atol=1e-12)
-        torch.testing.assert_close(ic.innovation, it.innovation, rtol=1e-12, atol=1e-12)
-        torch.testing.assert_close(ic.nis, it.nis, rtol=1e-11, atol=1e-12)  # NIS ~ nu^2 / S: 1/S amplifies
+        _assert_same_float64(bt, it, bc, ic, seen)
     assert seen["updated"] > 100 and seen["initialized"] > 50  # the scenario exercises both branches
     assert (seen["gated"] > 0) == (gate_prob is not None)
 
@@ -280,14 +286,7 @@ def test_fused_step_equals_torch_float64(counting, gate_prob, setting):
     seen = {"updated": 0, "initialized": 0, "gated": 0, "inactive": 0}
     counting.calls.clear()
     for bt, it, bc, ic, active in _run_fused_pair(F64, gate_prob, setting):
-        assert torch.equal(bt.initialized, bc.initialized)
-        for f in ("updated", "initialized", "gated"):
-            assert torch.equal(getattr(it, f), getattr(ic, f)), f
-            seen[f] += int(getattr(it, f).sum())
-        torch.testing.assert_close(bc.mean, bt.mean, rtol=1e-12, atol=1e-12)
-        torch.testing.assert_close(bc.cov, bt.cov, rtol=1e-12, atol=1e-12)
-        torch.testing.assert_close(ic.innovation, it.innovation, rtol=1e-12, atol=1e-12)
-        torch.testing.assert_close(ic.nis, it.nis, rtol=1e-11, atol=1e-12)  # NIS ~ nu^2 / S: 1/S amplifies
+        _assert_same_float64(bt, it, bc, ic, seen)
         if active is not None:
             seen["inactive"] += int((~active).sum())
             assert not (ic.updated | ic.initialized | ic.gated)[~active].any()

@@ -156,13 +156,14 @@ def _block_diag(blocks: Tensor) -> Tensor:
     return out.reshape(b, m, r, m * s)
 
 
-def _new_info(mean: Tensor, init: Tensor, *, zero: bool = True) -> UpdateInfo:
-    """:class:`UpdateInfo` tensors for ``B`` filters with ``L`` slots (``mean (B, d)``, ``init (B, L)``)
-    for the compiled kernels to fill in: zero-filled, or uninitialised where the kernel writes every
-    entry."""
+def _new_info(mean: Tensor, init: Tensor) -> UpdateInfo:
+    """Uninitialised :class:`UpdateInfo` tensors for ``B`` filters with ``L`` slots (``mean (B, d)``,
+    ``init (B, L)``): the compiled kernels write every entry."""
     B, L = init.shape
-    new, like = (mean.new_zeros, torch.zeros_like) if zero else (mean.new_empty, torch.empty_like)
-    return UpdateInfo(new(B, L, 2), new(B, L), like(init), like(init), like(init))
+    return UpdateInfo(
+        mean.new_empty(B, L, 2), mean.new_empty(B, L), torch.empty_like(init), torch.empty_like(init),
+        torch.empty_like(init),
+    )  # fmt: skip
 
 
 def initial_belief(pose_mean: Pose, pose_cov: Tensor, num_landmarks: int) -> Belief:
@@ -408,7 +409,8 @@ class EKFSLAM(nn.Module):
         self, ext, belief: Belief, z: Measurement, visible: Tensor, R: Tensor, overwrite: bool
     ) -> tuple[Belief, UpdateInfo]:
         """:meth:`_update_sequential` by the compiled loop: ``mean``, ``cov`` (copies unless ``overwrite``)
-        and the new mask are written in place, the diagnostics into fresh zeros."""
+        and the new mask are written in place, the diagnostics into fresh tensors (the kernel writes every
+        entry)."""
         mean, cov, init = belief
         if not overwrite:
             mean, cov = mean.clone(), cov.clone()
@@ -703,7 +705,7 @@ class EKFSLAM(nn.Module):
         if not overwrite:
             mean, cov = mean.clone(), cov.clone()
         new_init = init.clone()
-        info = _new_info(mean, init, zero=False)  # the kernel writes every entry
+        info = _new_info(mean, init)
         act = None if active is None else active.contiguous()
         with torch.no_grad():  # in place on tensors that need no grad (checked by the caller)
             ext.step(

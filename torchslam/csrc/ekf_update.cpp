@@ -360,8 +360,9 @@ void check_update_args(const char* name, const torch::Tensor& mean, const torch:
               name, ": one floating dtype");
 }
 
-// In place on mean (B, d), cov (B, d, d), init (B, L) and the zero-filled outputs innovation (B, L, 2),
-// nis (B, L), updated / initialized / gated (B, L); z (B, L, 2), visible (B, L), R (2, 2). All CPU,
+// In place on mean (B, d), cov (B, d, d), init (B, L) and the outputs innovation (B, L, 2), nis (B, L),
+// updated / initialized / gated (B, L) (every entry written: zeros where a slot was not updated);
+// z (B, L, 2), visible (B, L), R (2, 2). All CPU,
 // contiguous, one floating dtype (float32 or float64); masks bool.
 void sequential_update(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor z,
                        torch::Tensor visible, torch::Tensor R, double gate, torch::Tensor innovation,
@@ -412,8 +413,7 @@ void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch:
   }
 }
 
-// One filter step in place: the arguments of sequential_update (the diagnostics innovation ... gated
-// need not be zero-filled: every entry is written) plus control (B, 2) of the same dtype,
+// One filter step in place: the arguments of sequential_update plus control (B, 2) of the same dtype,
 // active (B,) bool or None (all active), and the motion model's sigma_trans, sigma_theta, floor_trans,
 // floor_theta (eqs. (5)-(6), rounded to the dtype as MotionModel.noise_std rounds them).
 void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor control, torch::Tensor z,
