@@ -1,0 +1,161 @@
+"""torchslam.bounds and train/win_bounds.py: the win-rate bounds on planted data and on the simulator."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torchslam.bounds import draw_values, win_bounds
+from torchslam.config.sim import GROUPS, action_set, build_simulator, initial_pose_cov
+from torchslam.psdp import PSDP, PSDPSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bounds_by_hand():
+    # N = 2 states, R = 2 draws (D_1 = draw 0 chooses, D_2 = draw 1 scores), A = 2 actions
+    values = np.array(
+        [
+            [[1.0, 0.0], [0.0, 1.0]],  # state 0: action 0 wins draw 0, action 1 wins draw 1
+            [[1.0, 1.0], [1.0, 0.0]],  # state 1: both win draw 0, action 0 wins draw 1
+        ]
+    )
+    hand = np.full((2, 2), 0.5)
+    out = win_bounds(values, hand, np.array([[0.0], [1.0]]), grid=(0.1,))
+    assert out["per_draw_oracle"] == 1.0
+    # state 0 chooses action 0 (draw 0), which loses draw 1; state 1 chooses action 0 (first argmax), wins
+    assert out["world_aware"] == 0.5
+    # on D_1 action 0 wins both states, action 1 one: action 0 for all, scored on D_2: 0 and 1
+    assert out["one_action"] == 0.5
+    # leave-one-out: each state takes its neighbour's D_1 choice (state 1's tie -> action 0; state 0's
+    # action 0), so both states play action 0
+    assert out["features_only_by_h"] == {0.1: 0.5}
+    assert out["hand_ties"] == 0.0
+
+
+def test_bounds_separate_what_the_win_depends_on():
+    rng = np.random.default_rng(0)
+    N, R, A = 400, 8, 4
+    x = rng.uniform(-1, 1, size=(N, 1))
+    hand = np.zeros((N, R))
+    # the winning action is a function of the feature (x > 0: action 0, else action 1): features suffice
+    good = np.where(x[:, 0] > 0, 0, 1)
+    values = -np.ones((N, R, A))
+    values[np.arange(N), :, good] = 1.0
+    out = win_bounds(values, hand, x)
+    assert out["per_draw_oracle"] == 1.0 and out["world_aware"] == 1.0
+    assert out["features_only"] > 0.97
+    assert 0.4 < out["one_action"] < 0.6
+    # the winning action depends on a hidden per-state variable (the map): only world_aware finds it
+    hidden = rng.integers(0, A, size=N)
+    values = -np.ones((N, R, A))
+    values[np.arange(N), :, hidden] = 1.0
+    out = win_bounds(values, hand, x)
+    assert out["world_aware"] == 1.0
+    assert out["features_only"] < 0.4
+    # every action wins half of the draws at random (noise luck): only the per-draw oracle is high
+    values = np.where(rng.random((N, R, A)) < 0.5, 1.0, -1.0)
+    out = win_bounds(values, hand, x)
+    assert out["per_draw_oracle"] > 0.9
+    assert 0.4 < out["world_aware"] < 0.65 and 0.4 < out["features_only"] < 0.65
+
+
+def test_bounds_reject_bad_shapes():
+    with pytest.raises(ValueError, match="want"):
+        win_bounds(np.zeros((3, 2, 4)), np.zeros((3, 3)), np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="R >= 2"):
+        win_bounds(np.zeros((3, 1, 4)), np.zeros((3, 1)), np.zeros((3, 1)))
+
+
+def _learner(sigma_theta=0.3, sigma_trans=0.05, num_landmarks=5, horizon=1, actions=6):
+    groups = {name: cls() for name, cls in GROUPS.items()}
+    groups["noise"].sigma_theta, groups["noise"].sigma_trans = sigma_theta, sigma_trans
+    acts = action_set(groups.pop("actions"), actions)
+    sim = build_simulator(**groups)
+    settings = PSDPSettings(horizon=horizon, m1=6, num_landmarks=num_landmarks, seed=3, chunk_size=64)
+    return PSDP(
+        sim,
+        acts,
+        settings,
+        pose_cov=initial_pose_cov(groups["filter"]),
+        make_classifier=None,
+        dtype=torch.float64,
+    )
+
+
+def test_draw_values_share_draws_and_repeat():
+    learner = _learner()
+    states = learner.start_states(1)
+    a = draw_values(learner, states, 3, seed=1)
+    b = draw_values(learner, states, 3, seed=1)
+    assert a.values.shape == (6, 3, 6) and a.hand.shape == (6, 3) and a.features.shape == (6, 2)
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.hand, b.hand)
+    # the draws of a state differ (noise), while every action of a draw sees the same landmarks
+    assert np.abs(np.diff(a.hand, axis=1)).max() > 0
+    c = draw_values(learner, states, 3, seed=2)
+    assert not np.array_equal(a.hand, c.hand)
+
+
+def test_draw_values_without_noise_or_landmarks_are_deterministic():
+    # no motion noise and no landmarks: every draw of a state is the same, so knowing the draw buys nothing
+    learner = _learner(sigma_theta=0.0, sigma_trans=0.0, num_landmarks=0)
+    dv = draw_values(learner, learner.start_states(1), 4, seed=0)
+    np.testing.assert_allclose(dv.values, dv.values[:, :1].repeat(4, 1), rtol=0, atol=1e-12)
+    out = win_bounds(dv.values, dv.hand, dv.features)
+    assert out["per_draw_oracle"] == out["world_aware"]
+
+
+def test_draw_values_refuse_other_horizons_and_single_draws():
+    with pytest.raises(ValueError, match="horizon"):
+        draw_values(_learner(horizon=2), _learner(horizon=2).start_states(1), 2, seed=0)
+    learner = _learner()
+    with pytest.raises(ValueError, match="draws"):
+        draw_values(learner, learner.start_states(1), 1, seed=0)
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("win_bounds", ROOT / "train" / "win_bounds.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_script_end_to_end(tmp_path, capsys):
+    mod = _script()
+    out = tmp_path / "b.json"
+    args = [
+        "--states",
+        "6",
+        "--draws",
+        "2",
+        "--json",
+        str(out),
+        "psdp.num_actions=4",
+        "world.num_landmarks=3",
+    ]
+    assert mod.main(args) == 0
+    res = json.loads(out.read_text())
+    for k in ("per_draw_oracle", "world_aware", "features_only", "one_action"):
+        assert 0.0 <= res[k] <= 1.0
+    assert res["states"] == 6 and res["draws"] == 2 and res["seed"] == 2
+    assert res["config"]["world"]["num_landmarks"] == 3
+    assert "per-draw oracle" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--states", "1"], "--states"),
+        (["--draws", "1"], "--draws"),
+        (["--states", "4", "horizon=2"], "horizon"),
+        (["--states", "4", "noise.sigma_theta=-1"], "noise.sigma_theta"),
+    ],
+)
+def test_script_bad_input(args, field, capsys):
+    assert _script().main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and field in err and "\n" not in err
