@@ -124,6 +124,8 @@ def test_every_config_group_composes():
         ["experiment=paper_one_step"],
         ["experiment=paper_four_step"],
         ["experiment=smoke", "policy=mlp"],
+        ["experiment=full_range_one_step"],
+        ["experiment=full_range_four_step"],
     ]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         for ov in overrides:
@@ -135,6 +137,11 @@ def test_every_config_group_composes():
         assert (d.psdp.m1, d.psdp.m2, d.psdp.num_actions, d.world.size) == (1000, 1, 160, 35.0)
         assert (d.policy.C, d.policy.gamma) == (5.0, 0.2)
         assert compose(config_name="psdp", overrides=["experiment=paper_four_step"]).horizon == 4
+        # the full-range variants: the paper's scale with every landmark in range; the command line wins
+        for name, horizon in (("full_range_one_step", 1), ("full_range_four_step", 4)):
+            v = compose(config_name="psdp", overrides=[f"experiment={name}", "noise.sigma_theta=0.2"])
+            assert (v.horizon, v.psdp.m1, v.psdp.num_actions) == (horizon, 1000, 160)
+            assert v.sensor.max_range > d.world.size * 2**0.5 and v.noise.sigma_theta == 0.2
 
 
 def test_smoothed_labels_and_the_refit_tool(tmp_path):
