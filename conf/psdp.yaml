@@ -30,6 +30,8 @@ psdp:
   labels: argmax       # argmax: the paper's best-action labels; smoothed: kernel-smoothed values (docs/training.md)
   label_bandwidth: 0.0 # smoothed labels only: kernel width in feature std units; 0 = leave-one-out choice per step
   save_data: true      # write policy/data_<t>.npz (features, action values, hand values, labels) per step
+  warmup: none         # start states of step t: none (paper: a fresh belief) or hand (after t - 1 hand legs)
+  warmup_extra: 0      # hand legs added before every step's start states
 reward:
   metric: trace
 

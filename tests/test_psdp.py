@@ -98,3 +98,53 @@ def test_settings_validation():
         PSDPSettings(horizon=0)
     with pytest.raises(ValueError, match="reward.metric"):
         PSDPSettings(metric="max")
+    with pytest.raises(ValueError, match="psdp.warmup:"):
+        PSDPSettings(warmup="policy")
+    with pytest.raises(ValueError, match="psdp.warmup_extra"):
+        PSDPSettings(warmup_extra=-1)
+
+
+def test_warmup_legs_schedule():
+    assert [PSDPSettings(horizon=4).warmup_legs(t) for t in (1, 2, 4)] == [0, 0, 0]
+    assert [PSDPSettings(horizon=4, warmup="hand").warmup_legs(t) for t in (1, 2, 4)] == [0, 1, 3]
+    assert [PSDPSettings(horizon=1, warmup_extra=2).warmup_legs(t) for t in (1,)] == [2]
+
+
+def test_hand_warmup_starts_where_the_hand_controller_arrives():
+    acts = sample_action_set(4, seed=1)
+    kw = dict(horizon=3, m1=16, num_landmarks=8, seed=5)
+
+    def learner(**extra):
+        return PSDP(
+            _sim(), acts, PSDPSettings(**kw, **extra), pose_cov=P0, make_classifier=None, dtype=torch.float64
+        )
+
+    fresh, warm = learner().start_states(3), learner(warmup="hand").start_states(3)
+    # step 1 is never warmed up, so it samples exactly the paper's fresh states
+    for a, b in zip(learner().start_states(1), learner(warmup="hand").start_states(1), strict=True):
+        for x, y in zip(
+            a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,), strict=True
+        ):
+            torch.testing.assert_close(x, y, rtol=0, atol=0)
+    # two hand legs later: the list has shifted twice, the robot stands at the old second waypoint
+    torch.testing.assert_close(warm.waypoints[:, 0], fresh.waypoints[:, 2], rtol=0, atol=0)
+    torch.testing.assert_close(warm.landmarks, fresh.landmarks, rtol=0, atol=0)
+    # without motion noise and landmarks the hand's estimate ends within controller.goal_tolerance (0.3 m)
+    # of each goal (otherwise a landmark update mid-leg can move the estimate off its straight line)
+    quiet = PSDP(
+        Simulator(MotionModel(0.0, 0.0), RangeBearingSensor(max_range=6.0)),
+        acts,
+        PSDPSettings(**{**kw, "num_landmarks": 0}, warmup="hand"),
+        pose_cov=P0,
+        make_classifier=None,
+        dtype=torch.float64,
+    ).start_states(3)
+    assert (quiet.belief.pose[:, :2] - fresh.waypoints[:, 1]).norm(dim=-1).max() <= 0.3 + 1e-9
+    # the belief carries what the legs did: a grown pose covariance and mapped landmarks
+    assert bool((uncertainty(warm.belief, "trace") > uncertainty(fresh.belief, "trace")).all())
+    assert int(warm.belief.initialized.sum()) > 0 == int(fresh.belief.initialized.sum())
+    # reproducible, and the extra legs add to the schedule
+    again = learner(warmup="hand").start_states(3)
+    torch.testing.assert_close(again.belief.cov, warm.belief.cov, rtol=0, atol=0)
+    more = learner(warmup="hand", warmup_extra=1).start_states(3)
+    torch.testing.assert_close(more.waypoints[:, 0], warm.waypoints[:, 1], rtol=0, atol=0)

@@ -98,6 +98,8 @@ def test_multirun_sweep(tmp_path):
         (["horizon=0"], "horizon"),
         (["noise.sigma_theta=nan"], "noise.sigma_theta"),
         (["reward.metric=max"], "reward.metric"),
+        (["psdp.warmup=policy"], "psdp.warmup: must be one of"),
+        (["psdp.warmup_extra=-2"], "psdp.warmup_extra"),
         (["world.min_travel=40"], "world.max_travel: must be finite, > 0 and >= world.min_travel=40.0"),
     ],
 )

@@ -3,6 +3,9 @@
 For ``t = T`` down to ``1``:
 
 1. sample ``m1`` start states from the proposal distribution (:func:`torchslam.mdp.sample_start_states`);
+   with ``warmup="hand"`` the hand controller first drives ``t - 1`` legs from them (plus
+   ``warmup_extra``), so that step ``t`` is trained on beliefs like those met at leg ``t`` (Bagnell et
+   al.'s baseline distribution ``mu_t``; the paper samples fresh states for every step, the default);
 2. value every action ``a`` of the fixed action set by ``m2`` rollouts that take ``a`` for leg ``t`` and
    then follow the already learned ``pi_{t+1..T}``: ``V(s, a) = u_t - u_{T+1}`` (the telescoped sum of
    the per-leg rewards ``u_k - u_{k+1}``);
@@ -35,6 +38,8 @@ from .noise import GroupedNoise
 from .policy.base import Classifier, ConstantClassifier
 from .rollout import Simulator
 
+WARMUP_MODES = ("none", "hand")
+
 
 def derive_seed(*parts: object) -> int:
     """A 63-bit seed from a tuple of plain values (stable across runs and platforms)."""
@@ -59,6 +64,8 @@ class PSDPSettings:
     seed: int = 0
     labels: str = "argmax"  # "argmax" (paper) or "smoothed" (torchslam.labels)
     label_bandwidth: float = 0.0  # smoothed labels: h > 0, or 0 = leave-one-out choice per step
+    warmup: str = "none"  # "none" (paper: a fresh belief at every step) or "hand" (t - 1 hand legs first)
+    warmup_extra: int = 0  # hand legs added before the start states of every step
 
     def __post_init__(self) -> None:
         for name in ("horizon", "m1", "m2", "chunk_size"):
@@ -75,6 +82,14 @@ class PSDPSettings:
             raise ValueError(f"psdp.label_bandwidth: must be >= 0, got {self.label_bandwidth}")
         if self.metric not in ("trace", "det"):
             raise ValueError(f"reward.metric: must be 'trace' or 'det', got {self.metric!r}")
+        if self.warmup not in WARMUP_MODES:
+            raise ValueError(f"psdp.warmup: must be one of {WARMUP_MODES}, got {self.warmup!r}")
+        if not (isinstance(self.warmup_extra, int) and self.warmup_extra >= 0):
+            raise ValueError(f"psdp.warmup_extra: must be an integer >= 0, got {self.warmup_extra!r}")
+
+    def warmup_legs(self, t: int) -> int:
+        """Hand-controller legs run before the start states of step ``t`` are valued."""
+        return (t - 1 if self.warmup == "hand" else 0) + self.warmup_extra
 
 
 class StepData(NamedTuple):
@@ -226,9 +241,45 @@ class PSDP:
         def f(x: Tensor) -> Tensor:
             return x.to(device=self.device, dtype=self.dtype) if x.is_floating_point() else x.to(self.device)
 
-        return StartStates(
+        st = StartStates(
             f(st.true_pose), type(st.belief)(*(f(x) for x in st.belief)), f(st.landmarks), f(st.waypoints)
         )
+        return self.warm_up(st, s.warmup_legs(t), key=(s.seed, "warmup", t))
+
+    def warm_up(self, states: StartStates, legs: int, *, key: tuple) -> StartStates:
+        """Run ``legs`` hand-controller legs from ``states``, shifting the waypoint list after each.
+
+        The returned states are where the hand controller stands after those legs: its true pose, its
+        belief (grown pose covariance, the landmarks it mapped) and the waypoints still ahead. Each
+        state has its own noise (streams keyed by ``(*key, leg)``). With ``legs = 0`` the states are
+        returned unchanged.
+        """
+        s = self.settings
+        n = states.true_pose.shape[0]
+        groups = torch.arange(n, device=self.device)
+        true_pose, belief, wps = states.true_pose, states.belief, states.waypoints
+        with torch.no_grad():
+            for leg in range(legs):
+                gen = torch.Generator().manual_seed(derive_seed(*key, leg))
+                res = self.sim.leg(
+                    true_pose=true_pose,
+                    belief=belief,
+                    landmarks=states.landmarks,
+                    goal=wps[:, 0],
+                    action=None,
+                    noise=GroupedNoise(groups, gen, n),
+                )
+                true_pose, belief = res.true_pose, res.belief
+                wps = shift_waypoints(
+                    wps,
+                    groups,
+                    groups,
+                    min_travel=s.min_travel,
+                    max_travel=s.max_travel,
+                    size=s.size,
+                    generator=gen,
+                )
+        return StartStates(true_pose, belief, states.landmarks, wps)
 
     # rollouts -------------------------------------------------------------------------------------------
     def rollout(

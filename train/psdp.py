@@ -197,6 +197,8 @@ def main(cfg: DictConfig) -> None:
             seed=cfg.seed,
             labels=cfg.psdp.labels,
             label_bandwidth=cfg.psdp.label_bandwidth,
+            warmup=cfg.psdp.warmup,
+            warmup_extra=cfg.psdp.warmup_extra,
         )
         make = make_classifier_factory(cfg, cfg.psdp.num_actions)
         actions = action_set(cfg.actions, cfg.psdp.num_actions)

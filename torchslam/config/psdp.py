@@ -26,6 +26,8 @@ class PSDPConfig:
     labels: str = "argmax"  # "argmax" (paper: best action per state) or "smoothed" (torchslam.labels)
     label_bandwidth: float = 0.0  # smoothed labels: kernel width h > 0 [std units], 0 = leave-one-out choice
     save_data: bool = True  # also write each step's features, action values and labels (policy/data_t.npz)
+    warmup: str = "none"  # start states of step t: "none" (paper: fresh) or "hand" (after t - 1 hand legs)
+    warmup_extra: int = 0  # hand legs added before every step's start states (e.g. for iterated use)
 
 
 @dataclass
