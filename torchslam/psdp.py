@@ -36,7 +36,7 @@ from .labels import LABEL_MODES, make_labels
 from .mdp import StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
 from .noise import GroupedNoise
 from .policy.base import Classifier, ConstantClassifier
-from .rollout import Simulator
+from .rollout import LegResult, Simulator
 
 WARMUP_MODES = ("none", "hand")
 
@@ -254,32 +254,51 @@ class PSDP:
         state has its own noise (streams keyed by ``(*key, leg)``). With ``legs = 0`` the states are
         returned unchanged.
         """
-        s = self.settings
         n = states.true_pose.shape[0]
         groups = torch.arange(n, device=self.device)
-        true_pose, belief, wps = states.true_pose, states.belief, states.waypoints
         with torch.no_grad():
             for leg in range(legs):
                 gen = torch.Generator().manual_seed(derive_seed(*key, leg))
-                res = self.sim.leg(
-                    true_pose=true_pose,
-                    belief=belief,
-                    landmarks=states.landmarks,
-                    goal=wps[:, 0],
-                    action=None,
-                    noise=GroupedNoise(groups, gen, n),
-                )
-                true_pose, belief = res.true_pose, res.belief
-                wps = shift_waypoints(
-                    wps,
-                    groups,
-                    groups,
-                    min_travel=s.min_travel,
-                    max_travel=s.max_travel,
-                    size=s.size,
-                    generator=gen,
-                )
-        return StartStates(true_pose, belief, states.landmarks, wps)
+                states, _ = self._leg(states, None, groups, groups, n, gen, shift=True)
+        return states
+
+    def _leg(
+        self,
+        states: StartStates,
+        action: Tensor | None,
+        groups: Tensor,
+        reps: Tensor,
+        num_groups: int,
+        gen: torch.Generator,
+        *,
+        shift: bool,
+    ) -> tuple[StartStates, LegResult]:
+        """One leg of every element towards its first waypoint, then (``shift``) the waypoint transition.
+
+        ``groups`` ``(B,)`` are the noise groups (common random numbers within a group), ``reps``
+        ``(G,)`` one element of each group; the leg and the new waypoints draw from ``gen``.
+        """
+        s = self.settings
+        res = self.sim.leg(
+            true_pose=states.true_pose,
+            belief=states.belief,
+            landmarks=states.landmarks,
+            goal=states.waypoints[:, 0],
+            action=action,
+            noise=GroupedNoise(groups, gen, num_groups),
+        )
+        wps = states.waypoints
+        if shift:
+            wps = shift_waypoints(
+                wps,
+                groups,
+                reps,
+                min_travel=s.min_travel,
+                max_travel=s.max_travel,
+                size=s.size,
+                generator=gen,
+            )
+        return StartStates(res.true_pose, res.belief, states.landmarks, wps), res
 
     # rollouts -------------------------------------------------------------------------------------------
     def rollout(
@@ -303,7 +322,6 @@ class PSDP:
             0, groups.flip(0), torch.arange(len(groups) - 1, -1, -1, device=self.device)
         )
         u0 = uncertainty(states.belief, s.metric)
-        true_pose, belief, wps = states.true_pose, states.belief, states.waypoints
         capped, infer = 0, 0.0
         act_set = self.actions
         for k in range(t, s.horizon + 1):
@@ -311,31 +329,13 @@ class PSDP:
                 action = first
             else:
                 t0 = time.perf_counter()
-                labels = policies[k - t - 1].predict_torch(waypoint_features(belief.pose, wps))
-                action = act_set[labels.to(self.device)]
+                feats = waypoint_features(states.belief.pose, states.waypoints)
+                action = act_set[policies[k - t - 1].predict_torch(feats).to(self.device)]
                 infer += time.perf_counter() - t0
             gen = torch.Generator().manual_seed(derive_seed(*key, "leg", k))
-            res = self.sim.leg(
-                true_pose=true_pose,
-                belief=belief,
-                landmarks=states.landmarks,
-                goal=wps[:, 0],
-                action=action,
-                noise=GroupedNoise(groups, gen, G),
-            )
+            states, res = self._leg(states, action, groups, reps, G, gen, shift=k < s.horizon)
             capped += int((~res.reached).sum())
-            true_pose, belief = res.true_pose, res.belief
-            if k < s.horizon:
-                wps = shift_waypoints(
-                    wps,
-                    groups,
-                    reps,
-                    min_travel=s.min_travel,
-                    max_travel=s.max_travel,
-                    size=s.size,
-                    generator=gen,
-                )
-        return u0 - uncertainty(belief, s.metric), capped, infer
+        return u0 - uncertainty(states.belief, s.metric), capped, infer
 
     def value_states(self, t: int, states: StartStates, policies: Sequence[Classifier]) -> StepData:
         """Values of every action (and of the hand controller) for ``states`` at step ``t``."""
