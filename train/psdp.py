@@ -100,6 +100,27 @@ def validate(cfg: DictConfig) -> None:
     need(cfg.num_threads >= 0, f"num_threads: must be >= 0, got {cfg.num_threads}")
 
 
+def psdp_settings(cfg: DictConfig) -> PSDPSettings:
+    """The learner's settings from a composed ``conf/psdp.yaml`` (raises ValueError on a bad value)."""
+    return PSDPSettings(
+        horizon=cfg.horizon,
+        m1=cfg.psdp.m1,
+        m2=cfg.psdp.m2,
+        chunk_size=cfg.psdp.chunk_size,
+        metric=cfg.reward.metric,
+        size=cfg.world.size,
+        num_landmarks=cfg.world.num_landmarks,
+        min_travel=cfg.world.min_travel,
+        max_travel=cfg.world.max_travel,
+        margin=cfg.world.start_margin,
+        seed=cfg.seed,
+        labels=cfg.psdp.labels,
+        label_bandwidth=cfg.psdp.label_bandwidth,
+        warmup=cfg.psdp.warmup,
+        warmup_extra=cfg.psdp.warmup_extra,
+    )
+
+
 def make_classifier_factory(cfg: DictConfig, num_actions: int):
     p = cfg.policy
     if p.name == "svm":
@@ -183,23 +204,7 @@ def main(cfg: DictConfig) -> None:
             world=cfg.world, noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter
         )
         pose_cov = initial_pose_cov(cfg.filter)
-        settings = PSDPSettings(
-            horizon=cfg.horizon,
-            m1=cfg.psdp.m1,
-            m2=cfg.psdp.m2,
-            chunk_size=cfg.psdp.chunk_size,
-            metric=cfg.reward.metric,
-            size=cfg.world.size,
-            num_landmarks=cfg.world.num_landmarks,
-            min_travel=cfg.world.min_travel,
-            max_travel=cfg.world.max_travel,
-            margin=cfg.world.start_margin,
-            seed=cfg.seed,
-            labels=cfg.psdp.labels,
-            label_bandwidth=cfg.psdp.label_bandwidth,
-            warmup=cfg.psdp.warmup,
-            warmup_extra=cfg.psdp.warmup_extra,
-        )
+        settings = psdp_settings(cfg)
         make = make_classifier_factory(cfg, cfg.psdp.num_actions)
         actions = action_set(cfg.actions, cfg.psdp.num_actions)
     except ValueError as e:

@@ -8,8 +8,8 @@ with the given overrides, the same ``key=value`` syntax as ``train/psdp.py``), r
 random numbers within a draw), and prints the bounds of :mod:`torchslam.bounds`: the per-draw oracle,
 a policy that knows the landmarks, a policy of the features alone (one row per bandwidth), and a single
 action for every state. Only training-distribution states are used, never test trials. The states are
-those a training run with ``seed=--seed`` would sample (default 2: neither the training seed 0 nor the
-eval seed 1). Markdown on stdout, optionally JSON (``--json``).
+those step 1 of a training run with ``seed=--seed`` would sample (default 2: neither the training seed
+0 nor the eval seed 1), ``psdp.warmup_extra`` hand legs included. Markdown on stdout, optionally JSON (``--json``).
 
 Cost: ``states * draws * (num_actions + 1)`` legs (1000 x 16 x 161 = 2.6 M legs, about 6 min on one
 core with the compiled filter).
@@ -18,6 +18,7 @@ core with the compiled filter).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import json
 import sys
@@ -34,7 +35,7 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from torchslam.bounds import draw_values, win_bounds  # noqa: E402
 from torchslam.config.sim import action_set, build_simulator, initial_pose_cov  # noqa: E402
-from torchslam.psdp import PSDP, PSDPSettings  # noqa: E402
+from torchslam.psdp import PSDP  # noqa: E402
 
 # train/psdp.py registers the config schemas and resolvers and owns the config checks: reuse them
 _spec = importlib.util.spec_from_file_location("_train_psdp", ROOT / "train" / "psdp.py")
@@ -54,19 +55,8 @@ def run(states: int, draws: int, seed: int, overrides: list[str]) -> dict:
     sim = build_simulator(
         world=cfg.world, noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter
     ).to(cfg.device)
-    settings = PSDPSettings(
-        horizon=cfg.horizon,
-        m1=states,
-        m2=1,
-        chunk_size=cfg.psdp.chunk_size,
-        metric=cfg.reward.metric,
-        size=cfg.world.size,
-        num_landmarks=cfg.world.num_landmarks,
-        min_travel=cfg.world.min_travel,
-        max_travel=cfg.world.max_travel,
-        margin=cfg.world.start_margin,
-        seed=seed,
-    )
+    # the training run's settings (world, warm-up, seed), with the states and draws of this probe
+    settings = dataclasses.replace(_train.psdp_settings(cfg), m1=states, m2=1)
     learner = PSDP(
         sim,
         action_set(cfg.actions, cfg.psdp.num_actions),
