@@ -41,7 +41,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import torch
 
 from .labels import BANDWIDTH_GRID, smoothed_values
 from .mdp import StartStates, waypoint_features
@@ -80,28 +79,10 @@ def draw_values(learner: PSDP, states: StartStates, draws: int, *, seed: int) ->
         raise ValueError(f"horizon: the bounds are for one-step policies, got {learner.settings.horizon}")
     if draws < 2:
         raise ValueError(f"draws: must be >= 2 (one half chooses, the other scores), got {draws}")
-    A = learner.actions.shape[0]
-    N = states.true_pose.shape[0]
-    per_chunk = max(1, learner.settings.chunk_size // (A * draws))
-    values = np.zeros((N, draws, A))
-    hand = np.zeros((N, draws))
-    capped = 0
-    with torch.no_grad():
-        for c0 in range(0, N, per_chunk):
-            c1 = min(N, c0 + per_chunk)
-            ns = c1 - c0
-            # element (state i, draw r, action a) -> index ((i * R) + r) * A + a; group = (i, r)
-            pair = torch.arange(ns * draws, device=learner.device)
-            idx = c0 + pair.repeat_interleave(A) // draws
-            first = learner.actions.repeat(ns * draws, 1)
-            key = (seed, "bounds", c0)
-            v, cap, _ = learner.rollout(1, states.index(idx), first, pair.repeat_interleave(A), [], key)
-            vh, caph, _ = learner.rollout(1, states.index(c0 + pair // draws), None, pair, [], key)
-            values[c0:c1] = v.reshape(ns, draws, A).double().cpu().numpy()
-            hand[c0:c1] = vh.reshape(ns, draws).double().cpu().numpy()
-            capped += cap + caph
+    d = learner.value_draws(1, states, [], draws, key=(seed, "bounds"))
+    values, hand = d.values.double().cpu().numpy(), d.hand.double().cpu().numpy()
     feats = waypoint_features(states.belief.pose, states.waypoints).double().cpu().numpy()
-    return DrawValues(values, hand, feats, capped)
+    return DrawValues(values, hand, feats, d.capped_legs)
 
 
 def win_bounds(

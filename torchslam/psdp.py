@@ -92,6 +92,23 @@ class PSDPSettings:
         return (t - 1 if self.warmup == "hand" else 0) + self.warmup_extra
 
 
+class Draws(NamedTuple):
+    """Raw rollout values of :meth:`PSDP.value_draws`.
+
+    Attributes:
+        values: ``(N, R, A)`` value of action ``a`` in draw ``r`` of state ``i``.
+        hand: ``(N, R)`` the hand controller's value in the same draws.
+        capped_legs, sim_seconds, infer_seconds: legs stopped by the step cap, simulation and
+            classifier-inference time.
+    """
+
+    values: Tensor
+    hand: Tensor
+    capped_legs: int
+    sim_seconds: float
+    infer_seconds: float
+
+
 class StepData(NamedTuple):
     """What one PSDP step produced (numpy, for logging and the manifest)."""
 
@@ -337,43 +354,56 @@ class PSDP:
             capped += int((~res.reached).sum())
         return u0 - uncertainty(states.belief, s.metric), capped, infer
 
-    def value_states(self, t: int, states: StartStates, policies: Sequence[Classifier]) -> StepData:
-        """Values of every action (and of the hand controller) for ``states`` at step ``t``."""
-        s = self.settings
-        A, m2, n = self.actions.shape[0], s.m2, states.true_pose.shape[0]
-        per_chunk = max(1, s.chunk_size // (A * m2))
-        values = np.zeros((n, A))
-        hand = np.zeros(n)
+    def value_draws(
+        self, t: int, states: StartStates, policies: Sequence[Classifier], draws: int, key: tuple
+    ) -> Draws:
+        """Every action and the hand controller at step ``t`` in ``draws`` draws of each state.
+
+        The actions and the hand controller of one (state, draw) pair share its noise (common random
+        numbers); the streams of a chunk starting at state ``c0`` are keyed by ``(*key, c0)``.
+        """
+        A, n = self.actions.shape[0], states.true_pose.shape[0]
+        per_chunk = max(1, self.settings.chunk_size // (A * draws))
+        values, hand = [], []
         capped, sim_s, inf_s = 0, 0.0, 0.0
         with torch.no_grad():
             for c0 in range(0, n, per_chunk):
                 c1 = min(n, c0 + per_chunk)
                 ns = c1 - c0
                 t0 = time.perf_counter()
-                # element (state i, rollout r, action a) -> index ((i * m2) + r) * A + a
-                pair = torch.arange(ns * m2, device=self.device)
-                idx = c0 + pair.repeat_interleave(A) // m2
+                # element (state i, draw r, action a) -> index ((i * draws) + r) * A + a
+                pair = torch.arange(ns * draws, device=self.device)
+                idx = c0 + pair.repeat_interleave(A) // draws
                 groups = pair.repeat_interleave(A)
-                first = self.actions.repeat(ns * m2, 1)
-                key = (s.seed, "noise", t, c0)
-                v, cap, inf = self.rollout(t, states.index(idx), first, groups, policies, key)
-                # hand controller on the same (state, rollout) pairs and the same draws
-                vh, caph, infh = self.rollout(t, states.index(c0 + pair // m2), None, pair, policies, key)
+                first = self.actions.repeat(ns * draws, 1)
+                k = (*key, c0)
+                v, cap, inf = self.rollout(t, states.index(idx), first, groups, policies, k)
+                # hand controller on the same (state, draw) pairs and the same draws
+                vh, caph, infh = self.rollout(t, states.index(c0 + pair // draws), None, pair, policies, k)
                 if not bool(torch.isfinite(v).all()):
                     bad = int((~torch.isfinite(v)).nonzero()[0, 0])
                     raise FloatingPointError(
-                        f"PSDP step {t}: non-finite value for state {c0 + bad // (A * m2)}"
+                        f"PSDP step {t}: non-finite value for state {c0 + bad // (A * draws)}"
                     )
-                values[c0:c1] = v.reshape(ns, m2, A).mean(1).double().cpu().numpy()
-                hand[c0:c1] = vh.reshape(ns, m2).mean(1).double().cpu().numpy()
+                values.append(v.reshape(ns, draws, A))
+                hand.append(vh.reshape(ns, draws))
                 capped += cap + caph
                 inf_s += inf + infh
                 sim_s += time.perf_counter() - t0 - inf - infh
                 if self.progress is not None:
                     self.progress(t, c1, n)
+        return Draws(torch.cat(values), torch.cat(hand), capped, sim_s, inf_s)
+
+    def value_states(self, t: int, states: StartStates, policies: Sequence[Classifier]) -> StepData:
+        """Values of every action (and of the hand controller) for ``states`` at step ``t``: the mean
+        over ``m2`` draws (:meth:`value_draws`)."""
+        s = self.settings
+        d = self.value_draws(t, states, policies, s.m2, key=(s.seed, "noise", t))
+        values = d.values.mean(1).double().cpu().numpy()
+        hand = d.hand.mean(1).double().cpu().numpy()
         feats = waypoint_features(states.belief.pose, states.waypoints).double().cpu().numpy()
         labels, h = make_labels(feats, values, s.labels, s.label_bandwidth)
-        return StepData(t, feats, values, hand, labels, capped, sim_s, inf_s, h)
+        return StepData(t, feats, values, hand, labels, d.capped_legs, d.sim_seconds, d.infer_seconds, h)
 
     def fit(self, t: int, data: StepData) -> Classifier:
         """Fit ``pi_t`` (a constant classifier when every state has the same label)."""
