@@ -42,8 +42,7 @@ from torchslam.config.sim import (
 )
 from torchslam.controller import SplineTracker
 from torchslam.mdp import sample_start_states, waypoint_features
-from torchslam.policy import MLPClassifier, SVMClassifier
-from torchslam.psdp import Policy
+from torchslam.policy import MLPClassifier, Policy, SVMClassifier
 
 
 def states(n: int, seed: int):

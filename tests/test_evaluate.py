@@ -30,8 +30,7 @@ from torchslam.evaluation import (
     flatten,
     sample_trials,
 )
-from torchslam.policy.base import ConstantClassifier
-from torchslam.psdp import Policy
+from torchslam.policy import ConstantClassifier, Policy
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"

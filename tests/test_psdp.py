@@ -5,8 +5,9 @@ import torch
 from torchslam import MotionModel, RangeBearingSensor
 from torchslam.episodes import policy_step, run_episodes
 from torchslam.mdp import sample_start_states, uncertainty, waypoint_features
+from torchslam.policy import Policy
 from torchslam.policy.svm import SVMClassifier
-from torchslam.psdp import PSDP, Policy, PSDPSettings
+from torchslam.psdp import PSDP, PSDPSettings
 from torchslam.rollout import Simulator
 from torchslam.spline import sample_action_set
 

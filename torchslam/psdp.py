@@ -35,6 +35,7 @@ from torch import Tensor
 from .labels import LABEL_MODES, make_labels
 from .mdp import StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
 from .noise import GroupedNoise
+from .policy import Policy
 from .policy.base import Classifier, ConstantClassifier
 from .rollout import LegResult, Simulator
 
@@ -179,32 +180,6 @@ def cross_validate(
         "policy_beats_hand_fraction": float((v > hand_values).mean()),
         "distinct_predictions": int(len(np.unique(pred))),
     }
-
-
-class Policy:
-    """A non-stationary policy ``pi_1..pi_T`` over a fixed action set.
-
-    Args:
-        classifiers: ``T`` classifiers; ``classifiers[t - 1]`` is ``pi_t``.
-        actions: ``(A, 3)`` the action set the labels index.
-    """
-
-    def __init__(self, classifiers: Sequence[Classifier], actions: Tensor) -> None:
-        self.classifiers = list(classifiers)
-        self.actions = actions
-
-    @property
-    def horizon(self) -> int:
-        return len(self.classifiers)
-
-    def labels(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
-        """``(B,)`` action labels of ``pi_t`` (1-based ``t``) for estimated poses and ``(B, K, 2)`` waypoints."""
-        return self.classifiers[t - 1].predict_torch(waypoint_features(pose, waypoints))
-
-    def act(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
-        """``(B, 3)`` spline actions of ``pi_t``."""
-        labels = self.labels(t, pose, waypoints)
-        return self.actions.to(device=pose.device, dtype=pose.dtype)[labels.to(pose.device)]
 
 
 class PSDP:

@@ -2,6 +2,7 @@
 
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
+from .policy import Policy
 from .svm import SVMClassifier
 
-__all__ = ["Classifier", "ConstantClassifier", "MLPClassifier", "SVMClassifier"]
+__all__ = ["Classifier", "ConstantClassifier", "MLPClassifier", "Policy", "SVMClassifier"]

@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..psdp import Policy
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
+from .policy import Policy
 from .svm import SVMClassifier
 
 MANIFEST = "manifest.json"
@@ -134,7 +134,7 @@ def load_policy(run_dir: str | Path, device: str = "cpu", dtype: torch.dtype = t
         run_dir: the Hydra run directory (or its ``policy/`` subdirectory).
 
     Returns:
-        :class:`~torchslam.psdp.Policy` with ``horizon`` steps; ``policy.act(t, pose, waypoints)``.
+        :class:`~torchslam.policy.Policy` with ``horizon`` steps; ``policy.act(t, pose, waypoints)``.
     """
     policy_dir, manifest = read_manifest(run_dir)
     steps = manifest.get("steps", {})

@@ -1,0 +1,42 @@
+"""The runtime non-stationary policy ``pi_1..pi_T``: one per-step classifier per leg over a fixed action set.
+
+PSDP (:mod:`torchslam.psdp`) learns it, :func:`torchslam.policy.io.load_policy` reads it from a run
+directory, and :func:`torchslam.episodes.run_episodes` drives legs with it. ``pi_t`` sees the features of
+:func:`torchslam.mdp.waypoint_features` (the robot-frame range and bearing of the next ``K`` waypoints
+from the estimated pose) and returns an index into the ``(A, 3)`` action set.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import Tensor
+
+from ..mdp import waypoint_features
+from .base import Classifier
+
+
+class Policy:
+    """A non-stationary policy ``pi_1..pi_T`` over a fixed action set.
+
+    Args:
+        classifiers: ``T`` classifiers; ``classifiers[t - 1]`` is ``pi_t``.
+        actions: ``(A, 3)`` the action set the labels index.
+    """
+
+    def __init__(self, classifiers: Sequence[Classifier], actions: Tensor) -> None:
+        self.classifiers = list(classifiers)
+        self.actions = actions
+
+    @property
+    def horizon(self) -> int:
+        return len(self.classifiers)
+
+    def labels(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
+        """``(B,)`` action labels of ``pi_t`` (1-based ``t``) for estimated poses and ``(B, K, 2)`` waypoints."""
+        return self.classifiers[t - 1].predict_torch(waypoint_features(pose, waypoints))
+
+    def act(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
+        """``(B, 3)`` spline actions of ``pi_t``."""
+        labels = self.labels(t, pose, waypoints)
+        return self.actions.to(device=pose.device, dtype=pose.dtype)[labels.to(pose.device)]
