@@ -12,9 +12,8 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from .noise import GroupedNoise
+from .noise import GroupedNoise, derive_seed
 from .policy import Policy
-from .psdp import derive_seed
 from .rollout import LegResult, Simulator
 from .types import Belief, Landmarks, Pose
 

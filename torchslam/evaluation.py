@@ -43,8 +43,8 @@ from torch import Tensor
 
 from .episodes import run_episodes
 from .mdp import StartStates, sample_start_states
+from .noise import derive_seed
 from .policy import Policy
-from .psdp import derive_seed
 from .rollout import LegResult, Simulator
 from .world import sample_waypoints
 

@@ -9,15 +9,23 @@ step, so that the caller decides what is shared. Per step a source returns
 :class:`GroupedNoise` gives *common random numbers*: batch elements with the same group id (e.g. all the
 actions tried from one PSDP start state, or the learned and the hand controller on one test trial) get
 identical draws at every step, and different groups get independent ones. :class:`FixedNoise` replays
-pre-drawn tensors, which is what "realised noise held fixed" means for gradients.
+pre-drawn tensors, which is what "realised noise held fixed" means for gradients. :func:`derive_seed`
+keys every stream by a tuple of plain values (step, chunk, leg, ...), never by a running stream.
 """
 
 from __future__ import annotations
 
+import hashlib
 from typing import Protocol
 
 import torch
 from torch import Tensor
+
+
+def derive_seed(*parts: object) -> int:
+    """A 63-bit seed from a tuple of plain values (stable across runs and platforms)."""
+    digest = hashlib.sha256(repr(parts).encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
 
 
 class NoiseSource(Protocol):

@@ -22,7 +22,6 @@ stream as its actions. The cost is ``sum_t (T - t + 1) * A * m1 * m2 = T(T+1)/2 
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -34,18 +33,12 @@ from torch import Tensor
 
 from .labels import LABEL_MODES, make_labels
 from .mdp import StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
-from .noise import GroupedNoise
+from .noise import GroupedNoise, derive_seed
 from .policy import Policy
 from .policy.base import Classifier, ConstantClassifier
 from .rollout import LegResult, Simulator
 
 WARMUP_MODES = ("none", "hand")
-
-
-def derive_seed(*parts: object) -> int:
-    """A 63-bit seed from a tuple of plain values (stable across runs and platforms)."""
-    digest = hashlib.sha256(repr(parts).encode()).digest()
-    return int.from_bytes(digest[:8], "little") >> 1
 
 
 @dataclass(frozen=True)
