@@ -215,7 +215,7 @@ def test_min_range_above_max_range_raises() -> None:
 def test_visible_squared_ranges_match_sqrt_ranges_at_the_boundary(dtype, max_range, min_range) -> None:
     """The omnidirectional ``visible`` (squared ranges vs :func:`sqrt_bound`) selects exactly what the
     ranges of ``forward`` compared with the limits select, for the floats either side of each limit."""
-    from torchslam.sensor import sqrt_bound
+    from torchslam.geometry import sqrt_bound
 
     sensor = RangeBearingSensor(max_range=max_range, min_range=min_range)
     inf = torch.tensor(math.inf, dtype=dtype)

@@ -22,8 +22,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from .geometry import wrap_angle
-from .sensor import sqrt_bound
+from .geometry import sqrt_bound, wrap_angle
 from .spline import spline_coefficients, spline_eval
 from .types import Pose
 
@@ -137,7 +136,7 @@ class SplineTracker:
         Only the ``carrot_window`` samples from the previous index on are searched; when none of them is
         ``d`` away the window's last sample is the carrot (the search moves on from there next step).
         The window is a row of one strided ``unfold`` view of the path and the distance test compares
-        squared distances with :func:`~torchslam.sensor.sqrt_bound` (no ``sqrt`` over the window): the
+        squared distances with :func:`~torchslam.geometry.sqrt_bound` (no ``sqrt`` over the window): the
         same index and point, bit for bit, as gathering the window and comparing ``sqrt`` distances.
         """
         p = self.params

@@ -21,45 +21,15 @@ Example:
 
 from __future__ import annotations
 
-import functools
 import math
 
 import torch
 from torch import Tensor, nn
 
-from .geometry import wrap_angle
+from .geometry import sqrt_bound, wrap_angle
 from .types import Landmarks, Measurement, Pose
 
 _EPS_SQ = 1e-12  # [m^2] keeps sqrt/atan2 differentiable for a robot exactly on a landmark
-
-
-@functools.lru_cache(maxsize=256)
-def sqrt_bound(value: float, dtype: torch.dtype, *, upper: bool) -> float:
-    """Bound ``c`` on ``q`` that reproduces a comparison of the rounded ``sqrt(q)`` with ``value``.
-
-    With ``v = value`` rounded to ``dtype`` and ``fl`` the (correctly rounded, monotone) ``sqrt`` of
-    ``dtype``: ``upper=True`` gives the largest ``c`` with ``fl(sqrt(c)) <= v``, so that
-    ``fl(sqrt(q)) <= v  <=>  q <= c``; ``upper=False`` the smallest ``c`` with ``fl(sqrt(c)) >= v``, so that
-    ``fl(sqrt(q)) >= v  <=>  q >= c``. Squared ranges compared with ``c`` therefore select exactly what the
-    ranges compared with ``value`` select (``value**2`` alone can differ at the boundary by a rounding).
-    Computed once per ``(value, dtype)`` (a few ``nextafter`` steps from ``v * v``).
-    """
-    if not math.isfinite(value):
-        return value
-    v = torch.tensor(value, dtype=dtype)
-    x = v * v
-    inf = torch.tensor(math.inf, dtype=dtype)
-    if upper:
-        while bool(x.sqrt() > v):
-            x = torch.nextafter(x, -inf)
-        while bool((nx := torch.nextafter(x, inf)).sqrt() <= v):
-            x = nx
-    else:
-        while bool(x.sqrt() < v):
-            x = torch.nextafter(x, inf)
-        while bool((nx := torch.nextafter(x, -inf)).sqrt() >= v):
-            x = nx
-    return float(x)
 
 
 class RangeBearingSensor(nn.Module):
