@@ -2,7 +2,10 @@ import pytest
 import torch
 
 from torchslam import MotionModel, RangeBearingSensor, initial_belief
-from torchslam.noise import FixedNoise, GroupedNoise
+from torchslam.episodes import run_episodes
+from torchslam.mdp import waypoint_features
+from torchslam.noise import FixedNoise, GroupedNoise, derive_seed
+from torchslam.policy import Policy
 from torchslam.rollout import Simulator
 from torchslam.spline import sample_action_set
 from torchslam.world import sample_landmarks, sample_next_waypoint, sample_poses, sample_waypoints
@@ -118,44 +121,70 @@ def test_metrics_are_consistent():
     assert (res.pose_det > 0).all() and (res.map_trace >= 0).all()
 
 
-def test_multi_leg_with_policy_and_tensor_actions_agree():
-    B, L, N = 4, 6, 3
+class _FixedLabels:
+    """A per-step classifier that returns fixed labels and records the features it was shown."""
+
+    kind = "fixed"
+
+    def __init__(self, labels, seen):
+        self.labels, self.seen = labels, seen
+
+    def predict_torch(self, X):
+        self.seen.append(X.clone())
+        return self.labels
+
+
+def test_multi_leg_policy_equals_chained_legs():
+    """run_episodes (the multi-leg loop evaluation uses) with a policy is the chain of single legs with the
+    actions the policy picks: bitwise equal, pi_{n+1} sees the window of waypoints n..n+K-1 from the belief
+    leg n starts with, and each leg starts where the previous one ended."""
+    B, L, N, K = 4, 6, 3, 2
     g = torch.Generator().manual_seed(5)
     pose = sample_poses(B, 20.0, margin=2.0, generator=g)
-    goals = sample_waypoints(pose[:, :2], N, 3.0, 6.0, 20.0, generator=g)
+    wps = sample_waypoints(pose[:, :2], N + K - 1, 3.0, 6.0, 20.0, generator=g)
     lms = sample_landmarks(B, L, 20.0, generator=g)
-    acts = sample_action_set(B * N, seed=1).reshape(B, N, 3)
+    flat = sample_action_set(B * N, seed=1)
+    acts = flat.reshape(B, N, 3)  # acts[i, n] = flat[i * N + n]
     bel = initial_belief(pose, 1e-3 * torch.eye(3, dtype=F64), L)
     sim = _sim()
     seen = []
+    policy = Policy([_FixedLabels(torch.arange(B) * N + n, seen) for n in range(N)], flat)
 
-    def policy(n, belief, remaining):
-        seen.append(remaining.shape[1])
-        return acts[:, n]
-
-    r1 = sim.legs(
+    r1 = run_episodes(
+        sim,
+        policy,
         true_pose=pose,
         belief=bel,
         landmarks=lms,
-        goals=goals,
-        actions=acts,
-        noise=GroupedNoise.independent(B, 0),
+        waypoints=wps,
+        num_legs=N,
+        window=K,
+        noise_seed=0,
     )
-    r2 = sim.legs(
-        true_pose=pose,
-        belief=bel,
-        landmarks=lms,
-        goals=goals,
-        actions=policy,
-        noise=GroupedNoise.independent(B, 0),
-    )
-    assert seen == [3, 2, 1]
-    assert len(r1) == N
-    for a, b in zip(r1, r2):
-        torch.testing.assert_close(a.pose_trace, b.pose_trace, rtol=0, atol=0)
+    r2, starts = [], []
+    true, b = pose, bel
+    for n in range(N):
+        starts.append(b)
+        res = sim.leg(
+            true_pose=true,
+            belief=b,
+            landmarks=lms,
+            goal=wps[:, n],
+            action=acts[:, n],
+            noise=GroupedNoise.independent(B, derive_seed(0, "leg", n)),
+        )
+        r2.append(res)
+        true, b = res.true_pose, res.belief
+    assert len(r1) == N and len(seen) == N
+    for n in range(N):
+        assert torch.equal(seen[n], waypoint_features(starts[n].pose, wps[:, n : n + K]))
+    for x, y in zip(r1, r2):
+        for f in FIELDS:
+            torch.testing.assert_close(getattr(x, f), getattr(y, f), rtol=0, atol=0)
+        torch.testing.assert_close(x.belief.cov, y.belief.cov, rtol=0, atol=0)
     # each leg starts where the previous ended: the later legs started near the previous goal
     for n in range(N - 1):
-        assert ((r1[n].belief.pose[:, :2] - goals[:, n]).norm(dim=-1) < sim.params.goal_tolerance).all()
+        assert ((r1[n].belief.pose[:, :2] - wps[:, n]).norm(dim=-1) < sim.params.goal_tolerance).all()
 
 
 def test_no_landmarks_runs():

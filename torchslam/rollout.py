@@ -19,7 +19,6 @@ translation), the largest commanded heading change of a single control step, ste
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
@@ -90,10 +89,6 @@ def _write_back(
     if in_place:
         return [o.index_copy_(0, rows, w) for o, w in zip(out, work)]
     return [o.index_copy(0, rows, w) for o, w in zip(out, work)]
-
-
-# A policy for multi-leg rollouts: (leg index, belief, remaining goals (B, n, 2)) -> action (B, 3) or None
-LegPolicy = Callable[[int, Belief, Tensor], Tensor | None]
 
 
 class Simulator(nn.Module):
@@ -273,43 +268,3 @@ class Simulator(nn.Module):
         return LegResult(
             true_pose, belief, trace, det, map_uncertainty(belief), sse, path, max_turn, steps, reached, traj
         )
-
-    def legs(
-        self,
-        *,
-        true_pose: Pose,
-        belief: Belief,
-        landmarks: Landmarks,
-        goals: Tensor,
-        actions: Tensor | LegPolicy | None,
-        noise: NoiseSource,
-        record: bool = False,
-    ) -> list[LegResult]:
-        """Run a sequence of legs through ``goals (B, N, 2)``.
-
-        Args:
-            actions: ``(B, N, 3)`` fixed actions per leg; a :data:`LegPolicy` called before each leg with
-                the leg index, the current belief and the remaining goals ``(B, N - n, 2)``; or ``None``
-                for the hand controller on every leg.
-
-        Returns:
-            One :class:`LegResult` per leg; each starts from the previous one's true pose and belief.
-        """
-        out = []
-        for n in range(goals.shape[1]):
-            if actions is None or isinstance(actions, Tensor):
-                act = None if actions is None else actions[:, n]
-            else:
-                act = actions(n, belief, goals[:, n:])
-            res = self.leg(
-                true_pose=true_pose,
-                belief=belief,
-                landmarks=landmarks,
-                goal=goals[:, n],
-                action=act,
-                noise=noise,
-                record=record,
-            )
-            out.append(res)
-            true_pose, belief = res.true_pose, res.belief
-        return out
