@@ -26,6 +26,7 @@ from torch import Tensor, nn
 
 from .controller import ControllerParams, HandController, SplineTracker
 from .ekf import EKFSLAM, landmark_errors
+from .mdp import uncertainty
 from .motion import MotionModel
 from .noise import NoiseSource
 from .sensor import RangeBearingSensor
@@ -64,12 +65,6 @@ class LegResult(NamedTuple):
     steps: Tensor
     reached: Tensor
     trajectory: Trajectory | None = None
-
-
-def pose_uncertainty(belief: Belief) -> tuple[Tensor, Tensor]:
-    """``(B,)`` trace and determinant of the pose covariance."""
-    P = belief.pose_cov
-    return torch.diagonal(P, dim1=-2, dim2=-1).sum(-1), torch.linalg.det(P)
 
 
 def map_uncertainty(belief: Belief) -> Tensor:
@@ -255,7 +250,7 @@ class Simulator(nn.Module):
                 out, rows, [true_pose, *belief, path, max_turn, steps, reached], in_place
             )
             belief = Belief(mean, cov, init)
-        trace, det = pose_uncertainty(belief)
+        trace, det = uncertainty(belief, "trace"), uncertainty(belief, "det")
         sse = landmark_errors(belief, landmarks).sum(-1)
         traj = None
         if record:
