@@ -1,6 +1,5 @@
 """Optional compiled kernels, built on first use with ``torch.utils.cpp_extension`` (JIT, ninja + a C++
-compiler) into torch's per-user extension cache (``$TORCH_EXTENSIONS_DIR``, default
-``~/.cache/torch_extensions``).
+compiler) into a cache directory of their own per environment.
 
 :func:`ekf_extension` returns the EKF-SLAM kernels of ``ekf_update.cpp`` (``step``: prediction and
 sequential update of each filter in one pass, used by ``EKFSLAM.step``; ``sequential_update`` and
@@ -9,10 +8,21 @@ sequential update of each filter in one pass, used by ``EKFSLAM.step``; ``sequen
 inference of ``svm_predict.cpp`` (see :class:`torchslam.policy.SVMClassifier`), or ``None`` when they
 cannot be built; :func:`ekf_extension_error` / :func:`svm_extension_error` then say why.
 ``TORCHSLAM_NO_EXT=1`` disables them without trying. The build runs at most once per process.
+
+Cache location (:func:`build_dir`): ``$TORCHSLAM_EXTENSIONS_DIR/<key>/<name>`` if that variable is set,
+else ``<root>/torchslam/<key>/<name>`` with ``<root>`` torch's extension root (``$TORCH_EXTENSIONS_DIR``,
+default ``~/.cache/torch_extensions``, i.e. ``$XDG_CACHE_HOME/torch_extensions``). ``<name>`` is
+``torchslam_ekf_update`` or ``torchslam_svm_predict``; ``<key>`` (:func:`cache_key`) is a 16-digit hash
+of the torch version, torch's git version and CUDA / ROCm versions, the Python version and ``sys.prefix``
+(the environment), the compiler (``$CXX``) and flags, and the source file's content. The module is
+loaded as ``<name>_<key>``, so two environments, two torch builds or two versions of a source never
+reuse or overwrite each other's ``.so``; each builds once (about 35 s) and later processes load it in
+about a second. Directories of old keys are not removed; deleting them is always safe.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import sys
@@ -23,6 +33,10 @@ _SOURCES = {
     "ekf": ("torchslam_ekf_update", "ekf_update.cpp"),
     "svm": ("torchslam_svm_predict", "svm_predict.cpp"),
 }
+# -fopenmp: at::parallel_for (OpenMP in torch's CPU builds) splits the batch over
+# torch.get_num_threads() threads; without it the loops run on one thread
+_CFLAGS = ("-O3", "-fno-math-errno", "-fopenmp")
+_LDFLAGS = ("-fopenmp",)
 _states: dict[str, dict[str, object]] = {name: {} for name in _SOURCES}  # "module" or "error", once tried
 
 
@@ -31,13 +45,65 @@ def disabled() -> bool:
     return os.environ.get("TORCHSLAM_NO_EXT", "") not in ("", "0")
 
 
+def source_path(kind: str) -> Path:
+    """The C++ source of ``kind`` (``"ekf"`` or ``"svm"``)."""
+    return Path(__file__).with_name(_SOURCES[kind][1])
+
+
+def cache_key(kind: str) -> str:
+    """16 hex digits naming the build of ``kind`` for this environment; computed without compiling.
+
+    Hashes the torch version, git version and CUDA / ROCm versions, the Python version, implementation and
+    ``sys.prefix``, the compiler (``$CXX``) and flags, and the content of the source (empty if missing).
+    """
+    import torch
+
+    source = source_path(kind)
+    content = source.read_bytes() if source.is_file() else b""
+    parts = [
+        "torchslam-csrc-1",  # bump to invalidate every cache when the build itself changes
+        _SOURCES[kind][0],
+        f"torch={torch.__version__}",
+        f"git={getattr(torch.version, 'git_version', None)}",
+        f"cuda={torch.version.cuda}",
+        f"hip={getattr(torch.version, 'hip', None)}",
+        f"python={sys.version}",
+        f"impl={sys.implementation.cache_tag}{getattr(sys, 'abiflags', '')}",
+        f"prefix={os.path.realpath(sys.prefix)}",
+        f"cxx={os.environ.get('CXX', '')}",
+        f"cflags={' '.join(_CFLAGS)}",
+        f"ldflags={' '.join(_LDFLAGS)}",
+        f"source={hashlib.sha256(content).hexdigest()}",
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+
+
+def module_name(kind: str) -> str:
+    """The name the module of ``kind`` is built and loaded as: ``<name>_<cache_key(kind)>``."""
+    return f"{_SOURCES[kind][0]}_{cache_key(kind)}"
+
+
+def build_dir(kind: str) -> Path:
+    """Where ``kind`` is built (not created here): see the module docstring for the rule."""
+    own = os.environ.get("TORCHSLAM_EXTENSIONS_DIR", "")
+    if own:
+        root = Path(own).expanduser()
+    else:
+        torch_root = os.environ.get("TORCH_EXTENSIONS_DIR", "")
+        if not torch_root:
+            from torch.utils.cpp_extension import get_default_build_root
+
+            torch_root = get_default_build_root()
+        root = Path(torch_root).expanduser() / "torchslam"
+    return root / cache_key(kind) / _SOURCES[kind][0]
+
+
 def _extension(kind: str) -> ModuleType | None:
     if disabled():
         return None
     state = _states[kind]
     if not state:
-        name, file = _SOURCES[kind]
-        source = Path(__file__).with_name(file)
+        source = source_path(kind)
         try:
             from torch.utils.cpp_extension import load
 
@@ -48,13 +114,14 @@ def _extension(kind: str) -> ModuleType | None:
             bin_dir = str(Path(sys.executable).parent)
             if shutil.which("ninja") is None and shutil.which("ninja", path=bin_dir) is not None:
                 os.environ["PATH"] = bin_dir + os.pathsep + os.environ.get("PATH", "")
-            # -fopenmp: at::parallel_for (OpenMP in torch's CPU builds) splits the batch over
-            # torch.get_num_threads() threads; without it the loops run on one thread
+            directory = build_dir(kind)
+            directory.mkdir(parents=True, exist_ok=True)
             state["module"] = load(
-                name=name,
+                name=module_name(kind),
                 sources=[str(source)],
-                extra_cflags=["-O3", "-fno-math-errno", "-fopenmp"],
-                extra_ldflags=["-fopenmp"],
+                extra_cflags=list(_CFLAGS),
+                extra_ldflags=list(_LDFLAGS),
+                build_directory=str(directory),
                 verbose=False,
             )
         except Exception as exc:  # no compiler, no ninja, read-only cache, ...: the caller falls back
