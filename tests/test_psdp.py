@@ -25,6 +25,33 @@ def test_features_are_robot_frame_polar():
     torch.testing.assert_close(f, torch.tensor([[3.0, 0.0, 3.0, -0.5 * np.pi]], dtype=torch.float64))
 
 
+def test_start_states_to_casts_floats_and_keeps_the_mask():
+    st = sample_start_states(
+        5,
+        num_waypoints=2,
+        num_landmarks=3,
+        size=20.0,
+        min_travel=3.0,
+        max_travel=6.0,
+        margin=2.0,
+        pose_cov=P0,
+        generator=torch.Generator().manual_seed(0),
+    )
+    st32 = st.to(dtype=torch.float32)
+    flat = [st.true_pose, *st.belief, st.landmarks, st.waypoints]
+    flat32 = [st32.true_pose, *st32.belief, st32.landmarks, st32.waypoints]
+    for x, y in zip(flat, flat32, strict=True):
+        if x.is_floating_point():
+            assert y.dtype == torch.float32 and torch.equal(y, x.float())
+        else:
+            assert y.dtype == x.dtype == torch.bool and torch.equal(y, x)
+    same = st.to(device="cpu")
+    assert all(
+        torch.equal(x, y) and x.dtype == y.dtype
+        for x, y in zip(flat, [same.true_pose, *same.belief, same.landmarks, same.waypoints])
+    )
+
+
 def test_common_random_numbers_make_identical_actions_identical():
     """Two copies of the same action in the set must get exactly the same value from every state."""
     acts = sample_action_set(6, seed=1)

@@ -115,16 +115,7 @@ def sample_trials(
             st.waypoints[:, -1], s.window - 1, s.min_travel, s.max_travel, s.size, generator=g
         )
         st = st._replace(waypoints=torch.cat((st.waypoints, extra), dim=1))
-    return st if dtype == torch.float64 else _cast(st, dtype)
-
-
-def _cast(st: StartStates, dtype: torch.dtype) -> StartStates:
-    def f(x: Tensor) -> Tensor:
-        return x.to(dtype) if x.is_floating_point() else x
-
-    return StartStates(
-        f(st.true_pose), type(st.belief)(*(f(x) for x in st.belief)), f(st.landmarks), f(st.waypoints)
-    )
+    return st if dtype == torch.float64 else st.to(dtype=dtype)
 
 
 class SideResult(NamedTuple):

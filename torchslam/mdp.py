@@ -56,6 +56,17 @@ class StartStates(NamedTuple):
             self.waypoints[idx],
         )
 
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> StartStates:
+        """The states with every floating tensor cast to ``dtype`` and every tensor moved to ``device``
+        (``None``: unchanged); the belief's ``initialized`` mask stays bool."""
+
+        def f(x: Tensor) -> Tensor:
+            return x.to(device=device, dtype=dtype) if x.is_floating_point() else x.to(device=device)
+
+        return StartStates(
+            f(self.true_pose), Belief(*(f(x) for x in self.belief)), f(self.landmarks), f(self.waypoints)
+        )
+
 
 def waypoint_features(pose: Pose, waypoints: Tensor) -> Tensor:
     """Robot-frame polar coordinates of the waypoints.

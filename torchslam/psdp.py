@@ -222,13 +222,7 @@ class PSDP:
             pose_cov=self.pose_cov.double(),
             generator=g,
         )
-
-        def f(x: Tensor) -> Tensor:
-            return x.to(device=self.device, dtype=self.dtype) if x.is_floating_point() else x.to(self.device)
-
-        st = StartStates(
-            f(st.true_pose), type(st.belief)(*(f(x) for x in st.belief)), f(st.landmarks), f(st.waypoints)
-        )
+        st = st.to(device=self.device, dtype=self.dtype)
         return self.warm_up(st, s.warmup_legs(t), key=(s.seed, "warmup", t))
 
     def warm_up(self, states: StartStates, legs: int, *, key: tuple) -> StartStates:
