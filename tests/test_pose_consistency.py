@@ -1,8 +1,9 @@
-"""The evaluation's consistency metrics: pose squared error and pose NEES (torchslam.evaluation)."""
+"""The consistency metrics: pose squared error and pose NEES (torchslam.consistency, torchslam.evaluation)."""
 
 import torch
 
 from torchslam import MotionModel, RangeBearingSensor, initial_belief
+from torchslam.consistency import nees, pose_errors
 from torchslam.evaluation import METRICS, pose_consistency
 from torchslam.noise import GroupedNoise
 from torchslam.rollout import LegResult, Simulator
@@ -32,6 +33,23 @@ def test_values_against_hand_computation():
     sq0, nees0 = pose_consistency(_leg(mean, mean, torch.zeros(3, 3, 3, dtype=F64)))
     assert torch.equal(nees0, torch.zeros(3, dtype=F64)) and torch.equal(sq0, torch.zeros(3, dtype=F64))
     assert {"pose_sq_error", "pose_nees"} <= set(METRICS)
+
+
+def test_shared_helpers_broadcast_and_match_solve():
+    """pose_errors and nees work on any leading dims; on a regular covariance the pseudo-inverse NEES is
+    the ``solve`` one, and swapping truth and estimate negates the error and keeps the NEES."""
+    g = torch.Generator().manual_seed(0)
+    true = 3.0 * torch.randn(4, 5, 3, generator=g, dtype=F64)
+    est = 3.0 * torch.randn(4, 5, 3, generator=g, dtype=F64)
+    A = torch.randn(4, 5, 3, 3, generator=g, dtype=F64)
+    P = A @ A.mT + 0.1 * torch.eye(3, dtype=F64)
+    e = pose_errors(true, est)
+    assert e.shape == (4, 5, 3) and bool((e[..., 2].abs() <= torch.pi).all())
+    torch.testing.assert_close(e[..., :2], true[..., :2] - est[..., :2], rtol=0, atol=0)
+    torch.testing.assert_close(pose_errors(est, true), -e, rtol=0, atol=1e-15)
+    n = nees(e, P)
+    assert n.shape == (4, 5)
+    torch.testing.assert_close(n, (e[..., None, :] @ torch.linalg.solve(P, e[..., :, None]))[..., 0, 0])
 
 
 def test_straight_drive_is_consistent_monte_carlo():

@@ -41,6 +41,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .consistency import nees, pose_errors
 from .episodes import run_episodes
 from .mdp import StartStates, sample_start_states
 from .noise import derive_seed
@@ -148,16 +149,10 @@ def straight_line_lengths(start: Tensor, waypoints: Tensor) -> Tensor:
 
 def pose_consistency(res: LegResult) -> tuple[Tensor, Tensor]:
     """``(B,)`` squared position error [m^2] and ``(B,)`` pose NEES at the end of a leg (module
-    docstring). The pseudo-inverse keeps a singular covariance (a noise-free run) finite: zero error in a
-    zero-variance direction adds nothing."""
-    from .geometry import wrap_angle
-
-    est = res.belief.mean[:, :3]
-    err = torch.cat((res.true_pose[:, :2] - est[:, :2], wrap_angle(res.true_pose[:, 2:] - est[:, 2:])), -1)
-    P = res.belief.cov[:, :3, :3].double()
-    e = err.double()
-    nees = (e[:, None, :] @ torch.linalg.pinv(P, hermitian=True) @ e[:, :, None])[:, 0, 0]
-    return e[:, :2].square().sum(-1), nees
+    docstring), in float64; :func:`torchslam.consistency.nees` keeps a singular covariance (a noise-free
+    run) finite."""
+    e = pose_errors(res.true_pose, res.belief.mean[:, :3]).double()
+    return e[:, :2].square().sum(-1), nees(e, res.belief.cov[:, :3, :3].double())
 
 
 def side_metrics(legs: list[LegResult], trials: StartStates) -> SideResult:

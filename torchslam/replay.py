@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .consistency import nees, pose_errors
 from .datasets.log import SlamLog
 from .ekf import EKFSLAM, initial_belief
 from .types import POSE_DIM, Belief
@@ -226,11 +227,10 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
                 mean_sq = np.sum(0.5 * (pos[1:] ** 2 + pos[:-1] ** 2) * np.diff(t)) / (t[-1] - t[0])
                 out[f"{prefix}pose_rmse_time_weighted_m"] = float(np.sqrt(mean_sq))
         # pose NEES with the filter's own covariance: ~3 for a consistent filter
-        est = result.poses.detach().cpu().numpy()[ok]
-        err = np.concatenate((est[:, :2] - truth[ok, :2], _wrap(est[:, 2:] - truth[ok, 2:])), axis=1)
-        P = result.pose_covs.detach().cpu().numpy()[ok]
-        nees = np.einsum("ti,tij,tj->t", err, np.linalg.pinv(P, hermitian=True), err)
-        out["pose_nees_mean"] = float(nees.mean())
+        sel = torch.from_numpy(ok).to(result.poses.device)
+        est = result.poses.detach()[sel].double()
+        err = pose_errors(torch.as_tensor(truth[ok], dtype=torch.float64, device=est.device), est)
+        out["pose_nees_mean"] = float(nees(err, result.pose_covs.detach()[sel].double()).mean())
     if log.has_landmark_truth:
         ok = init & np.isfinite(log.true_landmarks).all(axis=1)
         est = result.final.landmarks[0].detach().cpu().numpy()

@@ -25,8 +25,8 @@ sys.path.insert(0, str(ROOT))
 
 from torchslam import initial_belief  # noqa: E402
 from torchslam.config.sim import GROUPS, build_simulator, initial_pose_cov  # noqa: E402
+from torchslam.consistency import nees, pose_errors  # noqa: E402
 from torchslam.ekf import POSE_DIM  # noqa: E402
-from torchslam.geometry import wrap_angle  # noqa: E402
 from torchslam.noise import GroupedNoise  # noqa: E402
 
 F64 = torch.float64
@@ -53,15 +53,13 @@ def probe(trials: int, num_landmarks: int, phi: float, seed: int, leg: float = 1
             action=None,
             noise=GroupedNoise.independent(trials, seed + 1),
         )
-        err = res.true_pose - res.belief.mean[:, :POSE_DIM]
-        err[:, 2] = wrap_angle(err[:, 2])
-        P = res.belief.cov[:, :POSE_DIM, :POSE_DIM]
-        nees = (err[:, None, :] @ torch.linalg.solve(P, err[:, :, None]))[:, 0, 0]
+        err = pose_errors(res.true_pose, res.belief.mean[:, :POSE_DIM])
+        e2 = nees(err, res.belief.cov[:, :POSE_DIM, :POSE_DIM])
         out[f"{mode}_trace"] = res.pose_trace
         out[f"{mode}_trace_median"] = float(res.pose_trace.median())
         out[f"{mode}_trace_mean"] = float(res.pose_trace.mean())
         out[f"{mode}_pos_mse"] = float(err[:, :2].square().sum(-1).mean())
-        out[f"{mode}_nees"] = float(nees.mean())
+        out[f"{mode}_nees"] = float(e2.mean())
     out["single_lower_fraction"] = float((out.pop("single_trace") < out.pop("rate_trace")).double().mean())
     return out
 
