@@ -114,8 +114,9 @@ class RangeBearingSensor(nn.Module):
     def visible(self, pose: Pose, landmarks: Landmarks) -> Tensor:
         """``(B, L)`` bool: inside ``[min_range, max_range]`` and the field of view.
 
-        The range test compares the squared range with :func:`sqrt_bound` thresholds (no ``sqrt``): the
-        same selection as comparing the range ``r = sqrt(max(q, eps))`` of :meth:`forward`, ties included.
+        The range test compares the squared range with :func:`~torchslam.geometry.sqrt_bound` thresholds
+        (no ``sqrt``): the same selection as comparing the range ``r = sqrt(max(q, eps))`` of
+        :meth:`forward`, ties included.
         The bearing (``atan2``) is computed only for a field of view narrower than the full circle.
         """
         if self.fov < 2 * math.pi or pose.dtype not in (torch.float32, torch.float64):
