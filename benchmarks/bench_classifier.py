@@ -31,31 +31,20 @@ import common
 import numpy as np
 import torch
 
-from torchslam.config.sim import (
-    ActionConfig,
-    ControllerConfig,
-    FilterConfig,
-    WorldConfig,
-    action_set,
-    controller_params,
-    initial_pose_cov,
-)
+from torchslam.config import build
+from torchslam.config.sim import ActionConfig, ControllerConfig, FilterConfig
 from torchslam.controller import SplineTracker
 from torchslam.mdp import sample_start_states, waypoint_features
 from torchslam.policy import MLPClassifier, Policy, SVMClassifier
+from torchslam.world import WorldSettings
 
 
 def states(n: int, seed: int):
-    w = WorldConfig()
     return sample_start_states(  # no landmark slots: only the pose and the waypoints are needed
         n,
         num_waypoints=1,
-        num_landmarks=0,
-        size=w.size,
-        min_travel=w.min_travel,
-        max_travel=w.max_travel,
-        margin=w.start_margin,
-        pose_cov=initial_pose_cov(FilterConfig()),
+        world=WorldSettings(num_landmarks=0),
+        pose_cov=build.pose_cov(FilterConfig()),
         generator=torch.Generator().manual_seed(seed),
     )
 
@@ -129,8 +118,8 @@ def main() -> None:
         n_train, A, kinds, rows, epochs, reps = 64, 8, ["svm-8", "mlp"], 2000, 2, 20
     else:
         n_train, A, kinds, rows, epochs, reps = 1000, 160, ["svm-160", "svm-20", "mlp"], args.rows, 5, 200
-    acts = action_set(ActionConfig(), A).float()
-    tracker = SplineTracker(controller_params(ControllerConfig()))
+    acts = build.actions(ActionConfig(), A).float()
+    tracker = SplineTracker(build.controller_params(ControllerConfig()))
     one = states(1, seed=2)
     pose1, wps1 = one.belief.pose.float(), one.waypoints.float()
 

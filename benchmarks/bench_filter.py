@@ -33,7 +33,8 @@ import numpy as np
 import torch
 
 from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor, initial_belief
-from torchslam.config.sim import FilterConfig, NoiseConfig, SensorConfig, initial_pose_cov
+from torchslam.config import build
+from torchslam.config.sim import FilterConfig, NoiseConfig, SensorConfig
 
 SETTINGS = {"sparse": 35.0, "dense": 15.0}  # [m] side of the square the landmarks are drawn from
 STEP_LENGTH = 0.25  # [m] per control step (controller.speed * controller.dt)
@@ -72,7 +73,7 @@ def models() -> tuple[MotionModel, RangeBearingSensor, torch.Tensor]:
     n, s = NoiseConfig(), SensorConfig()
     motion = MotionModel(n.sigma_trans, n.sigma_theta, n.floor_trans, n.floor_theta)
     sensor = RangeBearingSensor(s.sigma_range, s.sigma_bearing, s.max_range, s.fov, s.min_range)
-    return motion, sensor, initial_pose_cov(FilterConfig())
+    return motion, sensor, build.pose_cov(FilterConfig())
 
 
 # the per-filter NumPy loop a user would write -----------------------------------------------------------

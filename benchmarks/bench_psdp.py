@@ -34,6 +34,7 @@ import common
 import numpy as np
 import torch
 
+from torchslam.config import build
 from torchslam.config.psdp import PSDPConfig, SVMPolicyConfig
 from torchslam.config.sim import (
     ActionConfig,
@@ -41,14 +42,11 @@ from torchslam.config.sim import (
     FilterConfig,
     NoiseConfig,
     SensorConfig,
-    WorldConfig,
-    action_set,
-    build_simulator,
-    initial_pose_cov,
 )
 from torchslam.mdp import sample_start_states, waypoint_features
 from torchslam.policy import MLPClassifier, SVMClassifier
 from torchslam.psdp import PSDP, PSDPSettings
+from torchslam.world import WorldSettings
 
 PAPER = dict(m1=1000, m2=1, actions=160)
 PAPER_HORIZONS = (1, 4)
@@ -72,10 +70,9 @@ def make_factory(policy: str, A: int):
 
 def run_psdp(cfg: dict) -> dict:
     """PSDP.train for one configuration; per-step phase seconds, peak RSS is the caller's."""
-    w = WorldConfig()
     flt = FilterConfig()
-    sim = build_simulator(
-        world=w, noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=flt
+    sim = build.simulator(
+        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=flt
     )
     A = cfg["actions"]
     settings = PSDPSettings(
@@ -83,11 +80,7 @@ def run_psdp(cfg: dict) -> dict:
         m1=cfg["m1"],
         m2=cfg["m2"],
         chunk_size=cfg["chunk_size"],
-        num_landmarks=cfg.get("num_landmarks", w.num_landmarks),
-        size=w.size,
-        min_travel=w.min_travel,
-        max_travel=w.max_travel,
-        margin=w.start_margin,
+        world=WorldSettings(num_landmarks=cfg.get("num_landmarks", WorldSettings.num_landmarks)),
         seed=cfg.get("seed", 0),
     )
     steps: list[dict] = []
@@ -107,9 +100,9 @@ def run_psdp(cfg: dict) -> dict:
 
     learner = PSDP(
         sim,
-        action_set(ActionConfig(), A),
+        build.actions(ActionConfig(), A),
         settings,
-        pose_cov=initial_pose_cov(flt),
+        pose_cov=build.pose_cov(flt),
         make_classifier=make_factory(cfg["policy"], A),
         dtype=getattr(torch, cfg["dtype"]),
     )
@@ -129,16 +122,11 @@ def probe_paper_classifier(policy: str, rows: int) -> dict:
     """Fit and inference cost of a paper-size classifier (1,000 states, labels uniform over 160 actions):
     fit seconds, inference seconds per row and the RSS its inference of ``rows`` rows (one chunk of legs,
     one ``predict_torch`` call as in a rollout) adds. Run in a child process."""
-    w = WorldConfig()
     st = sample_start_states(
         PAPER["m1"] + rows,
         num_waypoints=1,
-        num_landmarks=0,  # only the pose and the waypoints are needed
-        size=w.size,
-        min_travel=w.min_travel,
-        max_travel=w.max_travel,
-        margin=w.start_margin,
-        pose_cov=initial_pose_cov(FilterConfig()),
+        world=WorldSettings(num_landmarks=0),  # only the pose and the waypoints are needed
+        pose_cov=build.pose_cov(FilterConfig()),
         generator=torch.Generator().manual_seed(0),
     )
     X = waypoint_features(st.belief.pose, st.waypoints)

@@ -33,20 +33,17 @@ import common
 import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
+from torchslam.config import build
 from torchslam.config.sim import (
     ActionConfig,
     ControllerConfig,
     FilterConfig,
     NoiseConfig,
     SensorConfig,
-    WorldConfig,
-    action_set,
-    build_simulator,
-    initial_pose_cov,
 )
 from torchslam.mdp import sample_start_states
 from torchslam.noise import GroupedNoise
-from torchslam.types import Belief
+from torchslam.world import WorldSettings
 
 
 def setup(
@@ -59,26 +56,20 @@ def setup(
 ):
     """The default simulator, the action set and ``num_states`` start states (PSDP's proposal).
     ``compact_below`` overrides the simulator's active-set compaction threshold (``None``: default)."""
-    w, flt = WorldConfig(), FilterConfig()
-    sim = build_simulator(
-        world=w, noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=flt
+    flt = FilterConfig()
+    sim = build.simulator(
+        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=flt
     ).to(device)
     if compact_below is not None:
         sim.compact_below = float(compact_below)
-    actions = action_set(ActionConfig(), num_actions).to(device=device, dtype=dtype)
+    actions = build.actions(ActionConfig(), num_actions).to(device=device, dtype=dtype)
     st = sample_start_states(
         num_states,
         num_waypoints=1,
-        num_landmarks=w.num_landmarks,
-        size=w.size,
-        min_travel=w.min_travel,
-        max_travel=w.max_travel,
-        margin=w.start_margin,
-        pose_cov=initial_pose_cov(flt),
+        world=WorldSettings(),
+        pose_cov=build.pose_cov(flt),
         generator=torch.Generator().manual_seed(seed),
-    )
-    f = lambda x: x.to(device=device, dtype=dtype) if x.is_floating_point() else x.to(device)  # noqa: E731
-    st = type(st)(f(st.true_pose), Belief(*(f(x) for x in st.belief)), f(st.landmarks), f(st.waypoints))
+    ).to(device=device, dtype=dtype)
     return sim, actions, st
 
 

@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import NamedTuple
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
 from torch import Tensor
 
 from torchslam import MotionModel, RangeBearingSensor
@@ -86,3 +89,24 @@ def ring_landmarks() -> Callable[[int, int, torch.dtype], Tensor]:
         return lm.expand(B, L, 2).clone()
 
     return make
+
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def _compose(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
+    """``conf/<config_name>.yaml`` composed with ``overrides``, as the script's ``@hydra.main`` would
+    (without the ``hydra`` node); every schema registered first."""
+    from torchslam.config import evaluate, psdp, replay
+
+    psdp.register()
+    evaluate.register()
+    replay.register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name=config_name, overrides=list(overrides))
+
+
+@pytest.fixture(scope="session")
+def compose_config() -> Callable[..., DictConfig]:
+    """Compose a script's config in-process: ``compose_config("psdp", ["horizon=2"])``."""
+    return _compose

@@ -1,7 +1,8 @@
 """torchslam.bounds and train/win_bounds.py: the win-rate bounds on planted data and on the simulator."""
 
-import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,8 +10,10 @@ import pytest
 import torch
 
 from torchslam.bounds import draw_values, win_bounds
-from torchslam.config.sim import GROUPS, action_set, build_simulator, initial_pose_cov
+from torchslam.config import build
+from torchslam.config.sim import GROUPS
 from torchslam.psdp import PSDP, PSDPSettings
+from torchslam.world import WorldSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,14 +76,15 @@ def test_bounds_reject_bad_shapes():
 def _learner(sigma_theta=0.3, sigma_trans=0.05, num_landmarks=5, horizon=1, actions=6):
     groups = {name: cls() for name, cls in GROUPS.items()}
     groups["noise"].sigma_theta, groups["noise"].sigma_trans = sigma_theta, sigma_trans
-    acts = action_set(groups.pop("actions"), actions)
-    sim = build_simulator(**groups)
-    settings = PSDPSettings(horizon=horizon, m1=6, num_landmarks=num_landmarks, seed=3, chunk_size=64)
+    acts = build.actions(groups.pop("actions"), actions)
+    sim = build.simulator(**{k: groups[k] for k in ("noise", "sensor", "controller", "filter")})
+    world = WorldSettings(num_landmarks=num_landmarks)
+    settings = PSDPSettings(horizon=horizon, m1=6, world=world, seed=3, chunk_size=64)
     return PSDP(
         sim,
         acts,
         settings,
-        pose_cov=initial_pose_cov(groups["filter"]),
+        pose_cov=build.pose_cov(groups["filter"]),
         make_classifier=None,
         dtype=torch.float64,
     )
@@ -117,45 +121,46 @@ def test_draw_values_refuse_other_horizons_and_single_draws():
         draw_values(learner, learner.start_states(1), 1, seed=0)
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("win_bounds", ROOT / "train" / "win_bounds.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def test_script_in_process(compose_config):
+    from train.win_bounds import bounds, table
 
-
-def test_script_end_to_end(tmp_path, capsys):
-    mod = _script()
-    out = tmp_path / "b.json"
-    args = [
-        "--states",
-        "6",
-        "--draws",
-        "2",
-        "--json",
-        str(out),
-        "psdp.num_actions=4",
-        "world.num_landmarks=3",
-    ]
-    assert mod.main(args) == 0
-    res = json.loads(out.read_text())
+    cfg = compose_config(
+        "win_bounds", ["bounds.states=6", "bounds.draws=2", "psdp.num_actions=4", "world.num_landmarks=3"]
+    )
+    res = bounds(cfg)
     for k in ("per_draw_oracle", "world_aware", "features_only", "one_action"):
         assert 0.0 <= res[k] <= 1.0
     assert res["states"] == 6 and res["draws"] == 2 and res["seed"] == 2
     assert res["config"]["world"]["num_landmarks"] == 3
-    assert "per-draw oracle" in capsys.readouterr().out
+    assert "per-draw oracle" in table(res)
+    json.dumps(res)  # bounds.json
+
+
+def test_script_end_to_end(tmp_path):
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "train" / "win_bounds.py"), "bounds.states=4", "bounds.draws=2"]
+        + ["psdp.num_actions=3", "world.num_landmarks=2", f"hydra.run.dir={tmp_path}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "per-draw oracle" in r.stdout
+    assert json.loads((tmp_path / "bounds.json").read_text())["states"] == 4
 
 
 @pytest.mark.parametrize(
     "args, field",
     [
-        (["--states", "1"], "--states"),
-        (["--draws", "1"], "--draws"),
-        (["--states", "4", "horizon=2"], "horizon"),
-        (["--states", "4", "noise.sigma_theta=-1"], "noise.sigma_theta"),
+        (["bounds.states=1"], "bounds.states"),
+        (["bounds.draws=1"], "bounds.draws"),
+        (["bounds.states=4", "horizon=2"], "horizon"),
+        (["bounds.states=4", "noise.sigma_theta=-1"], "noise.sigma_theta"),
     ],
 )
-def test_script_bad_input(args, field, capsys):
-    assert _script().main(args) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and field in err and "\n" not in err
+def test_script_bad_input(args, field, compose_config):
+    from train.win_bounds import bounds
+
+    with pytest.raises(ValueError) as e:
+        bounds(compose_config("win_bounds", args))
+    assert str(e.value).startswith(field) and "\n" not in str(e.value)

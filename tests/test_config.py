@@ -1,22 +1,29 @@
+"""torchslam.config: every group composes, the build functions make library objects, and every bad value is
+refused before any work with one line that names its config key (in-process: compose + build)."""
+
 from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-from torchslam.config import sim
-
-CONF = Path(__file__).resolve().parents[1] / "conf"
+from torchslam.config import build, sim
+from torchslam.config import evaluate as eval_schema
+from torchslam.config.psdp import MLPPolicyConfig, SVMPolicyConfig
+from torchslam.motion import MotionModel
+from torchslam.world import WorldSettings
 
 
 @pytest.fixture(scope="module")
 def groups():
+    from hydra import compose, initialize_config_dir
+
     sim.register()
     cs = ConfigStore.instance()
     cs.store(name="_test_sim", node={"defaults": [{g: "default"} for g in sim.GROUPS] + ["_self_"]})
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         return compose(config_name="_test_sim")
 
 
@@ -27,58 +34,157 @@ def test_every_sim_group_composes_and_matches_schema_defaults(groups):
         assert got == want, f"conf/{name}/default.yaml drifted from {schema.__name__}"
 
 
-def test_build_simulator_and_helpers(groups):
+def test_build_functions_make_library_objects(groups):
     cfg = OmegaConf.to_object(groups)
-    s = sim.build_simulator(
-        world=cfg["world"],
-        noise=cfg["noise"],
-        sensor=cfg["sensor"],
-        controller=cfg["controller"],
-        filter=cfg["filter"],
-    )
+    s = build.simulator(**{g: cfg[g] for g in ("noise", "sensor", "controller", "filter")})
     assert s.max_steps == 400 and float(s.motion.sigma_theta) == 0.3
-    assert sim.action_set(cfg["actions"], 160).shape == (160, 3)
+    # ControllerParams from the controller group's fields of the same names (generic)
+    assert s.params.lookahead == cfg["controller"].lookahead and s.params.hand_turn == "rate"
+    assert build.actions(cfg["actions"], 160).shape == (160, 3)
     torch.testing.assert_close(
-        sim.initial_pose_cov(cfg["filter"]).diagonal(),
-        torch.tensor([0.01, 0.01, 0.0025], dtype=torch.float64),
+        build.pose_cov(cfg["filter"]).diagonal(), torch.tensor([0.01, 0.01, 0.0025], dtype=torch.float64)
     )
+    assert build.world_settings(cfg["world"]) == WorldSettings()
 
 
-def test_mistyped_key_and_bad_values_fail_with_field_name(groups):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        with pytest.raises(Exception, match="sigma_thetta"):
-            compose(config_name="_test_sim", overrides=["noise.sigma_thetta=0.1"])
-    cfg = OmegaConf.to_object(groups)
-    cfg["noise"].sigma_theta = float("nan")
-    with pytest.raises(ValueError, match="sigma_theta"):
-        sim.build_simulator(
-            world=cfg["world"],
-            noise=cfg["noise"],
-            sensor=cfg["sensor"],
-            controller=cfg["controller"],
-            filter=cfg["filter"],
-        )
-    cfg = OmegaConf.to_object(groups)
-    cfg["world"].min_travel = 30.0
-    with pytest.raises(ValueError, match="world.min_travel"):
-        sim.build_simulator(
-            world=cfg["world"],
-            noise=cfg["noise"],
-            sensor=cfg["sensor"],
-            controller=cfg["controller"],
-            filter=cfg["filter"],
-        )
+def test_library_errors_gain_the_key_path():
+    # the library names its own parameter; the config layer adds the key path (also inside the message)
+    with pytest.raises(ValueError, match=r"^sigma_trans: must be finite and >= 0, got inf$"):
+        MotionModel(float("inf"), 0.3)
+    with pytest.raises(build.ConfigError, match=r"^noise\.sigma_trans: must be finite and >= 0, got inf$"):
+        build.motion_model(sim.NoiseConfig(sigma_trans=float("inf")))
+    with pytest.raises(
+        build.ConfigError, match=r"^world\.max_travel: .* >= world\.min_travel=40\.0, got 15\.0$"
+    ):
+        build.world_settings(sim.WorldConfig(min_travel=40.0))
+    with pytest.raises(build.ConfigError, match=r"^x\.y: nope$"):
+        with build.keys("x"):
+            raise ValueError("y: nope")
+    with pytest.raises(build.ConfigError, match=r"^grp: a message without a parameter$"):
+        with build.keys("grp"):
+            raise ValueError("a message without a parameter")
 
 
-def test_build_simulator_reads_filter_update_from_a_dictconfig(groups):
-    # on a DictConfig, ``filter.update`` is the mapping's own method: the key must be read by item
-    cfg = OmegaConf.merge(groups, {"filter": {"update": "joint"}})
-    s = sim.build_simulator(
-        world=cfg.world, noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter
-    )
-    assert s.ekf.update_mode == "joint"
-    with pytest.raises(ValueError, match="filter.update.*stacked"):
-        bad = OmegaConf.merge(groups, {"filter": {"update": "stacked"}})
-        sim.build_simulator(
-            world=bad.world, noise=bad.noise, sensor=bad.sensor, controller=bad.controller, filter=bad.filter
-        )
+# the training config (conf/psdp.yaml) ----------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "overrides, needle",
+    [
+        (["psdp.m1=-5"], "psdp.m1: must be an integer >= 1, got -5"),
+        (["psdp.m2=0"], "psdp.m2: must be an integer >= 1, got 0"),
+        (["psdp.num_actions=0"], "psdp.num_actions: must be >= 1, got 0"),
+        (["psdp.chunk_size=-3"], "psdp.chunk_size: must be an integer >= 1, got -3"),
+        (["psdp.cv_folds=1"], "psdp.cv_folds: must be 0 or an integer >= 2, got 1"),
+        (["psdp.labels=best"], "psdp.labels: must be one of ('argmax', 'smoothed'), got 'best'"),
+        (["psdp.warmup=policy"], "psdp.warmup: must be one of"),
+        (["psdp.warmup_extra=-2"], "psdp.warmup_extra: must be an integer >= 0, got -2"),
+        (["horizon=0"], "horizon: must be an integer >= 1, got 0"),
+        (["reward.metric=max"], "reward.metric: must be 'trace' or 'det', got 'max'"),
+        (["noise.sigma_theta=nan"], "noise.sigma_theta: must be finite and >= 0, got nan"),
+        (["noise.sigma_trans=inf"], "noise.sigma_trans: must be finite and >= 0, got inf"),
+        (["noise.sigma_theta=-0.1"], "noise.sigma_theta: must be finite and >= 0, got -0.1"),
+        (["sensor.sigma_range=0"], "sensor.sigma_range: must be finite and > 0"),
+        (["sensor.min_range=9"], "sensor.min_range: must be <= sensor.max_range=6.0, got 9.0"),
+        (["world.min_travel=40"], "world.max_travel: must be finite, > 0 and >= world.min_travel=40.0"),
+        (["world.min_travel=30", "world.max_travel=40"], "world.min_travel: 30.0 m cannot fit"),
+        (["world.num_landmarks=-1"], "world.num_landmarks: must be an integer >= 0, got -1"),
+        (["world.start_margin=20"], "world.start_margin: must be in [0, size/2)"),
+        (["controller.max_steps=0"], "controller.max_steps: must be >= 1, got 0"),
+        (["controller.kp=-1"], "controller.kp: must be finite and >= 0, got -1.0"),
+        (["controller.hand_turn=spin"], "controller.hand_turn: must be one of 'rate', 'single', got 'spin'"),
+        (["filter.update=stacked"], "filter.update: must be one of 'sequential', 'joint', got 'stacked'"),
+        (["filter.gate_prob=2"], "filter.gate_prob: must be in (0, 1) or None, got 2.0"),
+        (["filter.initial_pose_std=[0.1,0.1]"], "filter.initial_pose_std: need three finite values >= 0"),
+        (["actions.start_scale=[0,1]"], "actions.start_scale: low must be > 0, got 0.0"),
+        (["policy.C=0"], "policy.C: must be > 0, got 0.0"),
+        (["policy=mlp", "policy.epochs=0"], "policy.epochs: must be >= 1, got 0"),
+        (["dtype=float16"], "dtype: must be float32 or float64, got float16"),
+        (["device=tpu"], "device: unknown device tpu"),
+        (["num_threads=-1"], "num_threads: must be an integer >= 0, got -1"),
+    ],
+)
+def test_bad_training_value_is_one_line_naming_the_key(compose_config, overrides, needle):
+    with pytest.raises(build.ConfigError) as e:
+        build.Training(OmegaConf.to_object(compose_config("psdp", overrides)))
+    msg = str(e.value)
+    assert msg.startswith(needle) and "\n" not in msg, msg
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="machine has CUDA")
+def test_cuda_without_cuda_is_refused(compose_config):
+    with pytest.raises(build.ConfigError, match="^device: cuda requested but CUDA is not available"):
+        build.Training(OmegaConf.to_object(compose_config("psdp", ["device=cuda"])))
+
+
+@pytest.mark.parametrize("overrides, needle", [(["psdp.m11=3"], "m11"), (["policy=forest"], "forest")])
+def test_mistyped_key_or_group_fails_in_hydra(compose_config, overrides, needle):
+    with pytest.raises(Exception, match=needle):
+        compose_config("psdp", overrides)
+
+
+def test_training_config_builds_the_paper_defaults(compose_config):
+    job = build.Training(OmegaConf.to_object(compose_config("psdp")))
+    s = job.settings
+    assert (s.horizon, s.m1, s.m2, s.world) == (1, 1000, 1, WorldSettings())
+    assert job.actions.shape == (160, 3) and isinstance(job.cfg.policy, SVMPolicyConfig)
+    assert (job.make_classifier(1).C, job.make_classifier(1).gamma) == (5.0, 0.2)
+    mlp = build.Training(OmegaConf.to_object(compose_config("psdp", ["policy=mlp", "psdp.num_actions=7"])))
+    assert isinstance(mlp.cfg.policy, MLPPolicyConfig) and mlp.make_classifier(1).num_classes == 7
+
+
+def test_every_training_preset_composes_and_builds(compose_config):
+    overrides = [
+        [],
+        ["policy=mlp"],
+        ["experiment=paper_one_step"],
+        ["experiment=paper_four_step"],
+        ["experiment=smoke", "policy=mlp"],
+        ["experiment=full_range_one_step"],
+        ["experiment=full_range_four_step"],
+    ]
+    for ov in overrides:
+        job = build.Training(OmegaConf.to_object(compose_config("psdp", ov)))
+        assert job.settings.m1 >= 1
+    d = compose_config("psdp")
+    # the defaults reproduce the paper's scale
+    assert (d.psdp.m1, d.psdp.m2, d.psdp.num_actions, d.world.size) == (1000, 1, 160, 35.0)
+    assert (d.policy.C, d.policy.gamma) == (5.0, 0.2)
+    assert compose_config("psdp", ["experiment=paper_four_step"]).horizon == 4
+    # the full-range variants: the paper's scale with every landmark in range; the command line wins
+    for name, horizon in (("full_range_one_step", 1), ("full_range_four_step", 4)):
+        v = compose_config("psdp", [f"experiment={name}", "noise.sigma_theta=0.2"])
+        assert (v.horizon, v.psdp.m1, v.psdp.num_actions) == (horizon, 1000, 160)
+        assert v.sensor.max_range > d.world.size * 2**0.5 and v.noise.sigma_theta == 0.2
+
+
+# the evaluation config (conf/evaluate.yaml) -----------------------------------------------------------------
+def test_evaluation_config_splits_at_the_edge(compose_config):
+    cfg = compose_config("evaluate", ["checkpoint=hand", "world.num_landmarks=4", "eval.trials=7"])
+    ev, overrides = eval_schema.split(cfg)
+    assert isinstance(ev, eval_schema.EvalRunConfig) and ev.world is None and ev.eval.trials == 7
+    assert overrides["world"] == {"num_landmarks": 4} and overrides["noise"] == {}
+    with pytest.raises(ValueError, match=r"^checkpoint: required"):
+        eval_schema.split(compose_config("evaluate"))
+
+
+@pytest.mark.parametrize(
+    "overrides, needle",
+    [
+        (["eval.iterate=loop"], "eval.iterate: must be 'receding' or 'restart', got loop"),
+        (["plot.example_trial=5", "eval.trials=5"], "plot.example_trial: must be in [0, eval.trials = 5)"),
+        (["plot.ellipse_every=-1"], "plot.ellipse_every: must be >= 0, got -1"),
+        (["dtype=float16"], "dtype: must be float32 or float64"),
+        (["num_threads=-2"], "num_threads: must be an integer >= 0, got -2"),
+    ],
+)
+def test_bad_evaluation_value_is_one_line_naming_the_key(compose_config, overrides, needle):
+    ev, _ = eval_schema.split(compose_config("evaluate", ["checkpoint=hand", *overrides]))
+    with pytest.raises(build.ConfigError) as e:
+        build.check_eval(ev)
+    assert str(e.value).startswith(needle), str(e.value)
+
+
+@pytest.mark.parametrize("key, value", [("trials", 0), ("waypoints", 0)])
+def test_bad_trial_count_names_the_eval_key(compose_config, key, value):
+    ev, _ = eval_schema.split(compose_config("evaluate", ["checkpoint=hand", f"eval.{key}={value}"]))
+    with pytest.raises(build.ConfigError, match=rf"^eval\.{key}: must be an integer >= 1, got {value}$"):
+        build.trial_settings(ev, WorldSettings(), window=1)

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, csrc
+from torchslam.config import build
 from torchslam.config import sim as sim_config
 from torchslam.noise import GroupedNoise
 from torchslam.rollout import Simulator
@@ -122,7 +122,7 @@ def test_initialisation_before_a_later_update_in_one_step(ext):
 def _leg(backend, dtype):
     motion, sensor = MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0)
     s = Simulator(motion, sensor, max_steps=150, backend=backend, gate_prob=0.999)
-    st = sim_config.initial_pose_cov(sim_config.FilterConfig(), dtype)
+    st = build.pose_cov(sim_config.FilterConfig(), dtype)
     g = torch.Generator().manual_seed(4)
     B, L = 48, 8
     from torchslam import initial_belief
@@ -219,19 +219,17 @@ def test_backend_values_are_validated():
     with pytest.raises(ValueError, match="backend: must be one of"):
         EKFSLAM(motion, sensor, backend="fast")
     d = {
-        k: OmegaConf.structured(v)
-        for k, v in (
-            ("world", sim_config.WorldConfig),
-            ("noise", sim_config.NoiseConfig),
-            ("sensor", sim_config.SensorConfig),
-            ("controller", sim_config.ControllerConfig),
-        )
+        "noise": sim_config.NoiseConfig(),
+        "sensor": sim_config.SensorConfig(),
+        "controller": sim_config.ControllerConfig(),
     }
-    good = OmegaConf.structured(sim_config.FilterConfig(backend="torch"))  # a DictConfig: item access
-    assert sim_config.build_simulator(**d, filter=good).ekf.backend == "torch"
-    bad = OmegaConf.structured(sim_config.FilterConfig(backend="gpu"))
-    with pytest.raises(ValueError, match=r"^filter\.backend: expected one of auto, torch, cpp, got 'gpu'$"):
-        sim_config.build_simulator(**d, filter=bad)
+    good = sim_config.FilterConfig(backend="torch")
+    assert build.simulator(**d, filter=good).ekf.backend == "torch"
+    bad = sim_config.FilterConfig(backend="gpu")
+    with pytest.raises(
+        build.ConfigError, match=r"^filter\.backend: must be one of 'auto', 'torch', 'cpp', got 'gpu'$"
+    ):
+        build.simulator(**d, filter=bad)
 
 
 # the fused step (EKFSLAM.step with the compiled backend: kernel ``step``) -------------------------------

@@ -296,20 +296,12 @@ def test_no_landmarks_and_nothing_visible() -> None:
 
 def test_config_filter_update() -> None:
     """``filter.update`` reaches the simulator's filter; a bad value is one line naming key and value."""
-    from torchslam.config.sim import (
-        ControllerConfig,
-        FilterConfig,
-        NoiseConfig,
-        SensorConfig,
-        WorldConfig,
-        build_simulator,
-    )
+    from torchslam.config import build
+    from torchslam.config.sim import ControllerConfig, FilterConfig, NoiseConfig, SensorConfig
 
-    groups = dict(
-        world=WorldConfig(), noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig()
-    )
-    assert build_simulator(**groups, filter=FilterConfig()).ekf.update_mode == FilterConfig.update
-    assert build_simulator(**groups, filter=FilterConfig(update="joint")).ekf.update_mode == "joint"
-    with pytest.raises(ValueError, match=r"filter\.update.*'stacked'") as exc:
-        build_simulator(**groups, filter=FilterConfig(update="stacked"))
+    groups = dict(noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig())
+    assert build.simulator(**groups, filter=FilterConfig()).ekf.update_mode == FilterConfig.update
+    assert build.simulator(**groups, filter=FilterConfig(update="joint")).ekf.update_mode == "joint"
+    with pytest.raises(build.ConfigError, match=r"filter\.update.*'stacked'") as exc:
+        build.simulator(**groups, filter=FilterConfig(update="stacked"))
     assert "\n" not in str(exc.value)

@@ -16,6 +16,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from torchslam.config import build
 from torchslam.config import evaluate as eval_schema
 from torchslam.config import sim as sim_schema
 from torchslam.evaluation import (
@@ -27,10 +28,10 @@ from torchslam.evaluation import (
     compare,
     eval_seeds,
     evaluate,
-    flatten,
     sample_trials,
 )
 from torchslam.policy import ConstantClassifier, Policy
+from torchslam.runs import flatten
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -51,36 +52,35 @@ def _script(name: str, args: list[str], timeout: int = 120) -> subprocess.Comple
 
 
 @pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory) -> Path:
+def checkpoint(tmp_path_factory, compose_config) -> Path:
+    from train.psdp import train
+
     run = tmp_path_factory.mktemp("ckpt")
-    r = _script(
-        "psdp.py",
-        [
-            "experiment=smoke",
-            "psdp.m1=16",
-            "psdp.num_actions=6",
-            "horizon=1",
-            "example_episodes=0",
-            "psdp.cv_folds=0",
-            "num_threads=1",
-            f"seed={TRAIN_SEED}",
-            f"noise.sigma_theta={TRAINED_NOISE}",
-            f"hydra.run.dir={run}",
-        ],
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
+    overrides = ["experiment=smoke", "psdp.m1=16", "psdp.num_actions=6", "horizon=1", "example_episodes=0"]
+    overrides += [
+        "psdp.cv_folds=0",
+        "num_threads=1",
+        f"seed={TRAIN_SEED}",
+        f"noise.sigma_theta={TRAINED_NOISE}",
+    ]
+    train(compose_config("psdp", overrides), run)
     return run
+
+
+def _evaluate(compose_config, run_dir: Path, overrides: list[str]) -> dict:
+    from train.evaluate import run
+
+    return run(compose_config("evaluate", overrides), run_dir)
 
 
 def _sim(num_landmarks: int = 3):
     cfg = eval_schema.effective_sim_config(None, {"world": {"num_landmarks": num_landmarks}})
-    return cfg, sim_schema.build_simulator(**cfg)
+    return cfg, build.simulator(**{g: cfg[g] for g in ("noise", "sensor", "controller", "filter")})
 
 
 def _trials(cfg, n: int, legs: int, window: int, seed: int = 5):
-    w = cfg["world"]
-    s = TrialSettings(n, legs, window, w.size, w.num_landmarks, w.min_travel, w.max_travel, w.start_margin)
-    return sample_trials(s, pose_cov=sim_schema.initial_pose_cov(cfg["filter"]), seed=seed)
+    s = TrialSettings(n, legs, window, build.world_settings(cfg["world"]))
+    return sample_trials(s, pose_cov=build.pose_cov(cfg["filter"]), seed=seed)
 
 
 def _two_step_policy() -> Policy:
@@ -132,19 +132,13 @@ def test_end_to_end_writes_every_key_in_range(checkpoint, tmp_path):
         np.testing.assert_allclose(z["rl/pose_trace"].mean(), m["rl"]["pose_trace"])
 
 
-def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path):
+def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path, compose_config):
     """Common random numbers: the same controller on the same trials and noise gives the same numbers."""
-    r = _script(
-        "evaluate.py",
-        [
-            "checkpoint=hand",
-            "eval.trials=6",
-            "eval.waypoints=2",
-            "plot.enabled=false",
-            f"hydra.run.dir={tmp_path}",
-        ],
+    _evaluate(
+        compose_config,
+        tmp_path,
+        ["checkpoint=hand", "eval.trials=6", "eval.waypoints=2", "plot.enabled=false"],
     )
-    assert r.returncode == 0, r.stderr[-3000:]
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m["win_rate"]) == set(COMPARED_METRICS) and set(WIN_METRICS) < set(COMPARED_METRICS)
     assert all(m["win_rate"][k] == 0.0 for k in COMPARED_METRICS)
@@ -157,22 +151,30 @@ def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path):
 @pytest.mark.parametrize(
     "args, needle",
     [
-        ([], "error: checkpoint: required"),
-        (["checkpoint=/nonexistent/run"], "error: checkpoint: not a directory"),
-        (["checkpoint={tmp}"], "error: checkpoint: "),  # a directory without a policy manifest
-        (["checkpoint=hand", "eval.trials=0"], "error: eval.trials: must be an integer >= 1, got 0"),
-        (["checkpoint=hand", "eval.waypoints=0"], "error: eval.waypoints: must be an integer >= 1, got 0"),
-        (["checkpoint={ckpt}", f"seed={TRAIN_SEED}"], f"error: seed: {TRAIN_SEED} equals the training seed"),
+        ([], "checkpoint: required"),
+        (["checkpoint=/nonexistent/run"], "checkpoint: not a directory"),
+        (["checkpoint={tmp}"], "checkpoint: "),  # a directory without a policy manifest
+        (["checkpoint=hand", "eval.trials=0"], "eval.trials: must be an integer >= 1, got 0"),
+        (["checkpoint=hand", "eval.waypoints=0"], "eval.waypoints: must be an integer >= 1, got 0"),
+        (["checkpoint={ckpt}", f"seed={TRAIN_SEED}"], f"seed: {TRAIN_SEED} equals the training seed"),
+        (["checkpoint=hand", "eval.require_baseline=true"], "baseline: this preset compares two checkpoints"),
+        (["checkpoint=hand", "baseline={tmp}"], "baseline: "),
     ],
 )
-def test_bad_input_fails_fast_with_one_line(checkpoint, tmp_path, args, needle):
+def test_bad_input_fails_fast_with_one_line(checkpoint, tmp_path, compose_config, args, needle):
     args = [a.format(tmp=tmp_path, ckpt=checkpoint) for a in args]
     out = tmp_path / "run"
-    r = _script("evaluate.py", [*args, f"hydra.run.dir={out}"])
-    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
-    err = r.stderr.strip()
-    assert err.startswith(needle) and "\n" not in err and "Traceback" not in err, err
+    with pytest.raises(ValueError) as e:
+        _evaluate(compose_config, out, args)
+    err = str(e.value)
+    assert err.startswith(needle) and "\n" not in err, err
     assert not (out / "metrics.json").exists()
+
+
+def test_script_bad_input_is_one_line_with_status_2(tmp_path):
+    r = _script("evaluate.py", ["checkpoint=hand", "eval.trials=0", f"hydra.run.dir={tmp_path}"])
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert r.stderr.strip() == "error: eval.trials: must be an integer >= 1, got 0", r.stderr
 
 
 # the numerical core -------------------------------------------------------------------------------
@@ -267,7 +269,7 @@ def test_recorded_trajectories_keep_every_step():
     results, _ = evaluate(sim, {"rl": None, "hand": None}, trials, num_legs=1, noise_seed=1, record=True)
     tr = results["hand"].legs[0].trajectory
     trace = tr.pose_cov.diagonal(dim1=-2, dim2=-1).sum(-1)  # (T + 1, B)
-    torch.testing.assert_close(trace[0], sim_schema.initial_pose_cov(cfg["filter"]).trace().expand(2))
+    torch.testing.assert_close(trace[0], build.pose_cov(cfg["filter"]).trace().expand(2))
     assert (trace[1:] != trace[:-1]).any(), "recorded pose covariances alias one tensor"
     torch.testing.assert_close(tr.est_pose[0], trials.belief.pose)
 

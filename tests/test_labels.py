@@ -56,7 +56,7 @@ def test_leave_one_out_excludes_the_state_itself():
 
 @pytest.mark.parametrize(
     ("kwargs", "field"),
-    [({"mode": "best"}, "psdp.labels"), ({"mode": "smoothed", "bandwidth": -1.0}, "psdp.label_bandwidth")],
+    [({"mode": "best"}, "^mode: must be one of"), ({"mode": "smoothed", "bandwidth": -1.0}, "^bandwidth: must be >= 0")],
 )
 def test_bad_label_settings_name_the_field(kwargs, field):
     X, _, values, _ = _noisy_problem(n=20)
@@ -65,9 +65,9 @@ def test_bad_label_settings_name_the_field(kwargs, field):
 
 
 def test_settings_validate_the_label_fields():
-    with pytest.raises(ValueError, match="psdp.labels"):
+    with pytest.raises(ValueError, match="^labels: must be one of"):
         PSDPSettings(labels="best")
-    with pytest.raises(ValueError, match="psdp.label_bandwidth"):
+    with pytest.raises(ValueError, match="^label_bandwidth: must be >= 0"):
         PSDPSettings(labels="smoothed", label_bandwidth=-0.1)
 
 

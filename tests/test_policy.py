@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from torchslam.policy import ConstantClassifier, MLPClassifier, SVMClassifier
-from torchslam.policy.io import MANIFEST, PolicyFileError, atomic_write_json, load_policy, save_step
+from torchslam.policy.io import PolicyFileError, atomic_write_json, save_step
+from torchslam.runs import MANIFEST, load_policy
 
 
 def _data(n=600, k=12, seed=0):
@@ -172,7 +173,7 @@ def test_svm_backend_is_validated_and_env_var_forces_torch(monkeypatch):
 
     X, y = _data(k=3, seed=1)
     clf = SVMClassifier().fit(X, y)
-    with pytest.raises(ValueError, match="policy.backend"):
+    with pytest.raises(ValueError, match="^backend: must be"):
         clf.predict_torch(torch.as_tensor(X), backend="gpu")
     monkeypatch.setenv("TORCHSLAM_NO_EXT", "1")
     monkeypatch.setattr(csrc, "svm_extension", lambda: pytest.fail("extension used despite TORCHSLAM_NO_EXT"))

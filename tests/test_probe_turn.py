@@ -1,22 +1,12 @@
 """train/probe_turn.py: the hand-turn consistency probe runs and its dead-reckoning case is exact."""
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("probe_turn", ROOT / "train" / "probe_turn.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from train import probe_turn as probe
 
 
 def test_probe_without_landmarks_matches_dead_reckoning(tmp_path):
-    probe = _load()
     out = tmp_path / "rows.json"
     assert (
         probe.main(["--trials", "64", "--landmarks", "0", "--angles", "0.3", "2.0", "--json", str(out)]) == 0

@@ -10,6 +10,7 @@ from torchslam.policy.svm import SVMClassifier
 from torchslam.psdp import PSDP, PSDPSettings
 from torchslam.rollout import Simulator
 from torchslam.spline import sample_action_set
+from torchslam.world import WorldSettings
 
 P0 = torch.diag(torch.tensor([0.01, 0.01, 0.0025], dtype=torch.float64))
 
@@ -29,11 +30,7 @@ def test_start_states_to_casts_floats_and_keeps_the_mask():
     st = sample_start_states(
         5,
         num_waypoints=2,
-        num_landmarks=3,
-        size=20.0,
-        min_travel=3.0,
-        max_travel=6.0,
-        margin=2.0,
+        world=WorldSettings(size=20.0, num_landmarks=3, min_travel=3.0, max_travel=6.0),
         pose_cov=P0,
         generator=torch.Generator().manual_seed(0),
     )
@@ -56,7 +53,7 @@ def test_common_random_numbers_make_identical_actions_identical():
     """Two copies of the same action in the set must get exactly the same value from every state."""
     acts = sample_action_set(6, seed=1)
     acts = torch.cat((acts, acts[2:3]))  # action 6 == action 2
-    s = PSDPSettings(horizon=2, m1=8, m2=2, num_landmarks=6, seed=3)
+    s = PSDPSettings(horizon=2, m1=8, m2=2, world=WorldSettings(num_landmarks=6), seed=3)
     learner = PSDP(
         _sim(), acts, s, pose_cov=P0, make_classifier=lambda t: SVMClassifier(), dtype=torch.float64
     )
@@ -67,7 +64,7 @@ def test_common_random_numbers_make_identical_actions_identical():
 
 def test_learned_one_step_policy_beats_random_and_hand_on_held_out_states():
     A = 16
-    s = PSDPSettings(horizon=1, m1=300, m2=1, num_landmarks=10, seed=0)
+    s = PSDPSettings(horizon=1, m1=300, m2=1, world=WorldSettings(num_landmarks=10), seed=0)
     learner = PSDP(_sim(), sample_action_set(A), s, pose_cov=P0, make_classifier=lambda t: SVMClassifier())
     policy = learner.train()
     policy = Policy(policy.classifiers, policy.actions.double())
@@ -76,11 +73,7 @@ def test_learned_one_step_policy_beats_random_and_hand_on_held_out_states():
     st = sample_start_states(
         300,
         num_waypoints=1,
-        num_landmarks=10,
-        size=35.0,
-        min_travel=7.0,
-        max_travel=15.0,
-        margin=2.0,
+        world=WorldSettings(num_landmarks=10),
         pose_cov=P0,
         generator=g,
     )
@@ -120,15 +113,15 @@ def test_policy_step_schedule():
 
 
 def test_settings_validation():
-    with pytest.raises(ValueError, match="psdp.m1"):
+    with pytest.raises(ValueError, match="^m1: must be an integer >= 1"):
         PSDPSettings(m1=-1)
     with pytest.raises(ValueError, match="horizon"):
         PSDPSettings(horizon=0)
-    with pytest.raises(ValueError, match="reward.metric"):
+    with pytest.raises(ValueError, match="^metric: must be"):
         PSDPSettings(metric="max")
-    with pytest.raises(ValueError, match="psdp.warmup:"):
+    with pytest.raises(ValueError, match="^warmup: must be one of"):
         PSDPSettings(warmup="policy")
-    with pytest.raises(ValueError, match="psdp.warmup_extra"):
+    with pytest.raises(ValueError, match="^warmup_extra: must be"):
         PSDPSettings(warmup_extra=-1)
 
 
@@ -140,7 +133,7 @@ def test_warmup_legs_schedule():
 
 def test_hand_warmup_starts_where_the_hand_controller_arrives():
     acts = sample_action_set(4, seed=1)
-    kw = dict(horizon=3, m1=16, num_landmarks=8, seed=5)
+    kw = dict(horizon=3, m1=16, world=WorldSettings(num_landmarks=8), seed=5)
 
     def learner(**extra):
         return PSDP(
@@ -162,7 +155,7 @@ def test_hand_warmup_starts_where_the_hand_controller_arrives():
     quiet = PSDP(
         Simulator(MotionModel(0.0, 0.0), RangeBearingSensor(max_range=6.0)),
         acts,
-        PSDPSettings(**{**kw, "num_landmarks": 0}, warmup="hand"),
+        PSDPSettings(**{**kw, "world": WorldSettings(num_landmarks=0)}, warmup="hand"),
         pose_cov=P0,
         make_classifier=None,
         dtype=torch.float64,

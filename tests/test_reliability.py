@@ -17,7 +17,9 @@ from torchslam.noise import GroupedNoise
 from torchslam.policy.svm import SVMClassifier
 from torchslam.psdp import PSDP, PSDPSettings
 from torchslam.rollout import Simulator
+from torchslam.runs import RunError
 from torchslam.spline import sample_action_set
+from torchslam.world import WorldSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "train" / "psdp.py"
@@ -39,25 +41,32 @@ def _run(args, timeout=300):
     return subprocess.run(_cmd(args), cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
+def _train(compose_config, run_dir, overrides=()):
+    from train.psdp import train
+
+    return train(compose_config("psdp", [*RUN, *overrides]), Path(run_dir))
+
+
 def _checksums(run_dir):
     m = json.loads((run_dir / "policy" / "manifest.json").read_text())
     return m, {t: s["sha256"] for t, s in m["steps"].items()}
 
 
 @pytest.fixture(scope="module")
-def reference_run(tmp_path_factory):
+def reference_run(tmp_path_factory, compose_config):
     d = tmp_path_factory.mktemp("reference")
-    r = _run([*RUN, f"hydra.run.dir={d}"])
-    assert r.returncode == 0, r.stderr[-2000:]
+    _train(compose_config, d)
     return d
 
 
-def test_same_command_twice_gives_the_same_policy(reference_run, tmp_path):
-    r = _run([*RUN, f"hydra.run.dir={tmp_path}"])
-    assert r.returncode == 0, r.stderr[-2000:]
+def test_same_command_twice_gives_the_same_policy(reference_run, tmp_path, compose_config):
+    _train(compose_config, tmp_path)
     assert _checksums(tmp_path)[1] == _checksums(reference_run)[1]
+    for name in ("step_1.npz", "step_2.npz", "step_3.npz", "data_3.npz"):
+        assert (tmp_path / "policy" / name).read_bytes() == (reference_run / "policy" / name).read_bytes()
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp_path):
     proc = subprocess.Popen(
         _cmd([*RUN, f"hydra.run.dir={tmp_path}"]),
@@ -98,60 +107,42 @@ def test_existing_run_is_never_overwritten(reference_run):
     before = {p: p.read_bytes() for p in (reference_run / "policy").iterdir()}
     r = _run([*RUN, "seed=7", f"hydra.run.dir={reference_run}"])
     assert r.returncode == 2
-    assert "already holds a PSDP run" in r.stderr and "resume=true" in r.stderr
-    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "already holds a PSDP run" in lines[0] and "resume=true" in lines[0], r.stderr
     assert {p: p.read_bytes() for p in (reference_run / "policy").iterdir()} == before
 
 
-def test_resume_with_a_different_config_is_refused_naming_the_keys(reference_run):
-    r = _run([*RUN, "resume=true", "noise.sigma_theta=0.1", "psdp.m1=41", f"hydra.run.dir={reference_run}"])
-    assert r.returncode == 2
-    assert "noise.sigma_theta" in r.stderr and "psdp.m1" in r.stderr and "Traceback" not in r.stderr
-
-
-def test_resume_of_a_complete_run_does_nothing(reference_run):
-    r = _run([*RUN, "resume=true", f"hydra.run.dir={reference_run}"])
-    assert r.returncode == 0 and "already complete" in r.stdout
-
-
-@pytest.mark.parametrize(
-    "args, needle",
-    [
-        (["psdp.m2=0"], "psdp.m2: must be an integer >= 1, got 0"),
-        (["psdp.num_actions=0"], "psdp.num_actions: must be an integer >= 1, got 0"),
-        (["psdp.chunk_size=-3"], "psdp.chunk_size"),
-        (["noise.sigma_trans=inf"], "noise.sigma_trans: must be finite, got inf"),
-        (["noise.sigma_theta=-0.1"], "noise.sigma_theta: must be >= 0, got -0.1"),
-        (["sensor.sigma_range=0"], "sensor.sigma_range: must be > 0"),
-        (["world.min_travel=30", "world.max_travel=40"], "cannot fit"),
-        (["world.num_landmarks=-1"], "world.num_landmarks"),
-        (["controller.max_steps=0"], "controller.max_steps"),
-        (["dtype=float16"], "dtype"),
-    ],
-)
-def test_bad_input_fails_fast_with_one_line(tmp_path, args, needle):
-    r = _run([*args, f"hydra.run.dir={tmp_path}"], timeout=120)
-    assert r.returncode == 2, r.stderr
-    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1 and needle in lines[0], r.stderr
-    assert not (tmp_path / "policy").exists()
-
-
-def test_zero_landmarks_still_trains(tmp_path):
-    r = _run(
-        [
-            "horizon=1",
-            "psdp.m1=12",
-            "psdp.num_actions=4",
-            "psdp.cv_folds=0",
-            "example_episodes=1",
-            "world.num_landmarks=0",
-            "num_threads=1",
-            f"hydra.run.dir={tmp_path}",
-        ]
+def test_resume_with_a_different_config_is_refused_naming_the_keys(reference_run, compose_config):
+    before = {p: p.read_bytes() for p in (reference_run / "policy").iterdir()}
+    with pytest.raises(RunError) as e:
+        _train(compose_config, reference_run, ["resume=true", "noise.sigma_theta=0.1", "psdp.m1=41"])
+    msg = str(e.value)
+    assert (
+        "2 key(s)" in msg
+        and "noise.sigma_theta (saved 0.3, now 0.1)" in msg
+        and "psdp.m1 (saved 40, now 41)" in msg
     )
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert _checksums(tmp_path)[0]["complete"]
+    assert {p: p.read_bytes() for p in (reference_run / "policy").iterdir()} == before
+
+
+def test_resume_of_a_complete_run_does_nothing(reference_run, compose_config, caplog):
+    before = {p: p.read_bytes() for p in (reference_run / "policy").iterdir()}
+    with caplog.at_level("INFO"):
+        run = _train(compose_config, reference_run, ["resume=true", "num_threads=0"])  # a resume-free key
+    assert run.complete and "already complete" in caplog.text
+    assert {p: p.read_bytes() for p in (reference_run / "policy").iterdir()} == before
+
+
+def test_zero_landmarks_still_trains(tmp_path, compose_config):
+    from train.psdp import train
+
+    cfg = compose_config(
+        "psdp",
+        ["horizon=1", "psdp.m1=12", "psdp.num_actions=4", "psdp.cv_folds=0"]
+        + ["example_episodes=1", "world.num_landmarks=0", "num_threads=1"],
+    )
+    train(cfg, tmp_path)
+    assert _checksums(tmp_path)[0]["complete"] and (tmp_path / "examples.png").is_file()
 
 
 # numerics ---------------------------------------------------------------------------------------------
@@ -178,7 +169,7 @@ def test_degenerate_geometry_gives_finite_results(hand):
 
 def test_nan_in_a_batch_is_reported_with_its_index():
     sim = Simulator(MotionModel(), RangeBearingSensor())
-    s = PSDPSettings(horizon=1, m1=6, num_landmarks=4, seed=1)
+    s = PSDPSettings(horizon=1, m1=6, world=WorldSettings(num_landmarks=4), seed=1)
     learner = PSDP(
         sim,
         sample_action_set(4),

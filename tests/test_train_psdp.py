@@ -1,4 +1,5 @@
-"""End-to-end tests of train/psdp.py in a subprocess with tiny budgets (CleanRL style)."""
+"""train/psdp.py with tiny budgets: one subprocess run (CleanRL style), the rest in-process through
+``train(cfg, run_dir)`` (lightning-hydra-template style). Config errors: tests/test_config.py."""
 
 import json
 import os
@@ -9,10 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
-from torchslam.config import psdp as schema
+import torchslam
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -37,13 +36,8 @@ def _run(args, timeout=300):
     )
 
 
-@pytest.mark.parametrize("policy", ["svm", "mlp"])
-def test_end_to_end_training_writes_a_loadable_policy(tmp_path, policy):
-    extra = ["policy.epochs=5", "policy.hidden=[16]"] if policy == "mlp" else []
-    r = _run([f"policy={policy}", *TINY, *extra, f"hydra.run.dir={tmp_path}"])
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert str(tmp_path) in r.stdout and "tensorboard --logdir" in r.stdout
-    manifest = json.loads((tmp_path / "policy" / "manifest.json").read_text())
+def _check_run(run_dir, policy):
+    manifest = json.loads((run_dir / "policy" / "manifest.json").read_text())
     assert manifest["complete"] and manifest["horizon"] == 2 and manifest["policy"] == policy
     for t in ("1", "2"):
         st = manifest["steps"][t]
@@ -52,22 +46,48 @@ def test_end_to_end_training_writes_a_loadable_policy(tmp_path, policy):
         assert set(st["seconds"]) == {"simulation", "inference", "fit", "cross_validation"}
         assert st["value_best_mean"] >= st["value_policy_mean"] - 1e-12
         assert st["labels"] == "argmax" and st["label_bandwidth"] is None
-        with np.load(tmp_path / "policy" / st["data"]["file"], allow_pickle=False) as d:
+        with np.load(run_dir / "policy" / st["data"]["file"], allow_pickle=False) as d:
             assert d["values"].shape == (24, 8) and d["features"].shape == (24, 4)
             assert (d["labels"] == d["values"].argmax(1)).all() and d["hand_values"].shape == (24,)
-    assert manifest["config"]["psdp"]["m1"] == 24
+    assert manifest["config"]["psdp"]["m1"] == 24 and manifest["num_actions"] == 8
     assert 50 < manifest["peak_rss_mib"] < 16384
-    assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").iterdir())
-    assert (tmp_path / "examples.png").stat().st_size > 1000
-    assert (tmp_path / "config.yaml").is_file()  # the run's resolved config, written once
+    assert any(p.name.startswith("events.out.tfevents") for p in (run_dir / "tb").iterdir())
+    assert (run_dir / "examples.png").stat().st_size > 1000
+    assert (run_dir / "config.yaml").is_file()  # the run's resolved config, written once
+    pol = torchslam.load_policy(run_dir)
+    assert pol.act(1, torch.zeros(3, 3), torch.rand(3, 2, 2) * 10).shape == (3, 3)
+    return manifest
+
+
+def test_script_end_to_end_writes_a_loadable_policy(tmp_path):
+    """The one subprocess run of train/psdp.py: Hydra's run directory, logging and exit status."""
+    r = _run(["policy=svm", *TINY, f"hydra.run.dir={tmp_path}"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert str(tmp_path) in r.stdout and "tensorboard --logdir" in r.stdout
+    assert "torchslam.load_policy" in r.stdout and "pi_1:" in r.stdout
+    _check_run(tmp_path, "svm")
     assert len(list((tmp_path / ".hydra").glob("*/config.yaml"))) == 1  # Hydra's snapshot of this launch
-    from torchslam.policy.io import load_policy
-
-    pol = load_policy(tmp_path)
-    a = pol.act(1, torch.zeros(3, 3), torch.rand(3, 2, 2) * 10)
-    assert a.shape == (3, 3)
+    assert (tmp_path / "psdp.log").read_text().strip(), "the log file records what the console showed"
 
 
+def test_script_bad_value_is_one_line_and_starts_no_run(tmp_path):
+    r = _run(["psdp.m1=-5", f"hydra.run.dir={tmp_path}"], timeout=120)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert lines == ["error: psdp.m1: must be an integer >= 1, got -5"], r.stderr
+    assert not (tmp_path / "policy").exists(), "no work may start on a bad config"
+
+
+def test_training_in_process_mlp(tmp_path, compose_config):
+    from train.psdp import train
+
+    cfg = compose_config("psdp", ["policy=mlp", *TINY, "policy.epochs=5", "policy.hidden=[16]"])
+    run = train(cfg, tmp_path)
+    assert run.complete and run.learned == [] and not run.resumed
+    _check_run(tmp_path, "mlp")
+
+
+@pytest.mark.slow
 def test_multirun_sweep(tmp_path):
     r = _run(
         [
@@ -89,67 +109,12 @@ def test_multirun_sweep(tmp_path):
     assert sig == [0.05, 0.5]
 
 
-@pytest.mark.parametrize(
-    "args, needle",
-    [
-        (["psdp.m11=3"], "m11"),
-        (["psdp.m1=-5"], "psdp.m1"),
-        (["policy=forest"], "forest"),
-        (["horizon=0"], "horizon"),
-        (["noise.sigma_theta=nan"], "noise.sigma_theta"),
-        (["reward.metric=max"], "reward.metric"),
-        (["psdp.warmup=policy"], "psdp.warmup: must be one of"),
-        (["psdp.warmup_extra=-2"], "psdp.warmup_extra"),
-        (["world.min_travel=40"], "world.max_travel: must be finite, > 0 and >= world.min_travel=40.0"),
-    ],
-)
-def test_bad_config_fails_fast_with_a_clear_message(tmp_path, args, needle):
-    r = _run([*args, f"hydra.run.dir={tmp_path}"], timeout=120)
-    assert r.returncode != 0
-    err = r.stderr.strip()
-    assert needle in err, err
-    assert "Traceback" not in err
-    assert not (tmp_path / "policy").exists(), "no work may start on a bad config"
+def test_smoothed_labels_and_the_refit_tool(tmp_path, compose_config, capsys):
+    from train import refit
+    from train.psdp import train
 
-
-@pytest.mark.skipif(torch.cuda.is_available(), reason="machine has CUDA")
-def test_cuda_without_cuda_is_refused(tmp_path):
-    r = _run(["device=cuda", f"hydra.run.dir={tmp_path}"], timeout=120)
-    assert r.returncode == 2 and "device: cuda requested but CUDA is not available" in r.stderr
-
-
-def test_every_config_group_composes():
-    schema.register()
-    overrides = [
-        [],
-        ["policy=mlp"],
-        ["experiment=paper_one_step"],
-        ["experiment=paper_four_step"],
-        ["experiment=smoke", "policy=mlp"],
-        ["experiment=full_range_one_step"],
-        ["experiment=full_range_four_step"],
-    ]
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        for ov in overrides:
-            cfg = compose(config_name="psdp", overrides=ov)
-            OmegaConf.resolve(cfg) if "hydra" not in cfg else None
-            assert cfg.psdp.m1 >= 1 and cfg.policy.name in ("svm", "mlp")
-        d = compose(config_name="psdp")
-        # the defaults reproduce the paper's scale
-        assert (d.psdp.m1, d.psdp.m2, d.psdp.num_actions, d.world.size) == (1000, 1, 160, 35.0)
-        assert (d.policy.C, d.policy.gamma) == (5.0, 0.2)
-        assert compose(config_name="psdp", overrides=["experiment=paper_four_step"]).horizon == 4
-        # the full-range variants: the paper's scale with every landmark in range; the command line wins
-        for name, horizon in (("full_range_one_step", 1), ("full_range_four_step", 4)):
-            v = compose(config_name="psdp", overrides=[f"experiment={name}", "noise.sigma_theta=0.2"])
-            assert (v.horizon, v.psdp.m1, v.psdp.num_actions) == (horizon, 1000, 160)
-            assert v.sensor.max_range > d.world.size * 2**0.5 and v.noise.sigma_theta == 0.2
-
-
-def test_smoothed_labels_and_the_refit_tool(tmp_path):
     run = tmp_path / "run"
-    r = _run([*TINY, "horizon=1", "psdp.m1=40", "psdp.labels=smoothed", f"hydra.run.dir={run}"])
-    assert r.returncode == 0, r.stderr[-3000:]
+    train(compose_config("psdp", [*TINY, "horizon=1", "psdp.m1=40", "psdp.labels=smoothed"]), run)
     st = json.loads((run / "policy" / "manifest.json").read_text())["steps"]["1"]
     assert st["labels"] == "smoothed" and st["label_bandwidth"] > 0
     assert st["value_label_mean"] <= st["value_best_mean"] + 1e-12
@@ -176,12 +141,4 @@ def test_smoothed_labels_and_the_refit_tool(tmp_path):
         "| t | labels |" in out.stdout
         and "| t | bandwidth | loo_win_fraction | oracle_win_fraction |" in out.stdout
     )
-    bad = subprocess.run(
-        [sys.executable, str(ROOT / "train" / "refit.py"), str(tmp_path)], capture_output=True, text=True
-    )
-    assert bad.returncode == 2 and "psdp.save_data" in bad.stderr
-
-
-def test_bad_label_mode_is_one_line(tmp_path):
-    r = _run([*TINY, "psdp.labels=best", f"hydra.run.dir={tmp_path}"])
-    assert r.returncode == 2 and "psdp.labels" in r.stderr and "best" in r.stderr
+    assert refit.main([str(tmp_path)]) == 2 and "psdp.save_data" in capsys.readouterr().err

@@ -11,10 +11,10 @@ from .types import Belief
 
 
 def load_policy(run_dir, device: str = "cpu", dtype=None):
-    """Load the learned policy of a PSDP run directory (see :func:`torchslam.policy.io.load_policy`)."""
+    """Load the learned policy of a PSDP run directory (see :func:`torchslam.runs.load_policy`)."""
     import torch
 
-    from .policy.io import load_policy as _load
+    from .runs import load_policy as _load
 
     return _load(run_dir, device=device, dtype=torch.float32 if dtype is None else dtype)
 

@@ -26,7 +26,7 @@ def policy_step(n: int, horizon: int, mode: str = "receding") -> int:
         return 1
     if mode == "restart":
         return n % horizon + 1
-    raise ValueError(f"eval.iterate: must be 'receding' or 'restart', got {mode!r}")
+    raise ValueError(f"iterate: must be 'receding' or 'restart', got {mode!r}")
 
 
 def run_episodes(

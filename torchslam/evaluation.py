@@ -47,7 +47,7 @@ from .mdp import StartStates, sample_start_states
 from .noise import derive_seed
 from .policy import Policy
 from .rollout import LegResult, Simulator
-from .world import sample_waypoints
+from .world import WorldSettings, sample_waypoints
 
 PAPER_METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
 CONSISTENCY_METRICS = ("pose_sq_error", "pose_nees")  # is the pose covariance believable?
@@ -63,17 +63,13 @@ class TrialSettings:
     trials: int = 300  # [-]
     waypoints: int = 4  # [-] legs per trial
     window: int = 1  # [-] waypoints a policy sees: the largest horizon among the sides
-    size: float = 35.0  # [m]
-    num_landmarks: int = 10
-    min_travel: float = 7.0  # [m]
-    max_travel: float = 15.0  # [m]
-    margin: float = 2.0  # [m]
+    world: WorldSettings = WorldSettings()
 
     def __post_init__(self) -> None:
-        for name, key in (("trials", "eval.trials"), ("waypoints", "eval.waypoints"), ("window", "window")):
+        for name in ("trials", "waypoints", "window"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{key}: must be an integer >= 1, got {v!r}")
+                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
 
 
 def eval_seeds(seed: int) -> dict[str, int]:
@@ -102,18 +98,19 @@ def sample_trials(
     st = sample_start_states(
         s.trials,
         num_waypoints=s.waypoints,
-        num_landmarks=s.num_landmarks,
-        size=s.size,
-        min_travel=s.min_travel,
-        max_travel=s.max_travel,
-        margin=s.margin,
+        world=s.world,
         pose_cov=pose_cov.double(),
         generator=g,
     )
     if s.window > 1:
         g = torch.Generator().manual_seed(seeds["lookahead"])
         extra = sample_waypoints(
-            st.waypoints[:, -1], s.window - 1, s.min_travel, s.max_travel, s.size, generator=g
+            st.waypoints[:, -1],
+            s.window - 1,
+            s.world.min_travel,
+            s.world.max_travel,
+            s.world.size,
+            generator=g,
         )
         st = st._replace(waypoints=torch.cat((st.waypoints, extra), dim=1))
     return st if dtype == torch.float64 else st.to(dtype=dtype)
@@ -333,16 +330,19 @@ def evaluate(
     return results, summary
 
 
-def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Dotted names of a nested summary: ``flatten(s)["win_rate.pose_trace"] == s["win_rate"]["pose_trace"]``
-    (lists stay lists)."""
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, name + "."))
-        else:
-            out[name] = v
+def trial_arrays(trials: StartStates, results: dict[str, SideResult]) -> dict[str, np.ndarray]:
+    """Per-trial arrays of an evaluation (``trials.npz``): ``start_pose (B, 3)``, ``waypoints``,
+    ``landmarks``, and per side ``<side>/<metric> (B,)``, ``<side>/per_leg/<metric> (N, B)``,
+    ``<side>/reached (N, B)``."""
+    out: dict[str, np.ndarray] = {
+        "start_pose": trials.true_pose.double().cpu().numpy(),
+        "waypoints": trials.waypoints.double().cpu().numpy(),
+        "landmarks": trials.landmarks.double().cpu().numpy(),
+    }
+    for side, res in results.items():
+        out.update({f"{side}/{m}": v for m, v in res.per_trial.items()})
+        out.update({f"{side}/per_leg/{m}": v for m, v in res.per_leg.items()})
+        out[f"{side}/reached"] = res.reached
     return out
 
 

@@ -47,7 +47,7 @@ def smoothed_values(X: np.ndarray, values: np.ndarray, bandwidth: float, leave_o
         leave_one_out: exclude each state's own values (``w_ii = 0``).
     """
     if not bandwidth > 0:
-        raise ValueError(f"psdp.label_bandwidth: must be > 0, got {bandwidth}")
+        raise ValueError(f"bandwidth: must be > 0, got {bandwidth}")
     Z = _standardise(np.asarray(X, dtype=np.float64))
     sq = (Z * Z).sum(1)
     d2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * Z @ Z.T, 0.0)
@@ -89,9 +89,9 @@ def make_labels(
     if mode == "argmax":
         return values.argmax(1), None
     if mode != "smoothed":
-        raise ValueError(f"psdp.labels: must be one of {LABEL_MODES}, got {mode!r}")
+        raise ValueError(f"mode: must be one of {LABEL_MODES}, got {mode!r}")
     if bandwidth < 0:
-        raise ValueError(f"psdp.label_bandwidth: must be >= 0 (0 = leave-one-out choice), got {bandwidth}")
+        raise ValueError(f"bandwidth: must be >= 0 (0 = leave-one-out choice), got {bandwidth}")
     if values.shape[0] < 2:
         return values.argmax(1), None
     h = choose_bandwidth(X, values)[0] if bandwidth == 0 else float(bandwidth)

@@ -29,7 +29,9 @@ from torch import Tensor
 from .ekf import initial_belief
 from .geometry import wrap_angle
 from .types import Belief, Landmarks, Pose
-from .world import sample_landmarks, sample_next_waypoint, sample_poses, sample_waypoints
+from .world import WorldSettings, sample_landmarks, sample_next_waypoint, sample_poses, sample_waypoints
+
+METRICS = ("trace", "det")  # the uncertainty u of the reward (Sec. IV-D)
 
 
 class StartStates(NamedTuple):
@@ -88,25 +90,22 @@ def sample_start_states(
     n: int,
     *,
     num_waypoints: int,
-    num_landmarks: int,
-    size: float,
-    min_travel: float,
-    max_travel: float,
-    margin: float,
+    world: WorldSettings,
     pose_cov: Tensor,
     generator: torch.Generator,
     dtype: torch.dtype = torch.float64,
 ) -> StartStates:
-    """``n`` states from the proposal distribution (module docstring)."""
-    est = sample_poses(n, size, margin=margin, generator=generator, dtype=dtype)
-    wps = sample_waypoints(est[:, :2], num_waypoints, min_travel, max_travel, size, generator=generator)
-    lms = sample_landmarks(n, num_landmarks, size, generator=generator, dtype=dtype)
+    """``n`` states from the proposal distribution in ``world`` (module docstring)."""
+    w = world
+    est = sample_poses(n, w.size, margin=w.start_margin, generator=generator, dtype=dtype)
+    wps = sample_waypoints(est[:, :2], num_waypoints, w.min_travel, w.max_travel, w.size, generator=generator)
+    lms = sample_landmarks(n, w.num_landmarks, w.size, generator=generator, dtype=dtype)
     P0 = pose_cov.to(dtype)
     chol = torch.linalg.cholesky(P0 + 1e-300 * torch.eye(3, dtype=dtype)) if P0.abs().sum() > 0 else P0
     eps = torch.randn(n, 3, generator=generator, dtype=dtype)
     true = est + eps @ chol.mT
     true = torch.cat((true[:, :2], wrap_angle(true[:, 2:])), dim=-1)
-    return StartStates(true, initial_belief(est, P0, num_landmarks), lms, wps)
+    return StartStates(true, initial_belief(est, P0, w.num_landmarks), lms, wps)
 
 
 def shift_waypoints(
@@ -142,4 +141,4 @@ def uncertainty(belief: Belief, metric: str) -> Tensor:
         return torch.diagonal(P, dim1=-2, dim2=-1).sum(-1)
     if metric == "det":
         return torch.linalg.det(P)
-    raise ValueError(f"reward.metric: must be 'trace' or 'det', got {metric!r}")
+    raise ValueError(f"metric: must be one of {METRICS}, got {metric!r}")

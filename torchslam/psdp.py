@@ -22,21 +22,23 @@ stream as its actions. The cost is ``sum_t (T - t + 1) * A * m1 * m2 = T(T+1)/2 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from .labels import LABEL_MODES, make_labels
-from .mdp import StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
+from .mdp import METRICS, StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
 from .noise import GroupedNoise, derive_seed
 from .policy import Policy
 from .policy.base import Classifier, ConstantClassifier
 from .rollout import LegResult, Simulator
+from .world import WorldSettings
 
 WARMUP_MODES = ("none", "hand")
 
@@ -50,11 +52,7 @@ class PSDPSettings:
     m2: int = 1
     chunk_size: int = 20000  # [legs] batch elements simulated at once
     metric: str = "trace"
-    size: float = 35.0  # [m]
-    num_landmarks: int = 10
-    min_travel: float = 7.0  # [m]
-    max_travel: float = 15.0  # [m]
-    margin: float = 2.0  # [m]
+    world: WorldSettings = WorldSettings()  # where the start states are sampled
     seed: int = 0
     labels: str = "argmax"  # "argmax" (paper) or "smoothed" (torchslam.labels)
     label_bandwidth: float = 0.0  # smoothed labels: h > 0, or 0 = leave-one-out choice per step
@@ -65,21 +63,17 @@ class PSDPSettings:
         for name in ("horizon", "m1", "m2", "chunk_size"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
-                raise ValueError(
-                    f"psdp.{name}: must be an integer >= 1, got {v!r}"
-                    if name != "horizon"
-                    else f"horizon: must be an integer >= 1, got {v!r}"
-                )
+                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
         if self.labels not in LABEL_MODES:
-            raise ValueError(f"psdp.labels: must be one of {LABEL_MODES}, got {self.labels!r}")
+            raise ValueError(f"labels: must be one of {LABEL_MODES}, got {self.labels!r}")
         if not self.label_bandwidth >= 0:
-            raise ValueError(f"psdp.label_bandwidth: must be >= 0, got {self.label_bandwidth}")
-        if self.metric not in ("trace", "det"):
-            raise ValueError(f"reward.metric: must be 'trace' or 'det', got {self.metric!r}")
+            raise ValueError(f"label_bandwidth: must be >= 0, got {self.label_bandwidth}")
+        if self.metric not in METRICS:
+            raise ValueError(f"metric: must be 'trace' or 'det', got {self.metric!r}")
         if self.warmup not in WARMUP_MODES:
-            raise ValueError(f"psdp.warmup: must be one of {WARMUP_MODES}, got {self.warmup!r}")
+            raise ValueError(f"warmup: must be one of {WARMUP_MODES}, got {self.warmup!r}")
         if not (isinstance(self.warmup_extra, int) and self.warmup_extra >= 0):
-            raise ValueError(f"psdp.warmup_extra: must be an integer >= 0, got {self.warmup_extra!r}")
+            raise ValueError(f"warmup_extra: must be an integer >= 0, got {self.warmup_extra!r}")
 
     def warmup_legs(self, t: int) -> int:
         """Hand-controller legs run before the start states of step ``t`` are valued."""
@@ -175,6 +169,113 @@ def cross_validate(
     }
 
 
+def step_statistics(
+    data: StepData,
+    clf: Classifier,
+    make: Callable[[int], Classifier],
+    folds: int,
+    settings: PSDPSettings,
+    fit_seconds: float,
+) -> tuple[dict[str, Any], dict[str, Any] | None, str]:
+    """What a run records of step ``data.t`` (its manifest entry): the labels, the classifier on its own
+    training states (``train_accuracy``: agreement with the labels it was fitted on, 1.0 for a classifier
+    that memorises) and cross-validated (``cv_*``: :func:`cross_validate`, labels from the training
+    folds), the mean values of the labels, the policy, every action and the hand controller, and the time
+    spent; returns ``(stats, cv, summary)``: the raw :func:`cross_validate` result (``None`` without
+    folds) and a one-line account."""
+    t, n, A = data.t, len(data.labels), data.values.shape[1]
+    t0 = time.perf_counter()
+    cv = cross_validate(
+        make,
+        t,
+        data.features,
+        data.values,
+        data.hand_values,
+        folds=folds,
+        seed=derive_seed(settings.seed, "cv", t),
+        labels=settings.labels,
+        bandwidth=settings.label_bandwidth,
+        target=data.labels,
+    )
+    cv_s = time.perf_counter() - t0
+    pred = clf.predict(data.features)
+    hist = np.bincount(data.labels, minlength=A)
+    v_pol = data.values[np.arange(n), pred]
+    stats: dict[str, Any] = {
+        "label_histogram": hist.tolist(),
+        "distinct_labels": int((hist > 0).sum()),
+        "train_accuracy": float((pred == data.labels).mean()),
+        "cv_accuracy": None if cv is None else cv["accuracy"],
+        "cv_value_policy_mean": None if cv is None else cv["value_policy_mean"],
+        "cv_policy_beats_hand_fraction": None if cv is None else cv["policy_beats_hand_fraction"],
+        "labels": settings.labels,
+        "label_bandwidth": data.label_bandwidth,
+        "value_best_mean": float(data.values.max(1).mean()),
+        "value_label_mean": float(data.values[np.arange(n), data.labels].mean()),
+        "value_policy_mean": float(v_pol.mean()),
+        "value_all_actions_mean": float(data.values.mean()),
+        "value_hand_mean": float(data.hand_values.mean()),
+        "value_std": float(data.values.std()),
+        "policy_beats_hand_fraction": float((v_pol > data.hand_values).mean()),
+        "capped_legs": data.capped_legs,
+        "seconds": {
+            "simulation": data.sim_seconds,
+            "inference": data.inference_seconds,
+            "fit": fit_seconds,
+            "cross_validation": cv_s,
+        },
+    }
+    cv_txt = "-" if cv is None else f"{cv['accuracy']:.3f}, cv value {cv['value_policy_mean']:.4f}"
+    summary = (
+        f"{stats['distinct_labels']} distinct labels, train acc {stats['train_accuracy']:.3f}, cv acc {cv_txt}, "
+        f"value policy {stats['value_policy_mean']:.4f} vs hand {stats['value_hand_mean']:.4f}, "
+        f"sim {data.sim_seconds:.1f} s, fit {fit_seconds:.2f} s"
+    )
+    if data.capped_legs:
+        summary += f", {data.capped_legs} legs hit the step cap"
+    return stats, cv, summary
+
+
+class Progress:
+    """A ``progress(t, done, total)`` callback for :class:`PSDP` that reports the elapsed time and an ETA.
+
+    The work of step ``t`` is counted as ``(T - t + 1) * m1`` legs per action (a rollout of step ``t``
+    runs ``T - t + 1`` legs); ``report(message, *args)`` is called at most every ``every_s`` seconds and
+    at the end of every step.
+
+    Args:
+        horizon: ``T``; first: the first step trained (``T`` for a new run, less for a resumed one);
+        m1: states per step; every_s: [s] report period; report: e.g. ``logging.Logger.info``.
+    """
+
+    def __init__(
+        self, horizon: int, first: int, m1: int, every_s: float, report: Callable[..., None]
+    ) -> None:
+        self.T, self.m1, self.every_s, self.report = horizon, m1, every_s, report
+        self.total = sum(horizon - t + 1 for t in range(1, first + 1)) * m1
+        self.finished = 0  # work of the steps done in this launch
+        self.t_start, self.last, self.current = time.perf_counter(), -math.inf, first
+
+    def __call__(self, t: int, done: int, total: int) -> None:
+        if t != self.current:  # a new step: the previous one is finished
+            self.finished += (self.T - self.current + 1) * self.m1
+            self.current = t
+        now = time.perf_counter() - self.t_start
+        work = self.finished + done * (self.T - t + 1)
+        if now - self.last >= self.every_s or done == total:
+            eta = now * (self.total - work) / max(work, 1)
+            self.report(
+                "  step t=%d/%d: %d/%d states valued, elapsed %.0f s, ETA %.0f s",
+                t,
+                self.T,
+                done,
+                total,
+                now,
+                eta,
+            )
+            self.last = now
+
+
 class PSDP:
     """The learner of Fig. 2.
 
@@ -214,11 +315,7 @@ class PSDP:
         st = sample_start_states(
             s.m1,
             num_waypoints=s.horizon,
-            num_landmarks=s.num_landmarks,
-            size=s.size,
-            min_travel=s.min_travel,
-            max_travel=s.max_travel,
-            margin=s.margin,
+            world=s.world,
             pose_cov=self.pose_cov.double(),
             generator=g,
         )
@@ -272,9 +369,9 @@ class PSDP:
                 wps,
                 groups,
                 reps,
-                min_travel=s.min_travel,
-                max_travel=s.max_travel,
-                size=s.size,
+                min_travel=s.world.min_travel,
+                max_travel=s.world.max_travel,
+                size=s.world.size,
                 generator=gen,
             )
         return StartStates(res.true_pose, res.belief, states.landmarks, wps), res

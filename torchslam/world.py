@@ -7,6 +7,7 @@ common random numbers are the caller's choice. Coordinates are in ``[0, size]^2`
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -82,6 +83,36 @@ def check_travel_range(
         raise ValueError(
             f"{lo}: {min_dist} m cannot fit a {size} x {size} m world (must be < {size / math.sqrt(2):.3f})"
         )
+
+
+@dataclass(frozen=True)
+class WorldSettings:
+    """The world PSDP trains in and the trials are drawn from (plain values; validated on construction).
+
+    Attributes:
+        size: side of the square world [m].
+        num_landmarks: point landmarks, uniform over the world [-].
+        min_travel, max_travel: distance range of the next waypoint from the current one [m]
+            (:func:`check_travel_range`).
+        start_margin: sampled start positions keep this distance from the walls [m].
+    """
+
+    size: float = 35.0  # [m]
+    num_landmarks: int = 10  # [-]
+    min_travel: float = 7.0  # [m]
+    max_travel: float = 15.0  # [m]
+    start_margin: float = 2.0  # [m]
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.size) and self.size > 0):
+            raise ValueError(f"size: must be finite and > 0, got {self.size}")
+        if not (isinstance(self.num_landmarks, int) and self.num_landmarks >= 0):
+            raise ValueError(f"num_landmarks: must be an integer >= 0, got {self.num_landmarks!r}")
+        check_travel_range(self.min_travel, self.max_travel, self.size, ("min_travel", "max_travel"))
+        if not 0.0 <= self.start_margin < 0.5 * self.size:
+            raise ValueError(
+                f"start_margin: must be in [0, size/2) = [0, {0.5 * self.size}), got {self.start_margin}"
+            )
 
 
 def sample_next_waypoint(

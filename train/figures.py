@@ -126,37 +126,29 @@ def cmd_fig3(args: argparse.Namespace) -> None:
 
 
 def cmd_fig4(args: argparse.Namespace) -> None:
+    from torchslam.config import build
     from torchslam.config.evaluate import effective_sim_config
-    from torchslam.config.sim import build_simulator, initial_pose_cov
     from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
     from torchslam.plotting.evaluation import episode_pair
     from torchslam.plotting.trajectories import plot_episode_pairs
-    from torchslam.policy.io import PolicyFileError, load_policy, read_manifest
+    from torchslam.policy.io import PolicyFileError
+    from torchslam.runs import Checkpoint
 
     torch.set_num_threads(args.num_threads)
     try:
-        _, manifest = read_manifest(args.checkpoint)
-        policy = load_policy(args.checkpoint, dtype=torch.float64)
+        ckpt = Checkpoint.open(args.checkpoint, dtype=torch.float64)
     except PolicyFileError as e:
         raise SystemExit(f"error: --checkpoint: {e}") from None
+    policy = ckpt.policy
     if not 0 <= args.trial < args.trials:
         raise SystemExit(f"error: --trial: must be in [0, --trials = {args.trials}), got {args.trial}")
-    if manifest.get("config", {}).get("seed") == args.seed:
+    if ckpt.training_seed == args.seed:
         raise SystemExit(f"error: --seed: {args.seed} equals the checkpoint's training seed")
-    cfg = effective_sim_config(manifest.get("config"), {})
-    sim = build_simulator(**cfg)
-    w = cfg["world"]
-    settings = TrialSettings(
-        trials=args.trials,
-        waypoints=args.waypoints,
-        window=policy.horizon,
-        size=w.size,
-        num_landmarks=w.num_landmarks,
-        min_travel=w.min_travel,
-        max_travel=w.max_travel,
-        margin=w.start_margin,
-    )
-    trials = sample_trials(settings, pose_cov=initial_pose_cov(cfg["filter"]), seed=args.seed)
+    cfg = effective_sim_config(ckpt.config, {})
+    sim = build.simulator(**{g: cfg[g] for g in ("noise", "sensor", "controller", "filter")})
+    world = build.world_settings(cfg["world"])
+    settings = TrialSettings(trials=args.trials, waypoints=args.waypoints, window=policy.horizon, world=world)
+    trials = sample_trials(settings, pose_cov=build.pose_cov(cfg["filter"]), seed=args.seed)
     t0 = time.perf_counter()
     results, summary = evaluate(
         sim,
@@ -175,7 +167,7 @@ def cmd_fig4(args: argparse.Namespace) -> None:
     ep = episode_pair(trials, results, b, landmark_ellipses=True)
     fig = plot_episode_pairs(
         [ep],
-        size=w.size,
+        size=world.size,
         titles=(f"learned, horizon {policy.horizon} (trial {b})", "hand"),
         ellipse_every=args.ellipse_every,
     )
@@ -184,7 +176,7 @@ def cmd_fig4(args: argparse.Namespace) -> None:
 
 def cmd_timing(args: argparse.Namespace) -> None:
     from torchslam.mdp import waypoint_features
-    from torchslam.policy.io import load_policy, read_manifest
+    from torchslam.runs import Checkpoint
 
     torch.set_num_threads(1)
     print(
@@ -193,8 +185,8 @@ def cmd_timing(args: argparse.Namespace) -> None:
     )
     print("|" + " --- |" * 8)
     for run in args.runs:
-        _, man = read_manifest(run)
-        pol = load_policy(run, dtype=torch.float64)
+        ckpt = Checkpoint.open(run, dtype=torch.float64)
+        man, pol = ckpt.manifest, ckpt.policy
         steps = man.get("steps", {}).values()
         sim_s = sum(s["seconds"]["simulation"] for s in steps)
         fit_s = max((s["seconds"]["fit"] for s in steps), default=float("nan"))

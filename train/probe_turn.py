@@ -20,14 +20,12 @@ from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from torchslam import initial_belief  # noqa: E402
-from torchslam.config.sim import GROUPS, build_simulator, initial_pose_cov  # noqa: E402
-from torchslam.consistency import nees, pose_errors  # noqa: E402
-from torchslam.ekf import POSE_DIM  # noqa: E402
-from torchslam.noise import GroupedNoise  # noqa: E402
+from torchslam import initial_belief
+from torchslam.config import build
+from torchslam.config.sim import GROUPS
+from torchslam.consistency import nees, pose_errors
+from torchslam.ekf import POSE_DIM
+from torchslam.noise import GroupedNoise
 
 F64 = torch.float64
 
@@ -39,12 +37,12 @@ def probe(trials: int, num_landmarks: int, phi: float, seed: int, leg: float = 1
     goal = pose[:, :2] + leg * torch.tensor([math.cos(phi), math.sin(phi)], dtype=F64)
     g = torch.Generator().manual_seed(seed)
     landmarks = torch.rand(trials, num_landmarks, 2, generator=g, dtype=F64) * 35.0
-    P0 = initial_pose_cov(GROUPS["filter"]())
+    P0 = build.pose_cov(GROUPS["filter"]())
     out: dict[str, float] = {}
     for mode in ("rate", "single"):
-        groups = {name: cls() for name, cls in GROUPS.items() if name != "actions"}
+        groups = {name: GROUPS[name]() for name in ("noise", "sensor", "controller", "filter")}
         groups["controller"].hand_turn = mode
-        sim = build_simulator(**groups)
+        sim = build.simulator(**groups)
         res = sim.leg(
             true_pose=pose,
             belief=initial_belief(pose, P0, num_landmarks),

@@ -22,12 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from torchslam.labels import BANDWIDTH_GRID, make_labels, smoothed_values  # noqa: E402
-from torchslam.policy import MLPClassifier, SVMClassifier  # noqa: E402
-from torchslam.psdp import cross_validate  # noqa: E402
+from torchslam.labels import BANDWIDTH_GRID, make_labels, smoothed_values
+from torchslam.policy import MLPClassifier, SVMClassifier
+from torchslam.psdp import cross_validate
 
 CLASSIFIERS = {
     "svm": lambda A, g: SVMClassifier(C=5.0, gamma=0.2),  # the paper's

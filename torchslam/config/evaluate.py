@@ -94,6 +94,25 @@ def set_keys(node: DictConfig) -> dict[str, Any]:
     return {k: plain[k] for k in node if not OmegaConf.is_missing(node, k)}
 
 
+def split(cfg: DictConfig) -> tuple[EvalRunConfig, dict[str, dict[str, Any]]]:
+    """The edge of ``train/evaluate.py``: ``(top level as an EvalRunConfig, {group: the keys set})``.
+
+    The simulator groups hold MISSING values (``from_checkpoint``) until :func:`effective_sim_config`
+    fills them from the checkpoint, so they come back as plain dicts of the keys that are set, and the
+    rest is converted once with ``OmegaConf.to_object`` (its sim groups are ``None``).
+
+    Raises:
+        ValueError: ``checkpoint`` is not given (``checkpoint: required ...``).
+    """
+    if OmegaConf.is_missing(cfg, "checkpoint"):
+        raise ValueError("checkpoint: required (a PSDP run directory or 'hand'), got ???")
+    overrides = {g: set_keys(cfg[g]) for g in SIM_GROUPS}
+    top = cfg.copy()
+    for g in SIM_GROUPS:
+        top[g] = None
+    return OmegaConf.to_object(top), overrides
+
+
 def effective_sim_config(
     training: dict[str, Any] | None, overrides: dict[str, DictConfig | dict[str, Any]]
 ) -> dict[str, Any]:

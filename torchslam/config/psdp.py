@@ -76,9 +76,24 @@ class TrainConfig:
     filter: sim.FilterConfig = field(default_factory=sim.FilterConfig)
 
 
+@dataclass
+class BoundsConfig:
+    states: int = 1000  # [-] start states N (from PSDP's proposal distribution)
+    draws: int = 16  # [-] draws R per state (>= 2: half choose, half score)
+
+
+@dataclass
+class BoundsRunConfig(TrainConfig):
+    """Top level of ``conf/win_bounds.yaml``: the training config of a one-step run plus the bounds."""
+
+    seed: int = 2  # neither the training seed 0 nor the eval seed 1
+    bounds: BoundsConfig = field(default_factory=BoundsConfig)
+
+
 def register(cs: ConfigStore | None = None) -> None:
     cs = ConfigStore.instance() if cs is None else cs
     sim.register(cs)
     cs.store(name="psdp_schema", node=TrainConfig)
+    cs.store(name="win_bounds_schema", node=BoundsRunConfig)
     cs.store(group="policy", name="svm_schema", node=SVMPolicyConfig)
     cs.store(group="policy", name="mlp_schema", node=MLPPolicyConfig)

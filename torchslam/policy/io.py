@@ -1,14 +1,11 @@
-"""Policy files: one ``.npz`` of plain arrays per PSDP step plus a JSON manifest; nothing is unpickled.
+"""Safe files: classifiers as ``.npz`` of plain arrays (nothing is unpickled), atomic writes, checksums.
 
-Layout of ``<run_dir>/policy/``::
-
-    manifest.json     config, package version, action set, per-step metadata and statistics,
-                      and the SHA-256 of every step file
-    step_1.npz ...    arrays of pi_1 ... pi_T (``np.load(..., allow_pickle=False)``)
-
-Every file is written atomically (temporary file in the same directory, fsync, rename), so a killed run
-never leaves a half-written policy behind. Loading verifies the checksums and refuses a truncated or
-tampered file with a one-line error.
+A step file ``step_<t>.npz`` holds the arrays of ``pi_t`` (``np.load(..., allow_pickle=False)``); its
+manifest entry (written by :mod:`torchslam.runs`, which owns the run directory and its
+``manifest.json``) holds the file name, its SHA-256 and the classifier's metadata. Every file is written
+atomically (temporary file in the same directory, fsync, rename), so a killed run never leaves a
+half-written file behind. Loading verifies the checksum and refuses a truncated or tampered file with a
+one-line error.
 """
 
 from __future__ import annotations
@@ -23,14 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
-from .policy import Policy
 from .svm import SVMClassifier
 
-MANIFEST = "manifest.json"
 KINDS: dict[str, Any] = {"svm": SVMClassifier, "mlp": MLPClassifier, "constant": ConstantClassifier}
 
 
@@ -111,37 +105,3 @@ def load_classifier(policy_dir: Path, entry: dict[str, Any], device: str = "cpu"
     if kind == "mlp":
         return MLPClassifier.from_arrays(arrays, meta, device=device)
     return KINDS[kind].from_arrays(arrays, meta)
-
-
-def read_manifest(run_dir: str | Path) -> tuple[Path, dict[str, Any]]:
-    """``(policy_dir, manifest)`` of a run directory (or of its ``policy/`` directory)."""
-    p = Path(run_dir)
-    policy_dir = p if (p / MANIFEST).is_file() else p / "policy"
-    mpath = policy_dir / MANIFEST
-    if not mpath.is_file():
-        raise PolicyFileError(f"{mpath}: no policy manifest (is {run_dir} a PSDP run directory?)")
-    try:
-        manifest = json.loads(mpath.read_text())
-    except json.JSONDecodeError as e:
-        raise PolicyFileError(f"{mpath}: not valid JSON ({e.msg} at line {e.lineno})") from None
-    return policy_dir, manifest
-
-
-def load_policy(run_dir: str | Path, device: str = "cpu", dtype: torch.dtype = torch.float32) -> Policy:
-    """Load the learned non-stationary policy of a PSDP run.
-
-    Args:
-        run_dir: the Hydra run directory (or its ``policy/`` subdirectory).
-
-    Returns:
-        :class:`~torchslam.policy.Policy` with ``horizon`` steps; ``policy.act(t, pose, waypoints)``.
-    """
-    policy_dir, manifest = read_manifest(run_dir)
-    steps = manifest.get("steps", {})
-    horizon = int(manifest["horizon"])
-    missing = [t for t in range(1, horizon + 1) if str(t) not in steps]
-    if missing:
-        raise PolicyFileError(f"{policy_dir}: steps {missing} of horizon {horizon} not trained yet")
-    clfs = [load_classifier(policy_dir, steps[str(t)], device) for t in range(1, horizon + 1)]
-    actions = torch.tensor(manifest["actions"], dtype=dtype, device=device)
-    return Policy(clfs, actions)

@@ -48,9 +48,9 @@ class MLPClassifier:
         if num_classes < 1:
             raise ValueError(f"num_classes: must be >= 1, got {num_classes}")
         if epochs < 1:
-            raise ValueError(f"policy.epochs: must be >= 1, got {epochs}")
+            raise ValueError(f"epochs: must be >= 1, got {epochs}")
         if not temperature > 0:
-            raise ValueError(f"policy.temperature: must be > 0, got {temperature}")
+            raise ValueError(f"temperature: must be > 0, got {temperature}")
         self.num_classes = int(num_classes)
         self.hidden = tuple(int(h) for h in hidden)
         self.epochs, self.lr, self.batch_size, self.weight_decay = (

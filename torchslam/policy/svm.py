@@ -50,9 +50,9 @@ class SVMClassifier:
         self, C: float = 5.0, gamma: float = 0.2, standardize: bool = False, cache_size: float = 500.0
     ):
         if not C > 0:
-            raise ValueError(f"policy.C: must be > 0, got {C}")
+            raise ValueError(f"C: must be > 0, got {C}")
         if not gamma > 0:
-            raise ValueError(f"policy.gamma: must be > 0, got {gamma}")
+            raise ValueError(f"gamma: must be > 0, got {gamma}")
         self.C, self.gamma, self.standardize, self.cache_size = (
             float(C),
             float(gamma),
@@ -200,7 +200,7 @@ class SVMClassifier:
         """
         backend = self.backend if backend is None else backend
         if backend not in ("auto", "torch"):
-            raise ValueError(f"policy.backend: must be 'auto' or 'torch', got {backend!r}")
+            raise ValueError(f"backend: must be 'auto' or 'torch', got {backend!r}")
         if backend == "auto" and X.device.type == "cpu" and X.shape[0] > 0 and not csrc.disabled():
             ext = csrc.svm_extension()
             if ext is not None:

@@ -1,0 +1,28 @@
+# How often can any one-step policy beat the hand controller? (torchslam/bounds.py, docs/studies.md)
+# Schema: torchslam/config/psdp.py (BoundsRunConfig: the training config of conf/psdp.yaml plus `bounds`).
+#   python train/win_bounds.py bounds.states=1000 bounds.draws=16 experiment=paper_one_step world.num_landmarks=0
+defaults:
+  - win_bounds_schema
+  - _self_
+  - policy: svm
+  - world: default
+  - noise: default
+  - sensor: default
+  - controller: default
+  - actions: default
+  - filter: default
+  - optional experiment: null  # last, so that a preset overrides the values above
+
+seed: 2              # the states step 1 of a training run with this seed would sample (not 0 or 1)
+bounds:
+  states: 1000       # start states N
+  draws: 16          # draws R per state (>= 2)
+
+hydra:
+  run:
+    dir: logs/bounds/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: logs/bounds_multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

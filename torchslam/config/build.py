@@ -1,0 +1,294 @@
+"""The one place where a config becomes library objects, and where its values are checked.
+
+A script composes its config with Hydra and converts it **once** with ``OmegaConf.to_object`` into the
+schema dataclasses of :mod:`torchslam.config.sim`, :mod:`~torchslam.config.psdp` and
+:mod:`~torchslam.config.evaluate`; the functions here take those dataclasses (never a ``DictConfig``)
+and return library objects. Every value is checked once: by the library constructor that receives it
+(``MotionModel``, ``WorldSettings``, ``PSDPSettings``, ...), whose error names its own parameter, or here,
+for the values no library object owns (``dtype``, ``device``, ``num_threads``, ``psdp.cv_folds``).
+:func:`keys` turns a library error into a :class:`ConfigError` that names the config key::
+
+    MotionModel(sigma_trans=inf)  ->  ValueError("sigma_trans: must be finite and >= 0, got inf")
+    motion_model(cfg.noise)       ->  ConfigError("noise.sigma_trans: must be finite and >= 0, got inf")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+import torch
+
+from ..controller import ControllerParams
+from ..evaluation import TrialSettings
+from ..motion import MotionModel
+from ..noise import derive_seed
+from ..policy import Classifier, MLPClassifier, SVMClassifier
+from ..psdp import PSDPSettings
+from ..rollout import Simulator
+from ..sensor import RangeBearingSensor
+from ..spline import ActionRanges, sample_action_set
+from ..world import WorldSettings
+from .evaluate import EvalRunConfig
+from .psdp import MLPPolicyConfig, SVMPolicyConfig, TrainConfig
+from .sim import ActionConfig, ControllerConfig, FilterConfig, NoiseConfig, SensorConfig, WorldConfig
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+class ConfigError(ValueError):
+    """A config value that cannot run; the message is one line naming the key and the value."""
+
+
+def _rename(msg: str, names: Mapping[str, str]) -> str:
+    """``msg`` with every parameter name of ``names`` (at the start, or before ``=`` / ``:``) replaced."""
+    if not names:
+        return msg
+    pattern = r"(?<![\w.])(" + "|".join(map(re.escape, sorted(names, key=len, reverse=True))) + r")(?=[=:])"
+    return re.sub(pattern, lambda m: names[m.group(1)], msg)
+
+
+@contextmanager
+def keys(prefix: str = "", names: Mapping[str, str] | None = None) -> Iterator[None]:
+    """Re-raise a library ``ValueError`` as a :class:`ConfigError` that names config keys.
+
+    A library message starts with the parameter it is about (``"m1: must be ..."``). That name, and the
+    names of ``names`` wherever they stand before ``=`` or ``:``, become config keys: ``names[name]`` if
+    given, else ``prefix.name``. A :class:`ConfigError` passes unchanged.
+    """
+    try:
+        yield
+    except ConfigError:
+        raise
+    except ValueError as e:
+        msg = " ".join(str(e).split())
+        lead = msg.split(":", 1)[0]
+        table = dict(names or {})
+        if lead.isidentifier() and lead not in table and prefix:
+            table[lead] = f"{prefix}.{lead}"
+        out = _rename(msg, table)
+        if out == msg and prefix and not lead.isidentifier():
+            out = f"{prefix}: {msg}"
+        raise ConfigError(out) from None
+
+
+def _group(prefix: str, schema: Any) -> dict[str, str]:
+    """``{field: "prefix.field"}`` for every field of a dataclass schema."""
+    return {f.name: f"{prefix}.{f.name}" for f in dataclasses.fields(schema)}
+
+
+def _fields(cls: type, cfg: Any, **extra: Any) -> Any:
+    """``cls`` built from the attributes of ``cfg`` that are ``cls``'s fields (generic conversion)."""
+    return cls(
+        **{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls) if hasattr(cfg, f.name)}, **extra
+    )
+
+
+# values no library object owns ------------------------------------------------------------------------
+def dtype(name: str, key: str = "dtype") -> torch.dtype:
+    """``torch.float32`` / ``torch.float64`` from its name."""
+    if name not in DTYPES:
+        raise ConfigError(f"{key}: must be float32 or float64, got {name}")
+    return DTYPES[name]
+
+
+def device(name: str, key: str = "device") -> torch.device:
+    """``cpu`` or an available ``cuda[:n]``."""
+    name = str(name)
+    if not (name == "cpu" or name == "cuda" or name.startswith("cuda:")):
+        raise ConfigError(f"{key}: unknown device {name}")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"{key}: {name} requested but CUDA is not available on this machine")
+    return torch.device(name)
+
+
+def num_threads(n: int, key: str = "num_threads") -> int:
+    """Torch intra-op threads (0 keeps torch's default); sets them and returns ``n``."""
+    if not (isinstance(n, int) and n >= 0):
+        raise ConfigError(f"{key}: must be an integer >= 0, got {n}")
+    if n > 0:
+        torch.set_num_threads(n)
+    return n
+
+
+# the simulator -----------------------------------------------------------------------------------------
+def world_settings(cfg: WorldConfig, prefix: str = "world") -> WorldSettings:
+    with keys(prefix, _group(prefix, WorldConfig)):
+        return _fields(WorldSettings, cfg)
+
+
+def motion_model(cfg: NoiseConfig, prefix: str = "noise") -> MotionModel:
+    with keys(prefix):
+        return MotionModel(cfg.sigma_trans, cfg.sigma_theta, cfg.floor_trans, cfg.floor_theta)
+
+
+def range_sensor(cfg: SensorConfig, prefix: str = "sensor") -> RangeBearingSensor:
+    with keys(prefix, _group(prefix, SensorConfig)):
+        return RangeBearingSensor(cfg.sigma_range, cfg.sigma_bearing, cfg.max_range, cfg.fov, cfg.min_range)
+
+
+def controller_params(cfg: ControllerConfig, prefix: str = "controller") -> ControllerParams:
+    """:class:`ControllerParams` from the controller group's fields of the same names."""
+    with keys(prefix):
+        return _fields(ControllerParams, cfg)
+
+
+def simulator(
+    *, noise: NoiseConfig, sensor: SensorConfig, controller: ControllerConfig, filter: FilterConfig
+) -> Simulator:
+    """The :class:`~torchslam.rollout.Simulator` of four config groups."""
+    m, s, c = motion_model(noise), range_sensor(sensor), controller_params(controller)
+    names = {
+        "max_steps": "controller.max_steps",
+        **{k: f"filter.{k}" for k in ("gate_prob", "update", "backend")},
+    }
+    with keys("", names):
+        return Simulator(
+            m,
+            s,
+            c,
+            controller.max_steps,
+            filter.gate_prob,
+            update=filter.update,
+            backend=filter.backend,
+        )
+
+
+def pose_cov(cfg: FilterConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """``(3, 3)`` diagonal initial pose covariance from ``filter.initial_pose_std`` [m, m, rad]."""
+    std = torch.tensor(list(cfg.initial_pose_std), dtype=dtype)
+    if std.shape != (3,) or not torch.isfinite(std).all() or (std < 0).any():
+        raise ConfigError(
+            f"filter.initial_pose_std: need three finite values >= 0, got {list(cfg.initial_pose_std)}"
+        )
+    return torch.diag(std.square())
+
+
+def actions(cfg: ActionConfig, num_actions: int, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """``(A, 3)`` the sampled action set for the ranges and seed of the actions group."""
+    with keys("actions", {"num_actions": "psdp.num_actions"}):
+        ranges = ActionRanges(tuple(cfg.start_scale), tuple(cfg.arrival_angle), tuple(cfg.end_scale))
+        return sample_action_set(num_actions, ranges, seed=cfg.seed, dtype=dtype)
+
+
+# training ----------------------------------------------------------------------------------------------
+_PSDP_KEYS = {
+    "horizon": "horizon",
+    "seed": "seed",
+    "metric": "reward.metric",
+    **{
+        k: f"psdp.{k}"
+        for k in ("m1", "m2", "chunk_size", "labels", "label_bandwidth", "warmup", "warmup_extra")
+    },
+}
+
+
+def psdp_settings(cfg: TrainConfig) -> PSDPSettings:
+    """The learner's settings: the ``psdp`` group, ``horizon``, ``seed``, ``reward.metric``, the world."""
+    p = cfg.psdp
+    w = world_settings(cfg.world)
+    with keys("psdp", _PSDP_KEYS):
+        return PSDPSettings(
+            horizon=cfg.horizon,
+            m1=p.m1,
+            m2=p.m2,
+            chunk_size=p.chunk_size,
+            metric=cfg.reward.metric,
+            world=w,
+            seed=cfg.seed,
+            labels=p.labels,
+            label_bandwidth=p.label_bandwidth,
+            warmup=p.warmup,
+            warmup_extra=p.warmup_extra,
+        )
+
+
+def classifier_factory(cfg: TrainConfig, num_actions: int) -> Callable[[int], Classifier]:
+    """``t -> Classifier`` for step ``t`` of the policy group (one instance is built now, as a check)."""
+    p = cfg.policy
+    if isinstance(p, SVMPolicyConfig):
+
+        def make(t: int) -> Classifier:
+            return SVMClassifier(C=p.C, gamma=p.gamma, standardize=p.standardize)
+
+    elif isinstance(p, MLPPolicyConfig):
+
+        def make(t: int) -> Classifier:
+            return MLPClassifier(
+                num_actions,
+                hidden=tuple(p.hidden),
+                epochs=p.epochs,
+                lr=p.lr,
+                batch_size=p.batch_size,
+                weight_decay=p.weight_decay,
+                soft_labels=p.soft_labels,
+                temperature=p.temperature,
+                seed=derive_seed(cfg.seed, "mlp", t),
+                device=str(cfg.device),
+            )
+
+    else:
+        raise ConfigError(f"policy: unknown policy {getattr(p, 'name', p)!r} (svm or mlp)")
+    with keys("policy"):
+        make(1)
+    return make
+
+
+def check_train(cfg: TrainConfig) -> None:
+    """The training values no library object owns."""
+    dtype(cfg.dtype)
+    device(cfg.device)
+    if not (isinstance(cfg.psdp.cv_folds, int) and (cfg.psdp.cv_folds == 0 or cfg.psdp.cv_folds >= 2)):
+        raise ConfigError(f"psdp.cv_folds: must be 0 or an integer >= 2, got {cfg.psdp.cv_folds}")
+    if not (isinstance(cfg.num_threads, int) and cfg.num_threads >= 0):
+        raise ConfigError(f"num_threads: must be an integer >= 0, got {cfg.num_threads}")
+    if not cfg.log_every_s >= 0:
+        raise ConfigError(f"log_every_s: must be >= 0, got {cfg.log_every_s}")
+    if not (isinstance(cfg.example_episodes, int) and cfg.example_episodes >= 0):
+        raise ConfigError(f"example_episodes: must be an integer >= 0, got {cfg.example_episodes}")
+
+
+class Training:
+    """Everything ``train/psdp.py`` builds from its config, every value checked (:class:`ConfigError`).
+
+    Attributes:
+        settings, sim, pose_cov, actions, make_classifier, dtype, device: the learner's arguments.
+    """
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        check_train(cfg)
+        self.cfg = cfg
+        self.dtype, self.device = dtype(cfg.dtype), device(cfg.device)
+        self.settings = psdp_settings(cfg)
+        self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
+        self.pose_cov = pose_cov(cfg.filter)
+        self.actions = actions(cfg.actions, cfg.psdp.num_actions)
+        self.make_classifier = classifier_factory(cfg, self.actions.shape[0])
+
+
+# evaluation --------------------------------------------------------------------------------------------
+def trial_settings(cfg: EvalRunConfig, world: WorldSettings, window: int) -> TrialSettings:
+    """The test trials of the ``eval`` group in ``world``, with a look-ahead of ``window`` waypoints."""
+    with keys("eval"):
+        return TrialSettings(trials=cfg.eval.trials, waypoints=cfg.eval.waypoints, window=window, world=world)
+
+
+def check_eval(cfg: EvalRunConfig) -> None:
+    """The evaluation values no library object owns (the trials are checked by :func:`trial_settings`)."""
+    dtype(cfg.dtype)
+    device(cfg.device)
+    if not (isinstance(cfg.num_threads, int) and cfg.num_threads >= 0):
+        raise ConfigError(f"num_threads: must be an integer >= 0, got {cfg.num_threads}")
+    ev, plot = cfg.eval, cfg.plot
+    if ev.iterate not in ("receding", "restart"):
+        raise ConfigError(f"eval.iterate: must be 'receding' or 'restart', got {ev.iterate}")
+    # eval.trials itself is checked by TrialSettings (trial_settings)
+    if isinstance(ev.trials, int) and ev.trials >= 1 and not 0 <= plot.example_trial < ev.trials:
+        raise ConfigError(
+            f"plot.example_trial: must be in [0, eval.trials = {ev.trials}), got {plot.example_trial}"
+        )
+    if plot.ellipse_every < 0:
+        raise ConfigError(f"plot.ellipse_every: must be >= 0, got {plot.ellipse_every}")

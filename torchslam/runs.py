@@ -1,0 +1,299 @@
+"""Run directories: create a training run, resume it, record its steps, complete it; open a checkpoint.
+
+Layout of a PSDP run directory (the Hydra run directory of ``train/psdp.py``)::
+
+    <run>/config.yaml              the resolved config, written once when the run is created
+    <run>/policy/manifest.json     format, versions, action set, config, one entry per finished step
+                                   (file name, SHA-256, classifier metadata, statistics), ``complete``
+    <run>/policy/step_<t>.npz      pi_t (:mod:`torchslam.policy.io`: plain arrays, nothing unpickled)
+    <run>/policy/data_<t>.npz      step t's features, values, hand values and labels (optional)
+    <run>/tb/                      TensorBoard events, one file per launch
+
+Every file is written atomically (:func:`torchslam.policy.io.atomic_write_bytes`) and the manifest is
+rewritten after each step, so a run killed at any moment can be resumed from its last finished step: the
+steps run from ``t = T`` down to 1 and a resumed run redoes only the steps it has no entry for. Files are
+deterministic, so a resumed run ends byte-identical to an uninterrupted one.
+
+This module knows nothing of Hydra: configs are plain nested dicts, and the errors name paths and keys;
+the scripts add the command-line option that fixes them.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from . import __version__
+from .policy import Classifier, Policy
+from .policy.io import (
+    PolicyFileError,
+    atomic_write_bytes,
+    atomic_write_json,
+    load_classifier,
+    npz_bytes,
+    save_step,
+    sha256,
+)
+
+MANIFEST = "manifest.json"
+FORMAT = 1  # manifest format version
+# top-level config keys that may differ between a run and its resumption (they do not change the policy)
+RESUME_FREE_KEYS = frozenset({"resume", "num_threads", "log_every_s", "example_episodes"})
+
+
+class RunError(ValueError):
+    """A run directory that cannot be used as asked; the message names the directory or the keys."""
+
+
+class RunExistsError(RunError):
+    """The directory already holds a run and resuming was not asked for (nothing was touched)."""
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted keys of a nested dict: ``flatten({"a": {"b": 1}}) == {"a.b": 1}`` (lists stay lists).
+
+    >>> flatten({"psdp": {"m1": 10, "m2": 1}, "seed": 0})
+    {'psdp.m1': 10, 'psdp.m2': 1, 'seed': 0}
+    """
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def config_differences(
+    saved: dict[str, Any], current: dict[str, Any], ignore: Iterable[str] = RESUME_FREE_KEYS
+) -> list[str]:
+    """Sorted dotted keys whose values differ between two configs, skipping keys under ``ignore``.
+
+    >>> config_differences({"seed": 0, "psdp": {"m1": 10}}, {"seed": 0, "psdp": {"m1": 20}, "resume": True})
+    ['psdp.m1']
+    """
+    a, b = flatten(saved), flatten(current)
+    skip = set(ignore)
+    return [
+        k
+        for k in sorted(set(a) | set(b))
+        if k.split(".")[0] not in skip and a.get(k, "<absent>") != b.get(k, "<absent>")
+    ]
+
+
+def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """``(policy_dir, manifest)`` of a run directory (or of its ``policy/`` directory).
+
+    Raises:
+        PolicyFileError: no manifest, or one that is not valid JSON.
+    """
+    p = Path(path)
+    policy_dir = p if (p / MANIFEST).is_file() else p / "policy"
+    mpath = policy_dir / MANIFEST
+    if not mpath.is_file():
+        raise PolicyFileError(f"{mpath}: no policy manifest (is {path} a PSDP run directory?)")
+    try:
+        manifest = json.loads(mpath.read_text())
+    except json.JSONDecodeError as e:
+        raise PolicyFileError(f"{mpath}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    if not isinstance(manifest, dict):
+        raise PolicyFileError(f"{mpath}: not a policy manifest (a JSON object is expected)")
+    return policy_dir, manifest
+
+
+def _policy(policy_dir: Path, manifest: dict[str, Any], device: str, dtype: torch.dtype) -> Policy:
+    """The complete policy a manifest describes (every step's file verified)."""
+    try:
+        steps = manifest.get("steps", {})
+        horizon = int(manifest["horizon"])
+        missing = [t for t in range(1, horizon + 1) if str(t) not in steps]
+        if missing:
+            raise PolicyFileError(f"{policy_dir}: steps {missing} of horizon {horizon} not trained yet")
+        clfs = [load_classifier(policy_dir, steps[str(t)], device) for t in range(1, horizon + 1)]
+        actions = torch.tensor(manifest["actions"], dtype=dtype, device=device)
+    except (KeyError, TypeError) as e:
+        raise PolicyFileError(f"{policy_dir / MANIFEST}: incomplete manifest (missing {e})") from None
+    return Policy(clfs, actions)
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A finished training run, opened once: its manifest and its policy.
+
+    Attributes:
+        path: the run directory as given.
+        policy_dir: its ``policy/`` directory.
+        manifest: the parsed ``manifest.json``.
+        policy: the non-stationary policy ``pi_1..pi_T``.
+    """
+
+    path: Path
+    policy_dir: Path
+    manifest: dict[str, Any]
+    policy: Policy
+
+    @classmethod
+    def open(cls, path: str | Path, *, device: str = "cpu", dtype: torch.dtype = torch.float32) -> Checkpoint:
+        """Read the manifest (once) and load and verify every step file.
+
+        Raises:
+            PolicyFileError: a missing, truncated or tampered file, or an unfinished run.
+        """
+        policy_dir, manifest = read_manifest(path)
+        return cls(Path(path), policy_dir, manifest, _policy(policy_dir, manifest, device, dtype))
+
+    @property
+    def config(self) -> dict[str, Any] | None:
+        """The training config (``None`` for a manifest without one)."""
+        return self.manifest.get("config")
+
+    @property
+    def training_seed(self) -> int | None:
+        return (self.config or {}).get("seed")
+
+    def describe(self) -> dict[str, Any]:
+        """What an evaluation records of this checkpoint (``metrics.json``, ``sides``)."""
+        return {
+            "controller": "learned",
+            "checkpoint": str(self.path),
+            "policy_dir": str(self.policy_dir),
+            "policy": self.manifest.get("policy"),
+            "horizon": self.policy.horizon,
+            "num_actions": int(self.policy.actions.shape[0]),
+            "complete": self.manifest.get("complete"),
+        }
+
+
+def load_policy(run_dir: str | Path, device: str = "cpu", dtype: torch.dtype = torch.float32) -> Policy:
+    """The learned policy of a PSDP run directory (or of its ``policy/``): ``policy.act(t, pose, waypoints)``."""
+    return Checkpoint.open(run_dir, device=device, dtype=dtype).policy
+
+
+class TrainingRun:
+    """A PSDP run directory being written (module docstring). Create or resume it with :meth:`open`.
+
+    Attributes:
+        root: the run directory.
+        policy_dir: ``root / "policy"``.
+        manifest: the manifest as last written.
+        learned: the classifiers ``pi_{t+1..T}`` of the steps already finished (empty for a new run).
+        resumed: the directory held a run before this launch.
+    """
+
+    def __init__(
+        self, root: Path, manifest: dict[str, Any], learned: list[Classifier], resumed: bool
+    ) -> None:
+        self.root, self.policy_dir = Path(root), Path(root) / "policy"
+        self.manifest, self.learned, self.resumed = manifest, learned, resumed
+
+    @classmethod
+    def open(
+        cls,
+        root: str | Path,
+        *,
+        config: dict[str, Any],
+        header: dict[str, Any],
+        resume: bool,
+        config_text: str | None = None,
+        device: str = "cpu",
+    ) -> TrainingRun:
+        """A new run in ``root``, or the run already there when ``resume`` is true.
+
+        Args:
+            config: the resolved config (plain nested dict); stored in the manifest and compared on resume.
+            header: manifest fields of a new run (``horizon``, ``policy``, ``actions``, ...); ``horizon``
+                is required.
+            resume: continue a run found in ``root`` from its last finished step.
+            config_text: written to ``config.yaml`` for a new run (e.g. the YAML of the config).
+            device: where the finished steps' classifiers are loaded.
+
+        Raises:
+            RunExistsError: ``root`` holds a run and ``resume`` is false (nothing is touched).
+            RunError: the saved config differs from ``config`` outside :data:`RESUME_FREE_KEYS`.
+            PolicyFileError: a finished step's file is missing or tampered.
+        """
+        root = Path(root)
+        policy_dir = root / "policy"
+        if not (policy_dir / MANIFEST).exists():
+            if config_text is not None:
+                atomic_write_bytes(root / "config.yaml", config_text.encode())
+            manifest = {
+                "format": FORMAT,
+                "torchslam_version": __version__,
+                "torch_version": torch.__version__,
+                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                **header,
+                "config": config,
+                "steps": {},
+                "complete": False,
+            }
+            atomic_write_json(policy_dir / MANIFEST, manifest)
+            return cls(root, manifest, [], resumed=False)
+        if not resume:
+            raise RunExistsError(f"{root} already holds a PSDP run (nothing was overwritten)")
+        _, manifest = read_manifest(root)
+        diff = config_differences(manifest["config"], config)
+        if diff:
+            a, b = flatten(manifest["config"]), flatten(config)
+            shown = ", ".join(f"{k} (saved {a.get(k)!r}, now {b.get(k)!r})" for k in diff[:6])
+            raise RunError(f"config differs from the saved run in {len(diff)} key(s): {shown}")
+        done, learned = [], []
+        for t in range(int(manifest["horizon"]), 0, -1):  # finished steps run from T downwards
+            if str(t) not in manifest["steps"]:
+                break
+            learned.insert(0, load_classifier(policy_dir, manifest["steps"][str(t)], device))
+            done.append(t)
+        manifest["steps"] = {str(t): manifest["steps"][str(t)] for t in done}  # a partial step is redone
+        if not manifest.get("complete"):
+            manifest["resumed"] = manifest.get("resumed", []) + [time.strftime("%Y-%m-%dT%H:%M:%S%z")]
+        return cls(root, manifest, learned, resumed=True)
+
+    @property
+    def horizon(self) -> int:
+        return int(self.manifest["horizon"])
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.manifest.get("complete"))
+
+    @property
+    def next_step(self) -> int:
+        """The step ``t`` trained next (0 when every step is finished)."""
+        return self.horizon - len(self.learned)
+
+    def record_step(
+        self,
+        t: int,
+        clf: Classifier,
+        stats: dict[str, Any],
+        data: dict[str, np.ndarray] | None = None,
+    ) -> dict[str, Any]:
+        """Write ``pi_t`` (and its training ``data``), then the manifest entry with ``stats``; returns it."""
+        entry = save_step(self.policy_dir, t, clf)
+        if data is not None:
+            blob = npz_bytes(data)
+            atomic_write_bytes(self.policy_dir / f"data_{t}.npz", blob)
+            entry["data"] = {"file": f"data_{t}.npz", "sha256": sha256(blob)}
+        entry.update(stats)
+        self.manifest["steps"][str(t)] = entry
+        atomic_write_json(self.policy_dir / MANIFEST, self.manifest)
+        return entry
+
+    def finish(self, wall_seconds: float) -> None:
+        """Mark the run complete, adding this launch's wall time and the peak resident memory."""
+        m = self.manifest
+        m["complete"] = True
+        m["wall_seconds"] = m.get("wall_seconds", 0.0) + wall_seconds
+        # peak resident memory of this process (Linux: KiB), the largest over the launches of a run
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        m["peak_rss_mib"] = max(m.get("peak_rss_mib", 0.0), rss)
+        atomic_write_json(self.policy_dir / MANIFEST, m)
