@@ -330,6 +330,45 @@ def evaluate(
     return results, summary
 
 
+def example_episodes(
+    sim: Simulator,
+    policy: Policy,
+    world: WorldSettings,
+    *,
+    pose_cov: Tensor,
+    trials: int,
+    seed: int,
+) -> tuple[StartStates, dict[str, SideResult]]:
+    """A few recorded trials of ``policy.horizon`` legs, learned (``rl``) and hand, in float64 on the CPU:
+    what a training run draws at its end. Trials and noise are keyed by ``(seed, "examples")`` and
+    ``(seed, "examples-noise")``, never by the training or eval streams."""
+    T = policy.horizon
+    states = sample_trials(
+        TrialSettings(trials, T, T, world), pose_cov=pose_cov, seed=derive_seed(seed, "examples")
+    )
+    sim, noise_seed = sim.to("cpu"), derive_seed(seed, "examples-noise")
+    pol64 = Policy(policy.classifiers, policy.actions.double().cpu())
+    return states, {
+        key: run_side(sim, pol, states, num_legs=T, noise_seed=noise_seed, record=True)
+        for key, pol in (("rl", pol64), ("hand", None))
+    }
+
+
+def verdict(summary: dict[str, Any], sides: list[str]) -> list[str]:
+    """A few lines of text: every side's means (with their standard errors) and every comparison's win rates."""
+    lines = []
+    for side in sides:
+        s, e = summary[side], summary[side]["sem"]
+        lines.append(
+            f"{side:8s} pose trace {s['pose_trace']:.4f} +- {e['pose_trace']:.4f}, map trace {s['map_trace']:.4f} "
+            f"+- {e['map_trace']:.4f}, SSE {s['map_sse']:.4f}, path ratio {s['path_length_ratio']:.3f}, max turn "
+            f"{s['max_abs_turn_rad']:.3f} rad, pose NEES {s['pose_nees']:.1f}, {s['capped_legs']} capped legs"
+        )
+    for name, c in summary["comparisons"].items():
+        lines.append(f"win rate {name}: " + ", ".join(f"{m} {v:.3f}" for m, v in c["win_rate"].items()))
+    return lines
+
+
 def trial_arrays(trials: StartStates, results: dict[str, SideResult]) -> dict[str, np.ndarray]:
     """Per-trial arrays of an evaluation (``trials.npz``): ``start_pose (B, 3)``, ``waypoints``,
     ``landmarks``, and per side ``<side>/<metric> (B,)``, ``<side>/per_leg/<metric> (N, B)``,

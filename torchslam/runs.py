@@ -178,6 +178,19 @@ def load_policy(run_dir: str | Path, device: str = "cpu", dtype: torch.dtype = t
     return Checkpoint.open(run_dir, device=device, dtype=dtype).policy
 
 
+def policy_header(policy: str, horizon: int, actions: torch.Tensor) -> dict[str, Any]:
+    """The manifest fields that say what the policy files mean (``header`` of :meth:`TrainingRun.open`)."""
+    return {
+        "horizon": int(horizon),
+        "policy": policy,
+        "features": "robot-frame polar coordinates of the next K=horizon waypoints: [r_1 (m), b_1 (rad), ...]",
+        "num_actions": int(actions.shape[0]),
+        "actions": actions.tolist(),
+        "action_layout": "[s_0 (start tangent / D), alpha (arrival heading - start-goal bearing, rad), "
+        "s_1 (end tangent / D)]",
+    }
+
+
 class TrainingRun:
     """A PSDP run directory being written (module docstring). Create or resume it with :meth:`open`.
 
@@ -260,6 +273,16 @@ class TrainingRun:
     @property
     def horizon(self) -> int:
         return int(self.manifest["horizon"])
+
+    def describe(self) -> str:
+        """One line: what this launch does."""
+        if self.complete:
+            return f"{self.root}: the run is already complete ({self.horizon} steps); nothing to do"
+        if self.resumed:
+            done = sorted(map(int, self.manifest["steps"]))
+            return f"resuming {self.root}: steps {done} already done, continuing at t={self.next_step}"
+        m = self.manifest
+        return f"PSDP horizon={self.horizon} policy={m['policy']} actions={m['num_actions']} -> {self.root}"
 
     @property
     def complete(self) -> bool:

@@ -26,64 +26,25 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
 import torchslam
 from torchslam.config import build
 from torchslam.config import evaluate as schema
-from torchslam.evaluation import eval_seeds, evaluate, sample_trials, trial_arrays
-from torchslam.policy.io import PolicyFileError, atomic_write_bytes, atomic_write_json, npz_bytes
-from torchslam.runs import Checkpoint, flatten
+from torchslam.evaluation import eval_seeds, evaluate, sample_trials, trial_arrays, verdict
+from torchslam.policy.io import atomic_write_bytes, atomic_write_json, npz_bytes
+from torchslam.runs import flatten
 
 log = logging.getLogger("evaluate")
 schema.register()
 
 
-def open_side(key: str, spec: str, dtype: torch.dtype, device: torch.device) -> Checkpoint | None:
-    """The checkpoint named by ``key`` (``checkpoint`` / ``baseline``), or ``None`` for the hand controller."""
-    if spec == schema.HAND:
-        return None
-    path = Path(to_absolute_path(spec))
-    if not path.is_dir():
-        raise build.ConfigError(f"{key}: not a directory (a PSDP run directory or 'hand'), got {spec}")
-    try:
-        return Checkpoint.open(path, device=str(device), dtype=dtype)
-    except PolicyFileError as e:
-        raise build.ConfigError(f"{key}: {e}") from None
-
-
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Evaluate as ``cfg`` says and write the files to ``run_dir``; returns the metrics."""
     t_start = time.perf_counter()
-    # 1. the checkpoints and the effective simulator config, every value checked
-    ev, overrides = schema.split(cfg)
-    build.check_eval(ev)
-    dtype, device = build.dtype(ev.dtype), build.device(ev.device)
-    ckpt = {
-        "rl": open_side("checkpoint", ev.checkpoint, dtype, device),
-        "baseline": open_side("baseline", ev.baseline, dtype, device),
-    }
-    if ev.eval.require_baseline and ckpt["baseline"] is None:
-        raise build.ConfigError(
-            f"baseline: this preset compares two checkpoints (eval.require_baseline=true), got {ev.baseline}"
-        )
-    for key, c in (("checkpoint", ckpt["rl"]), ("baseline", ckpt["baseline"])):
-        if c is not None and c.training_seed == ev.seed and not ev.eval.allow_train_seed:
-            raise build.ConfigError(
-                f"seed: {ev.seed} equals the training seed of {key} {c.path}; choose another eval seed (or eval.allow_train_seed=true)"
-            )
-    owner = ckpt["rl"] or ckpt["baseline"]
-    sim_cfg = schema.effective_sim_config(None if owner is None else owner.config, overrides)
-    sim = build.simulator(**{g: sim_cfg[g] for g in ("noise", "sensor", "controller", "filter")})
-    world = build.world_settings(sim_cfg["world"])
-    sides = {"rl": None if ckpt["rl"] is None else ckpt["rl"].policy}
-    if ckpt["baseline"] is not None:
-        sides["baseline"] = ckpt["baseline"].policy
-    sides["hand"] = None
-    settings = build.trial_settings(
-        ev, world, window=max([1] + [p.horizon for p in sides.values() if p is not None])
-    )
+    # 1. the checkpoints and the effective simulator config, every value checked before any work
+    job = build.Evaluation(cfg)
+    ev, sides, ckpt = job.cfg, job.sides, job.checkpoints
 
     # 2. seeding and the evaluation: every side on the same trials and noise stream
     build.num_threads(ev.num_threads)
@@ -94,16 +55,16 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         " vs ".join([ev.checkpoint] + ([ev.baseline] if "baseline" in sides else []) + ["hand"]),
         ev.eval.trials,
         ev.eval.waypoints,
-        world.num_landmarks,
+        job.world.num_landmarks,
         ev.eval.iterate,
         run_dir,
     )
-    trials = sample_trials(
-        settings, pose_cov=build.pose_cov(sim_cfg["filter"]), seed=ev.seed, dtype=dtype
-    ).to(device=device)
+    trials = sample_trials(job.trials, pose_cov=job.pose_cov, seed=ev.seed, dtype=job.dtype).to(
+        device=job.device
+    )
     pairs = [("rl", "hand")] + ([("rl", "baseline"), ("baseline", "hand")] if "baseline" in sides else [])
     results, summary = evaluate(
-        sim.to(device),
+        job.sim.to(job.device),
         sides,
         trials,
         num_legs=ev.eval.waypoints,
@@ -131,14 +92,14 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         config={
             "training": None if ckpt["rl"] is None else ckpt["rl"].config,
             "baseline_training": None if ckpt["baseline"] is None else ckpt["baseline"].config,
-            "effective": schema.as_plain(sim_cfg),
+            "effective": schema.as_plain(job.sim_cfg),
             "evaluation": OmegaConf.to_container(cfg, resolve=True),
             "overrides": list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [],
         },
         torchslam_version=torchslam.__version__,
         torch_version=torch.__version__,
         dtype=ev.dtype,
-        device=str(device),
+        device=str(job.device),
         wall_seconds=time.perf_counter() - t_start,
     )
     atomic_write_json(run_dir / "metrics.json", metrics)
@@ -169,7 +130,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             "summary": plot_summary(summary, sides=list(sides), labels=labels),
             "example_trial": plot_episode_pairs(
                 [ep],
-                size=world.size,
+                size=job.world.size,
                 titles=(f"{labels[0]} (trial {b})", "hand"),
                 ellipse_every=ev.plot.ellipse_every,
             ),
@@ -180,23 +141,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     writer.close()
 
     # 4. the verdict in a few lines
-    for side in sides:
-        s = summary[side]
-        log.info(
-            "  %-8s pose trace %.4f +- %.4f, map trace %.4f +- %.4f, SSE %.4f, path ratio %.3f, max turn %.3f rad, pose NEES %.1f, %d capped legs",
-            side,
-            s["pose_trace"],
-            s["sem"]["pose_trace"],
-            s["map_trace"],
-            s["sem"]["map_trace"],
-            s["map_sse"],
-            s["path_length_ratio"],
-            s["max_abs_turn_rad"],
-            s["pose_nees"],
-            s["capped_legs"],
-        )
-    for name, c in summary["comparisons"].items():
-        log.info("  win rate %s: %s", name, ", ".join(f"{m} {v:.3f}" for m, v in c["win_rate"].items()))
+    for line in verdict(summary, list(sides)):
+        log.info("  %s", line)
     log.info("done in %.1f s: %s", time.perf_counter() - t_start, run_dir / "metrics.json")
     return metrics
 

@@ -30,12 +30,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchslam.config import build
 from torchslam.config import psdp as schema
-from torchslam.evaluation import TrialSettings, run_side, sample_trials
-from torchslam.noise import derive_seed
-from torchslam.policy import Policy
+from torchslam.evaluation import example_episodes
 from torchslam.policy.io import PolicyFileError
-from torchslam.psdp import PSDP, Progress, StepData, step_statistics
-from torchslam.runs import RunError, RunExistsError, TrainingRun
+from torchslam.psdp import Progress, StepData, step_statistics
+from torchslam.runs import RunError, RunExistsError, TrainingRun, policy_header
 
 log = logging.getLogger("psdp")
 schema.register()
@@ -56,40 +54,15 @@ def train(cfg: DictConfig, run_dir: Path) -> TrainingRun:
     # 1. build and check everything, then open (or resume) the run directory
     job = build.Training(OmegaConf.to_object(cfg))
     c, T = job.cfg, job.settings.horizon
-    header = {
-        "horizon": T,
-        "policy": c.policy.name,
-        "features": "robot-frame polar coordinates of the next K=horizon waypoints: [r_1 (m), b_1 (rad), ...]",
-        "num_actions": int(job.actions.shape[0]),
-        "actions": job.actions.tolist(),
-        "action_layout": "[s_0 (start tangent / D), alpha (arrival heading - start-goal bearing, rad), "
-        "s_1 (end tangent / D)]",
-    }
+    header = policy_header(c.policy.name, T, job.actions)
     yaml = OmegaConf.to_yaml(cfg, resolve=True)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     run = TrainingRun.open(
         run_dir, config=resolved, header=header, resume=c.resume, config_text=yaml, device=str(job.device)
     )
+    log.info(run.describe())
     if run.complete:
-        log.info("%s: the run is already complete (%d steps); nothing to do", run_dir, T)
         return run
-    if run.resumed:
-        log.info(
-            "resuming %s: steps %s already done, continuing at t=%d",
-            run_dir,
-            sorted(map(int, run.manifest["steps"])),
-            run.next_step,
-        )
-    else:
-        log.info(
-            "PSDP horizon=%d policy=%s m1=%d m2=%d actions=%d -> %s",
-            T,
-            c.policy.name,
-            c.psdp.m1,
-            c.psdp.m2,
-            header["num_actions"],
-            run_dir,
-        )
 
     # 2. seeding: one seed drives torch, numpy, python and (through derived seeds) every sampler
     random.seed(c.seed)
@@ -124,17 +97,7 @@ def train(cfg: DictConfig, run_dir: Path) -> TrainingRun:
         log.info("  pi_%d: %s", data.t, summary)
 
     t_start = time.perf_counter()
-    progress = Progress(T, run.next_step, c.psdp.m1, c.log_every_s, log.info)
-    learner = PSDP(
-        job.sim.to(job.device),
-        job.actions,
-        job.settings,
-        pose_cov=job.pose_cov,
-        make_classifier=job.make_classifier,
-        progress=progress,
-        dtype=job.dtype,
-        device=job.device,
-    )
+    learner = job.learner(progress=Progress(T, run.next_step, c.psdp.m1, c.log_every_s, log.info))
     policy = learner.train(on_step, start_from=run.learned)
     run.finish(time.perf_counter() - t_start)
 
@@ -143,23 +106,12 @@ def train(cfg: DictConfig, run_dir: Path) -> TrainingRun:
         from torchslam.plotting.evaluation import episode_pair
         from torchslam.plotting.trajectories import figure_to_array, plot_episode_pairs
 
-        n, sim = c.example_episodes, job.sim.to("cpu")
-        trials = sample_trials(
-            TrialSettings(n, T, T, job.settings.world),
-            pose_cov=job.pose_cov,
-            seed=derive_seed(c.seed, "examples"),
+        n = c.example_episodes
+        trials, sides = example_episodes(
+            job.sim, policy, job.settings.world, pose_cov=job.pose_cov, trials=n, seed=c.seed
         )
-        noise_seed = derive_seed(c.seed, "examples-noise")
-        sides = {
-            key: run_side(sim, pol, trials, num_legs=T, noise_seed=noise_seed, record=True)
-            for key, pol in (
-                ("rl", Policy(policy.classifiers, policy.actions.double().cpu())),
-                ("hand", None),
-            )
-        }
-        fig = plot_episode_pairs(
-            [episode_pair(trials, sides, b) for b in range(n)], size=job.settings.world.size, ellipse_every=8
-        )
+        pairs = [episode_pair(trials, sides, b) for b in range(n)]
+        fig = plot_episode_pairs(pairs, size=job.settings.world.size, ellipse_every=8)
         fig.savefig(run_dir / "examples.png", dpi=80)
         writer.add_image("eval/example_trajectories", figure_to_array(fig), 0, dataformats="HWC")
     writer.close()

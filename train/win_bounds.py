@@ -34,7 +34,6 @@ from torchslam.bounds import draw_values, win_bounds
 from torchslam.config import build
 from torchslam.config import psdp as schema
 from torchslam.policy.io import atomic_write_json
-from torchslam.psdp import PSDP
 
 log = logging.getLogger("win_bounds")
 schema.register()
@@ -50,15 +49,7 @@ def bounds(cfg: DictConfig) -> dict[str, Any]:
     build.num_threads(c.num_threads)
     # the training run's settings (world, warm-up, seed), with the states of this probe
     settings = dataclasses.replace(job.settings, m1=c.bounds.states, m2=1)
-    learner = PSDP(
-        job.sim.to(job.device),
-        job.actions,
-        settings,
-        pose_cov=job.pose_cov,
-        make_classifier=job.make_classifier,
-        dtype=job.dtype,
-        device=job.device,
-    )
+    learner = job.learner(settings=settings)
     t0 = time.perf_counter()
     with build.keys("", {"horizon": "horizon", "draws": "bounds.draws"}):
         dv = draw_values(learner, learner.start_states(1), c.bounds.draws, seed=c.seed)

@@ -18,21 +18,26 @@ import dataclasses
 import re
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import torch
+from hydra.utils import to_absolute_path
+from omegaconf import DictConfig
 
 from ..controller import ControllerParams
 from ..evaluation import TrialSettings
 from ..motion import MotionModel
 from ..noise import derive_seed
 from ..policy import Classifier, MLPClassifier, SVMClassifier
-from ..psdp import PSDPSettings
+from ..policy.io import PolicyFileError
+from ..psdp import PSDP, PSDPSettings
 from ..rollout import Simulator
+from ..runs import Checkpoint
 from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
-from .evaluate import EvalRunConfig
+from .evaluate import HAND, EvalRunConfig, effective_sim_config, split
 from .psdp import MLPPolicyConfig, SVMPolicyConfig, TrainConfig
 from .sim import ActionConfig, ControllerConfig, FilterConfig, NoiseConfig, SensorConfig, WorldConfig
 
@@ -268,12 +273,84 @@ class Training:
         self.actions = actions(cfg.actions, cfg.psdp.num_actions)
         self.make_classifier = classifier_factory(cfg, self.actions.shape[0])
 
+    def learner(
+        self, settings: PSDPSettings | None = None, progress: Callable[[int, int, int], None] | None = None
+    ) -> PSDP:
+        """The :class:`~torchslam.psdp.PSDP` learner of this config (``settings`` replace its own)."""
+        return PSDP(
+            self.sim.to(self.device),
+            self.actions,
+            self.settings if settings is None else settings,
+            pose_cov=self.pose_cov,
+            make_classifier=self.make_classifier,
+            progress=progress,
+            dtype=self.dtype,
+            device=self.device,
+        )
+
 
 # evaluation --------------------------------------------------------------------------------------------
 def trial_settings(cfg: EvalRunConfig, world: WorldSettings, window: int) -> TrialSettings:
     """The test trials of the ``eval`` group in ``world``, with a look-ahead of ``window`` waypoints."""
     with keys("eval"):
         return TrialSettings(trials=cfg.eval.trials, waypoints=cfg.eval.waypoints, window=window, world=world)
+
+
+def checkpoint(key: str, spec: str, dtype: torch.dtype, device: torch.device) -> Checkpoint | None:
+    """The checkpoint named by config key ``key`` (a run directory, relative to the launch directory), or
+    ``None`` for ``hand``: the hand controller."""
+    if spec == HAND:
+        return None
+    path = Path(to_absolute_path(spec))
+    if not path.is_dir():
+        raise ConfigError(f"{key}: not a directory (a PSDP run directory or 'hand'), got {spec}")
+    try:
+        return Checkpoint.open(path, device=str(device), dtype=dtype)
+    except PolicyFileError as e:
+        raise ConfigError(f"{key}: {e}") from None
+
+
+class Evaluation:
+    """Everything ``train/evaluate.py`` builds from its config, every value checked (:class:`ConfigError`).
+
+    Attributes:
+        cfg: the top level (:class:`EvalRunConfig`; its simulator groups are in ``sim_cfg``).
+        checkpoints: ``{"rl": Checkpoint | None, "baseline": Checkpoint | None}`` (``None``: hand).
+        sim_cfg: the effective simulator config (:func:`~torchslam.config.evaluate.effective_sim_config`):
+            the training config of the checkpoint (or of the baseline), overridden by the keys set.
+        sim, world, pose_cov, sides, trials, dtype, device: the evaluation's arguments; ``sides`` maps
+            ``rl`` (, ``baseline``), ``hand`` to a policy or ``None`` (the hand controller).
+    """
+
+    def __init__(self, cfg: DictConfig) -> None:
+        ev, overrides = split(cfg)
+        check_eval(ev)
+        self.cfg, self.dtype, self.device = ev, dtype(ev.dtype), device(ev.device)
+        self.checkpoints = {
+            "rl": checkpoint("checkpoint", ev.checkpoint, self.dtype, self.device),
+            "baseline": checkpoint("baseline", ev.baseline, self.dtype, self.device),
+        }
+        if ev.eval.require_baseline and self.checkpoints["baseline"] is None:
+            raise ConfigError(
+                f"baseline: this preset compares two checkpoints (eval.require_baseline=true), got {ev.baseline}"
+            )
+        for key, c in zip(("checkpoint", "baseline"), self.checkpoints.values()):
+            if c is not None and c.training_seed == ev.seed and not ev.eval.allow_train_seed:
+                raise ConfigError(
+                    f"seed: {ev.seed} equals the training seed of {key} {c.path}; choose another eval seed "
+                    "(or eval.allow_train_seed=true)"
+                )
+        owner = self.checkpoints["rl"] or self.checkpoints["baseline"]
+        self.sim_cfg = effective_sim_config(None if owner is None else owner.config, overrides)
+        self.sim = simulator(**{g: self.sim_cfg[g] for g in ("noise", "sensor", "controller", "filter")})
+        self.world = world_settings(self.sim_cfg["world"])
+        self.pose_cov = pose_cov(self.sim_cfg["filter"])
+        self.sides = {k: None if c is None else c.policy for k, c in self.checkpoints.items()}
+        if self.checkpoints["baseline"] is None:
+            del self.sides["baseline"]
+        self.sides["hand"] = None
+        horizons = [p.horizon for p in self.sides.values() if p is not None]
+        self.trials = trial_settings(ev, self.world, window=max([1, *horizons]))
 
 
 def check_eval(cfg: EvalRunConfig) -> None:
