@@ -16,6 +16,7 @@ A malformed log is reported as one line (file and line) on stderr, exit status 2
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import sys
@@ -27,9 +28,10 @@ import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import to_absolute_path
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
-from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
+from torchslam import EKFSLAM
+from torchslam.config import build
 from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import LogFormatError, SlamLog, load_mrclam, load_npz_log
 from torchslam.replay import replay, replay_metrics
@@ -60,32 +62,28 @@ def load_log(cfg: ReplayConfig) -> SlamLog:
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="replay")
-def main(cfg: ReplayConfig) -> None:
+def main(cfg: DictConfig) -> None:
     t_start = time.perf_counter()
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    torch.set_num_threads(cfg.num_threads)
-    dtype = {"float64": torch.float64, "float32": torch.float32}.get(cfg.dtype)
-    if dtype is None:
-        sys.exit(f"error: dtype: expected 'float64' or 'float32', got {cfg.dtype!r}")
-
-    # 1. the log (malformed: one line, exit 2)
-    if OmegaConf.is_missing(cfg.dataset, "path"):
-        print(
-            f"error: dataset.path: required for dataset={cfg.dataset.name} (a directory or file)",
-            file=sys.stderr,
-        )
-        sys.exit(EXIT_BAD_LOG)
+    # 1. the config (converted once), the log and the filter with the dataset's noise model; a bad value
+    # or a malformed log is one line on stderr (file and line), exit status 2
     try:
-        data = load_log(cfg)
+        if OmegaConf.is_missing(cfg.dataset, "path"):
+            raise build.ConfigError(
+                f"dataset.path: required for dataset={cfg.dataset.name} (a directory or file), got ???"
+            )
+        c: ReplayConfig = OmegaConf.to_object(cfg)
+        dtype = build.dtype(c.dtype)
+        build.num_threads(c.num_threads)
+        motion = build.motion_model(c.dataset.motion, prefix="dataset.motion")
+        sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
+        with build.keys("", {"gate_prob": "gate_prob"}):
+            ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
+        data = load_log(c)
     except (LogFormatError, ValueError) as exc:
         print("error: " + " ".join(str(exc).split()), file=sys.stderr)
         sys.exit(EXIT_BAD_LOG)
     t_loaded = time.perf_counter()
-
-    # 2. the filter, with the dataset's noise model
-    motion = MotionModel(**OmegaConf.to_container(cfg.dataset.motion))
-    sensor = RangeBearingSensor(**OmegaConf.to_container(cfg.dataset.sensor))
-    ekf = EKFSLAM(motion, sensor, gate_prob=cfg.gate_prob)
 
     # 3. replay
     with torch.inference_mode():
@@ -95,14 +93,14 @@ def main(cfg: ReplayConfig) -> None:
     # 4. metrics and files
     metrics = replay_metrics(data, result)
     metrics.update(
-        dataset=cfg.dataset.name,
+        dataset=c.dataset.name,
         log=data.info,
         noise={
-            "motion": OmegaConf.to_container(cfg.dataset.motion),
-            "sensor": OmegaConf.to_container(cfg.dataset.sensor),
+            "motion": dataclasses.asdict(c.dataset.motion),
+            "sensor": dataclasses.asdict(c.dataset.sensor),
         },
-        gate_prob=cfg.gate_prob,
-        dtype=cfg.dtype,
+        gate_prob=c.gate_prob,
+        dtype=c.dtype,
         load_time_s=t_loaded - t_start,
         replay_time_s=t_replayed - t_loaded,
     )
@@ -122,11 +120,11 @@ def main(cfg: ReplayConfig) -> None:
         if getattr(data, key) is not None:
             arrays[key] = getattr(data, key)
     np.savez(out_dir / "estimate.npz", **arrays)
-    if cfg.plot:
+    if c.plot:
         from torchslam.plotting.replay import plot_replay  # matplotlib only when a figure is wanted
 
-        title = f"{cfg.dataset.name}: {Path(data.source).name}" + (
-            f" {cfg.dataset.robot}" if cfg.dataset.name == "mrclam" else ""
+        title = f"{c.dataset.name}: {Path(data.source).name}" + (
+            f" {c.dataset.robot}" if c.dataset.name == "mrclam" else ""
         )
         plot_replay(data, result, title=title).savefig(out_dir / "replay.png", dpi=120)
     metrics["wall_time_s"] = time.perf_counter() - t_start

@@ -126,13 +126,16 @@ def world_settings(cfg: WorldConfig, prefix: str = "world") -> WorldSettings:
 
 
 def motion_model(cfg: NoiseConfig, prefix: str = "noise") -> MotionModel:
+    """:class:`MotionModel` from a group whose fields are its parameters (``noise``, ``dataset.motion``)."""
     with keys(prefix):
-        return MotionModel(cfg.sigma_trans, cfg.sigma_theta, cfg.floor_trans, cfg.floor_theta)
+        return MotionModel(**dataclasses.asdict(cfg))
 
 
 def range_sensor(cfg: SensorConfig, prefix: str = "sensor") -> RangeBearingSensor:
-    with keys(prefix, _group(prefix, SensorConfig)):
-        return RangeBearingSensor(cfg.sigma_range, cfg.sigma_bearing, cfg.max_range, cfg.fov, cfg.min_range)
+    """:class:`RangeBearingSensor` from a group whose fields are its parameters (``sensor``,
+    ``dataset.sensor``: the parameters a group leaves out keep the sensor's defaults)."""
+    with keys(prefix, _group(prefix, type(cfg))):
+        return RangeBearingSensor(**dataclasses.asdict(cfg))
 
 
 def controller_params(cfg: ControllerConfig, prefix: str = "controller") -> ControllerParams:
