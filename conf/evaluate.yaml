@@ -1,5 +1,5 @@
 # Evaluate a learned policy against the hand controller on common random numbers (Kollar & Roy Figs. 3, 5).
-# Schema: torchslam/config/evaluate.py; metrics and figures: docs/results.md.
+# Schema: torchslam/config/evaluate.py; metrics: docs/evaluation.md; figures: docs/results.md.
 #   python train/evaluate.py checkpoint=logs/psdp/<run> eval.trials=300 eval.waypoints=4 seed=1
 #   python train/evaluate.py checkpoint=hand                               # hand vs hand: win rates 0
 #   python train/evaluate.py checkpoint=<4-step run> baseline=<1-step run>  # C6: two policies, same trials

@@ -4,7 +4,7 @@ PSDP reduces each step to cost-sensitive classification (Bagnell et al. 2003, Se
 maximise ``sum_s V(s, pi_t(s))`` over the sampled states. Kollar & Roy label each state with its best
 action, ``y_s = argmax_a V(s, a)``, from ``m2`` rollouts. With ``m2 = 1`` the values of one state are a
 single noisy draw (random landmarks, noise), so its argmax is mostly noise: in our paper-scale one-step
-run 140 of 160 actions appear as labels and the SVM reproduces 29 % of them (docs/results.md).
+run 140 of 160 actions appear as labels and the SVM reproduces 29 % of them (docs/studies.md).
 
 ``"smoothed"`` labels pool the values of neighbouring states before the argmax, a Nadaraya-Watson
 estimate of the action-value function over the (standardised) features ``x``:

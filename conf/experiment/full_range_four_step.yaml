@@ -1,7 +1,7 @@
 # @package _global_
 # A sensitivity variant, not a paper setting: the paper's true four-step scale in a world where every landmark
 # is measured at every step (the paper's z_t lists all n landmarks), with a noisy sensor and a rotation
-# noise of 2x the translation noise. Chosen on training-state win-rate bounds (docs/results.md,
+# noise of 2x the translation noise. Chosen on training-state win-rate bounds (docs/studies.md,
 # "What the missing wins depend on"); the defaults stay those of docs/model.md.
 defaults:
   - paper_four_step

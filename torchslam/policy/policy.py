@@ -1,6 +1,6 @@
 """The runtime non-stationary policy ``pi_1..pi_T``: one per-step classifier per leg over a fixed action set.
 
-PSDP (:mod:`torchslam.psdp`) learns it, :func:`torchslam.policy.io.load_policy` reads it from a run
+PSDP (:mod:`torchslam.psdp`) learns it, :func:`torchslam.runs.load_policy` reads it from a run
 directory, and :func:`torchslam.episodes.run_episodes` drives legs with it. ``pi_t`` sees the features of
 :func:`torchslam.mdp.waypoint_features` (the robot-frame range and bearing of the next ``K`` waypoints
 from the estimated pose) and returns an index into the ``(A, 3)`` action set.
