@@ -1,13 +1,28 @@
-"""The benchmark scripts (issue 5) in their --quick modes, end to end in a subprocess.
+"""The benchmark scripts (issue 5) in their --quick modes, and the helpers they share.
 
-Each writes to a temporary page (``--out``), never to ``docs/performance.md``.
+A quick mode measures for a fraction of a second; what costs is starting Python with torch (about 3 s on
+the 2-core CI machine), once for the script and once per child process it launches. So one script,
+``bench_filter`` (no children), runs end to end in a subprocess, as a user runs it; the others run their
+``main`` in this process with the same command line, and the child processes they would launch run in
+this process too (:func:`_in_process_child`: the same ``--child`` command line in, the same tagged JSON
+line out). ``common.run_child`` itself is tested on a tiny child. Every run writes to a temporary page
+(``--out``), never to ``docs/performance.md``.
 """
 
+import contextlib
+import importlib
+import io
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
+from unittest import mock
 
 import pytest
+import torch
+
+from torchslam.noise import GroupedNoise
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
@@ -15,33 +30,82 @@ sys.path.insert(0, str(BENCH))
 
 import common  # noqa: E402
 
-SCRIPTS = {
+SECTIONS = {  # script -> the section of the performance page its --quick mode writes
     "bench_filter": "bench_filter",
     "bench_rollout": "bench_rollout",
     "bench_psdp": "bench_psdp_quick",
     "bench_classifier": "bench_classifier",
     "bench_scaling": "bench_scaling",
 }
+SUBPROCESS = "bench_filter"
+QUICK = ["--quick", "--threads", "1"]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("script", sorted(SCRIPTS))
-def test_quick_mode_prints_a_table_and_writes_its_section(tmp_path, script):
+def _check_quick_run(stdout: str, page: Path, script: str) -> None:
+    """The table is printed and the script's section written, with the machine and the command."""
+    assert "| --- |" in stdout, stdout[-2000:]
+    text = page.read_text()
+    name = SECTIONS[script]
+    assert f"<!-- {name}:start -->" in text and f"<!-- {name}:end -->" in text
+    assert "Model name" in text or "lscpu" in text
+    assert "--quick" in text  # the command is recorded
+
+
+def _in_process_child(args, *, timeout: float | None = None, env: dict[str, str] | None = None) -> dict:
+    """``common.run_child`` without the process: ``python <script> --child <json>`` as ``main()`` here."""
+    script, *rest = args
+    module = importlib.import_module(Path(script).stem)
+    out = io.StringIO()
+    with mock.patch.object(sys, "argv", [script, *rest]), mock.patch.dict(os.environ, env or {}):
+        with contextlib.redirect_stdout(out):
+            module.main()
+    for line in reversed(out.getvalue().splitlines()):
+        if line.startswith(common.CHILD_TAG):
+            return json.loads(line[len(common.CHILD_TAG) :])
+    raise RuntimeError(f"child {' '.join(args)} reported nothing:\n{out.getvalue()[-3000:]}")
+
+
+def _torch_threads(n: int) -> None:
+    """``common.set_threads`` for this process: torch only (the BLAS pools of the other tests stay)."""
+    assert n >= 1
+    torch.set_num_threads(n)
+
+
+@pytest.mark.parametrize("script", sorted(set(SECTIONS) - {SUBPROCESS}))
+def test_quick_mode_in_process(tmp_path, monkeypatch, capsys, script):
+    out = tmp_path / "performance.md"
+    monkeypatch.setattr(common, "run_child", _in_process_child)
+    monkeypatch.setattr(common, "set_threads", _torch_threads)
+    monkeypatch.setattr(GroupedNoise, "draw", GroupedNoise.draw)  # bench_rollout wraps it for its profile
+    monkeypatch.setattr(sys, "argv", [str(BENCH / f"{script}.py"), *QUICK, "--out", str(out)])
+    threads = torch.get_num_threads()
+    importlib.import_module(script).main()
+    assert torch.get_num_threads() == threads
+    _check_quick_run(capsys.readouterr().out, out, script)
+
+
+def test_quick_mode_end_to_end_in_a_subprocess(tmp_path):
     out = tmp_path / "performance.md"
     r = subprocess.run(
-        [sys.executable, str(BENCH / f"{script}.py"), "--quick", "--threads", "1", "--out", str(out)],
+        [sys.executable, str(BENCH / f"{SUBPROCESS}.py"), *QUICK, "--out", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "| --- |" in r.stdout, r.stdout[-2000:]
-    page = out.read_text()
-    name = SCRIPTS[script]
-    assert f"<!-- {name}:start -->" in page and f"<!-- {name}:end -->" in page
-    assert "Model name" in page or "lscpu" in page
-    assert "--quick" in page  # the command is recorded
+    _check_quick_run(r.stdout, out, SUBPROCESS)
+
+
+def test_run_child_reads_the_tagged_line_and_reports_a_failure():
+    code = (
+        "import os, sys; sys.path.insert(0, 'benchmarks'); import common; print('noise'); "
+        "common.child_result({'value': os.environ['BENCH_TEST_VALUE']})"
+    )
+    r = common.run_child(["-c", code], timeout=60, env={"BENCH_TEST_VALUE": "7"})
+    assert r["value"] == "7" and r["peak_rss_bytes"] > 0
+    with pytest.raises(RuntimeError, match=r"failed \(exit 3\)[\s\S]*boom"):
+        common.run_child(["-c", "import sys; print('boom', file=sys.stderr); sys.exit(3)"])
 
 
 def test_sections_and_targets_are_updated_in_place(tmp_path):
