@@ -459,39 +459,91 @@ def test_bearing_innovation_is_wrapped() -> None:
 
 
 # (g) long runs stay symmetric positive definite -------------------------------------------------------
-def _long_run_spd(simulate, ring_landmarks, dtype: torch.dtype, steps: int, update: str) -> None:
-    motion, sensor, ekf = _models(update=update)
-    B, L = 4, 4
-    gen = torch.Generator().manual_seed(23)
-    start = torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, -1.0, 2.0], [-1.0, 1.0, -2.0]], dtype=dtype)
-    drive = simulate(motion, sensor, ring_landmarks(B, L, dtype), start, steps, gen)
-    belief = initial_belief(start, torch.diag(torch.tensor([1e-3, 1e-3, 1e-4], dtype=dtype)), L)
-    for k in range(steps):
-        belief, _ = ekf.step(belief, drive.controls[k], drive.z[k], drive.visible[k])
-        cov = belief.cov
-        assert torch.equal(cov, cov.mT), f"step {k}: not symmetric"
-        # PD on the initialised block <=> PD once the (exactly zero) unseen rows get an identity
-        _, fail = torch.linalg.cholesky_ex(cov + _uninit_eye(belief.initialized, dtype))
-        assert (fail == 0).all(), f"step {k}: not positive definite"
+# One float64 drive serves every long run: it depends on neither the filter's dtype nor its update mode
+# (the float32 runs filter its float32 rounding). It is simulated once per module and extended when a
+# longer run asks, and a run of N steps resumes from the final belief of a shorter run of the same dtype
+# and mode in this module: the filter is deterministic, so the first steps are the same computation, and
+# their per-step checks already passed. Each test still starts from scratch when it runs alone.
+LONG_B, LONG_L = 4, 4
+
+
+@pytest.fixture(scope="module")
+def long_runs() -> dict:
+    """Memo of the long runs: ``"drive"``: (float64 drive, its generator), ``(dtype, update)``: (steps,
+    final belief)."""
+    return {}
+
+
+def _long_drive(runs: dict, simulate, ring_landmarks, steps: int):
+    motion, sensor, _ = _models()
+    if "drive" not in runs:
+        start = torch.tensor(
+            [[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, -1.0, 2.0], [-1.0, 1.0, -2.0]], dtype=F64
+        )
+        gen = torch.Generator().manual_seed(23)
+        runs["drive"] = (
+            simulate(motion, sensor, ring_landmarks(LONG_B, LONG_L, F64), start, steps, gen),
+            gen,
+        )
+    drive, gen = runs["drive"]
+    more = steps - drive.controls.shape[0]
+    if more > 0:  # the same random drive, continued from its last pose with the same generator
+        ext = simulate(motion, sensor, ring_landmarks(LONG_B, LONG_L, F64), drive.poses[-1], more, gen)
+        drive = type(drive)(
+            *(torch.cat((a, b[1:] if i == 1 else b)) for i, (a, b) in enumerate(zip(drive, ext)))
+        )
+        runs["drive"] = (drive, gen)
+    return type(drive)(
+        drive.controls[:steps], drive.poses[: steps + 1], drive.z[:steps], drive.visible[:steps]
+    )
+
+
+def _long_run_spd(runs: dict, simulate, ring_landmarks, dtype: torch.dtype, steps: int, update: str) -> None:
+    _, _, ekf = _models(update=update)
+    drive = _long_drive(runs, simulate, ring_landmarks, steps)
+    done, belief = runs.get((dtype, update), (0, None))
+    if belief is None or done > steps:
+        done = 0
+        P0 = torch.diag(torch.tensor([1e-3, 1e-3, 1e-4], dtype=dtype))
+        belief = initial_belief(drive.poses[0].to(dtype), P0, LONG_L)
+    controls, z = drive.controls.to(dtype), drive.z.to(dtype)
+    covs, inits = [], []
+    with torch.inference_mode():  # no autograd bookkeeping; the same kernels and values as without it
+        for k in range(done, steps):
+            belief, _ = ekf.step(belief, controls[k], z[k], drive.visible[k])
+            covs.append(belief.cov)
+            inits.append(belief.initialized)
+    # every step, checked in one batch: symmetric, and PD on the initialised block <=> PD once the (exactly
+    # zero) unseen rows get an identity
+    cov, init = torch.stack(covs), torch.stack(inits)
+    asym = (cov != cov.mT).flatten(1).any(1).nonzero()
+    assert asym.numel() == 0, f"step {done + int(asym[0])}: not symmetric"
+    eye = _uninit_eye(init.flatten(0, 1), dtype).unflatten(0, init.shape[:2])
+    _, fail = torch.linalg.cholesky_ex(cov + eye)
+    bad = (fail != 0).any(1).nonzero()
+    assert bad.numel() == 0, f"step {done + int(bad[0])}: not positive definite"
     assert belief.initialized.all()
     _assert_uninit_rows_zero(belief)
     assert torch.linalg.eigvalsh(belief.cov).min() > 0
     # the estimate is still sensible: pose within a few sigma of the truth
-    err = belief.pose[:, :2] - drive.poses[-1, :, :2]
+    err = belief.pose[:, :2] - drive.poses[-1, :, :2].to(dtype)
     assert (err.norm(dim=-1) < 1.0).all()
+    runs[(dtype, update)] = (steps, belief)
 
 
 @pytest.mark.parametrize("update", ["sequential", "joint"])
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_long_run_stays_spd(simulate, ring_landmarks, dtype: torch.dtype, update: str) -> None:
-    _long_run_spd(simulate, ring_landmarks, dtype, steps=2000, update=update)
+def test_long_run_stays_spd(long_runs, simulate, ring_landmarks, dtype: torch.dtype, update: str) -> None:
+    _long_run_spd(long_runs, simulate, ring_landmarks, dtype, steps=2000, update=update)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("update", ["sequential", "joint"])
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_very_long_run_stays_spd(simulate, ring_landmarks, dtype: torch.dtype, update: str) -> None:
-    _long_run_spd(simulate, ring_landmarks, dtype, steps=10_000, update=update)
+def test_very_long_run_stays_spd(
+    long_runs, simulate, ring_landmarks, dtype: torch.dtype, update: str
+) -> None:
+    _long_run_spd(long_runs, simulate, ring_landmarks, dtype, steps=10_000, update=update)
 
 
 # (h) no landmarks -------------------------------------------------------------------------------------
