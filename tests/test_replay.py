@@ -294,8 +294,13 @@ def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
     if not DATASET6.is_dir():
         pytest.skip(f"MRCLAM dataset 6 not found at {DATASET6}")
     out = tmp_path / "run"
+    # plot=false: the figure (matplotlib, over a second on this log) is checked on the npz log above
     proc = run_script(
-        "dataset=mrclam", f"dataset.path={DATASET6}", "dataset.robot=Robot1", f"hydra.run.dir={out}"
+        "dataset=mrclam",
+        f"dataset.path={DATASET6}",
+        "dataset.robot=Robot1",
+        f"hydra.run.dir={out}",
+        "plot=false",
     )
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
@@ -305,7 +310,7 @@ def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
     assert m["replay_time_s"] < 60
     est = np.load(out / "estimate.npz")
     assert est["landmark_ids"].tolist() == list(range(6, 21)) and est["final_mean"].shape == (33,)
-    assert (out / "replay.png").is_file()
+    assert not (out / "replay.png").exists()
 
 
 def test_replay_is_differentiable_in_the_noise() -> None:
