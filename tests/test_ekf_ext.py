@@ -149,7 +149,7 @@ def _leg(backend, dtype):
 def test_simulator_leg_compiled_equals_torch(ext, dtype, tol):
     ref, fast = _leg("torch", dtype), _leg("cpp", dtype)
     assert torch.equal(ref.steps, fast.steps) and torch.equal(ref.reached, fast.reached)
-    for f in ("pose_trace", "map_trace", "map_sse", "path_length", "max_abs_turn"):
+    for f in ("pose_trace", "map_trace_mapped", "map_sse_mapped", "path_length", "max_abs_turn"):
         _close(getattr(ref, f), getattr(fast, f), tol)
     _close(ref.belief.cov, fast.belief.cov, tol)
 

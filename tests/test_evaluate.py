@@ -21,6 +21,7 @@ from torchslam.config import evaluate as eval_schema
 from torchslam.config import sim as sim_schema
 from torchslam.evaluation import (
     COMPARED_METRICS,
+    MAPPED_METRICS,
     METRICS,
     WIN_METRICS,
     SideResult,
@@ -78,6 +79,10 @@ def _sim(num_landmarks: int = 3):
     return cfg, build.simulator(**{g: cfg[g] for g in ("noise", "sensor", "controller", "filter")})
 
 
+def _size(cfg) -> float:
+    return build.world_settings(cfg["world"]).size
+
+
 def _trials(cfg, n: int, legs: int, window: int, seed: int = 5):
     s = TrialSettings(n, legs, window, build.world_settings(cfg["world"]))
     return sample_trials(s, pose_cov=build.pose_cov(cfg["filter"]), seed=seed)
@@ -111,7 +116,7 @@ def test_end_to_end_writes_every_key_in_range(checkpoint, tmp_path):
         assert flat[f"win_rate.{k}"] == m["win_rate"][k] == m["comparisons"]["rl_vs_hand"]["win_rate"][k]
     for side in ("rl", "hand"):
         s = m[side]
-        for k in ("pose_trace", "map_trace", "map_sse"):
+        for k in ("pose_trace", "map_trace", "map_sse", *MAPPED_METRICS):
             assert s[k] >= 0 and s["std"][k] >= 0 and s["sem"][k] >= 0
             assert len(s["per_leg"][k]) == 2
         assert 0.9 < s["path_length_ratio"] < 3.0  # the goal tolerance lets the hand controller stop short
@@ -130,6 +135,8 @@ def test_end_to_end_writes_every_key_in_range(checkpoint, tmp_path):
     with np.load(tmp_path / "trials.npz") as z:
         assert z["rl/pose_trace"].shape == (10,) and z["hand/per_leg/map_sse"].shape == (2, 10)
         np.testing.assert_allclose(z["rl/pose_trace"].mean(), m["rl"]["pose_trace"])
+        for k in ("map_trace", "map_sse"):  # an unseen landmark adds its prior term to the all-n value
+            assert (z[f"hand/{k}"] >= z[f"hand/{k}_mapped"]).all()
 
 
 def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path, compose_config):
@@ -141,6 +148,8 @@ def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path, 
     )
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m["win_rate"]) == set(COMPARED_METRICS) and set(WIN_METRICS) < set(COMPARED_METRICS)
+    assert {"map_trace", "map_sse", "map_trace_mapped", "map_sse_mapped"} <= set(COMPARED_METRICS)
+    assert set(METRICS) <= set(m["hand"]) and set(MAPPED_METRICS) <= set(m["hand"]["per_leg"])
     assert all(m["win_rate"][k] == 0.0 for k in COMPARED_METRICS)
     assert all(m["comparisons"]["rl_vs_hand"]["tie_rate"][k] == 1.0 for k in COMPARED_METRICS)
     for k in METRICS:
@@ -186,7 +195,15 @@ def test_iterated_policy_receding_and_restart():
     trials = _trials(cfg, 4, 4, window=2)
     seed = eval_seeds(5)["noise"]
     res = {
-        mode: evaluate(sim, {"rl": pol, "hand": None}, trials, num_legs=4, noise_seed=seed, iterate=mode)[0]
+        mode: evaluate(
+            sim,
+            {"rl": pol, "hand": None},
+            trials,
+            num_legs=4,
+            noise_seed=seed,
+            world_size=_size(cfg),
+            iterate=mode,
+        )[0]
         for mode in ("receding", "restart")
     }
     a, b = res["receding"]["rl"], res["restart"]["rl"]
@@ -196,7 +213,9 @@ def test_iterated_policy_receding_and_restart():
         res["receding"]["hand"].per_trial["map_sse"], res["restart"]["hand"].per_trial["map_sse"]
     )
     with pytest.raises(ValueError, match="needs 5 waypoints"):
-        evaluate(sim, {"rl": pol}, _trials(cfg, 2, 4, window=1), num_legs=4, noise_seed=seed)
+        evaluate(
+            sim, {"rl": pol}, _trials(cfg, 2, 4, window=1), num_legs=4, noise_seed=seed, world_size=_size(cfg)
+        )
 
 
 def test_trials_do_not_depend_on_the_policy_horizon():
@@ -219,6 +238,7 @@ def test_two_policies_on_the_same_trials_and_the_win_rate_definition():
         trials,
         num_legs=2,
         noise_seed=1,
+        world_size=_size(cfg),
         pairs=(("rl", "hand"), ("rl", "baseline"), ("baseline", "hand")),
     )
     c = s["comparisons"]
@@ -244,7 +264,13 @@ def test_plots_render_to_png_without_a_display():
     cfg, sim = _sim()
     trials = _trials(cfg, 2, 2, window=2)
     results, s = evaluate(
-        sim, {"rl": _two_step_policy(), "hand": None}, trials, num_legs=2, noise_seed=1, record=True
+        sim,
+        {"rl": _two_step_policy(), "hand": None},
+        trials,
+        num_legs=2,
+        noise_seed=1,
+        world_size=_size(cfg),
+        record=True,
     )
     s["config"] = {"effective": eval_schema.as_plain(cfg)}
     ep = episode_pair(trials, results, 1, landmark_ellipses=True)
@@ -266,7 +292,9 @@ def test_recorded_trajectories_keep_every_step():
     step (not views of a covariance the filter later updates in place)."""
     cfg, sim = _sim()
     trials = _trials(cfg, 2, 1, window=1)
-    results, _ = evaluate(sim, {"rl": None, "hand": None}, trials, num_legs=1, noise_seed=1, record=True)
+    results, _ = evaluate(
+        sim, {"rl": None, "hand": None}, trials, num_legs=1, noise_seed=1, world_size=_size(cfg), record=True
+    )
     tr = results["hand"].legs[0].trajectory
     trace = tr.pose_cov.diagonal(dim1=-2, dim2=-1).sum(-1)  # (T + 1, B)
     torch.testing.assert_close(trace[0], build.pose_cov(cfg["filter"]).trace().expand(2))

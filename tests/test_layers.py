@@ -20,7 +20,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torchslam"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc"),
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
-    ("ekf", "controller"),
+    ("ekf", "controller", "map_metrics"),
     ("rollout", "mdp", "replay"),
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "psdp", "bounds"),

@@ -161,7 +161,7 @@ def test_degenerate_geometry_gives_finite_results(hand):
     res = sim.leg(
         true_pose=pose, belief=bel, landmarks=lms, goal=goal, action=act, noise=GroupedNoise.independent(3, 0)
     )
-    for f in ("pose_trace", "pose_det", "map_trace", "map_sse", "path_length", "max_abs_turn"):
+    for f in ("pose_trace", "pose_det", "map_trace_mapped", "map_sse_mapped", "path_length", "max_abs_turn"):
         assert torch.isfinite(getattr(res, f)).all(), f
     assert torch.isfinite(res.belief.cov).all() and res.reached.all()
     assert res.steps[0] == 0 and res.path_length[0] == 0  # a zero-length leg is done before it starts

@@ -11,7 +11,16 @@ from torchslam.spline import sample_action_set
 from torchslam.world import sample_landmarks, sample_next_waypoint, sample_poses, sample_waypoints
 
 F64 = torch.float64
-FIELDS = ("pose_trace", "pose_det", "map_trace", "map_sse", "path_length", "max_abs_turn", "steps", "reached")
+FIELDS = (
+    "pose_trace",
+    "pose_det",
+    "map_trace_mapped",
+    "map_sse_mapped",
+    "path_length",
+    "max_abs_turn",
+    "steps",
+    "reached",
+)
 
 
 def _mixed_batch(B=6, L=8, seed=0):
@@ -73,7 +82,7 @@ def test_common_random_numbers_within_groups():
         noise=GroupedNoise(groups, torch.Generator().manual_seed(0), B),
     )
     torch.testing.assert_close(res.pose_trace[0::2], res.pose_trace[1::2], rtol=0, atol=0)
-    torch.testing.assert_close(res.map_sse[0::2], res.map_sse[1::2], rtol=0, atol=0)
+    torch.testing.assert_close(res.map_sse_mapped[0::2], res.map_sse_mapped[1::2], rtol=0, atol=0)
     # different groups see different noise
     res2 = sim.leg(
         true_pose=rep(pose),
@@ -114,11 +123,11 @@ def test_metrics_are_consistent():
     P = res.belief.cov
     torch.testing.assert_close(res.pose_trace, torch.diagonal(P[:, :3, :3], dim1=1, dim2=2).sum(-1))
     torch.testing.assert_close(res.pose_det, torch.linalg.det(P[:, :3, :3]))
-    torch.testing.assert_close(res.map_trace, torch.diagonal(P[:, 3:, 3:], dim1=1, dim2=2).sum(-1))
+    torch.testing.assert_close(res.map_trace_mapped, torch.diagonal(P[:, 3:, 3:], dim1=1, dim2=2).sum(-1))
     init = res.belief.initialized
     sse = ((res.belief.landmarks - lms).square().sum(-1) * init).sum(-1)
-    torch.testing.assert_close(res.map_sse, sse)
-    assert (res.pose_det > 0).all() and (res.map_trace >= 0).all()
+    torch.testing.assert_close(res.map_sse_mapped, sse)
+    assert (res.pose_det > 0).all() and (res.map_trace_mapped >= 0).all()
 
 
 class _FixedLabels:
@@ -198,7 +207,7 @@ def test_no_landmarks_runs():
         action=actions,
         noise=GroupedNoise.independent(3, 0),
     )
-    assert res.reached.all() and (res.map_trace == 0).all() and (res.pose_trace > 3e-3).all()
+    assert res.reached.all() and (res.map_trace_mapped == 0).all() and (res.pose_trace > 3e-3).all()
 
 
 def test_float32_runs_and_tracks_float64():
@@ -347,7 +356,7 @@ def test_compaction_keeps_gradients():
             MotionModel(0.05, s_th), RangeBearingSensor(max_range=6.0), max_steps=K, compact_below=c
         )
         res = sim.leg(true_pose=pose, belief=bel, landmarks=lms, goal=goal, action=a, noise=noise.reset())
-        (res.pose_trace.sum() + res.map_trace.sum()).backward()
+        (res.pose_trace.sum() + res.map_trace_mapped.sum()).backward()
         grads.append((a.grad, s_th.grad))
         steps.append(res.steps)
     assert steps[0].unique().numel() > 1 and torch.equal(steps[0], steps[1])

@@ -11,11 +11,16 @@ robot visits the first ``N`` (``eval.waypoints``) and a policy of horizon ``K`` 
 ``K``. A policy of horizon ``T < N`` is applied as the paper's iterated policy
 (:func:`torchslam.episodes.policy_step`, ``iterate="receding"`` or ``"restart"``).
 
-Metrics per trial (lower is better for the first three; all at the end of the trial unless per leg):
+Metrics per trial (lower is better for the first three and their ``*_mapped`` variants; all at the end
+of the trial unless per leg):
 
 * ``pose_trace``: trace of the pose covariance [m^2 + rad^2];
-* ``map_trace``: trace of the map covariance over the mapped landmarks [m^2];
-* ``map_sse``: sum of squared errors of the mapped landmark estimates [m^2];
+* ``map_trace``: trace of the map covariance over all ``n`` landmarks of the paper's state, an unseen one
+  counting with the world's prior trace ``2 size^2 / 12`` [m^2] (:func:`torchslam.map_metrics.map_trace`);
+* ``map_sse``: sum of squared errors of all ``n`` landmark estimates, an unseen one estimated at the world
+  centre [m^2] (:func:`torchslam.map_metrics.map_sse`);
+* ``map_trace_mapped``, ``map_sse_mapped``: the same over the mapped (initialised) landmarks only, the
+  definitions before issue 16 (:class:`~torchslam.rollout.LegResult`'s fields);
 * ``path_length_ratio``: true path length / the sum of straight-line leg lengths from the start through
   the waypoints [-];
 * ``max_abs_turn_rad``: largest commanded heading change of one control step over the trial [rad];
@@ -27,7 +32,9 @@ Metrics per trial (lower is better for the first three; all at the end of the tr
   overconfident and its covariance trace understates the error.
 
 The win rate of side ``a`` over side ``b`` is the fraction of trials where ``a``'s final value is strictly
-lower than ``b``'s; it is reported for the paper's three (:data:`WIN_METRICS`) and for ``pose_sq_error``. Numerical core only: no config files, no file I/O, no plotting.
+lower than ``b``'s; it is reported for the paper's three (:data:`WIN_METRICS`), their mapped-only variants
+and ``pose_sq_error`` (:data:`COMPARED_METRICS`). Numerical core only: no config files, no file I/O, no
+plotting; the world size comes from the caller (``world_size``, :attr:`TrialSettings.world`).
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from torch import Tensor
 
 from .consistency import nees, pose_errors
 from .episodes import run_episodes
+from .map_metrics import map_sse, map_trace
 from .mdp import StartStates, sample_start_states
 from .noise import derive_seed
 from .policy import Policy
@@ -50,10 +58,12 @@ from .rollout import LegResult, Simulator
 from .world import WorldSettings, sample_waypoints
 
 PAPER_METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
+MAPPED_METRICS = ("map_trace_mapped", "map_sse_mapped")  # over the mapped landmarks only (before issue 16)
 CONSISTENCY_METRICS = ("pose_sq_error", "pose_nees")  # is the pose covariance believable?
-METRICS = PAPER_METRICS + CONSISTENCY_METRICS
-WIN_METRICS = ("pose_trace", "map_trace", "map_sse")  # the paper's win-rate metrics (Figs. 3b, 5)
-COMPARED_METRICS = WIN_METRICS + ("pose_sq_error",)  # win rates in every comparison (the pose's truth check)
+METRICS = PAPER_METRICS + MAPPED_METRICS + CONSISTENCY_METRICS
+WIN_METRICS = ("pose_trace", "map_trace", "map_sse")  # the paper's win-rate metrics (Figs. 3b, 5), all n
+# win rates in every comparison: the paper's, their mapped-only variants, the pose's truth check
+COMPARED_METRICS = WIN_METRICS + MAPPED_METRICS + ("pose_sq_error",)
 
 
 @dataclass(frozen=True)
@@ -152,8 +162,15 @@ def pose_consistency(res: LegResult) -> tuple[Tensor, Tensor]:
     return e[:, :2].square().sum(-1), nees(e, res.belief.cov[:, :3, :3].double())
 
 
-def side_metrics(legs: list[LegResult], trials: StartStates) -> SideResult:
-    """Per-trial and per-leg metrics of one side's legs on ``trials`` (module docstring)."""
+def side_metrics(legs: list[LegResult], trials: StartStates, *, world_size: float) -> SideResult:
+    """Per-trial and per-leg metrics of one side's legs on ``trials`` (module docstring).
+
+    Args:
+        legs: the ``N`` legs of every trial, in order.
+        trials: the ``B`` trials they ran on (``trials.landmarks (B, L, 2)``: the truth of ``map_sse``).
+        world_size: side of the square world the landmarks were drawn in [m]: the prior of an unseen
+            landmark in ``map_trace`` and ``map_sse`` (:func:`torchslam.world.landmark_prior`).
+    """
     N = len(legs)
 
     def np_(x: Tensor) -> np.ndarray:
@@ -165,22 +182,18 @@ def side_metrics(legs: list[LegResult], trials: StartStates) -> SideResult:
     consistency = [pose_consistency(r) for r in legs]
     per_leg = {
         "pose_trace": np.stack([np_(r.pose_trace) for r in legs]),
-        "map_trace": np.stack([np_(r.map_trace) for r in legs]),
-        "map_sse": np.stack([np_(r.map_sse) for r in legs]),
+        "map_trace": np.stack([np_(map_trace(r.belief, size=world_size)) for r in legs]),
+        "map_sse": np.stack([np_(map_sse(r.belief, trials.landmarks, size=world_size)) for r in legs]),
+        "map_trace_mapped": np.stack([np_(r.map_trace_mapped) for r in legs]),
+        "map_sse_mapped": np.stack([np_(r.map_sse_mapped) for r in legs]),
         "path_length_ratio": path / straight,
         "max_abs_turn_rad": turn,
         "pose_sq_error": np.stack([np_(c[0]) for c in consistency]),
         "pose_nees": np.stack([np_(c[1]) for c in consistency]),
     }
-    per_trial = {
-        "pose_trace": per_leg["pose_trace"][-1],
-        "map_trace": per_leg["map_trace"][-1],
-        "map_sse": per_leg["map_sse"][-1],
-        "path_length_ratio": path.sum(0) / straight.sum(0),
-        "max_abs_turn_rad": turn.max(0),
-        "pose_sq_error": per_leg["pose_sq_error"][-1],
-        "pose_nees": per_leg["pose_nees"][-1],
-    }
+    per_trial = {m: v[-1] for m, v in per_leg.items()}  # after the last leg, except:
+    per_trial["path_length_ratio"] = path.sum(0) / straight.sum(0)
+    per_trial["max_abs_turn_rad"] = turn.max(0)
     reached = np.stack([r.reached.detach().cpu().numpy() for r in legs])
     return SideResult(legs, per_trial, per_leg, reached)
 
@@ -192,10 +205,12 @@ def run_side(
     *,
     num_legs: int,
     noise_seed: int,
+    world_size: float,
     iterate: str = "receding",
     record: bool = False,
 ) -> SideResult:
-    """Drive ``num_legs`` legs of every trial with ``policy`` (``None``: the hand controller)."""
+    """Drive ``num_legs`` legs of every trial with ``policy`` (``None``: the hand controller);
+    ``world_size`` [m] as in :func:`side_metrics`."""
     window = 1 if policy is None else policy.horizon
     with torch.no_grad():
         legs = run_episodes(
@@ -211,7 +226,7 @@ def run_side(
             iterate=iterate,
             record=record,
         )
-    return side_metrics(legs, trials)
+    return side_metrics(legs, trials, world_size=world_size)
 
 
 def _stats(x: np.ndarray) -> tuple[float, float, float]:
@@ -284,6 +299,7 @@ def evaluate(
     *,
     num_legs: int,
     noise_seed: int,
+    world_size: float,
     iterate: str = "receding",
     record: bool = False,
     pairs: tuple[tuple[str, str], ...] = (("rl", "hand"),),
@@ -293,6 +309,8 @@ def evaluate(
     Args:
         sides: ``{name: policy or None (hand)}``, e.g. ``{"rl": policy, "hand": None}``.
         trials: from :func:`sample_trials` with ``window`` >= every policy's horizon.
+        world_size: side of the world the trials were drawn in (``TrialSettings.world.size``) [m]: the
+            prior of an unseen landmark in ``map_trace`` and ``map_sse``.
         pairs: ``(a, b)`` comparisons; ``("rl", "hand")`` fills the top-level ``win_rate``.
 
     Returns:
@@ -312,7 +330,14 @@ def evaluate(
     for name, pol in sides.items():
         t0 = time.perf_counter()
         results[name] = run_side(
-            sim, pol, trials, num_legs=num_legs, noise_seed=noise_seed, iterate=iterate, record=record
+            sim,
+            pol,
+            trials,
+            num_legs=num_legs,
+            noise_seed=noise_seed,
+            world_size=world_size,
+            iterate=iterate,
+            record=record,
         )
         seconds[name] = time.perf_counter() - t0
     summary: dict[str, Any] = {
@@ -349,7 +374,7 @@ def example_episodes(
     sim, noise_seed = sim.to("cpu"), derive_seed(seed, "examples-noise")
     pol64 = Policy(policy.classifiers, policy.actions.double().cpu())
     return states, {
-        key: run_side(sim, pol, states, num_legs=T, noise_seed=noise_seed, record=True)
+        key: run_side(sim, pol, states, num_legs=T, noise_seed=noise_seed, world_size=world.size, record=True)
         for key, pol in (("rl", pol64), ("hand", None))
     }
 
@@ -361,7 +386,8 @@ def verdict(summary: dict[str, Any], sides: list[str]) -> list[str]:
         s, e = summary[side], summary[side]["sem"]
         lines.append(
             f"{side:8s} pose trace {s['pose_trace']:.4f} +- {e['pose_trace']:.4f}, map trace {s['map_trace']:.4f} "
-            f"+- {e['map_trace']:.4f}, SSE {s['map_sse']:.4f}, path ratio {s['path_length_ratio']:.3f}, max turn "
+            f"+- {e['map_trace']:.4f} (mapped {s['map_trace_mapped']:.4f}), SSE {s['map_sse']:.4f} (mapped "
+            f"{s['map_sse_mapped']:.4f}), path ratio {s['path_length_ratio']:.3f}, max turn "
             f"{s['max_abs_turn_rad']:.3f} rad, pose NEES {s['pose_nees']:.1f}, {s['capped_legs']} capped legs"
         )
     for name, c in summary["comparisons"].items():

@@ -13,7 +13,9 @@ while the rest continue. The loop stops when every element is done or after ``ma
 steps; elements stopped by the cap are reported in :attr:`LegResult.reached`, never silently.
 
 Metrics per leg (all ``(B,)``): pose-covariance trace and determinant at the end of the leg, map
-covariance trace, map sum-squared error over initialised landmarks, path length (true, realised
+covariance trace and map sum-squared error over the *initialised* landmarks (``*_mapped``,
+:mod:`torchslam.map_metrics`; a leg does not know the world, so the paper's all-``n`` versions with the
+world's prior are computed by :func:`torchslam.evaluation.side_metrics`), path length (true, realised
 translation), the largest commanded heading change of a single control step, steps taken.
 """
 
@@ -25,12 +27,13 @@ import torch
 from torch import Tensor, nn
 
 from .controller import ControllerParams, HandController, SplineTracker
-from .ekf import EKFSLAM, landmark_errors
+from .ekf import EKFSLAM
+from .map_metrics import map_sse_mapped, map_trace_mapped
 from .mdp import uncertainty
 from .motion import MotionModel
 from .noise import NoiseSource
 from .sensor import RangeBearingSensor
-from .types import POSE_DIM, Belief, Landmarks, Pose
+from .types import Belief, Landmarks, Pose
 
 
 class Trajectory(NamedTuple):
@@ -58,18 +61,13 @@ class LegResult(NamedTuple):
     belief: Belief
     pose_trace: Tensor
     pose_det: Tensor
-    map_trace: Tensor
-    map_sse: Tensor
+    map_trace_mapped: Tensor
+    map_sse_mapped: Tensor
     path_length: Tensor
     max_abs_turn: Tensor
     steps: Tensor
     reached: Tensor
     trajectory: Trajectory | None = None
-
-
-def map_uncertainty(belief: Belief) -> Tensor:
-    """``(B,)`` trace of the map block (uninitialised slots contribute zero)."""
-    return torch.diagonal(belief.cov[:, POSE_DIM:, POSE_DIM:], dim1=-2, dim2=-1).sum(-1)
 
 
 def _write_back(
@@ -251,7 +249,7 @@ class Simulator(nn.Module):
             )
             belief = Belief(mean, cov, init)
         trace, det = uncertainty(belief, "trace"), uncertainty(belief, "det")
-        sse = landmark_errors(belief, landmarks).sum(-1)
+        sse = map_sse_mapped(belief, landmarks)
         traj = None
         if record:
             if rec_act:
@@ -261,5 +259,5 @@ class Simulator(nn.Module):
                 ctl = true_pose.new_zeros(0, B, 2)
             traj = Trajectory(torch.stack(rec_true), torch.stack(rec_est), torch.stack(rec_cov), ctl, act)
         return LegResult(
-            true_pose, belief, trace, det, map_uncertainty(belief), sse, path, max_turn, steps, reached, traj
+            true_pose, belief, trace, det, map_trace_mapped(belief), sse, path, max_turn, steps, reached, traj
         )

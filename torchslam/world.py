@@ -44,6 +44,25 @@ def sample_landmarks(
     return _uniform((batch, num_landmarks, 2), 0.0, size, generator, dtype, device)
 
 
+def landmark_prior(size: float) -> tuple[float, float]:
+    """Prior of one landmark of the ``size x size`` world before it is seen: the moments of the uniform
+    distribution :func:`sample_landmarks` draws from, per axis.
+
+    .. math::
+
+        x_j, y_j \\sim U(0, s): \\quad c = E[x_j] = s / 2, \\quad v = \\mathrm{Var}[x_j] = s^2 / 12
+
+    so an unseen landmark's slot of the paper's state xi has mean ``(c, c)`` and covariance ``v I``
+    (trace ``2 s^2 / 12``). For the paper's 35 m world: ``c = 17.5`` m, ``v = 102.08`` m^2.
+
+    Returns:
+        ``(c [m], v [m^2])``.
+    """
+    if not (math.isfinite(size) and size > 0):
+        raise ValueError(f"size: must be finite and > 0, got {size}")
+    return 0.5 * size, size * size / 12.0
+
+
 def sample_poses(
     batch: int,
     size: float,

@@ -69,6 +69,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         trials,
         num_legs=ev.eval.waypoints,
         noise_seed=seeds["noise"],
+        world_size=job.world.size,
         iterate=ev.eval.iterate,
         record=ev.plot.enabled,
         pairs=tuple(pairs),

@@ -10,7 +10,10 @@
     python train/figures.py timing --runs logs/paper/one_step logs/paper/four_step             # C7
 
 ``fig3``, ``summary`` and ``c6`` only read ``metrics.json`` files and print the numbers they plot as a
-Markdown table. ``fig4`` simulates: it evaluates the checkpoint (with its training config) on the trials
+Markdown table. ``map_trace`` / ``map_sse`` are over all n landmarks (an unseen one at the world's prior),
+``*_mapped`` over the mapped ones (docs/evaluation.md); a ``metrics.json`` written before issue 16 holds
+only the mapped ones under the plain names, and is read with them moved to ``*_mapped`` (all-n: NaN).
+``fig4`` simulates: it evaluates the checkpoint (with its training config) on the trials
 of ``train/evaluate.py ... seed=<seed> eval.trials=<trials> eval.waypoints=4`` (same trials, same noise)
 and draws trial ``--trial`` learned vs hand with pose and landmark covariance ellipses. Fig. 1 / C3 is
 ``train/sweep_c3.py``.
@@ -28,14 +31,48 @@ from typing import Any
 import numpy as np
 import torch
 
-METRIC_COLUMNS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
+METRIC_COLUMNS = (
+    "pose_trace",
+    "map_trace",
+    "map_sse",
+    "map_trace_mapped",
+    "map_sse_mapped",
+    "path_length_ratio",
+    "max_abs_turn_rad",
+)
+ALL_N = ("map_trace", "map_sse")  # their mapped-only variants are <name>_mapped
+
+
+def _from_mapped_only(d: Any) -> None:
+    """In place: every dict holding ``map_trace`` but no ``map_trace_mapped`` gets its map values moved to
+    the ``*_mapped`` keys and NaN (or NaN lists) under the all-n names."""
+    if not isinstance(d, dict):
+        return
+    if "map_trace" in d and "map_trace_mapped" not in d:
+        for k in ALL_N:
+            if k in d:
+                v = d[k + "_mapped"] = d[k]
+                d[k] = [float("nan")] * len(v) if isinstance(v, list) else float("nan")
+    for k, v in d.items():
+        if k != "config":
+            _from_mapped_only(v)
+
+
+def read_metrics(path: Path) -> dict[str, Any]:
+    """One ``metrics.json``; one written before issue 16 (no ``win_rate.map_trace_mapped``) is converted
+    by :func:`_from_mapped_only`, with a note on stderr."""
+    m = json.loads(path.read_text())
+    if "map_trace" in m.get("win_rate", {}) and "map_trace_mapped" not in m["win_rate"]:
+        print(f"note: {path}: map metrics over mapped landmarks only (before issue 16)", file=sys.stderr)
+        _from_mapped_only(m)
+    return m
 
 
 def load_metrics(run: Path) -> dict[str, Any]:
     path = run / "metrics.json" if run.is_dir() else run
     if not path.is_file():
         raise SystemExit(f"error: --run: no metrics.json in {run}")
-    return json.loads(path.read_text())
+    return read_metrics(path)
 
 
 def sweep_metrics(runs: Path) -> list[dict[str, Any]]:
@@ -43,7 +80,7 @@ def sweep_metrics(runs: Path) -> list[dict[str, Any]]:
     found = sorted(runs.glob("*/metrics.json"))
     if not found:
         raise SystemExit(f"error: --runs: no */metrics.json under {runs}")
-    return [json.loads(p.read_text()) for p in found]
+    return [read_metrics(p) for p in found]
 
 
 def side_row(m: dict[str, Any], side: str) -> str:
@@ -103,16 +140,17 @@ def cmd_fig3(args: argparse.Namespace) -> None:
     order = np.argsort(x)
     print(
         "| landmarks | trials | rl pose trace | hand pose trace | rl map trace | hand map trace | "
-        "win pose | win map | win SSE |"
+        "win pose | win map | win SSE | win map (mapped) | win SSE (mapped) |"
     )
-    print("|" + " --- |" * 9)
+    print("|" + " --- |" * 11)
     for i in order:
         r = rows[i]
         w = r["win_rate"]
         print(
             f"| {x[i]} | {r['trials']} | {r['rl']['pose_trace']:.4g} | {r['hand']['pose_trace']:.4g} | "
             f"{r['rl']['map_trace']:.4g} | {r['hand']['map_trace']:.4g} | {w['pose_trace']:.3f} | "
-            f"{w['map_trace']:.3f} | {w['map_sse']:.3f} |"
+            f"{w['map_trace']:.3f} | {w['map_sse']:.3f} | {w['map_trace_mapped']:.3f} | "
+            f"{w['map_sse_mapped']:.3f} |"
         )
     fig = plot_sweep(
         x,
@@ -156,6 +194,7 @@ def cmd_fig4(args: argparse.Namespace) -> None:
         trials,
         num_legs=args.waypoints,
         noise_seed=eval_seeds(args.seed)["noise"],
+        world_size=world.size,
         iterate=args.iterate,
         record=True,
     )

@@ -20,8 +20,10 @@ from ..mdp import StartStates  # noqa: E402
 
 UNITS = {
     "pose_trace": "pose cov. trace [m^2 + rad^2]",
-    "map_trace": "map cov. trace [m^2]",
-    "map_sse": "map SSE [m^2]",
+    "map_trace": "map cov. trace, all n [m^2]",
+    "map_sse": "map SSE, all n [m^2]",
+    "map_trace_mapped": "map cov. trace, mapped [m^2]",
+    "map_sse_mapped": "map SSE, mapped [m^2]",
     "path_length_ratio": "path / straight line [-]",
     "max_abs_turn_rad": "max turn per step [rad]",
     "pose_sq_error": "pose squared error [m^2]",
@@ -167,7 +169,7 @@ def episode_pair(
             mapped=final.initialized[b].cpu().numpy(),
             label=(
                 f"pose trace {res.per_trial['pose_trace'][b]:.3f}, map trace "
-                f"{res.per_trial['map_trace'][b]:.3f}, SSE {res.per_trial['map_sse'][b]:.3f}"
+                f"{res.per_trial['map_trace'][b]:.3f}, SSE {res.per_trial['map_sse'][b]:.3f} (map: all n)"
             ),
         )
         if landmark_ellipses:
