@@ -1,6 +1,8 @@
-# How often can any one-step policy beat the hand controller? (torchslam/bounds.py, docs/studies.md)
+# How often can any one-step policy beat the hand controller, and can look-ahead at leg 1 beat the
+# iterated one-step policy? (torchslam/bounds.py, docs/studies.md)
 # Schema: torchslam/config/psdp.py (BoundsRunConfig: the training config of conf/psdp.yaml plus `bounds`).
 #   python train/win_bounds.py bounds.states=1000 bounds.draws=16 experiment=paper_one_step world.num_landmarks=0
+#   python train/win_bounds.py bounds.horizon=4 bounds.states=200 bounds.draws=8 psdp.num_actions=160
 defaults:
   - win_bounds_schema
   - _self_
@@ -17,6 +19,7 @@ seed: 2              # the states step 1 of a training run with this seed would 
 bounds:
   states: 1000       # start states N
   draws: 16          # draws R per state (>= 2)
+  horizon: 1         # legs T: 1 = one-step bounds over the hand; > 1 = the multi-step bound (claim C6)
 
 hydra:
   run:

@@ -1,4 +1,5 @@
-"""torchslam.bounds and train/win_bounds.py: the win-rate bounds on planted data and on the simulator."""
+"""torchslam.bounds and train/win_bounds.py: the win-rate bounds (one-step and multi-step) on planted data
+and on the simulator."""
 
 import json
 import subprocess
@@ -9,9 +10,17 @@ import numpy as np
 import pytest
 import torch
 
-from torchslam.bounds import draw_values, win_bounds
+from torchslam.bounds import (
+    KernelRule,
+    draw_values,
+    multistep_bounds,
+    multistep_draw_values,
+    one_step_rules,
+    win_bounds,
+)
 from torchslam.config import build
 from torchslam.config.sim import GROUPS
+from torchslam.labels import smoothed_values
 from torchslam.psdp import PSDP, PSDPSettings
 from torchslam.world import WorldSettings
 
@@ -121,6 +130,101 @@ def test_draw_values_refuse_other_horizons_and_single_draws():
         draw_values(learner, learner.start_states(1), 1, seed=0)
 
 
+def _planted_multistep(second_waypoint_matters: bool, seed: int = 0) -> dict:
+    """N = 400 states with 4 features [r1, b1, r2, b2], R = 8 draws, A = 3 actions. On leg 1 alone the
+    best action is 1 if b1 > 0 else 0 (value 1.0 against 0.8, action 2 at 0); over all legs the best is
+    decided by b2 (``second_waypoint_matters``) or again by b1 (1.5 against 1.0). Noise std 0.1 per draw.
+    The iterated one-step choice comes from the cross-fitted rules on the one-leg values."""
+    rng = np.random.default_rng(seed)
+    N, R, A = 400, 8, 3
+    x = rng.uniform(-1, 1, size=(N, 4))
+    rows, folds = np.arange(N), np.arange(N) % 2
+    best1 = np.where(x[:, 1] > 0, 1, 0)
+    one = np.zeros((N, A))
+    one[rows, best1], one[rows, 1 - best1] = 1.0, 0.8
+    one_leg = one[:, None] + 0.1 * rng.standard_normal((N, R, A))
+    best = np.where((x[:, 3] if second_waypoint_matters else x[:, 1]) > 0, 1, 0)
+    four = np.zeros((N, A))
+    four[rows, best], four[rows, 1 - best] = 1.5, 1.0
+    values = four[:, None] + 0.1 * rng.standard_normal((N, R, A))
+    rules = one_step_rules(x, one_leg, folds)
+    first = np.zeros(N, dtype=np.int64)
+    for f in (0, 1):
+        first[folds == f] = rules[f].predict(x[folds == f])
+    # the one-step rule finds the leg-1 action (the boundary b1 = 0 costs a few states)
+    assert (first == best1).mean() > 0.95
+    return multistep_bounds(values, first, x, start=np.full(N, 3.0))
+
+
+def test_multistep_bound_separates_when_the_second_waypoint_decides():
+    out = _planted_multistep(second_waypoint_matters=True)
+    assert out["iterated_one_step"] == 0.5  # itself, every draw a tie
+    # the one-step choice is right over all legs in half of the states (tie) and wrong in the other half,
+    # where the look-ahead wins every draw: 0.5 * 0.5 + 0.5 * 1 = 0.75 (measured 0.745; tolerance 0.05)
+    assert out["look_ahead"] > 0.70
+    assert out["per_draw_oracle"] >= out["look_ahead"] - 0.02
+    # ... and ends 0.5 lower in the half where it differs: 0.25 lower on average (measured 0.244)
+    assert out["trace_look_ahead"] < out["trace_iterated_one_step"] - 0.2
+    assert 0.4 < out["look_ahead_same_first"] < 0.6
+
+
+def test_multistep_bound_agrees_when_the_first_waypoint_decides():
+    out = _planted_multistep(second_waypoint_matters=False)
+    # both choose the same action in almost every state: win rate 0.5 and the same trace, up to the
+    # states near b1 = 0 (measured 0.497 and +0.002 over seeds 0..4 within 0.009 and 0.007; tolerances
+    # 0.03 and 0.02)
+    assert abs(out["look_ahead"] - 0.5) <= 0.03
+    assert abs(out["trace_look_ahead"] - out["trace_iterated_one_step"]) <= 0.02
+    assert out["look_ahead_same_first"] > 0.9
+    assert out["one_action"] < 0.4  # one action for all is wrong in half of the states
+
+
+def test_multistep_bounds_by_hand():
+    # N = 2 states, R = 2 draws (draw 0 chooses, draw 1 scores), A = 2; the one-step choice is action 0
+    values = np.array([[[1.0, 2.0], [1.0, 0.0]], [[1.0, 2.0], [1.0, 3.0]]])
+    out = multistep_bounds(
+        values, np.array([0, 0]), np.array([[0.0], [1.0]]), np.array([5.0, 5.0]), grid=(0.1,)
+    )
+    # state 0: action 1 wins draw 0, loses draw 1; state 1: action 1 wins both
+    assert out["per_draw_oracle"] == 0.75  # D_2: state 0 ties at best (action 0), state 1 wins
+    assert out["world_aware"] == 0.5 and out["trace_world_aware"] == (5.0 + 2.0) / 2
+    assert out["iterated_one_step"] == 0.5 and out["trace_iterated_one_step"] == 4.0
+    # leave-one-out: each state takes its neighbour's draw-0 choice, action 1: lose (0) and win (1)
+    assert out["look_ahead_by_h"] == {0.1: 0.5} and out["look_ahead_same_first"] == 0.0
+    with pytest.raises(ValueError, match="want"):
+        multistep_bounds(values, np.array([0]), np.zeros((2, 1)))
+
+
+def test_kernel_rule_is_the_smoothed_argmax_and_reads_the_first_columns():
+    rng = np.random.default_rng(1)
+    X, V = rng.standard_normal((50, 2)), rng.standard_normal((50, 5))
+    rule = KernelRule(X, V, 0.3)
+    np.testing.assert_array_equal(rule.predict(X), smoothed_values(X, V, 0.3).argmax(1))
+    wide = np.concatenate([X, rng.standard_normal((50, 6))], 1)  # later waypoints are ignored
+    np.testing.assert_array_equal(rule.predict_torch(torch.from_numpy(wide)).numpy(), rule.predict(X))
+    assert KernelRule(X, V).bandwidth > 0  # leave-one-out choice
+    with pytest.raises(ValueError, match="folds"):
+        one_step_rules(X, V[:, None], np.zeros(50, dtype=int))
+
+
+def test_multistep_draw_values_on_the_simulator():
+    learner = _learner(horizon=2, actions=4)
+    states = learner.start_states(1)
+    a = multistep_draw_values(learner, states, 2, seed=1)
+    assert a.values.shape == a.one_leg.shape == (6, 2, 4) and a.features.shape == (6, 4)
+    np.testing.assert_array_equal(a.values, multistep_draw_values(learner, states, 2, seed=1).values)
+    rules = one_step_rules(a.features, a.one_leg, a.folds)
+    for f in (0, 1):
+        np.testing.assert_array_equal(a.first[a.folds == f], rules[f].predict(a.features[a.folds == f]))
+    # the second leg changes the value; with a single leg the T-leg values are the one-leg values
+    assert not np.allclose(a.values, a.one_leg)
+    one = _learner(horizon=1, actions=4)
+    b = multistep_draw_values(one, one.start_states(1), 2, seed=1)
+    np.testing.assert_array_equal(b.values, b.one_leg)
+    with pytest.raises(ValueError, match="draws"):
+        multistep_draw_values(learner, states, 1, seed=0)
+
+
 def test_script_in_process(compose_config):
     from train.win_bounds import bounds, table
 
@@ -133,6 +237,21 @@ def test_script_in_process(compose_config):
     assert res["states"] == 6 and res["draws"] == 2 and res["seed"] == 2
     assert res["config"]["world"]["num_landmarks"] == 3
     assert "per-draw oracle" in table(res)
+    json.dumps(res)  # bounds.json
+
+
+def test_script_multistep_in_process(compose_config):
+    from train.win_bounds import bounds, table
+
+    overrides = "bounds.horizon=3 bounds.states=6 bounds.draws=2 psdp.num_actions=3 world.num_landmarks=2"
+    cfg = compose_config("win_bounds", overrides.split())
+    res = bounds(cfg)
+    assert res["horizon"] == 3 and res["states"] == 6 and res["seed"] == 2
+    for k in ("per_draw_oracle", "world_aware", "look_ahead", "iterated_one_step", "one_action"):
+        assert 0.0 <= res[k] <= 1.0
+    assert res["iterated_one_step"] == 0.5 and res["trace_per_draw_oracle"] <= res["trace_iterated_one_step"]
+    text = table(res)
+    assert "sees the next 3 waypoints against the iterated one-step choice" in text
     json.dumps(res)  # bounds.json
 
 
@@ -155,6 +274,9 @@ def test_script_end_to_end(tmp_path):
         (["bounds.states=1"], "bounds.states"),
         (["bounds.draws=1"], "bounds.draws"),
         (["bounds.states=4", "horizon=2"], "horizon"),
+        (["bounds.horizon=0"], "bounds.horizon"),
+        (["bounds.horizon=4", "bounds.draws=1"], "bounds.draws"),
+        (["bounds.horizon=4", "horizon=2"], "horizon"),
         (["bounds.states=4", "noise.sigma_theta=-1"], "noise.sigma_theta"),
     ],
 )

@@ -15,6 +15,18 @@ seed 1), ``psdp.warmup_extra`` hand legs included. Writes ``bounds.json`` to the
 
 Cost: ``states * draws * (num_actions + 1)`` legs (1000 x 16 x 161 = 2.6 M legs, about 6 min on one
 core with the compiled filter).
+
+The multi-step bound (claim C6), ``bounds.horizon=T > 1``:
+
+    python train/win_bounds.py bounds.horizon=4 bounds.states=200 bounds.draws=8 psdp.num_actions=160
+
+samples states with ``T`` waypoints (step 1 of a ``T``-step run), values every first action over all
+``T`` legs with the iterated one-step rule on legs ``2..T`` (:func:`torchslam.bounds.multistep_draw_values`)
+and reports how often a first action chosen with the features of all ``T`` waypoints beats the iterated
+one-step choice, ties counted as half, and the mean pose uncertainty after ``T`` legs of each
+(:func:`torchslam.bounds.multistep_bounds`). The top-level ``horizon`` is 1 or ``bounds.horizon``. Cost:
+``states * draws * (num_actions + 1) * (T + 1)`` legs (200 x 8 x 161 x 5 = 1.3 M legs, about 3.5 min on
+one core).
 """
 
 from __future__ import annotations
@@ -30,7 +42,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.bounds import draw_values, win_bounds
+from torchslam.bounds import draw_values, multistep_bounds, multistep_draw_values, win_bounds
 from torchslam.config import build
 from torchslam.config import psdp as schema
 from torchslam.policy.io import atomic_write_json
@@ -42,23 +54,44 @@ schema.register()
 def bounds(cfg: DictConfig) -> dict[str, Any]:
     """Build, sample the states, run the draws; returns the bounds and what ran."""
     c = OmegaConf.to_object(cfg)
-    for k in ("states", "draws"):
-        if not (isinstance(getattr(c.bounds, k), int) and getattr(c.bounds, k) >= 2):
-            raise build.ConfigError(f"bounds.{k}: must be an integer >= 2, got {getattr(c.bounds, k)}")
+    for k, least in (("states", 2), ("draws", 2), ("horizon", 1)):
+        v = getattr(c.bounds, k)
+        if not (isinstance(v, int) and v >= least):
+            raise build.ConfigError(f"bounds.{k}: must be an integer >= {least}, got {v}")
+    T = c.bounds.horizon
+    if c.horizon not in (1, T):
+        raise build.ConfigError(
+            f"horizon: must be 1 or bounds.horizon={T} (the bound's legs), got {c.horizon}"
+        )
     job = build.Training(c)  # every training value checked; nothing is fitted
     build.num_threads(c.num_threads)
-    # the training run's settings (world, warm-up, seed), with the states of this probe
-    settings = dataclasses.replace(job.settings, m1=c.bounds.states, m2=1)
+    # the training run's settings (world, warm-up, seed), with the states and legs of this probe
+    settings = dataclasses.replace(job.settings, m1=c.bounds.states, m2=1, horizon=T)
     learner = job.learner(settings=settings)
     t0 = time.perf_counter()
-    with build.keys("", {"horizon": "horizon", "draws": "bounds.draws"}):
-        dv = draw_values(learner, learner.start_states(1), c.bounds.draws, seed=c.seed)
-    out = win_bounds(dv.values, dv.hand, dv.features)
+    with build.keys("", {"horizon": "bounds.horizon", "draws": "bounds.draws", "states": "bounds.states"}):
+        states = learner.start_states(1)
+        if T == 1:
+            dv = draw_values(learner, states, c.bounds.draws, seed=c.seed)
+        else:
+            mv = multistep_draw_values(learner, states, c.bounds.draws, seed=c.seed)
+    if T == 1:
+        out = win_bounds(dv.values, dv.hand, dv.features)
+        out.update(
+            capped_legs=dv.capped_legs,
+            value_hand_mean=float(dv.hand.mean()),
+            value_best_action_mean=float(dv.values.mean(1).max(1).mean()),
+        )
+    else:
+        out = multistep_bounds(mv.values, mv.first, mv.features, mv.start)
+        out.update(
+            capped_legs=mv.capped_legs,
+            one_step_bandwidths=mv.bandwidths.tolist(),
+            start_uncertainty_mean=float(mv.start.mean()),
+        )
     out.update(
+        horizon=T,
         seconds=time.perf_counter() - t0,
-        capped_legs=dv.capped_legs,
-        value_hand_mean=float(dv.hand.mean()),
-        value_best_action_mean=float(dv.values.mean(1).max(1).mean()),
         seed=c.seed,
         config=OmegaConf.to_container(cfg, resolve=True),
     )
@@ -67,6 +100,8 @@ def bounds(cfg: DictConfig) -> dict[str, Any]:
 
 def table(out: dict[str, Any]) -> str:
     """The bounds as Markdown."""
+    if out.get("horizon", 1) > 1:
+        return multistep_table(out)
     rows = [
         f"{out['states']} states x {out['draws']} draws, seed {out['seed']}, {out['seconds']:.0f} s",
         f"mean value (drop in pose trace): hand {out['value_hand_mean']:.4f}, "
@@ -86,6 +121,36 @@ def table(out: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+def multistep_table(out: dict[str, Any]) -> str:
+    """The multi-step bound as Markdown."""
+    T = out["horizon"]
+    bw = ", ".join(f"{h:g}" for h in out["one_step_bandwidths"])
+    rows = [
+        f"{out['states']} states x {out['draws']} draws, {T} legs, seed {out['seed']}, {out['seconds']:.0f} s; "
+        f"legs 2..{T}: the iterated one-step rule (bandwidths {bw}); capped legs {out['capped_legs']}",
+        f"headline: a policy that sees the next {T} waypoints against the iterated one-step choice, pose-trace "
+        f"win rate {out['look_ahead']:.3f} (ties half; mean pose trace after {T} legs "
+        f"{out['trace_look_ahead']:.4f} vs {out['trace_iterated_one_step']:.4f}; same first action in "
+        f"{out['look_ahead_same_first']:.3f} of the states)",
+        "",
+        f"| first action chosen by | win rate vs iterated one-step (ties half) | mean pose trace after {T} legs |",
+        "| --- | --- | --- |",
+        f"| the draw: landmarks and noise (per-draw oracle) | {out['per_draw_oracle']:.3f} "
+        f"| {out['trace_per_draw_oracle']:.4f} |",
+        f"| the state and the landmarks | {out['world_aware']:.3f} | {out['trace_world_aware']:.4f} |",
+        f"| the next {T} waypoints' features (look-ahead, h = {out['look_ahead_bandwidth']:g} chosen on D_1) "
+        f"| {out['look_ahead']:.3f} | {out['trace_look_ahead']:.4f} |",
+        f"| the next waypoint's features (iterated one-step) | {out['iterated_one_step']:.3f} "
+        f"| {out['trace_iterated_one_step']:.4f} |",
+        f"| nothing: one action for every state | {out['one_action']:.3f} | {out['trace_one_action']:.4f} |",
+        "",
+        "| bandwidth h (look-ahead) | win rate vs iterated one-step |",
+        "| --- | --- |",
+    ]
+    rows += [f"| {h:g} | {v:.3f} |" for h, v in out["look_ahead_by_h"].items()]
+    return "\n".join(rows)
+
+
 @hydra.main(version_base="1.3", config_path="../conf", config_name="win_bounds")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
@@ -96,11 +161,12 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
     out["overrides"] = list(HydraConfig.get().overrides.task)
     atomic_write_json(run_dir / "bounds.json", out)
-    log.info(
-        "win-rate bounds over the hand controller, one leg: %s\n%s",
-        " ".join(out["overrides"]) or "(defaults)",
-        table(out),
+    what = (
+        "win-rate bounds over the hand controller, one leg"
+        if out["horizon"] == 1
+        else f"multi-step bound: look-ahead vs the iterated one-step choice at leg 1 of {out['horizon']}"
     )
+    log.info("%s: %s\n%s", what, " ".join(out["overrides"]) or "(defaults)", table(out))
     log.info("wrote %s", run_dir / "bounds.json")
 
 

@@ -80,6 +80,7 @@ class TrainConfig:
 class BoundsConfig:
     states: int = 1000  # [-] start states N (from PSDP's proposal distribution)
     draws: int = 16  # [-] draws R per state (>= 2: half choose, half score)
+    horizon: int = 1  # [-] legs T: 1 = one-step bounds over the hand; > 1 = look-ahead vs iterated one-step
 
 
 @dataclass
