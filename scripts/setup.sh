@@ -10,8 +10,13 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 .venv/bin/python -c "import torch, torchslam; print('torchslam', torchslam.__version__, 'torch', torch.__version__)"
 # Build the optional compiled kernels (torchslam/csrc) now, so that the first training run does not pay
-# the ~35 s; they land in a cache directory keyed by this environment (see torchslam/csrc/__init__.py).
-# Without a compiler or ninja the library falls back to torch: reported here, never fatal.
+# for it (~30 s per kernel; the two build in parallel); they land in a cache directory keyed by this
+# environment (see torchslam/csrc/__init__.py). Without a compiler or ninja the library falls back to
+# torch: reported here, never fatal.
+for kind in ekf svm; do
+  .venv/bin/python -c "from torchslam import csrc; csrc.${kind}_extension()" >/dev/null 2>&1 &
+done
+wait
 .venv/bin/python -c "
 from torchslam import csrc
 failed = []

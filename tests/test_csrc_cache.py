@@ -67,17 +67,20 @@ def test_key_follows_flags_and_compiler(monkeypatch):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_key_follows_source_content(kind, monkeypatch, tmp_path):
+def test_key_follows_source_content_and_path(kind, monkeypatch, tmp_path):
     key = csrc.cache_key(kind)
     copy = tmp_path / csrc.source_path(kind).name
     text = csrc.source_path(kind).read_text()
     copy.write_text(text)
     monkeypatch.setattr(csrc, "source_path", lambda k: copy)
-    assert csrc.cache_key(kind) == key  # the content, not the path, is hashed
+    # torch's build.ninja records the absolute source path: two checkouts sharing one cache directory
+    # would rebuild each other's kernel on every switch, so the path is part of the key
+    copied = csrc.cache_key(kind)
+    assert copied != key
     copy.write_text(text + "\n// changed\n")
-    assert csrc.cache_key(kind) != key
+    assert csrc.cache_key(kind) != copied  # the content is hashed too
     copy.write_text(text)
-    assert csrc.cache_key(kind) == key
+    assert csrc.cache_key(kind) == copied
 
 
 @pytest.mark.parametrize("kind", KINDS)

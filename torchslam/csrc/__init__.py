@@ -14,7 +14,7 @@ else ``<root>/torchslam/<key>/<name>`` with ``<root>`` torch's extension root (`
 default ``~/.cache/torch_extensions``, i.e. ``$XDG_CACHE_HOME/torch_extensions``). ``<name>`` is
 ``torchslam_ekf_update`` or ``torchslam_svm_predict``; ``<key>`` (:func:`cache_key`) is a 16-digit hash
 of the torch version, torch's git version and CUDA / ROCm versions, the Python version and ``sys.prefix``
-(the environment), the compiler (``$CXX``) and flags, and the source file's content. The module is
+(the environment), the compiler (``$CXX``) and flags, and the source file's content and path. The module is
 loaded as ``<name>_<key>``, so two environments, two torch builds or two versions of a source never
 reuse or overwrite each other's ``.so``; each builds once (about 35 s) and later processes load it in
 about a second. Directories of old keys are not removed; deleting them is always safe.
@@ -54,7 +54,8 @@ def cache_key(kind: str) -> str:
     """16 hex digits naming the build of ``kind`` for this environment; computed without compiling.
 
     Hashes the torch version, git version and CUDA / ROCm versions, the Python version, implementation and
-    ``sys.prefix``, the compiler (``$CXX``) and flags, and the content of the source (empty if missing).
+    ``sys.prefix``, the compiler (``$CXX``) and flags, the content of the source (empty if missing) and its
+    resolved path.
     """
     import torch
 
@@ -74,6 +75,9 @@ def cache_key(kind: str) -> str:
         f"cflags={' '.join(_CFLAGS)}",
         f"ldflags={' '.join(_LDFLAGS)}",
         f"source={hashlib.sha256(content).hexdigest()}",
+        # torch's build.ninja records the absolute source path: without it in the key, two checkouts
+        # sharing one cache (one venv) would rebuild each other's kernel at every switch
+        f"path={os.path.realpath(source)}",
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
