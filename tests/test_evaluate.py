@@ -186,6 +186,50 @@ def test_script_bad_input_is_one_line_with_status_2(tmp_path):
     assert r.stderr.strip() == "error: eval.trials: must be an integer >= 1, got 0", r.stderr
 
 
+def test_figure_commands_read_runs_in_process(checkpoint, tmp_path, compose_config, capsys):
+    """train/figures.py on real runs: summary, c6 and fig3 read metrics.json; fig4 and timing open the
+    checkpoint (torchslam.runs.Checkpoint) and simulate or time it."""
+    from train import figures
+
+    ev = tmp_path / "ev"
+    _evaluate(compose_config, ev, [f"checkpoint={checkpoint}", f"baseline={checkpoint}"] + SMALL_EVAL)
+    figures.main(["summary", "--run", str(ev), "--out", str(tmp_path / "s.png")])
+    figures.main(["c6", "--run", str(ev), "--out", str(tmp_path / "c6.png")])
+    sweep = tmp_path / "sweep"
+    for i, n in enumerate((3, 6)):
+        _evaluate(
+            compose_config,
+            sweep / str(i),
+            [f"checkpoint={checkpoint}", f"world.num_landmarks={n}"] + SMALL_EVAL,
+        )
+    figures.main(["fig3", "--runs", str(sweep), "--out", str(tmp_path / "f3.png")])
+    figures.main(
+        ["fig4", "--checkpoint", str(checkpoint), "--trials", "3", "--out", str(tmp_path / "f4.png")]
+    )
+    figures.main(["timing", "--runs", str(checkpoint)])
+    out = capsys.readouterr().out
+    assert "| rl_vs_baseline |" in out and "paired difference rl - baseline" in out
+    assert "| 3 | 4 |" in out and "| 6 | 4 |" in out  # fig3 rows: landmarks, trials
+    assert f"| {checkpoint} | 1 | 16 | 6 |" in out  # timing: run, horizon, m1, actions
+    for name in ("s.png", "c6.png", "f3.png", "f4.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit, match="equals the checkpoint's training seed"):
+        figures.main(
+            [
+                "fig4",
+                "--checkpoint",
+                str(checkpoint),
+                "--seed",
+                str(TRAIN_SEED),
+                "--out",
+                str(tmp_path / "x.png"),
+            ]
+        )
+
+
+SMALL_EVAL = ["eval.trials=4", "eval.waypoints=1", "seed=3", "plot.enabled=false", "plot.example_trial=0"]
+
+
 # the numerical core -------------------------------------------------------------------------------
 def test_iterated_policy_receding_and_restart():
     """Horizon 2 on 4 legs: legs 1-3 use pi_1, pi_2, pi_1 in both modes (identical numbers under common
