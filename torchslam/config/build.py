@@ -85,11 +85,9 @@ def _group(prefix: str, schema: Any) -> dict[str, str]:
     return {f.name: f"{prefix}.{f.name}" for f in dataclasses.fields(schema)}
 
 
-def _fields(cls: type, cfg: Any, **extra: Any) -> Any:
+def _fields(cls: type, cfg: Any) -> Any:
     """``cls`` built from the attributes of ``cfg`` that are ``cls``'s fields (generic conversion)."""
-    return cls(
-        **{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls) if hasattr(cfg, f.name)}, **extra
-    )
+    return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls) if hasattr(cfg, f.name)})
 
 
 # values no library object owns ------------------------------------------------------------------------
@@ -110,11 +108,16 @@ def device(name: str, key: str = "device") -> torch.device:
     return torch.device(name)
 
 
-def num_threads(n: int, key: str = "num_threads") -> int:
-    """Torch intra-op threads (0 keeps torch's default); sets them and returns ``n``."""
-    if not (isinstance(n, int) and n >= 0):
+def check_threads(n: int, key: str = "num_threads") -> int:
+    """Torch intra-op threads: an integer >= 0 (0 keeps torch's default)."""
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 0):
         raise ConfigError(f"{key}: must be an integer >= 0, got {n}")
-    if n > 0:
+    return n
+
+
+def num_threads(n: int, key: str = "num_threads") -> int:
+    """Set torch's intra-op threads to ``n`` (checked by :func:`check_threads`; 0 keeps torch's default)."""
+    if check_threads(n, key) > 0:
         torch.set_num_threads(n)
     return n
 
@@ -251,8 +254,7 @@ def check_train(cfg: TrainConfig) -> None:
     device(cfg.device)
     if not (isinstance(cfg.psdp.cv_folds, int) and (cfg.psdp.cv_folds == 0 or cfg.psdp.cv_folds >= 2)):
         raise ConfigError(f"psdp.cv_folds: must be 0 or an integer >= 2, got {cfg.psdp.cv_folds}")
-    if not (isinstance(cfg.num_threads, int) and cfg.num_threads >= 0):
-        raise ConfigError(f"num_threads: must be an integer >= 0, got {cfg.num_threads}")
+    check_threads(cfg.num_threads)
     if not cfg.log_every_s >= 0:
         raise ConfigError(f"log_every_s: must be >= 0, got {cfg.log_every_s}")
     if not (isinstance(cfg.example_episodes, int) and cfg.example_episodes >= 0):
@@ -360,8 +362,7 @@ def check_eval(cfg: EvalRunConfig) -> None:
     """The evaluation values no library object owns (the trials are checked by :func:`trial_settings`)."""
     dtype(cfg.dtype)
     device(cfg.device)
-    if not (isinstance(cfg.num_threads, int) and cfg.num_threads >= 0):
-        raise ConfigError(f"num_threads: must be an integer >= 0, got {cfg.num_threads}")
+    check_threads(cfg.num_threads)
     ev, plot = cfg.eval, cfg.plot
     if ev.iterate not in ("receding", "restart"):
         raise ConfigError(f"eval.iterate: must be 'receding' or 'restart', got {ev.iterate}")
