@@ -15,7 +15,7 @@ defaults:
   - sensor: from_checkpoint
   - controller: from_checkpoint
   - filter: from_checkpoint
-  - optional eval_experiment: null  # last, so that a preset overrides the values above
+  - eval_experiment: null  # last, so that a preset overrides the values above (a mistyped name fails)
 
 checkpoint: ???        # PSDP run directory (or its policy/ directory), or 'hand'
 baseline: hand         # the other side: 'hand', or a second checkpoint (then the hand controller runs too)

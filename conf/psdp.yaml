@@ -11,7 +11,7 @@ defaults:
   - controller: default
   - actions: default
   - filter: default
-  - optional experiment: null  # last, so that a preset overrides the values above
+  - experiment: null  # last, so that a preset overrides the values above (a mistyped name fails)
 
 horizon: 1
 seed: 0

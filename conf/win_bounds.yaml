@@ -13,7 +13,7 @@ defaults:
   - controller: default
   - actions: default
   - filter: default
-  - optional experiment: null  # last, so that a preset overrides the values above
+  - experiment: null  # last, so that a preset overrides the values above (a mistyped name fails)
 
 seed: 2              # the states step 1 of a training run with this seed would sample (not 0 or 1)
 bounds:

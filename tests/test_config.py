@@ -121,6 +121,21 @@ def test_mistyped_key_or_group_fails_in_hydra(compose_config, overrides, needle)
         compose_config("psdp", overrides)
 
 
+@pytest.mark.parametrize(
+    "config, group, preset",
+    [
+        ("psdp", "experiment", "smoke"),
+        ("win_bounds", "experiment", "smoke"),
+        ("evaluate", "eval_experiment", "fig3"),
+    ],
+)
+def test_mistyped_preset_fails_naming_the_options(compose_config, config, group, preset):
+    # a preset group that were optional would silently run the defaults on a typo
+    with pytest.raises(Exception, match=rf"(?s)Could not find '{group}/{preset[:-1]}'.*{preset}"):
+        compose_config(config, [f"{group}={preset[:-1]}"])
+    compose_config(config, [f"{group}={preset}"])
+
+
 def test_training_config_builds_the_paper_defaults(compose_config):
     job = build.Training(OmegaConf.to_object(compose_config("psdp")))
     s = job.settings
