@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchslam.policy import ConstantClassifier, MLPClassifier, SVMClassifier
+from torchslam.policy import ConstantClassifier, MLPClassifier, Policy, SVMClassifier
 from torchslam.policy.io import PolicyFileError, atomic_write_json, save_step
 from torchslam.runs import MANIFEST, load_policy
 
@@ -179,3 +179,24 @@ def test_svm_backend_is_validated_and_env_var_forces_torch(monkeypatch):
     monkeypatch.setattr(csrc, "svm_extension", lambda: pytest.fail("extension used despite TORCHSLAM_NO_EXT"))
     got = clf.predict_torch(torch.as_tensor(X))
     assert (got.numpy() == clf.predict(X)).all()
+
+
+@pytest.mark.parametrize(
+    "t, pose_shape, wps_shape, needle",
+    [
+        (0, (3, 3), (3, 2, 2), r"^t: must be an integer step in 1\.\.2 \(this policy has 2 steps\), got 0$"),
+        (-1, (3, 3), (3, 2, 2), r"^t: must be an integer step in 1\.\.2"),
+        (3, (3, 3), (3, 2, 2), r"^t: .* got 3$"),
+        (1.0, (3, 3), (3, 2, 2), r"^t: .* got 1\.0$"),
+        (1, (3, 2), (3, 2, 2), r"^pose: want \(B, 3\) estimated poses, got \(3, 2\)$"),
+        (1, (3, 3), (3, 1, 2), r"^waypoints: want \(B, K, 2\) = \(3, 2, 2\).*got \(3, 1, 2\)$"),
+        (1, (3, 3), (4, 2, 2), r"^waypoints: want .*got \(4, 2, 2\)$"),
+    ],
+)
+def test_policy_act_validates_the_step_and_the_shapes(t, pose_shape, wps_shape, needle):
+    pol = Policy(
+        [ConstantClassifier(0), ConstantClassifier(1)], torch.tensor([[1.0, 0.0, 1.0], [0.5, 0.25, 0.5]])
+    )
+    with pytest.raises(ValueError, match=needle):
+        pol.act(t, torch.zeros(pose_shape), torch.ones(wps_shape))
+    assert pol.act(2, torch.zeros(3, 3), torch.ones(3, 2, 2)).tolist() == [[0.5, 0.25, 0.5]] * 3

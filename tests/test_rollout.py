@@ -157,7 +157,7 @@ def test_multi_leg_policy_equals_chained_legs():
     bel = initial_belief(pose, 1e-3 * torch.eye(3, dtype=F64), L)
     sim = _sim()
     seen = []
-    policy = Policy([_FixedLabels(torch.arange(B) * N + n, seen) for n in range(N)], flat)
+    policy = Policy([_FixedLabels(torch.arange(B) * N + n, seen) for n in range(N)], flat, window=K)
 
     r1 = run_episodes(
         sim,

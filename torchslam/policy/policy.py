@@ -22,18 +22,36 @@ class Policy:
     Args:
         classifiers: ``T`` classifiers; ``classifiers[t - 1]`` is ``pi_t``.
         actions: ``(A, 3)`` the action set the labels index.
+        window: ``K``, the waypoints every ``pi_t`` sees (default ``T``: PSDP's policies see the next
+            ``horizon`` waypoints).
     """
 
-    def __init__(self, classifiers: Sequence[Classifier], actions: Tensor) -> None:
+    def __init__(self, classifiers: Sequence[Classifier], actions: Tensor, window: int | None = None) -> None:
         self.classifiers = list(classifiers)
         self.actions = actions
+        self.window = self.horizon if window is None else int(window)
 
     @property
     def horizon(self) -> int:
         return len(self.classifiers)
 
     def labels(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
-        """``(B,)`` action labels of ``pi_t`` (1-based ``t``) for estimated poses and ``(B, K, 2)`` waypoints."""
+        """``(B,)`` action labels of ``pi_t`` (1-based ``t``) for estimated poses ``(B, 3)`` and the next
+        ``K = window`` waypoints ``(B, K, 2)``.
+
+        Raises:
+            ValueError: ``t`` outside ``1..T``, or shapes other than these.
+        """
+        T = self.horizon
+        if isinstance(t, bool) or not isinstance(t, int) or not 1 <= t <= T:
+            raise ValueError(f"t: must be an integer step in 1..{T} (this policy has {T} steps), got {t!r}")
+        if pose.dim() != 2 or pose.shape[-1] != 3:
+            raise ValueError(f"pose: want (B, 3) estimated poses, got {tuple(pose.shape)}")
+        if waypoints.shape != (pose.shape[0], self.window, 2):
+            raise ValueError(
+                f"waypoints: want (B, K, 2) = ({pose.shape[0]}, {self.window}, 2), the next K waypoints, "
+                f"got {tuple(waypoints.shape)}"
+            )
         return self.classifiers[t - 1].predict_torch(waypoint_features(pose, waypoints))
 
     def act(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
