@@ -23,6 +23,7 @@ seed: 1                # eval seed (trial and noise seeds derive from it); must 
 dtype: float64
 device: cpu
 num_threads: 1
+overwrite: false       # true: replace an evaluation already in hydra.run.dir (otherwise refused)
 eval:
   trials: 300
   waypoints: 4

@@ -180,6 +180,19 @@ def test_bad_input_fails_fast_with_one_line(checkpoint, tmp_path, compose_config
     assert not (out / "metrics.json").exists()
 
 
+def test_an_existing_evaluation_is_never_overwritten_without_overwrite_true(tmp_path, compose_config):
+    from torchslam.runs import RunExistsError
+
+    args = ["checkpoint=hand", "eval.trials=3", "eval.waypoints=1", "plot.enabled=false"]
+    _evaluate(compose_config, tmp_path, args)
+    before = (tmp_path / "metrics.json").read_bytes()
+    with pytest.raises(RunExistsError, match="already holds an evaluation .metrics.json, trials.npz"):
+        _evaluate(compose_config, tmp_path, [*args, "seed=7"])
+    assert (tmp_path / "metrics.json").read_bytes() == before
+    m = _evaluate(compose_config, tmp_path, [*args, "seed=7", "overwrite=true"])
+    assert m["seeds"]["eval"] == 7 and (tmp_path / "metrics.json").read_bytes() != before
+
+
 def test_script_bad_input_is_one_line_with_status_2(tmp_path):
     r = _script("evaluate.py", ["checkpoint=hand", "eval.trials=0", f"hydra.run.dir={tmp_path}"])
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])

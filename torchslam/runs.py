@@ -178,6 +178,22 @@ def load_policy(run_dir: str | Path, device: str = "cpu", dtype: torch.dtype = t
     return Checkpoint.open(run_dir, device=device, dtype=dtype).policy
 
 
+EVALUATION_FILES = ("metrics.json", "trials.npz", "summary.png", "example_trial.png")
+
+
+def check_evaluation_dir(run_dir: str | Path, *, overwrite: bool) -> None:
+    """Refuse to write an evaluation into a directory that holds one, unless ``overwrite``.
+
+    Raises:
+        RunExistsError: ``run_dir`` holds a file of :data:`EVALUATION_FILES` (nothing is touched).
+    """
+    found = [f for f in EVALUATION_FILES if (Path(run_dir) / f).exists()]
+    if found and not overwrite:
+        raise RunExistsError(
+            f"{run_dir} already holds an evaluation ({', '.join(found)}; nothing was overwritten)"
+        )
+
+
 def policy_header(policy: str, horizon: int, actions: torch.Tensor) -> dict[str, Any]:
     """The manifest fields that say what the policy files mean (``header`` of :meth:`TrainingRun.open`)."""
     return {

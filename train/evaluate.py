@@ -33,7 +33,7 @@ from torchslam.config import build
 from torchslam.config import evaluate as schema
 from torchslam.evaluation import eval_seeds, evaluate, sample_trials, trial_arrays, verdict
 from torchslam.policy.io import atomic_write_bytes, atomic_write_json, npz_bytes
-from torchslam.runs import flatten
+from torchslam.runs import RunExistsError, check_evaluation_dir, flatten
 
 log = logging.getLogger("evaluate")
 schema.register()
@@ -45,6 +45,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     # 1. the checkpoints and the effective simulator config, every value checked before any work
     job = build.Evaluation(cfg)
     ev, sides, ckpt = job.cfg, job.sides, job.checkpoints
+    check_evaluation_dir(run_dir, overwrite=ev.overwrite)
 
     # 2. seeding and the evaluation: every side on the same trials and noise stream
     build.num_threads(ev.num_threads)
@@ -152,6 +153,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 def main(cfg: DictConfig) -> None:
     try:
         run(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except RunExistsError as e:
+        print(f"error: hydra.run.dir: {e}; choose a new hydra.run.dir or add overwrite=true", file=sys.stderr)
+        sys.exit(2)
     except ValueError as e:  # ConfigError: a bad value, named with its key
         print("error: " + " ".join(str(e).split()), file=sys.stderr)
         sys.exit(2)

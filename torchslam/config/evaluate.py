@@ -70,6 +70,7 @@ class EvalRunConfig:
     dtype: str = "float64"
     device: str = "cpu"
     num_threads: int = 1  # torch intra-op threads; 0 keeps torch's default
+    overwrite: bool = False  # replace the metrics and figures of an evaluation already in hydra.run.dir
     eval: EvalConfig = field(default_factory=EvalConfig)
     plot: PlotConfig = field(default_factory=PlotConfig)
     world: Any = MISSING
