@@ -141,4 +141,14 @@ def test_smoothed_labels_and_the_refit_tool(tmp_path, compose_config, capsys):
         "| t | labels |" in out.stdout
         and "| t | bandwidth | loo_win_fraction | oracle_win_fraction |" in out.stdout
     )
-    assert refit.main([str(tmp_path)]) == 2 and "psdp.save_data" in capsys.readouterr().err
+    capsys.readouterr()
+    assert refit.main([str(tmp_path)]) == 2 and "no policy manifest" in capsys.readouterr().err
+    # a data file changed after it was written: refused in one line, by its checksum in the manifest
+    data = run / "policy" / "data_1.npz"
+    data.write_bytes(data.read_bytes()[:-10])
+    assert refit.main([str(run)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: run: ") and "data_1.npz: checksum mismatch" in err and "\n" not in err
+    nodata = tmp_path / "nodata"
+    train(compose_config("psdp", [*TINY, "horizon=1", "psdp.save_data=false"]), nodata)
+    assert refit.main([str(nodata)]) == 2 and "psdp.save_data=true" in capsys.readouterr().err

@@ -20,6 +20,7 @@ the scripts add the command-line option that fixes them.
 
 from __future__ import annotations
 
+import io
 import json
 import resource
 import time
@@ -108,6 +109,32 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
     if not isinstance(manifest, dict):
         raise PolicyFileError(f"{mpath}: not a policy manifest (a JSON object is expected)")
     return policy_dir, manifest
+
+
+def step_data(run_dir: str | Path) -> dict[int, dict[str, np.ndarray]]:
+    """The saved training data of every step of a run (``policy/data_<t>.npz``, ``psdp.save_data=true``):
+    ``{t: {"features": (m1, 2K), "values": (m1, A), "hand_values": (m1,), "labels": (m1,)}}``, each file
+    verified against the SHA-256 in the manifest.
+
+    Raises:
+        PolicyFileError: no manifest, a step without data, or a data file missing, truncated or modified.
+    """
+    policy_dir, manifest = read_manifest(run_dir)
+    out = {}
+    for t, entry in sorted(manifest.get("steps", {}).items(), key=lambda kv: int(kv[0])):
+        if "data" not in entry:
+            raise PolicyFileError(
+                f"{policy_dir}: step {t} has no saved data (train with psdp.save_data=true)"
+            )
+        path = policy_dir / entry["data"]["file"]
+        if not path.is_file():
+            raise PolicyFileError(f"{path}: data file missing")
+        blob = path.read_bytes()
+        if sha256(blob) != entry["data"]["sha256"]:
+            raise PolicyFileError(f"{path}: checksum mismatch (truncated or modified since it was written)")
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+            out[int(t)] = {k: z[k] for k in z.files}
+    return out
 
 
 def _policy(policy_dir: Path, manifest: dict[str, Any], device: str, dtype: torch.dtype) -> Policy:

@@ -2,7 +2,7 @@
 
     python train/refit.py logs/psdp/<run> --labels argmax smoothed --classifiers svm svm_std mlp_soft
 
-Reads ``policy/data_<t>.npz`` (written by ``train/psdp.py`` with ``psdp.save_data=true``) and, for
+Reads ``policy/data_<t>.npz`` (each checked against its SHA-256 in the manifest; written by ``train/psdp.py`` with ``psdp.save_data=true``) and, for
 every (step, labelling, classifier), runs K-fold cross-validation on the step's own training states:
 labels are derived from the training folds only, and the held-out states score the fitted classifier
 by their *raw* rollout values. Prints a table (markdown) and optionally writes it as JSON. No simulation
@@ -24,7 +24,9 @@ import numpy as np
 
 from torchslam.labels import BANDWIDTH_GRID, make_labels, smoothed_values
 from torchslam.policy import MLPClassifier, SVMClassifier
+from torchslam.policy.io import PolicyFileError
 from torchslam.psdp import cross_validate
+from torchslam.runs import step_data
 
 CLASSIFIERS = {
     "svm": lambda A, g: SVMClassifier(C=5.0, gamma=0.2),  # the paper's
@@ -68,21 +70,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.folds < 2:
         print(f"error: --folds: must be >= 2, got {args.folds}", file=sys.stderr)
         return 2
-    pdir = args.run / "policy"
-    files = sorted(pdir.glob("data_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
-    if not files:
-        print(
-            f"error: run: no policy/data_<t>.npz in {args.run} (train with psdp.save_data=true)",
-            file=sys.stderr,
-        )
+    try:
+        data = step_data(args.run)  # every data file verified against its checksum in the manifest
+    except PolicyFileError as e:
+        print(f"error: run: {e}", file=sys.stderr)
+        return 2
+    if not data:
+        print(f"error: run: no finished step in {args.run}", file=sys.stderr)
         return 2
     rows = []
-    for path in files:
-        t = int(path.stem.split("_")[1])
+    for t, d in data.items():
         if args.steps and t not in args.steps:
             continue
-        with np.load(path, allow_pickle=False) as d:
-            X, values, hand = d["features"], d["values"], d["hand_values"]
+        X, values, hand = d["features"], d["values"], d["hand_values"]
         n, A = values.shape
         base = {
             "t": t,
@@ -148,15 +148,13 @@ def main(argv: list[str] | None = None) -> int:
         print("smoothed win indicator beats the hand controller (oracle: the best action of each draw)")
         print("| t | bandwidth | loo_win_fraction | oracle_win_fraction |")
         print("| --- | --- | --- | --- |")
-        for path in files:
-            t = int(path.stem.split("_")[1])
+        for t, d in data.items():
             if args.steps and t not in args.steps:
                 continue
-            with np.load(path, allow_pickle=False) as d:
-                for r in win_bound(d["features"], d["values"], d["hand_values"]):
-                    print(
-                        f"| {t} | {r['bandwidth']:g} | {r['loo_win_fraction']:.3f} | {r['oracle_win_fraction']:.3f} |"
-                    )
+            for r in win_bound(d["features"], d["values"], d["hand_values"]):
+                print(
+                    f"| {t} | {r['bandwidth']:g} | {r['loo_win_fraction']:.3f} | {r['oracle_win_fraction']:.3f} |"
+                )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0
