@@ -194,9 +194,11 @@ def test_an_existing_evaluation_is_never_overwritten_without_overwrite_true(tmp_
 
 
 def test_script_bad_input_is_one_line_with_status_2(tmp_path):
-    r = _script("evaluate.py", ["checkpoint=hand", "eval.trials=0", f"hydra.run.dir={tmp_path}"])
+    out = tmp_path / "run"
+    r = _script("evaluate.py", ["checkpoint=hand", "eval.trials=0", f"hydra.run.dir={out}"])
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert r.stderr.strip() == "error: eval.trials: must be an integer >= 1, got 0", r.stderr
+    assert not out.exists(), "a refused launch leaves no (empty) run directory behind"
 
 
 def test_figure_commands_read_runs_in_process(checkpoint, tmp_path, compose_config, capsys):

@@ -112,6 +112,23 @@ def test_existing_run_is_never_overwritten(reference_run):
     assert {p: p.read_bytes() for p in (reference_run / "policy").iterdir()} == before
 
 
+def test_discard_unused_removes_only_what_hydra_wrote(tmp_path):
+    from torchslam.runs import discard_unused
+
+    launch = tmp_path / "launch"
+    (launch / ".hydra" / "2026_1").mkdir(parents=True)
+    (launch / ".hydra" / "2026_1" / "config.yaml").write_text("a: 1\n")
+    (launch / "psdp.log").write_text("")
+    assert discard_unused(launch) and not launch.exists()
+    for extra in ("policy/manifest.json", "metrics.json", "notes.txt"):
+        keep = tmp_path / extra.replace("/", "_")
+        (keep / ".hydra").mkdir(parents=True)
+        (keep / extra).parent.mkdir(parents=True, exist_ok=True)
+        (keep / extra).write_text("{}")
+        assert not discard_unused(keep) and (keep / extra).is_file() and (keep / ".hydra").is_dir()
+    assert not discard_unused(tmp_path / "absent")
+
+
 def test_resume_with_a_different_config_is_refused_naming_the_keys(reference_run, compose_config):
     before = {p: p.read_bytes() for p in (reference_run / "policy").iterdir()}
     with pytest.raises(RunError) as e:

@@ -75,7 +75,7 @@ def test_script_bad_value_is_one_line_and_starts_no_run(tmp_path):
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert lines == ["error: psdp.m1: must be an integer >= 1, got -5"], r.stderr
-    assert not (tmp_path / "policy").exists(), "no work may start on a bad config"
+    assert not tmp_path.exists(), "a refused launch leaves no (empty) run directory behind"
 
 
 def test_training_in_process_mlp(tmp_path, compose_config):

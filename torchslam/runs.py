@@ -23,6 +23,7 @@ from __future__ import annotations
 import io
 import json
 import resource
+import shutil
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -203,6 +204,22 @@ class Checkpoint:
 def load_policy(run_dir: str | Path, device: str = "cpu", dtype: torch.dtype = torch.float32) -> Policy:
     """The learned policy of a PSDP run directory (or of its ``policy/``): ``policy.act(t, pose, waypoints)``."""
     return Checkpoint.open(run_dir, device=device, dtype=dtype).policy
+
+
+def discard_unused(run_dir: str | Path) -> bool:
+    """Remove ``run_dir`` if it holds nothing but what Hydra wrote at launch (``.hydra/`` and ``*.log``
+    files): a launch refused before any work leaves no empty run directory behind. Anything else in it
+    (a run, an evaluation, a file of the user's) keeps it untouched. Returns whether it was removed."""
+    root = Path(run_dir)
+    if not root.is_dir():
+        return False
+    entries = list(root.iterdir())
+    if any(
+        not (e.name == ".hydra" and e.is_dir()) and not (e.suffix == ".log" and e.is_file()) for e in entries
+    ):
+        return False
+    shutil.rmtree(root)
+    return True
 
 
 EVALUATION_FILES = ("metrics.json", "trials.npz", "summary.png", "example_trial.png")

@@ -33,7 +33,7 @@ from torchslam.config import build
 from torchslam.config import evaluate as schema
 from torchslam.evaluation import eval_seeds, evaluate, sample_trials, trial_arrays, verdict
 from torchslam.policy.io import atomic_write_bytes, atomic_write_json, npz_bytes
-from torchslam.runs import RunExistsError, check_evaluation_dir, flatten
+from torchslam.runs import RunExistsError, check_evaluation_dir, discard_unused, flatten
 
 log = logging.getLogger("evaluate")
 schema.register()
@@ -151,8 +151,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        run(cfg, run_dir)
     except RunExistsError as e:
         print(f"error: hydra.run.dir: {e}; choose a new hydra.run.dir or add overwrite=true", file=sys.stderr)
         sys.exit(2)
@@ -162,6 +163,8 @@ def main(cfg: DictConfig) -> None:
     except KeyboardInterrupt:
         print("interrupted: nothing was written", file=sys.stderr)
         sys.exit(130)
+    finally:
+        discard_unused(run_dir)  # a launch refused before any work leaves no empty run directory
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from torchslam.config import psdp as schema
 from torchslam.evaluation import example_episodes
 from torchslam.policy.io import PolicyFileError
 from torchslam.psdp import Progress, StepData, step_statistics
-from torchslam.runs import RunError, RunExistsError, TrainingRun, policy_header
+from torchslam.runs import RunError, RunExistsError, TrainingRun, discard_unused, policy_header
 
 log = logging.getLogger("psdp")
 schema.register()
@@ -142,6 +142,8 @@ def main(cfg: DictConfig) -> None:
             f"interrupted: the finished steps are saved; continue with resume=true hydra.run.dir={run_dir}",
             130,
         )
+    finally:
+        discard_unused(run_dir)  # a launch refused before any work leaves no empty run directory
 
 
 def fail(message: str, status: int = 2) -> None:
