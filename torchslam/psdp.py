@@ -122,7 +122,8 @@ def fit_classifier(
 ) -> Classifier:
     """``make(t)`` fitted on the features ``X (n, f)`` and the labels :func:`torchslam.labels.make_labels`
     derives from ``values (n, A)`` (so cross-validation relabels from its training folds only), or a
-    constant classifier when every state has the same label."""
+    constant classifier when every state has the same label. Every classifier also gets ``values``: a
+    value regressor (:mod:`torchslam.policy.value`) fits them and ignores the labels."""
     y, _ = make_labels(X, values, labels, bandwidth)
     clf = ConstantClassifier() if len(np.unique(y)) < 2 else make(t)
     return clf.fit(X, y, values=values)

@@ -1,8 +1,9 @@
-"""The per-step classifier interface shared by the SVM and the MLP (house style: ``fit(X, y)``,
-``predict(X)``), and the plain-array (de)serialisation that policy files use.
+"""The per-step classifier interface shared by the SVM, the MLP and the value regressors (house style:
+``fit(X, y)``, ``predict(X)``), and the plain-array (de)serialisation that policy files use.
 
-A classifier maps features ``X (n, f)`` to action labels ``y (n,)`` in ``[0, num_actions)``. Saved state
-is a dict of named numpy arrays plus JSON-able metadata: no pickled objects anywhere.
+A classifier maps features ``X (n, f)`` to action labels ``y (n,)`` in ``[0, num_actions)``; a value
+regressor (:mod:`~torchslam.policy.value`) is one whose labels are the argmax of its predicted action
+values. Saved state is a dict of named numpy arrays plus JSON-able metadata: no pickled objects anywhere.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ class Classifier(Protocol):
 
     def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> Classifier:
         """Fit on features ``(n, f)`` and integer labels ``(n,)``; ``values (n, A)`` (the value of every
-        action) may be used for soft labels and may be ignored."""
+        action) may be used for soft labels and may be ignored (a value regressor fits them instead)."""
         ...
 
     def predict(self, X: np.ndarray) -> np.ndarray:

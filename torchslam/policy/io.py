@@ -24,8 +24,16 @@ import numpy as np
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
 from .svm import SVMClassifier
+from .value import ValueKernelRidge, ValueMLP
 
-KINDS: dict[str, Any] = {"svm": SVMClassifier, "mlp": MLPClassifier, "constant": ConstantClassifier}
+KINDS: dict[str, Any] = {
+    "svm": SVMClassifier,
+    "mlp": MLPClassifier,
+    "value_mlp": ValueMLP,
+    "value_krr": ValueKernelRidge,
+    "constant": ConstantClassifier,
+}
+ON_DEVICE = frozenset({"mlp", "value_mlp", "value_krr"})  # kinds whose from_arrays takes the device
 
 
 class PolicyFileError(ValueError):
@@ -102,6 +110,9 @@ def load_classifier(policy_dir: Path, entry: dict[str, Any], device: str = "cpu"
     kind = meta.get("kind")
     if kind not in KINDS:
         raise PolicyFileError(f"{path}: unknown classifier kind {kind!r}")
-    if kind == "mlp":
-        return MLPClassifier.from_arrays(arrays, meta, device=device)
-    return KINDS[kind].from_arrays(arrays, meta)
+    try:
+        if kind in ON_DEVICE:
+            return KINDS[kind].from_arrays(arrays, meta, device=device)
+        return KINDS[kind].from_arrays(arrays, meta)
+    except (KeyError, ValueError) as e:  # arrays or metadata missing or inconsistent
+        raise PolicyFileError(f"{path}: not a valid {kind} policy file ({e})") from None

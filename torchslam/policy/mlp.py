@@ -78,6 +78,17 @@ class MLPClassifier:
         layers.append(nn.Linear(d, self.num_classes))
         return nn.Sequential(*layers)
 
+    def _targets(self, y: np.ndarray, values: np.ndarray | None) -> Tensor:
+        """Training targets on ``device``: the labels ``(n,)``, or soft labels ``(n, A)``."""
+        if self.soft_labels and values is not None:
+            v = torch.as_tensor(np.asarray(values, dtype=np.float64), device=self.device)
+            v = (v - v.mean(-1, keepdim=True)) / v.std(-1, keepdim=True).clamp_min(1e-12)
+            return torch.softmax(v / self.temperature, dim=-1)
+        return torch.as_tensor(y, device=self.device)
+
+    def _loss(self, out: Tensor, target: Tensor) -> Tensor:
+        return nn.functional.cross_entropy(out, target)
+
     def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> MLPClassifier:
         X = np.asarray(X, dtype=np.float64)
         y = np.asarray(y, dtype=np.int64)
@@ -88,18 +99,13 @@ class MLPClassifier:
             net = self._build(X.shape[1]).double()
         net = net.to(self.device)
         Xt = torch.as_tensor((X - self.mean) / self.scale, device=self.device)
-        if self.soft_labels and values is not None:
-            v = torch.as_tensor(np.asarray(values, dtype=np.float64), device=self.device)
-            v = (v - v.mean(-1, keepdim=True)) / v.std(-1, keepdim=True).clamp_min(1e-12)
-            target = torch.softmax(v / self.temperature, dim=-1)
-        else:
-            target = torch.as_tensor(y, device=self.device)
+        target = self._targets(y, values)
         opt = torch.optim.Adam(net.parameters(), lr=self.lr, weight_decay=self.weight_decay)
         n = Xt.shape[0]
         for _ in range(self.epochs):
             perm = torch.randperm(n, generator=g).to(self.device)
             for idx in perm.split(self.batch_size):
-                loss = nn.functional.cross_entropy(net(Xt[idx]), target[idx])
+                loss = self._loss(net(Xt[idx]), target[idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
