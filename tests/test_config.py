@@ -203,3 +203,23 @@ def test_bad_trial_count_names_the_eval_key(compose_config, key, value):
     ev, _ = eval_schema.split(compose_config("evaluate", ["checkpoint=hand", f"eval.{key}={value}"]))
     with pytest.raises(build.ConfigError, match=rf"^eval\.{key}: must be an integer >= 1, got {value}$"):
         build.trial_settings(ev, WorldSettings(), window=1)
+
+
+def test_given_keys_and_the_resumed_config(compose_config):
+    assert build.given_keys(
+        ["psdp.m1=41", "policy=mlp", "+x.y=1", "~z", "hydra.run.dir=/a", "resume=true"]
+    ) == [
+        "psdp.m1",
+        "policy",
+        "x.y",
+        "z",
+        "resume",
+    ]
+    saved = OmegaConf.to_container(
+        compose_config("psdp", ["psdp.m1=40", "horizon=3", "noise.sigma_theta=0.1"])
+    )
+    now = compose_config("psdp", ["resume=true", "noise.sigma_theta=0.2"])
+    out = build.resume_config(now, saved, ["resume", "noise.sigma_theta"])
+    assert (out.psdp.m1, out.horizon, out.noise.sigma_theta, out.resume) == (40, 3, 0.2, True)  # given wins
+    # a preset may set any key: with one on the command line nothing is taken from the saved run
+    assert build.resume_config(now, saved, ["resume", "experiment"]).psdp.m1 == 1000

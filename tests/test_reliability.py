@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -91,7 +92,7 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp
     m, _ = _checksums(tmp_path)
     assert not m["complete"], "the run was not interrupted; make the later steps longer"
     assert not list((tmp_path / "policy").glob("*.tmp")), "no half-written file is left behind"
-    r = _run([*RUN, "resume=true", f"hydra.run.dir={tmp_path}"])
+    r = _run(["resume=true", f"hydra.run.dir={tmp_path}"])  # the saved config: no override retyped
     assert r.returncode == 0, r.stderr[-2000:]
     assert "resuming" in r.stdout
     m, sums = _checksums(tmp_path)
@@ -127,6 +128,38 @@ def test_discard_unused_removes_only_what_hydra_wrote(tmp_path):
         (keep / extra).write_text("{}")
         assert not discard_unused(keep) and (keep / extra).is_file() and (keep / ".hydra").is_dir()
     assert not discard_unused(tmp_path / "absent")
+
+
+def _partial_copy(reference_run, dst, keep=("3",)):
+    """A copy of the reference run as if killed after steps ``keep`` (the later steps' files removed)."""
+    shutil.copytree(reference_run / "policy", dst / "policy")
+    m = json.loads((dst / "policy" / "manifest.json").read_text())
+    m["steps"] = {t: e for t, e in m["steps"].items() if t in keep}
+    m["complete"] = False
+    for k in ("wall_seconds", "peak_rss_mib"):
+        m.pop(k, None)
+    (dst / "policy" / "manifest.json").write_text(json.dumps(m))
+    return m
+
+
+def test_resume_from_the_saved_config_alone(reference_run, tmp_path, compose_config):
+    from train.psdp import train
+
+    _partial_copy(reference_run, tmp_path)
+    # the defaults differ from the saved run (horizon, m1, actions, ...); only resume=true is given
+    run = train(compose_config("psdp", ["resume=true"]), tmp_path, given=["resume"])
+    assert run.complete and run.resumed and run.manifest["config"]["psdp"]["m1"] == 40
+    assert _checksums(tmp_path)[1] == _checksums(reference_run)[1]
+
+
+def test_resume_refuses_a_given_key_that_differs(reference_run, tmp_path, compose_config):
+    from train.psdp import train
+
+    m = _partial_copy(reference_run, tmp_path)
+    with pytest.raises(RunError) as e:
+        train(compose_config("psdp", ["resume=true", "psdp.m1=41"]), tmp_path, given=["resume", "psdp.m1"])
+    assert "in 1 key(s): psdp.m1 (saved 40, now 41)" in str(e.value)
+    assert json.loads((tmp_path / "policy" / "manifest.json").read_text()) == m  # untouched
 
 
 def test_resume_with_a_different_config_is_refused_naming_the_keys(reference_run, compose_config):

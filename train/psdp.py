@@ -33,7 +33,15 @@ from torchslam.config import psdp as schema
 from torchslam.evaluation import example_episodes
 from torchslam.policy.io import PolicyFileError
 from torchslam.psdp import Progress, StepData, step_statistics
-from torchslam.runs import RunError, RunExistsError, TrainingRun, discard_unused, policy_header
+from torchslam.runs import (
+    MANIFEST,
+    RunError,
+    RunExistsError,
+    TrainingRun,
+    discard_unused,
+    policy_header,
+    read_manifest,
+)
 
 log = logging.getLogger("psdp")
 schema.register()
@@ -46,12 +54,16 @@ SCALARS += ("value_all_actions_mean", "value_hand_mean", "policy_beats_hand_frac
 SCALARS += ("capped_legs", "value_std")
 
 
-def train(cfg: DictConfig, run_dir: Path) -> TrainingRun:
+def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> TrainingRun:
     """Train (or resume) the run of ``cfg`` in ``run_dir``; returns it, complete.
 
+    ``given``: the keys set on the command line; with ``resume=true`` every other key takes the saved
+    run's value (``build.resume_config``). ``None``: every key must equal the saved run's.
     Raises ``ConfigError``, ``RunError`` or ``PolicyFileError`` before any work starts.
     """
     # 1. build and check everything, then open (or resume) the run directory
+    if cfg.resume and given is not None and (run_dir / "policy" / MANIFEST).is_file():
+        cfg = build.resume_config(cfg, read_manifest(run_dir)[1].get("config", {}), given)
     job = build.Training(OmegaConf.to_object(cfg))
     c, T = job.cfg, job.settings.horizon
     header = policy_header(c.policy.name, T, job.actions)
@@ -128,7 +140,7 @@ def train(cfg: DictConfig, run_dir: Path) -> TrainingRun:
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        train(cfg, run_dir)
+        train(cfg, run_dir, given=build.given_keys(HydraConfig.get().overrides.task))
     except RunExistsError as e:
         fail(f"hydra.run.dir: {e}; add resume=true to continue it or choose a new hydra.run.dir")
     except RunError as e:

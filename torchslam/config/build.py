@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.utils import to_absolute_path
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from ..controller import ControllerParams
 from ..evaluation import TrialSettings
@@ -259,6 +259,32 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"log_every_s: must be >= 0, got {cfg.log_every_s}")
     if not (isinstance(cfg.example_episodes, int) and cfg.example_episodes >= 0):
         raise ConfigError(f"example_episodes: must be an integer >= 0, got {cfg.example_episodes}")
+
+
+def given_keys(overrides: Sequence[str]) -> list[str]:
+    """The config keys a list of command-line overrides sets (``psdp.m1=41`` -> ``psdp.m1``, a group
+    choice ``policy=mlp`` -> ``policy``; ``+``, ``++`` and ``~`` prefixes dropped; ``hydra.*`` left out)."""
+    keys_ = [o.split("=", 1)[0].lstrip("+~") for o in overrides]
+    return [k for k in keys_ if k and k != "hydra" and not k.startswith("hydra.")]
+
+
+def resume_config(cfg: DictConfig, saved: Mapping[str, Any], given: Sequence[str]) -> DictConfig:
+    """The config a resumed run continues with: the saved run's value for every key the command line did
+    not set (``given``, :func:`given_keys`), so ``resume=true hydra.run.dir=<run>`` alone continues a run
+    trained with any overrides. A key that was given and differs stays as given, and the run directory
+    refuses it (:meth:`torchslam.runs.TrainingRun.open`). A preset (``experiment=...``) may set any key,
+    so with one on the command line every key counts as given.
+    """
+    from ..runs import config_differences, flatten
+
+    if "experiment" in given:
+        return cfg
+    flat = flatten(dict(saved))
+    out = cfg.copy()
+    for k in config_differences(dict(saved), OmegaConf.to_container(cfg, resolve=True)):
+        if k in flat and not any(k == g or k.startswith(g + ".") for g in given):
+            OmegaConf.update(out, k, flat[k], merge=False)
+    return out
 
 
 class Training:
