@@ -104,6 +104,35 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp
     assert len(list((tmp_path / ".hydra").glob("*/config.yaml"))) == 2
 
 
+@pytest.mark.slow
+def test_ctrl_c_is_one_line_naming_the_resume_command(tmp_path):
+    proc = subprocess.Popen(
+        _cmd([*RUN, f"hydra.run.dir={tmp_path}"]),
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    manifest = tmp_path / "policy" / "manifest.json"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if manifest.exists() and "3" in json.loads(manifest.read_text() or "{}").get("steps", {}):
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the interrupt arrived")
+    assert proc.returncode == 130, err
+    assert (
+        err.strip()
+        == f"interrupted: the finished steps are saved; continue with resume=true hydra.run.dir={tmp_path}"
+    )
+    assert (
+        not json.loads(manifest.read_text())["complete"] and "3" in json.loads(manifest.read_text())["steps"]
+    )
+
+
 def test_existing_run_is_never_overwritten(reference_run):
     before = {p: p.read_bytes() for p in (reference_run / "policy").iterdir()}
     r = _run([*RUN, "seed=7", f"hydra.run.dir={reference_run}"])
