@@ -1,12 +1,21 @@
 #!/usr/bin/env bash
 # One set-up command for a fresh machine: creates (or reuses) .venv, installs the pinned CPU torch build
-# (constraints.txt) without pulling a CUDA build, then the package in editable mode with its dev extras.
+# (constraints.txt) without pulling a CUDA build, then the package in editable mode with its dev extras,
+# then builds the optional compiled kernels. Needs Python >= 3.10 and, for the kernels, a C++ compiler.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -c constraints.txt torch
+# torch: the build pinned in constraints.txt. A plain `pip install torch` on Linux resolves to the CUDA
+# build (several GB), so the CPU build is chosen explicitly: a wheel already on this machine's find-links
+# (no network), else PyTorch's CPU index. For a GPU, name the index of your CUDA version, e.g.
+#   TORCH_INDEX_URL=https://download.pytorch.org/whl/cu124 bash scripts/setup.sh
+if [ -n "${TORCH_INDEX_URL:-}" ]; then
+  .venv/bin/python -m pip install --quiet -c constraints.txt --index-url "$TORCH_INDEX_URL" torch
+elif ! .venv/bin/python -m pip install --quiet --no-index -c constraints.txt torch 2>/dev/null; then
+  .venv/bin/python -m pip install --quiet -c constraints.txt --index-url https://download.pytorch.org/whl/cpu torch
+fi
 .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 .venv/bin/python -c "import torch, torchslam; print('torchslam', torchslam.__version__, 'torch', torch.__version__)"
 # Build the optional compiled kernels (torchslam/csrc) now, so that the first training run does not pay
