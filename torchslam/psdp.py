@@ -232,8 +232,12 @@ def step_statistics(
         f"value policy {stats['value_policy_mean']:.4f} vs hand {stats['value_hand_mean']:.4f}, "
         f"sim {data.sim_seconds:.1f} s, fit {fit_seconds:.2f} s"
     )
+    if cv is not None and stats["train_accuracy"] - cv["accuracy"] > 0.5:
+        summary += " (the classifier memorises its labels: train acc far above cv acc)"
     if data.capped_legs:
-        summary += f", {data.capped_legs} legs hit the step cap"
+        summary += (
+            f", {data.capped_legs} legs stopped by the step cap (controller.max_steps) before their goal"
+        )
     return stats, cv, summary
 
 

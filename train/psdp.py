@@ -86,7 +86,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     writer = SummaryWriter(str(run_dir / "tb"))  # a new events file per launch: a resumed run appends
     if not run.resumed:
         writer.add_text("hparams", "```\n" + yaml + "\n```", 0)
-    log.info("TensorBoard: tensorboard --logdir %s", run_dir / "tb")
+    log.info("TensorBoard: %s --logdir %s", Path(sys.executable).with_name("tensorboard"), run_dir / "tb")
 
     # 3. the algorithm; every finished step is written at once (classifier, data, manifest, scalars)
     def on_step(data: StepData, clf, fit_s: float) -> None:
@@ -128,9 +128,12 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         writer.add_image("eval/example_trajectories", figure_to_array(fig), 0, dataformats="HWC")
     writer.close()
     log.info(
-        "done in %.1f s: policy in %s; load with torchslam.load_policy('%s')",
+        "done in %.1f s: policy in %s; load with torchslam.load_policy('%s'); evaluate with %s "
+        "train/evaluate.py checkpoint=%s seed=1",
         run.manifest["wall_seconds"],
         run.policy_dir,
+        run_dir,
+        sys.executable,
         run_dir,
     )
     return run
