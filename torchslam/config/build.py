@@ -29,7 +29,7 @@ from ..controller import ControllerParams
 from ..evaluation import TrialSettings
 from ..motion import MotionModel
 from ..noise import derive_seed
-from ..policy import Classifier, MLPClassifier, SVMClassifier
+from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge, ValueMLP
 from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings
 from ..rollout import Simulator
@@ -38,7 +38,7 @@ from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
 from .evaluate import HAND, EvalRunConfig, effective_sim_config, split
-from .psdp import MLPPolicyConfig, SVMPolicyConfig, TrainConfig
+from .psdp import MLPPolicyConfig, SVMPolicyConfig, TrainConfig, ValueKRRPolicyConfig, ValueMLPPolicyConfig
 from .sim import ActionConfig, ControllerConfig, FilterConfig, NoiseConfig, SensorConfig, WorldConfig
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -241,8 +241,36 @@ def classifier_factory(cfg: TrainConfig, num_actions: int) -> Callable[[int], Cl
                 device=str(cfg.device),
             )
 
+    elif isinstance(p, ValueMLPPolicyConfig):
+
+        def make(t: int) -> Classifier:
+            return ValueMLP(
+                num_actions,
+                hidden=tuple(p.hidden),
+                epochs=p.epochs,
+                lr=p.lr,
+                batch_size=p.batch_size,
+                weight_decay=p.weight_decay,
+                seed=derive_seed(cfg.seed, "value_mlp", t),
+                device=str(cfg.device),
+            )
+
+    elif isinstance(p, ValueKRRPolicyConfig):
+
+        def make(t: int) -> Classifier:
+            return ValueKernelRidge(
+                num_actions,
+                gamma=p.gamma,
+                alpha=p.alpha,
+                max_centers=p.max_centers,
+                seed=derive_seed(cfg.seed, "value_krr", t),
+                device=str(cfg.device),
+            )
+
     else:
-        raise ConfigError(f"policy: unknown policy {getattr(p, 'name', p)!r} (svm or mlp)")
+        raise ConfigError(
+            f"policy: unknown policy {getattr(p, 'name', p)!r} (svm, mlp, value_mlp or value_krr)"
+        )
     with keys("policy"):
         make(1)
     return make

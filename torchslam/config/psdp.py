@@ -1,7 +1,8 @@
 """Schema of ``train/psdp.py`` (Hydra structured configs registered in the ConfigStore).
 
-``conf/psdp.yaml`` extends :class:`TrainConfig`; the groups ``policy/{svm,mlp}`` extend
-:class:`SVMPolicyConfig` / :class:`MLPPolicyConfig`; the simulator groups come from
+``conf/psdp.yaml`` extends :class:`TrainConfig`; the groups ``policy/{svm,mlp,value_mlp,value_krr}`` extend
+:class:`SVMPolicyConfig` / :class:`MLPPolicyConfig` / :class:`ValueMLPPolicyConfig` /
+:class:`ValueKRRPolicyConfig`; the simulator groups come from
 :mod:`torchslam.config.sim`. A mistyped key fails in Hydra with its own "not in struct" error.
 """
 
@@ -23,7 +24,9 @@ class PSDPConfig:
     num_actions: int = 160  # sampled spline actions (paper: 160)
     chunk_size: int = 20000  # [legs] simulated in one batch (bounds memory)
     cv_folds: int = 3  # cross-validated accuracy of each step's classifier; 0 disables
-    labels: str = "argmax"  # "argmax" (paper: best action per state) or "smoothed" (torchslam.labels)
+    # the labels a classifier is fitted on and cross-validated against: "argmax" (paper: best action per
+    # state) or "smoothed" (torchslam.labels); a value policy (policy=value_mlp/value_krr) fits the values
+    labels: str = "argmax"
     label_bandwidth: float = 0.0  # smoothed labels: kernel width h > 0 [std units], 0 = leave-one-out choice
     save_data: bool = True  # also write each step's features, action values and labels (policy/data_t.npz)
     warmup: str = "none"  # start states of step t: "none" (paper: fresh) or "hand" (after t - 1 hand legs)
@@ -53,6 +56,28 @@ class MLPPolicyConfig:
     weight_decay: float = 1e-4
     soft_labels: bool = False  # train on softmax(values / temperature) instead of the argmax label
     temperature: float = 0.5
+
+
+@dataclass
+class ValueMLPPolicyConfig:
+    """Cost-sensitive: an MLP regressing the value of every action, acting by its argmax."""
+
+    name: str = "value_mlp"
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    epochs: int = 50  # noisy targets: fewer epochs than the classifier (docs/training.md)
+    lr: float = 3e-3
+    batch_size: int = 256
+    weight_decay: float = 1e-4
+
+
+@dataclass
+class ValueKRRPolicyConfig:
+    """Cost-sensitive: RBF kernel ridge regression of the value of every action, acting by its argmax."""
+
+    name: str = "value_krr"
+    gamma: float = 0.1  # RBF width on standardised features
+    alpha: float = 10.0  # ridge penalty (kernel diagonal = 1)
+    max_centers: int = 2000  # kernel centres at most (seeded random states above; bounds inference cost)
 
 
 @dataclass
@@ -98,3 +123,5 @@ def register(cs: ConfigStore | None = None) -> None:
     cs.store(name="win_bounds_schema", node=BoundsRunConfig)
     cs.store(group="policy", name="svm_schema", node=SVMPolicyConfig)
     cs.store(group="policy", name="mlp_schema", node=MLPPolicyConfig)
+    cs.store(group="policy", name="value_mlp_schema", node=ValueMLPPolicyConfig)
+    cs.store(group="policy", name="value_krr_schema", node=ValueKRRPolicyConfig)
