@@ -109,7 +109,7 @@ def test_multirun_sweep(tmp_path):
     assert sig == [0.05, 0.5]
 
 
-def test_smoothed_labels_and_the_refit_tool(tmp_path, compose_config, capsys):
+def test_smoothed_labels_and_the_refit_tool(tmp_path, compose_config):
     from train import refit
     from train.psdp import train
 
@@ -119,36 +119,48 @@ def test_smoothed_labels_and_the_refit_tool(tmp_path, compose_config, capsys):
     assert st["labels"] == "smoothed" and st["label_bandwidth"] > 0
     assert st["value_label_mean"] <= st["value_best_mean"] + 1e-12
     assert 0 <= st["cv_policy_beats_hand_fraction"] <= 1
+    out_dir = tmp_path / "refit"
     out = subprocess.run(
         [
             sys.executable,
             str(ROOT / "train" / "refit.py"),
-            str(run),
-            "--json",
-            str(tmp_path / "r.json"),
-            "--win-bound",
+            f"run={run}",
+            "win_bound=true",
+            f"hydra.run.dir={out_dir}",
         ],
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert out.returncode == 0, out.stderr[-3000:]
-    rows = json.loads((tmp_path / "r.json").read_text())
-    assert {(r["labels"], r["classifier"]) for r in rows} == {
+    res = json.loads((out_dir / "refit.json").read_text())
+    assert {(r["labels"], r["classifier"]) for r in res["rows"]} == {
         (lab, c) for lab in ("argmax", "smoothed") for c in ("svm", "svm_std (gamma=0.2)")
     }
+    assert all(0 <= r["loo_win_fraction"] <= r["oracle_win_fraction"] + 1e-12 for r in res["win_bound"])
     assert (
         "| t | labels |" in out.stdout
         and "| t | bandwidth | loo_win_fraction | oracle_win_fraction |" in out.stdout
     )
-    capsys.readouterr()
-    assert refit.main([str(tmp_path)]) == 2 and "no policy manifest" in capsys.readouterr().err
+
+    def refused(overrides):
+        with pytest.raises(ValueError) as e:
+            refit.refit(compose_config("refit", overrides))
+        assert "\n" not in str(e.value)
+        return str(e.value)
+
+    assert refused([f"run={tmp_path}"]).startswith("run: ") and "no policy manifest" in refused(
+        [f"run={tmp_path}"]
+    )
+    assert refused([f"run={run}", "folds=1"]) == "folds: must be >= 2, got 1"
+    assert refused([f"run={run}", "classifiers=[forest]"]).startswith(
+        "classifiers: must be a non-empty list of"
+    )
+    assert refused([f"run={run}", "steps=[5]"]).startswith("run: no finished step")
     # a data file changed after it was written: refused in one line, by its checksum in the manifest
     data = run / "policy" / "data_1.npz"
     data.write_bytes(data.read_bytes()[:-10])
-    assert refit.main([str(run)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: run: ") and "data_1.npz: checksum mismatch" in err and "\n" not in err
+    assert "data_1.npz: checksum mismatch" in refused([f"run={run}"])
     nodata = tmp_path / "nodata"
     train(compose_config("psdp", [*TINY, "horizon=1", "psdp.save_data=false"]), nodata)
-    assert refit.main([str(nodata)]) == 2 and "psdp.save_data=true" in capsys.readouterr().err
+    assert "psdp.save_data=true" in refused([f"run={nodata}"])

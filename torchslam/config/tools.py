@@ -1,0 +1,52 @@
+"""Schemas of the study tools in ``train/``: ``refit.py`` (re-fit a run's classifiers from its saved
+data), ``probe_turn.py`` (filter consistency of the hand controller's point turn), ``figures.py`` (the
+paper's figures from evaluation runs) and ``sweep_c3.py`` (the Fig. 1 / C3 noise sweep). Each extends a
+dataclass here (``conf/<tool>.yaml``), so a mistyped key fails in Hydra with its own error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from . import sim
+
+
+@dataclass
+class RefitConfig:
+    """Top level of ``conf/refit.yaml``."""
+
+    run: str = MISSING  # a train/psdp.py run directory (with psdp.save_data=true)
+    steps: list[int] | None = None  # steps t to study (null: every saved step)
+    labels: list[str] = field(default_factory=lambda: ["argmax", "smoothed"])  # argmax and/or smoothed
+    bandwidth: float = 0.0  # smoothed labels: h [std units] (0 = leave-one-out choice)
+    classifiers: list[str] = field(default_factory=lambda: ["svm", "svm_std"])  # svm, svm_std, mlp, mlp_soft
+    gamma: list[float] = field(default_factory=lambda: [0.2])  # RBF widths of svm_std
+    folds: int = 3  # K of the K-fold cross-validation (>= 2)
+    seed: int = 0  # seed of the fold split
+    win_bound: bool = False  # also the win-indicator bound (train/refit.py: win_bound)
+
+
+@dataclass
+class ProbeTurnConfig:
+    """Top level of ``conf/probe_turn.yaml``: the probe plus the simulator groups it runs with."""
+
+    trials: int = 2000  # [-] legs per (landmarks, angle)
+    landmarks: list[int] = field(default_factory=lambda: [0, 10])  # [-] landmark counts
+    angles: list[float] = field(default_factory=lambda: [0.3, 1.0, 2.0, 3.0])  # [rad] turns before the leg
+    leg: float = 10.0  # [m] straight drive after the turn
+    seed: int = 1
+    noise: sim.NoiseConfig = field(default_factory=sim.NoiseConfig)
+    sensor: sim.SensorConfig = field(default_factory=sim.SensorConfig)
+    controller: sim.ControllerConfig = field(default_factory=sim.ControllerConfig)
+    filter: sim.FilterConfig = field(default_factory=sim.FilterConfig)
+    world: sim.WorldConfig = field(default_factory=sim.WorldConfig)
+
+
+def register(cs: ConfigStore | None = None) -> None:
+    cs = ConfigStore.instance() if cs is None else cs
+    sim.register(cs)
+    cs.store(name="refit_schema", node=RefitConfig)
+    cs.store(name="probe_turn_schema", node=ProbeTurnConfig)
