@@ -1,12 +1,12 @@
 #!/usr/bin/env python
 """Fig. 1 / claim C3: how the learned path shape depends on the rotation-to-translation noise ratio.
 
-Three stages, each a Hydra multirun of the real scripts (``--dry-run`` prints the commands only):
+Three stages, each a Hydra multirun of the real scripts (``dry_run=true`` prints the commands only):
 
-    python train/sweep_c3.py train    --dir logs/paper/c3      # one one-step policy per noise setting
-    python train/sweep_c3.py evaluate --dir logs/paper/c3      # each checkpoint vs hand, its own noise
-    python train/sweep_c3.py collect  --dir logs/paper/c3 --out docs/figures/c3.png
-    python train/sweep_c3.py all      --dir logs/paper/c3 --out docs/figures/c3.png
+    python train/sweep_c3.py stage=train    dir=logs/paper/c3     # one one-step policy per noise setting
+    python train/sweep_c3.py stage=evaluate dir=logs/paper/c3     # each checkpoint vs hand, its own noise
+    python train/sweep_c3.py stage=collect  dir=logs/paper/c3 out=docs/figures/c3.png
+    python train/sweep_c3.py stage=all      dir=logs/paper/c3 out=docs/figures/c3.png
 
 ``train`` runs ``train/psdp.py -m experiment=paper_one_step noise.sigma_theta=... noise.sigma_trans=...``
 into ``<dir>/train/<job>``; ``evaluate`` runs ``train/evaluate.py -m eval_experiment=c3
@@ -20,61 +20,67 @@ paths close to the distance-optimal one.
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import hydra
+from hydra.utils import to_absolute_path
+from omegaconf import DictConfig, OmegaConf
+
+from torchslam.config import build, tools
+from torchslam.config.tools import SweepC3Config
+
 ROOT = Path(__file__).resolve().parents[1]
-SIGMA_THETA = "0.01,0.03,0.1,0.3,1.0"  # [rad/rad]
-SIGMA_TRANS = "0.05"  # [m/m] (add e.g. 0.01,0.05,0.2 for a second axis)
+STAGES = ("train", "evaluate", "collect", "all")
+tools.register()
 
 
-def train_command(args: argparse.Namespace) -> list[str]:
+def train_command(c: SweepC3Config, root: Path) -> list[str]:
     return [
         sys.executable,
         str(ROOT / "train" / "psdp.py"),
         "-m",
-        f"experiment={args.experiment}",
-        f"noise.sigma_theta={args.sigma_theta}",
-        f"noise.sigma_trans={args.sigma_trans}",
-        f"hydra.sweep.dir={args.dir / 'train'}",
+        f"experiment={c.experiment}",
+        f"noise.sigma_theta={c.sigma_theta}",
+        f"noise.sigma_trans={c.sigma_trans}",
+        f"hydra.sweep.dir={root / 'train'}",
         "hydra.sweep.subdir=${hydra.job.num}",
-        *args.train_args,
+        *c.train_args,
     ]
 
 
-def checkpoints(args: argparse.Namespace) -> list[Path]:
+def checkpoints(c: SweepC3Config, root: Path) -> list[Path]:
     found = sorted(
-        (p.parent.parent for p in (args.dir / "train").glob("*/policy/manifest.json")),
+        (p.parent.parent for p in (root / "train").glob("*/policy/manifest.json")),
         key=lambda p: (len(p.name), p.name),
     )
-    if not found and not args.dry_run:
-        raise SystemExit(f"error: --dir: no trained checkpoints under {args.dir / 'train'} (run 'train')")
+    if not found and not c.dry_run:
+        raise build.ConfigError(f"dir: no trained checkpoints under {root / 'train'} (run stage=train)")
     return found
 
 
-def eval_command(args: argparse.Namespace) -> list[str]:
-    ckpts = checkpoints(args) or [args.dir / "train" / "<job>"]
-    bad = [str(c) for c in ckpts if "," in str(c)]
+def eval_command(c: SweepC3Config, root: Path) -> list[str]:
+    ckpts = checkpoints(c, root) or [root / "train" / "<job>"]
+    bad = [str(p) for p in ckpts if "," in str(p)]
     if bad:
-        raise SystemExit(f"error: --dir: checkpoint paths must not contain ',', got {bad[0]}")
+        raise build.ConfigError(f"dir: checkpoint paths must not contain ',', got {bad[0]}")
     return [
         sys.executable,
         str(ROOT / "train" / "evaluate.py"),
         "-m",
         "eval_experiment=c3",
-        "checkpoint=" + ",".join(str(c) for c in ckpts),
-        f"seed={args.seed}",
-        f"hydra.sweep.dir={args.dir / 'eval'}",
+        "checkpoint=" + ",".join(str(p) for p in ckpts),
+        f"seed={c.seed}",
+        f"hydra.sweep.dir={root / 'eval'}",
         "hydra.sweep.subdir=${hydra.job.num}",
-        *args.eval_args,
+        *c.eval_args,
     ]
 
 
-def run(cmd: list[str], dry: bool) -> None:
-    print(" ".join(f"'{c}'" if "$" in c else c for c in cmd))
+def launch(cmd: list[str], dry: bool) -> None:
+    print(" ".join(f"'{a}'" if "$" in a else a for a in cmd))
     sys.stdout.flush()
     if not dry:
         r = subprocess.run(cmd, cwd=ROOT)
@@ -82,61 +88,69 @@ def run(cmd: list[str], dry: bool) -> None:
             raise SystemExit(r.returncode)
 
 
-def collect(args: argparse.Namespace) -> None:
-    from torchslam.plotting.evaluation import plot_noise_sweep
-
-    rows = [json.loads(p.read_text()) for p in sorted((args.dir / "eval").glob("*/metrics.json"))]
-    if not rows:
-        raise SystemExit(f"error: --dir: no */metrics.json under {args.dir / 'eval'} (run 'evaluate')")
-    rows.sort(
-        key=lambda r: (
-            r["config"]["effective"]["noise"]["sigma_trans"],
-            r["config"]["effective"]["noise"]["sigma_theta"],
-        )
-    )
-    print(
+def table(rows: list[dict]) -> str:
+    """The sweep's evaluations as Markdown, by noise."""
+    lines = [
         "| sigma_theta | sigma_trans | ratio | rl path ratio | hand path ratio | rl max turn [rad] | "
-        "hand max turn [rad] | win pose | trials |"
-    )
-    print("|" + " --- |" * 9)
+        "hand max turn [rad] | win pose | trials |",
+        "|" + " --- |" * 9,
+    ]
     for r in rows:
         n = r["config"]["effective"]["noise"]
         rl, hand = r["rl"], r["hand"]
-        print(
+        lines.append(
             f"| {n['sigma_theta']:g} | {n['sigma_trans']:g} | {n['sigma_theta'] / n['sigma_trans']:.3g} | "
             f"{rl['path_length_ratio']:.4f} +- {rl['sem']['path_length_ratio']:.2g} | "
             f"{hand['path_length_ratio']:.4f} | {rl['max_abs_turn_rad']:.3f} +- "
             f"{rl['sem']['max_abs_turn_rad']:.2g} | {hand['max_abs_turn_rad']:.3f} | "
             f"{r['win_rate']['pose_trace']:.3f} | {r['trials']} |"
         )
-    if args.out is not None:
-        fig = plot_noise_sweep(rows)
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.out, dpi=args.dpi)
-        print(f"wrote {args.out}")
+    return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("stage", choices=("train", "evaluate", "collect", "all"))
-    p.add_argument("--dir", type=Path, default=Path("logs/c3"), help="root of the sweep")
-    p.add_argument("--sigma-theta", default=SIGMA_THETA, help="comma-separated [rad/rad]")
-    p.add_argument("--sigma-trans", default=SIGMA_TRANS, help="comma-separated [m/m]")
-    p.add_argument("--experiment", default="paper_one_step", help="training preset (conf/experiment/)")
-    p.add_argument("--seed", type=int, default=1, help="eval seed (differs from the training seed 0)")
-    p.add_argument("--train-args", nargs="*", default=[], help="extra overrides for train/psdp.py")
-    p.add_argument("--eval-args", nargs="*", default=[], help="extra overrides for train/evaluate.py")
-    p.add_argument("--out", type=Path, default=None, help="PNG, e.g. docs/figures/c3.png")
-    p.add_argument("--dpi", type=int, default=110)
-    p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
-    args = p.parse_args(argv)
-    args.dir = args.dir.resolve()
-    if args.stage in ("train", "all"):
-        run(train_command(args), args.dry_run)
-    if args.stage in ("evaluate", "all"):
-        run(eval_command(args), args.dry_run)
-    if args.stage in ("collect", "all") and not args.dry_run:
-        collect(args)
+def collect(c: SweepC3Config, root: Path) -> list[dict]:
+    """Every ``<dir>/eval/*/metrics.json``, sorted by noise; prints the table, draws ``out``."""
+    rows = [json.loads(p.read_text()) for p in sorted((root / "eval").glob("*/metrics.json"))]
+    if not rows:
+        raise build.ConfigError(f"dir: no */metrics.json under {root / 'eval'} (run stage=evaluate)")
+    rows.sort(
+        key=lambda r: (
+            r["config"]["effective"]["noise"]["sigma_trans"],
+            r["config"]["effective"]["noise"]["sigma_theta"],
+        )
+    )
+    print(table(rows))
+    if c.out is not None:
+        from torchslam.plotting.evaluation import plot_noise_sweep
+
+        out = Path(to_absolute_path(c.out))
+        out.parent.mkdir(parents=True, exist_ok=True)
+        plot_noise_sweep(rows).savefig(out, dpi=c.dpi)
+        print(f"wrote {out}")
+    return rows
+
+
+def sweep(cfg: DictConfig) -> None:
+    """Run the stages ``cfg.stage`` asks for."""
+    c: SweepC3Config = OmegaConf.to_object(cfg)
+    if c.stage not in STAGES:
+        raise build.ConfigError(f"stage: must be one of {', '.join(STAGES)}, got {c.stage}")
+    root = Path(to_absolute_path(c.dir)).resolve()
+    if c.stage in ("train", "all"):
+        launch(train_command(c, root), c.dry_run)
+    if c.stage in ("evaluate", "all"):
+        launch(eval_command(c, root), c.dry_run)
+    if c.stage in ("collect", "all") and not c.dry_run:
+        collect(c, root)
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="sweep_c3")
+def main(cfg: DictConfig) -> None:
+    try:
+        sweep(cfg)
+    except ValueError as e:  # ConfigError: a bad value, named with its key
+        print("error: " + " ".join(str(e).split()), file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

@@ -45,8 +45,26 @@ class ProbeTurnConfig:
     world: sim.WorldConfig = field(default_factory=sim.WorldConfig)
 
 
+@dataclass
+class SweepC3Config:
+    """Top level of ``conf/sweep_c3.yaml``."""
+
+    stage: str = "all"  # train, evaluate, collect or all
+    dir: str = "logs/c3"  # root of the sweep: <dir>/train/<job>, <dir>/eval/<job>
+    sigma_theta: str = "0.01,0.03,0.1,0.3,1.0"  # [rad/rad] comma-separated (a Hydra sweep)
+    sigma_trans: str = "0.05"  # [m/m] comma-separated
+    experiment: str = "paper_one_step"  # training preset (conf/experiment/)
+    seed: int = 1  # eval seed (differs from the training seed 0)
+    train_args: list[str] = field(default_factory=list)  # extra overrides for train/psdp.py
+    eval_args: list[str] = field(default_factory=list)  # extra overrides for train/evaluate.py
+    out: str | None = None  # PNG of the figure, e.g. docs/figures/c3.png
+    dpi: int = 150
+    dry_run: bool = False  # print the commands, run nothing
+
+
 def register(cs: ConfigStore | None = None) -> None:
     cs = ConfigStore.instance() if cs is None else cs
     sim.register(cs)
     cs.store(name="refit_schema", node=RefitConfig)
     cs.store(name="probe_turn_schema", node=ProbeTurnConfig)
+    cs.store(name="sweep_c3_schema", node=SweepC3Config)
