@@ -46,5 +46,8 @@ hydra:
   job:
     chdir: false
     config:
+      # job directories such as 0_eval.trials-300+world.num_landmarks-5: no ',' or '='
       override_dirname:
+        kv_sep: "-"
+        item_sep: "+"
         exclude_keys: [checkpoint, baseline, eval_experiment]

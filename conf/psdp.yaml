@@ -43,5 +43,11 @@ hydra:
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false
+    config:
+      # job directories such as 0_horizon-1+noise.sigma_theta-0.05: no ',' or '=', so a job directory
+      # can be passed back as checkpoint=<dir> without quoting
+      override_dirname:
+        kv_sep: "-"
+        item_sep: "+"
   # one snapshot per launch: resuming (or a refused relaunch) never overwrites an earlier launch's record
   output_subdir: .hydra/${launch_id:}

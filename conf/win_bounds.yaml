@@ -29,3 +29,9 @@ hydra:
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false
+    config:
+      # job directories such as 0_horizon-1+noise.sigma_theta-0.05: no ',' or '=', so a job directory
+      # can be passed back as checkpoint=<dir> without quoting
+      override_dirname:
+        kv_sep: "-"
+        item_sep: "+"
