@@ -35,7 +35,7 @@ plot:
   example_trial: 0
   ellipse_every: 8
   landmark_ellipses: true
-  dpi: 80
+  dpi: 150            # [dots/inch] of the figures
 
 hydra:
   run:

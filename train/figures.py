@@ -253,7 +253,7 @@ def main(argv: list[str] | None = None) -> None:
             sp.add_argument(
                 "--out", type=Path, required=True, help="PNG to write, e.g. docs/figures/fig3.png"
             )
-            sp.add_argument("--dpi", type=int, default=110)
+            sp.add_argument("--dpi", type=int, default=150)
             sp.add_argument("--title", default="")
 
     s = sub.add_parser("summary", help="bar chart of one evaluation (Fig. 5a, 5b)")

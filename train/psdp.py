@@ -124,7 +124,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         )
         pairs = [episode_pair(trials, sides, b) for b in range(n)]
         fig = plot_episode_pairs(pairs, size=job.settings.world.size, ellipse_every=8)
-        fig.savefig(run_dir / "examples.png", dpi=80)
+        fig.savefig(run_dir / "examples.png", dpi=150)
         writer.add_image("eval/example_trajectories", figure_to_array(fig), 0, dataformats="HWC")
     writer.close()
     log.info(

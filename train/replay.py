@@ -126,7 +126,7 @@ def main(cfg: DictConfig) -> None:
         title = f"{c.dataset.name}: {Path(data.source).name}" + (
             f" {c.dataset.robot}" if c.dataset.name == "mrclam" else ""
         )
-        plot_replay(data, result, title=title).savefig(out_dir / "replay.png", dpi=120)
+        plot_replay(data, result, title=title).savefig(out_dir / "replay.png", dpi=150)
     metrics["wall_time_s"] = time.perf_counter() - t_start
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
 

@@ -12,4 +12,4 @@ plot:
   enabled: true
   ellipse_every: 8
   landmark_ellipses: true
-  dpi: 110
+  dpi: 150

@@ -57,7 +57,7 @@ class PlotConfig:
     example_trial: int = 0  # [-] index of the trial drawn learned vs hand
     ellipse_every: int = 8  # [steps] pose 2-sigma ellipses along the drawn trajectory; 0 disables
     landmark_ellipses: bool = True  # 2-sigma ellipses of the mapped landmarks at the end of the trial
-    dpi: int = 80
+    dpi: int = 150  # [dots/inch] of summary.png and example_trial.png
 
 
 @dataclass

@@ -1,35 +1,119 @@
 """Figures of an evaluation (``train/evaluate.py``, ``train/figures.py``): bar charts of the means with
 standard errors and the win rates (Figs. 3 and 5), metrics against a swept parameter (Fig. 3 over the
 landmark count, Fig. 1 / C3 over the noise ratio), and one trial learned vs hand (Fig. 4). Plotting only:
-takes summaries and arrays, returns a matplotlib Figure (Agg, no display needed)."""
+takes summaries and arrays, returns a matplotlib Figure (Agg canvas, no display needed). Colours, names
+and font sizes: :mod:`torchslam.plotting.style`."""
 
 from __future__ import annotations
 
+import math
+import re
+import textwrap
 from collections.abc import Sequence
 from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from ..evaluation import PAPER_METRICS, WIN_METRICS, SideResult, landmark_covariances
+from ..mdp import StartStates
+from .style import (
+    OTHER_COLORS,
+    OTHER_MARKERS,
+    TICK_PT,
+    TITLE_PT,
+    display,
+    new_figure,
+    side_color,
+    side_marker,
+    side_name,
+    style_axes,
+    with_unit,
+)
 
-from ..evaluation import PAPER_METRICS, WIN_METRICS, SideResult, landmark_covariances  # noqa: E402
-from ..mdp import StartStates  # noqa: E402
-
-UNITS = {
-    "pose_trace": "pose cov. trace [m^2 + rad^2]",
-    "map_trace": "map cov. trace, all n [m^2]",
-    "map_sse": "map SSE, all n [m^2]",
-    "map_trace_mapped": "map cov. trace, mapped [m^2]",
-    "map_sse_mapped": "map SSE, mapped [m^2]",
-    "path_length_ratio": "path / straight line [-]",
-    "max_abs_turn_rad": "max turn per step [rad]",
-    "pose_sq_error": "pose squared error [m^2]",
+# quantity [unit] of every metric: the single source of the figures' axis labels
+METRIC_LABELS = {
+    "pose_trace": "pose-covariance trace [m$^2$ + rad$^2$]",
+    "map_trace": "map-covariance trace, all n landmarks [m$^2$]",
+    "map_sse": "map squared error, all n landmarks [m$^2$]",
+    "map_trace_mapped": "map-covariance trace, mapped landmarks [m$^2$]",
+    "map_sse_mapped": "map squared error, mapped landmarks [m$^2$]",
+    "path_length_ratio": "path length / straight-line length [-]",
+    "max_abs_turn_rad": "largest turn in one step [rad]",
+    "pose_sq_error": "position squared error [m$^2$]",
     "pose_nees": "pose NEES (3: consistent) [-]",
 }
-COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+UNITS = METRIC_LABELS  # the name before issue 13
+SHORT_NAMES = {  # tick labels of the win-rate panels
+    "pose_trace": "pose\ntrace",
+    "map_trace": "map\ntrace",
+    "map_sse": "map\nSSE",
+    "map_trace_mapped": "map trace\n(mapped)",
+    "map_sse_mapped": "map SSE\n(mapped)",
+    "pose_sq_error": "position\nsq. error",
+}
+SEM_NOTE = "error bars: $\\pm$1 standard error of the mean over trials"
+SEM_LEGEND = "$\\pm$1 standard error of the mean"
+HALF_NOTE = "dashed line at 0.5: no difference"
+_LINE = dict(capsize=3, ms=4.5, lw=1.3, elinewidth=0.9)
+
+
+def metric_label(metric: str, width: int = 30) -> str:
+    """``METRIC_LABELS[metric]`` wrapped to lines of about ``width`` characters, the unit on the last."""
+    label = METRIC_LABELS.get(metric, with_unit(metric))
+    m = re.fullmatch(r"(.*?)\s*(\[.*\])", label)
+    quantity, unit = (m.group(1), m.group(2)) if m else (label, "")
+    lines = textwrap.wrap(quantity, width) or [""]
+    if len(re.sub(r"\$|\^", "", lines[-1] + unit)) < width:
+        lines[-1] += " " + unit
+    else:
+        lines.append(unit)
+    return "\n".join(lines)
+
+
+def _comparison_sides(comparison: str) -> tuple[str, str]:
+    a, _, b = comparison.partition("_vs_")
+    return side_name(a), side_name(b or "?")
+
+
+def win_rate_label(comparison: str) -> str:
+    a, b = _comparison_sides(comparison)
+    return f"win rate, {a} vs {b} [-]\n(fraction of trials {a} < {b})"
+
+
+def _grid(fig: Figure, n: int, cols_max: int = 3) -> list[Axes]:
+    """``n`` axes in rows of at most ``cols_max``; the unused cells are hidden."""
+    rows = math.ceil(n / cols_max)
+    cols = math.ceil(n / rows)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return list(axes[:n])
+
+
+def _legend(fig: Figure, handles: list, notes: Sequence[str], n_trials: Any = None, ncols: int = 4) -> None:
+    """One figure legend below the panels (outside every axes), headed by a caption made of ``notes``
+    (what the error bars and lines are; "over trials" says how many when ``n_trials`` is known)."""
+    text = "; ".join(notes)
+    if n_trials is not None:
+        text = text.replace("over trials", f"over the {n_trials} trials", 1)
+    fig.legend(
+        handles=handles,
+        loc="outside lower center",
+        ncols=min(len(handles), ncols),
+        fontsize=TICK_PT,
+        title=textwrap.fill(text, int(13 * fig.get_figwidth())),  # about 13 characters per inch at 8 pt
+        title_fontsize=TICK_PT,
+        alignment="center",
+        frameon=False,
+    )
+
+
+def _half_line(ax: Axes) -> Line2D:
+    return ax.axhline(0.5, color="0.35", lw=1.0, ls="--", zorder=1, label="win rate 0.5: no difference")
 
 
 def plot_summary(
@@ -41,43 +125,97 @@ def plot_summary(
     comparison: str | None = None,
     title: str = "",
 ) -> Figure:
-    """Means (error bars: standard error) of every metric per side, and the win rates of a comparison.
+    """Means (error bars: standard error of the mean over trials) of every metric per side, and the win
+    rates of a comparison (value labels above their error bars; dashed line 0.5: no difference).
 
     Args:
         summary: :func:`torchslam.evaluation.evaluate`'s summary (or a ``metrics.json``).
+        sides: keys of ``summary`` (``rl``, ``baseline``, ``hand``), drawn in their palette colours.
+        labels: their names on the figure (default: ``rl`` -> learned, others as they are).
         comparison: key of ``summary["comparisons"]`` to draw (default: the first one).
     """
-    labels = list(sides) if labels is None else list(labels)
+    labels = [side_name(s) for s in sides] if labels is None else [display(lab) for lab in labels]
     comps = summary.get("comparisons", {})
     comparison = comparison if comparison is not None else next(iter(comps), None)
     n = len(metrics) + (comparison is not None)
-    fig, axes = plt.subplots(1, n, figsize=(2.6 * n, 3.4), squeeze=False)
+    rows = math.ceil(n / 3)
+    fig = new_figure(3.1 * math.ceil(n / rows), 2.7 * rows + 1.4)
+    axes = _grid(fig, n)
     x = np.arange(len(sides))
-    for ax, m in zip(axes[0], metrics):
+    colors = [side_color(s, i) for i, s in enumerate(sides)]
+    sem_handle = None
+    for ax, m in zip(axes, metrics):
         mean = [summary[s][m] for s in sides]
         sem = [summary[s]["sem"][m] for s in sides]
-        ax.bar(x, mean, yerr=sem, capsize=4, color=COLORS[: len(sides)])
-        ax.set_xticks(x, labels, fontsize=8)
-        ax.set_title(UNITS.get(m, m), fontsize=8)
-        ax.tick_params(axis="y", labelsize=7)
+        bars = ax.bar(x, mean, yerr=sem, capsize=4, color=colors, width=0.65, error_kw=dict(elinewidth=1.0))
+        sem_handle = sem_handle or bars.errorbar
+        ax.set_xticks(x, labels)
+        style_axes(ax, xlabel="controller [-]", ylabel=metric_label(m))
+        ax.grid(axis="x", visible=False)
+    handles: list = [Patch(color=c, label=lab) for c, lab in zip(colors, labels)]
+    if sem_handle is not None:
+        sem_handle.set_label(SEM_LEGEND)
+        handles.append(sem_handle)
+    notes = [SEM_NOTE, "bars: means"]
     if comparison is not None:
-        ax = axes[0, -1]
+        ax = axes[-1]
+        a, b = _comparison_sides(comparison)
         c = comps[comparison]
-        w = [c["win_rate"][m] for m in WIN_METRICS]
-        e = [c["win_rate_sem"][m] for m in WIN_METRICS]
-        ax.bar(np.arange(len(w)), w, yerr=e, capsize=4, color="tab:green")
-        ax.axhline(0.5, color="k", lw=0.8, ls=":")
-        ax.set_ylim(0, 1)
-        ax.set_xticks(np.arange(len(w)), [m.replace("_", "\n") for m in WIN_METRICS], fontsize=7)
-        ax.set_title(f"win rate {comparison.replace('_vs_', ' < ')}", fontsize=8)
-        for i, v in enumerate(w):
-            ax.annotate(f"{v:.2f}", (i, min(v + 0.04, 0.95)), ha="center", fontsize=7)
+        w = np.array([c["win_rate"][m] for m in WIN_METRICS])
+        e = np.array([c["win_rate_sem"][m] for m in WIN_METRICS])
+        xw = np.arange(len(w))
+        ax.bar(xw, w, yerr=e, capsize=4, width=0.65, color=side_color(a), error_kw=dict(elinewidth=1.0))
+        handles.append(_half_line(ax))
+        reach = (w + np.nan_to_num(e))[np.isfinite(w)]  # the tops of the error bars
+        top = max(1.0, float(reach.max()) if reach.size else 1.0) + 0.16
+        for i, (v, s) in enumerate(zip(w, e)):  # above the error bar's cap, never on it
+            if not np.isfinite(v):
+                continue  # a metrics.json from before issue 16 has no all-n map win rates
+            ax.annotate(
+                f"{v:.2f}",
+                (i, v + s),
+                xytext=(0, 3),
+                textcoords="offset points",
+                ha="center",
+                va="bottom",
+                fontsize=TICK_PT,
+                bbox=dict(boxstyle="square,pad=0.1", fc="white", ec="none", alpha=0.8),
+            )
+        ax.set_ylim(0, top)
+        ax.set_yticks(np.linspace(0, 1, 5))
+        ax.set_xticks(xw, [SHORT_NAMES.get(m, m) for m in WIN_METRICS])
+        style_axes(ax, xlabel="metric (lower is better) [-]", ylabel=win_rate_label(comparison))
+        ax.grid(axis="x", visible=False)
+        notes += [f"win rate: fraction of trials where {a} ends strictly lower (better) than {b}", HALF_NOTE]
+    _legend(fig, handles, notes, summary.get("trials"), ncols=len(handles))
     fig.suptitle(
-        title or f"{summary.get('trials', '?')} trials x {summary.get('waypoints', '?')} waypoints",
-        fontsize=9,
+        display(title) or f"{summary.get('trials', '?')} trials x {summary.get('waypoints', '?')} waypoints",
+        fontsize=TITLE_PT,
     )
-    fig.tight_layout()
     return fig
+
+
+def _dodge(xs: np.ndarray, i: int, n: int, logx: bool) -> np.ndarray:
+    """``xs`` shifted for line ``i`` of ``n`` so that the error bars of lines at one x do not overlap:
+    by 1.2 % of the axis span per line (a factor on a log axis)."""
+    if n < 2 or len(xs) == 0:
+        return xs
+    k = i - 0.5 * (n - 1)
+    if logx:
+        span = np.log10(xs.max() / xs.min()) if xs.min() > 0 and xs.max() > xs.min() else 1.0
+        return xs * 10 ** (0.012 * k * span)
+    span = float(xs.max() - xs.min()) or max(abs(float(xs.max())), 1.0)
+    return xs + 0.012 * k * span
+
+
+def _xticks(ax: Axes, xs: np.ndarray, logx: bool) -> None:
+    """Ticks at the swept values, written plainly (no ``3 x 10^0``)."""
+    if logx:
+        ax.set_xscale("log")
+        ax.minorticks_off()
+    vals = np.unique(xs)
+    if len(vals) <= 8:
+        ax.set_xticks(vals, [f"{v:g}" for v in vals])
 
 
 def plot_sweep(
@@ -93,41 +231,58 @@ def plot_sweep(
     title: str = "",
 ) -> Figure:
     """Means +- standard error of ``metrics`` against a swept parameter ``x`` (one summary per value),
-    and the win rates of ``comparison`` (Fig. 3a/b over the landmark count, C3 over the noise ratio)."""
+    and the win rates of ``comparison`` (Fig. 3a/b over the landmark count, C3 over the noise ratio).
+
+    ``xlabel`` without a ``[unit]`` (a count) is drawn with ``[-]``."""
     order = np.argsort(np.asarray(x, dtype=float))
     xs = np.asarray(x, dtype=float)[order]
     rows = [summaries[i] for i in order]
-    labels = list(sides) if labels is None else list(labels)
+    labels = [side_name(s) for s in sides] if labels is None else [display(lab) for lab in labels]
+    xlabel = with_unit(xlabel)
     n = len(metrics) + (comparison is not None)
-    fig, axes = plt.subplots(1, n, figsize=(3.0 * n, 3.2), squeeze=False)
-    for ax, m in zip(axes[0], metrics):
-        for s, lab, col in zip(sides, labels, COLORS):
+    nrows = math.ceil(n / 3)
+    fig = new_figure(3.3 * math.ceil(n / nrows), 2.8 * nrows + 1.4)
+    axes = _grid(fig, n)
+    handles: list = []
+    for ax, m in zip(axes, metrics):
+        for i, (s, lab) in enumerate(zip(sides, labels)):
             mean = np.array([r[s][m] for r in rows])
             sem = np.array([r[s]["sem"][m] for r in rows])
-            ax.errorbar(xs, mean, yerr=sem, marker="o", ms=3, capsize=3, color=col, label=lab)
-        ax.set_title(UNITS.get(m, m), fontsize=8)
-        ax.set_xlabel(xlabel, fontsize=8)
-        ax.tick_params(labelsize=7)
-        if logx:
-            ax.set_xscale("log")
-    axes[0, 0].legend(fontsize=7)
+            h = ax.errorbar(
+                _dodge(xs, i, len(sides), logx), mean, yerr=sem, marker=side_marker(s, i),
+                color=side_color(s, i), label=lab, **_LINE,
+            )  # fmt: skip
+            if ax is axes[0]:
+                handles.append(h)
+        style_axes(ax, xlabel=xlabel, ylabel=metric_label(m))
+        _xticks(ax, xs, logx)
+    notes = [SEM_NOTE, "points: means"]
     if comparison is not None:
-        ax = axes[0, -1]
-        for m, col in zip(WIN_METRICS, COLORS):
+        ax = axes[-1]
+        a, b = _comparison_sides(comparison)
+        for i, m in enumerate(WIN_METRICS):
             w = np.array([r["comparisons"][comparison]["win_rate"][m] for r in rows])
             e = np.array([r["comparisons"][comparison]["win_rate_sem"][m] for r in rows])
-            ax.errorbar(xs, w, yerr=e, marker="o", ms=3, capsize=3, color=col, label=m)
-        ax.axhline(0.5, color="k", lw=0.8, ls=":")
+            name = " ".join(SHORT_NAMES.get(m, m).split())
+            handles.append(
+                ax.errorbar(
+                    _dodge(xs, i, len(WIN_METRICS), logx),
+                    w,
+                    yerr=e,
+                    marker=OTHER_MARKERS[i],
+                    color=OTHER_COLORS[i],
+                    label=f"win rate: {name}",
+                    **_LINE,
+                )
+            )
+        handles.append(_half_line(ax))
         ax.set_ylim(0, 1.02)
-        ax.set_title(f"win rate {comparison.replace('_vs_', ' < ')}", fontsize=8)
-        ax.set_xlabel(xlabel, fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.legend(fontsize=7)
-        if logx:
-            ax.set_xscale("log")
+        style_axes(ax, xlabel=xlabel, ylabel=win_rate_label(comparison))
+        _xticks(ax, xs, logx)
+        notes += [f"win rate: fraction of trials where {a} ends strictly lower (better) than {b}", HALF_NOTE]
+    _legend(fig, handles, notes)
     if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+        fig.suptitle(display(title), fontsize=TITLE_PT)
     return fig
 
 
@@ -161,15 +316,17 @@ def episode_pair(
         final = res.legs[-1].belief
         d: dict[str, Any] = _trajectory(res, b)
         N = len(res.legs)
+        t = res.per_trial
         d.update(
+            side=side,
             landmarks=trials.landmarks[b].double().cpu().numpy(),
             waypoints=trials.waypoints[b, :N].double().cpu().numpy(),
             start=trials.true_pose[b].double().cpu().numpy(),
             landmark_est=final.landmarks[b].double().cpu().numpy(),
             mapped=final.initialized[b].cpu().numpy(),
             label=(
-                f"pose trace {res.per_trial['pose_trace'][b]:.3f}, map trace "
-                f"{res.per_trial['map_trace'][b]:.3f}, SSE {res.per_trial['map_sse'][b]:.3f} (map: all n)"
+                f"final pose trace {t['pose_trace'][b]:.3g} m$^2$+rad$^2$\n"
+                f"map trace {t['map_trace'][b]:.4g} m$^2$, map SSE {t['map_sse'][b]:.4g} m$^2$ (all n)"
             ),
         )
         if landmark_ellipses:
@@ -179,47 +336,73 @@ def episode_pair(
     return out
 
 
+_NOISE_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"))
+
+
 def plot_noise_sweep(
     rows: Sequence[dict[str, Any]],
     *,
     metrics: Sequence[str] = ("path_length_ratio", "max_abs_turn_rad"),
     title: str = "",
 ) -> Figure:
-    """Fig. 1 / C3: ``metrics`` of the learned policy (solid) and the hand controller (dashed) against the
-    noise ratio ``sigma_theta / sigma_trans``, one line per ``sigma_trans``.
+    """Fig. 1 / C3: ``metrics`` of the learned policy and the hand controller (their palette colours)
+    against the noise ratio ``sigma_theta / sigma_trans``, one line style per ``sigma_trans``.
 
     Args:
         rows: evaluation summaries (``metrics.json``) holding ``config.effective.noise``.
     """
     noise = [r["config"]["effective"]["noise"] for r in rows]
     trans = sorted({n["sigma_trans"] for n in noise})
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.0 * len(metrics), 3.4), squeeze=False)
-    for ax, m in zip(axes[0], metrics):
-        for st, col in zip(trans, COLORS * 4):
+    fig = new_figure(3.6 * len(metrics), 4.2)
+    axes = list(fig.subplots(1, len(metrics), squeeze=False)[0])
+    handles: list = [
+        Line2D([], [], color=side_color(s), lw=2.5, label=side_name(s))  # line style: sigma_trans
+        for s in ("rl", "hand")
+    ]
+    for k, st in enumerate(trans):
+        ls, mk = _NOISE_STYLES[k % len(_NOISE_STYLES)]
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color="0.3",
+                ls=ls,
+                marker=mk,
+                lw=1.0,
+                label=f"$\\sigma_\\mathrm{{trans}}$ = {st:g} m/m",
+            )
+        )
+    ratios = []
+    for ax, m in zip(axes, metrics):
+        for k, st in enumerate(trans):
+            ls, mk = _NOISE_STYLES[k % len(_NOISE_STYLES)]
             idx = [i for i, n in enumerate(noise) if n["sigma_trans"] == st]
             idx.sort(key=lambda i: noise[i]["sigma_theta"])
             ratio = np.array([noise[i]["sigma_theta"] / st for i in idx])
-            for side, ls, lab in (("rl", "-", "learned"), ("hand", "--", "hand")):
+            ratios.extend(ratio)
+            for j, side in enumerate(("rl", "hand")):
                 mean = np.array([rows[i][side][m] for i in idx])
                 sem = np.array([rows[i][side]["sem"][m] for i in idx])
-                ax.errorbar(
-                    ratio,
-                    mean,
-                    yerr=sem,
-                    ls=ls,
-                    marker="o",
-                    ms=3,
-                    capsize=3,
-                    color=col,
-                    label=f"{lab}, sigma_trans={st:g}",
-                )
-        ax.set_xscale("log")
-        ax.set_xlabel("sigma_theta / sigma_trans", fontsize=8)
-        ax.set_title(UNITS.get(m, m), fontsize=8)
-        ax.tick_params(labelsize=7)
-    axes[0, 0].legend(fontsize=6)
-    fig.suptitle(
-        title or "Fig. 1 / C3: path shape against the rotation-to-translation noise ratio", fontsize=9
+                xd = _dodge(ratio, 2 * k + j, 2 * len(trans), logx=True)
+                ax.errorbar(xd, mean, yerr=sem, ls=ls, marker=mk, color=side_color(side), **_LINE)
+        style_axes(
+            ax,
+            xlabel="noise ratio $\\sigma_\\theta / \\sigma_\\mathrm{trans}$ [-]",
+            ylabel=metric_label(m),
+        )
+        _xticks(ax, np.asarray(ratios), logx=True)
+    _legend(
+        fig,
+        handles,
+        [
+            "$\\sigma_\\theta$: rotation noise [rad/rad]",
+            "$\\sigma_\\mathrm{trans}$: translation noise [m/m]",
+            SEM_NOTE,
+            "points: means",
+        ],
     )
-    fig.tight_layout()
+    fig.suptitle(
+        display(title) or "Fig. 1 / C3: path shape against the rotation-to-translation noise ratio",
+        fontsize=TITLE_PT,
+    )
     return fig

@@ -1,24 +1,31 @@
 """Figure of a replay: true, estimated and dead-reckoning trajectories with the map; errors over time.
 
-Uses matplotlib's object API with the Agg canvas (no pyplot state, no display needed).
+Uses matplotlib's object API with the Agg canvas (no pyplot state, no display needed); colours, names and
+font sizes: :mod:`torchslam.plotting.style`.
 
 Example:
     >>> fig = plot_replay(log, result)                      # doctest: +SKIP
-    >>> fig.savefig("replay.png", dpi=120)                  # doctest: +SKIP
+    >>> fig.savefig("replay.png", dpi=150)                  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
 from ..datasets.log import SlamLog
 from ..replay import ReplayResult
 from ..types import LANDMARK_DIM, POSE_DIM
+from .style import HANDLER_MAP, OKABE_ITO, TICK_PT, TITLE_PT, new_figure, style_axes
 
 __all__ = ["plot_replay"]
+
+TRUTH_COLOR = OKABE_ITO["black"]
+ESTIMATE_COLOR = OKABE_ITO["sky_blue"]
+DEAD_RECKONING_COLOR = OKABE_ITO["orange"]
+LANDMARK_COLOR = OKABE_ITO["reddish_purple"]  # as in the trajectory figures
 
 
 def _ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float, **kw) -> Ellipse:
@@ -28,10 +35,23 @@ def _ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float, **kw) -> Ellipse:
     return Ellipse(mean, 2 * n_std * np.sqrt(vals[1]), 2 * n_std * np.sqrt(vals[0]), angle=angle, **kw)
 
 
+def _legend_below(ax: Axes, ncols: int) -> None:
+    """The axes' legend under its x label, outside the data (constrained layout keeps room for it)."""
+    ax.legend(
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.14),
+        ncols=ncols,
+        fontsize=TICK_PT,
+        frameon=False,
+        handler_map=HANDLER_MAP,
+    )
+
+
 def plot_replay(
     log: SlamLog, result: ReplayResult, *, title: str | None = None, n_std: float = 2.0
 ) -> Figure:
-    """Two panels: the map (trajectories, landmarks with ``n_std`` ellipses) and errors over time.
+    """Two panels: the map (trajectories, landmarks with ``n_std`` ellipses) and errors over time, each
+    with its legend below it.
 
     Args:
         log: the replayed log (its truth, if any, is drawn).
@@ -51,62 +71,70 @@ def plot_replay(
     init = result.final.initialized[0].cpu().numpy()
     L = log.num_landmarks
     t = log.step_times if log.step_times is not None else np.arange(log.num_steps + 1, dtype=np.float64)
-    t_label = "time [s]" if log.step_times is not None else "step"
+    t_label = "time [s]" if log.step_times is not None else "step [-]"
 
-    fig = Figure(figsize=(13, 6), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(13.0, 6.8)
     ax_map, ax_err = fig.subplots(1, 2, width_ratios=(1.1, 1.0))
 
     # 1. map: trajectories and landmarks
     if log.true_poses is not None:
-        ax_map.plot(log.true_poses[:, 0], log.true_poses[:, 1], color="k", lw=1.2, label="ground truth")
-    ax_map.plot(dead[:, 0], dead[:, 1], color="tab:orange", lw=0.9, ls="--", label="dead reckoning")
-    ax_map.plot(est[:, 0], est[:, 1], color="tab:blue", lw=1.0, label="EKF-SLAM estimate")
-    ax_map.plot(*est[0, :2], "o", color="tab:green", ms=6, label="start")
+        ax_map.plot(log.true_poses[:, 0], log.true_poses[:, 1], color=TRUTH_COLOR, lw=1.3, label="true path")
+    ax_map.plot(dead[:, 0], dead[:, 1], color=DEAD_RECKONING_COLOR, lw=1.2, ls="--", label="dead reckoning")
+    ax_map.plot(est[:, 0], est[:, 1], color=ESTIMATE_COLOR, lw=1.5, label="EKF-SLAM estimate")
+    ax_map.plot(*est[0, :2], "o", color="k", mfc="white", mew=1.2, ms=7, label="start")
     if log.true_landmarks is not None:
         ax_map.plot(
             log.true_landmarks[:, 0],
             log.true_landmarks[:, 1],
-            "k*",
-            ms=10,
+            "*",
+            color=TRUTH_COLOR,
+            ms=11,
             mfc="none",
-            label="true landmarks",
+            label="true landmark",
         )
     lm = mean[POSE_DIM:].reshape(L, LANDMARK_DIM)
-    ax_map.plot(lm[init, 0], lm[init, 1], "x", color="tab:red", ms=7, mew=1.5, label="estimated landmarks")
-    for j in np.flatnonzero(init):
+    ax_map.plot(
+        lm[init, 0], lm[init, 1], "x", color=LANDMARK_COLOR, ms=7, mew=1.5, label="landmark estimate (id)"
+    )
+    for k, j in enumerate(np.flatnonzero(init)):
         i = POSE_DIM + LANDMARK_DIM * j
         ax_map.add_patch(
-            _ellipse(lm[j], cov[i : i + 2, i : i + 2], n_std, fill=False, color="tab:red", lw=0.8, alpha=0.7)
-        )
+            _ellipse(
+                lm[j], cov[i : i + 2, i : i + 2], n_std, fill=False, ec=LANDMARK_COLOR, lw=0.9,
+                label=f"landmark {n_std:g}-sigma ellipse" if k == 0 else "_nolegend_",
+            )
+        )  # fmt: skip
         ax_map.annotate(
-            str(int(log.landmark_ids[j])), lm[j], textcoords="offset points", xytext=(4, 4), fontsize=7
+            str(int(log.landmark_ids[j])), lm[j], textcoords="offset points", xytext=(4, 4), fontsize=TICK_PT
         )
     ax_map.set_aspect("equal", adjustable="datalim")
-    ax_map.set_xlabel("x [m]")
-    ax_map.set_ylabel("y [m]")
-    ax_map.set_title(f"trajectories and map ({n_std:g}-sigma landmark ellipses)")
-    ax_map.grid(alpha=0.3)
-    ax_map.legend(loc="best", fontsize=8)
+    ax_map.margins(0.05)
+    style_axes(ax_map, xlabel="x [m]", ylabel="y [m]", title="trajectories and map")
+    _legend_below(ax_map, ncols=3)
 
     # 2. errors (with truth) and pose uncertainty over time
     if log.true_poses is not None:
         ok = np.isfinite(log.true_poses).all(axis=1)
-        for traj, color, label in ((est, "tab:blue", "EKF-SLAM"), (dead, "tab:orange", "dead reckoning")):
+        for traj, color, label in (
+            (est, ESTIMATE_COLOR, "EKF-SLAM"),
+            (dead, DEAD_RECKONING_COLOR, "dead reckoning"),
+        ):
             err = np.linalg.norm(traj[ok, :2] - log.true_poses[ok, :2], axis=1)
-            ax_err.plot(t[ok], err, color=color, lw=0.9, label=f"{label} position error")
+            ax_err.plot(t[ok], err, color=color, lw=1.1, label=f"{label} position error")
     ax_err.plot(
-        t, pos_std, color="tab:purple", lw=0.9, ls=":", label="filter position std sqrt(var x + var y)"
+        t, pos_std, color="k", lw=1.1, ls=":", label="filter position std $\\sqrt{\\sigma_x^2 + \\sigma_y^2}$"
     )
     seen = np.zeros(log.num_steps + 1, dtype=bool)
     seen[log.meas_step] = True
-    ax_err.plot(t[seen], np.zeros(seen.sum()), "|", color="gray", ms=6, label="steps with readings")
-    ax_err.set_xlabel(t_label)
-    ax_err.set_ylabel("[m] (linear below 0.1, log above)")
+    ax_err.plot(t[seen], np.zeros(seen.sum()), "|", color="0.5", ms=6, label="steps with readings")
     ax_err.set_yscale("symlog", linthresh=0.1)
-    ax_err.set_title("position error and position uncertainty")
-    ax_err.grid(alpha=0.3)
-    ax_err.legend(loc="upper left", fontsize=8)
+    style_axes(
+        ax_err,
+        xlabel=t_label,
+        ylabel="position error, position std [m]",
+        title="position error and uncertainty (y: linear below 0.1 m, log above)",
+    )
+    _legend_below(ax_err, ncols=2)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, fontsize=TITLE_PT + 1)
     return fig
