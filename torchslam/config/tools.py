@@ -62,9 +62,21 @@ class SweepC3Config:
     dry_run: bool = False  # print the commands, run nothing
 
 
+@dataclass
+class AggregateConfig:
+    """Top level of ``conf/aggregate.yaml``."""
+
+    sweep: str = MISSING  # a multirun directory (hydra.sweep.dir) of train/psdp.py or train/evaluate.py
+    x: str | None = None  # the swept key on the plot's x axis (default: the first key that differs)
+    metrics: list[str] = field(default_factory=list)  # columns to plot (default: the win rates / cv values)
+    out: str | None = None  # directory of aggregate.csv and aggregate.png (default: the sweep directory)
+    dpi: int = 150
+
+
 def register(cs: ConfigStore | None = None) -> None:
     cs = ConfigStore.instance() if cs is None else cs
     sim.register(cs)
     cs.store(name="refit_schema", node=RefitConfig)
     cs.store(name="probe_turn_schema", node=ProbeTurnConfig)
     cs.store(name="sweep_c3_schema", node=SweepC3Config)
+    cs.store(name="aggregate_schema", node=AggregateConfig)
