@@ -206,40 +206,40 @@ def test_figure_commands_read_runs_in_process(checkpoint, tmp_path, compose_conf
     checkpoint (torchslam.runs.Checkpoint) and simulate or time it."""
     from train import figures
 
+    def draw(*overrides):
+        figures.draw(compose_config("figures", list(overrides)))
+
     ev = tmp_path / "ev"
     _evaluate(compose_config, ev, [f"checkpoint={checkpoint}", f"baseline={checkpoint}"] + SMALL_EVAL)
-    figures.main(["summary", "--run", str(ev), "--out", str(tmp_path / "s.png")])
-    figures.main(["c6", "--run", str(ev), "--out", str(tmp_path / "c6.png")])
+    draw("figure=summary", f"run={ev}", f"out={tmp_path / 's.png'}")
+    draw("figure=c6", f"run={ev}", f"out={tmp_path / 'c6.png'}")
     sweep = tmp_path / "sweep"
     for i, n in enumerate((3, 6)):
-        _evaluate(
-            compose_config,
-            sweep / str(i),
-            [f"checkpoint={checkpoint}", f"world.num_landmarks={n}"] + SMALL_EVAL,
-        )
-    figures.main(["fig3", "--runs", str(sweep), "--out", str(tmp_path / "f3.png")])
-    figures.main(
-        ["fig4", "--checkpoint", str(checkpoint), "--trials", "3", "--out", str(tmp_path / "f4.png")]
-    )
-    figures.main(["timing", "--runs", str(checkpoint)])
+        ov = [f"checkpoint={checkpoint}", f"world.num_landmarks={n}"] + SMALL_EVAL
+        _evaluate(compose_config, sweep / str(i), ov)
+    draw("figure=fig3", f"sweep={sweep}", f"out={tmp_path / 'f3.png'}")
+    draw("figure=fig4", f"checkpoint={checkpoint}", "trials=3", f"out={tmp_path / 'f4.png'}")
+    draw("figure=timing", f"runs=[{checkpoint}]")
     out = capsys.readouterr().out
     assert "| rl_vs_baseline |" in out and "paired difference rl - baseline" in out
     assert "| 3 | 4 |" in out and "| 6 | 4 |" in out  # fig3 rows: landmarks, trials
     assert f"| {checkpoint} | 1 | 16 | 6 |" in out  # timing: run, horizon, m1, actions
     for name in ("s.png", "c6.png", "f3.png", "f4.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    with pytest.raises(SystemExit, match="equals the checkpoint's training seed"):
-        figures.main(
-            [
-                "fig4",
-                "--checkpoint",
-                str(checkpoint),
-                "--seed",
-                str(TRAIN_SEED),
-                "--out",
-                str(tmp_path / "x.png"),
-            ]
-        )
+    for overrides, needle in (
+        (
+            ["figure=fig4", f"checkpoint={checkpoint}", f"seed={TRAIN_SEED}", f"out={tmp_path / 'x.png'}"],
+            "seed: 0 equals",
+        ),
+        (["figure=fig5", f"run={ev}"], "figure: must be one of"),
+        (["figure=summary", f"out={tmp_path / 'x.png'}"], "run: required for figure=summary"),
+        (
+            ["figure=c6", f"run={sweep / '0'}", f"out={tmp_path / 'x.png'}"],
+            "run: .* was not evaluated with baseline",
+        ),
+    ):
+        with pytest.raises(ValueError, match=f"^{needle}"):
+            draw(*overrides)
 
 
 SMALL_EVAL = ["eval.trials=4", "eval.waypoints=1", "seed=3", "plot.enabled=false", "plot.example_trial=0"]

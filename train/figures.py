@@ -1,13 +1,13 @@
 #!/usr/bin/env python
 """The paper's figures from evaluation runs (``train/evaluate.py``); exact commands in docs/results.md.
 
-    python train/figures.py fig3 --runs logs/paper/eval_fig3 --out docs/figures/fig3.png       # Fig. 3, C1/C2
-    python train/figures.py summary --run logs/paper/eval_fig5a --out docs/figures/fig5a.png   # Fig. 5a, C4
-    python train/figures.py summary --run logs/paper/eval_fig5b --out docs/figures/fig5b.png   # Fig. 5b, C5
-    python train/figures.py c6 --run logs/paper/eval_c6 --out docs/figures/c6.png              # C6
-    python train/figures.py fig4 --checkpoint logs/paper/four_step --seed 1 --trial 0 \
-        --out docs/figures/fig4.png                                                            # Fig. 4, C8
-    python train/figures.py timing --runs logs/paper/one_step logs/paper/four_step             # C7
+    python train/figures.py figure=fig3 sweep=logs/paper/eval_fig3 out=docs/figures/fig3.png    # Fig. 3, C1/C2
+    python train/figures.py figure=summary run=logs/paper/eval_fig5a out=docs/figures/fig5a.png # Fig. 5a, C4
+    python train/figures.py figure=summary run=logs/paper/eval_fig5b out=docs/figures/fig5b.png # Fig. 5b, C5
+    python train/figures.py figure=c6 run=logs/paper/eval_c6 out=docs/figures/c6.png            # C6
+    python train/figures.py figure=fig4 checkpoint=logs/paper/four_step seed=1 trial=0 \
+        out=docs/figures/fig4.png                                                               # Fig. 4, C8
+    python train/figures.py figure=timing runs=[logs/paper/one_step,logs/paper/four_step]       # C7
 
 ``fig3``, ``summary`` and ``c6`` only read ``metrics.json`` files and print the numbers they plot as a
 Markdown table. ``map_trace`` / ``map_sse`` are over all n landmarks (an unseen one at the world's prior),
@@ -15,21 +15,28 @@ Markdown table. ``map_trace`` / ``map_sse`` are over all n landmarks (an unseen 
 only the mapped ones under the plain names, and is read with them moved to ``*_mapped`` (all-n: NaN).
 ``fig4`` simulates: it evaluates the checkpoint (with its training config) on the trials
 of ``train/evaluate.py ... seed=<seed> eval.trials=<trials> eval.waypoints=4`` (same trials, same noise)
-and draws trial ``--trial`` learned vs hand with pose and landmark covariance ellipses. Fig. 1 / C3 is
+and draws trial ``trial`` learned vs hand with pose and landmark covariance ellipses. Fig. 1 / C3 is
 ``train/sweep_c3.py``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
+import hydra
 import numpy as np
 import torch
+from hydra.utils import to_absolute_path
+from omegaconf import DictConfig, OmegaConf
+
+from torchslam.config import build, tools
+
+tools.register()
 
 METRIC_COLUMNS = (
     "pose_trace",
@@ -71,7 +78,7 @@ def read_metrics(path: Path) -> dict[str, Any]:
 def load_metrics(run: Path) -> dict[str, Any]:
     path = run / "metrics.json" if run.is_dir() else run
     if not path.is_file():
-        raise SystemExit(f"error: --run: no metrics.json in {run}")
+        raise build.ConfigError(f"run: no metrics.json in {run}")
     return read_metrics(path)
 
 
@@ -79,7 +86,7 @@ def sweep_metrics(runs: Path) -> list[dict[str, Any]]:
     """Every job's metrics.json of an evaluation multirun directory (sorted by path)."""
     found = sorted(runs.glob("*/metrics.json"))
     if not found:
-        raise SystemExit(f"error: --runs: no */metrics.json under {runs}")
+        raise build.ConfigError(f"sweep: no */metrics.json under {runs}")
     return [read_metrics(p) for p in found]
 
 
@@ -109,7 +116,7 @@ def save(fig, out: Path, dpi: int) -> None:
     print(f"wrote {out}")
 
 
-def cmd_summary(args: argparse.Namespace) -> None:
+def cmd_summary(args: SimpleNamespace) -> None:
     from torchslam.plotting.evaluation import plot_summary
 
     m = load_metrics(args.run)
@@ -120,10 +127,10 @@ def cmd_summary(args: argparse.Namespace) -> None:
     save(fig, args.out, args.dpi)
 
 
-def cmd_c6(args: argparse.Namespace) -> None:
+def cmd_c6(args: SimpleNamespace) -> None:
     m = load_metrics(args.run)
     if "rl_vs_baseline" not in m["comparisons"]:
-        raise SystemExit(f"error: --run: {args.run} was not evaluated with baseline=<checkpoint>")
+        raise build.ConfigError(f"run: {args.run} was not evaluated with baseline=<checkpoint>")
     args.comparison = args.comparison or "rl_vs_baseline"
     cmd_summary(args)
     c = m["comparisons"]["rl_vs_baseline"]
@@ -132,7 +139,7 @@ def cmd_c6(args: argparse.Namespace) -> None:
         print(f"  {k}: {c['difference_mean'][k]:.4g} +- {c['difference_sem'][k]:.2g}")
 
 
-def cmd_fig3(args: argparse.Namespace) -> None:
+def cmd_fig3(args: SimpleNamespace) -> None:
     from torchslam.plotting.evaluation import plot_sweep
 
     rows = sweep_metrics(args.runs)
@@ -163,8 +170,8 @@ def cmd_fig3(args: argparse.Namespace) -> None:
     save(fig, args.out, args.dpi)
 
 
-def cmd_fig4(args: argparse.Namespace) -> None:
-    from torchslam.config import build
+def cmd_fig4(args: SimpleNamespace) -> None:
+
     from torchslam.config.evaluate import effective_sim_config
     from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
     from torchslam.plotting.evaluation import episode_pair
@@ -176,12 +183,12 @@ def cmd_fig4(args: argparse.Namespace) -> None:
     try:
         ckpt = Checkpoint.open(args.checkpoint, dtype=torch.float64)
     except PolicyFileError as e:
-        raise SystemExit(f"error: --checkpoint: {e}") from None
+        raise build.ConfigError(f"checkpoint: {e}") from None
     policy = ckpt.policy
     if not 0 <= args.trial < args.trials:
-        raise SystemExit(f"error: --trial: must be in [0, --trials = {args.trials}), got {args.trial}")
+        raise build.ConfigError(f"trial: must be in [0, trials = {args.trials}), got {args.trial}")
     if ckpt.training_seed == args.seed:
-        raise SystemExit(f"error: --seed: {args.seed} equals the checkpoint's training seed")
+        raise build.ConfigError(f"seed: {args.seed} equals the checkpoint's training seed")
     cfg = effective_sim_config(ckpt.config, {})
     sim = build.simulator(**{g: cfg[g] for g in ("noise", "sensor", "controller", "filter")})
     world = build.world_settings(cfg["world"])
@@ -213,7 +220,7 @@ def cmd_fig4(args: argparse.Namespace) -> None:
     save(fig, args.out, args.dpi)
 
 
-def cmd_timing(args: argparse.Namespace) -> None:
+def cmd_timing(args: SimpleNamespace) -> None:
     from torchslam.mdp import waypoint_features
     from torchslam.runs import Checkpoint
 
@@ -244,49 +251,41 @@ def cmd_timing(args: argparse.Namespace) -> None:
         )
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True)
+FIGURES = {"summary": "run", "c6": "run", "fig3": "sweep", "fig4": "checkpoint", "timing": "runs"}
 
-    def common(sp: argparse.ArgumentParser, out: bool = True) -> None:
-        if out:
-            sp.add_argument(
-                "--out", type=Path, required=True, help="PNG to write, e.g. docs/figures/fig3.png"
-            )
-            sp.add_argument("--dpi", type=int, default=150)
-            sp.add_argument("--title", default="")
 
-    s = sub.add_parser("summary", help="bar chart of one evaluation (Fig. 5a, 5b)")
-    s.add_argument("--run", type=Path, required=True, help="evaluation run directory")
-    s.add_argument("--comparison", default=None, help="e.g. rl_vs_hand (default: the first)")
-    common(s)
-    s.set_defaults(func=cmd_summary)
-    s = sub.add_parser("c6", help="four-step vs iterated one-step (evaluate.py baseline=<run>)")
-    s.add_argument("--run", type=Path, required=True)
-    s.add_argument("--comparison", default=None)
-    common(s)
-    s.set_defaults(func=cmd_c6)
-    s = sub.add_parser("fig3", help="means and win rates over landmark counts (an evaluate.py multirun)")
-    s.add_argument("--runs", type=Path, required=True, help="the multirun's hydra.sweep.dir")
-    common(s)
-    s.set_defaults(func=cmd_fig3)
-    s = sub.add_parser("fig4", help="one trial, learned vs hand, with covariance ellipses")
-    s.add_argument("--checkpoint", type=Path, required=True)
-    s.add_argument("--seed", type=int, default=1, help="eval seed (as evaluate.py seed=)")
-    s.add_argument("--trials", type=int, default=300, help="as evaluate.py eval.trials (same trials)")
-    s.add_argument("--waypoints", type=int, default=4)
-    s.add_argument("--trial", type=int, default=0)
-    s.add_argument("--iterate", default="receding", choices=("receding", "restart"))
-    s.add_argument("--ellipse-every", type=int, default=8)
-    s.add_argument("--num-threads", type=int, default=1)
-    common(s)
-    s.set_defaults(func=cmd_fig4)
-    s = sub.add_parser("timing", help="training and classification times of PSDP runs (C7)")
-    s.add_argument("--runs", type=Path, nargs="+", required=True)
-    s.set_defaults(func=cmd_timing)
-    args = p.parse_args(argv)
-    args.func(args)
+def draw(cfg: DictConfig) -> None:
+    """The figure (or table) ``cfg.figure`` asks for; paths relative to the launch directory."""
+    c = OmegaConf.to_object(cfg)
+    if c.figure not in FIGURES:
+        raise build.ConfigError(f"figure: must be one of {', '.join(FIGURES)}, got {c.figure}")
+    need = FIGURES[c.figure]
+    if not getattr(c, need):
+        raise build.ConfigError(f"{need}: required for figure={c.figure}")
+    if c.figure != "timing" and not c.out:
+        raise build.ConfigError(
+            f"out: required for figure={c.figure} (a PNG, e.g. docs/figures/{c.figure}.png)"
+        )
+
+    def path(p: str | None) -> Path | None:
+        return None if p is None else Path(to_absolute_path(p))
+
+    args = SimpleNamespace(**vars(c))
+    args.run, args.checkpoint, args.out = path(c.run), path(c.checkpoint), path(c.out)
+    args.runs = [path(p) for p in c.runs] if c.figure == "timing" else path(c.sweep)
+    {"summary": cmd_summary, "c6": cmd_c6, "fig3": cmd_fig3, "fig4": cmd_fig4, "timing": cmd_timing}[
+        c.figure
+    ](args)
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="figures")
+def main(cfg: DictConfig) -> None:
+    try:
+        draw(cfg)
+    except ValueError as e:  # ConfigError: a bad value, named with its key
+        print("error: " + " ".join(str(e).split()), file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

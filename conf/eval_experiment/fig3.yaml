@@ -3,7 +3,7 @@
 # Run as a multirun (-m): one job per landmark count (hydra.sweeper.params below).
 #   python train/evaluate.py -m eval_experiment=fig3 checkpoint=logs/paper/one_step seed=1 \
 #       hydra.sweep.dir=logs/paper/eval_fig3
-#   python train/figures.py fig3 --runs logs/paper/eval_fig3 --out docs/figures/fig3.png
+#   python train/figures.py figure=fig3 sweep=logs/paper/eval_fig3 out=docs/figures/fig3.png
 eval:
   trials: 300
   waypoints: 1

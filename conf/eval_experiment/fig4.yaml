@@ -4,7 +4,7 @@
 # of the Fig. 5b evaluation.
 #   python train/evaluate.py eval_experiment=fig4 checkpoint=logs/paper/four_step seed=1 plot.example_trial=0 \
 #       hydra.run.dir=logs/paper/eval_fig4
-#   python train/figures.py fig4 --checkpoint logs/paper/four_step --seed 1 --trial 0 --out docs/figures/fig4.png
+#   python train/figures.py figure=fig4 checkpoint=logs/paper/four_step seed=1 trial=0 out=docs/figures/fig4.png
 eval:
   trials: 300
   waypoints: 4

@@ -73,6 +73,28 @@ class AggregateConfig:
     dpi: int = 150
 
 
+@dataclass
+class FiguresConfig:
+    """Top level of ``conf/figures.yaml``: which figure, and the inputs it reads."""
+
+    figure: str = MISSING  # summary, c6, fig3, fig4 or timing
+    run: str | None = None  # summary, c6: an evaluation run directory
+    sweep: str | None = None  # fig3: an evaluation multirun (its hydra.sweep.dir)
+    checkpoint: str | None = None  # fig4: a PSDP run directory
+    runs: list[str] = field(default_factory=list)  # timing: PSDP run directories
+    out: str | None = None  # the PNG to write (not for timing)
+    dpi: int = 150
+    title: str = ""
+    comparison: str | None = None  # summary, c6: e.g. rl_vs_hand (default: the first)
+    seed: int = 1  # fig4: eval seed (as evaluate.py seed=)
+    trials: int = 300  # fig4: as evaluate.py eval.trials (the same trials)
+    waypoints: int = 4  # fig4
+    trial: int = 0  # fig4: the trial drawn
+    iterate: str = "receding"  # fig4: receding or restart
+    ellipse_every: int = 8  # fig4: [steps] pose ellipses along the path
+    num_threads: int = 1
+
+
 def register(cs: ConfigStore | None = None) -> None:
     cs = ConfigStore.instance() if cs is None else cs
     sim.register(cs)
@@ -80,3 +102,4 @@ def register(cs: ConfigStore | None = None) -> None:
     cs.store(name="probe_turn_schema", node=ProbeTurnConfig)
     cs.store(name="sweep_c3_schema", node=SweepC3Config)
     cs.store(name="aggregate_schema", node=AggregateConfig)
+    cs.store(name="figures_schema", node=FiguresConfig)
