@@ -132,6 +132,12 @@ def test_end_to_end_writes_every_key_in_range(checkpoint, tmp_path):
     for f in ("summary.png", "example_trial.png"):
         assert (tmp_path / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "tb").iterdir())
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(tmp_path / "tb"))
+    ea.Reload()  # one number per run goes to the HParams tab; per-leg curves stay curves
+    assert "_hparams_/session_start_info" in ea.PluginTagToContent("hparams")
+    assert len(ea.Scalars("eval/per_leg/win_rate/pose_trace")) == 2
     with np.load(tmp_path / "trials.npz") as z:
         assert z["rl/pose_trace"].shape == (10,) and z["hand/per_leg/map_sse"].shape == (2, 10)
         np.testing.assert_allclose(z["rl/pose_trace"].mean(), m["rl"]["pose_trace"])

@@ -52,6 +52,14 @@ def _check_run(run_dir, policy):
     assert manifest["config"]["psdp"]["m1"] == 24 and manifest["num_actions"] == 8
     assert 50 < manifest["peak_rss_mib"] < 16384
     assert any(p.name.startswith("events.out.tfevents") for p in (run_dir / "tb").iterdir())
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(run_dir / "tb"))
+    ea.Reload()  # the HParams tab: the run's settings and step 1's numbers, comparable across a sweep
+    assert "_hparams_/session_start_info" in ea.PluginTagToContent("hparams")
+    assert {"hparams/value_policy_mean", "hparams/wall_seconds", "train/train_accuracy"} <= set(
+        ea.Tags()["scalars"]
+    )
     assert (run_dir / "examples.png").stat().st_size > 1000
     assert (run_dir / "config.yaml").is_file()  # the run's resolved config, written once
     pol = torchslam.load_policy(run_dir)

@@ -75,6 +75,16 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def hparams(config: dict[str, Any]) -> dict[str, bool | int | float | str]:
+    """The scalar values of a nested config under dotted keys (what TensorBoard's HParams plugin takes:
+    lists become strings, ``None`` the string ``"None"``).
+
+    >>> hparams({"psdp": {"m1": 10, "labels": "argmax"}, "filter": {"gate_prob": None, "std": [0.1, 0.2]}})
+    {'psdp.m1': 10, 'psdp.labels': 'argmax', 'filter.gate_prob': 'None', 'filter.std': '[0.1, 0.2]'}
+    """
+    return {k: v if isinstance(v, (bool, int, float, str)) else str(v) for k, v in flatten(config).items()}
+
+
 def config_differences(
     saved: dict[str, Any], current: dict[str, Any], ignore: Iterable[str] = RESUME_FREE_KEYS
 ) -> list[str]:

@@ -17,6 +17,7 @@ unless ``hydra.run.dir=...``). Keys of metrics.json: docs/evaluation.md.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import sys
@@ -33,7 +34,7 @@ from torchslam.config import build
 from torchslam.config import evaluate as schema
 from torchslam.evaluation import eval_seeds, evaluate, sample_trials, trial_arrays, verdict
 from torchslam.policy.io import atomic_write_bytes, atomic_write_json, npz_bytes
-from torchslam.runs import RunExistsError, check_evaluation_dir, discard_unused, flatten
+from torchslam.runs import RunExistsError, check_evaluation_dir, discard_unused, flatten, hparams
 
 log = logging.getLogger("evaluate")
 schema.register()
@@ -110,9 +111,15 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
     writer = SummaryWriter(str(run_dir / "tb"))
     writer.add_text("config", "```\n" + json.dumps(metrics["config"], indent=1, default=str) + "\n```", 0)
-    for k, v in flatten({k: summary[k] for k in ("win_rate", *sides)}).items():
-        if isinstance(v, (int, float)) and ".per_leg" not in k:
-            writer.add_scalar("eval/" + k.replace(".", "/"), v, 0)
+    # one number per run: in the HParams tab, comparable across the runs of a sweep (not single-point curves)
+    point = {
+        "eval/" + k.replace(".", "/"): v
+        for k, v in flatten({k: summary[k] for k in ("win_rate", *sides)}).items()
+        if isinstance(v, (int, float)) and ".per_leg" not in k and ".per_leg_sem" not in k
+    }
+    setting = {"checkpoint": ev.checkpoint, "baseline": ev.baseline, "seed": ev.seed}
+    setting.update(hparams({"eval": dataclasses.asdict(ev.eval), **schema.as_plain(job.sim_cfg)}))
+    writer.add_hparams(setting, point, run_name=".")
     per_leg = {f"{side}/{m}": vals for side in sides for m, vals in summary[side]["per_leg"].items()}
     per_leg.update(
         {f"win_rate/{m}": v for m, v in summary["comparisons"]["rl_vs_hand"]["per_leg_win_rate"].items()}

@@ -39,6 +39,7 @@ from torchslam.runs import (
     RunExistsError,
     TrainingRun,
     discard_unused,
+    hparams,
     policy_header,
     read_manifest,
 )
@@ -52,6 +53,9 @@ OmegaConf.register_new_resolver(
 SCALARS = ("train_accuracy", "value_best_mean", "value_label_mean", "value_policy_mean")
 SCALARS += ("value_all_actions_mean", "value_hand_mean", "policy_beats_hand_fraction", "distinct_labels")
 SCALARS += ("capped_legs", "value_std")
+# step 1's numbers, the whole policy's: the HParams tab's metrics
+FINAL = ("value_policy_mean", "value_hand_mean", "policy_beats_hand_fraction", "cv_value_policy_mean")
+FINAL += ("cv_policy_beats_hand_fraction", "cv_accuracy", "train_accuracy")
 
 
 def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> TrainingRun:
@@ -112,6 +116,12 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     learner = job.learner(progress=Progress(T, run.next_step, c.psdp.m1, c.log_every_s, log.info))
     policy = learner.train(on_step, start_from=run.learned)
     run.finish(time.perf_counter() - t_start)
+    # the run's settings and final numbers in the HParams tab, comparable across the jobs of a sweep
+    first = run.manifest["steps"]["1"]
+    final = {f"hparams/{k}": first[k] for k in FINAL if isinstance(first.get(k), (int, float))}
+    writer.add_hparams(
+        hparams(resolved), {**final, "hparams/wall_seconds": run.manifest["wall_seconds"]}, run_name="."
+    )
 
     # 4. example trajectories, learned vs hand on the same trials
     if c.example_episodes > 0:
