@@ -84,6 +84,10 @@ def test_library_errors_gain_the_key_path():
         (["noise.sigma_theta=-0.1"], "noise.sigma_theta: must be finite and >= 0, got -0.1"),
         (["sensor.sigma_range=0"], "sensor.sigma_range: must be finite and > 0"),
         (["sensor.min_range=9"], "sensor.min_range: must be <= sensor.max_range=6.0, got 9.0"),
+        (
+            ["sensor.noise_model=relative"],
+            "sensor.noise_model: must be one of 'constant', 'proportional', got 'relative'",
+        ),
         (["world.min_travel=40"], "world.max_travel: must be finite, > 0 and >= world.min_travel=40.0"),
         (["world.min_travel=30", "world.max_travel=40"], "world.min_travel: 30.0 m cannot fit"),
         (["world.num_landmarks=-1"], "world.num_landmarks: must be an integer >= 0, got -1"),

@@ -13,21 +13,31 @@ import torch
 import torch.nn.functional as F
 from scipy.stats import chi2
 
-from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor, initial_belief, landmark_errors
+from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor, csrc, initial_belief, landmark_errors
 
 F64 = torch.float64
 
 SIG_T, SIG_TH, FLOOR_T, FLOOR_TH = 0.05, 0.1, 0.01, 0.005  # [m/m, rad/rad, m, rad]
 SIG_R, SIG_B = 0.1, 0.035  # [m, rad]
+SIG_R_PROP = 0.03  # [m/m] range std per metre of range of the proportional noise model
 
 
 def _models(
-    gate_prob: float | None = None, joseph: str = "expanded", update: str = "sequential", **motion_kw: float
+    gate_prob: float | None = None,
+    joseph: str = "expanded",
+    update: str = "sequential",
+    noise_model: str = "constant",
+    backend: str = "auto",
+    **motion_kw: float,
 ) -> tuple[MotionModel, RangeBearingSensor, EKFSLAM]:
     kw = dict(sigma_trans=SIG_T, sigma_theta=SIG_TH, floor_trans=FLOOR_T, floor_theta=FLOOR_TH) | motion_kw
     motion = MotionModel(**kw)
-    sensor = RangeBearingSensor(sigma_range=SIG_R, sigma_bearing=SIG_B, max_range=4.0)
-    return motion, sensor, EKFSLAM(motion, sensor, gate_prob=gate_prob, joseph=joseph, update=update)
+    sig_r = SIG_R if noise_model == "constant" else SIG_R_PROP
+    sensor = RangeBearingSensor(
+        sigma_range=sig_r, sigma_bearing=SIG_B, max_range=4.0, noise_model=noise_model
+    )
+    ekf = EKFSLAM(motion, sensor, gate_prob=gate_prob, joseph=joseph, update=update, backend=backend)
+    return motion, sensor, ekf
 
 
 def _random_belief(init: torch.Tensor, dtype: torch.dtype, seed: int) -> Belief:
@@ -65,10 +75,12 @@ def _assert_uninit_rows_zero(belief: Belief) -> None:
 
 
 # (a) gradients ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("noise_model", ["constant", "proportional"])
 @pytest.mark.parametrize("joseph", ["expanded", "full"])
-def test_gradcheck_one_step(joseph: str) -> None:
-    """predict + update (one landmark fused, one initialised) wrt prior mean, cov, control, measurement."""
-    _, sensor, ekf = _models(joseph=joseph)
+def test_gradcheck_one_step(joseph: str, noise_model: str) -> None:
+    """predict + update (one landmark fused, one initialised) wrt prior mean, cov, control, measurement;
+    the proportional R depends on the prior mean (predicted range) and the measurement (initialisation)."""
+    _, sensor, ekf = _models(joseph=joseph, noise_model=noise_model)
     init = torch.tensor([[True, False], [True, False]])
     prior = _random_belief(init, F64, seed=0)
     mean0 = prior.mean.clone()
@@ -175,11 +187,19 @@ class DenseEKF:
     """Textbook EKF-SLAM (Thrun et al., Table 10.1 with state augmentation), numpy float64.
 
     The state grows as landmarks are first seen: ``[x, y, theta, m_(order[0]), m_(order[1]), ...]``.
+    ``sig_r_prop``: the range-proportional noise model instead, ``R(r) = diag((sig_r_prop r)^2, SIG_B^2)``
+    at the predicted range ``r`` in the update and at the measured range in the initialisation.
     """
 
-    def __init__(self, mu: np.ndarray, P: np.ndarray, order: list[int]) -> None:
+    def __init__(
+        self, mu: np.ndarray, P: np.ndarray, order: list[int], sig_r_prop: float | None = None
+    ) -> None:
         self.mu, self.P, self.order = mu.copy(), P.copy(), list(order)
         self.R = np.diag([SIG_R**2, SIG_B**2])
+        self.sig_r_prop = sig_r_prop
+
+    def _R(self, r: float) -> np.ndarray:
+        return self.R if self.sig_r_prop is None else np.diag([(self.sig_r_prop * r) ** 2, SIG_B**2])
 
     def predict(self, u: np.ndarray, sig: tuple[float, float, float, float]) -> None:
         s_t, s_th, f_t, f_th = sig
@@ -209,14 +229,15 @@ class DenseEKF:
                 H = np.zeros((2, n))
                 H[:, :3] = [[-dx / r, -dy / r, 0.0], [dy / q, -dx / q, -1.0]]
                 H[:, k : k + 2] = [[dx / r, dy / r], [-dy / q, dx / q]]
-                S = H @ self.P @ H.T + self.R
+                R = self._R(r)  # at the predicted range
+                S = H @ self.P @ H.T + R
                 K = self.P @ H.T @ np.linalg.inv(S)
                 nu = z[j] - zhat
                 nu[1] = _wrap(nu[1])
                 nis.append(float(nu @ np.linalg.inv(S) @ nu))
                 self.mu = self.mu + K @ nu
                 A = np.eye(n) - K @ H
-                self.P = A @ self.P @ A.T + K @ self.R @ K.T
+                self.P = A @ self.P @ A.T + K @ R @ K.T
             else:
                 r, b = z[j]
                 a = self.mu[2] + b
@@ -225,7 +246,7 @@ class DenseEKF:
                 Gz = np.array([[math.cos(a), -r * math.sin(a)], [math.sin(a), r * math.cos(a)]])
                 Gfull = np.zeros((2, n))
                 Gfull[:, :3] = Gx
-                Pmm = Gx @ self.P[:3, :3] @ Gx.T + Gz @ self.R @ Gz.T
+                Pmm = Gx @ self.P[:3, :3] @ Gx.T + Gz @ self._R(r) @ Gz.T  # at the measured range
                 cross = Gfull @ self.P
                 self.P = np.block([[self.P, cross.T], [cross, Pmm]])
                 self.mu = np.concatenate((self.mu, m))
@@ -292,6 +313,38 @@ def test_equals_dense_textbook_ekf(simulate, ring_landmarks, case: str) -> None:
         # theta stays deterministic: its row and column of the covariance are exactly zero
         assert (belief.cov[:, 2] == 0).all() and (belief.cov[:, :, 2] == 0).all()
         torch.testing.assert_close(belief.mean[:, 2], start[:, 2], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("backend", ["torch", "cpp"])
+def test_proportional_noise_equals_dense_textbook_ekf(simulate, ring_landmarks, backend: str) -> None:
+    """The range-proportional noise model against the dense reference with ``R`` at the predicted range
+    (update) and at the measured range (initialisation), multi-step, to 1e-9, on either backend (``cpp``:
+    the fused compiled step; skipped where it cannot be built). The joint update: test_ekf_joint.py."""
+    if backend == "cpp" and (csrc.disabled() or csrc.ekf_extension() is None):
+        pytest.skip(f"compiled EKF update unavailable: {csrc.ekf_extension_error()}")
+    B, L, steps = 3, 6, 30
+    gen = torch.Generator().manual_seed(8)
+    sig = (SIG_T, SIG_TH, FLOOR_T, FLOOR_TH)
+    pose_cov = torch.diag(torch.tensor([0.01, 0.02, 0.003], dtype=F64))
+    start = torch.tensor([[0.0, 0.0, 0.0], [1.0, -1.0, 2.0], [-2.0, 0.5, -2.5]], dtype=F64)
+    motion, sensor, ekf = _models(noise_model="proportional", backend=backend)
+    landmarks = ring_landmarks(B, L, F64)
+    drive = simulate(motion, sensor, landmarks, start, steps, gen)
+    belief = initial_belief(start, pose_cov, L)
+    refs = [DenseEKF(start[b].numpy(), pose_cov.numpy(), [], sig_r_prop=SIG_R_PROP) for b in range(B)]
+    fused = 0
+    for k in range(steps):
+        with torch.no_grad():
+            belief, info = ekf.step(belief, drive.controls[k], drive.z[k], drive.visible[k])
+        for b, ref in enumerate(refs):
+            ref.predict(drive.controls[k, b].numpy(), sig)
+            nis = ref.update(drive.z[k, b].numpy(), drive.visible[k, b].numpy())
+            mu, P = ref.slots(L)
+            _assert_close_scaled(belief.mean[b], mu, 1e-9)
+            _assert_close_scaled(belief.cov[b], P, 1e-9)
+            _assert_close_scaled(info.nis[b][info.updated[b]], np.array(nis), 1e-9)
+            fused += len(nis)
+    assert fused > 100 and belief.initialized.sum() >= B * L // 2
 
 
 @pytest.mark.parametrize("theta_var", [0.0, 0.01])

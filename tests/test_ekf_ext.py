@@ -44,9 +44,16 @@ def _close(a, b, tol):
     assert err <= tol, f"max relative difference {err:.2e} > {tol:.0e}"
 
 
-def _run_pair(dtype, gate_prob, setting, B=64, L=10, steps=50, seed=7):
-    """Torch and compiled filters through the same ``steps`` of a benchmark drive; yields both results."""
-    motion, sensor, P0 = models()
+def _proportional_sensor():
+    """The default sensor with the range-proportional noise model (3 cm of range std per metre)."""
+    return RangeBearingSensor(sigma_range=0.03, max_range=6.0, noise_model="proportional")
+
+
+def _run_pair(dtype, gate_prob, setting, B=64, L=10, steps=50, seed=7, sensor=None):
+    """Torch and compiled filters through the same ``steps`` of a benchmark drive; yields both results.
+    ``sensor``: the truth's and both filters' (default: the benchmark's)."""
+    motion, default_sensor, P0 = models()
+    sensor = default_sensor if sensor is None else sensor
     drive = Drive(B, L, SETTINGS[setting], motion, sensor, seed=seed)
     bel = start_belief(drive, L, P0, dtype, "cpu")
     ref = EKFSLAM(motion, sensor, gate_prob=gate_prob, backend="torch")
@@ -254,11 +261,15 @@ def counting(ext, monkeypatch):
 FIELDS = ("innovation", "nis", "updated", "initialized", "gated")
 
 
-def _run_fused_pair(dtype, gate_prob, setting, floors=(0.01, 0.02), B=64, L=10, steps=50, seed=11):
+def _run_fused_pair(
+    dtype, gate_prob, setting, floors=(0.01, 0.02), B=64, L=10, steps=50, seed=11, sensor=None
+):
     """The torch reference (predict, then update of ``visible & active``) and the fused compiled step
     through the same ``steps`` of a drive with nonzero noise floors and random ``active`` masks (about a
-    third of the filters inactive at each step); yields both results and ``active``."""
-    _, sensor, P0 = models()
+    third of the filters inactive at each step); yields both results and ``active``. ``sensor``: as in
+    :func:`_run_pair`."""
+    _, default_sensor, P0 = models()
+    sensor = default_sensor if sensor is None else sensor
     motion = MotionModel(0.05, 0.3, *floors)
     drive = Drive(B, L, SETTINGS[setting], motion, sensor, seed=seed)
     bel = start_belief(drive, L, P0, dtype, "cpu")
@@ -420,3 +431,52 @@ def test_other_devices_and_dtypes_take_the_torch_code(ext):
     assert ekf._extension(mean.half(), cov.half()) is None
     assert ekf._extension(mean, cov, torch.zeros(2, 2, dtype=F32)) is None
     assert ekf._extension(mean, cov.mT) is None  # not contiguous
+
+
+# the range-proportional noise model (R scaled to the predicted / measured range inside the kernels) ------
+@pytest.mark.parametrize("gate_prob", [None, 0.9])
+@pytest.mark.parametrize("setting", ["dense", "sparse"])
+def test_proportional_noise_compiled_equals_torch_float64(counting, gate_prob, setting):
+    """Both kernels (``sequential_update`` through ``update``, ``step`` through ``step``) equal the torch
+    reference to 1e-12 with the proportional noise model, and the fused step with inactive filters too."""
+    sensor = _proportional_sensor()
+    seen = {"updated": 0, "initialized": 0, "gated": 0}
+    counting.calls.clear()
+    for bt, it, bc, ic in _run_pair(F64, gate_prob, setting, sensor=sensor):
+        _assert_same_float64(bt, it, bc, ic, seen)
+    assert {"sequential_update", "step"} <= set(counting.calls)
+    assert seen["updated"] > 100 and seen["initialized"] > 50
+    assert (seen["gated"] > 0) == (gate_prob is not None)
+    seen = {"updated": 0, "initialized": 0, "gated": 0}
+    for bt, it, bc, ic, _ in _run_fused_pair(F64, gate_prob, setting, sensor=sensor):
+        _assert_same_float64(bt, it, bc, ic, seen)
+    assert seen["updated"] > 100 and seen["initialized"] > 50
+
+
+def test_proportional_noise_compiled_float32_within_tolerance(ext):
+    for bt, it, bc, ic in _run_pair(F32, 0.99, "dense", sensor=_proportional_sensor()):
+        assert torch.equal(bt.initialized, bc.initialized)
+        _close(bt.mean, bc.mean, F32_TOL)
+        _close(bt.cov, bc.cov, F32_TOL)
+        assert torch.equal(it.updated | it.gated, ic.updated | ic.gated)
+    assert bc.cov.dtype == F32 and torch.isfinite(bc.cov).all()
+
+
+def test_proportional_noise_changes_the_compiled_filter(ext):
+    """The kernels do apply the range scaling: the same drive through a compiled filter whose sensor has
+    the constant model with the same ``sigma_range`` gives a different posterior (the range std differs
+    by the range factor, up to 6x)."""
+    prop = _proportional_sensor()
+    const = RangeBearingSensor(sigma_range=0.03, max_range=6.0)
+    motion, _, P0 = models()
+    drive = Drive(16, 10, SETTINGS["dense"], motion, prop, seed=3)
+    bel = start_belief(drive, 10, P0, F64, "cpu")
+    data = [drive.next() for _ in range(10)]
+    out = {}
+    with torch.no_grad():
+        for name, sensor in (("prop", prop), ("const", const)):
+            b = bel
+            for u, z, vis in data:
+                b, _ = EKFSLAM(motion, sensor, backend="cpp").step(b, u, z, vis)
+            out[name] = b
+    assert float((out["prop"].cov - out["const"].cov).abs().max()) > 1e-4

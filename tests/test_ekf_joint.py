@@ -16,11 +16,20 @@ from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor
 
 F64 = torch.float64
 SIG_R, SIG_B = 0.1, 0.035  # [m, rad]
+SIG_R_PROP = 0.03  # [m/m] the proportional noise model's range std per metre of range
 
 
-def _ekf(update: str = "joint", gate_prob: float | None = None, joseph: str = "expanded") -> EKFSLAM:
+def _ekf(
+    update: str = "joint",
+    gate_prob: float | None = None,
+    joseph: str = "expanded",
+    noise_model: str = "constant",
+) -> EKFSLAM:
     motion = MotionModel(sigma_trans=0.05, sigma_theta=0.1, floor_trans=0.01, floor_theta=0.005)
-    sensor = RangeBearingSensor(sigma_range=SIG_R, sigma_bearing=SIG_B, max_range=6.0)
+    sig_r = SIG_R if noise_model == "constant" else SIG_R_PROP
+    sensor = RangeBearingSensor(
+        sigma_range=sig_r, sigma_bearing=SIG_B, max_range=6.0, noise_model=noise_model
+    )
     return EKFSLAM(motion, sensor, gate_prob=gate_prob, joseph=joseph, update=update)
 
 
@@ -59,9 +68,13 @@ def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
-def _dense_stacked(mu: np.ndarray, P: np.ndarray, z: np.ndarray, slots: list[int]):
+def _dense_stacked(
+    mu: np.ndarray, P: np.ndarray, z: np.ndarray, slots: list[int], sig_r_prop: float | None = None
+):
     """Textbook stacked EKF update (Thrun et al., Table 10.1 with all measurements at once): full ``H``
-    ``(2m, d)``, ``K = P H^T S^-1``, ``P' = (I - K H) P (I - K H)^T + K R K^T``; heading wrapped."""
+    ``(2m, d)``, ``K = P H^T S^-1``, ``P' = (I - K H) P (I - K H)^T + K R K^T``; heading wrapped.
+    ``sig_r_prop``: the proportional noise model, ``R`` block ``diag((sig_r_prop r)^2, SIG_B^2)`` at each
+    landmark's predicted range ``r``."""
     d, m = len(mu), len(slots)
     H, nu, R = np.zeros((2 * m, d)), np.zeros(2 * m), np.zeros((2 * m, 2 * m))
     for n, j in enumerate(slots):
@@ -73,7 +86,8 @@ def _dense_stacked(mu: np.ndarray, P: np.ndarray, z: np.ndarray, slots: list[int
         H[2 * n : 2 * n + 2, k : k + 2] = [[dx / r, dy / r], [-dy / q, dx / q]]
         nu[2 * n] = z[j, 0] - r
         nu[2 * n + 1] = _wrap(z[j, 1] - _wrap(math.atan2(dy, dx) - mu[2]))
-        R[2 * n : 2 * n + 2, 2 * n : 2 * n + 2] = np.diag([SIG_R**2, SIG_B**2])
+        s_r = SIG_R if sig_r_prop is None else sig_r_prop * r
+        R[2 * n : 2 * n + 2, 2 * n : 2 * n + 2] = np.diag([s_r**2, SIG_B**2])
     S = H @ P @ H.T + R
     K = P @ H.T @ np.linalg.inv(S)
     A = np.eye(d) - K @ H
@@ -105,6 +119,53 @@ def test_joint_equals_dense_stacked_ekf(joseph: str) -> None:
         np.testing.assert_allclose(post.mean[b].numpy(), mu, rtol=0, atol=1e-9)
         np.testing.assert_allclose(post.cov[b].numpy(), P, rtol=0, atol=1e-9)
     assert torch.equal(post.cov, post.cov.mT)
+
+
+@pytest.mark.parametrize("joseph", ["expanded", "full"])
+def test_proportional_joint_equals_dense_stacked_ekf(joseph: str) -> None:
+    """The range-proportional noise model: each landmark's ``R`` block at its predicted range."""
+    B, L = 4, 5
+    gen = torch.Generator().manual_seed(41)
+    init = torch.rand(B, L, generator=gen) < 0.8
+    init[0] = True
+    belief = _belief(init, seed=42)
+    ekf = _ekf(joseph=joseph, noise_model="proportional")
+    z = _measure(ekf, belief, seed=43, noise=3.0)
+    visible = init.clone()
+    post, info = ekf.update(belief, z, visible)
+    assert info.updated.sum(1).max() == L
+    for b in range(B):
+        slots = [j for j in range(L) if visible[b, j]]
+        mu, P = belief.mean[b].numpy(), belief.cov[b].numpy()
+        if slots:
+            mu, P = _dense_stacked(mu, P, z[b].numpy(), slots, sig_r_prop=SIG_R_PROP)
+        np.testing.assert_allclose(post.mean[b].numpy(), mu, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(post.cov[b].numpy(), P, rtol=0, atol=1e-9)
+
+
+def test_proportional_joint_equals_sequential_where_nothing_relinearises() -> None:
+    """Proportional noise model: at zero innovation (the predicted ranges, and so ``R``, are the same
+    in both) and for landmarks initialised at one step (``R`` at the measured range in both), joint ==
+    sequential."""
+    init = torch.ones(4, 5, dtype=torch.bool)
+    belief = _belief(init, seed=45)
+    seq, joint = _ekf("sequential", noise_model="proportional"), _ekf("joint", noise_model="proportional")
+    z = _measure(seq, belief, seed=46, noise=0.0)
+    visible = torch.rand(4, 5, generator=torch.Generator().manual_seed(47)) < 0.7
+    visible[0] = True
+    a, _ = seq.update(belief, z, visible)
+    b, _ = joint.update(belief, z, visible)
+    torch.testing.assert_close(b.mean, a.mean, rtol=0, atol=1e-12)
+    torch.testing.assert_close(b.cov, a.cov, rtol=0, atol=1e-12)
+    init = torch.tensor([[True, False, False, True], [False, False, False, False]])
+    belief = _belief(init, seed=48)
+    z = torch.tensor([[[2.0, 0.5], [2.5, 1.0], [5.0, -2.3], [1.0, 0.0]]], dtype=F64).expand(2, 4, 2)
+    visible = torch.tensor([[False, True, True, False], [True, True, True, False]])
+    a, ia = seq.update(belief, z, visible)
+    b, ib = joint.update(belief, z, visible)
+    assert ib.initialized.sum() == 5
+    torch.testing.assert_close(b.mean, a.mean, rtol=0, atol=1e-14)
+    torch.testing.assert_close(b.cov, a.cov, rtol=0, atol=1e-14)
 
 
 # (b) joint == sequential when the linearisation point does not move -----------------------------------
@@ -255,10 +316,11 @@ def test_new_landmarks_are_initialised_from_the_joint_posterior() -> None:
 
 
 # (f) gradients and options ----------------------------------------------------------------------------
-def test_gradcheck_one_joint_step() -> None:
+@pytest.mark.parametrize("noise_model", ["constant", "proportional"])
+def test_gradcheck_one_joint_step(noise_model: str) -> None:
     """predict + joint update (two landmarks fused in one filter, one in the other, one initialised)
     with respect to the prior mean, covariance, control and measurements."""
-    ekf = _ekf()
+    ekf = _ekf(noise_model=noise_model)
     init = torch.tensor([[True, True, False], [True, False, False]])
     prior = _belief(init, seed=27)
     z0 = _measure(ekf, prior, seed=28, noise=1.0)

@@ -1,6 +1,7 @@
 """Differentiability of the simulator: with the realised noise held fixed, the final pose-covariance
 trace is a differentiable function of the spline action and of the noise parameters."""
 
+import pytest
 import torch
 
 from torchslam import MotionModel, RangeBearingSensor, initial_belief
@@ -49,3 +50,25 @@ def test_gradients_are_nonzero_and_finite():
     s_th2 = torch.tensor(0.3, dtype=F64, requires_grad=True)
     _final_trace(None, s_t.detach(), s_th2, hand=True).sum().backward()
     assert s_th2.grad > 0
+
+
+@pytest.mark.parametrize("noise_model, sigma_range", [("constant", 0.1), ("proportional", 0.03)])
+def test_gradcheck_final_pose_trace_wrt_sensor_noise(noise_model, sigma_range):
+    """The same leg, differentiated in the sensor's ``sigma_range`` and ``sigma_bearing`` (truth and filter
+    share the sensor, so the realised measurements move with them); for the proportional model the
+    filter's R follows the predicted ranges (update) and the measured ones (initialisation)."""
+    action = torch.tensor([[0.7, 0.4, 0.9]], dtype=F64)
+
+    def final_trace(s_r, s_b):
+        pose, goal, lms, bel, noise = _scenario()
+        sensor = RangeBearingSensor(s_r, s_b, max_range=5.0, noise_model=noise_model)
+        sim = Simulator(MotionModel(0.05, 0.3), sensor, max_steps=100)
+        res = sim.leg(true_pose=pose, belief=bel, landmarks=lms, goal=goal, action=action, noise=noise)
+        assert bool(res.reached.all())
+        return res.pose_trace
+
+    s_r = torch.tensor(sigma_range, dtype=F64, requires_grad=True)
+    s_b = torch.tensor(0.035, dtype=F64, requires_grad=True)
+    assert torch.autograd.gradcheck(final_trace, (s_r, s_b), eps=1e-7, atol=1e-7, rtol=1e-4)
+    g_r, g_b = torch.autograd.grad(final_trace(s_r, s_b).sum(), (s_r, s_b))
+    assert g_r > 0 and g_b > 0, "more sensor noise must mean more pose uncertainty"

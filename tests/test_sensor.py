@@ -261,3 +261,83 @@ def test_visible_and_sample_match_forward(dtype) -> None:
     torch.testing.assert_close(
         s[..., 1], torch.atan2(ref[..., 1].sin(), ref[..., 1].cos()), rtol=0, atol=2 * ulp
     )
+
+
+# the range-proportional noise model (noise_model="proportional") -----------------------------------------
+def test_proportional_noise_cov_per_measurement_equals_the_formula() -> None:
+    """``R(r) = diag((sigma_range r)^2, sigma_bearing^2)`` per range, ``(..., 2, 2)``, in float64 precision;
+    the constant model's R does not depend on the ranges; the proportional one needs them."""
+    s_r, s_b = 0.03, 0.02  # [m/m, rad]
+    sensor = RangeBearingSensor(sigma_range=s_r, sigma_bearing=s_b, noise_model="proportional")
+    assert sensor.proportional and sensor.noise_model == "proportional"
+    r = 0.05 + 8.0 * torch.rand(4, 5, generator=torch.Generator().manual_seed(0), dtype=F64)  # [m]
+    like = torch.zeros((), dtype=F64)
+    R = sensor.noise_cov(like, r)
+    assert R.shape == (4, 5, 2, 2) and R.dtype == F64
+    expected = torch.zeros(4, 5, 2, 2, dtype=F64)
+    expected[..., 0, 0] = (s_r * r) ** 2
+    expected[..., 1, 1] = s_b**2
+    torch.testing.assert_close(R, expected, rtol=1e-15, atol=0)
+    # at 1 m it is the unit covariance diag(sigma_range^2, sigma_bearing^2)
+    torch.testing.assert_close(
+        sensor.noise_cov(like, torch.ones((), dtype=F64)), sensor.unit_cov(like), rtol=1e-15, atol=0
+    )
+    assert sensor.noise_cov(torch.zeros((), dtype=torch.float32), r).dtype == torch.float32
+    with pytest.raises(ValueError, match="^ranges: the proportional noise model needs the ranges"):
+        sensor.noise_cov(like)
+    constant = RangeBearingSensor(sigma_range=s_r, sigma_bearing=s_b)
+    assert not constant.proportional
+    R0 = constant.noise_cov(like)
+    assert torch.equal(constant.unit_cov(like), R0)
+    assert torch.equal(constant.noise_cov(like, r), R0.expand(4, 5, 2, 2))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_proportional_sample_std_grows_with_the_true_range(dtype) -> None:
+    """At 1 m and 5 m true range the sample's range std is ``sigma_range x r`` and its bearing std
+    ``sigma_bearing`` (100,000 draws per range; mean and std within 5 standard errors)."""
+    n, s_r, s_b = 100_000, 0.05, 0.02  # [-, m/m, rad]
+    sensor = RangeBearingSensor(
+        sigma_range=s_r, sigma_bearing=s_b, max_range=10.0, noise_model="proportional"
+    )
+    pose = torch.zeros(n, 3, dtype=dtype)
+    lm = torch.tensor([[0.6, 0.8], [3.0, -4.0]], dtype=dtype).expand(n, 2, 2)  # true ranges 1 m and 5 m
+    eps = torch.randn(n, 2, 2, generator=torch.Generator().manual_seed(8), dtype=dtype)
+    z = sensor.sample(pose, lm, eps)
+    zhat = sensor(pose[:1], lm[:1])[0]
+    for k, r in enumerate((1.0, 5.0)):
+        std = torch.tensor([s_r * r, s_b], dtype=dtype)
+        assert ((z[:, k].mean(0) - zhat[k]).abs() <= 5 * std / math.sqrt(n)).all()
+        assert ((z[:, k].std(0) - std).abs() <= 5 * std / math.sqrt(2 * n)).all(), (z[:, k].std(0), std)
+    # the same draws through the constant model: the range std is sigma_range at both ranges
+    z_c = RangeBearingSensor(sigma_range=s_r, sigma_bearing=s_b, max_range=10.0).sample(pose, lm, eps)
+    assert ((z_c[:, :, 0].std(0) - s_r).abs() <= 5 * s_r / math.sqrt(2 * n)).all()
+    # exactly: range = r + sigma_range r eps, bearing as in the constant model
+    r_true = zhat[:, 0]
+    torch.testing.assert_close(
+        z[..., 0], r_true + s_r * r_true * eps[..., 0], rtol=0, atol=4 * torch.finfo(dtype).eps
+    )
+    assert torch.equal(z[..., 1], z_c[..., 1])
+
+
+def test_noise_model_does_not_change_h_or_its_jacobians() -> None:
+    """The noise model is about R only: h, the Jacobians (== autograd) and the inverse model are the
+    constant model's, bit for bit."""
+    pose, landmarks = _scene(8, 5, F64, seed=9)
+    prop = RangeBearingSensor(noise_model="proportional", sigma_range=0.03)
+    const = RangeBearingSensor()
+    assert torch.equal(prop(pose, landmarks), const(pose, landmarks))
+    Hx, Hm = prop.jacobians(pose, landmarks)
+    Hx_auto, Hm_auto = _h_jacobians_autograd(prop, pose, landmarks)
+    torch.testing.assert_close(Hx, Hx_auto, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(Hm, Hm_auto, rtol=1e-12, atol=1e-12)
+    z = prop(pose, landmarks)
+    assert all(
+        torch.equal(a, b) for a, b in zip(prop.inverse_jacobians(pose, z), const.inverse_jacobians(pose, z))
+    )
+
+
+@pytest.mark.parametrize("bad", ["relative", "Proportional", ""])
+def test_invalid_noise_model_raises_naming_the_field(bad: str) -> None:
+    with pytest.raises(ValueError, match="^noise_model: must be one of 'constant', 'proportional', got"):
+        RangeBearingSensor(noise_model=bad)

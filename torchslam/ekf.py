@@ -43,11 +43,18 @@ Initialisation on first sight (inverse sensor model ``m = f(x, z)`` with Jacobia
 
 A landmark initialised at step ``k`` is not also updated with the same measurement.
 
+Measurement noise ``R`` (:class:`~torchslam.sensor.RangeBearingSensor`, ``noise_model``): the constant
+model's ``R`` is one ``(2, 2)`` matrix. The proportional model's range std is ``sigma_range * r``: the
+update evaluates ``R`` at the *predicted* range ``r = |m_hat - x_hat|`` of each landmark (at the
+linearisation point, as ``H`` is; ``dR/dx`` is not part of ``H``), the initialisation at the *measured*
+range ``z_r`` (``Smm = Gx Sxx Gx^T + Gz R(z_r) Gz^T``).
+
 Compiled backend (``backend="auto"`` or ``"cpp"``): the filter written as one C++ loop over filters
 (:mod:`torchslam.csrc`, ``ekf_update.cpp``) that keeps a filter's covariance in cache while it works on
 it. It is used only where it computes the same thing as the torch code: CPU, float32/float64, one dtype
 and contiguous tensors, no autograd (``torch.is_grad_enabled()`` and an input requiring grad sends the
-call to torch), ``joseph="expanded"``, ``update="sequential"`` (the other modes run torch throughout).
+call to torch), ``joseph="expanded"``, ``update="sequential"`` (the other modes run torch throughout),
+either noise model (the kernels scale ``R`` to each landmark's range).
 The torch code stays the reference; the two agree to rounding (float64 to ~1e-12, tested). It assumes, as
 every step of the filter guarantees, a symmetric covariance. Where it applies:
 
@@ -317,7 +324,7 @@ class EKFSLAM(nn.Module):
         """``update="sequential"``: one visible landmark at a time, in slot order (the reference)."""
         mean, cov, init = belief
         B, L = init.shape
-        R = self.sensor.noise_cov(mean)
+        R = self.sensor.unit_cov(mean)  # the constant R; the proportional one at 1 m (scaled per landmark)
         ext = self._extension(mean, cov, z, R)
         if ext is not None:
             return self._update_compiled(ext, belief, z, visible, R, overwrite)
@@ -379,6 +386,12 @@ class EKFSLAM(nn.Module):
             )
         return Belief(mean, cov, new_init), info
 
+    def _noise_at(self, R: Tensor, ranges: Tensor) -> Tensor:
+        """The measurement noise at ``ranges (...)`` [m] from ``R = sensor.unit_cov(...)`` ``(2, 2)``: ``R``
+        itself for the constant model (it broadcasts), ``(..., 2, 2)`` ``diag((sigma_range r)^2,
+        sigma_bearing^2)`` for the proportional one."""
+        return self.sensor.noise_cov(R, ranges) if self.sensor.proportional else R
+
     def _extension(self, mean: Tensor, cov: Tensor, *others: Tensor):
         """The compiled module if this call can use it (module docstring), else ``None``. ``others``: the
         call's further tensors (same dtype; none may require grad)."""
@@ -417,9 +430,8 @@ class EKFSLAM(nn.Module):
         new_init = init.clone()
         info = _new_info(mean, init)
         with torch.no_grad():  # in place on tensors that need no grad (checked by the caller)
-            ext.sequential_update(
-                mean, cov, new_init, z.contiguous(), visible.contiguous(), R, self.gate_threshold, *info
-            )
+            z, visible, prop = z.contiguous(), visible.contiguous(), self.sensor.proportional
+            ext.sequential_update(mean, cov, new_init, z, visible, R, prop, self.gate_threshold, *info)
         return Belief(mean, cov, new_init), info
 
     def _update_joint(
@@ -433,7 +445,7 @@ class EKFSLAM(nn.Module):
         mean, cov, init = belief
         B, L = init.shape
         d = mean.shape[1]
-        R = self.sensor.noise_cov(mean)
+        R = self.sensor.unit_cov(mean)  # the constant R; the proportional one at 1 m (scaled per landmark)
         fuse = visible & init  # candidates; the gate may still drop some
         new = visible & ~init
         innovation = mean.new_zeros(B, L, 2)
@@ -479,7 +491,8 @@ class EKFSLAM(nn.Module):
             Ut = Hc @ Pr  # (b, 2m, d) = (P H^T)^T
             S = Ut.gather(2, cols[:, None, :].expand(b, 2 * m, c)) @ Hc.mT  # (b, 2m, 2m) = H P H^T
             eye2 = torch.eye(2, dtype=mean.dtype, device=mean.device)
-            Rb = torch.where(valid[..., None, None], R, eye2)  # (b, m, 2, 2): R, identity for padding
+            Rm = self._noise_at(R, zhat[..., 0])  # (2, 2) or, proportional, (b, m, 2, 2) at the predicted r
+            Rb = torch.where(valid[..., None, None], Rm, eye2)  # (b, m, 2, 2): R, identity for padding
             Rblk = _block_diag(Rb).reshape(b, 2 * m, 2 * m)
             S = symmetrize(S + Rblk)
             nu = zj - zhat
@@ -550,7 +563,8 @@ class EKFSLAM(nn.Module):
         """Fuse the measurement of the landmark at state index ``i`` for filters that all observed it.
 
         Args:
-            mean: ``(b, d)``, cov: ``(b, d, d)``, zj: ``(b, 2)``, R: ``(2, 2)``.
+            mean: ``(b, d)``, cov: ``(b, d, d)``, zj: ``(b, 2)``, R: ``(2, 2)`` (:meth:`_noise_at`: the
+                proportional model scales it at the predicted range).
 
         Returns:
             mean, cov, innovation ``(b, 2)`` and NIS ``(b,)`` (zero where gated), fused ``(b,)``,
@@ -560,6 +574,7 @@ class EKFSLAM(nn.Module):
         pose = mean[:, :POSE_DIM]
         m = mean[:, i : i + LANDMARK_DIM]
         zhat = self.sensor(pose, m[:, None])[:, 0]
+        R = self._noise_at(R, zhat[:, 0])  # (2, 2), or (b, 2, 2) at the predicted range
         Hx, Hm = (J[:, 0] for J in self.sensor.jacobians(pose, m[:, None]))
         U = cov[:, :, :POSE_DIM] @ Hx.mT + cov[:, :, i : i + LANDMARK_DIM] @ Hm.mT  # (b, d, 2)
         S = symmetrize(Hx @ U[:, :POSE_DIM] + Hm @ U[:, i : i + LANDMARK_DIM] + R)  # (b, 2, 2)
@@ -589,7 +604,9 @@ class EKFSLAM(nn.Module):
         """The inverse sensor model's new landmark for a first sighting ``zj (b, 2)`` from ``pose (b, 3)``:
         its mean ``(b, 2)``, its covariance ``Smm = sym(Gx Pxx Gx^T + Gz R Gz^T)`` ``(b, 2, 2)`` and its
         cross-covariance rows ``Gx P_x,* (b, 2, d)`` from the covariance's pose rows ``pose_rows (b, 3, d)``
-        (zero at the slot itself, whose columns are zero before initialisation)."""
+        (zero at the slot itself, whose columns are zero before initialisation). ``R (2, 2)``: see
+        :meth:`_noise_at` (the proportional model scales it at the measured range ``zj[:, 0]``)."""
+        R = self._noise_at(R, zj[:, 0])  # (2, 2), or (b, 2, 2) at the measured range
         m_new = self.sensor.inverse(pose, zj[:, None])[:, 0]
         Gx, Gz = (J[:, 0] for J in self.sensor.inverse_jacobians(pose, zj[:, None]))
         Smm = symmetrize(Gx @ pose_rows[:, :, :POSE_DIM] @ Gx.mT + Gz @ R @ Gz.mT)
@@ -659,7 +676,7 @@ class EKFSLAM(nn.Module):
         """
         mean, cov, init = belief
         if self.update_mode == "sequential":
-            R = self.sensor.noise_cov(mean)
+            R = self.sensor.unit_cov(mean)  # the constant R; the proportional one at 1 m
             ext = self._extension(mean, cov, control, z, R)
             motion = None if ext is None else self._motion_params()
             if motion is not None and hasattr(ext, "step"):  # (an extension built before `step` existed)
@@ -717,6 +734,7 @@ class EKFSLAM(nn.Module):
                 visible.contiguous(),
                 act,
                 R,
+                self.sensor.proportional,
                 *motion,
                 self.gate_threshold,
                 *info,

@@ -6,6 +6,17 @@
               \\operatorname{atan2}(\\Delta_y, \\Delta_x) - \\theta \\end{bmatrix},
     \\qquad \\Delta = m - (x, y), \\qquad z = h(x, m) + \\mathcal N(0, R), \\; R = \\operatorname{diag}(\\sigma_r^2, \\sigma_b^2)
 
+Noise models (``noise_model``), with ``r`` the range [m] of the measurement:
+
+* ``"constant"`` (default): ``R = diag(sigma_range^2, sigma_bearing^2)``, ``sigma_range`` in m;
+* ``"proportional"``: ``R(r) = diag((sigma_range r)^2, sigma_bearing^2)``, ``sigma_range`` in m/m (the range
+  std grows with the distance, the bearing std does not).
+
+Where the proportional ``r`` comes from: the *true* range when the truth is sampled (:meth:`sample`); in
+the filter (:mod:`torchslam.ekf`) the *predicted* range ``|m_hat - x_hat|`` in the update (standard EKF
+practice: ``R`` is evaluated at the linearisation point and ``dR/dx`` is not part of ``H``) and the
+*measured* range in the landmark initialisation (the inverse sensor model has nothing else).
+
 Inverse model (landmark initialisation): ``m = (x + r cos(theta + b), y + r sin(theta + b))``.
 
 A landmark is visible when ``min_range <= r <= max_range`` and ``|b| <= fov / 2``. The minimum range
@@ -30,17 +41,20 @@ from .geometry import sqrt_bound, wrap_angle
 from .types import Landmarks, Measurement, Pose
 
 _EPS_SQ = 1e-12  # [m^2] keeps sqrt/atan2 differentiable for a robot exactly on a landmark
+NOISE_MODELS = ("constant", "proportional")
 
 
 class RangeBearingSensor(nn.Module):
     """Range-bearing sensor.
 
     Args:
-        sigma_range: range noise std [m].
+        sigma_range: range noise std [m] (``noise_model="constant"``) or std per metre of range [m/m]
+            (``"proportional"``).
         sigma_bearing: bearing noise std [rad].
         max_range: maximum sensing range [m].
         fov: full field of view [rad]; ``2 pi`` means omnidirectional.
         min_range: minimum sensing range [m].
+        noise_model: ``"constant"`` or ``"proportional"`` (module docstring).
     """
 
     sigma_range: Tensor
@@ -53,8 +67,13 @@ class RangeBearingSensor(nn.Module):
         max_range: float = 6.0,
         fov: float = 2 * math.pi,
         min_range: float = 0.05,
+        noise_model: str = "constant",
     ) -> None:
         super().__init__()
+        if noise_model not in NOISE_MODELS:
+            raise ValueError(
+                f"noise_model: must be one of {', '.join(map(repr, NOISE_MODELS))}, got {noise_model!r}"
+            )
         for name, value in (("sigma_range", sigma_range), ("sigma_bearing", sigma_bearing)):
             buf = value if isinstance(value, Tensor) else torch.tensor(float(value), dtype=torch.float64)
             if not torch.isfinite(buf).all() or (buf <= 0).any():
@@ -68,10 +87,39 @@ class RangeBearingSensor(nn.Module):
         self.max_range = float(max_range)  # [m]
         self.fov = float(fov)  # [rad]
         self.min_range = float(min_range)  # [m]
+        self.noise_model = noise_model
 
-    def noise_cov(self, like: Tensor) -> Tensor:
-        """``(2, 2)`` measurement noise covariance R in the dtype/device of ``like``."""
+    @property
+    def proportional(self) -> bool:
+        """The range std is ``sigma_range * r`` (``noise_model="proportional"``)."""
+        return self.noise_model == "proportional"
+
+    def unit_cov(self, like: Tensor) -> Tensor:
+        """``(2, 2)`` ``diag(sigma_range^2, sigma_bearing^2)`` in the dtype/device of ``like``: the constant
+        model's R; the proportional model's R at a range of 1 m (``R(r) = D R(1) D``, ``D = diag(r, 1)``)."""
         return torch.diag(torch.stack((self.sigma_range, self.sigma_bearing)).square()).to(like)
+
+    def noise_cov(self, like: Tensor, ranges: Tensor | None = None) -> Tensor:
+        """Measurement noise covariance R in the dtype/device of ``like``.
+
+        Args:
+            like: any tensor of the wanted dtype/device.
+            ranges: ``(...)`` ranges [m] the noise is evaluated at; required by the proportional model.
+
+        Returns:
+            ``(2, 2)`` without ``ranges`` (constant model); ``(..., 2, 2)`` ``diag(s_r^2, sigma_bearing^2)``
+            with ``s_r = sigma_range`` (constant) or ``sigma_range * r`` (proportional) otherwise.
+        """
+        if ranges is None:
+            if self.proportional:
+                raise ValueError("ranges: the proportional noise model needs the ranges (...) [m]")
+            return self.unit_cov(like)
+        R = self.unit_cov(like)
+        if not self.proportional:
+            return R.expand(*ranges.shape, 2, 2)
+        std_r = self.sigma_range.to(like) * ranges.to(like)
+        var = torch.stack((std_r.square(), R[1, 1].expand_as(std_r)), dim=-1)
+        return torch.diag_embed(var)
 
     def forward(self, pose: Pose, landmarks: Landmarks) -> Measurement:
         """Expected measurement h(x, m).
@@ -138,7 +186,8 @@ class RangeBearingSensor(nn.Module):
         return vis if eps >= c_lo else vis & (q >= c_lo)
 
     def sample(self, pose: Pose, landmarks: Landmarks, eps: Tensor) -> Measurement:
-        """Noisy measurement ``h(x, m) + R^{1/2} eps`` with caller-held standard normals ``eps (B, L, 2)``.
+        """Noisy measurement ``h(x, m) + R^{1/2} eps`` with caller-held standard normals ``eps (B, L, 2)``;
+        the proportional model's range std is ``sigma_range`` times the true range ``r = |h(x, m)|``.
 
         Range and bearing are computed on contiguous ``(B, L)`` planes: the float operations of
         :meth:`forward` plus the noise, without its strided ``(B, L, 2)`` intermediates (several times
@@ -149,7 +198,10 @@ class RangeBearingSensor(nn.Module):
         dy = landmarks[..., 1] - pose[:, None, 1]
         r = (dx * dx + dy * dy).clamp_min(_EPS_SQ).sqrt()
         b = wrap_angle(torch.atan2(dy, dx) - pose[:, None, 2])
-        r = r + self.sigma_range.to(pose) * eps[..., 0]
+        if self.proportional:
+            r = r + (self.sigma_range.to(pose) * r) * eps[..., 0]
+        else:
+            r = r + self.sigma_range.to(pose) * eps[..., 0]
         b = wrap_angle(b + self.sigma_bearing.to(pose) * eps[..., 1])
         return torch.stack((r, b), dim=-1)
 

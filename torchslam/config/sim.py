@@ -39,6 +39,8 @@ class SensorConfig:
     max_range: float = 6.0  # [m]
     min_range: float = 0.05  # [m]
     fov: float = 2 * math.pi  # [rad] full field of view (omnidirectional)
+    # range std: constant = sigma_range [m]; proportional = sigma_range [m/m] x range (torchslam/sensor.py)
+    noise_model: str = "constant"
 
 
 @dataclass

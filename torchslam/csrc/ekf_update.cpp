@@ -19,9 +19,12 @@
 //                 K = U S^-1,  mu += K nu,  P <- sym(P + K (K S - U)^T - U K^T)   (expanded Joseph)
 //   otherwise:    mu_m = p + r (cos(theta + b), sin(theta + b)),  Gx, Gz of the inverse model,
 //                 P_mm = sym(Gx Pxx Gx^T + Gz R Gz^T),  P_m,* = Gx P_x,*  (rows and columns)
-// and finally theta <- wrap(theta). P must be symmetric on entry (every step of the filter keeps it
-// exactly symmetric); the symmetrisation then reads P[k, l] for P[l, k]. Arithmetic is in the tensors'
-// dtype (float32 or float64), as in torch.
+// and finally theta <- wrap(theta). R is the sensor's unit_cov; with the proportional noise model
+// (torchslam/sensor.py, range std sigma_range * r) it is scaled to D R D, D = diag(r, 1), at the predicted
+// range r of the landmark in the update and at the measured range z_r in the initialisation (constant
+// model: R as given). P must be symmetric on entry (every step of the filter keeps it exactly symmetric);
+// the symmetrisation then reads P[k, l] for P[l, k]. Arithmetic is in the tensors' dtype (float32 or
+// float64), as in torch.
 //
 // Entry points: sequential_update (EKFSLAM.update), predict_cov (the covariance writes of
 // EKFSLAM.predict) and step (EKFSLAM.step: prediction and update of each filter in one pass).
@@ -151,10 +154,12 @@ inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& 
 
 // The sequential update of one filter (EKFSLAM._update_sequential), in place on mu (d), P (d x d) and
 // init (L); writes the diagnostics of the visible slots into innov (L, 2), nis, updated, initialized,
-// gated (L), which the caller zero-filled. scratch: 6 d values; idx (d) holds the n active indices
-// (active_indices) and gains those of the slots initialised here. Loops run over the active indices
-// only: the entries they skip are those of U, K, W that are zero, so the result is the full update's.
-template <typename T>
+// gated (L), which the caller zero-filled. Prop: R is scaled to the range (proportional noise model; a
+// template parameter, so that the constant model's loop is the one without it). scratch: 6 d values;
+// idx (d) holds the n active indices (active_indices) and gains those of the slots initialised here.
+// Loops run over the active indices only: the entries they skip are those of U, K, W that are zero, so
+// the result is the full update's.
+template <typename T, bool Prop>
 inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
                           T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch,
                           int64_t* idx, int64_t n) {
@@ -181,6 +186,13 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       const T hx00 = -dx / r, hx01 = -dy / r;              // Hx row 0: (-dx/r, -dy/r, 0)
       const T hx10 = dy / q, hx11 = -dx / q;               // Hx row 1: (dy/q, -dx/q, -1)
       const T hm00 = -hx00, hm01 = -hx01, hm10 = -hx10, hm11 = -hx11;  // Hm = -Hx[:, :2]
+      // R at the predicted range (proportional model: D R D, D = diag(r, 1)), else R as given
+      T ra = R[0], rb = R[1], rc = R[2], rd = R[3];
+      if (Prop) {
+        ra = R[0] * (r * r);
+        rb = R[1] * r;
+        rc = R[2] * r;
+      }
       // 2. U = P H^T from the rows 0, 1, 2, i, i+1 of P
       const T* Pm0 = P + i * d;
       const T* Pm1 = Pm0 + d;
@@ -190,10 +202,10 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
         U1[k] = (Pp0[k] * hx10 + Pp1[k] * hx11 - Pp2[k]) + (Pm0[k] * hm10 + Pm1[k] * hm11);
       }
       // 3. S = sym(Hx U[:3] + Hm U[i:i+2] + R) and its closed-form inverse
-      const T s00 = (hx00 * U0[0] + hx01 * U0[1]) + (hm00 * U0[i] + hm01 * U0[i + 1]) + R[0];
-      const T s01 = (hx00 * U1[0] + hx01 * U1[1]) + (hm00 * U1[i] + hm01 * U1[i + 1]) + R[1];
-      const T s10 = (hx10 * U0[0] + hx11 * U0[1] - U0[2]) + (hm10 * U0[i] + hm11 * U0[i + 1]) + R[2];
-      const T s11 = (hx10 * U1[0] + hx11 * U1[1] - U1[2]) + (hm10 * U1[i] + hm11 * U1[i + 1]) + R[3];
+      const T s00 = (hx00 * U0[0] + hx01 * U0[1]) + (hm00 * U0[i] + hm01 * U0[i + 1]) + ra;
+      const T s01 = (hx00 * U1[0] + hx01 * U1[1]) + (hm00 * U1[i] + hm01 * U1[i + 1]) + rb;
+      const T s10 = (hx10 * U0[0] + hx11 * U0[1] - U0[2]) + (hm10 * U0[i] + hm11 * U0[i + 1]) + rc;
+      const T s11 = (hx10 * U1[0] + hx11 * U1[1] - U1[2]) + (hm10 * U1[i] + hm11 * U1[i + 1]) + rd;
       const T a = s00, b = T(0.5) * (s01 + s10), c = b, e = s11;
       const T det = a * e - b * c;
       const T i00 = e / det, i01 = -b / det, i10 = -c / det, i11 = a / det;
@@ -247,6 +259,13 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       mu[i + 1] = mu[1] + r * sa;
       const T g02 = -r * sa, g12 = r * ca;  // Gx = [[1, 0, g02], [0, 1, g12]]
       const T z00 = ca, z01 = -r * sa, z10 = sa, z11 = r * ca;  // Gz
+      // R at the measured range (proportional model: D R D, D = diag(r, 1)), else R as given
+      T ra = R[0], rb = R[1], rc = R[2], rd = R[3];
+      if (Prop) {
+        ra = R[0] * (r * r);
+        rb = R[1] * r;
+        rc = R[2] * r;
+      }
       // cross-covariance rows Gx P_x,* (slot columns replaced by P_mm below)
       for (int64_t t = 0; t < n; ++t) {
         const int64_t k = idx[t];
@@ -254,10 +273,10 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
         W1[k] = Pp1[k] + g12 * Pp2[k];
       }
       // P_mm = (Gx Pxx) Gx^T + (Gz R) Gz^T, symmetrised; (Gx Pxx) rows are W0[:3], W1[:3]
-      const T m00 = (W0[0] + W0[2] * g02) + ((z00 * R[0] + z01 * R[2]) * z00 + (z00 * R[1] + z01 * R[3]) * z01);
-      const T m01 = (W0[1] + W0[2] * g12) + ((z00 * R[0] + z01 * R[2]) * z10 + (z00 * R[1] + z01 * R[3]) * z11);
-      const T m10 = (W1[0] + W1[2] * g02) + ((z10 * R[0] + z11 * R[2]) * z00 + (z10 * R[1] + z11 * R[3]) * z01);
-      const T m11 = (W1[1] + W1[2] * g12) + ((z10 * R[0] + z11 * R[2]) * z10 + (z10 * R[1] + z11 * R[3]) * z11);
+      const T m00 = (W0[0] + W0[2] * g02) + ((z00 * ra + z01 * rc) * z00 + (z00 * rb + z01 * rd) * z01);
+      const T m01 = (W0[1] + W0[2] * g12) + ((z00 * ra + z01 * rc) * z10 + (z00 * rb + z01 * rd) * z11);
+      const T m10 = (W1[0] + W1[2] * g02) + ((z10 * ra + z11 * rc) * z00 + (z10 * rb + z11 * rd) * z01);
+      const T m11 = (W1[1] + W1[2] * g12) + ((z10 * ra + z11 * rc) * z10 + (z10 * rb + z11 * rd) * z11);
       const T off = T(0.5) * (m01 + m10);
       W0[i] = m00;
       W0[i + 1] = off;
@@ -297,7 +316,7 @@ inline std::array<T, 4> matrix2(const torch::Tensor& R) {
 template <typename T>
 void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor* control,
               const torch::Tensor& z, const torch::Tensor& visible, const bool* act, const torch::Tensor& R,
-              const Motion<T>& motion, double gate, torch::Tensor& innovation, torch::Tensor& nis,
+              bool prop, const Motion<T>& motion, double gate, torch::Tensor& innovation, torch::Tensor& nis,
               torch::Tensor& updated, torch::Tensor& initialized, torch::Tensor& gated) {
   const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
   T* mu = mean.data_ptr<T>();
@@ -328,9 +347,15 @@ void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, cons
       std::fill_n(ini + b * L, L, false);
       std::fill_n(ga + b * L, L, false);
       const bool* seen = on ? vis + b * L : hidden.get();
-      filter_update<T>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, seen, Rv.data(), thr, L,
-                       inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data(),
-                       idx.data(), n);
+      if (prop) {
+        filter_update<T, true>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, seen, Rv.data(), thr, L,
+                               inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data(),
+                               idx.data(), n);
+      } else {
+        filter_update<T, false>(mu + b * d, P + b * d * d, in + b * L, zz + b * 2 * L, seen, Rv.data(), thr, L,
+                                inn + b * 2 * L, ni + b * L, up + b * L, ini + b * L, ga + b * L, scratch.data(),
+                                idx.data(), n);
+      }
     }
   });
 }
@@ -362,18 +387,20 @@ void check_update_args(const char* name, const torch::Tensor& mean, const torch:
 
 // In place on mean (B, d), cov (B, d, d), init (B, L) and the outputs innovation (B, L, 2), nis (B, L),
 // updated / initialized / gated (B, L) (every entry written: zeros where a slot was not updated);
-// z (B, L, 2), visible (B, L), R (2, 2). All CPU,
-// contiguous, one floating dtype (float32 or float64); masks bool.
+// z (B, L, 2), visible (B, L), R (2, 2) (the sensor's unit_cov), proportional: R scaled to each range
+// (the proportional noise model; see filter_update). All CPU, contiguous, one floating dtype (float32 or
+// float64); masks bool.
 void sequential_update(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor z,
-                       torch::Tensor visible, torch::Tensor R, double gate, torch::Tensor innovation,
-                       torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized, torch::Tensor gated) {
+                       torch::Tensor visible, torch::Tensor R, bool proportional, double gate,
+                       torch::Tensor innovation, torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized,
+                       torch::Tensor gated) {
   check_update_args("sequential_update", mean, cov, init, z, visible, innovation, nis, updated, initialized, gated);
   if (mean.scalar_type() == torch::kFloat64) {
-    step_all<double>(mean, cov, init, nullptr, z, visible, nullptr, R, Motion<double>{}, gate, innovation, nis, updated,
-                     initialized, gated);
+    step_all<double>(mean, cov, init, nullptr, z, visible, nullptr, R, proportional, Motion<double>{}, gate,
+                     innovation, nis, updated, initialized, gated);
   } else if (mean.scalar_type() == torch::kFloat32) {
-    step_all<float>(mean, cov, init, nullptr, z, visible, nullptr, R, Motion<float>{}, gate, innovation, nis, updated,
-                    initialized, gated);
+    step_all<float>(mean, cov, init, nullptr, z, visible, nullptr, R, proportional, Motion<float>{}, gate,
+                    innovation, nis, updated, initialized, gated);
   } else {
     TORCH_CHECK(false, "sequential_update: float32 or float64 only");
   }
@@ -414,12 +441,14 @@ void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch:
 }
 
 // One filter step in place: the arguments of sequential_update plus control (B, 2) of the same dtype,
-// active (B,) bool or None (all active), and the motion model's sigma_trans, sigma_theta, floor_trans,
-// floor_theta (eqs. (5)-(6), rounded to the dtype as MotionModel.noise_std rounds them).
+// active (B,) bool or None (all active), proportional (after R) as in sequential_update, and the motion
+// model's sigma_trans, sigma_theta, floor_trans, floor_theta (eqs. (5)-(6), rounded to the dtype as
+// MotionModel.noise_std rounds them).
 void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor control, torch::Tensor z,
-          torch::Tensor visible, std::optional<torch::Tensor> active, torch::Tensor R, double sigma_trans,
-          double sigma_theta, double floor_trans, double floor_theta, double gate, torch::Tensor innovation,
-          torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized, torch::Tensor gated) {
+          torch::Tensor visible, std::optional<torch::Tensor> active, torch::Tensor R, bool proportional,
+          double sigma_trans, double sigma_theta, double floor_trans, double floor_theta, double gate,
+          torch::Tensor innovation, torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized,
+          torch::Tensor gated) {
   check_update_args("step", mean, cov, init, z, visible, innovation, nis, updated, initialized, gated);
   const int64_t B = init.size(0);
   TORCH_CHECK(control.sizes() == torch::IntArrayRef({B, 2}) && control.device().is_cpu() &&
@@ -434,13 +463,13 @@ void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tens
   }
   if (mean.scalar_type() == torch::kFloat64) {
     const Motion<double> m{sigma_trans, sigma_theta, floor_trans, floor_theta};
-    step_all<double>(mean, cov, init, &control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
-                     gated);
+    step_all<double>(mean, cov, init, &control, z, visible, act, R, proportional, m, gate, innovation, nis, updated,
+                     initialized, gated);
   } else if (mean.scalar_type() == torch::kFloat32) {
     const Motion<float> m{static_cast<float>(sigma_trans), static_cast<float>(sigma_theta),
                           static_cast<float>(floor_trans), static_cast<float>(floor_theta)};
-    step_all<float>(mean, cov, init, &control, z, visible, act, R, m, gate, innovation, nis, updated, initialized,
-                    gated);
+    step_all<float>(mean, cov, init, &control, z, visible, act, R, proportional, m, gate, innovation, nis, updated,
+                    initialized, gated);
   } else {
     TORCH_CHECK(false, "step: float32 or float64 only");
   }
