@@ -159,6 +159,9 @@ def test_every_training_preset_composes_and_builds(compose_config):
         ["experiment=smoke", "policy=mlp"],
         ["experiment=full_range_one_step"],
         ["experiment=full_range_four_step"],
+        ["policy=value_mlp"],
+        ["policy=value_krr"],
+        ["experiment=strong_four_step"],
     ]
     for ov in overrides:
         job = build.Training(OmegaConf.to_object(compose_config("psdp", ov)))
