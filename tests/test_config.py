@@ -230,3 +230,15 @@ def test_given_keys_and_the_resumed_config(compose_config):
     assert (out.psdp.m1, out.horizon, out.noise.sigma_theta, out.resume) == (40, 3, 0.2, True)  # given wins
     # a preset may set any key: with one on the command line nothing is taken from the saved run
     assert build.resume_config(now, saved, ["resume", "experiment"]).psdp.m1 == 1000
+
+
+@pytest.mark.parametrize(
+    "override", ["policy=svm_schema", "policy=svm", "world=world_schema", "world=default"]
+)
+def test_schemas_are_not_options_of_their_groups(compose_config, override):
+    # the structured-config schemas live under schema/<group>/, so the groups list only real presets
+    if override.endswith("_schema"):
+        with pytest.raises(Exception, match=f"Could not find '{override.replace('=', '/')}'"):
+            compose_config("psdp", [override])
+    else:
+        compose_config("psdp", [override])

@@ -1,6 +1,6 @@
 # P-D look-ahead tracker and hand controller (paper: not specified). docs/model.md.
 defaults:
-  - controller_schema
+  - /schema/controller/controller@_here_
 speed: 0.5          # [m/s]
 dt: 0.5             # [s] control and sensing period
 max_turn_rate: 1.0  # [rad/s]

@@ -2,8 +2,7 @@
 # they were chosen (residual statistics against Vicon, then a documented search): docs/replay.md.
 #   python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
 defaults:
-  - mrclam_schema
-
+  - /schema/dataset/mrclam@_here_
 name: mrclam
 path: ../shared/data/mrclam/dataset6  # relative paths: against the launch directory (the repository root)
 robot: Robot1

@@ -2,8 +2,7 @@
 #   python train/replay.py dataset=npz dataset.path=my_robot.npz dataset.motion.sigma_trans=0.1 ...
 # The noise values below are generic starting points: set them for your robot and control period.
 defaults:
-  - npz_schema
-
+  - /schema/dataset/npz@_here_
 name: npz
 path: ???
 motion:

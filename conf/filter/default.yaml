@@ -1,6 +1,6 @@
 # EKF-SLAM options. docs/model.md.
 defaults:
-  - filter_schema
+  - /schema/filter/filter@_here_
 initial_pose_std: [0.1, 0.1, 0.05]  # [m, m, rad] pose std at the start of an episode
 gate_prob: null                     # chi-square innovation gate (e.g. 0.999); null disables
 update: sequential                  # sequential: one landmark at a time (reference); joint: all visible

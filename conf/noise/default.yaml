@@ -1,6 +1,6 @@
 # Odometry noise, eqs. (5)-(6): std = sigma * |command| + floor. docs/model.md.
 defaults:
-  - noise_schema
+  - /schema/noise/noise@_here_
 sigma_trans: 0.05   # [m/m]
 sigma_theta: 0.3    # [rad/rad]
 floor_trans: 0.0    # [m] per control step

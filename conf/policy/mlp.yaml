@@ -1,6 +1,6 @@
 # Small torch MLP classifier, cross-entropy (the SVM's swap-in); runs on `device`.
 defaults:
-  - mlp_schema
+  - /schema/policy/mlp@_here_
 name: mlp
 hidden: [128, 128]
 epochs: 200

@@ -1,6 +1,6 @@
 # Multi-class RBF SVM (paper: Gaussian kernel, C = 5, gamma = 0.2).
 defaults:
-  - svm_schema
+  - /schema/policy/svm@_here_
 name: svm
 C: 5.0
 gamma: 0.2

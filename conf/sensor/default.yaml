@@ -1,6 +1,6 @@
 # Range-bearing sensor (paper: not specified). docs/model.md.
 defaults:
-  - sensor_schema
+  - /schema/sensor/sensor@_here_
 sigma_range: 0.1    # [m]
 sigma_bearing: 0.035  # [rad] (2 deg)
 max_range: 6.0      # [m]

@@ -1,6 +1,6 @@
 # World of the paper's experiments (Sec. V). Reasons for every value: docs/model.md.
 defaults:
-  - world_schema
+  - /schema/world/world@_here_
 size: 35.0          # [m] side of the square world (paper: 35 x 35)
 num_landmarks: 10   # [-] uniform point landmarks (paper: varied, counts not given)
 min_travel: 7.0     # [m] nearest next waypoint (paper Fig. 3: >= 7 m)

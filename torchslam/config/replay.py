@@ -87,5 +87,5 @@ def register() -> None:
     """Store the schemas in Hydra's ConfigStore (idempotent)."""
     cs = ConfigStore.instance()
     cs.store(name="replay_schema", node=ReplayConfig)
-    cs.store(group="dataset", name="mrclam_schema", node=MrclamDatasetConfig)
-    cs.store(group="dataset", name="npz_schema", node=NpzDatasetConfig)
+    cs.store(group="schema/dataset", name="mrclam", node=MrclamDatasetConfig)
+    cs.store(group="schema/dataset", name="npz", node=NpzDatasetConfig)

@@ -88,7 +88,7 @@ GROUPS = {
 
 
 def register(cs: ConfigStore | None = None) -> None:
-    """Register every group's schema as ``<group>/<group>_schema`` in Hydra's ConfigStore."""
+    """Register every group's schema as ``schema/<group>/<group>`` in Hydra's ConfigStore (not in the group itself, so a schema is not one of the group's options)."""
     cs = ConfigStore.instance() if cs is None else cs
     for group, node in GROUPS.items():
-        cs.store(group=group, name=f"{group}_schema", node=node)
+        cs.store(group=f"schema/{group}", name=group, node=node)
