@@ -8,13 +8,16 @@ PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
 # torch: the build pinned in constraints.txt. A plain `pip install torch` on Linux resolves to the CUDA
-# build (several GB), so the CPU build is chosen explicitly: a wheel already on this machine's find-links
-# (no network), else PyTorch's CPU index. For a GPU, name the index of your CUDA version, e.g.
+# build (several GB), so the CPU build is chosen explicitly: a CPU wheel already on this machine's
+# find-links (installed without network, then its dependencies), else PyTorch's CPU index (its
+# 2.13.0+cpu sorts above PyPI's 2.13.0). For a GPU, name the index of your CUDA version, e.g.
 #   TORCH_INDEX_URL=https://download.pytorch.org/whl/cu124 bash scripts/setup.sh
 if [ -n "${TORCH_INDEX_URL:-}" ]; then
-  .venv/bin/python -m pip install --quiet -c constraints.txt --index-url "$TORCH_INDEX_URL" torch
-elif ! .venv/bin/python -m pip install --quiet --no-index -c constraints.txt torch 2>/dev/null; then
-  .venv/bin/python -m pip install --quiet -c constraints.txt --index-url https://download.pytorch.org/whl/cpu torch
+  .venv/bin/python -m pip install --quiet -c constraints.txt --extra-index-url "$TORCH_INDEX_URL" torch
+elif .venv/bin/python -m pip install --quiet --no-index --no-deps -c constraints.txt torch 2>/dev/null; then
+  .venv/bin/python -m pip install --quiet -c constraints.txt torch  # its dependencies
+else
+  .venv/bin/python -m pip install --quiet -c constraints.txt --extra-index-url https://download.pytorch.org/whl/cpu torch
 fi
 .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 .venv/bin/python -c "import torch, torchslam; print('torchslam', torchslam.__version__, 'torch', torch.__version__)"
