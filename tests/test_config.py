@@ -242,3 +242,20 @@ def test_schemas_are_not_options_of_their_groups(compose_config, override):
             compose_config("psdp", [override])
     else:
         compose_config("psdp", [override])
+
+
+def test_a_mistyped_choice_is_one_line_naming_the_options(compose_config):
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    compose_config("evaluate", ["checkpoint=hand"])  # registers every schema (from_checkpoint options)
+    for argv, needle in (
+        (["experiment=smok"], "experiment: no option 'smok' (options: full_range_four_step, "),
+        (["-m", "policy=svm,forst"], "policy: no option 'forst' (options: mlp, svm, value_krr, value_mlp)"),
+        (["eval_experiment=fig33"], "eval_experiment: no option 'fig33' (options: c3, c6, fig3, "),
+    ):
+        with pytest.raises(build.ConfigError) as e:
+            build.check_choices(argv, conf)
+        assert str(e.value).startswith(needle), str(e.value)
+    # real choices, values, Hydra's own groups and stored options pass
+    build.check_choices(
+        ["experiment=smoke", "world=from_checkpoint", "policy.C=3", "hydra/launcher=parallel"], conf
+    )

@@ -84,6 +84,9 @@ def test_script_bad_value_is_one_line_and_starts_no_run(tmp_path):
     lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert lines == ["error: psdp.m1: must be an integer >= 1, got -5"], r.stderr
     assert not tmp_path.exists(), "a refused launch leaves no (empty) run directory behind"
+    r = _run(["experiment=smok", f"hydra.run.dir={tmp_path}"], timeout=120)  # a mistyped preset
+    assert r.returncode == 2 and r.stderr.strip().startswith("error: experiment: no option 'smok' (options: ")
+    assert len(r.stderr.strip().splitlines()) == 1 and not tmp_path.exists()
 
 
 def test_training_in_process_mlp(tmp_path, compose_config):

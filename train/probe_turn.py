@@ -129,4 +129,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -179,4 +179,5 @@ def fail(message: str, status: int = 2) -> None:
 
 
 if __name__ == "__main__":
+    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -287,6 +288,45 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"log_every_s: must be >= 0, got {cfg.log_every_s}")
     if not (isinstance(cfg.example_episodes, int) and cfg.example_episodes >= 0):
         raise ConfigError(f"example_episodes: must be an integer >= 0, got {cfg.example_episodes}")
+
+
+def check_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
+    """A mistyped group choice on the command line (``experiment=smok``, ``policy=forest``) as one line
+    naming the group and its options, before Hydra composes (whose own error spans a dozen lines).
+
+    A choice is valid if ``conf_dir/<group>/<choice>.yaml`` exists or the ConfigStore holds it (schemas
+    register theirs before this runs); keys with a ``.`` (values) or a ``/`` (Hydra's own groups such as
+    ``hydra/launcher``) are left to Hydra. A sweep ``group=a,b`` checks each choice.
+
+    Raises:
+        ConfigError: ``<group>: no option 'smok' (options: ...)``.
+    """
+    from hydra.core.config_store import ConfigStore
+
+    conf = Path(conf_dir)
+    cs = ConfigStore.instance()
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        key = key.lstrip("+~")
+        if not sep or "." in key or "/" in key or key.startswith("-") or not (conf / key).is_dir():
+            continue
+        try:
+            stored = {n.removesuffix(".yaml") for n in cs.list(key)}
+        except OSError:
+            stored = set()
+        options = sorted({p.stem for p in (conf / key).glob("*.yaml")} | stored)
+        for choice in value.split(","):
+            if choice and choice != "null" and choice not in options:
+                raise ConfigError(f"{key}: no option {choice!r} (options: {', '.join(options)})")
+
+
+def refuse_bad_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
+    """:func:`check_choices` for a script's ``__main__``: a bad choice is one line on stderr, exit 2."""
+    try:
+        check_choices(argv, conf_dir)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def given_keys(overrides: Sequence[str]) -> list[str]:
