@@ -169,3 +169,33 @@ def test_hand_warmup_starts_where_the_hand_controller_arrives():
     torch.testing.assert_close(again.belief.cov, warm.belief.cov, rtol=0, atol=0)
     more = learner(warmup="hand", warmup_extra=1).start_states(3)
     torch.testing.assert_close(more.waypoints[:, 0], warm.waypoints[:, 1], rtol=0, atol=0)
+
+
+def test_progress_eta_counts_the_inference_of_later_steps(monkeypatch):
+    """A state of step t costs (T - t + 1) a + (T - t) b; the ETA fits a and b to the steps seen."""
+    import torchslam.psdp as psdp_mod
+    from torchslam.psdp import Progress
+
+    clock = [0.0]
+    monkeypatch.setattr(psdp_mod.time, "perf_counter", lambda: clock[0])
+    T, m1, a, b = 3, 10, 1.0, 2.0
+    lines = []
+    p = Progress(T, T, m1, 0.0, lambda msg, *args: lines.append((msg % args, args)))
+
+    def tau(t):
+        return (T - t + 1) * a + (T - t) * b
+
+    def exact(t, done):
+        return (m1 - done) * tau(t) + sum(m1 * tau(k) for k in range(1, t))
+
+    for t in (3, 2, 1):
+        p(t, 0, m1)
+        for d in range(1, m1 + 1):
+            clock[0] += tau(t)
+            p(t, d, m1)
+            eta, lower = p.eta(t, d, m1)
+            if t == 3:  # b unseen: a lower bound (simulation only), and said so
+                assert lower and eta <= exact(t, d) + 1e-9 and "ETA at least" in lines[-1][0]
+            else:
+                assert not lower and eta == pytest.approx(exact(t, d), rel=1e-9)
+    assert lines[-1][1][:4] == (1, 3, 10, 10) and lines[-1][1][-1] == pytest.approx(0.0, abs=1e-9)

@@ -244,9 +244,14 @@ def step_statistics(
 class Progress:
     """A ``progress(t, done, total)`` callback for :class:`PSDP` that reports the elapsed time and an ETA.
 
-    The work of step ``t`` is counted as ``(T - t + 1) * m1`` legs per action (a rollout of step ``t``
-    runs ``T - t + 1`` legs); ``report(message, *args)`` is called at most every ``every_s`` seconds and
-    at the end of every step.
+    A state of step ``t`` costs ``tau_t = (T - t + 1) a + (T - t) b``: its rollouts simulate ``T - t + 1``
+    legs (``a`` per leg) and run the learned ``pi_{t+1..T}`` on ``T - t`` of them (``b`` per leg, the
+    classifiers' inference inside the rollouts). ``a`` and ``b`` are fitted to the time per state of the
+    steps seen so far (least squares over the steps, each step's own mean); the ETA is the remaining states
+    of every step times their ``tau_t``. Until a step with ``t < T`` has been seen, ``b`` is unknown and
+    taken as 0, and the ETA says it is a lower bound. Fitting and cross-validation between steps are not
+    counted. ``report(message, *args)`` is called at most every ``every_s`` seconds and at the end of
+    every step.
 
     Args:
         horizon: ``T``; first: the first step trained (``T`` for a new run, less for a resumed one);
@@ -257,25 +262,46 @@ class Progress:
         self, horizon: int, first: int, m1: int, every_s: float, report: Callable[..., None]
     ) -> None:
         self.T, self.m1, self.every_s, self.report = horizon, m1, every_s, report
-        self.total = sum(horizon - t + 1 for t in range(1, first + 1)) * m1
-        self.finished = 0  # work of the steps done in this launch
         self.t_start, self.last, self.current = time.perf_counter(), -math.inf, first
+        self.step_start = self.t_start
+        self.seen: dict[int, tuple[float, int]] = {}  # t -> (seconds, states) of the step so far
+
+    def rates(self) -> tuple[float, float, bool]:
+        """``(a, b, b_known)`` fitted to the steps seen (class docstring)."""
+        rows = [((self.T - t + 1), (self.T - t), sec / n) for t, (sec, n) in self.seen.items() if n > 0]
+        if not rows:
+            return 0.0, 0.0, False
+        if len({r[1] for r in rows}) < 2:  # one kind of step: no way to tell a from b
+            k1, _, tau = rows[0]
+            return tau / k1, 0.0, False
+        A = torch.tensor([[r[0], r[1]] for r in rows], dtype=torch.float64)
+        y = torch.tensor([r[2] for r in rows], dtype=torch.float64)
+        a, b = torch.linalg.lstsq(A, y[:, None]).solution[:, 0].tolist()
+        return max(a, 0.0), max(b, 0.0), True
+
+    def eta(self, t: int, done: int, total: int) -> tuple[float, bool]:
+        """Seconds still to go (simulation and inference) and whether that is only a lower bound."""
+        a, b, known = self.rates()
+        left = (total - done) * ((self.T - t + 1) * a + (self.T - t) * b)
+        left += sum(self.m1 * ((self.T - k + 1) * a + (self.T - k) * b) for k in range(1, t))
+        later_inference = any(self.T - k > 0 for k in range(1, t + 1))
+        return left, later_inference and not known
 
     def __call__(self, t: int, done: int, total: int) -> None:
+        now = time.perf_counter()
         if t != self.current:  # a new step: the previous one is finished
-            self.finished += (self.T - self.current + 1) * self.m1
-            self.current = t
-        now = time.perf_counter() - self.t_start
-        work = self.finished + done * (self.T - t + 1)
+            self.current, self.step_start = t, now
+        self.seen[t] = (now - self.step_start, done)
         if now - self.last >= self.every_s or done == total:
-            eta = now * (self.total - work) / max(work, 1)
+            eta, lower = self.eta(t, done, total)
             self.report(
-                "  step t=%d/%d: %d/%d states valued, elapsed %.0f s, ETA %.0f s",
+                "  step t=%d/%d: %d/%d states valued, elapsed %.0f s, ETA %s%.0f s",
                 t,
                 self.T,
                 done,
                 total,
-                now,
+                now - self.t_start,
+                "at least " if lower else "",
                 eta,
             )
             self.last = now
@@ -290,7 +316,8 @@ class PSDP:
         settings: :class:`PSDPSettings`.
         pose_cov: ``(3, 3)`` initial pose covariance of sampled start states.
         make_classifier: ``t -> Classifier`` for step ``t``.
-        progress: optional ``callback(t, states_done, states_total)`` called after every chunk.
+        progress: optional ``callback(t, states_done, states_total)`` called when a step's valuation
+            starts (``states_done = 0``) and after every chunk (e.g. :class:`Progress`).
         dtype, device: of the simulation.
     """
 
@@ -430,6 +457,8 @@ class PSDP:
         per_chunk = max(1, self.settings.chunk_size // (A * draws))
         values, hand = [], []
         capped, sim_s, inf_s = 0, 0.0, 0.0
+        if self.progress is not None:
+            self.progress(t, 0, n)  # the step starts (its time is measured from here)
         with torch.no_grad():
             for c0 in range(0, n, per_chunk):
                 c1 = min(n, c0 + per_chunk)
