@@ -117,11 +117,8 @@ def table(out: dict[str, Any]) -> str:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="aggregate")
 def main(cfg: DictConfig) -> None:
-    try:
+    with build.one_line_errors():
         out = aggregate(cfg)
-    except ValueError as e:  # ConfigError: a bad value, named with its key
-        print("error: " + " ".join(str(e).split()), file=sys.stderr)
-        sys.exit(2)
     dest = Path(to_absolute_path(cfg.out)) if cfg.out else Path(out["sweep"])
     atomic_write_bytes(dest / "aggregate.csv", to_csv(out["rows"]).encode())
     from torchslam.plotting.sweep import plot_sweep_table

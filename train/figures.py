@@ -280,11 +280,8 @@ def draw(cfg: DictConfig) -> None:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="figures")
 def main(cfg: DictConfig) -> None:
-    try:
+    with build.one_line_errors():
         draw(cfg)
-    except ValueError as e:  # ConfigError: a bad value, named with its key
-        print("error: " + " ".join(str(e).split()), file=sys.stderr)
-        sys.exit(2)
 
 
 if __name__ == "__main__":

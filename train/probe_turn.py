@@ -33,7 +33,6 @@ from torchslam.consistency import nees, pose_errors
 from torchslam.ekf import POSE_DIM
 from torchslam.noise import GroupedNoise
 from torchslam.policy.io import atomic_write_json
-from torchslam.runs import discard_unused
 
 F64 = torch.float64
 SIM = ("noise", "sensor", "controller", "filter")  # the simulator groups of the probe
@@ -118,12 +117,8 @@ def table(rows: list[dict[str, float]]) -> str:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="probe_turn")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
+    with build.one_line_errors(run_dir):
         rows = probe_all(cfg)
-    except ValueError as e:  # ConfigError: a bad value, named with its key
-        print("error: " + " ".join(str(e).split()), file=sys.stderr)
-        discard_unused(run_dir)
-        sys.exit(2)
     atomic_write_json(run_dir / "probe_turn.json", rows)
     print(table(rows))
 

@@ -32,7 +32,7 @@ from torchslam.labels import BANDWIDTH_GRID, make_labels, smoothed_values
 from torchslam.policy import MLPClassifier, SVMClassifier
 from torchslam.policy.io import PolicyFileError, atomic_write_json
 from torchslam.psdp import cross_validate
-from torchslam.runs import discard_unused, step_data
+from torchslam.runs import step_data
 
 log = logging.getLogger("refit")
 tools.register()
@@ -165,12 +165,8 @@ def table(out: dict) -> str:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="refit")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
+    with build.one_line_errors(run_dir):
         out = refit(cfg)
-    except ValueError as e:  # ConfigError: a bad value, named with its key
-        print("error: " + " ".join(str(e).split()), file=sys.stderr)
-        discard_unused(run_dir)
-        sys.exit(2)
     atomic_write_json(run_dir / "refit.json", out)
     print(table(out))
     log.info("wrote %s", run_dir / "refit.json")

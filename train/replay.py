@@ -33,13 +33,12 @@ from omegaconf import DictConfig, OmegaConf
 from torchslam import EKFSLAM
 from torchslam.config import build
 from torchslam.config.replay import ReplayConfig, register
-from torchslam.datasets import LogFormatError, SlamLog, load_mrclam, load_npz_log
+from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
 from torchslam.replay import replay, replay_metrics
 
 log = logging.getLogger(__name__)
 register()
 
-EXIT_BAD_LOG = 2
 
 
 def load_log(cfg: ReplayConfig) -> SlamLog:
@@ -67,7 +66,7 @@ def main(cfg: DictConfig) -> None:
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     # 1. the config (converted once), the log and the filter with the dataset's noise model; a bad value
     # or a malformed log is one line on stderr (file and line), exit status 2
-    try:
+    with build.one_line_errors(out_dir):  # a LogFormatError is a ValueError: one line, exit 2
         if OmegaConf.is_missing(cfg.dataset, "path"):
             raise build.ConfigError(
                 f"dataset.path: required for dataset={cfg.dataset.name} (a directory or file), got ???"
@@ -80,9 +79,6 @@ def main(cfg: DictConfig) -> None:
         with build.keys("", {"gate_prob": "gate_prob"}):
             ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
         data = load_log(c)
-    except (LogFormatError, ValueError) as exc:
-        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
-        sys.exit(EXIT_BAD_LOG)
     t_loaded = time.perf_counter()
 
     # 3. replay

@@ -146,11 +146,8 @@ def sweep(cfg: DictConfig) -> None:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="sweep_c3")
 def main(cfg: DictConfig) -> None:
-    try:
+    with build.one_line_errors():
         sweep(cfg)
-    except ValueError as e:  # ConfigError: a bad value, named with its key
-        print("error: " + " ".join(str(e).split()), file=sys.stderr)
-        sys.exit(2)
 
 
 if __name__ == "__main__":

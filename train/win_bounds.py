@@ -154,11 +154,8 @@ def multistep_table(out: dict[str, Any]) -> str:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="win_bounds")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
+    with build.one_line_errors(run_dir):
         out = bounds(cfg)
-    except ValueError as e:  # ConfigError: a bad value, named with its key
-        print("error: " + " ".join(str(e).split()), file=sys.stderr)
-        sys.exit(2)
     out["overrides"] = list(HydraConfig.get().overrides.task)
     atomic_write_json(run_dir / "bounds.json", out)
     what = (

@@ -34,7 +34,7 @@ from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge,
 from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings
 from ..rollout import Simulator
-from ..runs import Checkpoint
+from ..runs import Checkpoint, discard_unused
 from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
@@ -318,6 +318,20 @@ def check_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
         for choice in value.split(","):
             if choice and choice != "null" and choice not in options:
                 raise ConfigError(f"{key}: no option {choice!r} (options: {', '.join(options)})")
+
+
+@contextmanager
+def one_line_errors(run_dir: str | Path | None = None) -> Iterator[None]:
+    """A script's refusal: a ``ValueError`` (a :class:`ConfigError` naming its key, a malformed file)
+    becomes one line on stderr, ``error: ...``, and exit status 2; a ``run_dir`` holding nothing but
+    Hydra's launch record is removed (:func:`torchslam.runs.discard_unused`)."""
+    try:
+        yield
+    except ValueError as e:
+        print("error: " + " ".join(str(e).split()), file=sys.stderr)
+        if run_dir is not None:
+            discard_unused(run_dir)
+        raise SystemExit(2) from None
 
 
 def refuse_bad_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
