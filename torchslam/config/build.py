@@ -15,6 +15,7 @@ for the values no library object owns (``dtype``, ``device``, ``num_threads``, `
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import re
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -218,60 +219,33 @@ def psdp_settings(cfg: TrainConfig) -> PSDPSettings:
         )
 
 
+# policy schema -> (classifier, whether it takes the action count, a seed and the device)
+CLASSIFIERS: dict[type, tuple[type, bool]] = {
+    SVMPolicyConfig: (SVMClassifier, False),
+    MLPPolicyConfig: (MLPClassifier, True),
+    ValueMLPPolicyConfig: (ValueMLP, True),
+    ValueKRRPolicyConfig: (ValueKernelRidge, True),
+}
+
+
 def classifier_factory(cfg: TrainConfig, num_actions: int) -> Callable[[int], Classifier]:
-    """``t -> Classifier`` for step ``t`` of the policy group (one instance is built now, as a check)."""
+    """``t -> Classifier`` for step ``t`` of the policy group: the classifier of its schema
+    (:data:`CLASSIFIERS`) built from the group's fields of the same names as its parameters, seeded per
+    step (``(seed, name, t)``); one instance is built now, as a check."""
     p = cfg.policy
-    if isinstance(p, SVMPolicyConfig):
+    if type(p) not in CLASSIFIERS:
+        names = ", ".join(s.name for s in CLASSIFIERS)
+        raise ConfigError(f"policy: unknown policy {getattr(p, 'name', p)!r} ({names})")
+    cls, sized = CLASSIFIERS[type(p)]
+    params = inspect.signature(cls).parameters
+    kwargs = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if f.name in params}
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
 
-        def make(t: int) -> Classifier:
-            return SVMClassifier(C=p.C, gamma=p.gamma, standardize=p.standardize)
+    def make(t: int) -> Classifier:
+        if not sized:
+            return cls(**kwargs)
+        return cls(num_actions, **kwargs, seed=derive_seed(cfg.seed, p.name, t), device=str(cfg.device))
 
-    elif isinstance(p, MLPPolicyConfig):
-
-        def make(t: int) -> Classifier:
-            return MLPClassifier(
-                num_actions,
-                hidden=tuple(p.hidden),
-                epochs=p.epochs,
-                lr=p.lr,
-                batch_size=p.batch_size,
-                weight_decay=p.weight_decay,
-                soft_labels=p.soft_labels,
-                temperature=p.temperature,
-                seed=derive_seed(cfg.seed, "mlp", t),
-                device=str(cfg.device),
-            )
-
-    elif isinstance(p, ValueMLPPolicyConfig):
-
-        def make(t: int) -> Classifier:
-            return ValueMLP(
-                num_actions,
-                hidden=tuple(p.hidden),
-                epochs=p.epochs,
-                lr=p.lr,
-                batch_size=p.batch_size,
-                weight_decay=p.weight_decay,
-                seed=derive_seed(cfg.seed, "value_mlp", t),
-                device=str(cfg.device),
-            )
-
-    elif isinstance(p, ValueKRRPolicyConfig):
-
-        def make(t: int) -> Classifier:
-            return ValueKernelRidge(
-                num_actions,
-                gamma=p.gamma,
-                alpha=p.alpha,
-                max_centers=p.max_centers,
-                seed=derive_seed(cfg.seed, "value_krr", t),
-                device=str(cfg.device),
-            )
-
-    else:
-        raise ConfigError(
-            f"policy: unknown policy {getattr(p, 'name', p)!r} (svm, mlp, value_mlp or value_krr)"
-        )
     with keys("policy"):
         make(1)
     return make
