@@ -56,7 +56,10 @@ def test_leave_one_out_excludes_the_state_itself():
 
 @pytest.mark.parametrize(
     ("kwargs", "field"),
-    [({"mode": "best"}, "^mode: must be one of"), ({"mode": "smoothed", "bandwidth": -1.0}, "^bandwidth: must be >= 0")],
+    [
+        ({"mode": "best"}, "^mode: must be one of"),
+        ({"mode": "smoothed", "bandwidth": -1.0}, "^bandwidth: must be >= 0"),
+    ],
 )
 def test_bad_label_settings_name_the_field(kwargs, field):
     X, _, values, _ = _noisy_problem(n=20)

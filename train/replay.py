@@ -40,7 +40,6 @@ log = logging.getLogger(__name__)
 register()
 
 
-
 def load_log(cfg: ReplayConfig) -> SlamLog:
     """The dataset adapter named by ``cfg.dataset.name``; relative paths against the launch directory."""
     ds = cfg.dataset
