@@ -200,3 +200,15 @@ def test_policy_act_validates_the_step_and_the_shapes(t, pose_shape, wps_shape, 
     with pytest.raises(ValueError, match=needle):
         pol.act(t, torch.zeros(pose_shape), torch.ones(wps_shape))
     assert pol.act(2, torch.zeros(3, 3), torch.ones(3, 2, 2)).tolist() == [[0.5, 0.25, 0.5]] * 3
+
+
+def test_svm_fit_on_many_distinct_labels_is_quiet():
+    # as in PSDP: more distinct action labels than half the states (scikit-learn warns it looks like regression)
+    rng = np.random.default_rng(0)
+    X, y = rng.normal(size=(12, 2)), np.arange(12) % 9
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        clf = SVMClassifier().fit(X, y)
+    assert set(clf.predict(X)) <= set(y)

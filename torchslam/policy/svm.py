@@ -21,6 +21,7 @@ of the saved model).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -83,7 +84,12 @@ class SVMClassifier:
         else:
             self.mean, self.scale = np.zeros(X.shape[1]), np.ones(X.shape[1])
         svc = SVC(C=self.C, kernel="rbf", gamma=self.gamma, cache_size=self.cache_size)
-        svc.fit((X - self.mean) / self.scale, y)
+        with warnings.catch_warnings():
+            # PSDP's labels are action indices, often more distinct ones than half the states (140 of 160
+            # actions on 1,000 states): a classification problem all the same, not the regression
+            # scikit-learn suspects
+            warnings.filterwarnings("ignore", message="The number of unique classes is greater than 50%")
+            svc.fit((X - self.mean) / self.scale, y)
         self._svc = svc
         self.classes = svc.classes_.astype(np.int64)
         self.support_vectors = svc.support_vectors_.astype(np.float64)
