@@ -205,7 +205,7 @@ def test_policy_act_validates_the_step_and_the_shapes(t, pose_shape, wps_shape, 
 def test_svm_fit_on_many_distinct_labels_is_quiet():
     # as in PSDP: more distinct action labels than half the states (scikit-learn warns it looks like regression)
     rng = np.random.default_rng(0)
-    X, y = rng.normal(size=(12, 2)), np.arange(12) % 9
+    X, y = rng.normal(size=(40, 2)), np.arange(40) % 30  # > 20 samples, 30 classes: scikit-learn warns
     import warnings
 
     with warnings.catch_warnings():
