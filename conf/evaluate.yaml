@@ -38,6 +38,9 @@ plot:
   dpi: 150            # [dots/inch] of the figures
 
 hydra:
+  callbacks:
+    summary:  # at the end of a multirun: one table of its jobs, and aggregate.csv
+      _target_: torchslam.config.callbacks.SweepSummary
   run:
     dir: logs/eval/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -36,6 +36,9 @@ reward:
   metric: trace
 
 hydra:
+  callbacks:
+    summary:  # at the end of a multirun: one table of its jobs, and aggregate.csv
+      _target_: torchslam.config.callbacks.SweepSummary
   run:
     dir: logs/psdp/${now:%Y-%m-%d_%H-%M-%S}_${policy.name}_h${horizon}
   sweep:

@@ -118,6 +118,9 @@ def test_multirun_sweep(tmp_path):
     assert len(manifests) == 2
     sig = sorted(json.loads(m.read_text())["config"]["noise"]["sigma_theta"] for m in manifests)
     assert sig == [0.05, 0.5]
+    # the summary across the jobs at the end of the sweep
+    assert "sweep of 2 jobs" in r.stdout and "| job | noise.sigma_theta |" in r.stdout
+    assert (tmp_path / "aggregate.csv").read_text().startswith("job,noise.sigma_theta,")
 
 
 def test_smoothed_labels_and_the_refit_tool(tmp_path, compose_config):

@@ -20,6 +20,7 @@ the scripts add the command-line option that fixes them.
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 import resource
@@ -390,3 +391,68 @@ class TrainingRun:
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         m["peak_rss_mib"] = max(m.get("peak_rss_mib", 0.0), rss)
         atomic_write_json(self.policy_dir / MANIFEST, m)
+
+
+# sweeps: the job directories of a multirun ------------------------------------------------------------
+EVAL_METRICS = ("win_rate.pose_trace", "win_rate.map_trace", "win_rate.map_sse")
+STEP_KEYS = ("cv_accuracy", "cv_value_policy_mean", "cv_policy_beats_hand_fraction", "value_policy_mean")
+STEP_KEYS += ("value_hand_mean",)
+
+
+def job_row(job: Path) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """``(config, results)`` of one job directory (flat dotted keys): an evaluation's ``metrics.json``
+    (win rates, every side's means) or a training run's manifest (per step: cross-validated accuracy,
+    value and win fraction; wall time); ``None`` for another directory."""
+    if (job / "metrics.json").is_file():
+        m = json.loads((job / "metrics.json").read_text())
+        config = flatten({**m["config"]["effective"], "eval": m["config"]["evaluation"].get("eval", {})})
+        config["checkpoint"] = m["config"]["evaluation"].get("checkpoint")
+        results = {f"win_rate.{k}": v for k, v in m["win_rate"].items()}
+        for side in ("rl", "baseline", "hand"):
+            if side in m:
+                results.update({f"{side}.{k}": m[side][k] for k in ("pose_trace", "map_trace", "map_sse")})
+        return config, results
+    if (job / "policy" / MANIFEST).is_file():
+        m = json.loads((job / "policy" / MANIFEST).read_text())
+        results = {f"step_{t}.{k}": s.get(k) for t, s in sorted(m["steps"].items()) for k in STEP_KEYS}
+        results.update(complete=m.get("complete"), wall_seconds=m.get("wall_seconds"))
+        return flatten(m["config"]), results
+    return None
+
+
+def sweep_rows(sweep: str | Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """One row per job directory of a multirun, in job order: ``job``, the config keys that differ
+    between the jobs (returned as the second value), and the job's results (:func:`job_row`)."""
+
+    def order(p: Path) -> tuple[float, str]:
+        head = p.name.split("_")[0]
+        return (int(head) if head.isdigit() else float("inf"), p.name)
+
+    jobs = []
+    for job in sorted((p for p in Path(sweep).iterdir() if p.is_dir()), key=order):
+        found = job_row(job)
+        if found is not None:
+            jobs.append((job.name, *found))
+    keys = sorted({k for _, conf, _ in jobs for k in conf})
+    swept = [k for k in keys if len({json.dumps(conf.get(k), default=str) for _, conf, _ in jobs}) > 1]
+    return [{"job": name, **{k: conf.get(k) for k in swept}, **res} for name, conf, res in jobs], swept
+
+
+def to_csv(rows: list[dict[str, Any]]) -> str:
+    """The rows as CSV (the union of their keys as columns)."""
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def sweep_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
+    """The rows' ``columns`` as Markdown."""
+
+    def fmt(v: Any) -> str:
+        return "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
+    return "\n".join(lines + ["| " + " | ".join(fmt(r.get(k)) for k in columns) + " |" for r in rows])
