@@ -42,7 +42,7 @@ hydra:
     summary:  # at the end of a multirun: one table of its jobs, and aggregate.csv
       _target_: torchslam.config.callbacks.SweepSummary
   run:
-    dir: logs/eval/${now:%Y-%m-%d_%H-%M-%S}
+    dir: logs/eval/${now:%Y-%m-%d_%H-%M-%S}_${eval_name:}   # e.g. ..._<run>_s1, ..._<run>_vs_<run>_s1
   sweep:
     dir: logs/eval_multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}

@@ -259,3 +259,16 @@ def test_a_mistyped_choice_is_one_line_naming_the_options(compose_config):
     build.check_choices(
         ["experiment=smoke", "world=from_checkpoint", "policy.C=3", "hydra/launcher=parallel"], conf
     )
+
+
+def test_evaluation_run_directories_are_named_by_what_ran():
+    from omegaconf import MISSING as M
+
+    for ckpt, base, seed, want in (
+        ("logs/psdp/2026_svm_h1", "hand", 1, "2026_svm_h1_s1"),
+        ("logs/psdp/four/policy/", "logs/psdp/one", 3, "four_vs_one_s3"),
+        ("hand", "hand", 2, "hand_s2"),
+        (M, "hand", 1, "no-checkpoint_s1"),
+    ):
+        root = OmegaConf.create({"checkpoint": ckpt, "baseline": base, "seed": seed})
+        assert eval_schema.run_name(_root_=root) == want

@@ -11,7 +11,7 @@ Reads top to bottom: open the checkpoints (``torchslam.runs.Checkpoint``), build
 effective config (the checkpoint's training config, overridden key by key by presets and the command
 line; every value checked before any work), sample the trials and run every side on them
 (``torchslam.evaluation``), then write ``metrics.json``, ``trials.npz``, ``summary.png``,
-``example_trial.png`` and TensorBoard events in the Hydra run directory (``logs/eval/<date>_<time>``
+``example_trial.png`` and TensorBoard events in the Hydra run directory (``logs/eval/<date>_<time>_<checkpoint>_s<seed>``
 unless ``hydra.run.dir=...``). Keys of metrics.json: docs/evaluation.md.
 """
 

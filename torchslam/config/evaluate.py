@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -80,11 +81,26 @@ class EvalRunConfig:
     filter: Any = MISSING
 
 
+def run_name(*, _root_: DictConfig) -> str:
+    """``<checkpoint>[_vs_<baseline>]_s<seed>`` for the run directory (the ``eval_name`` resolver of
+    ``conf/evaluate.yaml``): a run directory's own name, ``hand`` for the hand controller."""
+
+    def short(key: str) -> str:
+        if OmegaConf.is_missing(_root_, key):
+            return "no-checkpoint"
+        p = Path(str(_root_[key]).rstrip("/"))
+        return (p.parent.name if p.name == "policy" else p.name) or str(p)
+
+    vs = "" if str(_root_.get("baseline", HAND)) == HAND else f"_vs_{short('baseline')}"
+    return f"{short('checkpoint')}{vs}_s{_root_.get('seed')}"
+
+
 def register(cs: ConfigStore | None = None) -> None:
     """Store the schemas (``evaluate_schema``, ``<group>/from_checkpoint``) in the ConfigStore."""
     cs = ConfigStore.instance() if cs is None else cs
     sim.register(cs)
     cs.store(name="evaluate_schema", node=EvalRunConfig)
+    OmegaConf.register_new_resolver("eval_name", run_name, replace=True)
     for group, node in FROM_CHECKPOINT.items():
         cs.store(group=group, name="from_checkpoint", node=node)
 
