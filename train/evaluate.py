@@ -44,9 +44,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Evaluate as ``cfg`` says and write the files to ``run_dir``; returns the metrics."""
     t_start = time.perf_counter()
     # 1. the checkpoints and the effective simulator config, every value checked before any work
+    check_evaluation_dir(run_dir, overwrite=bool(cfg.overwrite))  # before the checkpoints are loaded
     job = build.Evaluation(cfg)
     ev, sides, ckpt = job.cfg, job.sides, job.checkpoints
-    check_evaluation_dir(run_dir, overwrite=ev.overwrite)
 
     # 2. seeding and the evaluation: every side on the same trials and noise stream
     build.num_threads(ev.num_threads)
