@@ -113,6 +113,25 @@ def test_draw_values_share_draws_and_repeat():
     assert not np.array_equal(a.hand, c.hand)
 
 
+def test_draw_values_carry_the_all_n_map_trace_of_the_same_rollouts():
+    learner = _learner()
+    states = learner.start_states(1)
+    dv = draw_values(learner, states, 3, seed=1)
+    assert dv.map_values.shape == (6, 3, 6) and dv.map_hand.shape == (6, 3)
+    # a fresh belief has mapped nothing: every landmark starts at the prior, so the drop is the prior trace
+    # of what was mapped minus its posterior trace, >= 0, and positive wherever a landmark was seen
+    assert np.isfinite(dv.map_values).all() and (dv.map_values >= 0).all()
+    assert (dv.map_values > 0).any()
+    # the hand controller's map drop repeats the hand's rollouts: equal draws of the same state give the
+    # same pose value exactly when they give the same map value (common random numbers per draw)
+    same_pose = np.isclose(dv.hand[:, :, None], dv.hand[:, None, :], rtol=0, atol=0)
+    same_map = np.isclose(dv.map_hand[:, :, None], dv.map_hand[:, None, :], rtol=0, atol=0)
+    np.testing.assert_array_equal(same_pose, same_map)
+    # no landmarks: nothing to map
+    empty = _learner(num_landmarks=0)
+    np.testing.assert_array_equal(draw_values(empty, empty.start_states(1), 2, seed=0).map_values, 0.0)
+
+
 def test_draw_values_without_noise_or_landmarks_are_deterministic():
     # no motion noise and no landmarks: every draw of a state is the same, so knowing the draw buys nothing
     learner = _learner(sigma_theta=0.0, sigma_trans=0.0, num_landmarks=0)
@@ -236,7 +255,9 @@ def test_script_in_process(compose_config):
         assert 0.0 <= res[k] <= 1.0
     assert res["states"] == 6 and res["draws"] == 2 and res["seed"] == 2
     assert res["config"]["world"]["num_landmarks"] == 3
-    assert "per-draw oracle" in table(res)
+    assert "per-draw oracle" in table(res) and "map trace" in table(res)
+    for k in ("per_draw_oracle", "world_aware", "features_only", "one_action"):
+        assert 0.0 <= res["map"][k] <= 1.0
     json.dumps(res)  # bounds.json
 
 

@@ -33,7 +33,9 @@ below (3); the gaps say what the missing win rate depends on: (1) - (2) on the n
 policy can know in advance, (2) - (3) on the landmarks, which the paper's state does not contain.
 
 The states come from PSDP's proposal distribution (:meth:`torchslam.psdp.PSDP.start_states`), so
-these bounds describe the same world a one-step policy is trained in.
+these bounds describe the same world a one-step policy is trained in. :func:`draw_values` also returns
+the drop in the map trace over all ``n`` landmarks of the same rollouts (``map_values``, ``map_hand``);
+:func:`win_bounds` on those gives the same four bounds for the map half of claim C2.
 
 **The multi-step bound** (claim C6: the ``T``-step policy beats the iterated one-step policy). On states
 with ``T`` waypoints, ``V[i, r, a]`` is the drop in pose uncertainty over all ``T`` legs when leg 1 takes
@@ -80,12 +82,17 @@ class DrawValues(NamedTuple):
         hand: ``(N, R)`` the same for the hand controller (same draws).
         features: ``(N, F)`` the policy features of the states (:func:`torchslam.mdp.waypoint_features`).
         capped_legs: legs stopped by the controller's step cap (reported, never hidden).
+        map_values: ``(N, R, A)`` drop in the map trace over all ``n`` landmarks (an unseen landmark
+            counts with the world's prior, :func:`torchslam.map_metrics.map_trace`), same rollouts.
+        map_hand: ``(N, R)`` the same for the hand controller.
     """
 
     values: np.ndarray
     hand: np.ndarray
     features: np.ndarray
     capped_legs: int
+    map_values: np.ndarray
+    map_hand: np.ndarray
 
 
 def draw_values(learner: PSDP, states: StartStates, draws: int, *, seed: int) -> DrawValues:
@@ -105,9 +112,12 @@ def draw_values(learner: PSDP, states: StartStates, draws: int, *, seed: int) ->
     if draws < 2:
         raise ValueError(f"draws: must be >= 2 (one half chooses, the other scores), got {draws}")
     d = learner.value_draws(1, states, [], draws, key=(seed, "bounds"))
-    values, hand = d.values.double().cpu().numpy(), d.hand.double().cpu().numpy()
-    feats = waypoint_features(states.belief.pose, states.waypoints).double().cpu().numpy()
-    return DrawValues(values, hand, feats, d.capped_legs)
+
+    def np_(x: Tensor) -> np.ndarray:
+        return x.double().cpu().numpy()
+
+    feats = np_(waypoint_features(states.belief.pose, states.waypoints))
+    return DrawValues(np_(d.values), np_(d.hand), feats, d.capped_legs, np_(d.map_values), np_(d.map_hand))
 
 
 def win_bounds(

@@ -33,6 +33,7 @@ import torch
 from torch import Tensor
 
 from .labels import LABEL_MODES, make_labels
+from .map_metrics import map_trace
 from .mdp import METRICS, StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
 from .noise import GroupedNoise, derive_seed
 from .policy import Policy
@@ -88,12 +89,33 @@ class Draws(NamedTuple):
         hand: ``(N, R)`` the hand controller's value in the same draws.
         capped_legs, sim_seconds, infer_seconds: legs stopped by the step cap, simulation and
             classifier-inference time.
+        map_values: ``(N, R, A)`` the same rollouts' drop in the map trace over all ``n`` landmarks
+            (:func:`torchslam.map_metrics.map_trace`: an unseen landmark counts with the world's prior).
+        map_hand: ``(N, R)`` the hand controller's drop in the map trace.
     """
 
     values: Tensor
     hand: Tensor
     capped_legs: int
     sim_seconds: float
+    infer_seconds: float
+    map_values: Tensor
+    map_hand: Tensor
+
+
+class Rollout(NamedTuple):
+    """What :meth:`PSDP.rollout` returns for a batch of ``B`` elements.
+
+    Attributes:
+        values: ``(B,)`` drop ``u_t - u_{T+1}`` in pose uncertainty (the PSDP value).
+        map_values: ``(B,)`` drop in the all-``n`` map trace over the same legs.
+        capped_legs: legs stopped by the controller's step cap.
+        infer_seconds: time spent in classifier inference.
+    """
+
+    values: Tensor
+    map_values: Tensor
+    capped_legs: int
     infer_seconds: float
 
 
@@ -417,12 +439,12 @@ class PSDP:
         groups: Tensor,
         policies: Sequence[Classifier],
         key: tuple,
-    ) -> tuple[Tensor, int, float]:
+    ) -> Rollout:
         """Value ``u_t - u_{T+1}`` of taking ``first`` (``(B, 3)`` or ``None`` = hand) at leg ``t`` and
-        following ``policies`` (``pi_{t+1..T}``) after it.
+        following ``policies`` (``pi_{t+1..T}``) after it, and the drop in the all-``n`` map trace.
 
         Returns:
-            ``(B,)`` values, number of capped legs, seconds spent in classifier inference.
+            :class:`Rollout`.
         """
         s = self.settings
         G = int(groups.max()) + 1
@@ -430,6 +452,7 @@ class PSDP:
             0, groups.flip(0), torch.arange(len(groups) - 1, -1, -1, device=self.device)
         )
         u0 = uncertainty(states.belief, s.metric)
+        m0 = map_trace(states.belief, size=s.world.size)
         capped, infer = 0, 0.0
         act_set = self.actions
         for k in range(t, s.horizon + 1):
@@ -443,7 +466,8 @@ class PSDP:
             gen = torch.Generator().manual_seed(derive_seed(*key, "leg", k))
             states, res = self._leg(states, action, groups, reps, G, gen, shift=k < s.horizon)
             capped += int((~res.reached).sum())
-        return u0 - uncertainty(states.belief, s.metric), capped, infer
+        m1 = map_trace(states.belief, size=s.world.size)
+        return Rollout(u0 - uncertainty(states.belief, s.metric), m0 - m1, capped, infer)
 
     def value_draws(
         self, t: int, states: StartStates, policies: Sequence[Classifier], draws: int, key: tuple
@@ -455,7 +479,7 @@ class PSDP:
         """
         A, n = self.actions.shape[0], states.true_pose.shape[0]
         per_chunk = max(1, self.settings.chunk_size // (A * draws))
-        values, hand = [], []
+        values, hand, map_values, map_hand = [], [], [], []
         capped, sim_s, inf_s = 0, 0.0, 0.0
         if self.progress is not None:
             self.progress(t, 0, n)  # the step starts (its time is measured from here)
@@ -470,9 +494,11 @@ class PSDP:
                 groups = pair.repeat_interleave(A)
                 first = self.actions.repeat(ns * draws, 1)
                 k = (*key, c0)
-                v, cap, inf = self.rollout(t, states.index(idx), first, groups, policies, k)
+                v, mv, cap, inf = self.rollout(t, states.index(idx), first, groups, policies, k)
                 # hand controller on the same (state, draw) pairs and the same draws
-                vh, caph, infh = self.rollout(t, states.index(c0 + pair // draws), None, pair, policies, k)
+                vh, mh, caph, infh = self.rollout(
+                    t, states.index(c0 + pair // draws), None, pair, policies, k
+                )
                 if not bool(torch.isfinite(v).all()):
                     bad = int((~torch.isfinite(v)).nonzero()[0, 0])
                     raise FloatingPointError(
@@ -480,12 +506,15 @@ class PSDP:
                     )
                 values.append(v.reshape(ns, draws, A))
                 hand.append(vh.reshape(ns, draws))
+                map_values.append(mv.reshape(ns, draws, A))
+                map_hand.append(mh.reshape(ns, draws))
                 capped += cap + caph
                 inf_s += inf + infh
                 sim_s += time.perf_counter() - t0 - inf - infh
                 if self.progress is not None:
                     self.progress(t, c1, n)
-        return Draws(torch.cat(values), torch.cat(hand), capped, sim_s, inf_s)
+        cat = torch.cat
+        return Draws(cat(values), cat(hand), capped, sim_s, inf_s, cat(map_values), cat(map_hand))
 
     def value_states(self, t: int, states: StartStates, policies: Sequence[Classifier]) -> StepData:
         """Values of every action (and of the hand controller) for ``states`` at step ``t``: the mean

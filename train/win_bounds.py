@@ -77,6 +77,8 @@ def bounds(cfg: DictConfig) -> dict[str, Any]:
             mv = multistep_draw_values(learner, states, c.bounds.draws, seed=c.seed)
     if T == 1:
         out = win_bounds(dv.values, dv.hand, dv.features)
+        # the same bounds on the map trace over all n landmarks (claim C2's map half)
+        out["map"] = win_bounds(dv.map_values, dv.map_hand, dv.features)
         out.update(
             capped_legs=dv.capped_legs,
             value_hand_mean=float(dv.hand.mean()),
@@ -107,12 +109,18 @@ def table(out: dict[str, Any]) -> str:
         f"mean value (drop in pose trace): hand {out['value_hand_mean']:.4f}, "
         f"best action per state {out['value_best_action_mean']:.4f}; capped legs {out['capped_legs']}",
         "",
-        "| policy knows | win fraction |",
-        "| --- | --- |",
-        f"| the draw: landmarks and noise (per-draw oracle) | {out['per_draw_oracle']:.3f} |",
-        f"| the state and the landmarks | {out['world_aware']:.3f} |",
-        f"| the features only (best bandwidth) | {out['features_only']:.3f} |",
-        f"| nothing: one action for every state | {out['one_action']:.3f} |",
+        "| policy knows | win fraction, pose trace | win fraction, map trace (all n) |",
+        "| --- | --- | --- |",
+    ]
+    m = out.get("map", {})
+    for key, what in (
+        ("per_draw_oracle", "the draw: landmarks and noise (per-draw oracle)"),
+        ("world_aware", "the state and the landmarks"),
+        ("features_only", "the features only (best bandwidth)"),
+        ("one_action", "nothing: one action for every state"),
+    ):
+        rows.append(f"| {what} | {out[key]:.3f} | {m.get(key, float('nan')):.3f} |")
+    rows += [
         "",
         "| bandwidth h (features only) | win fraction |",
         "| --- | --- |",
