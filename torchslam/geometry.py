@@ -1,5 +1,5 @@
-"""Small geometric helpers shared by the models: angle wrapping, planar rotations, and the squared-distance
-thresholds that reproduce a rounded ``sqrt`` comparison."""
+"""Small geometric helpers shared by the models: angle wrapping, planar rotations, the distance of a point
+from a segment, and the squared-distance thresholds that reproduce a rounded ``sqrt`` comparison."""
 
 from __future__ import annotations
 
@@ -20,6 +20,25 @@ def wrap_angle(angle: Tensor) -> Tensor:
         Same shape [rad].
     """
     return torch.atan2(torch.sin(angle), torch.cos(angle))
+
+
+def segment_distance(point: Tensor, start: Tensor, end: Tensor) -> Tensor:
+    """Distance of points from the segments ``start -> end``.
+
+    .. math::
+
+        d = |p - a - \\lambda (b - a)|, \\quad \\lambda = \\operatorname{clamp}\\Big(
+        \\frac{(p - a) \\cdot (b - a)}{|b - a|^2}, 0, 1\\Big)
+
+    Args:
+        point, start, end: ``(..., 2)`` [m], broadcast together.
+
+    Returns:
+        ``(...)`` [m]; differentiable wherever ``d > 0`` (``sqrt`` clamped at ``1e-18``).
+    """
+    ab, ap = end - start, point - start
+    lam = ((ap * ab).sum(-1) / ab.square().sum(-1).clamp_min(1e-18)).clamp(0.0, 1.0)
+    return (ap - lam[..., None] * ab).square().sum(-1).clamp_min(1e-18).sqrt()
 
 
 @functools.lru_cache(maxsize=256)

@@ -10,7 +10,9 @@ Transition
     within ``[min_travel, max_travel]`` of the last one, inside the world (Sec. IV-C).
 Reward
     ``r = u_before - u_after`` with ``u`` the trace (or determinant) of the pose covariance (Sec. IV-D).
-    The return of legs ``t..T`` telescopes to ``u_t - u_{T+1}``.
+    The return of legs ``t..T`` telescopes to ``u_t - u_{T+1}``. Optionally (the corridor of Sec. IV-D,
+    described there and not used in the paper's experiments) a leg that leaves the corridor around its
+    start-goal line costs a large penalty (:func:`corridor_penalty`).
 
 Start states (PSDP's proposal distribution, "sampled uniformly over the size of the world")
     Robot position uniform over the world less a margin, heading uniform; the ``K`` waypoints chained by
@@ -142,3 +144,36 @@ def uncertainty(belief: Belief, metric: str) -> Tensor:
     if metric == "det":
         return torch.linalg.det(P)
     raise ValueError(f"metric: must be one of {METRICS}, got {metric!r}")
+
+
+def corridor_penalty(
+    max_line_distance: Tensor, width: float | None, penalty: float, softness: float | None = None
+) -> Tensor:
+    """``(B,)`` penalty of legs that leave the corridor around their start-goal line (Sec. IV-D).
+
+    The corridor is the set of points within ``width / 2`` of the straight segment from the leg's start to
+    its goal (the paper's ``w`` is that half-width); a leg whose true position ever lies farther, its
+    ``max_line_distance`` ``d`` (:class:`~torchslam.rollout.LegResult`) above ``h = width / 2``, costs
+
+    .. math::
+
+        c = P \\, \\mathbb{1}[d > h]                                   \\quad \\text{(exact: PSDP, evaluation)}
+
+        c_\\tau = P \\big(\\sigma((d - h) / \\tau) + \\operatorname{relu}(d - h) / 1\\,\\mathrm{m}\\big)
+                                                                       \\quad \\text{(smooth: gradient training)}
+
+    The smooth form (``softness = tau > 0`` [m]) replaces the step by a sigmoid of width ``tau`` and adds a
+    slope of ``P`` per metre outside, so that the gradient does not vanish far from the boundary.
+
+    Args:
+        max_line_distance: ``(B,)`` [m].
+        width: corridor width [m]; ``None`` or ``inf``: no corridor (the penalty is exactly 0).
+        penalty: ``P`` [reward units].
+        softness: ``tau`` [m], or ``None`` for the exact step.
+    """
+    if width is None or width == float("inf"):
+        return torch.zeros_like(max_line_distance)
+    excess = max_line_distance - 0.5 * width
+    if softness is None:
+        return penalty * (excess > 0).to(max_line_distance.dtype)
+    return penalty * (torch.sigmoid(excess / softness) + excess.clamp_min(0.0))

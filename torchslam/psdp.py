@@ -34,7 +34,15 @@ from torch import Tensor
 
 from .labels import LABEL_MODES, make_labels
 from .map_metrics import map_trace
-from .mdp import METRICS, StartStates, sample_start_states, shift_waypoints, uncertainty, waypoint_features
+from .mdp import (
+    METRICS,
+    StartStates,
+    corridor_penalty,
+    sample_start_states,
+    shift_waypoints,
+    uncertainty,
+    waypoint_features,
+)
 from .noise import GroupedNoise, derive_seed
 from .policy import Policy
 from .policy.base import Classifier, ConstantClassifier
@@ -59,6 +67,8 @@ class PSDPSettings:
     label_bandwidth: float = 0.0  # smoothed labels: h > 0, or 0 = leave-one-out choice per step
     warmup: str = "none"  # "none" (paper: a fresh belief at every step) or "hand" (t - 1 hand legs first)
     warmup_extra: int = 0  # hand legs added before the start states of every step
+    corridor_width: float | None = None  # [m] Sec. IV-D's corridor around each start-goal line; None: off
+    corridor_penalty: float = 100.0  # [reward units] subtracted from the value per leg that leaves it
 
     def __post_init__(self) -> None:
         for name in ("horizon", "m1", "m2", "chunk_size"):
@@ -75,6 +85,10 @@ class PSDPSettings:
             raise ValueError(f"warmup: must be one of {WARMUP_MODES}, got {self.warmup!r}")
         if not (isinstance(self.warmup_extra, int) and self.warmup_extra >= 0):
             raise ValueError(f"warmup_extra: must be an integer >= 0, got {self.warmup_extra!r}")
+        if self.corridor_width is not None and not self.corridor_width > 0:
+            raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {self.corridor_width}")
+        if not (math.isfinite(self.corridor_penalty) and self.corridor_penalty >= 0):
+            raise ValueError(f"corridor_penalty: must be finite and >= 0, got {self.corridor_penalty}")
 
     def warmup_legs(self, t: int) -> int:
         """Hand-controller legs run before the start states of step ``t`` are valued."""
@@ -441,7 +455,9 @@ class PSDP:
         key: tuple,
     ) -> Rollout:
         """Value ``u_t - u_{T+1}`` of taking ``first`` (``(B, 3)`` or ``None`` = hand) at leg ``t`` and
-        following ``policies`` (``pi_{t+1..T}``) after it, and the drop in the all-``n`` map trace.
+        following ``policies`` (``pi_{t+1..T}``) after it, less the corridor penalty of every leg that
+        leaves its corridor (:func:`torchslam.mdp.corridor_penalty`; none without ``corridor_width``), and
+        the drop in the all-``n`` map trace.
 
         Returns:
             :class:`Rollout`.
@@ -453,6 +469,7 @@ class PSDP:
         )
         u0 = uncertainty(states.belief, s.metric)
         m0 = map_trace(states.belief, size=s.world.size)
+        penalty = torch.zeros_like(u0)
         capped, infer = 0, 0.0
         act_set = self.actions
         for k in range(t, s.horizon + 1):
@@ -466,8 +483,9 @@ class PSDP:
             gen = torch.Generator().manual_seed(derive_seed(*key, "leg", k))
             states, res = self._leg(states, action, groups, reps, G, gen, shift=k < s.horizon)
             capped += int((~res.reached).sum())
+            penalty = penalty + corridor_penalty(res.max_line_distance, s.corridor_width, s.corridor_penalty)
         m1 = map_trace(states.belief, size=s.world.size)
-        return Rollout(u0 - uncertainty(states.belief, s.metric), m0 - m1, capped, infer)
+        return Rollout(u0 - uncertainty(states.belief, s.metric) - penalty, m0 - m1, capped, infer)
 
     def value_draws(
         self, t: int, states: StartStates, policies: Sequence[Classifier], draws: int, key: tuple

@@ -16,7 +16,10 @@ Metrics per leg (all ``(B,)``): pose-covariance trace and determinant at the end
 covariance trace and map sum-squared error over the *initialised* landmarks (``*_mapped``,
 :mod:`torchslam.map_metrics`; a leg does not know the world, so the paper's all-``n`` versions with the
 world's prior are computed by :func:`torchslam.evaluation.side_metrics`), path length (true, realised
-translation), the largest commanded heading change of a single control step, steps taken.
+translation), the largest commanded heading change of a single control step, steps taken, and the
+largest distance of the true position from the straight segment between the leg's true start position
+and its goal (``max_line_distance`` [m], what the corridor of :func:`torchslam.mdp.corridor_penalty`
+is tested against; Kollar & Roy Sec. IV-D).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from torch import Tensor, nn
 
 from .controller import ControllerParams, HandController, SplineTracker
 from .ekf import EKFSLAM
+from .geometry import segment_distance
 from .map_metrics import map_sse_mapped, map_trace_mapped
 from .mdp import uncertainty
 from .motion import MotionModel
@@ -68,6 +72,7 @@ class LegResult(NamedTuple):
     steps: Tensor
     reached: Tensor
     trajectory: Trajectory | None = None
+    max_line_distance: Tensor | None = None
 
 
 def _write_back(
@@ -185,6 +190,8 @@ class Simulator(nn.Module):
         path = true_pose.new_zeros(B)
         max_turn = true_pose.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=device)
+        line_start = true_pose[:, :2]  # the corridor's segment: true start -> goal
+        max_line = true_pose.new_zeros(B)
         # working set: batch rows `rows` (None: the whole batch); `out` the full-batch results (None: not
         # compacted yet), written back in place only when autograd is off
         compact = self.compact_below > 0.0 and not record
@@ -208,14 +215,14 @@ class Simulator(nn.Module):
                 break
             if compact and running < self.compact_below * active.shape[0]:
                 # 1b. compaction: write the working set back, keep its running rows
-                work = [true_pose, *belief, path, max_turn, steps, ctrl.done(state, belief.pose)]
+                work = [true_pose, *belief, path, max_turn, steps, max_line, ctrl.done(state, belief.pose)]
                 out = _write_back(out, rows, work, in_place)
                 keep = active.nonzero()[:, 0]
                 rows = keep if rows is None else rows[keep]
-                true_pose, mean, cov, init, path, max_turn, steps = (x[keep] for x in work[:-1])
+                true_pose, mean, cov, init, path, max_turn, steps, max_line = (x[keep] for x in work[:-1])
                 belief = Belief(mean, cov, init)
                 state = type(state)(*(x[keep] for x in state))
-                lms, active = lms[keep], active[keep]
+                lms, active, line_start = lms[keep], active[keep], line_start[keep]
             # 2. command from the estimate, masked for finished legs
             control, state = ctrl.step(state, belief.pose)
             w = active.to(dtype)
@@ -234,6 +241,8 @@ class Simulator(nn.Module):
             # 5. bookkeeping
             path = path + realised[:, 0].abs() * w
             max_turn = torch.maximum(max_turn, control[:, 1].abs() * w)
+            # a held leg's true pose does not move: its distance is the one already counted
+            max_line = torch.maximum(max_line, segment_distance(true_pose[:, :2], line_start, state.goal))
             steps = steps + active.long()
             if record:
                 rec_true.append(true_pose)
@@ -244,8 +253,8 @@ class Simulator(nn.Module):
             active = active & ~ctrl.done(state, belief.pose)
         reached = ctrl.done(state, belief.pose)
         if rows is not None:
-            true_pose, mean, cov, init, path, max_turn, steps, reached = _write_back(
-                out, rows, [true_pose, *belief, path, max_turn, steps, reached], in_place
+            true_pose, mean, cov, init, path, max_turn, steps, max_line, reached = _write_back(
+                out, rows, [true_pose, *belief, path, max_turn, steps, max_line, reached], in_place
             )
             belief = Belief(mean, cov, init)
         trace, det = uncertainty(belief, "trace"), uncertainty(belief, "det")
@@ -259,5 +268,16 @@ class Simulator(nn.Module):
                 ctl = true_pose.new_zeros(0, B, 2)
             traj = Trajectory(torch.stack(rec_true), torch.stack(rec_est), torch.stack(rec_cov), ctl, act)
         return LegResult(
-            true_pose, belief, trace, det, map_trace_mapped(belief), sse, path, max_turn, steps, reached, traj
+            true_pose,
+            belief,
+            trace,
+            det,
+            map_trace_mapped(belief),
+            sse,
+            path,
+            max_turn,
+            steps,
+            reached,
+            traj,
+            max_line,
         )
