@@ -23,7 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("ekf", "controller", "map_metrics"),
     ("rollout", "mdp", "replay"),
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
-    ("episodes", "psdp", "bounds"),
+    ("episodes", "psdp", "bounds", "calibration"),
     ("evaluation",),
     ("runs",),  # listed before it exists: an absent entry is simply unused
     ("config",),

@@ -71,7 +71,7 @@ from torch import Tensor
 from .labels import BANDWIDTH_GRID, choose_bandwidth, smoothed_values
 from .mdp import StartStates, uncertainty, waypoint_features
 from .policy.base import feature_scaling
-from .psdp import PSDP
+from .psdp import PSDP, PSDPSettings
 
 
 class DrawValues(NamedTuple):
@@ -249,10 +249,15 @@ class MultiStepValues(NamedTuple):
 
 def _with_horizon(learner: PSDP, horizon: int) -> PSDP:
     """The same learner (simulator, actions, settings) with another horizon."""
+    return _with_settings(learner, dataclasses.replace(learner.settings, horizon=horizon))
+
+
+def _with_settings(learner: PSDP, settings: PSDPSettings) -> PSDP:
+    """The same learner (simulator, actions, classifiers) with other settings."""
     return PSDP(
         learner.sim,
         learner.actions,
-        dataclasses.replace(learner.settings, horizon=horizon),
+        settings,
         pose_cov=learner.pose_cov,
         make_classifier=learner.make_classifier,
         dtype=learner.dtype,
@@ -393,4 +398,44 @@ def multistep_bounds(
         out["look_ahead_same_first"] = float("nan")
     out["iterated_one_step"], out["trace_iterated_one_step"] = row(first)
     out["one_action"], out["trace_one_action"] = row(np.full(N, choose.mean(0).argmax()))
+    return out
+
+
+def measure(learner: PSDP, states: int, draws: int, *, horizon: int, seed: int) -> dict:
+    """Sample ``states`` start states with ``horizon`` waypoints and report their bounds.
+
+    The states are those step 1 of ``learner``'s training run would sample (its world, warm-up and seed)
+    with ``m1 = states``; ``horizon = 1`` gives :func:`win_bounds` on the pose trace and, under ``"map"``,
+    on the all-``n`` map trace; ``horizon > 1`` gives :func:`multistep_bounds`.
+
+    Args:
+        learner: a :class:`~torchslam.psdp.PSDP` (its simulator, action set and settings).
+        states: ``N >= 2``; draws: ``R >= 2``; horizon: ``T >= 1``.
+        seed: seed of the noise streams.
+
+    Returns:
+        the bounds' dict, plus ``capped_legs``, ``horizon`` and, for ``T = 1``, ``value_hand_mean`` and
+        ``value_best_action_mean``; for ``T > 1``, ``one_step_bandwidths`` and ``start_uncertainty_mean``.
+    """
+    settings = dataclasses.replace(learner.settings, m1=states, m2=1, horizon=horizon)
+    learner = _with_settings(learner, settings)
+    sample = learner.start_states(1)
+    if horizon == 1:
+        dv = draw_values(learner, sample, draws, seed=seed)
+        out = win_bounds(dv.values, dv.hand, dv.features)
+        out["map"] = win_bounds(dv.map_values, dv.map_hand, dv.features)
+        out.update(
+            capped_legs=dv.capped_legs,
+            value_hand_mean=float(dv.hand.mean()),
+            value_best_action_mean=float(dv.values.mean(1).max(1).mean()),
+        )
+    else:
+        mv = multistep_draw_values(learner, sample, draws, seed=seed)
+        out = multistep_bounds(mv.values, mv.first, mv.features, mv.start)
+        out.update(
+            capped_legs=mv.capped_legs,
+            one_step_bandwidths=mv.bandwidths.tolist(),
+            start_uncertainty_mean=float(mv.start.mean()),
+        )
+    out["horizon"] = horizon
     return out

@@ -31,7 +31,6 @@ one core).
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import sys
 import time
@@ -42,7 +41,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.bounds import draw_values, multistep_bounds, multistep_draw_values, win_bounds
+from torchslam.bounds import measure
 from torchslam.config import build
 from torchslam.config import psdp as schema
 from torchslam.policy.io import atomic_write_json
@@ -65,34 +64,11 @@ def bounds(cfg: DictConfig) -> dict[str, Any]:
         )
     job = build.Training(c)  # every training value checked; nothing is fitted
     build.num_threads(c.num_threads)
-    # the training run's settings (world, warm-up, seed), with the states and legs of this probe
-    settings = dataclasses.replace(job.settings, m1=c.bounds.states, m2=1, horizon=T)
-    learner = job.learner(settings=settings)
+    learner = job.learner()
     t0 = time.perf_counter()
     with build.keys("", {"horizon": "bounds.horizon", "draws": "bounds.draws", "states": "bounds.states"}):
-        states = learner.start_states(1)
-        if T == 1:
-            dv = draw_values(learner, states, c.bounds.draws, seed=c.seed)
-        else:
-            mv = multistep_draw_values(learner, states, c.bounds.draws, seed=c.seed)
-    if T == 1:
-        out = win_bounds(dv.values, dv.hand, dv.features)
-        # the same bounds on the map trace over all n landmarks (claim C2's map half)
-        out["map"] = win_bounds(dv.map_values, dv.map_hand, dv.features)
-        out.update(
-            capped_legs=dv.capped_legs,
-            value_hand_mean=float(dv.hand.mean()),
-            value_best_action_mean=float(dv.values.mean(1).max(1).mean()),
-        )
-    else:
-        out = multistep_bounds(mv.values, mv.first, mv.features, mv.start)
-        out.update(
-            capped_legs=mv.capped_legs,
-            one_step_bandwidths=mv.bandwidths.tolist(),
-            start_uncertainty_mean=float(mv.start.mean()),
-        )
+        out = measure(learner, c.bounds.states, c.bounds.draws, horizon=T, seed=c.seed)
     out.update(
-        horizon=T,
         seconds=time.perf_counter() - t0,
         seed=c.seed,
         config=OmegaConf.to_container(cfg, resolve=True),

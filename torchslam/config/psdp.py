@@ -36,6 +36,11 @@ class PSDPConfig:
 @dataclass
 class RewardConfig:
     metric: str = "trace"  # "trace" (paper) or "det"
+    # the corridor of Sec. IV-D (described, not used in the paper): a leg whose true position ever lies
+    # farther than corridor_width / 2 from its start-goal segment costs corridor_penalty; null: off
+    corridor_width: float | None = None  # [m]
+    corridor_penalty: float = 100.0  # [reward units] (pose traces are ~0.1-3)
+    corridor_softness: float = 0.02  # [m] width of the smooth penalty the gradient learner uses
 
 
 @dataclass
@@ -116,11 +121,44 @@ class BoundsRunConfig(TrainConfig):
     bounds: BoundsConfig = field(default_factory=BoundsConfig)
 
 
+@dataclass
+class FidelityConfig:
+    """How precisely a calibration stage scores a world (docs/calibration.md, "Search method")."""
+
+    seed: int = 2  # seed of the training-distribution states (never 0, 1 or what derives from them)
+    one_step_states: int = 96  # [-] N of the one-step bounds (a), (a')
+    one_step_draws: int = 8  # [-] R of the one-step bounds
+    multi_step_states: int = 48  # [-] N of the multi-step bound (c)
+    multi_step_draws: int = 8  # [-] R of the multi-step bound
+
+
+@dataclass
+class CalibrateConfig:
+    stage: str = "screen"  # "screen" (stage 1: the design and the anchors) or "confirm" (stage 2: the best)
+    worlds: int = 64  # [-] worlds of the Latin hypercube (stage 1)
+    design_seed: int = 20261215  # numpy default_rng seed of the design
+    horizon: int = 4  # [-] legs T of the multi-step bound
+    top: int = 8  # [-] stage 2 re-scores the `top` worlds of stage 1
+    screen_dir: str | None = None  # stage 2: the stage-1 run directory (holds screen.json)
+    jobs: int = 2  # [-] worlds scored in parallel (processes, one torch thread each)
+    screen: FidelityConfig = field(default_factory=FidelityConfig)
+    confirm: FidelityConfig = field(default_factory=lambda: FidelityConfig(3, 400, 16, 200, 8))
+
+
+@dataclass
+class CalibrateRunConfig(BoundsRunConfig):
+    """Top level of ``conf/calibrate.yaml``: the bounds' config (the world every candidate starts from)
+    plus the calibration."""
+
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
+
+
 def register(cs: ConfigStore | None = None) -> None:
     cs = ConfigStore.instance() if cs is None else cs
     sim.register(cs)
     cs.store(name="psdp_schema", node=TrainConfig)
     cs.store(name="win_bounds_schema", node=BoundsRunConfig)
+    cs.store(name="calibrate_schema", node=CalibrateRunConfig)
     cs.store(group="schema/policy", name="svm", node=SVMPolicyConfig)
     cs.store(group="schema/policy", name="mlp", node=MLPPolicyConfig)
     cs.store(group="schema/policy", name="value_mlp", node=ValueMLPPolicyConfig)

@@ -1,0 +1,33 @@
+# The pre-registered calibration of the paper-silent world (docs/calibration.md, torchslam/calibration.py).
+# Schema: torchslam/config/psdp.py (CalibrateRunConfig: the bounds' config plus `calibrate`).
+#   python train/calibrate.py                                    # stage 1: 64 design worlds + 2 anchors
+#   python train/calibrate.py calibrate.stage=confirm calibrate.screen_dir=logs/calibrate/<stage-1 run>
+# Every candidate world is the config below (today's defaults) with the family's values replaced.
+defaults:
+  - calibrate_schema
+  - _self_
+  - policy: svm
+  - world: default
+  - noise: default
+  - sensor: default
+  - controller: default
+  - actions: default
+  - filter: default
+
+num_threads: 1       # per worker process
+calibrate:
+  stage: screen
+  worlds: 64
+  design_seed: 20261215
+  horizon: 4
+  top: 8
+  screen_dir: null
+  jobs: 2
+  screen: {seed: 2, one_step_states: 96, one_step_draws: 8, multi_step_states: 48, multi_step_draws: 8}
+  confirm: {seed: 3, one_step_states: 400, one_step_draws: 16, multi_step_states: 200, multi_step_draws: 8}
+
+hydra:
+  run:
+    dir: logs/calibrate/${now:%Y-%m-%d_%H-%M-%S}_${calibrate.stage}
+  job:
+    chdir: false
