@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -257,7 +258,7 @@ MALFORMED = [
         "Robot1_Odometry.dat",
         8,
         "1000.001 \t 0.2 \t 0.1",
-        "non-monotonic timestamp: 1000.001 is not after the previous 1000.04 (line 7)",
+        "non-monotonic timestamp: 1000.001 is before the previous 1000.04 (line 7)",
     ),
     ("Robot1_Groundtruth.dat", 9, "1000.000 \t 0 \t 0 \t 0", "non-monotonic timestamp"),
     ("Robot1_Groundtruth.dat", 4, "1000.020 \t 0 \t 0 \t 0 \t 5", "expected 4 columns"),
@@ -327,6 +328,83 @@ def test_mrclam_skip_policy_and_bad_arguments(tmp_path: Path) -> None:
         load_mrclam(tmp_path, "Robot9")
     with pytest.raises(ValueError, match="unknown_barcode"):
         load_mrclam(tmp_path, unknown_barcode="ignore")
+
+
+def test_mrclam_equal_timestamps(tmp_path: Path) -> None:
+    """Rows at one time: exact duplicates dropped, odometry held for zero length, ground truth averaged,
+    measurements all kept; every file's counts in info["files"]."""
+    files = write_mrclam(tmp_path)
+    ref = load_mrclam(tmp_path, "Robot1", max_period=0.1)
+    # odometry: line 10 duplicated twice (dropped), and a different row at line 20's time (t = 1000.170):
+    # held for a zero length, so the integrals are unchanged
+    odo = files["Robot1_Odometry.dat"].read_text().splitlines()
+    t17 = odo[19].split()[0]
+    odo[9:10] = [odo[9]] * 3
+    odo.insert(21, f"{t17} \t 5.000 \t -3.000")  # before line 20's original row
+    files["Robot1_Odometry.dat"].write_text("\n".join(odo) + "\n")
+    # ground truth: a second pose at line 28's time (t = 1000.5, a step time), 0.2 m further in x and
+    # 0.1 rad more heading
+    gt = files["Robot1_Groundtruth.dat"].read_text().splitlines()
+    t, x, y, th = (float(v) for v in gt[27].split())
+    gt.insert(28, f"{t:.3f} \t {x + 0.2:.8f} \t {y:.8f} \t {th + 0.1:.8f}")
+    files["Robot1_Groundtruth.dat"].write_text("\n".join(gt) + "\n")
+    # measurements: line 4 duplicated (dropped); a different reading at its time (kept)
+    me = files["Robot1_Measurement.dat"].read_text().splitlines()
+    tm = me[3].split()[0]
+    me[3:4] = [me[3], me[3], f"{tm} \t {BARCODES[7]} \t 2.5 \t 0.1"]
+    files["Robot1_Measurement.dat"].write_text("\n".join(me) + "\n")
+
+    log = load_mrclam(tmp_path, "Robot1", max_period=0.1)
+    f = log.info["files"]
+    assert f["Robot1_Odometry.dat"]["duplicates_dropped"] == 2
+    assert f["Robot1_Odometry.dat"]["duplicate_lines"] == [11, 12]
+    assert f["Robot1_Odometry.dat"]["same_time_rows"] == 1 and f["Robot1_Odometry.dat"]["rows_read"] == 1004
+    assert f["Robot1_Odometry.dat"]["same_time_lines"] == [23]
+    assert f["Robot1_Groundtruth.dat"]["same_time_rows"] == 1 and f["Robot1_Groundtruth.dat"][
+        "same_time_lines"
+    ] == [29]
+    assert f["Robot1_Measurement.dat"]["duplicates_dropped"] == 1 and f["Robot1_Measurement.dat"][
+        "duplicate_lines"
+    ] == [5]
+    # the other same-time readings of the file (4 per time stamp) are counted as well
+    assert f["Robot1_Measurement.dat"]["same_time_rows"] == 3 * 14 + 1  # 14 time stamps
+    assert log.num_measurements == ref.num_measurements + 1
+    assert log.info["measurements_in_file"] == ref.info["measurements_in_file"] + 2
+    np.testing.assert_allclose(log.controls[1:], ref.controls[1:], atol=1e-12)  # the zero-length row
+    # the merged ground-truth pose is the mean of the two: +0.1 m in x, +0.05 rad at that time
+    t_gt = t - 1000.0
+    k = int(np.argmin(np.abs(log.step_times - t_gt)))
+    assert abs(log.step_times[k] - t_gt) < 1e-9
+    np.testing.assert_allclose(log.true_poses[k] - ref.true_poses[k], [0.1, 0.0, 0.05], atol=1e-7)
+    # the same in metrics.json (the replay writes info as "log")
+    json.dumps(log.info)
+
+
+def test_mrclam_same_time_odometry_is_a_zero_length_interval(tmp_path: Path) -> None:
+    """Two different odometry rows at one time: the first is held for zero seconds, the last from there."""
+    files = write_mrclam(tmp_path)
+    odo = files["Robot1_Odometry.dat"].read_text().splitlines()
+    # from line 3 on (t = 1000.000 ...): make t = 1000.50 carry (9, 9) then (0.4, 0.1): 0.4 is held
+    i = next(n for n, row in enumerate(odo) if row.startswith("1000.500"))
+    odo[i] = "1000.500 \t 9.000 \t 9.000"
+    odo.insert(i + 1, "1000.500 \t 0.400 \t 0.100")
+    odo[i + 2] = "1000.510 \t 0.200 \t 0.100"  # back to the constant command after 0.01 s
+    files["Robot1_Odometry.dat"].write_text("\n".join(odo) + "\n")
+    log = load_mrclam(tmp_path, "Robot1", max_period=0.1)
+    total = float(log.controls[:, 0].sum())
+    assert total == pytest.approx(V * 10.0 + (0.4 - V) * 0.01, abs=1e-9)
+    assert log.info["files"]["Robot1_Odometry.dat"]["same_time_rows"] == 1
+
+
+def test_mrclam_backwards_timestamp_still_fails(tmp_path: Path) -> None:
+    files = write_mrclam(tmp_path)
+    odo = files["Robot1_Odometry.dat"].read_text().splitlines()
+    odo[30] = odo[28]  # line 31 repeats line 29's time, after line 30's: backwards
+    files["Robot1_Odometry.dat"].write_text("\n".join(odo) + "\n")
+    with pytest.raises(LogFormatError) as err:
+        load_mrclam(tmp_path)
+    assert str(err.value).startswith(f"{files['Robot1_Odometry.dat']}, line 31: non-monotonic timestamp")
+    assert "is before the previous" in str(err.value) and "(line 30)" in str(err.value)
 
 
 def test_mrclam_dataset6_parse() -> None:

@@ -27,16 +27,35 @@ computed exactly from the cumulative integrals. With periods of ``max_period = 0
 translate-then-rotate model of :mod:`torchslam.motion` lags the arc's heading by at most
 ``omega * dt / 2 <= 0.02 rad`` within a period; this is not cumulative.
 
+Rows with equal timestamps
+--------------------------
+MRCLAM logs, as recorded, repeat timestamps: most measurement files hold several readings per time stamp,
+and the odometry of most robots (all but Robot1 in datasets 6 and 7) holds a few rows at an already logged
+time, most of them exact copies of the row before. Timestamps must not go backwards; rows at one time are
+treated by this rule, per file:
+
+* an **exact duplicate** (every cell equal to an earlier row at the same time) is dropped, in every file;
+* **odometry** rows at one time with different values: each sample is held until the next one, so all
+  but the last row at that time are held for a zero-length interval (they contribute nothing to the
+  integrals) and the last one is held from there on;
+* **ground truth** rows at one time with different values are merged into their mean (circular mean of the
+  heading), one pose per time;
+* **measurement** rows at one time with different values are all kept, in file order (a robot reads
+  several barcodes in one camera frame).
+
+``SlamLog.info["files"]`` counts, per file, the data rows read, the exact duplicates dropped and the rows
+at an already logged time that the rule above handled (``same_time_rows``), with the first line numbers
+of each, so that nothing is discarded silently.
+
 What is skipped and what is refused
 -----------------------------------
 Skipped (counted in ``SlamLog.info["skipped"]``): readings of other robots (subjects ``1..num_robots``),
 readings outside the replay window, and, with ``unknown_barcode="skip"``, readings of barcodes missing
 from ``Barcodes.dat`` (Dataset 6, Robot1 has one: barcode 43, a misread). Refused with
 :class:`LogFormatError` naming the file and line: a missing file, a line with the wrong number of
-columns, a non-numeric or non-finite cell, a non-integer subject or barcode, timestamps that go backwards
-(odometry and ground truth must be strictly increasing, measurements non-decreasing), duplicate subjects
-or barcodes, a landmark ground-truth row of an unknown subject or of a robot, and, with
-``unknown_barcode="error"`` (the default), a reading of an unknown barcode.
+columns, a non-numeric or non-finite cell, a non-integer subject or barcode, a timestamp before the
+previous one, duplicate subjects or barcodes, a landmark ground-truth row of an unknown subject or of a
+robot, and, with ``unknown_barcode="error"`` (the default), a reading of an unknown barcode.
 """
 
 from __future__ import annotations
@@ -50,7 +69,7 @@ import numpy as np
 
 from .log import LogFormatError, SlamLog
 
-__all__ = ["load_mrclam", "read_table"]
+__all__ = ["load_mrclam", "read_table", "same_time_rows"]
 
 NUM_ROBOTS = 5  # subjects 1..5 are robots in every MRCLAM dataset
 
@@ -134,6 +153,62 @@ def read_table(
     return np.asarray(rows, dtype=np.float64), np.asarray(lines, dtype=np.int64)
 
 
+MAX_LINES_LISTED = 20  # line numbers listed per file and kind in info["files"] (the counts are complete)
+
+
+def same_time_rows(values: np.ndarray, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Classify the rows of a table with non-decreasing times (column 0) that repeat an earlier time.
+
+    Args:
+        values: ``(N, C)`` rows, ``values[:, 0]`` non-decreasing.
+        lines: ``(N,)`` their 1-based line numbers.
+
+    Returns:
+        ``duplicate (N,)`` bool: the row equals, cell for cell, an earlier row at the same time;
+        ``same_time (N,)`` bool: the row is at the time of an earlier row but differs from every earlier
+        row at that time; ``group (N,)`` int64: the index of the row's time among the distinct times.
+    """
+    n = values.shape[0]
+    duplicate = np.zeros(n, dtype=bool)
+    same_time = np.zeros(n, dtype=bool)
+    new_time = np.ones(n, dtype=bool)
+    new_time[1:] = values[1:, 0] != values[:-1, 0]
+    group = np.cumsum(new_time) - 1
+    first = np.flatnonzero(new_time)  # first row of each distinct time
+    for i in np.flatnonzero(~new_time):  # rows repeating an earlier time
+        if (values[first[group[i]] : i] == values[i]).all(axis=1).any():
+            duplicate[i] = True
+        else:
+            same_time[i] = True
+    return duplicate, same_time, group
+
+
+def _file_counts(lines: np.ndarray, duplicate: np.ndarray, same_time: np.ndarray, rule: str) -> dict:
+    """The per-file counts of ``info["files"]``."""
+    return {
+        "rows_read": int(lines.shape[0]),
+        "duplicates_dropped": int(duplicate.sum()),
+        "duplicate_lines": lines[duplicate][:MAX_LINES_LISTED].tolist(),
+        "same_time_rows": int(same_time.sum()),
+        "same_time_lines": lines[same_time][:MAX_LINES_LISTED].tolist(),
+        "same_time_rule": rule,
+    }
+
+
+def _merge_groundtruth(gt: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """One pose per distinct time: the mean position and circular-mean heading of the rows at that time."""
+    n = int(group[-1]) + 1
+    count = np.bincount(group, minlength=n).astype(np.float64)
+    out = np.empty((n, 4))
+    out[:, 0] = gt[np.r_[0, np.flatnonzero(np.diff(group)) + 1], 0]
+    for c in (1, 2):
+        out[:, c] = np.bincount(group, weights=gt[:, c], minlength=n) / count
+    s = np.bincount(group, weights=np.sin(gt[:, 3]), minlength=n)
+    co = np.bincount(group, weights=np.cos(gt[:, 3]), minlength=n)
+    out[:, 3] = np.arctan2(s, co)
+    return out
+
+
 def _robot_number(robot: str) -> int:
     m = re.fullmatch(r"Robot([1-9][0-9]*)", robot)
     if m is None or not 1 <= int(m.group(1)) <= NUM_ROBOTS:
@@ -171,6 +246,7 @@ def load_mrclam(
     *,
     max_period: float = 0.1,
     odometry_delay: float = 0.0,
+    odometry_scale: Sequence[float] = (1.0, 1.0),
     initial_pose_std: Sequence[float] = (0.01, 0.01, 0.01),
     unknown_barcode: str = "error",
     clip_to_groundtruth: bool = True,
@@ -183,6 +259,8 @@ def load_mrclam(
         max_period: longest control period [s] (see the module docstring).
         odometry_delay: the robot executes a logged velocity this much later [s] (odometry times are
             shifted by it; MRCLAM logs commanded velocities).
+        odometry_scale: ``(2,)`` factors on the logged forward and angular velocity (an odometry
+            calibration: the MRCLAM robots cover less distance and turn less than they log).
         initial_pose_std: ``(3,)`` std of the initial pose (x [m], y [m], theta [rad]); the initial mean is
             the ground truth interpolated at ``t_0``.
         unknown_barcode: ``"error"`` (refuse) or ``"skip"`` readings of barcodes missing from
@@ -203,6 +281,9 @@ def load_mrclam(
         raise ValueError(f"odometry_delay: must be finite [s], got {odometry_delay}")
     if not max_period > 0:
         raise ValueError(f"max_period: must be > 0 [s], got {max_period}")
+    scale = np.asarray(odometry_scale, dtype=np.float64)
+    if scale.shape != (2,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+        raise ValueError(f"odometry_scale: expected 2 finite values > 0, got {list(odometry_scale)}")
     std = np.asarray(initial_pose_std, dtype=np.float64)
     if std.shape != (3,) or not np.all(np.isfinite(std)) or np.any(std < 0):
         raise ValueError(f"initial_pose_std: expected 3 finite values >= 0, got {list(initial_pose_std)}")
@@ -252,18 +333,39 @@ def load_mrclam(
         filled.add(subject)
         true_landmarks[slot_of[subject]] = row[1:3]
 
-    # 3. time series
-    odo, _ = read_table(
-        files["odometry"], ("time", "forward velocity", "angular velocity"), time_order="strict"
+    # 3. time series; rows at one time: exact duplicates dropped, the others by the rule of the module
+    # docstring (odometry: zero-length hold, ground truth: mean, measurements: all kept); counted per file
+    file_info: dict[str, dict] = {}
+    odo, odo_lines = read_table(
+        files["odometry"], ("time", "forward velocity", "angular velocity"), time_order="nondecreasing"
     )
+    dup, same, _ = same_time_rows(odo, odo_lines)
+    file_info[files["odometry"].name] = _file_counts(
+        odo_lines, dup, same, "held for a zero-length interval (the last row at a time holds)"
+    )
+    odo = odo[~dup]
     odo[:, 0] += odometry_delay
-    gt, _ = read_table(files["groundtruth"], ("time", "x", "y", "orientation"), time_order="strict")
+    odo[:, 1:] *= scale
+    gt, gt_lines = read_table(
+        files["groundtruth"], ("time", "x", "y", "orientation"), time_order="nondecreasing"
+    )
+    dup, same, _ = same_time_rows(gt, gt_lines)
+    file_info[files["groundtruth"].name] = _file_counts(
+        gt_lines, dup, same, "merged into their mean pose (circular mean of the heading)"
+    )
+    gt = gt[~dup]
+    if same.any():
+        gt = _merge_groundtruth(gt, same_time_rows(gt, gt_lines[~dup])[2])
     meas, meas_lines = read_table(
         files["measurement"],
         ("time", "barcode", "range", "bearing"),
         integer_columns=(1,),
         time_order="nondecreasing",
     )
+    dup, same, _ = same_time_rows(meas, meas_lines)
+    file_info[files["measurement"].name] = _file_counts(meas_lines, dup, same, "all kept, in file order")
+    meas_rows = int(meas.shape[0])
+    meas, meas_lines = meas[~dup], meas_lines[~dup]
     t0 = max(odo[0, 0], gt[0, 0])
     t_end = min(odo[-1, 0], gt[-1, 0]) if clip_to_groundtruth else odo[-1, 0]
     if not t_end > t0:
@@ -328,10 +430,13 @@ def load_mrclam(
         "duration_s": float(t_end),
         "max_period_s": float(max_period),
         "odometry_delay_s": float(odometry_delay),
+        "odometry_scale": scale.tolist(),
         "odometry_samples": int(odo.shape[0]),
-        "measurements_in_file": int(meas.shape[0]),
+        "groundtruth_samples": int(gt.shape[0]),
+        "measurements_in_file": meas_rows,
         "measurements_kept": len(keep_rows),
         "skipped": skipped,
+        "files": file_info,
         "unknown_barcode": unknown_barcode,
     }
     return SlamLog(
