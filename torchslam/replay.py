@@ -44,7 +44,7 @@ from .datasets.log import SlamLog
 from .ekf import EKFSLAM, initial_belief
 from .types import POSE_DIM, Belief
 
-__all__ = ["FUSED", "GATED", "INITIALIZED", "ReplayResult", "replay", "replay_metrics"]
+__all__ = ["FUSED", "GATED", "INITIALIZED", "ReplayResult", "replay", "replay_batch", "replay_metrics"]
 
 # per-reading status codes of ReplayResult.status
 FUSED = 0  # fused into an initialised landmark
@@ -127,47 +127,85 @@ def replay(
     Returns:
         :class:`ReplayResult`.
     """
+    return replay_batch(log, ekf, 1, dtype=dtype, device=device)[0]
+
+
+def replay_batch(
+    log: SlamLog,
+    ekf: EKFSLAM,
+    batch_size: int,
+    *,
+    control_scale: Tensor | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+) -> list[ReplayResult]:
+    """Run ``batch_size`` filters over the same ``log`` at once, one :class:`ReplayResult` each.
+
+    The filters differ only where ``ekf``'s models do: a motion model or sensor whose noise parameters
+    have one value per filter (``(B,)``, e.g. :class:`torchslam.replay_tuning.BatchMotionModel`), a
+    per-filter gate threshold, or ``control_scale``. Every filter sees the same readings at the same
+    steps, so filter ``b`` computes exactly what :func:`replay` computes with filter ``b``'s values.
+
+    Args:
+        log: a validated log.
+        ekf: the filter, batched as above (or plain: ``batch_size`` identical copies).
+        batch_size: ``B``.
+        control_scale: optional ``(B, 2)`` factors on the controls ``(d_trans, d_theta)`` of each filter
+            (dead reckoning too): an odometry calibration.
+        dtype: computation dtype; device: computation device.
+
+    Returns:
+        ``B`` results, filter ``b``'s at index ``b``.
+    """
     device = torch.device(device) if device is not None else None
     T, L, M = log.num_steps, log.num_landmarks, log.num_measurements
+    B = int(batch_size)
     kw = {"dtype": dtype, "device": device}
     controls = torch.as_tensor(log.controls, **kw)
-    pose0 = torch.as_tensor(log.initial_pose, **kw)[None]
+    scale = None if control_scale is None else torch.as_tensor(control_scale, **kw).expand(B, 2)
+    pose0 = torch.as_tensor(log.initial_pose, **kw)[None].expand(B, POSE_DIM).contiguous()
     belief = initial_belief(pose0, torch.as_tensor(log.initial_cov, **kw), L)
     rounds = _update_rounds(log, dtype, device)
-    nis = torch.full((M,), math.nan, **kw)
-    status = torch.full((M,), -1, dtype=torch.int64, device=device)
+    nis = torch.full((M, B), math.nan, **kw)
+    status = torch.full((M, B), -1, dtype=torch.int64, device=device)
     poses, covs, dead = [], [], [pose0]
     for k in range(T + 1):
         # 1. predict with u_k
         if k > 0:
-            u = controls[k - 1 : k]
+            u = controls[k - 1 : k].expand(B, 2)
+            if scale is not None:
+                u = u * scale
             belief = ekf.predict(belief, u)
             dead.append(ekf.motion(dead[-1], u))
         # 2. update with the readings taken at the end of step k, one reading per landmark and round
         for z, visible, which in rounds.get(k, ()):
-            belief, info = ekf.update(belief, z, visible)
+            belief, info = ekf.update(belief, z.expand(B, L, 2), visible.expand(B, L))
             slots = np.flatnonzero(which >= 0)
             idx = torch.as_tensor(which[slots], device=device)
             sl = torch.as_tensor(slots, device=device)
             code = torch.where(
-                info.initialized[0, sl], INITIALIZED, torch.where(info.gated[0, sl], GATED, FUSED)
-            )
+                info.initialized[:, sl], INITIALIZED, torch.where(info.gated[:, sl], GATED, FUSED)
+            ).mT  # (readings, B)
             status[idx] = code
-            nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[0, sl])
+            nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[:, sl].mT)
         # 3. record the posterior pose
-        poses.append(belief.mean[0, :POSE_DIM])
-        covs.append(belief.cov[0, :POSE_DIM, :POSE_DIM])
+        poses.append(belief.mean[:, :POSE_DIM])
+        covs.append(belief.cov[:, :POSE_DIM, :POSE_DIM])
     # gated readings carry NIS zero in UpdateInfo; report theirs as NaN too (it was not fused)
     nis = torch.where(status == GATED, math.nan, nis)
-    return ReplayResult(
-        poses=torch.stack(poses),
-        pose_covs=torch.stack(covs),
-        dead_reckoning=torch.cat(dead),
-        final=belief,
-        nis=nis,
-        status=status,
-        landmark_ids=log.landmark_ids.copy(),
-    )
+    poses_t, covs_t, dead_t = torch.stack(poses, 1), torch.stack(covs, 1), torch.stack(dead, 1)
+    return [
+        ReplayResult(
+            poses=poses_t[b],
+            pose_covs=covs_t[b],
+            dead_reckoning=dead_t[b],
+            final=Belief(belief.mean[b : b + 1], belief.cov[b : b + 1], belief.initialized[b : b + 1]),
+            nis=nis[:, b],
+            status=status[:, b],
+            landmark_ids=log.landmark_ids.copy(),
+        )
+        for b in range(B)
+    ]
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:

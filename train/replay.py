@@ -50,6 +50,7 @@ def load_log(cfg: ReplayConfig) -> SlamLog:
             ds.robot,
             max_period=ds.max_period,
             odometry_delay=ds.odometry_delay,
+            odometry_scale=list(ds.odometry_scale),
             initial_pose_std=list(ds.initial_pose_std),
             unknown_barcode=ds.unknown_barcode,
             clip_to_groundtruth=ds.clip_to_groundtruth,

@@ -15,10 +15,12 @@ from omegaconf import MISSING
 
 __all__ = [
     "DatasetConfig",
+    "LogRef",
     "MotionNoiseConfig",
     "MrclamDatasetConfig",
     "NpzDatasetConfig",
     "ReplayConfig",
+    "ReplayLoloConfig",
     "SensorNoiseConfig",
     "register",
 ]
@@ -60,6 +62,7 @@ class MrclamDatasetConfig(DatasetConfig):
     robot: str = "Robot1"
     max_period: float = 0.1  # [s] longest control period
     odometry_delay: float = 0.0  # [s] the robot executes a logged velocity this much later
+    odometry_scale: list[float] = field(default_factory=lambda: [1.0, 1.0])  # on the logged (v, omega)
     initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
     unknown_barcode: str = "error"  # "error" refuses, "skip" skips readings of barcodes not in Barcodes.dat
     clip_to_groundtruth: bool = True
@@ -83,9 +86,33 @@ class ReplayConfig:
     plot: bool = True  # write replay.png
 
 
+@dataclass
+class LogRef:
+    """One MRCLAM log of the leave-one-log-out search: a dataset directory and a robot."""
+
+    path: str = MISSING
+    robot: str = "Robot1"
+
+
+@dataclass
+class ReplayLoloConfig:
+    """Top level of ``conf/replay_lolo.yaml`` (``train/replay_lolo.py``, protocol in docs/replay.md)."""
+
+    logs: list[LogRef] = field(default_factory=list)
+    stage1: int = 512  # random candidates scored on every log
+    neighbours: int = 64  # stage-2 perturbations around each fold's stage-1 winner
+    seed: int = 0
+    chunk: int = 128  # filters per batched replay
+    check: int = 32  # perturbations (x/÷ 1.2) of the chosen defaults scored on every log
+    initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
+    unknown_barcode: str = "skip"
+    num_threads: int = 1
+
+
 def register() -> None:
     """Store the schemas in Hydra's ConfigStore (idempotent)."""
     cs = ConfigStore.instance()
     cs.store(name="replay_schema", node=ReplayConfig)
+    cs.store(name="replay_lolo_schema", node=ReplayLoloConfig)
     cs.store(group="schema/dataset", name="mrclam", node=MrclamDatasetConfig)
     cs.store(group="schema/dataset", name="npz", node=NpzDatasetConfig)

@@ -1,0 +1,26 @@
+# Leave-one-log-out choice of the MRCLAM replay settings (train/replay_lolo.py; protocol: docs/replay.md).
+#   python train/replay_lolo.py
+defaults:
+  - replay_lolo_schema
+  - _self_
+
+logs:  # the five shared logs; relative paths against the launch directory (the repository root)
+  - {path: ../shared/data/mrclam/dataset6, robot: Robot1}
+  - {path: ../shared/data/mrclam/dataset6, robot: Robot2}
+  - {path: ../shared/data/mrclam/dataset6, robot: Robot4}
+  - {path: ../shared/data/mrclam/dataset7, robot: Robot1}
+  - {path: ../shared/data/mrclam/dataset7, robot: Robot3}
+stage1: 512      # random candidates from torchslam.replay_tuning.SEARCH_SPACE, scored on every log
+neighbours: 64   # stage 2: perturbations around each fold's stage-1 winner
+seed: 0
+chunk: 128       # filters per batched replay
+check: 32        # perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
+initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.yaml
+unknown_barcode: skip
+num_threads: 1
+
+hydra:
+  run:
+    dir: logs/replay_lolo/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,250 @@
+"""Choosing replay settings across recorded logs: a search space, batched scoring, leave-one-log-out.
+
+The numerical core of ``train/replay_lolo.py`` (protocol and results: ``docs/replay.md``). A *candidate*
+is a dict of replay settings (:data:`SEARCH_SPACE` names them); :func:`score_candidates` replays many
+candidates at once on each log (one batched filter per log and loading group, :func:`batch_filter`) and
+returns their errors; :func:`objective` and :func:`select` implement the selection rule, and
+:func:`leave_one_log_out` the protocol. Nothing here reads files: the caller passes a loader
+``load(log_index, odometry_delay, max_period) -> SlamLog``.
+
+Example:
+    >>> import numpy as np
+    >>> scores = np.array([[[0.2, 0.3], [0.5, 0.1]],    # candidate 0: (pose, landmark) RMSE on logs 0, 1
+    ...                    [[0.25, 0.2], [0.3, 0.3]]])  # candidate 1
+    >>> objective(scores, [0, 1]).tolist()               # max over the logs of max(pose, landmark)
+    [0.5, 0.3]
+    >>> select(scores, [0])                              # chosen on log 0 alone
+    1
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .datasets.log import SlamLog
+from .ekf import EKFSLAM
+from .motion import MotionModel
+from .replay import replay_batch, replay_metrics
+from .sensor import RangeBearingSensor
+
+__all__ = [
+    "METRICS",
+    "SEARCH_SPACE",
+    "BatchMotionModel",
+    "BatchRangeBearingSensor",
+    "batch_filter",
+    "leave_one_log_out",
+    "objective",
+    "perturb",
+    "round_candidate",
+    "sample_candidates",
+    "score_candidates",
+    "select",
+]
+
+# name -> (kind, range or levels): "log" log-uniform on [lo, hi], "uniform" on [lo, hi], "choice" of levels
+SEARCH_SPACE: dict[str, tuple[str, Any]] = {
+    "motion.sigma_trans": ("log", (0.01, 0.5)),  # [m/m]
+    "motion.sigma_theta": ("log", (0.02, 1.0)),  # [rad/rad]
+    "motion.floor_trans": ("log", (1e-4, 1e-2)),  # [m] per control step
+    "motion.floor_theta": ("log", (1e-3, 5e-2)),  # [rad] per control step
+    "sensor.sigma_range": ("log", (0.05, 1.0)),  # [m]
+    "sensor.sigma_bearing": ("log", (0.005, 0.2)),  # [rad]
+    "odometry_scale_trans": ("uniform", (0.80, 1.05)),  # factor on the logged forward velocity
+    "odometry_scale_theta": ("uniform", (0.85, 1.05)),  # factor on the logged angular velocity
+    "odometry_delay": ("choice", (0.1, 0.2, 0.3)),  # [s]
+    "max_period": ("choice", (0.1, 0.2)),  # [s]
+    "gate_prob": ("choice", (None, 0.999, 0.99999)),  # chi-square(2) gate; None: off
+}
+LOADING = ("odometry_delay", "max_period")  # the settings that change the log itself
+METRICS = ("pose_rmse_m", "landmark_rmse_m", "pose_nees_mean", "heading_rmse_rad")
+
+
+class BatchMotionModel(MotionModel):
+    """:class:`MotionModel` with one value of each noise parameter per filter: buffers ``(B,)``.
+
+    ``std = sigma[b] * |u| + floor[b]`` for filter ``b`` (eqs. 5-6 of :mod:`torchslam.motion`).
+    """
+
+    def noise_std(self, control: Tensor) -> Tensor:
+        """``(B, 2)`` std of (d_trans, d_theta) of each filter's control ``(B, 2)``."""
+        sigma = torch.stack((self.sigma_trans, self.sigma_theta), -1).to(control)
+        floor = torch.stack((self.floor_trans, self.floor_theta), -1).to(control)
+        return sigma * control.abs() + floor
+
+
+class BatchRangeBearingSensor(RangeBearingSensor):
+    """:class:`RangeBearingSensor` (constant noise model) with one noise value per filter: ``(B,)``."""
+
+    def unit_cov(self, like: Tensor) -> Tensor:
+        """``(B, 2, 2)`` ``diag(sigma_range[b]^2, sigma_bearing[b]^2)``."""
+        return torch.diag_embed(torch.stack((self.sigma_range, self.sigma_bearing), -1).square()).to(like)
+
+
+def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, Tensor]:
+    """One batched filter for ``B = len(candidates)`` candidates, and their ``(B, 2)`` control scales.
+
+    Filter ``b`` has candidate ``b``'s motion and sensor noise and gate (the torch backend: the compiled
+    kernels take one noise value). The loading settings (:data:`LOADING`) must be the same for all.
+    """
+
+    def col(key: str) -> Tensor:
+        return torch.tensor([float(c[key]) for c in candidates], dtype=torch.float64)
+
+    motion = BatchMotionModel(
+        *(col(f"motion.{k}") for k in ("sigma_trans", "sigma_theta", "floor_trans", "floor_theta"))
+    )
+    sensor = BatchRangeBearingSensor(col("sensor.sigma_range"), col("sensor.sigma_bearing"))
+    ekf = EKFSLAM(motion, sensor, backend="torch")
+    # per-filter chi-square(2) threshold -2 ln(1 - p) (inf: no gate), as EKFSLAM computes it for one value
+    ekf.gate_threshold = torch.tensor(
+        [math.inf if c["gate_prob"] is None else -2.0 * math.log(1.0 - c["gate_prob"]) for c in candidates],
+        dtype=torch.float64,
+    )
+    scale = torch.stack((col("odometry_scale_trans"), col("odometry_scale_theta")), -1)
+    return ekf, scale
+
+
+def sample_candidates(n: int, seed: int) -> list[dict[str, Any]]:
+    """``n`` candidates drawn independently from :data:`SEARCH_SPACE` (numpy generator ``seed``)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        c: dict[str, Any] = {}
+        for name, (kind, spec) in SEARCH_SPACE.items():
+            if kind == "log":
+                c[name] = float(np.exp(rng.uniform(math.log(spec[0]), math.log(spec[1]))))
+            elif kind == "uniform":
+                c[name] = float(rng.uniform(*spec))
+            else:
+                c[name] = spec[int(rng.integers(len(spec)))]
+        out.append(c)
+    return out
+
+
+def perturb(center: dict[str, Any], n: int, seed: int, *, factor: float = 1.5, shift: float = 0.03):
+    """``n`` neighbours of ``center``: each log-uniform value times ``exp(U(-ln factor, ln factor))``, each
+    uniform one plus ``U(-shift, shift)``; the choices are kept."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        c = dict(center)
+        for name, (kind, _) in SEARCH_SPACE.items():
+            if kind == "log":
+                c[name] = float(center[name] * math.exp(rng.uniform(-math.log(factor), math.log(factor))))
+            elif kind == "uniform":
+                c[name] = float(center[name] + rng.uniform(-shift, shift))
+        out.append(c)
+    return out
+
+
+def round_candidate(c: dict[str, Any], digits: int = 2) -> dict[str, Any]:
+    """The candidate's continuous values rounded to ``digits`` significant digits (choices unchanged)."""
+    out = dict(c)
+    for name, (kind, _) in SEARCH_SPACE.items():
+        if kind != "choice":
+            out[name] = float(f"{c[name]:.{digits}g}")
+    return out
+
+
+def score_candidates(
+    candidates: Sequence[dict[str, Any]],
+    load: Callable[[int, float, float], SlamLog],
+    num_logs: int,
+    *,
+    chunk: int = 128,
+    progress: Callable[[str], None] | None = None,
+) -> np.ndarray:
+    """Replay every candidate on every log.
+
+    Args:
+        candidates: ``N`` candidates (keys of :data:`SEARCH_SPACE`).
+        load: ``load(i, odometry_delay, max_period)`` -> log ``i`` loaded with those settings.
+        num_logs: ``K``.
+        chunk: most filters per batched replay.
+        progress: called with a line of text after each batched replay.
+
+    Returns:
+        ``(N, K, len(METRICS))`` float64 (NaN where a metric is undefined, e.g. a diverged filter).
+    """
+    out = np.full((len(candidates), num_logs, len(METRICS)), np.nan)
+    groups: dict[tuple, list[int]] = {}
+    for n, c in enumerate(candidates):
+        groups.setdefault(tuple(c[k] for k in LOADING), []).append(n)
+    for key, members in groups.items():
+        for i in range(num_logs):
+            log = load(i, *key)
+            for start in range(0, len(members), chunk):
+                idx = members[start : start + chunk]
+                ekf, scale = batch_filter([candidates[n] for n in idx])
+                with torch.inference_mode():
+                    results = replay_batch(log, ekf, len(idx), control_scale=scale)
+                for n, res in zip(idx, results):
+                    m = replay_metrics(log, res)
+                    out[n, i] = [np.nan if m.get(k) is None else m[k] for k in METRICS]
+                if progress is not None:
+                    progress(f"{dict(zip(LOADING, key))} log {i}: {len(idx)} candidates")
+    return out
+
+
+def objective(scores: np.ndarray, logs: Sequence[int]) -> np.ndarray:
+    """``(N,)`` the selection objective: the largest, over ``logs``, of ``max(pose RMSE, landmark RMSE)``
+    (``scores (N, K, >=2)`` as from :func:`score_candidates`); NaN counts as infinitely bad."""
+    per_log = np.max(scores[:, list(logs), :2], axis=-1)
+    per_log = np.where(np.isfinite(per_log), per_log, np.inf)
+    return per_log.max(axis=1)
+
+
+def select(scores: np.ndarray, logs: Sequence[int], among: Sequence[int] | None = None) -> int:
+    """The candidate (index into ``scores``) with the smallest :func:`objective` on ``logs``, ties broken by
+    the mean over ``logs`` of ``max(pose, landmark)`` and then by index; only ``among`` if given."""
+    idx = np.arange(scores.shape[0]) if among is None else np.asarray(among)
+    obj = objective(scores[idx], logs)
+    per_log = np.max(scores[idx][:, list(logs), :2], axis=-1)
+    mean = np.where(np.isfinite(per_log), per_log, np.inf).mean(axis=1)
+    order = np.lexsort((idx, mean, obj))
+    return int(idx[order[0]])
+
+
+def leave_one_log_out(
+    stage1: Sequence[dict[str, Any]],
+    load: Callable[[int, float, float], SlamLog],
+    num_logs: int,
+    *,
+    neighbours: int,
+    seed: int,
+    chunk: int = 128,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """The two-stage protocol of ``docs/replay.md`` for every fold and for all logs together.
+
+    Stage 1 scores ``stage1`` on every log. For each fold (held-out log ``i``: trained on the others) and
+    for the fold "all" (trained on every log), stage 2 scores ``neighbours`` :func:`perturb` neighbours of
+    the stage-1 winner on the training logs (seed ``seed + fold``); the fold's choice is the winner of
+    stage 1 and its own neighbours, scored on the held-out log. Every candidate is scored on every log
+    (the held-out score is read, never used to choose).
+
+    Returns:
+        ``{"candidates": [...], "scores": (N, K, M) array, "folds": [{"held_out", "stage1", "choice"}]}``
+        with candidate indices into ``candidates`` (the last fold is "all", ``held_out=None``).
+    """
+    candidates = list(stage1)
+    scores = score_candidates(candidates, load, num_logs, chunk=chunk, progress=progress)
+    n1 = len(candidates)
+    folds = []
+    for f, held in enumerate([*range(num_logs), None]):
+        train = [i for i in range(num_logs) if i != held]
+        best1 = select(scores, train, range(n1))
+        new = perturb(candidates[best1], neighbours, seed + f)
+        new_scores = score_candidates(new, load, num_logs, chunk=chunk, progress=progress)
+        own = [best1, *range(len(candidates), len(candidates) + len(new))]
+        candidates += new
+        scores = np.concatenate((scores, new_scores))
+        folds.append({"held_out": held, "stage1": best1, "choice": select(scores, train, own)})
+    return {"candidates": candidates, "scores": scores, "folds": folds}

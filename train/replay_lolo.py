@@ -1,0 +1,181 @@
+"""Choose the MRCLAM replay settings by leave-one-log-out over several logs (protocol: docs/replay.md).
+
+    python train/replay_lolo.py                                   # the five shared logs (conf/replay_lolo.yaml)
+    python train/replay_lolo.py stage1=64 neighbours=8            # a quick look
+
+Reads top to bottom: config -> the logs -> stage 1 and 2 of every fold (torchslam.replay_tuning) -> the
+defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. Writes to the Hydra
+run directory (``logs/replay_lolo/<date>_<time>``): ``results.json`` (every fold's choice and its scores,
+the defaults), ``scores.npz`` (every candidate on every log) and ``lolo.md`` (the tables of
+docs/replay.md).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+from hydra.core.hydra_config import HydraConfig
+from hydra.utils import to_absolute_path
+from omegaconf import DictConfig, OmegaConf
+
+from torchslam.config import build
+from torchslam.config.replay import ReplayLoloConfig, register
+from torchslam.datasets import SlamLog, load_mrclam
+from torchslam.replay_tuning import (
+    METRICS,
+    SEARCH_SPACE,
+    leave_one_log_out,
+    objective,
+    perturb,
+    round_candidate,
+    sample_candidates,
+    score_candidates,
+)
+
+log = logging.getLogger(__name__)
+register()
+
+
+def log_name(path: str, robot: str) -> str:
+    return f"{Path(path).name} {robot}"
+
+
+def _row(name: str, s: np.ndarray) -> str:
+    return f"| {name} | " + " | ".join(f"{v:.3f}" for v in (s[0], s[1], max(s[0], s[1]), s[2])) + " |"
+
+
+def tables(res: dict[str, Any], names: list[str]) -> str:
+    """The Markdown tables of docs/replay.md from :func:`run`'s result."""
+    out = ["Leave-one-log-out (settings chosen on the other logs, scored on the held-out one):", ""]
+    out.append(
+        "| held-out log | pose RMSE [m] | landmark RMSE [m] | max [m] | pose NEES | "
+        "objective on the training logs [m] |"
+    )
+    out.append("| --- | --- | --- | --- | --- | --- |")
+    for f in res["folds"][:-1]:
+        s = np.asarray(f["held_out_scores"])
+        out.append(_row(names[f["held_out"]], s) + f" {f['train_objective']:.3f} |")
+    out += ["", "Settings chosen by each fold (the held-out log in the column head):", ""]
+    heads = [names[f["held_out"]] for f in res["folds"][:-1]] + ["all logs", "defaults (rounded)"]
+    out.append("| setting | " + " | ".join(heads) + " |")
+    out.append("| --- |" + " --- |" * len(heads))
+    chosen = [f["candidate"] for f in res["folds"]] + [res["defaults"]]
+    for key in SEARCH_SPACE:
+        out.append(f"| `{key}` | " + " | ".join(_fmt(c[key]) for c in chosen) + " |")
+    out += ["", "The defaults on every log:", ""]
+    out.append("| log | pose RMSE [m] | landmark RMSE [m] | max [m] | pose NEES |")
+    out.append("| --- | --- | --- | --- | --- |")
+    for i, name in enumerate(names):
+        out.append(_row(name, np.asarray(res["defaults_scores"][i])))
+    chk = np.asarray(res["check_scores"])
+    out += [
+        "",
+        f"Neighbourhood of the defaults ({chk.shape[0]} perturbations, continuous values x/÷ up to 1.2, "
+        "scales +-0.01): the largest max(pose, landmark) RMSE over the logs ranges "
+        f"{objective(chk, range(len(names))).min():.3f}-{objective(chk, range(len(names))).max():.3f} m "
+        f"(median {np.median(objective(chk, range(len(names)))):.3f}).",
+    ]
+    return "\n".join(out) + "\n"
+
+
+def _fmt(v: Any) -> str:
+    return "off" if v is None else f"{v:.3g}"
+
+
+def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
+    """The protocol; returns the result dict written to ``results.json`` (plus ``scores``)."""
+    paths = [(str(Path(to_absolute_path(r.path)).resolve()), r.robot) for r in c.logs]
+    if len(paths) < 2:
+        raise build.ConfigError(f"logs: leave-one-log-out needs at least 2 logs, got {len(paths)}")
+
+    @cache
+    def load(i: int, odometry_delay: float, max_period: float) -> SlamLog:
+        return load_mrclam(
+            paths[i][0],
+            paths[i][1],
+            max_period=max_period,
+            odometry_delay=odometry_delay,
+            initial_pose_std=list(c.initial_pose_std),
+            unknown_barcode=c.unknown_barcode,
+        )
+
+    K = len(paths)
+    for i in range(K):  # refuse a malformed log before the search starts
+        load(i, SEARCH_SPACE["odometry_delay"][1][0], SEARCH_SPACE["max_period"][1][0])
+    lolo = leave_one_log_out(
+        sample_candidates(c.stage1, c.seed),
+        load,
+        K,
+        neighbours=c.neighbours,
+        seed=c.seed + 1,
+        chunk=c.chunk,
+        progress=progress,
+    )
+    cands, scores = lolo["candidates"], lolo["scores"]
+    folds = []
+    for f in lolo["folds"]:
+        train = [i for i in range(K) if i != f["held_out"]]
+        n = f["choice"]
+        folds.append(
+            {
+                "held_out": f["held_out"],
+                "candidate": cands[n],
+                "index": n,
+                "stage1_index": f["stage1"],
+                "train_objective": float(objective(scores[n : n + 1], train)[0]),
+                "held_out_scores": None if f["held_out"] is None else scores[n, f["held_out"]].tolist(),
+                "scores": scores[n].tolist(),
+            }
+        )
+    # the defaults: the fold "all" rounded to 2 significant digits, or 3 where 2 cost more than 0.01 m
+    everything = range(K)
+    for digits in (2, 3):
+        defaults = round_candidate(folds[-1]["candidate"], digits)
+        d_scores = score_candidates([defaults], load, K)[0]
+        if objective(d_scores[None], everything)[0] <= folds[-1]["train_objective"] + 0.01:
+            break
+    check = perturb(defaults, c.check, c.seed + 1000, factor=1.2, shift=0.01)
+    check_scores = score_candidates(check, load, K, chunk=c.chunk, progress=progress)
+    return {
+        "logs": [{"path": p, "robot": r} for p, r in paths],
+        "metrics": list(METRICS),
+        "search_space": {k: [kind, list(spec)] for k, (kind, spec) in SEARCH_SPACE.items()},
+        "folds": folds,
+        "defaults": defaults,
+        "defaults_digits": digits,
+        "defaults_scores": d_scores.tolist(),
+        "check_scores": check_scores.tolist(),
+        "num_candidates": len(cands),
+        "scores": scores,
+    }
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="replay_lolo")
+def main(cfg: DictConfig) -> None:
+    t0 = time.perf_counter()
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    with build.one_line_errors(out_dir):
+        c: ReplayLoloConfig = OmegaConf.to_object(cfg)
+        build.num_threads(c.num_threads)
+        res = run(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))
+    names = [log_name(r["path"], r["robot"]) for r in res["logs"]]
+    np.savez(out_dir / "scores.npz", scores=res.pop("scores"), metrics=np.array(METRICS))
+    res["wall_time_s"] = time.perf_counter() - t0
+    (out_dir / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+    md = tables(res, names)
+    (out_dir / "lolo.md").write_text(md)
+    print(md)
+    log.info("%d candidates in %.0f s -> %s", res["num_candidates"], res["wall_time_s"], out_dir)
+
+
+if __name__ == "__main__":
+    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    main()
