@@ -189,8 +189,9 @@ def replay_batch(
             status[idx] = code
             nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[:, sl].mT)
         # 3. record the posterior pose
-        poses.append(belief.mean[:, :POSE_DIM])
-        covs.append(belief.cov[:, :POSE_DIM, :POSE_DIM])
+        # (copies: a view would keep each step's whole (B, d, d) covariance alive)
+        poses.append(belief.mean[:, :POSE_DIM].clone())
+        covs.append(belief.cov[:, :POSE_DIM, :POSE_DIM].clone())
     # gated readings carry NIS zero in UpdateInfo; report theirs as NaN too (it was not fused)
     nis = torch.where(status == GATED, math.nan, nis)
     poses_t, covs_t, dead_t = torch.stack(poses, 1), torch.stack(covs, 1), torch.stack(dead, 1)
