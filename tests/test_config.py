@@ -162,6 +162,8 @@ def test_every_training_preset_composes_and_builds(compose_config):
         ["policy=value_mlp"],
         ["policy=value_krr"],
         ["experiment=strong_four_step"],
+        ["experiment=short_range_one_step"],
+        ["experiment=short_range_four_step"],
     ]
     for ov in overrides:
         job = build.Training(OmegaConf.to_object(compose_config("psdp", ov)))
@@ -176,6 +178,23 @@ def test_every_training_preset_composes_and_builds(compose_config):
         v = compose_config("psdp", [f"experiment={name}", "noise.sigma_theta=0.2"])
         assert (v.horizon, v.psdp.m1, v.psdp.num_actions) == (horizon, 1000, 160)
         assert v.sensor.max_range > d.world.size * 2**0.5 and v.noise.sigma_theta == 0.2
+
+
+def test_short_range_presets_restore_the_pre_calibration_world(compose_config):
+    from torchslam import calibration as cal
+
+    for name, horizon in (("short_range_one_step", 1), ("short_range_four_step", 4)):
+        v = compose_config("psdp", [f"experiment={name}"])
+        assert (v.horizon, v.psdp.m1, v.psdp.num_actions) == (horizon, 1000, 160)
+        for key, value in cal.overrides(cal.TODAY).items():
+            got = OmegaConf.select(v, key)
+            assert (list(got) if not isinstance(got, str | float | int) else got) == value, key
+    # the group presets alone give the same groups
+    groups = ["sensor=short_range", "noise=short_range", "controller=short_range", "actions=short_range"]
+    g = compose_config("psdp", groups)
+    s = compose_config("psdp", ["experiment=short_range_one_step"])
+    for group in ("sensor", "noise", "controller", "actions"):
+        assert g[group] == s[group]
 
 
 # the evaluation config (conf/evaluate.yaml) -----------------------------------------------------------------

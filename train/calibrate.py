@@ -33,7 +33,7 @@ import math
 import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -81,7 +81,7 @@ def score_world(cfg: DictConfig, name: str, world: dict[str, Any], fidelity: dic
     keep = ("per_draw_oracle", "world_aware", "features_only", "one_action")
     return {
         "name": name,
-        "world": world,
+        "world": json.loads(json.dumps(world)),  # as it reads back from worlds/<name>.json
         "overrides": cal.overrides(world),
         "change": list(cal.change(world)),
         "bounds": bounds,
@@ -190,7 +190,7 @@ def calibrate(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(c.calibrate.jobs, mp_context=ctx) as pool:
             futures = [pool.submit(score_world, cfg, n, worlds[n], fidelity) for n in todo]
-            for f in futures:
+            for f in as_completed(futures):  # each world is saved as soon as it is scored
                 done(f.result())
     result: dict[str, Any] = {"stage": stage, "fidelity": fidelity, "worlds": rows}
     if stage == "confirm":

@@ -1,0 +1,7 @@
+# Today's (pre-calibration) world, restored exactly: the values of docs/model.md before issue 16's calibration (docs/calibration.md).
+defaults:
+  - /schema/actions/actions@_here_
+start_scale: [0.05, 1.5]      # s_0 / D
+arrival_angle: [-1.5707963267948966, 1.5707963267948966]  # [rad] relative to the start-goal bearing
+end_scale: [0.05, 1.5]        # s_1 / D
+seed: 0
