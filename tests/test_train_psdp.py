@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 import torchslam
 
@@ -178,3 +179,20 @@ def test_smoothed_labels_and_the_refit_tool(tmp_path, compose_config):
     nodata = tmp_path / "nodata"
     train(compose_config("psdp", [*TINY, "horizon=1", "psdp.save_data=false"]), nodata)
     assert "psdp.save_data=true" in refused([f"run={nodata}"])
+
+
+PRESETS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_every_experiment_preset_trains_on_a_tiny_budget(preset, tmp_path, compose_config):
+    """Each preset named in the docs runs end to end: its world, horizon and policy, with tiny sizes."""
+    from train.psdp import train
+
+    tiny = ["psdp.m1=6", "psdp.m2=1", "psdp.num_actions=4", "psdp.cv_folds=0", "example_episodes=0"]
+    cfg = compose_config("psdp", [f"experiment={preset}", *tiny])
+    run = train(cfg, tmp_path)
+    assert run.complete
+    manifest = json.loads((tmp_path / "policy" / "manifest.json").read_text())
+    assert len(manifest["steps"]) == cfg.horizon
+    assert manifest["config"]["sensor"] == OmegaConf.to_container(cfg.sensor, resolve=True)
