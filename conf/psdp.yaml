@@ -34,6 +34,9 @@ psdp:
   warmup_extra: 0      # hand legs added before every step's start states
 reward:
   metric: trace
+  corridor_width: null    # [m] Sec. IV-D's corridor (off): a leg farther than width/2 from its start-goal line
+  corridor_penalty: 100.0 # costs this much (exactly, in PSDP's values)
+  corridor_softness: 0.02 # [m] the smooth penalty of train/gradient.py only
 
 hydra:
   callbacks:

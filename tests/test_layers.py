@@ -24,6 +24,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("rollout", "mdp", "replay"),
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "psdp", "bounds", "calibration"),
+    ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator
     ("evaluation",),
     ("runs",),  # listed before it exists: an absent entry is simply unused
     ("config",),

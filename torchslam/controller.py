@@ -113,8 +113,13 @@ class SplineTracker:
     (tight hooks) are cut, as a real look-ahead tracker would.
     """
 
-    def __init__(self, params: ControllerParams = ControllerParams()) -> None:
+    def __init__(
+        self, params: ControllerParams = ControllerParams(), smooth_saturation: bool = False
+    ) -> None:
         self.params = params
+        # tanh instead of clamp on the turn rate: only for gradient training (torchslam.gradient), where
+        # a saturated clamp passes no gradient; the simulator's own tracker always clamps
+        self.smooth_saturation = bool(smooth_saturation)
 
     def start(self, est_pose: Pose, goal: Tensor, action: Tensor) -> TrackerState:
         """Build the leg spline from the estimated pose to ``goal`` with ``action (B, 3)``."""
@@ -180,7 +185,10 @@ class SplineTracker:
         err = wrap_angle(torch.atan2(delta[:, 1], delta[:, 0]) - est_pose[:, 2])
         prev = torch.where(state.first, err, state.prev_error)
         omega = p.kp * err + p.kd * wrap_angle(err - prev) / p.dt
-        omega = omega.clamp(-p.max_turn_rate, p.max_turn_rate)
+        if self.smooth_saturation:  # w_max tanh(w / w_max): slope 1 at 0, never flat
+            omega = p.max_turn_rate * torch.tanh(omega / p.max_turn_rate)
+        else:
+            omega = omega.clamp(-p.max_turn_rate, p.max_turn_rate)
         v = p.speed * torch.cos(err).clamp(p.min_speed_fraction, 1.0)
         control = torch.stack((v * p.dt, omega * p.dt), dim=-1)
         return control, state._replace(

@@ -62,7 +62,7 @@ def run_episodes(
         wps = waypoints[:, n : n + window]
         action = None
         if policy is not None:
-            action = policy.act(policy_step(n, policy.horizon, iterate), belief.pose, wps)
+            action = policy.decide(policy_step(n, policy.horizon, iterate), belief, wps)
         noise = GroupedNoise.independent(B, derive_seed(noise_seed, "leg", n), device=true_pose.device)
         res = sim.leg(
             true_pose=true_pose,

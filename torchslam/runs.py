@@ -158,7 +158,8 @@ def _policy(policy_dir: Path, manifest: dict[str, Any], device: str, dtype: torc
         if missing:
             raise PolicyFileError(f"{policy_dir}: steps {missing} of horizon {horizon} not trained yet")
         clfs = [load_classifier(policy_dir, steps[str(t)], device) for t in range(1, horizon + 1)]
-        actions = torch.tensor(manifest["actions"], dtype=dtype, device=device)
+        # (A, 3); a policy of continuous steps (torchslam.gradient) has no action set: (0, 3)
+        actions = torch.tensor(manifest["actions"], dtype=dtype, device=device).reshape(-1, 3)
     except (KeyError, TypeError) as e:
         raise PolicyFileError(f"{policy_dir / MANIFEST}: incomplete manifest (missing {e})") from None
     return Policy(clfs, actions)

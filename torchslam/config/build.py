@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..controller import ControllerParams
 from ..evaluation import TrialSettings
+from ..gradient import GradientLearner, GradientSettings
 from ..motion import MotionModel
 from ..noise import derive_seed
 from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge, ValueMLP
@@ -40,6 +41,7 @@ from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
 from .evaluate import HAND, EvalRunConfig, effective_sim_config, split
+from .gradient import GradientRunConfig
 from .psdp import MLPPolicyConfig, SVMPolicyConfig, TrainConfig, ValueKRRPolicyConfig, ValueMLPPolicyConfig
 from .sim import ActionConfig, ControllerConfig, FilterConfig, NoiseConfig, SensorConfig, WorldConfig
 
@@ -192,6 +194,7 @@ _PSDP_KEYS = {
     "horizon": "horizon",
     "seed": "seed",
     "metric": "reward.metric",
+    **{f"corridor_{k}": f"reward.corridor_{k}" for k in ("width", "penalty")},
     **{
         k: f"psdp.{k}"
         for k in ("m1", "m2", "chunk_size", "labels", "label_bandwidth", "warmup", "warmup_extra")
@@ -216,6 +219,8 @@ def psdp_settings(cfg: TrainConfig) -> PSDPSettings:
             label_bandwidth=p.label_bandwidth,
             warmup=p.warmup,
             warmup_extra=p.warmup_extra,
+            corridor_width=cfg.reward.corridor_width,
+            corridor_penalty=cfg.reward.corridor_penalty,
         )
 
 
@@ -371,6 +376,76 @@ class Training:
             pose_cov=self.pose_cov,
             make_classifier=self.make_classifier,
             progress=progress,
+            dtype=self.dtype,
+            device=self.device,
+        )
+
+
+# gradient training -------------------------------------------------------------------------------------
+_GRADIENT_KEYS = {
+    "horizon": "horizon",
+    "seed": "seed",
+    "metric": "reward.metric",
+    **{f"corridor_{k}": f"reward.corridor_{k}" for k in ("width", "penalty", "softness")},
+}
+
+
+def action_box(cfg: ActionConfig) -> ActionRanges:
+    """The action box (ranges of the spline parameters) of the actions group."""
+    with keys("actions"):
+        return ActionRanges(tuple(cfg.start_scale), tuple(cfg.arrival_angle), tuple(cfg.end_scale))
+
+
+def gradient_settings(cfg: GradientRunConfig) -> GradientSettings:
+    """The gradient learner's settings: the ``gradient`` group, ``horizon``, ``seed``, ``reward``, the world."""
+    g, r = cfg.gradient, cfg.reward
+    w = world_settings(cfg.world)
+    names = {**_GRADIENT_KEYS, **{f.name: f"gradient.{f.name}" for f in dataclasses.fields(g)}}
+    with keys("gradient", names):
+        return GradientSettings(
+            horizon=cfg.horizon,
+            **{f.name: getattr(g, f.name) for f in dataclasses.fields(g) if f.name != "checkpoint_every"},
+            metric=r.metric,
+            corridor_width=r.corridor_width,
+            corridor_penalty=r.corridor_penalty,
+            corridor_softness=r.corridor_softness,
+            world=w,
+            seed=cfg.seed,
+        )
+
+
+class GradientTraining:
+    """Everything ``train/gradient.py`` builds from its config, every value checked (:class:`ConfigError`).
+
+    Attributes:
+        settings, sim, pose_cov, box, dtype, device: the learner's arguments.
+    """
+
+    def __init__(self, cfg: GradientRunConfig) -> None:
+        dtype(cfg.dtype)
+        device(cfg.device)
+        check_threads(cfg.num_threads)
+        if not cfg.log_every_s >= 0:
+            raise ConfigError(f"log_every_s: must be >= 0, got {cfg.log_every_s}")
+        if not (isinstance(cfg.example_episodes, int) and cfg.example_episodes >= 0):
+            raise ConfigError(f"example_episodes: must be an integer >= 0, got {cfg.example_episodes}")
+        if not cfg.gradient.checkpoint_every >= 1:
+            raise ConfigError(f"gradient.checkpoint_every: must be >= 1, got {cfg.gradient.checkpoint_every}")
+        self.cfg = cfg
+        self.dtype, self.device = dtype(cfg.dtype), device(cfg.device)
+        g = cfg.gradient
+        g.hidden = tuple(g.hidden)
+        self.settings = gradient_settings(cfg)
+        self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
+        self.pose_cov = pose_cov(cfg.filter)
+        self.box = action_box(cfg.actions)
+
+    def learner(self) -> GradientLearner:
+        return GradientLearner(
+            self.sim.to(self.device),
+            self.settings,
+            pose_cov=self.pose_cov,
+            box=self.box,
             dtype=self.dtype,
             device=self.device,
         )

@@ -1,6 +1,7 @@
-"""Per-step policy classifiers (SVM, MLP), value regressors acting by their argmax, the non-stationary
-policy, and safe policy files."""
+"""Per-step policy classifiers (SVM, MLP), value regressors acting by their argmax, continuous MLP
+actors trained through the simulator, the non-stationary policy, and safe policy files."""
 
+from .actor import SplineActor
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
 from .policy import Policy
@@ -13,6 +14,7 @@ __all__ = [
     "MLPClassifier",
     "Policy",
     "SVMClassifier",
+    "SplineActor",
     "ValueKernelRidge",
     "ValueMLP",
 ]

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .actor import SplineActor
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
 from .svm import SVMClassifier
@@ -32,8 +33,10 @@ KINDS: dict[str, Any] = {
     "value_mlp": ValueMLP,
     "value_krr": ValueKernelRidge,
     "constant": ConstantClassifier,
+    "actor_mlp": SplineActor,
 }
-ON_DEVICE = frozenset({"mlp", "value_mlp", "value_krr"})  # kinds whose from_arrays takes the device
+# kinds whose from_arrays takes the device
+ON_DEVICE = frozenset({"mlp", "value_mlp", "value_krr", "actor_mlp"})
 
 
 class PolicyFileError(ValueError):

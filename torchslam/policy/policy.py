@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from torch import Tensor
 
 from ..mdp import waypoint_features
+from ..types import Belief
 from .base import Classifier
 
 
@@ -21,7 +22,7 @@ class Policy:
 
     Args:
         classifiers: ``T`` classifiers; ``classifiers[t - 1]`` is ``pi_t``.
-        actions: ``(A, 3)`` the action set the labels index.
+        actions: ``(A, 3)`` the action set the labels index (``(0, 3)`` for a policy of continuous steps).
         window: ``K``, the waypoints every ``pi_t`` sees (default ``T``: PSDP's policies see the next
             ``horizon`` waypoints).
     """
@@ -40,8 +41,15 @@ class Policy:
         ``K = window`` waypoints ``(B, K, 2)``.
 
         Raises:
-            ValueError: ``t`` outside ``1..T``, or shapes other than these.
+            ValueError: ``t`` outside ``1..T``, shapes other than these, or a continuous step.
         """
+        clf = self._check(t, pose, waypoints)
+        if getattr(clf, "continuous", False):
+            raise ValueError(f"t: pi_{t} is a continuous step ({clf.kind}): it has actions, not labels")
+        return clf.predict_torch(waypoint_features(pose, waypoints))
+
+    def _check(self, t: int, pose: Tensor, waypoints: Tensor):
+        """``pi_t`` after checking ``t`` and the shapes (:meth:`labels`)."""
         T = self.horizon
         if isinstance(t, bool) or not isinstance(t, int) or not 1 <= t <= T:
             raise ValueError(f"t: must be an integer step in 1..{T} (this policy has {T} steps), got {t!r}")
@@ -52,9 +60,17 @@ class Policy:
                 f"waypoints: want (B, K, 2) = ({pose.shape[0]}, {self.window}, 2), the next K waypoints, "
                 f"got {tuple(waypoints.shape)}"
             )
-        return self.classifiers[t - 1].predict_torch(waypoint_features(pose, waypoints))
+        return self.classifiers[t - 1]
+
+    def decide(self, t: int, belief: Belief, waypoints: Tensor) -> Tensor:
+        """``(B, 3)`` actions of ``pi_t`` given the whole belief (what an episode calls): :meth:`act` on
+        the estimated pose; deciders that simulate from the belief (:mod:`torchslam.refine`) override it."""
+        return self.act(t, belief.pose, waypoints)
 
     def act(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
-        """``(B, 3)`` spline actions of ``pi_t``."""
-        labels = self.labels(t, pose, waypoints)
+        """``(B, 3)`` spline actions of ``pi_t`` (arguments as :meth:`labels`)."""
+        clf = self._check(t, pose, waypoints)
+        if getattr(clf, "continuous", False):
+            return clf.act_torch(waypoint_features(pose, waypoints))
+        labels = clf.predict_torch(waypoint_features(pose, waypoints))
         return self.actions.to(device=pose.device, dtype=pose.dtype)[labels.to(pose.device)]

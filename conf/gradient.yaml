@@ -1,0 +1,56 @@
+# A neural spline policy trained by gradients through the simulator (torchslam/gradient.py).
+# Schema: torchslam/config/gradient.py; choices and pitfalls: docs/differentiable.md.
+#   python train/gradient.py horizon=1
+#   python train/gradient.py horizon=4 gradient.iterations=100
+#   python train/gradient.py horizon=1 reward.corridor_width=1.0
+defaults:
+  - gradient_schema
+  - _self_
+  - world: default
+  - noise: default
+  - sensor: default
+  - controller: default
+  - actions: default
+  - filter: default
+
+horizon: 1
+seed: 0
+device: cpu
+dtype: float32
+num_threads: 1
+resume: false        # true: continue the run in hydra.run.dir from its last checkpoint
+example_episodes: 4
+log_every_s: 10.0
+gradient:
+  iterations: 300    # x batch x horizon legs: 76,800 legs at T = 1 (PSDP at paper scale: 160,000)
+  batch: 256
+  lr: 0.003
+  lr_final: 0.1
+  warmup_iterations: 10
+  grad_clip: 1.0
+  truncate: 0        # legs per backpropagation window; 0: the whole T-leg return
+  smooth_saturation: true
+  hidden: [64, 64]
+  validation_states: 128
+  validate_every: 10
+  keep_best: true
+  checkpoint_every: 25
+reward:
+  metric: trace
+  corridor_width: null  # [m] e.g. 1.0: penalise leaving the corridor around each start-goal line
+  corridor_penalty: 100.0
+  corridor_softness: 0.02
+
+hydra:
+  run:
+    dir: logs/gradient/${now:%Y-%m-%d_%H-%M-%S}_actor_h${horizon}
+  sweep:
+    dir: logs/gradient_multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        kv_sep: "-"
+        item_sep: "+"
+  output_subdir: .hydra/${launch_id:}

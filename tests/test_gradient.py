@@ -1,0 +1,271 @@
+"""The gradient-trained neural policy (torchslam.gradient, train/gradient.py): the training objective's
+gradient against finite differences, learning on a tiny budget, the run directory, the leg budget."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import torchslam
+from torchslam import MotionModel, RangeBearingSensor
+from torchslam.gradient import GradientLearner, GradientSettings, episode_return, training_simulator
+from torchslam.mdp import sample_start_states
+from torchslam.noise import derive_seed
+from torchslam.policy import SplineActor
+from torchslam.rollout import Simulator
+from torchslam.spline import ActionRanges
+from torchslam.world import WorldSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+F64 = torch.float64
+P0 = torch.diag(torch.tensor([0.01, 0.01, 0.0025], dtype=F64))
+BOX = ActionRanges()
+LO = torch.tensor([BOX.start_scale[0], BOX.arrival_angle[0], BOX.end_scale[0]], dtype=F64)
+HI = torch.tensor([BOX.start_scale[1], BOX.arrival_angle[1], BOX.end_scale[1]], dtype=F64)
+TINY = [
+    "gradient.iterations=4",
+    "gradient.batch=6",
+    "gradient.validation_states=6",
+    "gradient.validate_every=2",
+    "gradient.checkpoint_every=2",
+    "gradient.hidden=[8]",
+    "horizon=2",
+    "example_episodes=1",
+]
+
+
+def _sim() -> Simulator:
+    return Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
+
+
+def test_actor_stays_in_the_box_starts_at_its_centre_and_round_trips():
+    a = SplineActor(4, LO, HI, hidden=(8,), seed=3)
+    X = torch.randn(50, 4, dtype=F64) * 1e3  # far outside the feature scale: still inside the box
+    assert torch.allclose(a(X), ((LO + HI) / 2).expand(50, 3))  # zero output layer: the centre
+    with torch.no_grad():
+        for p in a.parameters():
+            p.add_(torch.randn_like(p))
+    out = a(X)
+    assert bool(((out >= LO) & (out <= HI)).all())
+    arrays, meta = a.to_arrays()
+    b = SplineActor.from_arrays(arrays, meta)
+    assert torch.equal(b.act_torch(X), a.act_torch(X))
+    with pytest.raises(ValueError, match="in_dim"):
+        SplineActor(0, LO, HI)
+    with pytest.raises(TypeError, match="no action labels"):
+        a.predict_torch(X)
+
+
+def _fd_setup(T: int):
+    world = WorldSettings()
+    g = torch.Generator().manual_seed(11)
+    states = sample_start_states(2, num_waypoints=T, world=world, pose_cov=P0, generator=g)
+    actors = [
+        SplineActor(2 * T, LO, HI, hidden=(3,), seed=t, feature_scale=torch.tensor([10.0, 1.0] * T))
+        for t in range(T)
+    ]
+    with torch.no_grad():  # away from the centre, so that the output layer matters
+        for a in actors:
+            for p in a.parameters():
+                p.copy_(0.5 * torch.randn(p.shape, generator=g, dtype=F64))
+    sim = training_simulator(_sim(), smooth_saturation=True)
+
+    def J():
+        ret, info = episode_return(sim, actors, states, noise_seed=5, world=world)
+        return ret.mean(), info
+
+    return actors, J
+
+
+@pytest.mark.parametrize("T", [1, 2])
+def test_objective_gradient_matches_central_differences(T):
+    """d J / d theta of the training objective (T legs, smooth saturation, fixed noise) along random
+    directions of all actor parameters equals central differences in float64; the step counts of the
+    perturbed runs equal the unperturbed ones (away from leg-termination jumps)."""
+    actors, J = _fd_setup(T)
+    params = [p for a in actors for p in a.parameters()]
+    value, info = J()
+    grads = torch.autograd.grad(value, params)
+    g = torch.Generator().manual_seed(1)
+    eps = 1e-6
+    for _ in range(3):
+        v = [torch.randn(p.shape, generator=g, dtype=F64) for p in params]
+        analytic = sum((gi * vi).sum() for gi, vi in zip(grads, v))
+        vals = []
+        for sign in (1, -1):
+            with torch.no_grad():
+                for p, vi in zip(params, v):
+                    p.add_(sign * eps * vi)
+                vals.append(J()[0])
+                for p, vi in zip(params, v):
+                    p.sub_(sign * eps * vi)
+        numeric = (vals[0] - vals[1]) / (2 * eps)
+        assert torch.isfinite(analytic) and abs(float(analytic)) > 1e-6
+        assert abs(float(analytic - numeric)) <= 1e-4 * abs(float(numeric)) + 1e-8, (analytic, numeric)
+
+
+def test_truncation_keeps_the_value_and_cuts_the_gradient():
+    """truncate=1 on T=2: the return is the same number, the first actor's gradient loses leg 2's part."""
+    actors, _ = _fd_setup(2)
+    world = WorldSettings()
+    g = torch.Generator().manual_seed(11)
+    states = sample_start_states(2, num_waypoints=2, world=world, pose_cov=P0, generator=g)
+    out = {}
+    for k in (0, 1):
+        ret, _ = episode_return(_sim(), actors, states, noise_seed=5, world=world, truncate=k)
+        (gr,) = torch.autograd.grad(ret.mean(), [actors[0].net[-1].bias])
+        out[k] = (ret.detach(), gr)
+    assert torch.allclose(out[0][0], out[1][0], rtol=1e-12)
+    assert not torch.allclose(out[0][1], out[1][1])
+
+
+@pytest.mark.slow
+def test_tiny_budget_training_lowers_the_objective_on_held_out_states():
+    """12 iterations of 24 states: the trained actor's mean one-leg return on 48 held-out seeded states
+    (a seed the training never saw, the unmodified simulator) beats the initial actor's by a margin."""
+    world = WorldSettings()
+    s = GradientSettings(
+        horizon=1, iterations=12, batch=24, lr=0.02, warmup_iterations=2, validate_every=0, seed=3
+    )
+    learner = GradientLearner(_sim(), s, pose_cov=P0, dtype=F64)
+    init = learner.make_actors()
+    policy, _ = learner.train(actors=[a for a in learner.make_actors()])
+    g = torch.Generator().manual_seed(derive_seed("held-out"))
+    held = sample_start_states(48, num_waypoints=1, world=world, pose_cov=P0, generator=g)
+    with torch.no_grad():
+        before = episode_return(_sim(), init, held, noise_seed=99, world=world)[0].mean()
+        after = episode_return(_sim(), policy.classifiers, held, noise_seed=99, world=world)[0].mean()
+    assert after > before + 0.1 * abs(before), (before, after)
+
+
+def test_defaults_use_no_more_legs_than_psdp_at_paper_scale(compose_config):
+    from omegaconf import OmegaConf
+
+    from torchslam.config import build
+
+    for T in (1, 2, 3, 4):
+        job = build.GradientTraining(OmegaConf.to_object(compose_config("gradient", [f"horizon={T}"])))
+        assert job.settings.simulated_legs() <= T * (T + 1) // 2 * 160 * 1000
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("gradient.batch=0", "gradient.batch: must be an integer >= 1, got 0"),
+        ("gradient.lr=-1", "gradient.lr: must be finite and > 0, got -1.0"),
+        ("reward.corridor_width=-2", "reward.corridor_width: must be > 0"),
+        ("gradient.checkpoint_every=0", "gradient.checkpoint_every: must be >= 1, got 0"),
+        ("gradient.hidden=[]", "gradient.hidden: need at least one layer"),
+        ("dtype=float16", "dtype: must be float32 or float64, got float16"),
+    ],
+)
+def test_bad_values_are_one_line_naming_the_key(compose_config, override, needle):
+    from omegaconf import OmegaConf
+
+    from torchslam.config import build
+
+    with pytest.raises(build.ConfigError) as e:
+        build.GradientTraining(OmegaConf.to_object(compose_config("gradient", [override])))
+    assert str(e.value).startswith(needle) and "\n" not in str(e.value)
+
+
+def _train(compose_config, run_dir, extra=()):
+    from train.gradient import train
+
+    return train(compose_config("gradient", [*TINY, *extra]), run_dir)
+
+
+@pytest.mark.slow
+def test_run_directory_loads_evaluates_and_resumes_byte_identically(compose_config, tmp_path, monkeypatch):
+    import train.gradient as script
+
+    full = tmp_path / "full"
+    _train(compose_config, full)
+    m = json.loads((full / "policy" / "manifest.json").read_text())
+    assert m["complete"] and m["policy"] == "actor_mlp" and m["horizon"] == 2 and m["num_actions"] == 0
+    assert m["simulated_legs"] == 4 * 6 * 2 + 3 * 6 * 2 and m["trainer_state"]["iteration"] == 4
+    assert set(m["steps"]) == {"1", "2"} and (full / "examples.png").stat().st_size > 1000
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(full / "tb"))
+    ea.Reload()
+    assert {"train/objective", "train/grad_norm", "train/lr", "val/objective"} <= set(ea.Tags()["scalars"])
+    pol = torchslam.load_policy(full)
+    a = pol.act(1, torch.zeros(3, 3), torch.rand(3, 2, 2) * 10)
+    assert a.shape == (3, 3) and bool(((a >= LO.float()) & (a <= HI.float())).all())
+    # train/evaluate.py reads it like a PSDP run
+    from train.evaluate import run
+
+    metrics = run(
+        compose_config(
+            "evaluate", [f"checkpoint={full}", "eval.trials=3", "eval.waypoints=2", "plot.enabled=false"]
+        ),
+        tmp_path / "ev",
+    )
+    assert metrics["sides"]["rl"]["policy"] == "actor_mlp" and 0 <= metrics["win_rate"]["pose_trace"] <= 1
+    # interrupted after the first checkpoint, then resumed: the same files, byte for byte
+    part = tmp_path / "part"
+    calls = {"n": 0}
+    real = script.state_arrays
+
+    def interrupt(state):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(state)
+
+    monkeypatch.setattr(script, "state_arrays", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        _train(compose_config, part)
+    monkeypatch.setattr(script, "state_arrays", real)
+    assert json.loads((part / "policy" / "manifest.json").read_text())["trainer_state"]["iteration"] == 2
+    _train(compose_config, part, ["resume=true"])
+    for f in ("step_1.npz", "step_2.npz", "trainer_state.npz"):
+        assert (part / "policy" / f).read_bytes() == (full / "policy" / f).read_bytes(), f
+
+
+def test_script_end_to_end(tmp_path):
+    """The one subprocess run of train/gradient.py."""
+    env = dict(os.environ, HYDRA_FULL_ERROR="0")
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "train" / "gradient.py"),
+            *TINY,
+            "gradient.iterations=2",
+            f"hydra.run.dir={tmp_path}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "torchslam.load_policy" in r.stdout + r.stderr
+    with np.load(tmp_path / "policy" / "step_1.npz", allow_pickle=False) as z:
+        assert z["low"].shape == (3,)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "train" / "gradient.py"),
+            "gradient.batch=0",
+            f"hydra.run.dir={tmp_path / 'bad'}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    assert (
+        bad.returncode == 2 and bad.stderr.strip() == "error: gradient.batch: must be an integer >= 1, got 0"
+    )
+    assert not (tmp_path / "bad").exists()

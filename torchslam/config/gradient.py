@@ -1,0 +1,62 @@
+"""Schema of ``train/gradient.py``: the gradient-trained neural policy (:mod:`torchslam.gradient`).
+
+``conf/gradient.yaml`` extends :class:`GradientRunConfig`; the simulator groups and ``reward`` are the
+ones ``train/psdp.py`` uses (:mod:`torchslam.config.sim`, :class:`~torchslam.config.psdp.RewardConfig`),
+so a gradient run and a PSDP run of the same world share every key but their learner's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hydra.core.config_store import ConfigStore
+
+from . import sim
+from .psdp import RewardConfig
+
+
+@dataclass
+class GradientConfig:
+    """The learner (:class:`torchslam.gradient.GradientSettings`; reasons in docs/differentiable.md)."""
+
+    iterations: int = 300  # [-] Adam steps (iterations x batch x T legs: below PSDP's paper scale)
+    batch: int = 256  # [-] start states per iteration; noise fixed within a batch, fresh every iteration
+    lr: float = 3e-3  # peak learning rate
+    lr_final: float = 0.1  # [-] final learning rate / lr (cosine decay)
+    warmup_iterations: int = 10  # [-] linear learning-rate warm-up
+    grad_clip: float = 1.0  # global gradient-norm clip; 0 disables
+    truncate: int = 0  # [legs] backpropagation window (SHAC-style truncation); 0: the whole return
+    smooth_saturation: bool = True  # tanh turn-rate saturation in the training pass only
+    hidden: list[int] = field(default_factory=lambda: [64, 64])  # actor hidden layers (tanh)
+    validation_states: int = 128  # [-] fixed training-seed states scored in the unmodified simulator
+    validate_every: int = 10  # [iterations]; 0 disables validation and keep_best
+    keep_best: bool = True  # save the best validated actors, not the last
+    checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
+
+
+@dataclass
+class GradientRunConfig:
+    """Top level of ``conf/gradient.yaml``."""
+
+    horizon: int = 1  # T: legs of the return, actors pi_1..pi_T
+    seed: int = 0
+    device: str = "cpu"  # "cpu" or "cuda"
+    dtype: str = "float32"  # simulation dtype (the actors follow)
+    num_threads: int = 1  # torch intra-op threads; 0 keeps torch's default
+    resume: bool = False  # continue the run in hydra.run.dir from its last checkpoint
+    example_episodes: int = 4  # learned-vs-hand trajectories drawn at the end
+    log_every_s: float = 10.0  # [s] progress line period
+    gradient: GradientConfig = field(default_factory=GradientConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    world: sim.WorldConfig = field(default_factory=sim.WorldConfig)
+    noise: sim.NoiseConfig = field(default_factory=sim.NoiseConfig)
+    sensor: sim.SensorConfig = field(default_factory=sim.SensorConfig)
+    controller: sim.ControllerConfig = field(default_factory=sim.ControllerConfig)
+    actions: sim.ActionConfig = field(default_factory=sim.ActionConfig)
+    filter: sim.FilterConfig = field(default_factory=sim.FilterConfig)
+
+
+def register(cs: ConfigStore | None = None) -> None:
+    cs = ConfigStore.instance() if cs is None else cs
+    sim.register(cs)
+    cs.store(name="gradient_schema", node=GradientRunConfig)

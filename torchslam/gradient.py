@@ -1,0 +1,453 @@
+"""A neural spline policy trained by backpropagating the simulated return through the simulator.
+
+PSDP (:mod:`torchslam.psdp`) values a fixed set of sampled actions and classifies; here each step's
+policy ``pi_t`` is a :class:`~torchslam.policy.actor.SplineActor` (features of the next ``T`` waypoints
+-> the three continuous spline parameters inside the action box), and all ``T`` actors are trained
+jointly by gradient ascent on the expected ``T``-leg return
+
+.. math::
+
+    J(\\theta) = \\mathbb{E}_{s_1 \\sim \\mu,\\ \\varepsilon}\\Big[\\sum_{k=1}^{T} r_k\\Big]
+             = \\mathbb{E}\\big[u_1 - u_{T+1} - \\textstyle\\sum_k c_k\\big],
+
+``u`` the pose-covariance trace (or determinant), ``c_k`` the smooth corridor penalty of leg ``k``
+(:func:`torchslam.mdp.corridor_penalty`, off by default). One iteration:
+
+1. sample ``batch`` start states from PSDP's proposal distribution (seeded by ``(seed, "grad", i)``);
+2. draw the noise of every control step and the new waypoints from streams keyed by ``(seed, "grad-noise",
+   i, leg)``: the realised standard normals are fixed for this batch (reparameterisation: the noise is an
+   input, the dynamics a differentiable function of the actions), fresh at the next iteration;
+3. drive the ``T`` legs with the actors in the *training simulator* (the simulator with the turn-rate
+   saturation smoothed, ``smooth_saturation``); the return of every state is a differentiable function
+   of the actors' parameters through the spline, the tracker, the motion model and the EKF;
+4. ``loss = -mean(return)``; backpropagate, clip the global gradient norm (``grad_clip``), Adam step
+   with a linear warm-up and cosine decay of the learning rate.
+
+Every ``validate_every`` iterations the actors are scored on fixed validation states of the *training*
+seed (``(seed, "grad-validation")``) in the *unmodified* simulator (clamped saturation, no gradient);
+with ``keep_best`` the saved policy is the best one on that score. Truncation (``truncate = k > 0``)
+detaches the pose and the belief every ``k`` legs: leg ``j``'s action then only sees the rewards up to
+the end of its window (SHAC's short horizons, without its critic). What is and is not differentiable,
+and why these choices: ``docs/differentiable.md``.
+
+Cost: ``iterations x batch x T`` simulated legs, plus ``validation_states x T`` per validation.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .mdp import (
+    METRICS,
+    StartStates,
+    corridor_penalty,
+    sample_start_states,
+    shift_waypoints,
+    uncertainty,
+    waypoint_features,
+)
+from .noise import GroupedNoise, derive_seed
+from .policy import Policy, SplineActor
+from .rollout import Simulator
+from .spline import ActionRanges
+from .types import Belief
+from .world import WorldSettings
+
+
+@dataclass(frozen=True)
+class GradientSettings:
+    """Everything the gradient learner needs besides the simulator (plain values)."""
+
+    horizon: int = 1  # [-] T, legs of the return (and actors pi_1..pi_T)
+    iterations: int = 300  # [-] Adam steps
+    batch: int = 256  # [-] start states per iteration
+    lr: float = 3e-3  # peak learning rate
+    lr_final: float = 0.1  # [-] learning rate at the end, as a fraction of lr (cosine decay)
+    warmup_iterations: int = 10  # [-] linear warm-up of the learning rate
+    grad_clip: float = 1.0  # largest global gradient norm; 0 disables clipping
+    truncate: int = 0  # [legs] backpropagation window; 0: the whole T-leg return
+    smooth_saturation: bool = True  # tanh turn-rate saturation in the training pass (docs/differentiable.md)
+    hidden: tuple[int, ...] = (64, 64)  # actor hidden layers
+    validation_states: int = 128  # [-] fixed states of the training seed, scored in the unmodified simulator
+    validate_every: int = 10  # [iterations]; 0 disables validation (and keep_best)
+    keep_best: bool = True  # the saved actors are the best validated ones
+    metric: str = "trace"
+    corridor_width: float | None = None  # [m] corridor around the start-goal line; None: off
+    corridor_penalty: float = 100.0  # [reward units] P of leaving the corridor
+    corridor_softness: float = 0.02  # [m] tau of the smooth penalty used by the gradient
+    world: WorldSettings = WorldSettings()
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "iterations", "batch"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+        for name in ("warmup_iterations", "truncate", "validate_every", "validation_states"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"{name}: must be an integer >= 0, got {v!r}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr: must be finite and > 0, got {self.lr}")
+        if not 0.0 <= self.lr_final <= 1.0:
+            raise ValueError(f"lr_final: must be in [0, 1], got {self.lr_final}")
+        if not (math.isfinite(self.grad_clip) and self.grad_clip >= 0):
+            raise ValueError(f"grad_clip: must be finite and >= 0, got {self.grad_clip}")
+        if self.metric not in METRICS:
+            raise ValueError(f"metric: must be 'trace' or 'det', got {self.metric!r}")
+        if self.corridor_width is not None and not self.corridor_width > 0:
+            raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {self.corridor_width}")
+        if not (math.isfinite(self.corridor_penalty) and self.corridor_penalty >= 0):
+            raise ValueError(f"corridor_penalty: must be finite and >= 0, got {self.corridor_penalty}")
+        if not (math.isfinite(self.corridor_softness) and self.corridor_softness > 0):
+            raise ValueError(f"corridor_softness: must be finite and > 0, got {self.corridor_softness}")
+        if self.validate_every > 0 and self.validation_states < 1:
+            raise ValueError("validation_states: must be >= 1 when validate_every > 0, got 0")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ValueError(f"hidden: need at least one layer width >= 1, got {list(self.hidden)}")
+
+    def learning_rate(self, i: int) -> float:
+        """The learning rate of (0-based) iteration ``i``: linear warm-up, then cosine to ``lr * lr_final``."""
+        if i < self.warmup_iterations:
+            return self.lr * (i + 1) / self.warmup_iterations
+        span = max(1, self.iterations - self.warmup_iterations - 1)
+        frac = min(1.0, (i - self.warmup_iterations) / span)
+        return self.lr * (self.lr_final + (1 - self.lr_final) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+    @property
+    def legs_per_iteration(self) -> int:
+        return self.batch * self.horizon
+
+    def simulated_legs(self, iterations: int | None = None) -> int:
+        """Legs simulated by ``iterations`` (default all) iterations and their validations."""
+        n = self.iterations if iterations is None else iterations
+        validations = 0 if self.validate_every == 0 else n // self.validate_every + 1
+        return n * self.legs_per_iteration + validations * self.validation_states * self.horizon
+
+
+def training_simulator(sim: Simulator, smooth_saturation: bool) -> Simulator:
+    """The simulator of the training pass: ``sim`` itself, or a shallow copy whose spline tracker
+    saturates the turn rate with ``tanh`` (the filter, models and step cap are shared)."""
+    if not smooth_saturation:
+        return sim
+    out = copy.copy(sim)
+    out.tracker = type(sim.tracker)(sim.params, smooth_saturation=True)
+    return out
+
+
+def episode_return(
+    sim: Simulator,
+    actors: Sequence[Callable[[Tensor], Tensor]],
+    states: StartStates,
+    *,
+    noise_seed: int,
+    world: WorldSettings,
+    metric: str = "trace",
+    truncate: int = 0,
+    corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
+) -> tuple[Tensor, dict[str, Any]]:
+    """The ``T = len(actors)``-leg return of every state, differentiable in the actors' outputs.
+
+    Args:
+        sim: the simulator (the training one, or the unmodified one for scoring).
+        actors: ``T`` callables ``(B, 2T) features -> (B, 3) actions``; leg ``k`` uses ``actors[k]``.
+        states: ``B`` start states with ``T`` waypoints (after every leg the list shifts and a new
+            waypoint is drawn, as in PSDP).
+        noise_seed: leg ``k`` draws its noise from ``GroupedNoise.independent(B, (noise_seed, "leg", k))``
+            and its new waypoint from ``(noise_seed, "waypoints", k)``: fixed for given states and seed.
+        truncate: detach pose and belief every ``truncate`` legs (0: never).
+        corridor: ``(width, penalty, softness)`` of :func:`torchslam.mdp.corridor_penalty` (``softness``
+            ``None``: the exact step, as PSDP values it).
+
+    Returns:
+        ``((B,) return, info)``; ``info`` holds ``capped_legs`` (legs stopped by the step cap),
+        ``actions`` (``(T, B, 3)``, detached) and ``penalty`` (``(B,)``, detached).
+    """
+    B, T = states.true_pose.shape[0], len(actors)
+    if states.waypoints.shape[1] != T:
+        raise ValueError(
+            f"states: need {T} waypoints per state for {T} actors, got {states.waypoints.shape[1]}"
+        )
+    groups = torch.arange(B, device=states.true_pose.device)
+    true_pose, belief, wps = states.true_pose, states.belief, states.waypoints
+    total = true_pose.new_zeros(B)
+    penalty = true_pose.new_zeros(B)
+    capped, acts = 0, []
+    width, P, tau = corridor
+    for k in range(T):
+        if truncate and k > 0 and k % truncate == 0:
+            true_pose = true_pose.detach()
+            belief = Belief(belief.mean.detach(), belief.cov.detach(), belief.initialized)
+        u0 = uncertainty(belief, metric)
+        action = actors[k](waypoint_features(belief.pose, wps))
+        acts.append(action.detach())
+        gen = torch.Generator().manual_seed(derive_seed(noise_seed, "waypoints", k))
+        res = sim.leg(
+            true_pose=true_pose,
+            belief=belief,
+            landmarks=states.landmarks,
+            goal=wps[:, 0],
+            action=action,
+            noise=GroupedNoise.independent(B, derive_seed(noise_seed, "leg", k), device=true_pose.device),
+        )
+        c = corridor_penalty(res.max_line_distance, width, P, tau)
+        total = total + (u0 - uncertainty(res.belief, metric)) - c
+        penalty = penalty + c.detach()
+        capped += int((~res.reached).sum())
+        true_pose, belief = res.true_pose, res.belief
+        if k < T - 1:
+            wps = shift_waypoints(
+                wps,
+                groups,
+                groups,
+                min_travel=world.min_travel,
+                max_travel=world.max_travel,
+                size=world.size,
+                generator=gen,
+            )
+    return total, {"capped_legs": capped, "actions": torch.stack(acts), "penalty": penalty}
+
+
+class TrainerState(NamedTuple):
+    """What a resumed run continues from: the iteration reached, the actors' and Adam's state, the best
+    validation score and the actors that reached it (``None`` before the first validation)."""
+
+    iteration: int
+    actors: list[dict[str, Tensor]]
+    optimizer: dict[str, Any]
+    best_value: float
+    best_actors: list[dict[str, Tensor]] | None
+
+
+def state_arrays(state: TrainerState) -> dict[str, np.ndarray]:
+    """A :class:`TrainerState` as plain named arrays (for a ``.npz``; nothing pickled)."""
+    out: dict[str, np.ndarray] = {
+        "iteration": np.array([state.iteration]),
+        "best_value": np.array([state.best_value]),
+    }
+    for t, sd in enumerate(state.actors):
+        out.update({f"actor{t}.{k}": v.detach().double().cpu().numpy() for k, v in sd.items()})
+    for t, sd in enumerate(state.best_actors or []):
+        out.update({f"best{t}.{k}": v.detach().double().cpu().numpy() for k, v in sd.items()})
+    for i, st in state.optimizer["state"].items():
+        out.update({f"adam{i}.{k}": torch.as_tensor(v).double().cpu().numpy() for k, v in st.items()})
+    return out
+
+
+def state_from_arrays(arrays: dict[str, np.ndarray], horizon: int) -> TrainerState:
+    """The inverse of :func:`state_arrays` (the optimizer's ``param_groups`` are rebuilt by the trainer)."""
+
+    def group(prefix: str) -> list[dict[str, Tensor]]:
+        return [
+            {
+                k[len(f"{prefix}{t}.") :]: torch.as_tensor(v)
+                for k, v in arrays.items()
+                if k.startswith(f"{prefix}{t}.")
+            }
+            for t in range(horizon)
+        ]
+
+    adam: dict[int, dict[str, Tensor]] = {}
+    for k, v in arrays.items():
+        if k.startswith("adam"):
+            i, name = k[4:].split(".", 1)
+            adam.setdefault(int(i), {})[name] = torch.as_tensor(v)
+    best = group("best")
+    return TrainerState(
+        int(arrays["iteration"][0]),
+        group("actor"),
+        {"state": adam},
+        float(arrays["best_value"][0]),
+        best if best and all(best) else None,
+    )
+
+
+class GradientLearner:
+    """Trains ``T`` :class:`~torchslam.policy.actor.SplineActor` s through the simulator (module docstring).
+
+    Args:
+        sim: the simulator; the policy is always scored in it, unmodified.
+        settings: :class:`GradientSettings`.
+        pose_cov: ``(3, 3)`` initial pose covariance of the start states.
+        box: the action box (:class:`~torchslam.spline.ActionRanges`).
+        dtype, device: of the simulation (the actors follow).
+    """
+
+    def __init__(
+        self,
+        sim: Simulator,
+        settings: GradientSettings,
+        *,
+        pose_cov: Tensor,
+        box: ActionRanges = ActionRanges(),
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        self.sim, self.settings, self.pose_cov, self.box = sim, settings, pose_cov, box
+        self.train_sim = training_simulator(sim, settings.smooth_saturation)
+        self.dtype, self.device = dtype, torch.device(device)
+        s = settings
+        self.corridor_train = (s.corridor_width, s.corridor_penalty, s.corridor_softness)
+        self.corridor_exact = (s.corridor_width, s.corridor_penalty, None)
+
+    # states ---------------------------------------------------------------------------------------------
+    def states(self, n: int, key: tuple) -> StartStates:
+        """``n`` start states with ``T`` waypoints from the stream keyed by ``key``."""
+        s = self.settings
+        g = torch.Generator().manual_seed(derive_seed(*key))
+        st = sample_start_states(
+            n, num_waypoints=s.horizon, world=s.world, pose_cov=self.pose_cov.double(), generator=g
+        )
+        return st.to(device=self.device, dtype=self.dtype)
+
+    def make_actors(self) -> list[SplineActor]:
+        """Fresh actors (output at the box centre), features standardised by 4096 training-seed states."""
+        s, b = self.settings, self.box
+        st = self.states(4096, (s.seed, "grad-scaling"))
+        X = waypoint_features(st.belief.pose, st.waypoints).double().cpu()
+        std = X.std(0)
+        lo = torch.tensor([b.start_scale[0], b.arrival_angle[0], b.end_scale[0]], dtype=torch.float64)
+        hi = torch.tensor([b.start_scale[1], b.arrival_angle[1], b.end_scale[1]], dtype=torch.float64)
+        return [
+            SplineActor(
+                X.shape[1],
+                lo,
+                hi,
+                hidden=s.hidden,
+                feature_mean=X.mean(0),
+                feature_scale=torch.where(std > 0, std, torch.ones_like(std)),
+                seed=derive_seed(s.seed, "actor", t + 1),
+            ).to(device=self.device, dtype=self.dtype)
+            for t in range(s.horizon)
+        ]
+
+    # objective ------------------------------------------------------------------------------------------
+    def objective(self, actors: Sequence[SplineActor], iteration: int) -> tuple[Tensor, dict[str, Any]]:
+        """``(B,)`` training returns of iteration ``iteration`` (its states and noise), with a graph."""
+        s = self.settings
+        states = self.states(s.batch, (s.seed, "grad", iteration))
+        return episode_return(
+            self.train_sim,
+            actors,
+            states,
+            noise_seed=derive_seed(s.seed, "grad-noise", iteration),
+            world=s.world,
+            metric=s.metric,
+            truncate=s.truncate,
+            corridor=self.corridor_train,
+        )
+
+    def validate(self, actors: Sequence[SplineActor]) -> float:
+        """Mean return on the fixed validation states of the training seed, in the unmodified simulator
+        with the exact corridor penalty, without a graph."""
+        s = self.settings
+        with torch.no_grad():
+            ret, _ = episode_return(
+                self.sim,
+                actors,
+                self.states(s.validation_states, (s.seed, "grad-validation")),
+                noise_seed=derive_seed(s.seed, "grad-validation-noise"),
+                world=s.world,
+                metric=s.metric,
+                corridor=self.corridor_exact,
+            )
+        return float(ret.mean())
+
+    # training -------------------------------------------------------------------------------------------
+    def train(
+        self,
+        actors: list[SplineActor] | None = None,
+        resume: TrainerState | None = None,
+        on_iteration: Callable[[int, dict[str, float]], None] | None = None,
+        on_checkpoint: Callable[[TrainerState, list[SplineActor]], None] | None = None,
+        checkpoint_every: int = 25,
+    ) -> tuple[Policy, TrainerState]:
+        """Run the iterations left (all, or those after ``resume.iteration``).
+
+        ``on_iteration(i, stats)`` after every iteration (``objective``, ``grad_norm`` before clipping,
+        ``lr``, ``capped_legs``, ``seconds``, and ``validation`` when validated); ``on_checkpoint(state,
+        saved_actors)`` every ``checkpoint_every`` iterations and at the end, ``saved_actors`` being the
+        ones a policy file holds (the best validated with ``keep_best``).
+
+        Returns:
+            ``(policy, final state)``; the policy's steps are the saved actors.
+        """
+        s = self.settings
+        actors = self.make_actors() if actors is None else actors
+        params = [p for a in actors for p in a.parameters()]
+        opt = torch.optim.Adam(params, lr=s.lr)
+        best_value, best = -math.inf, None
+        start = 0
+        if resume is not None:
+            for a, sd in zip(actors, resume.actors):
+                a.load_state_dict({k: v.to(a.low.dtype) for k, v in sd.items()})
+            if resume.optimizer["state"]:
+                opt.load_state_dict(
+                    {"state": resume.optimizer["state"], "param_groups": opt.state_dict()["param_groups"]}
+                )
+                for st in opt.state.values():  # moments in the parameters' dtype and device
+                    for k, v in st.items():
+                        if k != "step":
+                            st[k] = v.to(device=self.device, dtype=self.dtype)
+            best_value, start = resume.best_value, resume.iteration
+            best = resume.best_actors
+
+        def snapshot() -> list[dict[str, Tensor]]:
+            return [{k: v.detach().clone() for k, v in a.state_dict().items()} for a in actors]
+
+        def saved() -> list[SplineActor]:
+            if not (s.keep_best and best is not None):
+                return actors
+            out = copy.deepcopy(actors)
+            for a, sd in zip(out, best):
+                a.load_state_dict({k: v.to(a.low.dtype) for k, v in sd.items()})
+            return out
+
+        def state(i: int) -> TrainerState:
+            return TrainerState(i, snapshot(), opt.state_dict(), best_value, best)
+
+        if start == 0 and s.validate_every > 0:  # the initial actors' score: what training must beat
+            best_value, best = self.validate(actors), snapshot()
+            if on_iteration is not None:
+                on_iteration(-1, {"validation": best_value})
+        for i in range(start, s.iterations):
+            t0 = time.perf_counter()
+            lr = s.learning_rate(i)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            ret, info = self.objective(actors, i)
+            loss = -ret.mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            norm = torch.nn.utils.clip_grad_norm_(params, s.grad_clip if s.grad_clip > 0 else math.inf)
+            if not bool(torch.isfinite(norm)):
+                raise FloatingPointError(f"gradient training: non-finite gradient at iteration {i}")
+            opt.step()
+            stats = {
+                "objective": float(ret.detach().mean()),
+                "grad_norm": float(norm),
+                "lr": lr,
+                "capped_legs": float(info["capped_legs"]),
+                "penalty": float(info["penalty"].mean()),
+                "seconds": time.perf_counter() - t0,
+            }
+            if s.validate_every > 0 and ((i + 1) % s.validate_every == 0 or i + 1 == s.iterations):
+                v = self.validate(actors)
+                stats["validation"] = v
+                if v > best_value:
+                    best_value, best = v, snapshot()
+            if on_iteration is not None:
+                on_iteration(i, stats)
+            if on_checkpoint is not None and ((i + 1) % checkpoint_every == 0 or i + 1 == s.iterations):
+                on_checkpoint(state(i + 1), saved())
+        final = state(s.iterations)
+        return Policy(saved(), torch.zeros(0, 3, dtype=self.dtype, device=self.device)), final
