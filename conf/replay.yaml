@@ -1,12 +1,20 @@
 # Replay of a recorded log through EKF-SLAM (known data association); schema: torchslam/config/replay.py.
 #   python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
 #   python train/replay.py dataset=npz dataset.path=<file.npz>
-# Writes metrics.json, estimate.npz and replay.png to the run directory.
+#   python train/replay.py estimator=gtsam          # the batch smoother (GTSAM extra), the accuracy reference
+# Writes metrics.json, estimate.npz, the TUM trajectories (estimate.txt, groundtruth.txt, dead_reckoning.txt)
+# and replay.png to the run directory.
 defaults:
   - replay_schema
   - dataset: mrclam
   - _self_
 
+estimator: ekf  # ekf (the filter) or gtsam (batch smoother over the whole log: torchslam/smoother.py)
+smoother:  # estimator=gtsam only
+  optimizer: lm  # lm (Levenberg-Marquardt from the EKF's trajectory and map) or isam2 (incremental)
+  lateral_std: 0.001  # [m] per step: sideways std of the between factors (the odometry model has none)
+  max_iterations: 100
+  marginals: true  # pose covariances, for pose_nees_mean
 gate_prob: null  # chi-square innovation gate probability (e.g. 0.999); null disables gating
 dtype: float64
 num_threads: 1

@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.config.replay import register
 from torchslam.datasets import SlamLog, save_npz_log
+from torchslam.datasets.tum import read_tum
 from torchslam.replay import FUSED, GATED, INITIALIZED, replay, replay_metrics
 
 REPO = Path(__file__).resolve().parents[1]
@@ -267,6 +268,48 @@ def test_train_replay_npz_end_to_end(tmp_path: Path) -> None:
     assert est["landmark_ids"].tolist() == log.landmark_ids.tolist()
     assert (out / "replay.png").stat().st_size > 10_000
     assert (out / ".hydra" / "config.yaml").is_file()
+    # the TUM trajectories: the estimate, the truth and dead reckoning, at the log's times
+    for name, key in (
+        ("estimate", "poses"),
+        ("groundtruth", "true_poses"),
+        ("dead_reckoning", "dead_reckoning"),
+    ):
+        t, poses = read_tum(out / f"{name}.txt")
+        np.testing.assert_allclose(t, est["step_times"], atol=1e-6)
+        np.testing.assert_allclose(poses[:, :2], est[key][:, :2], atol=1e-8)
+        np.testing.assert_allclose(np.cos(poses[:, 2] - est[key][:, 2]), 1.0, atol=1e-12)
+    assert m["estimator"] == "ekf"
+
+
+def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
+    """estimator=gtsam: the smoother's metrics and trajectory, the filter's under "ekf"."""
+    pytest.importorskip("gtsam", reason="the gtsam extra is not installed (pip install -e '.[gtsam]')")
+    log = simulate_log(5, T=200)
+    save_npz_log(log, tmp_path / "sim.npz")
+    out = tmp_path / "run"
+    noise = [f"dataset.motion.{k}={v}" for k, v in SIM_MOTION.items()]
+    noise += [f"dataset.sensor.{k}={v}" for k, v in SIM_SENSOR.items()]
+    proc = run_script(
+        "dataset=npz",
+        f"dataset.path={tmp_path / 'sim.npz'}",
+        f"hydra.run.dir={out}",
+        "estimator=gtsam",
+        *noise,
+    )
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["estimator"] == "gtsam" and m["smoother"]["optimizer"] == "lm"
+    assert m["pose_rmse_m"] < m["ekf"]["pose_rmse_m"] < m["dead_reckoning_pose_rmse_m"], m
+    assert m["smoother"]["final_error"] < m["smoother"]["initial_error"]
+    est = np.load(out / "estimate.npz")
+    _, poses = read_tum(out / "estimate.txt")
+    np.testing.assert_allclose(poses[:, :2], est["poses"][:, :2], atol=1e-8)
+    assert "ekf_poses" in est and est["pose_covs"].shape == (201, 3, 3)
+    assert not (out / "replay.png").exists()
+    bad = run_script(
+        "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "estimator=gtsam", "smoother.optimizer=gn"
+    )
+    assert bad.returncode == 2 and "smoother.optimizer: expected one of lm, isam2, got 'gn'" in bad.stderr
 
 
 @pytest.mark.parametrize("kind", ["npz", "mrclam", "no_path"])

@@ -44,7 +44,16 @@ from .datasets.log import SlamLog
 from .ekf import EKFSLAM, initial_belief
 from .types import POSE_DIM, Belief
 
-__all__ = ["FUSED", "GATED", "INITIALIZED", "ReplayResult", "replay", "replay_batch", "replay_metrics"]
+__all__ = [
+    "FUSED",
+    "GATED",
+    "INITIALIZED",
+    "ReplayResult",
+    "replay",
+    "replay_batch",
+    "replay_metrics",
+    "trajectory_metrics",
+]
 
 # per-reading status codes of ReplayResult.status
 FUSED = 0  # fused into an initialised landmark
@@ -248,12 +257,48 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
         "landmarks_seen": int(init.sum()),
         "final_pose_cov_trace": float(result.pose_cov_trace[-1]),
     }
+    out.update(
+        trajectory_metrics(
+            log,
+            poses=result.poses.detach().cpu().numpy(),
+            pose_covs=result.pose_covs.detach().cpu().numpy(),
+            landmarks=result.final.landmarks[0].detach().cpu().numpy(),
+            seen=init,
+            dead_reckoning=result.dead_reckoning.detach().cpu().numpy(),
+        )
+    )
+    return out
+
+
+def trajectory_metrics(
+    log: SlamLog,
+    *,
+    poses: np.ndarray,
+    pose_covs: np.ndarray | None,
+    landmarks: np.ndarray,
+    seen: np.ndarray,
+    dead_reckoning: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """The error metrics of any estimate of ``log`` against its truth (see :func:`replay_metrics`).
+
+    Args:
+        log: the log (its truth).
+        poses: ``(T + 1, 3)`` estimated poses; pose_covs: ``(T + 1, 3, 3)`` their covariance, or ``None``
+            (then no ``pose_nees_mean``).
+        landmarks: ``(L, 2)`` estimated landmarks; seen: ``(L,)`` bool, which of them are estimated.
+        dead_reckoning: ``(T + 1, 3)`` or ``None``: the ``dead_reckoning_`` keys.
+
+    Returns:
+        The truth-dependent keys of :func:`replay_metrics` (those whose truth is absent are omitted).
+    """
+    out: dict[str, Any] = {}
     if log.has_pose_truth:
         truth = log.true_poses
         ok = np.isfinite(truth).all(axis=1)
         out["pose_truth_steps"] = int(ok.sum())
-        for prefix, traj in (("", result.poses), ("dead_reckoning_", result.dead_reckoning)):
-            est = traj.detach().cpu().numpy()[ok]
+        trajs = [("", poses)] + ([] if dead_reckoning is None else [("dead_reckoning_", dead_reckoning)])
+        for prefix, traj in trajs:
+            est = np.asarray(traj)[ok]
             pos = np.linalg.norm(est[:, :2] - truth[ok, :2], axis=1)
             head = _wrap(est[:, 2] - truth[ok, 2])
             out[f"{prefix}pose_rmse_m"] = float(np.sqrt(np.mean(pos**2)))
@@ -265,15 +310,15 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
                 t = log.step_times[ok]
                 mean_sq = np.sum(0.5 * (pos[1:] ** 2 + pos[:-1] ** 2) * np.diff(t)) / (t[-1] - t[0])
                 out[f"{prefix}pose_rmse_time_weighted_m"] = float(np.sqrt(mean_sq))
-        # pose NEES with the filter's own covariance: ~3 for a consistent filter
-        sel = torch.from_numpy(ok).to(result.poses.device)
-        est = result.poses.detach()[sel].double()
-        err = pose_errors(torch.as_tensor(truth[ok], dtype=torch.float64, device=est.device), est)
-        out["pose_nees_mean"] = float(nees(err, result.pose_covs.detach()[sel].double()).mean())
+        if pose_covs is not None:
+            # pose NEES with the estimator's own covariance: ~3 for a consistent estimator
+            est = torch.as_tensor(np.asarray(poses)[ok], dtype=torch.float64)
+            err = pose_errors(torch.as_tensor(truth[ok], dtype=torch.float64), est)
+            cov = torch.as_tensor(np.asarray(pose_covs)[ok], dtype=torch.float64)
+            out["pose_nees_mean"] = float(nees(err, cov).mean())
     if log.has_landmark_truth:
-        ok = init & np.isfinite(log.true_landmarks).all(axis=1)
-        est = result.final.landmarks[0].detach().cpu().numpy()
-        errs = np.linalg.norm(est - log.true_landmarks, axis=1)
+        ok = np.asarray(seen, dtype=bool) & np.isfinite(log.true_landmarks).all(axis=1)
+        errs = np.linalg.norm(np.asarray(landmarks) - log.true_landmarks, axis=1)
         out["landmarks_evaluated"] = int(ok.sum())
         if ok.any():
             out["landmark_rmse_m"] = float(np.sqrt(np.mean(errs[ok] ** 2)))

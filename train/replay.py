@@ -2,6 +2,7 @@
 
     python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
     python train/replay.py dataset=npz dataset.path=<file.npz> [gate_prob=0.999]
+    python train/replay.py estimator=gtsam      # the batch smoother (GTSAM extra): the accuracy reference
 
 Reads top to bottom: config -> load the log -> build the filter -> replay -> metrics and files. Writes to
 the Hydra run directory (``logs/replay/<date>_<time>`` unless ``hydra.run.dir=...``):
@@ -9,7 +10,14 @@ the Hydra run directory (``logs/replay/<date>_<time>`` unless ``hydra.run.dir=..
 - ``metrics.json``: errors against ground truth, bookkeeping, the noise values used, run times;
 - ``estimate.npz``: ``final_mean (3 + 2L,)``, ``final_cov (3 + 2L, 3 + 2L)`` (state ``[x, y, theta]`` then
   landmarks by ascending id), ``landmark_ids (L,)``, ``initialized (L,)``, the pose trajectory and more;
-- ``replay.png``: true, estimated and dead-reckoning trajectories with the map.
+- ``estimate.txt``, ``groundtruth.txt``, ``dead_reckoning.txt``: the trajectories in TUM format
+  (``timestamp x y z qx qy qz qw``, the log's own time), so that ``evo_ape tum groundtruth.txt estimate.txt``
+  scores the estimate;
+- ``replay.png`` (``estimator=ekf``): true, estimated and dead-reckoning trajectories with the map.
+
+With ``estimator=gtsam`` the EKF runs first (its trajectory and map start the smoother, its metrics go to
+``metrics.json`` under ``ekf``), then :func:`torchslam.smoother.smooth` with the same noise values; the
+top-level metrics, ``estimate.txt`` and ``estimate.npz`` are then the smoother's.
 
 A malformed log is reported as one line (file and line) on stderr, exit status 2. See docs/replay.md.
 """
@@ -34,10 +42,16 @@ from torchslam import EKFSLAM
 from torchslam.config import build
 from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
-from torchslam.replay import replay, replay_metrics
+from torchslam.datasets.tum import write_tum
+from torchslam.replay import replay, replay_metrics, trajectory_metrics
+from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
 
 log = logging.getLogger(__name__)
 register()
+ESTIMATORS = ("ekf", "gtsam")
+# the EKF's headline metrics, kept under "ekf" in metrics.json when the smoother is the estimator
+EKF_KEYS = ("pose_rmse_m", "landmark_rmse_m", "heading_rmse_rad", "pose_nees_mean", "mean_nis",
+            "pose_max_error_m", "landmarks_seen", "measurements_gated")  # fmt: skip
 
 
 def load_log(cfg: ReplayConfig) -> SlamLog:
@@ -78,17 +92,70 @@ def main(cfg: DictConfig) -> None:
         sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
         with build.keys("", {"gate_prob": "gate_prob"}):
             ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
+        if c.estimator not in ESTIMATORS:
+            raise build.ConfigError(
+                f"estimator: expected one of {', '.join(ESTIMATORS)}, got {c.estimator!r}"
+            )
+        if c.estimator == "gtsam":
+            if c.smoother.optimizer not in OPTIMIZERS:
+                raise build.ConfigError(
+                    f"smoother.optimizer: expected one of {', '.join(OPTIMIZERS)}, got {c.smoother.optimizer!r}"
+                )
+            if not c.smoother.lateral_std > 0:
+                raise build.ConfigError(
+                    f"smoother.lateral_std: must be > 0 [m], got {c.smoother.lateral_std}"
+                )
+            if not gtsam_available():
+                raise build.ConfigError("estimator=gtsam: GTSAM is not installed (pip install -e '.[gtsam]')")
         data = load_log(c)
     t_loaded = time.perf_counter()
 
-    # 3. replay
+    # 3. replay (the filter), then with estimator=gtsam the smoother from the filter's trajectory and map
     with torch.inference_mode():
         result = replay(data, ekf, dtype=dtype)
     t_replayed = time.perf_counter()
+    metrics = replay_metrics(data, result)
+    poses = result.poses.cpu().numpy()
+    if c.estimator == "gtsam":
+        seen = result.final.initialized[0].cpu().numpy()
+        sm = smooth(
+            data,
+            MotionNoise(**dataclasses.asdict(c.dataset.motion)),
+            SensorNoise(**dataclasses.asdict(c.dataset.sensor)),
+            lateral_std=c.smoother.lateral_std,
+            optimizer=c.smoother.optimizer,
+            initial_poses=poses,
+            initial_landmarks=np.where(seen[:, None], result.final.landmarks[0].cpu().numpy(), np.nan),
+            max_iterations=c.smoother.max_iterations,
+            marginals=c.smoother.marginals,
+        )
+        ekf_metrics, poses = metrics, sm.poses
+        metrics = {
+            "steps": data.num_steps,
+            "measurements": data.num_measurements,
+            "landmarks_total": data.num_landmarks,
+            "landmarks_seen": int(sm.seen.sum()),
+            **trajectory_metrics(
+                data,
+                poses=sm.poses,
+                pose_covs=sm.pose_covs,
+                landmarks=sm.landmarks,
+                seen=sm.seen,
+                dead_reckoning=result.dead_reckoning.cpu().numpy(),
+            ),
+            "ekf": {k: ekf_metrics[k] for k in EKF_KEYS if k in ekf_metrics},
+            "smoother": {
+                **dataclasses.asdict(c.smoother),
+                "initial_error": sm.initial_error,
+                "final_error": sm.final_error,
+                "iterations": sm.iterations,
+                "time_s": time.perf_counter() - t_replayed,
+            },
+        }
 
     # 4. metrics and files
-    metrics = replay_metrics(data, result)
     metrics.update(
+        estimator=c.estimator,
         dataset=c.dataset.name,
         log=data.info,
         noise={
@@ -100,6 +167,17 @@ def main(cfg: DictConfig) -> None:
         load_time_s=t_loaded - t_start,
         replay_time_s=t_replayed - t_loaded,
     )
+    # the trajectories in TUM format, at the log's own times (step index where it has none)
+    times = data.step_times if data.step_times is not None else np.arange(data.num_steps + 1, dtype=float)
+    times = times + float(data.info.get("t0", 0.0))
+    write_tum(out_dir / "estimate.txt", times, poses, header=f"{c.estimator} estimate of {data.source}")
+    write_tum(
+        out_dir / "dead_reckoning.txt", times, result.dead_reckoning.cpu().numpy(), header="dead reckoning"
+    )
+    if data.true_poses is not None:
+        write_tum(
+            out_dir / "groundtruth.txt", times, data.true_poses, header=f"ground truth of {data.source}"
+        )
     final = result.final
     arrays = {
         "final_mean": final.mean[0].cpu().numpy(),
@@ -112,11 +190,22 @@ def main(cfg: DictConfig) -> None:
         "nis": result.nis.cpu().numpy(),
         "status": result.status.cpu().numpy(),
     }
+    if c.estimator == "gtsam":  # the smoother's trajectory and map; the filter's under ekf_
+        arrays = {f"ekf_{k}": v for k, v in arrays.items() if k != "landmark_ids"}
+        arrays.update(
+            landmark_ids=data.landmark_ids,
+            poses=sm.poses,
+            landmarks=sm.landmarks,
+            initialized=sm.seen,
+            dead_reckoning=result.dead_reckoning.cpu().numpy(),
+        )
+        if sm.pose_covs is not None:
+            arrays["pose_covs"] = sm.pose_covs
     for key in ("step_times", "true_poses", "true_landmarks"):
         if getattr(data, key) is not None:
             arrays[key] = getattr(data, key)
     np.savez(out_dir / "estimate.npz", **arrays)
-    if c.plot:
+    if c.plot and c.estimator == "ekf":
         from torchslam.plotting.replay import plot_replay  # matplotlib only when a figure is wanted
 
         title = f"{c.dataset.name}: {Path(data.source).name}" + (

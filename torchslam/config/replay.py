@@ -22,6 +22,7 @@ __all__ = [
     "ReplayConfig",
     "ReplayLoloConfig",
     "SensorNoiseConfig",
+    "SmootherConfig",
     "register",
 ]
 
@@ -76,10 +77,22 @@ class NpzDatasetConfig(DatasetConfig):
 
 
 @dataclass
+class SmootherConfig:
+    """``estimator=gtsam``: the batch smoother of :mod:`torchslam.smoother` (GTSAM, optional extra)."""
+
+    optimizer: str = "lm"  # "lm" (Levenberg-Marquardt) or "isam2"
+    lateral_std: float = 0.001  # [m] per step: sideways slip, which the odometry model has none of
+    max_iterations: int = 100  # Levenberg-Marquardt iterations at most
+    marginals: bool = True  # pose covariances (pose NEES); a few seconds on a 6000-pose log
+
+
+@dataclass
 class ReplayConfig:
     """Top level of ``conf/replay.yaml``."""
 
     dataset: DatasetConfig = MISSING
+    estimator: str = "ekf"  # "ekf" (the filter) or "gtsam" (the batch smoother, an accuracy reference)
+    smoother: SmootherConfig = field(default_factory=SmootherConfig)
     gate_prob: float | None = None  # chi-square innovation gate probability, e.g. 0.999; null disables
     dtype: str = "float64"  # "float64" or "float32"
     num_threads: int = 1  # torch intra-op threads (B = 1: more threads only add overhead)

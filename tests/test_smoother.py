@@ -1,0 +1,90 @@
+"""The GTSAM batch smoother (optional extra): factor covariances, recovery of a simulated truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from test_replay import SIM_MOTION, SIM_SENSOR, sim_ekf, simulate_log
+
+from torchslam.replay import replay, replay_metrics, trajectory_metrics
+
+gtsam = pytest.importorskip("gtsam", reason="the gtsam extra is not installed (pip install -e '.[gtsam]')")
+
+from torchslam.smoother import MotionNoise, SensorNoise, _odometry_cov, smooth  # noqa: E402
+
+MOTION, SENSOR = MotionNoise(**SIM_MOTION), SensorNoise(**SIM_SENSOR)
+
+
+@pytest.mark.parametrize("u", [(0.3, 0.0), (0.2, 0.8), (0.05, -1.2)])
+def test_odometry_factor_covariance_matches_the_motion_model(u: tuple[float, float]) -> None:
+    """The between factor's covariance is that of GTSAM's error of the realised relative pose (to first
+    order: small noise, where the Logmap's coupling of heading and translation is negligible)."""
+    rng = np.random.default_rng(0)
+    motion = MotionNoise(*(0.1 * v for v in MOTION))
+    std = np.array(
+        [
+            motion.sigma_trans * abs(u[0]) + motion.floor_trans,
+            motion.sigma_theta * abs(u[1]) + motion.floor_theta,
+        ]
+    )
+    measured = gtsam.Pose2(u[0], 0.0, u[1])
+    errs = []
+    for e in rng.standard_normal((4000, 2)) * std:
+        realised = gtsam.Pose2(u[0] + e[0], 0.0, u[1] + e[1])  # drive d + e_d, then turn d_theta + e_theta
+        errs.append(measured.localCoordinates(realised))
+    sample = np.cov(np.asarray(errs).T)
+    model = _odometry_cov(np.asarray(u), motion, 1e-9)
+    scale = np.sqrt(np.diag(model) + (0.01 * std.max()) ** 2)
+    assert np.abs((sample - model) / np.outer(scale, scale)).max() < 0.1, (sample, model)
+
+
+def test_smoother_recovers_the_truth_better_than_dead_reckoning_and_the_filter() -> None:
+    log = simulate_log(11, T=300)
+    with torch.inference_mode():
+        ekf = replay(log, sim_ekf())
+    m_ekf = replay_metrics(log, ekf)
+    # Levenberg-Marquardt from the filter's trajectory and map, as train/replay.py starts it
+    res = smooth(
+        log,
+        MOTION,
+        SENSOR,
+        lateral_std=1e-3,
+        initial_poses=ekf.poses.numpy(),
+        initial_landmarks=ekf.final.landmarks[0].numpy(),
+    )
+    m = trajectory_metrics(
+        log,
+        poses=res.poses,
+        pose_covs=res.pose_covs,
+        landmarks=res.landmarks,
+        seen=res.seen,
+        dead_reckoning=ekf.dead_reckoning.numpy(),
+    )
+    assert m["pose_rmse_m"] < 0.1 * m["dead_reckoning_pose_rmse_m"], m
+    assert m["pose_rmse_m"] < 0.7 * m_ekf["pose_rmse_m"], (m["pose_rmse_m"], m_ekf["pose_rmse_m"])
+    assert m["landmark_rmse_m"] < 0.9 * m_ekf["landmark_rmse_m"], (
+        m["landmark_rmse_m"],
+        m_ekf["landmark_rmse_m"],
+    )
+    assert res.final_error < res.initial_error and res.seen.sum() == m_ekf["landmarks_seen"]
+    # consistent on its own model: pose NEES near 3 (3 dof), loose bounds for one run
+    assert 1.0 < m["pose_nees_mean"] < 6.0, m
+    # the same optimum from the truth itself (so not a local minimum near the EKF's guess)
+    ref = smooth(log, MOTION, SENSOR, initial_poses=log.true_poses, initial_landmarks=log.true_landmarks)
+    np.testing.assert_allclose(res.poses[:, :2], ref.poses[:, :2], atol=1e-4)
+    # iSAM2, without the EKF's initial guess, reaches it too
+    inc = smooth(log, MOTION, SENSOR, optimizer="isam2", marginals=False)
+    np.testing.assert_allclose(inc.poses[:, :2], res.poses[:, :2], atol=2e-3)
+    np.testing.assert_allclose(inc.landmarks[res.seen], res.landmarks[res.seen], atol=2e-3)
+
+
+def test_smoother_bad_arguments() -> None:
+    log = simulate_log(12, T=20)
+    with pytest.raises(ValueError, match="optimizer: expected one of lm, isam2, got 'gn'"):
+        smooth(log, MOTION, SENSOR, optimizer="gn")
+    with pytest.raises(ValueError, match="lateral_std: must be finite and > 0"):
+        smooth(log, MOTION, SENSOR, lateral_std=0.0)
+    assert math.isfinite(smooth(log, MOTION, SENSOR, marginals=False).final_error)

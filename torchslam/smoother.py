@@ -1,0 +1,308 @@
+"""Batch smoothing of a recorded log with GTSAM: the accuracy the EKF leaves on the table.
+
+The same log, odometry model and noise values as the filter, solved as one nonlinear least-squares
+problem over every pose and landmark (a factor graph) instead of recursively. The smoother is the
+reference for the filter on real data, not a replacement: it uses the whole log at once and no
+real-time bound. GTSAM is an optional extra (``pip install -e .[gtsam]``); this module imports it on
+first use.
+
+Factor graph (state: poses ``x_0..x_T`` as ``Pose2``, landmarks ``l_j`` as ``Point2``):
+
+* a prior on ``x_0``: ``N(log.initial_pose, log.initial_cov)``;
+* per step ``k = 1..T``, a between factor ``x_{k-1} -> x_k`` with the measured relative pose
+  ``(d_trans, 0, d_theta)`` of the translate-then-rotate model (:mod:`torchslam.motion`: drive along the
+  current heading, then turn). Its covariance, in the local coordinates of the measured relative pose,
+  is ``A diag(s_t^2, s_lat^2, s_th^2) A^T`` with ``s_t = sigma_trans |d_trans| + floor_trans``,
+  ``s_th = sigma_theta |d_theta| + floor_theta`` (eqs. 5-6, exactly the filter's), ``A = blockdiag(R(-d_theta), 1)``
+  and ``s_lat = lateral_std``: a small sideways std the odometry model has none of (its covariance would
+  be singular);
+* per reading, a bearing-range factor ``x_k -> l_j`` with std ``(sigma_bearing, sigma_range)``.
+
+Solved by Levenberg-Marquardt (``optimizer="lm"``, from the initial guess given: the replay passes the
+EKF's trajectory and map) or incrementally by iSAM2 (``optimizer="isam2"``: poses predicted by the
+odometry from the current estimate, landmarks initialised at their first reading; no EKF involved).
+
+Example:
+    >>> import numpy as np
+    >>> from torchslam.datasets import SlamLog
+    >>> log = SlamLog(initial_pose=np.zeros(3), initial_cov=1e-4 * np.eye(3), controls=np.full((2, 2), 0.1),
+    ...               meas_step=np.array([0, 1, 2]), meas_landmark=np.array([0, 0, 0]),
+    ...               meas_range=np.array([2.0, 1.9, 1.8]), meas_bearing=np.array([0.5, 0.52, 0.45]),
+    ...               landmark_ids=np.array([7]))
+    >>> res = smooth(log, MotionNoise(0.1, 0.1, 0.01, 0.01), SensorNoise(0.1, 0.02))  # doctest: +SKIP
+    >>> res.poses.shape, bool(res.seen[0])  # doctest: +SKIP
+    ((3, 3), True)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .datasets.log import SlamLog
+
+__all__ = ["MotionNoise", "SensorNoise", "SmootherResult", "gtsam_available", "smooth"]
+
+OPTIMIZERS = ("lm", "isam2")
+
+
+class MotionNoise(NamedTuple):
+    """The odometry noise of :class:`torchslam.motion.MotionModel`, eqs. (5)-(6), per control step."""
+
+    sigma_trans: float  # [m/m]
+    sigma_theta: float  # [rad/rad]
+    floor_trans: float  # [m]
+    floor_theta: float  # [rad]
+
+
+class SensorNoise(NamedTuple):
+    """The constant range-bearing noise of :class:`torchslam.sensor.RangeBearingSensor`."""
+
+    sigma_range: float  # [m]
+    sigma_bearing: float  # [rad]
+
+
+@dataclass(frozen=True)
+class SmootherResult:
+    """Output of :func:`smooth` (``T`` steps, ``L`` landmarks; B-less numpy arrays).
+
+    Attributes:
+        poses: ``(T + 1, 3)`` smoothed poses (x [m], y [m], theta [rad]).
+        pose_covs: ``(T + 1, 3, 3)`` marginal covariances of the poses in the world frame, or ``None``.
+        landmarks: ``(L, 2)`` landmark estimates [m], NaN where the landmark was never read.
+        seen: ``(L,)`` bool, the landmark is in the graph.
+        initial_error, final_error: the graph's error ``0.5 sum ||r||^2`` at the initial guess and at the
+            solution.
+        iterations: optimiser iterations (LM) or updates (iSAM2).
+    """
+
+    poses: np.ndarray
+    pose_covs: np.ndarray | None
+    landmarks: np.ndarray
+    seen: np.ndarray
+    initial_error: float
+    final_error: float
+    iterations: int
+
+
+def gtsam_available() -> bool:
+    """GTSAM can be imported (the ``gtsam`` extra is installed)."""
+    try:
+        import gtsam  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _gtsam():
+    try:
+        import gtsam
+    except ImportError as exc:
+        raise ImportError(
+            f"the batch smoother needs GTSAM: pip install -e '.[gtsam]' (or pip install gtsam) ({exc})"
+        ) from None
+    return gtsam
+
+
+def _odometry_cov(u: np.ndarray, motion: MotionNoise, lateral_std: float) -> np.ndarray:
+    """``(3, 3)`` covariance of the between factor of control ``u = (d_trans, d_theta)``."""
+    s_t = motion.sigma_trans * abs(u[0]) + motion.floor_trans
+    s_th = motion.sigma_theta * abs(u[1]) + motion.floor_theta
+    c, s = math.cos(u[1]), math.sin(u[1])
+    A = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R(-d_theta) on the translation
+    return A @ np.diag([s_t**2, lateral_std**2, s_th**2]) @ A.T
+
+
+def _compose(p: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The noise-free translate-then-rotate motion (x + d cos th, y + d sin th, th + d_theta)."""
+    return np.array([p[0] + u[0] * math.cos(p[2]), p[1] + u[0] * math.sin(p[2]), p[2] + u[1]])
+
+
+def _sighting(p: np.ndarray, r: float, b: float) -> np.ndarray:
+    return np.array([p[0] + r * math.cos(p[2] + b), p[1] + r * math.sin(p[2] + b)])
+
+
+def smooth(
+    log: SlamLog,
+    motion: MotionNoise,
+    sensor: SensorNoise,
+    *,
+    lateral_std: float = 1e-3,
+    optimizer: str = "lm",
+    initial_poses: np.ndarray | None = None,
+    initial_landmarks: np.ndarray | None = None,
+    max_iterations: int = 100,
+    marginals: bool = True,
+) -> SmootherResult:
+    """Smooth ``log`` (factor graph of the module docstring).
+
+    Args:
+        log: a validated log.
+        motion, sensor: the noise values (those of the filter being compared).
+        lateral_std: sideways std per step [m] of the between factors (> 0).
+        optimizer: ``"lm"`` (Levenberg-Marquardt from the initial guess) or ``"isam2"`` (incremental).
+        initial_poses: ``(T + 1, 3)`` LM's initial poses (default: dead reckoning from the initial pose).
+        initial_landmarks: ``(L, 2)`` LM's initial landmarks; NaN rows (and the default) are placed at
+            their first reading from the initial pose of that step.
+        max_iterations: LM iterations at most.
+        marginals: compute the pose marginal covariances (``SmootherResult.pose_covs``).
+
+    Returns:
+        :class:`SmootherResult`.
+    """
+    gtsam = _gtsam()
+    if optimizer not in OPTIMIZERS:
+        raise ValueError(f"optimizer: expected one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
+    if not (math.isfinite(lateral_std) and lateral_std > 0):
+        raise ValueError(f"lateral_std: must be finite and > 0 [m], got {lateral_std}")
+    T, L = log.num_steps, log.num_landmarks
+    X = lambda k: gtsam.symbol("x", k)  # noqa: E731
+    Lm = lambda j: gtsam.symbol("l", j)  # noqa: E731
+    prior_cov = 0.5 * (log.initial_cov + log.initial_cov.T) + 1e-12 * np.eye(3)
+    meas_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sensor.sigma_bearing, sensor.sigma_range]))
+    by_step: dict[int, list[int]] = {}
+    for i, k in enumerate(log.meas_step.tolist()):
+        by_step.setdefault(k, []).append(i)
+
+    def odometry_factor(k: int):
+        u = log.controls[k - 1]
+        cov = _odometry_cov(u, motion, lateral_std)
+        return gtsam.BetweenFactorPose2(
+            X(k - 1),
+            X(k),
+            gtsam.Pose2(float(u[0]), 0.0, float(u[1])),
+            gtsam.noiseModel.Gaussian.Covariance(cov),
+        )
+
+    def reading_factor(i: int):
+        return gtsam.BearingRangeFactor2D(
+            X(int(log.meas_step[i])),
+            Lm(int(log.meas_landmark[i])),
+            gtsam.Rot2(float(log.meas_bearing[i])),
+            float(log.meas_range[i]),
+            meas_noise,
+        )
+
+    prior = gtsam.PriorFactorPose2(
+        X(0), gtsam.Pose2(*map(float, log.initial_pose)), gtsam.noiseModel.Gaussian.Covariance(prior_cov)
+    )
+    seen = np.zeros(L, dtype=bool)
+    seen[np.unique(log.meas_landmark)] = True
+
+    if optimizer == "lm":
+        # 1. the whole graph and the initial guess
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(prior)
+        for k in range(1, T + 1):
+            graph.add(odometry_factor(k))
+        for i in range(log.num_measurements):
+            graph.add(reading_factor(i))
+        if initial_poses is None:
+            initial_poses = np.empty((T + 1, 3))
+            initial_poses[0] = log.initial_pose
+            for k in range(1, T + 1):
+                initial_poses[k] = _compose(initial_poses[k - 1], log.controls[k - 1])
+        lm0 = (
+            np.full((L, 2), np.nan) if initial_landmarks is None else np.array(initial_landmarks, dtype=float)
+        )
+        values = gtsam.Values()
+        for k in range(T + 1):
+            values.insert(X(k), gtsam.Pose2(*map(float, initial_poses[k])))
+        for i in range(log.num_measurements):  # first reading of a landmark without an initial value
+            j = int(log.meas_landmark[i])
+            if not np.isfinite(lm0[j]).all():
+                lm0[j] = _sighting(
+                    initial_poses[int(log.meas_step[i])], log.meas_range[i], log.meas_bearing[i]
+                )
+        for j in np.flatnonzero(seen):
+            values.insert(Lm(int(j)), gtsam.Point2(*map(float, lm0[j])))
+        # 2. Levenberg-Marquardt
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(int(max_iterations))
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        initial_error = graph.error(values)
+        result = opt.optimize()
+        iterations = int(opt.iterations())
+    else:
+        # 1'. iSAM2: one update per step, new poses from the odometry, landmarks at their first reading
+        isam_params = gtsam.ISAM2Params()
+        isam_params.setRelinearizeThreshold(0.01)  # relinearise variables that moved by more than this
+        isam_params.relinearizeSkip = 1  # check at every update
+        isam = gtsam.ISAM2(isam_params)
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        graph.add(prior)
+        values.insert(X(0), gtsam.Pose2(*map(float, log.initial_pose)))
+        full = gtsam.NonlinearFactorGraph()
+        full.add(prior)
+        initial = gtsam.Values()
+        initial.insert(X(0), gtsam.Pose2(*map(float, log.initial_pose)))
+        pose = np.array(log.initial_pose, dtype=float)
+        added = np.zeros(L, dtype=bool)
+        iterations = 0
+        for k in range(T + 1):
+            if k > 0:
+                pose = _compose(pose, log.controls[k - 1])
+                f = odometry_factor(k)
+                graph.add(f)
+                full.add(f)
+                values.insert(X(k), gtsam.Pose2(*map(float, pose)))
+                initial.insert(X(k), gtsam.Pose2(*map(float, pose)))
+            for i in by_step.get(k, ()):
+                j = int(log.meas_landmark[i])
+                f = reading_factor(i)
+                graph.add(f)
+                full.add(f)
+                if not added[j]:
+                    p = _sighting(pose, log.meas_range[i], log.meas_bearing[i])
+                    values.insert(Lm(j), gtsam.Point2(*map(float, p)))
+                    initial.insert(Lm(j), gtsam.Point2(*map(float, p)))
+                    added[j] = True
+            if k in by_step or k == T:
+                isam.update(graph, values)
+                iterations += 1
+                graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+                last = isam.calculateEstimatePose2(X(k))
+                pose = np.array([last.x(), last.y(), last.theta()])
+        isam.update(graph, values)
+        for _ in range(10):  # more relinearisations of the whole problem
+            isam.update()
+            iterations += 1
+        result = isam.calculateEstimate()
+        graph = full
+        initial_error = full.error(initial)
+
+    # 3. read out
+    poses = np.array([[p.x(), p.y(), p.theta()] for p in (result.atPose2(X(k)) for k in range(T + 1))])
+    landmarks = np.full((L, 2), np.nan)
+    for j in np.flatnonzero(seen):
+        landmarks[j] = result.atPoint2(Lm(int(j)))
+    covs = None
+    if marginals:
+        marg = gtsam.Marginals(graph, result)
+        covs = np.empty((T + 1, 3, 3))
+        for k in range(T + 1):
+            # GTSAM's Pose2 covariance is in the body frame: rotate its translation block to the world
+            c, s = math.cos(poses[k, 2]), math.sin(poses[k, 2])
+            Rw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            covs[k] = Rw @ marg.marginalCovariance(X(k)) @ Rw.T
+    return SmootherResult(
+        poses=poses,
+        pose_covs=covs,
+        landmarks=landmarks,
+        seen=seen,
+        initial_error=float(initial_error),
+        final_error=float(graph.error(result)),
+        iterations=iterations,
+    )
+
+
+def smoother_info(result: SmootherResult) -> dict[str, Any]:
+    """The smoother's bookkeeping for ``metrics.json``."""
+    return {
+        "initial_error": result.initial_error,
+        "final_error": result.final_error,
+        "iterations": result.iterations,
+    }
