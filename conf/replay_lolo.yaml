@@ -13,7 +13,8 @@ logs:  # the five shared logs; relative paths against the launch directory (the 
 stage1: 512      # random candidates from torchslam.replay_tuning.SEARCH_SPACE, scored on every log
 neighbours: 64   # stage 2: perturbations around each fold's stage-1 winner
 seed: 0
-chunk: 128       # filters per batched replay
+chunk: 64        # filters per batched replay
+workers: 2       # processes sharing the batched replays (the results do not depend on chunk or workers)
 check: 32        # perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
 initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.yaml
 unknown_barcode: skip

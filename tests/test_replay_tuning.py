@@ -14,6 +14,7 @@ from torchslam.replay import replay, replay_batch, replay_metrics
 from torchslam.replay_tuning import (
     SEARCH_SPACE,
     batch_filter,
+    leave_one_log_out,
     objective,
     perturb,
     round_candidate,
@@ -64,7 +65,9 @@ def test_score_candidates_groups_by_loading_settings() -> None:
     for c, d in zip(cands, (0.1, 0.2, 0.1, 0.2)):
         c["odometry_delay"], c["max_period"] = d, 0.1
     scores = score_candidates(cands, load, 1, chunk=1)
-    assert sorted(loads) == [(0, 0.1, 0.1), (0, 0.2, 0.1)] and scores.shape == (4, 1, 4)
+    assert sorted(set(loads)) == [(0, 0.1, 0.1), (0, 0.2, 0.1)] and scores.shape == (4, 1, 4)
+    # two forked workers and other chunks: the same numbers
+    np.testing.assert_array_equal(score_candidates(cands, load, 1, chunk=3, workers=2), scores)
     ekf, scale = batch_filter(cands[1:2])
     ref = replay_metrics(logs[0.2], replay_batch(logs[0.2], ekf, 1, control_scale=scale)[0])
     assert scores[1, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12)
@@ -101,3 +104,24 @@ def test_candidates_stay_in_the_space_and_round() -> None:
         assert abs(c["odometry_scale_trans"] - cands[0]["odometry_scale_trans"]) <= 0.03
     r = round_candidate({**cands[0], "motion.sigma_trans": 0.012345, "odometry_scale_theta": 0.98765})
     assert r["motion.sigma_trans"] == 0.012 and r["odometry_scale_theta"] == 0.99
+
+
+def test_leave_one_log_out_protocol() -> None:
+    """Every fold chooses among the stage-1 winner on its training logs and that winner's own neighbours."""
+    logs = [simulate_log(20, T=50), simulate_log(21, T=50), simulate_log(22, T=50)]
+    res = leave_one_log_out(
+        sample_candidates(6, seed=0), lambda i, d, p: logs[i], 3, neighbours=3, seed=5, chunk=4, workers=1
+    )
+    cands, scores, folds = res["candidates"], res["scores"], res["folds"]
+    assert len(cands) == 6 + 4 * 3 and scores.shape == (18, 3, 4) and np.isfinite(scores).all()
+    assert [f["held_out"] for f in folds] == [0, 1, 2, None]
+    for f_no, f in enumerate(folds):
+        train = [i for i in range(3) if i != f["held_out"]]
+        assert f["stage1"] == select(scores[:6], train)
+        own = [f["stage1"], *range(6 + 3 * f_no, 9 + 3 * f_no)]
+        assert (
+            f["choice"] in own
+            and objective(scores[[f["choice"]]], train)[0] == objective(scores[own], train).min()
+        )
+        for n in own[1:]:  # neighbours of the fold's own stage-1 winner
+            assert cands[n]["odometry_delay"] == cands[f["stage1"]]["odometry_delay"]

@@ -153,12 +153,30 @@ def round_candidate(c: dict[str, Any], digits: int = 2) -> dict[str, Any]:
     return out
 
 
+_TASK: dict[str, Any] = {}  # the candidates and loader of the current score_candidates call (forked workers)
+
+
+def _score_chunk(task: tuple[tuple, int, list[int]]) -> tuple[list[int], int, np.ndarray]:
+    """Replay candidates ``idx`` (one loading group ``key``) on log ``i``: ``(idx, i, (len(idx), M))``."""
+    key, i, idx = task
+    log = _TASK["load"](i, *key)
+    ekf, scale = batch_filter([_TASK["candidates"][n] for n in idx])
+    with torch.inference_mode():
+        results = replay_batch(log, ekf, len(idx), control_scale=scale)
+    out = np.full((len(idx), len(METRICS)), np.nan)
+    for row, res in enumerate(results):
+        m = replay_metrics(log, res)
+        out[row] = [np.nan if m.get(k) is None else m[k] for k in METRICS]
+    return idx, i, out
+
+
 def score_candidates(
     candidates: Sequence[dict[str, Any]],
     load: Callable[[int, float, float], SlamLog],
     num_logs: int,
     *,
     chunk: int = 128,
+    workers: int = 1,
     progress: Callable[[str], None] | None = None,
 ) -> np.ndarray:
     """Replay every candidate on every log.
@@ -168,28 +186,42 @@ def score_candidates(
         load: ``load(i, odometry_delay, max_period)`` -> log ``i`` loaded with those settings.
         num_logs: ``K``.
         chunk: most filters per batched replay.
+        workers: processes (forked, one torch thread each) sharing the batched replays.
         progress: called with a line of text after each batched replay.
 
     Returns:
-        ``(N, K, len(METRICS))`` float64 (NaN where a metric is undefined, e.g. a diverged filter).
+        ``(N, K, len(METRICS))`` float64 (NaN where a metric is undefined, e.g. a diverged filter). The
+        result does not depend on ``chunk`` or ``workers``.
     """
     out = np.full((len(candidates), num_logs, len(METRICS)), np.nan)
     groups: dict[tuple, list[int]] = {}
     for n, c in enumerate(candidates):
         groups.setdefault(tuple(c[k] for k in LOADING), []).append(n)
-    for key, members in groups.items():
-        for i in range(num_logs):
-            log = load(i, *key)
-            for start in range(0, len(members), chunk):
-                idx = members[start : start + chunk]
-                ekf, scale = batch_filter([candidates[n] for n in idx])
-                with torch.inference_mode():
-                    results = replay_batch(log, ekf, len(idx), control_scale=scale)
-                for n, res in zip(idx, results):
-                    m = replay_metrics(log, res)
-                    out[n, i] = [np.nan if m.get(k) is None else m[k] for k in METRICS]
+    tasks = [
+        (key, i, members[start : start + chunk])
+        for key, members in groups.items()
+        for i in range(num_logs)
+        for start in range(0, len(members), chunk)
+    ]
+    _TASK.update(load=load, candidates=list(candidates))
+    try:
+        if workers > 1 and len(tasks) > 1:
+            import multiprocessing
+
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                done = pool.imap_unordered(_score_chunk, tasks)
+                for idx, i, rows in done:
+                    out[idx, i] = rows
+                    if progress is not None:
+                        progress(f"log {i}: {len(idx)} candidates")
+        else:
+            for task in tasks:
+                idx, i, rows = _score_chunk(task)
+                out[idx, i] = rows
                 if progress is not None:
-                    progress(f"{dict(zip(LOADING, key))} log {i}: {len(idx)} candidates")
+                    progress(f"{dict(zip(LOADING, task[0]))} log {i}: {len(idx)} candidates")
+    finally:
+        _TASK.clear()
     return out
 
 
@@ -220,6 +252,7 @@ def leave_one_log_out(
     neighbours: int,
     seed: int,
     chunk: int = 128,
+    workers: int = 1,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """The two-stage protocol of ``docs/replay.md`` for every fold and for all logs together.
@@ -235,16 +268,18 @@ def leave_one_log_out(
         with candidate indices into ``candidates`` (the last fold is "all", ``held_out=None``).
     """
     candidates = list(stage1)
-    scores = score_candidates(candidates, load, num_logs, chunk=chunk, progress=progress)
+    kw = {"chunk": chunk, "workers": workers, "progress": progress}
+    scores = score_candidates(candidates, load, num_logs, **kw)
     n1 = len(candidates)
+    fold_logs = [*range(num_logs), None]
+    best1 = [select(scores, [i for i in range(num_logs) if i != held], range(n1)) for held in fold_logs]
+    # every fold's neighbours at once (one pool of batched replays), fold f's at n1 + f * neighbours
+    for f, b in enumerate(best1):
+        candidates += perturb(candidates[b], neighbours, seed + f)
+    scores = np.concatenate((scores, score_candidates(candidates[n1:], load, num_logs, **kw)))
     folds = []
-    for f, held in enumerate([*range(num_logs), None]):
+    for f, held in enumerate(fold_logs):
         train = [i for i in range(num_logs) if i != held]
-        best1 = select(scores, train, range(n1))
-        new = perturb(candidates[best1], neighbours, seed + f)
-        new_scores = score_candidates(new, load, num_logs, chunk=chunk, progress=progress)
-        own = [best1, *range(len(candidates), len(candidates) + len(new))]
-        candidates += new
-        scores = np.concatenate((scores, new_scores))
-        folds.append({"held_out": held, "stage1": best1, "choice": select(scores, train, own)})
+        own = [best1[f], *range(n1 + f * neighbours, n1 + (f + 1) * neighbours)]
+        folds.append({"held_out": held, "stage1": best1[f], "choice": select(scores, train, own)})
     return {"candidates": candidates, "scores": scores, "folds": folds}

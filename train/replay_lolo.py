@@ -117,6 +117,7 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
         neighbours=c.neighbours,
         seed=c.seed + 1,
         chunk=c.chunk,
+        workers=c.workers,
         progress=progress,
     )
     cands, scores = lolo["candidates"], lolo["scores"]
@@ -143,7 +144,7 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
         if objective(d_scores[None], everything)[0] <= folds[-1]["train_objective"] + 0.01:
             break
     check = perturb(defaults, c.check, c.seed + 1000, factor=1.2, shift=0.01)
-    check_scores = score_candidates(check, load, K, chunk=c.chunk, progress=progress)
+    check_scores = score_candidates(check, load, K, chunk=c.chunk, workers=c.workers, progress=progress)
     return {
         "logs": [{"path": p, "robot": r} for p, r in paths],
         "metrics": list(METRICS),

@@ -116,6 +116,7 @@ class ReplayLoloConfig:
     neighbours: int = 64  # stage-2 perturbations around each fold's stage-1 winner
     seed: int = 0
     chunk: int = 128  # filters per batched replay
+    workers: int = 2  # processes sharing the batched replays
     check: int = 32  # perturbations (x/÷ 1.2) of the chosen defaults scored on every log
     initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
     unknown_barcode: str = "skip"
