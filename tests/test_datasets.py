@@ -420,3 +420,41 @@ def test_mrclam_dataset6_parse() -> None:
     assert np.isfinite(log.true_landmarks).all() and np.isfinite(log.true_poses).all()
     assert np.diff(log.step_times).max() <= 0.1 + 1e-9
     assert 750 < log.step_times[-1] < 770  # the window where odometry and Vicon overlap [s]
+
+
+# the five shared logs: (dataset, robot) -> odometry (duplicates dropped, same-time rows), measurement rows
+# at an already logged time, unknown barcodes (docs/replay.md)
+SHARED_COUNTS = {
+    ("dataset6", "Robot1"): (0, 0, 708, 1),
+    ("dataset6", "Robot2"): (1, 0, 1678, 0),
+    ("dataset6", "Robot4"): (7, 3, 940, 3),
+    ("dataset7", "Robot1"): (0, 0, 1196, 0),
+    ("dataset7", "Robot3"): (4, 3, 2680, 9),
+}
+
+
+@pytest.mark.parametrize(("dataset", "robot"), list(SHARED_COUNTS), ids=[" ".join(k) for k in SHARED_COUNTS])
+def test_mrclam_shared_logs_load(dataset: str, robot: str) -> None:
+    """Every shared log loads from its dataset folder (its own barcodes and landmarks), counts as documented."""
+    root = SHARED / "data" / "mrclam" / dataset
+    if not root.is_dir():
+        pytest.skip(f"MRCLAM {dataset} not found at {root}")
+    log = load_mrclam(root, robot, unknown_barcode="skip")
+    files = log.info["files"]
+    dup, same, meas_same, unknown = SHARED_COUNTS[(dataset, robot)]
+    assert files[f"{robot}_Odometry.dat"]["duplicates_dropped"] == dup
+    assert files[f"{robot}_Odometry.dat"]["same_time_rows"] == same
+    assert files[f"{robot}_Measurement.dat"]["same_time_rows"] == meas_same
+    assert files[f"{robot}_Measurement.dat"]["duplicates_dropped"] == 0
+    assert (
+        files[f"{robot}_Groundtruth.dat"]["duplicates_dropped"]
+        == files[f"{robot}_Groundtruth.dat"]["same_time_rows"]
+        == 0
+    )
+    assert log.info["skipped"]["unknown_barcode"] == unknown
+    assert log.info["measurements_in_file"] == log.info["measurements_kept"] + sum(
+        log.info["skipped"].values()
+    )
+    assert log.num_landmarks == 15 and np.isfinite(log.true_landmarks).all()
+    if dataset == "dataset6" and robot == "Robot2":  # the line of the issue's report
+        assert files["Robot2_Odometry.dat"]["duplicate_lines"] == [51866]
