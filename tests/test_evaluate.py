@@ -393,3 +393,37 @@ def test_config_composes_and_the_checkpoint_is_the_default():
     assert eff["sensor"] == sim_schema.SensorConfig()  # absent from training and not set: the default
     with pytest.raises(ValueError, match="checkpoint: training config group 'noise'"):
         eval_schema.effective_sim_config({"noise": {"sigma_thetaa": 1.0}}, {})
+
+
+def test_turn_per_metre_of_a_point_turn_then_straight():
+    """The hand controller's total commanded turn per metre is its point turn over the leg's length."""
+    from torchslam.config import build as b
+    from torchslam.config.sim import ControllerConfig, FilterConfig, NoiseConfig, SensorConfig
+    from torchslam.evaluation import side_metrics
+    from torchslam.mdp import StartStates
+    from torchslam.types import Belief
+
+    noise = NoiseConfig()
+    noise.sigma_trans = noise.sigma_theta = 0.0
+    sim = b.simulator(
+        noise=noise, sensor=SensorConfig(), controller=ControllerConfig(), filter=FilterConfig()
+    )
+    B = 3
+    pose = torch.tensor([[5.0, 5.0, 0.0]] * B, dtype=torch.float64)
+    phi = torch.tensor([0.5, -1.0, 2.0], dtype=torch.float64)
+    D = 8.0
+    goal = pose[:, :2] + D * torch.stack([phi.cos(), phi.sin()], -1)
+    cov = torch.zeros(B, 3, 3, dtype=torch.float64)
+    belief = Belief(pose.clone(), cov, torch.zeros(B, 0, dtype=torch.bool))
+    lms = torch.zeros(B, 0, 2, dtype=torch.float64)
+    from torchslam.noise import GroupedNoise
+
+    g = torch.Generator().manual_seed(0)
+    res = sim.leg(true_pose=pose, belief=belief, landmarks=lms, goal=goal, action=None,
+                  noise=GroupedNoise(torch.arange(B), g, B))  # fmt: skip
+    trials = StartStates(pose, belief, lms, goal[:, None])
+    m = side_metrics([res], trials, world_size=35.0).per_trial
+    # the turn is commanded in steps of at most max_turn_rate * dt, then the heading holds: the total is |phi|
+    torch.testing.assert_close(res.total_abs_turn, phi.abs(), atol=1e-6, rtol=0)
+    np.testing.assert_allclose(m["turn_per_m"], phi.abs().numpy() / res.path_length.numpy(), rtol=1e-9)
+    assert np.all(np.abs(res.path_length.numpy() - D) < 0.4)  # stops within the goal tolerance

@@ -24,8 +24,14 @@ of the trial unless per leg):
 * ``path_length_ratio``: true path length / the sum of straight-line leg lengths from the start through
   the waypoints [-];
 * ``max_abs_turn_rad``: largest commanded heading change of one control step over the trial [rad];
+* ``turn_per_m``: the sum of the absolute commanded heading changes over the trial per metre of true
+  path [rad/m], a robust sharpness statistic (claim C3): one sharp step moves ``max_abs_turn_rad``, not
+  this; a point turn of ``phi`` before a straight leg of length ``D`` gives ``|phi| / D``;
 * ``pose_sq_error``: squared error of the estimated position against the truth [m^2] (what the position
   part of ``pose_trace`` claims to bound, on average);
+* ``max_line_distance``: the largest distance of the true position from a leg's start-goal segment, over
+  the trial's legs [m] (Sec. IV-D's corridor; with a corridor width ``w`` the summary also counts
+  ``corridor_violations``, the mean number of legs per trial that went farther than ``w / 2``);
 * ``pose_nees``: normalised estimation error squared of the pose, ``e^T P^-1 e`` with ``e`` the true
   minus the estimated pose (heading wrapped) and ``P`` the pose covariance; its mean is 3 for a
   consistent filter (Bar-Shalom, Li & Kirubarajan 2001, Sec. 5.4). Far above 3, the filter is
@@ -57,10 +63,11 @@ from .policy import Policy
 from .rollout import LegResult, Simulator
 from .world import WorldSettings, sample_waypoints
 
-PAPER_METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad")
+PAPER_METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad", "turn_per_m")
 MAPPED_METRICS = ("map_trace_mapped", "map_sse_mapped")  # over the mapped landmarks only (before issue 16)
 CONSISTENCY_METRICS = ("pose_sq_error", "pose_nees")  # is the pose covariance believable?
-METRICS = PAPER_METRICS + MAPPED_METRICS + CONSISTENCY_METRICS
+CORRIDOR_METRICS = ("max_line_distance",)  # Sec. IV-D
+METRICS = PAPER_METRICS + MAPPED_METRICS + CONSISTENCY_METRICS + CORRIDOR_METRICS
 WIN_METRICS = ("pose_trace", "map_trace", "map_sse")  # the paper's win-rate metrics (Figs. 3b, 5), all n
 # win rates in every comparison: the paper's, their mapped-only variants, the pose's truth check
 COMPARED_METRICS = WIN_METRICS + MAPPED_METRICS + ("pose_sq_error",)
@@ -179,6 +186,7 @@ def side_metrics(legs: list[LegResult], trials: StartStates, *, world_size: floa
     straight = np_(straight_line_lengths(trials.true_pose[:, :2], trials.waypoints[:, :N]))  # (N, B)
     path = np.stack([np_(r.path_length) for r in legs])
     turn = np.stack([np_(r.max_abs_turn) for r in legs])
+    total_turn = np.stack([np_(r.total_abs_turn) for r in legs])
     consistency = [pose_consistency(r) for r in legs]
     per_leg = {
         "pose_trace": np.stack([np_(r.pose_trace) for r in legs]),
@@ -188,12 +196,16 @@ def side_metrics(legs: list[LegResult], trials: StartStates, *, world_size: floa
         "map_sse_mapped": np.stack([np_(r.map_sse_mapped) for r in legs]),
         "path_length_ratio": path / straight,
         "max_abs_turn_rad": turn,
+        "turn_per_m": total_turn / np.maximum(path, 1e-9),
         "pose_sq_error": np.stack([np_(c[0]) for c in consistency]),
         "pose_nees": np.stack([np_(c[1]) for c in consistency]),
+        "max_line_distance": np.stack([np_(r.max_line_distance) for r in legs]),
     }
     per_trial = {m: v[-1] for m, v in per_leg.items()}  # after the last leg, except:
     per_trial["path_length_ratio"] = path.sum(0) / straight.sum(0)
     per_trial["max_abs_turn_rad"] = turn.max(0)
+    per_trial["max_line_distance"] = per_leg["max_line_distance"].max(0)
+    per_trial["turn_per_m"] = total_turn.sum(0) / np.maximum(path.sum(0), 1e-9)
     reached = np.stack([r.reached.detach().cpu().numpy() for r in legs])
     return SideResult(legs, per_trial, per_leg, reached)
 
@@ -236,9 +248,24 @@ def _stats(x: np.ndarray) -> tuple[float, float, float]:
     return float(x.mean()), std, std / math.sqrt(n)
 
 
-def summarize_side(res: SideResult) -> dict[str, Any]:
-    """``{metric: mean, "std": {...}, "sem": {...}, "per_leg": {metric: [N means]}, "capped_legs": ...}``."""
+def corridor_violations(res: SideResult, width: float | None) -> np.ndarray | None:
+    """``(B,)`` number of legs of every trial whose true path left the corridor of ``width`` [m] (farther
+    than ``width / 2`` from the leg's start-goal segment; :func:`torchslam.mdp.corridor_penalty`), or
+    ``None`` without a width."""
+    if width is None:
+        return None
+    return (res.per_leg["max_line_distance"] > 0.5 * width).sum(0)
+
+
+def summarize_side(res: SideResult, corridor_width: float | None = None) -> dict[str, Any]:
+    """``{metric: mean, "std": {...}, "sem": {...}, "per_leg": {metric: [N means]}, "capped_legs": ...}``;
+    ``corridor_violations`` (mean legs per trial outside the corridor, ``None`` without a width) and
+    ``corridor_violation_trials`` (fraction of trials with one)."""
     out: dict[str, Any] = {"std": {}, "sem": {}, "per_leg": {}, "per_leg_sem": {}}
+    v = corridor_violations(res, corridor_width)
+    out["corridor_width"] = corridor_width
+    out["corridor_violations"] = None if v is None else float(v.mean())
+    out["corridor_violation_trials"] = None if v is None else float((v > 0).mean())
     for m in METRICS:
         mean, std, sem = _stats(res.per_trial[m])
         out[m], out["std"][m], out["sem"][m] = mean, std, sem
@@ -303,6 +330,7 @@ def evaluate(
     iterate: str = "receding",
     record: bool = False,
     pairs: tuple[tuple[str, str], ...] = (("rl", "hand"),),
+    corridor_width: float | None = None,
 ) -> tuple[dict[str, SideResult], dict[str, Any]]:
     """Run every side on the same trials and noise and summarise.
 
@@ -312,6 +340,7 @@ def evaluate(
         world_size: side of the world the trials were drawn in (``TrialSettings.world.size``) [m]: the
             prior of an unseen landmark in ``map_trace`` and ``map_sse``.
         pairs: ``(a, b)`` comparisons; ``("rl", "hand")`` fills the top-level ``win_rate``.
+        corridor_width: [m] count ``corridor_violations`` per side (:func:`summarize_side`); ``None``: not.
 
     Returns:
         ``({name: SideResult}, summary)``; the summary holds ``trials``, ``waypoints``, ``iterate``,
@@ -350,7 +379,7 @@ def evaluate(
         first = summary["comparisons"][f"{pairs[0][0]}_vs_{pairs[0][1]}"]
         summary["win_rate"] = dict(first["win_rate"])
     for name, res in results.items():
-        summary[name] = summarize_side(res)
+        summary[name] = summarize_side(res, corridor_width)
         summary[name]["seconds"] = seconds[name]
     return results, summary
 
@@ -389,6 +418,11 @@ def verdict(summary: dict[str, Any], sides: list[str]) -> list[str]:
             f"+- {e['map_trace']:.4f} (mapped {s['map_trace_mapped']:.4f}), SSE {s['map_sse']:.4f} (mapped "
             f"{s['map_sse_mapped']:.4f}), path ratio {s['path_length_ratio']:.3f}, max turn "
             f"{s['max_abs_turn_rad']:.3f} rad, pose NEES {s['pose_nees']:.1f}, {s['capped_legs']} capped legs"
+            + (
+                ""
+                if s.get("corridor_violations") is None
+                else f", {s['corridor_violations']:.2f} corridor violations per trial (width {s['corridor_width']} m)"
+            )
         )
     for name, c in summary["comparisons"].items():
         lines.append(f"win rate {name}: " + ", ".join(f"{m} {v:.3f}" for m, v in c["win_rate"].items()))

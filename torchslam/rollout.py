@@ -16,7 +16,8 @@ Metrics per leg (all ``(B,)``): pose-covariance trace and determinant at the end
 covariance trace and map sum-squared error over the *initialised* landmarks (``*_mapped``,
 :mod:`torchslam.map_metrics`; a leg does not know the world, so the paper's all-``n`` versions with the
 world's prior are computed by :func:`torchslam.evaluation.side_metrics`), path length (true, realised
-translation), the largest commanded heading change of a single control step, steps taken, and the
+translation), the largest commanded heading change of a single control step and the sum of their
+absolute values over the leg (``total_abs_turn`` [rad]), steps taken, and the
 largest distance of the true position from the straight segment between the leg's true start position
 and its goal (``max_line_distance`` [m], what the corridor of :func:`torchslam.mdp.corridor_penalty`
 is tested against; Kollar & Roy Sec. IV-D).
@@ -73,6 +74,7 @@ class LegResult(NamedTuple):
     reached: Tensor
     trajectory: Trajectory | None = None
     max_line_distance: Tensor | None = None
+    total_abs_turn: Tensor | None = None
 
 
 def _write_back(
@@ -189,6 +191,7 @@ class Simulator(nn.Module):
         active = ~ctrl.done(state, belief.pose)
         path = true_pose.new_zeros(B)
         max_turn = true_pose.new_zeros(B)
+        total_turn = true_pose.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=device)
         line_start = true_pose[:, :2]  # the corridor's segment: true start -> goal
         max_line = true_pose.new_zeros(B)
@@ -215,11 +218,22 @@ class Simulator(nn.Module):
                 break
             if compact and running < self.compact_below * active.shape[0]:
                 # 1b. compaction: write the working set back, keep its running rows
-                work = [true_pose, *belief, path, max_turn, steps, max_line, ctrl.done(state, belief.pose)]
+                work = [
+                    true_pose,
+                    *belief,
+                    path,
+                    max_turn,
+                    total_turn,
+                    steps,
+                    max_line,
+                    ctrl.done(state, belief.pose),
+                ]
                 out = _write_back(out, rows, work, in_place)
                 keep = active.nonzero()[:, 0]
                 rows = keep if rows is None else rows[keep]
-                true_pose, mean, cov, init, path, max_turn, steps, max_line = (x[keep] for x in work[:-1])
+                true_pose, mean, cov, init, path, max_turn, total_turn, steps, max_line = (
+                    x[keep] for x in work[:-1]
+                )
                 belief = Belief(mean, cov, init)
                 state = type(state)(*(x[keep] for x in state))
                 lms, active, line_start = lms[keep], active[keep], line_start[keep]
@@ -241,6 +255,7 @@ class Simulator(nn.Module):
             # 5. bookkeeping
             path = path + realised[:, 0].abs() * w
             max_turn = torch.maximum(max_turn, control[:, 1].abs() * w)
+            total_turn = total_turn + control[:, 1].abs() * w
             # a held leg's true pose does not move: its distance is the one already counted
             max_line = torch.maximum(max_line, segment_distance(true_pose[:, :2], line_start, state.goal))
             steps = steps + active.long()
@@ -253,8 +268,11 @@ class Simulator(nn.Module):
             active = active & ~ctrl.done(state, belief.pose)
         reached = ctrl.done(state, belief.pose)
         if rows is not None:
-            true_pose, mean, cov, init, path, max_turn, steps, max_line, reached = _write_back(
-                out, rows, [true_pose, *belief, path, max_turn, steps, max_line, reached], in_place
+            true_pose, mean, cov, init, path, max_turn, total_turn, steps, max_line, reached = _write_back(
+                out,
+                rows,
+                [true_pose, *belief, path, max_turn, total_turn, steps, max_line, reached],
+                in_place,
             )
             belief = Belief(mean, cov, init)
         trace, det = uncertainty(belief, "trace"), uncertainty(belief, "det")
@@ -280,4 +298,5 @@ class Simulator(nn.Module):
             reached,
             traj,
             max_line,
+            total_turn,
         )

@@ -46,6 +46,7 @@ METRIC_COLUMNS = (
     "map_sse_mapped",
     "path_length_ratio",
     "max_abs_turn_rad",
+    "turn_per_m",
 )
 ALL_N = ("map_trace", "map_sse")  # their mapped-only variants are <name>_mapped
 
@@ -92,7 +93,8 @@ def sweep_metrics(runs: Path) -> list[dict[str, Any]]:
 
 def side_row(m: dict[str, Any], side: str) -> str:
     s = m[side]
-    cells = [f"{s[k]:.4g} +- {s['sem'][k]:.2g}" for k in METRIC_COLUMNS]
+    # "-": a key an older evaluation did not write (turn_per_m before issue 16)
+    cells = [f"{s[k]:.4g} +- {s['sem'][k]:.2g}" if k in s else "-" for k in METRIC_COLUMNS]
     return f"| {side} | " + " | ".join(cells) + f" | {s['capped_legs']} |"
 
 
@@ -136,7 +138,8 @@ def cmd_c6(args: SimpleNamespace) -> None:
     c = m["comparisons"]["rl_vs_baseline"]
     print("\npaired difference rl - baseline (mean +- sem):")
     for k in METRIC_COLUMNS:
-        print(f"  {k}: {c['difference_mean'][k]:.4g} +- {c['difference_sem'][k]:.2g}")
+        if k in c["difference_mean"]:
+            print(f"  {k}: {c['difference_mean'][k]:.4g} +- {c['difference_sem'][k]:.2g}")
 
 
 def cmd_fig3(args: SimpleNamespace) -> None:

@@ -88,12 +88,17 @@ def launch(cmd: list[str], dry: bool) -> None:
             raise SystemExit(r.returncode)
 
 
+def _get(side: dict, key: str) -> str:
+    """``side[key]`` to 3 decimals, or ``-`` for an evaluation written before the key existed."""
+    return f"{side[key]:.3f}" if key in side else "-"
+
+
 def table(rows: list[dict]) -> str:
     """The sweep's evaluations as Markdown, by noise."""
     lines = [
         "| sigma_theta | sigma_trans | ratio | rl path ratio | hand path ratio | rl max turn [rad] | "
-        "hand max turn [rad] | win pose | trials |",
-        "|" + " --- |" * 9,
+        "hand max turn [rad] | rl turn per m [rad/m] | hand turn per m [rad/m] | win pose | trials |",
+        "|" + " --- |" * 11,
     ]
     for r in rows:
         n = r["config"]["effective"]["noise"]
@@ -103,6 +108,7 @@ def table(rows: list[dict]) -> str:
             f"{rl['path_length_ratio']:.4f} +- {rl['sem']['path_length_ratio']:.2g} | "
             f"{hand['path_length_ratio']:.4f} | {rl['max_abs_turn_rad']:.3f} +- "
             f"{rl['sem']['max_abs_turn_rad']:.2g} | {hand['max_abs_turn_rad']:.3f} | "
+            f"{_get(rl, 'turn_per_m')} | {_get(hand, 'turn_per_m')} | "
             f"{r['win_rate']['pose_trace']:.3f} | {r['trials']} |"
         )
     return "\n".join(lines)

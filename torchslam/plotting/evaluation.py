@@ -43,6 +43,7 @@ METRIC_LABELS = {
     "map_sse_mapped": "map squared error, mapped landmarks [m$^2$]",
     "path_length_ratio": "path length / straight-line length [-]",
     "max_abs_turn_rad": "largest turn in one step [rad]",
+    "turn_per_m": "total turn per metre of path [rad/m]",
     "pose_sq_error": "position squared error [m$^2$]",
     "pose_nees": "pose NEES (3: consistent) [-]",
 }
