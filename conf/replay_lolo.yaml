@@ -10,12 +10,12 @@ logs:  # the five shared logs; relative paths against the launch directory (the 
   - {path: ../shared/data/mrclam/dataset6, robot: Robot4}
   - {path: ../shared/data/mrclam/dataset7, robot: Robot1}
   - {path: ../shared/data/mrclam/dataset7, robot: Robot3}
-stage1: 512      # random candidates from torchslam.replay_tuning.SEARCH_SPACE, scored on every log
-neighbours: 64   # stage 2: perturbations around each fold's stage-1 winner
+stage1: 256      # (512 registered, 256 by amendment 1 of docs/replay.md) random candidates from torchslam.replay_tuning.SEARCH_SPACE, scored on every log
+neighbours: 32   # (64 registered, 32 by amendment 1) stage 2: perturbations around each fold's stage-1 winner
 seed: 0
 chunk: 64        # filters per batched replay
 workers: 2       # processes sharing the batched replays (the results do not depend on chunk or workers)
-check: 32        # perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
+check: 16        # (32 registered, 16 by amendment 1) perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
 initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.yaml
 unknown_barcode: skip
 num_threads: 1
