@@ -30,6 +30,11 @@ eval:
   iterate: receding    # horizon T < waypoints: 'receding' (pi_1 after leg T) or 'restart' (pi_1..pi_T again)
   allow_train_seed: false
   require_baseline: false
+  corridor_width: null # [m] count legs leaving the corridor (corridor_violations); null: the checkpoint's reward.corridor_width
+refine:                # gradient refinement of the checkpoint's actions at decision time (off: steps 0)
+  steps: 0
+  lr: 0.05             # box units
+  draws: 4             # belief worlds per decision
 plot:
   enabled: true
   example_trial: 0

@@ -75,6 +75,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         iterate=ev.eval.iterate,
         record=ev.plot.enabled,
         pairs=tuple(pairs),
+        corridor_width=job.corridor_width,
     )
     if "baseline" in sides:
         summary["win_rate_vs_baseline"] = dict(summary["comparisons"]["rl_vs_baseline"]["win_rate"])

@@ -35,6 +35,7 @@ from ..noise import derive_seed
 from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge, ValueMLP
 from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings
+from ..refine import DecisionSettings, RefinedPolicy
 from ..rollout import Simulator
 from ..runs import Checkpoint, discard_unused
 from ..sensor import RangeBearingSensor
@@ -513,6 +514,37 @@ class Evaluation:
         self.sides["hand"] = None
         horizons = [p.horizon for p in self.sides.values() if p is not None]
         self.trials = trial_settings(ev, self.world, window=max([1, *horizons]))
+        training = (owner.config or {}) if owner is not None else {}
+        self.corridor_width = ev.eval.corridor_width
+        if self.corridor_width is None:
+            self.corridor_width = (training.get("reward") or {}).get("corridor_width")
+        if self.corridor_width is not None and not self.corridor_width > 0:
+            raise ConfigError(f"eval.corridor_width: must be > 0 (or null), got {self.corridor_width}")
+        r = ev.refine
+        if not (isinstance(r.steps, int) and r.steps >= 0):
+            raise ConfigError(f"refine.steps: must be an integer >= 0, got {r.steps}")
+        if r.steps > 0:
+            if self.sides["rl"] is None:
+                raise ConfigError(
+                    f"refine.steps: refines a learned policy's actions, got checkpoint={ev.checkpoint}"
+                )
+            names = {f.name for f in dataclasses.fields(ActionConfig)}
+            trained = {k: v for k, v in (training.get("actions") or {}).items() if k in names}
+            box = action_box(ActionConfig(**trained))
+            reward = training.get("reward") or {}
+            with keys("refine"):
+                settings = DecisionSettings(
+                    steps=r.steps,
+                    lr=r.lr,
+                    draws=r.draws,
+                    metric=reward.get("metric", "trace"),
+                    world_size=self.world.size,
+                    corridor_width=self.corridor_width,
+                    corridor_penalty=reward.get("corridor_penalty", 100.0),
+                    corridor_softness=reward.get("corridor_softness", 0.02),
+                    seed=derive_seed(ev.seed, "refine"),
+                )
+            self.sides["rl"] = RefinedPolicy(self.sides["rl"], self.sim, settings, box)
 
 
 def check_eval(cfg: EvalRunConfig) -> None:

@@ -50,6 +50,18 @@ class EvalConfig:
     iterate: str = "receding"  # policy of horizon T on more than T legs: "receding" or "restart"
     allow_train_seed: bool = False  # permit seed == the checkpoint's training seed
     require_baseline: bool = False  # refuse baseline=hand (presets that compare two checkpoints: C6)
+    # [m] count legs leaving the corridor around their start-goal line (corridor_violations); null: the
+    # checkpoint's reward.corridor_width (none: not counted)
+    corridor_width: float | None = None
+
+
+@dataclass
+class RefineConfig:
+    """Gradient refinement of the checkpoint's actions at decision time (torchslam.refine)."""
+
+    steps: int = 0  # [-] projected Adam steps on the expected end-of-leg pose trace; 0: off
+    lr: float = 0.05  # step size in box units (1 = a parameter's whole range)
+    draws: int = 4  # [-] belief worlds (pose from the belief, unmapped landmarks from the prior) per decision
 
 
 @dataclass
@@ -73,6 +85,7 @@ class EvalRunConfig:
     num_threads: int = 1  # torch intra-op threads; 0 keeps torch's default
     overwrite: bool = False  # replace the metrics and figures of an evaluation already in hydra.run.dir
     eval: EvalConfig = field(default_factory=EvalConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
     plot: PlotConfig = field(default_factory=PlotConfig)
     world: Any = MISSING
     noise: Any = MISSING
