@@ -167,7 +167,9 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         from torchslam.plotting.trajectories import figure_to_array, plot_episode_pairs
 
         n = c.example_episodes
-        trials, sides = example_episodes(job.sim, policy, s.world, pose_cov=job.pose_cov, trials=n, seed=c.seed)
+        trials, sides = example_episodes(
+            job.sim, policy, s.world, pose_cov=job.pose_cov, trials=n, seed=c.seed
+        )
         fig = plot_episode_pairs([episode_pair(trials, sides, b) for b in range(n)], size=s.world.size)
         fig.savefig(run_dir / "examples.png", dpi=150)
         writer.add_image("eval/example_trajectories", figure_to_array(fig), 0, dataformats="HWC")

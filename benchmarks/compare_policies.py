@@ -1,0 +1,251 @@
+#!/usr/bin/env python
+"""One comparison of every decision rule on the same held-out trials (issue 15, item 3).
+
+    .venv/bin/python benchmarks/compare_policies.py --svm1 <run> --mlp1 <run> --grad1 <run> \\
+        --svm4 <run> --mlp4 <run> --grad4 <run> [--trials 300] [--out docs/comparison.md]
+
+Sides, in the default world (the repository's ``conf/*/default.yaml``, whatever the runs were trained
+with: a run trained elsewhere is refused), one leg and four legs on the trials of eval seed 1
+(``torchslam.evaluation.sample_trials``; nothing here was tuned on them):
+
+* ``hand``: the distance-optimal hand controller;
+* ``svm``, ``mlp``: PSDP with the paper's SVM / with the MLP classifier (horizon 1 for one leg, 4 for
+  four legs);
+* ``gradient``: the gradient-trained actor (``train/gradient.py``);
+* ``svm+refine``: the SVM's action refined at decision time (``torchslam.refine``);
+* ``oracle``: the best of the 160 actions simulated at decision time in belief worlds.
+
+Four legs also run ``gradient (1-step, iterated)``: the one-leg actor applied at every leg, for the sign
+test of the four-step actor against it. The table goes to ``--out`` (a Markdown page that this script
+owns entirely) with the command that produced it; ``--json`` also writes every number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from torchslam.config import build
+from torchslam.config.sim import (
+    ActionConfig,
+    ControllerConfig,
+    FilterConfig,
+    NoiseConfig,
+    SensorConfig,
+    WorldConfig,
+)
+from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
+from torchslam.noise import derive_seed
+from torchslam.policy import Policy
+from torchslam.refine import DecisionSettings, OraclePolicy, RefinedPolicy
+from torchslam.runs import Checkpoint, flatten
+
+ROOT = Path(__file__).resolve().parents[1]
+SIM_GROUPS = {
+    "world": WorldConfig,
+    "noise": NoiseConfig,
+    "sensor": SensorConfig,
+    "controller": ControllerConfig,
+}
+
+
+class Timed(Policy):
+    """A policy whose ``decide`` calls are timed (seconds and decisions are counted)."""
+
+    def __init__(self, inner: Policy) -> None:
+        super().__init__(inner.classifiers, inner.actions, inner.window)
+        self.inner, self.seconds, self.calls = inner, 0.0, 0
+
+    def decide(self, t, belief, waypoints):
+        t0 = time.perf_counter()
+        out = self.inner.decide(t, belief, waypoints)
+        self.seconds += time.perf_counter() - t0
+        self.calls += 1
+        return out
+
+
+def open_run(path: str) -> Checkpoint:
+    """A checkpoint trained in the default world (refused otherwise: the comparison is of one world)."""
+    c = Checkpoint.open(path, dtype=torch.float64)
+    cfg = c.config or {}
+    for group, schema in SIM_GROUPS.items():
+        default = flatten({group: dict(vars(schema()))})
+        got = flatten({group: cfg.get(group, {})})
+        diff = [k for k in default if got.get(k) != default[k] and not isinstance(default[k], list)]
+        if diff:
+            raise SystemExit(f"error: {path}: trained outside the default world ({', '.join(diff)})")
+    return c
+
+
+def training_cost(c: Checkpoint) -> tuple[float, int]:
+    """``(wall seconds, simulated legs)`` of a run: PSDP values ``A`` actions and the hand controller on
+    ``m1 m2`` states per step, each for ``T - t + 1`` legs; a gradient run counts its own."""
+    m = c.manifest
+    if "simulated_legs" in m:
+        return m["wall_seconds"], int(m["simulated_legs"])
+    p, T = m["config"]["psdp"], int(m["horizon"])
+    legs = sum((T - t + 1) * (p["num_actions"] + 1) * p["m1"] * p["m2"] for t in range(1, T + 1))
+    return m["wall_seconds"], legs
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4"):
+        ap.add_argument(f"--{k}", required=True, help="run directory")
+    ap.add_argument("--trials", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=1, help="eval seed (trials and noise derive from it)")
+    ap.add_argument("--refine-steps", type=int, default=5)
+    ap.add_argument("--refine-lr", type=float, default=0.05)
+    ap.add_argument("--refine-draws", type=int, default=4)
+    ap.add_argument("--oracle-draws", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "comparison.md")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    runs = {k: open_run(getattr(args, k)) for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4")}
+    sim = build.simulator(
+        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=FilterConfig()
+    )
+    world = build.world_settings(WorldConfig())
+    pose_cov = build.pose_cov(FilterConfig())
+    box = build.action_box(ActionConfig())
+    actions = build.actions(ActionConfig(), 160)
+    refine = DecisionSettings(
+        steps=args.refine_steps,
+        lr=args.refine_lr,
+        draws=args.refine_draws,
+        world_size=world.size,
+        seed=derive_seed(args.seed, "refine"),
+    )
+    oracle = DecisionSettings(
+        draws=args.oracle_draws, world_size=world.size, seed=derive_seed(args.seed, "oracle")
+    )
+    blocks, report = {}, {}
+    for legs, h in ((1, "1"), (4, "4")):
+        pol = {k: runs[k + h].policy for k in ("svm", "mlp", "grad")}
+        sides = {
+            "hand": None,
+            "svm": Timed(pol["svm"]),
+            "mlp": Timed(pol["mlp"]),
+            "gradient": Timed(pol["grad"]),
+            "svm+refine": Timed(RefinedPolicy(pol["svm"], sim, refine, box)),
+            "oracle": Timed(OraclePolicy(runs["svm1"].policy, sim, oracle, actions)),
+        }
+        if legs == 4:
+            sides["gradient (1-step, iterated)"] = Timed(runs["grad1"].policy)
+        window = max(p.horizon for p in sides.values() if p is not None)
+        trials = sample_trials(
+            TrialSettings(args.trials, legs, window, world), pose_cov=pose_cov, seed=args.seed
+        )
+        pairs = tuple((k, "hand") for k in sides if k != "hand")
+        if legs == 4:
+            pairs += (("gradient", "gradient (1-step, iterated)"), ("gradient", "svm"))
+        else:
+            pairs += (("gradient", "svm"),)
+        t0 = time.perf_counter()
+        results, summary = evaluate(
+            sim,
+            sides,
+            trials,
+            num_legs=legs,
+            noise_seed=eval_seeds(args.seed)["noise"],
+            world_size=world.size,
+            pairs=pairs,
+        )
+        print(f"{legs} leg(s): {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        ref = sides["svm+refine"].inner
+        improved = torch.cat([(r.best_objective < r.start_objective) for r in ref.history]).double()
+        summary["refinement_improved_fraction"] = float(improved.mean())
+        summary["refinement_mean_gain"] = float(
+            torch.cat([r.start_objective - r.best_objective for r in ref.history]).mean()
+        )
+        for k, p in sides.items():
+            summary[k]["decision_ms_per_leg"] = (
+                0.0 if p is None else 1e3 * p.seconds / max(1, p.calls * args.trials)
+            )
+        blocks[legs] = (sides, summary)
+        report[legs] = summary
+    # the table
+    lines = [
+        "# Comparison of the decision rules (issue 15)",
+        "",
+        "Generated by (re-run it to regenerate this page, e.g. after the default world changes):",
+        "",
+        "    "
+        + " ".join(
+            shlex.quote(a) for a in [".venv/bin/python", "benchmarks/compare_policies.py", *sys.argv[1:]]
+        ),
+        "",
+        f"Default world of {time.strftime('%Y-%m-%d')}; {args.trials} held-out trials of eval seed {args.seed} "
+        "(start states, landmarks, waypoints and noise derived from it; no choice of any learner was made on "
+        "them), every side on the same trials and noise. Means with one standard error; win rates: fraction "
+        "of trials with a strictly lower final value than the hand controller. Decision time: wall time of "
+        "choosing the actions of one leg, per trial (batched over the trials, one thread). Training cost: "
+        "the run's wall time on the shared 2-core machine and its simulated legs (PSDP: every action and the "
+        "hand baseline on every training state, for every remaining leg).",
+        "",
+    ]
+    for legs, (sides, s) in blocks.items():
+        lines += [f"## {legs} leg{'s' if legs > 1 else ''}", ""]
+        lines += [
+            "| side | pose trace | map trace | map SSE | win pose | win map | win SSE | decision [ms/leg] | training [s] | simulated legs |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for k in sides:
+            m, e = s[k], s[k]["sem"]
+            w = s["comparisons"].get(f"{k}_vs_hand", {}).get("win_rate", {})
+            run_key = {"svm": "svm", "mlp": "mlp", "gradient": "grad", "svm+refine": "svm"}.get(k)
+            if k == "gradient (1-step, iterated)":
+                wall, n = training_cost(runs["grad1"])
+            elif run_key is not None:
+                wall, n = training_cost(runs[run_key + str(legs)])
+            elif k == "oracle":
+                wall, n = 0.0, 0
+            else:
+                wall, n = None, None
+            cells = [
+                k,
+                f"{m['pose_trace']:.4f} ± {e['pose_trace']:.4f}",
+                f"{m['map_trace']:.2f} ± {e['map_trace']:.2f}",
+                f"{m['map_sse']:.2f} ± {e['map_sse']:.2f}",
+                *(f"{w[x]:.3f}" if w else "-" for x in ("pose_trace", "map_trace", "map_sse")),
+                f"{m['decision_ms_per_leg']:.3f}",
+                "-" if wall is None else f"{wall:.0f}",
+                "-" if n is None else f"{n:,}",
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
+        c = s["comparisons"]["gradient_vs_svm"]
+        lines += [
+            "",
+            f"* gradient - svm, pose trace: {c['difference_mean']['pose_trace']:+.4f} ± "
+            f"{c['difference_sem']['pose_trace']:.4f} (win rate {c['win_rate']['pose_trace']:.3f}, sign test "
+            f"p = {c['sign_test_p']['pose_trace']:.3g}).",
+            f"* svm+refine: refinement lowered its starting action's objective (on its own belief-world draws) "
+            f"for {100 * s['refinement_improved_fraction']:.1f} % of the decisions (mean gain "
+            f"{s['refinement_mean_gain']:.4f}; {args.refine_steps} steps, lr {args.refine_lr}, "
+            f"{args.refine_draws} draws).",
+        ]
+        if legs == 4:
+            c = s["comparisons"]["gradient_vs_gradient (1-step, iterated)"]
+            lines.append(
+                f"* four-step gradient actor vs the iterated one-step one, pose trace: win rate "
+                f"{c['win_rate']['pose_trace']:.3f}, difference {c['difference_mean']['pose_trace']:+.4f} ± "
+                f"{c['difference_sem']['pose_trace']:.4f}, sign test p = {c['sign_test_p']['pose_trace']:.3g}."
+            )
+        lines.append("")
+    lines += ["Runs:", ""] + [f"* `{k}`: `{getattr(args, k)}`" for k in runs] + [""]
+    args.out.write_text("\n".join(lines))
+    print("\n".join(lines))
+    if args.json is not None:
+        args.json.write_text(json.dumps(report, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()

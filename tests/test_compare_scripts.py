@@ -1,0 +1,99 @@
+"""The issue-15 scripts of benchmarks/ (the comparison table, the gradient-variance table, the corridor
+figure) end to end on tiny runs, in-process with their command lines; they write to temporary files."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+from unittest import mock
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+PSDP_TINY = ["psdp.m1=12", "psdp.num_actions=6", "psdp.cv_folds=0", "example_episodes=0"]
+GRAD_TINY = [
+    "gradient.iterations=2",
+    "gradient.batch=4",
+    "gradient.validation_states=4",
+    "gradient.validate_every=2",
+    "gradient.hidden=[4]",
+    "example_episodes=0",
+]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, compose_config):
+    from train.gradient import train as train_gradient
+    from train.psdp import train as train_psdp
+
+    root = tmp_path_factory.mktemp("runs")
+    out = {}
+    for h in (1, 4):
+        for name in ("svm", "mlp"):
+            extra = ["policy.epochs=2"] if name == "mlp" else []
+            train_psdp(
+                compose_config("psdp", [f"policy={name}", f"horizon={h}", *PSDP_TINY, *extra]),
+                root / f"{name}{h}",
+            )
+            out[f"{name}{h}"] = root / f"{name}{h}"
+        train_gradient(compose_config("gradient", [f"horizon={h}", *GRAD_TINY]), root / f"grad{h}")
+        out[f"grad{h}"] = root / f"grad{h}"
+    train_psdp(
+        compose_config("psdp", ["horizon=1", *PSDP_TINY, "reward.corridor_width=0.5"]), root / "corridor"
+    )
+    out["corridor"] = root / "corridor"
+    return out
+
+
+def _main(module: str, argv: list[str]) -> None:
+    mod = importlib.import_module(module)
+    with mock.patch.object(sys, "argv", [module + ".py", *argv]):
+        mod.main()
+
+
+@pytest.mark.slow
+def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
+    out = tmp_path / "comparison.md"
+    args = [f"--{k}={runs[k]}" for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4")]
+    _main(
+        "compare_policies",
+        [*args, "--trials=3", "--refine-steps=1", "--refine-draws=1", "--oracle-draws=1", f"--out={out}"],
+    )
+    text = out.read_text()
+    assert "benchmarks/compare_policies.py" in text and "--trials=3" in text
+    for side in (
+        "| hand |",
+        "| svm |",
+        "| mlp |",
+        "| gradient |",
+        "| svm+refine |",
+        "| oracle |",
+        "iterated",
+    ):
+        assert side in text, side
+    assert "sign test p" in text and "## 4 legs" in text
+
+
+@pytest.mark.slow
+def test_corridor_figure_and_variance_table(runs, tmp_path, capsys):
+    fig = tmp_path / "corridor.png"
+    _main(
+        "corridor_figure",
+        [
+            f"--free={runs['svm1']}",
+            f"--corridor={runs['corridor']}",
+            "--trials=4",
+            "--draw=2",
+            f"--out={fig}",
+        ],
+    )
+    assert fig.stat().st_size > 5000 and "corridor width 0.5 m" in capsys.readouterr().out
+    doc = tmp_path / "d.md"
+    doc.write_text("head\n<!-- gradient_variance:start -->\nold\n<!-- gradient_variance:end -->\ntail\n")
+    _main("gradient_variance", ["--batches=2", "--batch=2", f"--out={doc}"])
+    text = doc.read_text()
+    assert text.startswith("head\n") and text.endswith("tail\n") and "old" not in text
+    assert text.count("| centre |") == 10 and "relative spread" in text
