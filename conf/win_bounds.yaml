@@ -20,6 +20,7 @@ bounds:
   states: 1000       # start states N
   draws: 16          # draws R per state (>= 2)
   horizon: 1         # legs T: 1 = one-step bounds over the hand; > 1 = the multi-step bound (claim C6)
+  checkpoint: null   # a one-step run directory (same action set): its policy's win fraction beside the bounds
 
 hydra:
   run:

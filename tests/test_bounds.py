@@ -16,6 +16,7 @@ from torchslam.bounds import (
     multistep_bounds,
     multistep_draw_values,
     one_step_rules,
+    policy_win,
     win_bounds,
 )
 from torchslam.config import build
@@ -307,3 +308,39 @@ def test_script_bad_input(args, field, compose_config):
     with pytest.raises(ValueError) as e:
         bounds(compose_config("win_bounds", args))
     assert str(e.value).startswith(field) and "\n" not in str(e.value)
+
+
+def test_policy_win_is_the_policy_column_of_the_wins():
+    rng = np.random.default_rng(0)
+    values, hand = rng.normal(size=(5, 3, 4)), rng.normal(size=(5, 3))
+    labels = np.array([0, 3, 1, 1, 2])
+    want = np.mean([[values[i, r, labels[i]] > hand[i, r] for r in range(3)] for i in range(5)])
+    assert policy_win(values, hand, labels) == want
+    # the per-draw oracle's choice wins at least as often as any fixed labels
+    assert (
+        policy_win(values, hand, labels)
+        <= win_bounds(values, hand, rng.normal(size=(5, 2)))["per_draw_oracle"]
+    )
+    with pytest.raises(ValueError, match="values, hand, labels"):
+        policy_win(values, hand, labels[:2])
+
+
+def test_script_reports_a_checkpoints_win_fraction(compose_config, tmp_path):
+    from train.psdp import train
+    from train.win_bounds import bounds, table
+
+    tiny = ["horizon=1", "psdp.m1=12", "psdp.num_actions=4", "psdp.cv_folds=0", "example_episodes=0"]
+    train(compose_config("psdp", [*tiny, "world.num_landmarks=3"]), tmp_path / "run")
+    base = ["bounds.states=6", "bounds.draws=2", "psdp.num_actions=4", "world.num_landmarks=3"]
+    res = bounds(compose_config("win_bounds", [*base, f"bounds.checkpoint={tmp_path / 'run'}"]))
+    assert 0.0 <= res["policy"] <= res["per_draw_oracle"] and 0.0 <= res["map"]["policy"] <= 1.0
+    assert "the learned policy of" in table(res)
+    # another action set (here: another count) is refused by name
+    with pytest.raises(build.ConfigError, match="^bounds.checkpoint: .*action set"):
+        bounds(
+            compose_config(
+                "win_bounds", [*base[:2], "psdp.num_actions=6", f"bounds.checkpoint={tmp_path / 'run'}"]
+            )
+        )
+    with pytest.raises(build.ConfigError, match="^bounds.checkpoint: not a directory"):
+        bounds(compose_config("win_bounds", [*base, f"bounds.checkpoint={tmp_path / 'nope'}"]))

@@ -70,6 +70,7 @@ from torch import Tensor
 
 from .labels import BANDWIDTH_GRID, choose_bandwidth, smoothed_values
 from .mdp import StartStates, uncertainty, waypoint_features
+from .policy import Policy
 from .policy.base import feature_scaling
 from .psdp import PSDP, PSDPSettings
 
@@ -401,7 +402,30 @@ def multistep_bounds(
     return out
 
 
-def measure(learner: PSDP, states: int, draws: int, *, horizon: int, seed: int) -> dict:
+def policy_win(values: np.ndarray, hand: np.ndarray, labels: np.ndarray) -> float:
+    """How often a given policy's actions beat the hand controller: ``mean_{i, r} W[i, r, labels_i]`` over
+    all draws (nothing is chosen on them, so none is held out).
+
+    Args:
+        values: ``(N, R, A)``; hand: ``(N, R)``; labels: ``(N,)`` the policy's action of every state.
+
+    Example:
+        >>> v = np.array([[[1.0, 0.0]], [[0.0, 1.0]]])
+        >>> policy_win(v, np.full((2, 1), 0.5), np.array([0, 0]))
+        0.5
+    """
+    values, labels = np.asarray(values), np.asarray(labels)
+    if labels.shape != values.shape[:1] or hand.shape != values.shape[:2]:
+        raise ValueError(
+            f"values, hand, labels: want (N, R, A), (N, R), (N,), got {values.shape}, {hand.shape}, {labels.shape}"
+        )
+    chosen = values[np.arange(len(values)), :, labels]  # (N, R)
+    return float((chosen > hand).mean())
+
+
+def measure(
+    learner: PSDP, states: int, draws: int, *, horizon: int, seed: int, policy: Policy | None = None
+) -> dict:
     """Sample ``states`` start states with ``horizon`` waypoints and report their bounds.
 
     The states are those step 1 of ``learner``'s training run would sample (its world, warm-up and seed)
@@ -412,11 +436,27 @@ def measure(learner: PSDP, states: int, draws: int, *, horizon: int, seed: int) 
         learner: a :class:`~torchslam.psdp.PSDP` (its simulator, action set and settings).
         states: ``N >= 2``; draws: ``R >= 2``; horizon: ``T >= 1``.
         seed: seed of the noise streams.
+        policy: (``T = 1``) a learned policy of the same action set: its win fraction on these draws is
+            reported beside the bounds (``policy``, and ``map.policy``), where it should sit at or below
+            the features-only bound.
 
     Returns:
         the bounds' dict, plus ``capped_legs``, ``horizon`` and, for ``T = 1``, ``value_hand_mean`` and
         ``value_best_action_mean``; for ``T > 1``, ``one_step_bandwidths`` and ``start_uncertainty_mean``.
     """
+    if policy is not None:
+        if horizon != 1:
+            raise ValueError(
+                f"policy: its win fraction is reported for one-step bounds, got horizon {horizon}"
+            )
+        if policy.window != 1:
+            raise ValueError(f"policy: want a one-step policy (window 1), got window {policy.window}")
+        theirs, ours = policy.actions.double().cpu(), learner.actions.double().cpu()
+        if theirs.shape != ours.shape or not torch.allclose(theirs, ours, rtol=0, atol=1e-6):
+            raise ValueError(
+                f"policy: its action set {tuple(theirs.shape)} is not this world's {tuple(ours.shape)} "
+                "(another action box, count or seed)"
+            )
     settings = dataclasses.replace(learner.settings, m1=states, m2=1, horizon=horizon)
     learner = _with_settings(learner, settings)
     sample = learner.start_states(1)
@@ -424,6 +464,11 @@ def measure(learner: PSDP, states: int, draws: int, *, horizon: int, seed: int) 
         dv = draw_values(learner, sample, draws, seed=seed)
         out = win_bounds(dv.values, dv.hand, dv.features)
         out["map"] = win_bounds(dv.map_values, dv.map_hand, dv.features)
+        if policy is not None:
+            labels = policy.labels(1, sample.belief.pose, sample.waypoints)
+            labels = labels.cpu().numpy()
+            out["policy"] = policy_win(dv.values, dv.hand, labels)
+            out["map"]["policy"] = policy_win(dv.map_values, dv.map_hand, labels)
         out.update(
             capped_legs=dv.capped_legs,
             value_hand_mean=float(dv.hand.mean()),

@@ -65,9 +65,17 @@ def bounds(cfg: DictConfig) -> dict[str, Any]:
     job = build.Training(c)  # every training value checked; nothing is fitted
     build.num_threads(c.num_threads)
     learner = job.learner()
+    policy = None
+    if c.bounds.checkpoint is not None:
+        ck = build.checkpoint("bounds.checkpoint", c.bounds.checkpoint, learner.dtype, learner.device)
+        if ck is None:
+            raise build.ConfigError("bounds.checkpoint: want a one-step run directory, got 'hand'")
+        policy = ck.policy
     t0 = time.perf_counter()
-    with build.keys("", {"horizon": "bounds.horizon", "draws": "bounds.draws", "states": "bounds.states"}):
-        out = measure(learner, c.bounds.states, c.bounds.draws, horizon=T, seed=c.seed)
+    names = {"horizon": "bounds.horizon", "draws": "bounds.draws", "states": "bounds.states"}
+    with build.keys("", {**names, "policy": "bounds.checkpoint"}):
+        out = measure(learner, c.bounds.states, c.bounds.draws, horizon=T, seed=c.seed, policy=policy)
+    out["checkpoint"] = c.bounds.checkpoint
     out.update(
         seconds=time.perf_counter() - t0,
         seed=c.seed,
@@ -96,6 +104,10 @@ def table(out: dict[str, Any]) -> str:
         ("one_action", "nothing: one action for every state"),
     ):
         rows.append(f"| {what} | {out[key]:.3f} | {m.get(key, float('nan')):.3f} |")
+    if "policy" in out:
+        rows.append(
+            f"| the learned policy of {out['checkpoint']} | {out['policy']:.3f} | {m['policy']:.3f} |"
+        )
     rows += [
         "",
         "| bandwidth h (features only) | win fraction |",

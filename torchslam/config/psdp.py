@@ -111,6 +111,8 @@ class BoundsConfig:
     states: int = 1000  # [-] start states N (from PSDP's proposal distribution)
     draws: int = 16  # [-] draws R per state (>= 2: half choose, half score)
     horizon: int = 1  # [-] legs T: 1 = one-step bounds over the hand; > 1 = look-ahead vs iterated one-step
+    # a one-step run directory (same action set): its policy's win fraction beside the bounds (T = 1)
+    checkpoint: str | None = None
 
 
 @dataclass
