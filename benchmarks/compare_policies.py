@@ -94,10 +94,40 @@ def training_cost(c: Checkpoint) -> tuple[float, int]:
     return m["wall_seconds"], legs
 
 
+def refit_mlp(svm: Checkpoint) -> Policy:
+    """PSDP-MLP from a PSDP-SVM run's saved data: every step's MLP classifier (the ``policy=mlp`` defaults)
+    fitted on the step's features and action values. The values of step ``t < T`` were simulated with the
+    SVM's ``pi_{t+1..T}``, so this is PSDP's data with the MLP as the classifier, not a separate PSDP run."""
+    from torchslam.config.psdp import MLPPolicyConfig
+    from torchslam.policy import MLPClassifier
+    from torchslam.psdp import fit_classifier
+    from torchslam.runs import step_data
+
+    p = MLPPolicyConfig()
+    A = int(svm.policy.actions.shape[0])
+
+    def make(t: int) -> MLPClassifier:
+        kw = dict(hidden=tuple(p.hidden), epochs=p.epochs, lr=p.lr, batch_size=p.batch_size)
+        return MLPClassifier(A, **kw, weight_decay=p.weight_decay, seed=derive_seed(0, "mlp", t))
+
+    data = step_data(svm.path)
+    clfs = [fit_classifier(make, t, d["features"], d["values"]) for t, d in sorted(data.items())]
+    return Policy(clfs, svm.policy.actions)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4"):
-        ap.add_argument(f"--{k}", required=True, help="run directory")
+        ap.add_argument(
+            f"--{k}",
+            required=k != "mlp4",
+            help="run directory"
+            + (
+                "; without it, MLP classifiers re-fitted on the --svm4 run's saved PSDP data"
+                if k == "mlp4"
+                else ""
+            ),
+        )
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--seed", type=int, default=1, help="eval seed (trials and noise derive from it)")
     ap.add_argument("--refine-steps", type=int, default=5)
@@ -109,7 +139,13 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    runs = {k: open_run(getattr(args, k)) for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4")}
+    given = [k for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4") if getattr(args, k) is not None]
+    runs = {k: open_run(getattr(args, k)) for k in given}
+    refit = None
+    if "mlp4" not in runs:
+        t0 = time.perf_counter()
+        refit = refit_mlp(runs["svm4"])
+        refit_seconds = time.perf_counter() - t0
     sim = build.simulator(
         noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=FilterConfig()
     )
@@ -129,7 +165,9 @@ def main() -> None:
     )
     blocks, report = {}, {}
     for legs, h in ((1, "1"), (4, "4")):
-        pol = {k: runs[k + h].policy for k in ("svm", "mlp", "grad")}
+        pol = {k: runs[k + h].policy for k in ("svm", "mlp", "grad") if k + h in runs}
+        if "mlp" not in pol:
+            pol["mlp"] = refit
         sides = {
             "hand": None,
             "svm": Timed(pol["svm"]),
@@ -204,6 +242,9 @@ def main() -> None:
             run_key = {"svm": "svm", "mlp": "mlp", "gradient": "grad", "svm+refine": "svm"}.get(k)
             if k == "gradient (1-step, iterated)":
                 wall, n = training_cost(runs["grad1"])
+            elif k == "mlp" and legs == 4 and refit is not None:  # the SVM run's simulation, then the fits
+                wall, n = training_cost(runs["svm4"])
+                wall += refit_seconds
             elif run_key is not None:
                 wall, n = training_cost(runs[run_key + str(legs)])
             elif k == "oracle":
@@ -240,7 +281,14 @@ def main() -> None:
                 f"{c['difference_sem']['pose_trace']:.4f}, sign test p = {c['sign_test_p']['pose_trace']:.3g}."
             )
         lines.append("")
-    lines += ["Runs:", ""] + [f"* `{k}`: `{getattr(args, k)}`" for k in runs] + [""]
+    lines += ["Runs:", ""] + [f"* `{k}`: `{getattr(args, k)}`" for k in runs]
+    if refit is not None:
+        lines.append(
+            "* `mlp`, 4 legs: MLP classifiers (the `policy=mlp` defaults) re-fitted on the saved PSDP data of "
+            "the `svm4` run (its values of step t < 4 were simulated with the SVM's later steps); training "
+            "cost: that run's plus the fits"
+        )
+    lines.append("")
     args.out.write_text("\n".join(lines))
     print("\n".join(lines))
     if args.json is not None:

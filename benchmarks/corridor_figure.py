@@ -100,15 +100,9 @@ def main() -> None:
         ax.fill(band[:, 0], band[:, 1], color="0.85", label=f"corridor ({width:g} m)")
         for k in sides:
             p = results[k].legs[0].trajectory.true_pose[:, b, :2].numpy()
-            ax.plot(
-                p[:, 0],
-                p[:, 1],
-                color=colors[k],
-                lw=1.5,
-                label={"free": "learned, no corridor", "corridor": "learned with corridor", "hand": "hand"}[
-                    k
-                ],
-            )
+            labels = {"free": "learned, no corridor", "corridor": "learned with corridor", "hand": "hand"}
+            style = {"free": "-", "corridor": "--", "hand": ":"}[k]  # dashed over solid: equal paths show
+            ax.plot(p[:, 0], p[:, 1], style, color=colors[k], lw=1.5, label=labels[k])
         ax.plot(*a, "k^", ms=6)
         ax.plot(*g, "k*", ms=9)
         ax.set_aspect("equal", adjustable="datalim")
