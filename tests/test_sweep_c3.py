@@ -54,6 +54,7 @@ def test_bad_input_is_one_line(compose_config, tmp_path, overrides, needle):
 
 
 def test_script_dry_run(tmp_path):
+    # `train_preset=` (not `experiment=`, which Hydra reads as the config group) picks the training world
     r = subprocess.run(
         [
             sys.executable,
@@ -61,10 +62,11 @@ def test_script_dry_run(tmp_path):
             "stage=train",
             f"dir={tmp_path}",
             "dry_run=true",
+            "train_preset=short_range_one_step",
         ],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "train/psdp.py -m experiment=paper_one_step" in r.stdout
+    assert "train/psdp.py -m experiment=short_range_one_step" in r.stdout

@@ -42,7 +42,7 @@ def train_command(c: SweepC3Config, root: Path) -> list[str]:
         sys.executable,
         str(ROOT / "train" / "psdp.py"),
         "-m",
-        f"experiment={c.experiment}",
+        f"experiment={c.train_preset}",
         f"noise.sigma_theta={c.sigma_theta}",
         f"noise.sigma_trans={c.sigma_trans}",
         f"hydra.sweep.dir={root / 'train'}",

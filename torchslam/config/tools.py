@@ -53,7 +53,8 @@ class SweepC3Config:
     dir: str = "logs/c3"  # root of the sweep: <dir>/train/<job>, <dir>/eval/<job>
     sigma_theta: str = "0.01,0.03,0.1,0.3,1.0"  # [rad/rad] comma-separated (a Hydra sweep)
     sigma_trans: str = "0.05"  # [m/m] comma-separated
-    experiment: str = "paper_one_step"  # training preset (conf/experiment/)
+    # training preset (conf/experiment/); not named `experiment`: Hydra would read that as the config group
+    train_preset: str = "paper_one_step"
     seed: int = 1  # eval seed (differs from the training seed 0)
     train_args: list[str] = field(default_factory=list)  # extra overrides for train/psdp.py
     eval_args: list[str] = field(default_factory=list)  # extra overrides for train/evaluate.py
