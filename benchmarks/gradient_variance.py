@@ -7,8 +7,8 @@ For ``T = 1..4`` legs, the gradient of the mean ``T``-leg return (``torchslam.gr
 with respect to the parameters of the first leg's actor, ``g_k``, on ``K`` independent batches (own
 states and noise, training seed streams), at the fresh actors (box centre) and with random
 weights of the scale training reaches. Reported: the mean norm ``|g|``, the norm of the mean
-``|mean g|`` and the relative spread ``sqrt(mean |g_k - mean g|^2) / |mean g|`` (1/sqrt(K) is what a
-noise-free direction with independent batches would still show), for the training pass
+``|mean g|`` and the relative spread ``sqrt(mean |g_k - mean g|^2) / |mean g|`` (0 for a noise-free
+gradient; about ``sqrt(K - 1)`` when the batches share no direction at all), for the training pass
 (tanh saturation), the unmodified simulator (clamped saturation) and truncation to one leg. The table
 replaces the section between ``<!-- gradient_variance:start -->`` and ``<!-- gradient_variance:end -->``
 of ``docs/differentiable.md``.
@@ -38,6 +38,9 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=8)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--out", type=Path, default=DOC)
+    ap.add_argument(
+        "--inits", default="centre,random", help="actors: centre (fresh), random (trained-scale weights)"
+    )
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -47,7 +50,7 @@ def main() -> None:
     world = build.world_settings(WorldConfig())
     rows = []
     t_start = time.perf_counter()
-    for init in ("centre", "random"):
+    for init in args.inits.split(","):
         for T in (1, 2, 3, 4):
             s = GradientSettings(horizon=T, batch=args.batch, seed=7, world=world)
             learner = GradientLearner(sim, s, pose_cov=build.pose_cov(FilterConfig()), dtype=torch.float64)

@@ -96,4 +96,4 @@ def test_corridor_figure_and_variance_table(runs, tmp_path, capsys):
     _main("gradient_variance", ["--batches=2", "--batch=2", f"--out={doc}"])
     text = doc.read_text()
     assert text.startswith("head\n") and text.endswith("tail\n") and "old" not in text
-    assert text.count("| centre |") == 10 and "relative spread" in text
+    assert text.count("| centre |") == 11 and text.count("| random |") == 11 and "relative spread" in text
