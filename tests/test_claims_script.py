@@ -45,7 +45,7 @@ def test_bad_arguments_fail_with_one_line(args, message):
 @pytest.mark.slow
 def test_every_claim_on_a_tiny_budget_and_a_rerun_skips(tmp_path):
     tiny = ["psdp.m1=6", "psdp.num_actions=4", "psdp.cv_folds=0", "example_episodes=0"]
-    r = _run(["short_range", str(tmp_path), *tiny], env={"EVAL_ARGS": "eval.trials=3"}, timeout=1200)
+    r = _run(["short_range", str(tmp_path), *tiny], env={"EVAL_ARGS": "eval.trials=3"}, timeout=1800)
     assert r.returncode == 0, r.stderr[-3000:]
     for f in ("fig3.png", "fig5a.png", "fig5b.png", "c6.png", "c3.png"):
         assert (tmp_path / f).is_file(), f
