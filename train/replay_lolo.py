@@ -87,7 +87,7 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
 
 
 def _fmt(v: Any) -> str:
-    return "off" if v is None else f"{v:.3g}"
+    return "off" if v is None else f"{v:g}" if v > 0.99 else f"{v:.3g}"  # gate 0.99999 is not "1"
 
 
 def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
