@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc"),
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
     ("ekf", "controller", "map_metrics"),
-    ("rollout", "mdp", "replay"),
+    ("rollout", "mdp", "replay", "replay_tuning", "smoother"),  # smoother: the replay's GTSAM reference
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "psdp", "bounds", "calibration"),
     ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator
