@@ -38,10 +38,7 @@ from torchslam.gradient import TrainerState, state_arrays, state_from_arrays
 from torchslam.policy.io import PolicyFileError, atomic_write_bytes, atomic_write_json, npz_bytes, sha256
 from torchslam.runs import (
     MANIFEST,
-    RunError,
-    RunExistsError,
     TrainingRun,
-    discard_unused,
     hparams,
     policy_header,
     read_manifest,
@@ -190,27 +187,9 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
 @hydra.main(version_base="1.3", config_path="../conf", config_name="gradient")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
+    interrupted = f"interrupted: continue from the last checkpoint with resume=true hydra.run.dir={run_dir}"
+    with build.training_errors(run_dir, interrupted):
         train(cfg, run_dir, given=build.given_keys(HydraConfig.get().overrides.task))
-    except RunExistsError as e:
-        fail(f"hydra.run.dir: {e}; add resume=true to continue it or choose a new hydra.run.dir")
-    except RunError as e:
-        fail(f"resume: {e}")
-    except (ValueError, PolicyFileError) as e:  # ConfigError: a bad value, named with its key
-        fail(str(e))
-    except FloatingPointError as e:
-        fail(str(e), status=3)
-    except KeyboardInterrupt:
-        fail(f"interrupted: continue from the last checkpoint with resume=true hydra.run.dir={run_dir}", 130)
-    finally:
-        discard_unused(run_dir)
-
-
-def fail(message: str, status: int = 2) -> None:
-    """One line on stderr (``error: ...``), then exit with ``status`` (2: bad input)."""
-    prefix = "" if message.startswith("interrupted") else "error: "
-    print(prefix + " ".join(message.split()), file=sys.stderr)
-    sys.exit(status)
 
 
 if __name__ == "__main__":

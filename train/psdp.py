@@ -31,14 +31,10 @@ from omegaconf import DictConfig, OmegaConf
 from torchslam.config import build
 from torchslam.config import psdp as schema
 from torchslam.evaluation import example_episodes
-from torchslam.policy.io import PolicyFileError
 from torchslam.psdp import Progress, StepData, step_statistics
 from torchslam.runs import (
     MANIFEST,
-    RunError,
-    RunExistsError,
     TrainingRun,
-    discard_unused,
     hparams,
     policy_header,
     read_manifest,
@@ -152,30 +148,11 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
 @hydra.main(version_base="1.3", config_path="../conf", config_name="psdp")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
+    interrupted = (
+        f"interrupted: the finished steps are saved; continue with resume=true hydra.run.dir={run_dir}"
+    )
+    with build.training_errors(run_dir, interrupted):
         train(cfg, run_dir, given=build.given_keys(HydraConfig.get().overrides.task))
-    except RunExistsError as e:
-        fail(f"hydra.run.dir: {e}; add resume=true to continue it or choose a new hydra.run.dir")
-    except RunError as e:
-        fail(f"resume: {e}")
-    except (ValueError, PolicyFileError) as e:  # ConfigError: a bad value, named with its key
-        fail(str(e))
-    except FloatingPointError as e:  # a NaN in a batch: reported, never trained on
-        fail(str(e), status=3)
-    except KeyboardInterrupt:
-        fail(
-            f"interrupted: the finished steps are saved; continue with resume=true hydra.run.dir={run_dir}",
-            130,
-        )
-    finally:
-        discard_unused(run_dir)  # a launch refused before any work leaves no empty run directory
-
-
-def fail(message: str, status: int = 2) -> None:
-    """One line on stderr (``error: ...``), then exit with ``status`` (2: bad input)."""
-    prefix = "" if message.startswith("interrupted") else "error: "
-    print(prefix + " ".join(message.split()), file=sys.stderr)
-    sys.exit(status)
 
 
 if __name__ == "__main__":

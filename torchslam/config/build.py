@@ -37,7 +37,7 @@ from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings
 from ..refine import DecisionSettings, RefinedPolicy
 from ..rollout import Simulator
-from ..runs import Checkpoint, discard_unused
+from ..runs import Checkpoint, RunError, RunExistsError, discard_unused
 from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
@@ -312,6 +312,35 @@ def one_line_errors(run_dir: str | Path | None = None) -> Iterator[None]:
         if run_dir is not None:
             discard_unused(run_dir)
         raise SystemExit(2) from None
+
+
+def _fail(message: str, status: int = 2) -> None:
+    """One line on stderr (``error: ...``, or the message alone for an interrupt), exit ``status``."""
+    prefix = "" if message.startswith("interrupted") else "error: "
+    print(prefix + " ".join(message.split()), file=sys.stderr)
+    sys.exit(status)
+
+
+@contextmanager
+def training_errors(run_dir: str | Path, interrupted: str) -> Iterator[None]:
+    """A training script's refusals (``train/psdp.py``, ``train/gradient.py``), each one line on stderr:
+    an existing run without ``resume=true``, a resume that does not match (exit 2), a bad value or a
+    malformed policy file (2), a non-finite value in a batch (3), Ctrl-C (130, with ``interrupted``, the
+    line naming how to continue). A run directory left holding only Hydra's launch record is removed."""
+    try:
+        yield
+    except RunExistsError as e:
+        _fail(f"hydra.run.dir: {e}; add resume=true to continue it or choose a new hydra.run.dir")
+    except RunError as e:
+        _fail(f"resume: {e}")
+    except (ValueError, PolicyFileError) as e:  # ConfigError: a bad value, named with its key
+        _fail(str(e))
+    except FloatingPointError as e:  # a NaN in a batch: reported, never trained on
+        _fail(str(e), status=3)
+    except KeyboardInterrupt:
+        _fail(interrupted, 130)
+    finally:
+        discard_unused(run_dir)  # a launch refused before any work leaves no empty run directory
 
 
 def refuse_bad_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
