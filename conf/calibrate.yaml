@@ -2,6 +2,7 @@
 # Schema: torchslam/config/psdp.py (CalibrateRunConfig: the bounds' config plus `calibrate`).
 #   python train/calibrate.py                                    # stage 1: 64 design worlds + 2 anchors
 #   python train/calibrate.py calibrate.stage=confirm calibrate.screen_dir=logs/calibrate/<stage-1 run>
+#   python train/calibrate.py calibrate.stage=landmarks calibrate.confirm_dir=logs/calibrate/<stage-2 run>
 # Every candidate world is the config below (today's defaults) with the family's values replaced.
 defaults:
   - calibrate_schema
@@ -22,9 +23,18 @@ calibrate:
   horizon: 4
   top: 8
   screen_dir: null
+  confirm_dir: null
   jobs: 2
   screen: {seed: 2, one_step_states: 96, one_step_draws: 8, multi_step_states: 48, multi_step_draws: 8}
   confirm: {seed: 3, one_step_states: 400, one_step_draws: 16, multi_step_states: 200, multi_step_draws: 8}
+  landmarks:         # stage 3 (Amendment 2): one paper-scale one-step run per level, scored on 10 landmarks
+    levels: [5, 10, 20]
+    default: 10
+    score_landmarks: 10
+    seed: 4
+    states: 400
+    draws: 8
+    train: [experiment=paper_one_step]
 
 hydra:
   run:

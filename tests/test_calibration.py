@@ -135,7 +135,10 @@ def test_script_screens_resumes_and_confirms(compose_config, tmp_path):
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        (["calibrate.stage=screenn"], "calibrate.stage: must be one of ('screen', 'confirm'), got 'screenn'"),
+        (
+            ["calibrate.stage=screenn"],
+            "calibrate.stage: must be one of ('screen', 'confirm', 'landmarks'), got 'screenn'",
+        ),
         (["calibrate.stage=confirm"], "calibrate.screen_dir: stage confirm needs the stage-1 run directory"),
         (["calibrate.screen.seed=1"], "calibrate.screen.seed: 1 is the training or the evaluation seed"),
         (["calibrate.confirm.one_step_draws=1"], "calibrate.confirm.one_step_draws: must be an integer >= 2"),
@@ -162,3 +165,82 @@ def test_script_end_to_end(tmp_path):
     out = json.loads((run / "screen.json").read_text())
     assert len(out["worlds"]) == 3 and (run / "frontier.md").read_text().startswith("| world |")
     assert sorted(p.name for p in (run / "worlds").iterdir()) == ["full_range.json", "today.json", "w00.json"]
+
+
+def test_select_level_prefers_the_default_among_tied_levels():
+    assert cal.select_level({5: 0.900, 10: 0.895, 20: 0.70}, pairs=3200) == (10, [5, 10])
+    assert cal.select_level({5: 0.95, 10: 0.80, 20: 0.949}, pairs=3200) == (5, [5, 20])
+    assert cal.select_level({5: 0.6, 10: 0.6}, pairs=10, default=5) == (5, [5, 10])
+    with pytest.raises(ValueError, match="pairs: must be >= 1, got 0"):
+        cal.select_level({5: 0.5}, pairs=0)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["calibrate.stage=landmarks"],
+            "calibrate.confirm_dir: stage landmarks needs the stage-2 run directory",
+        ),
+        (
+            ["calibrate.stage=landmarks", "calibrate.confirm_dir=nowhere"],
+            "calibrate.confirm_dir: no confirm.json in nowhere",
+        ),
+        (
+            ["calibrate.landmarks.seed=0"],
+            "calibrate.landmarks.seed: 0 is the training or the evaluation seed",
+        ),
+        (
+            ["calibrate.landmarks.default=7"],
+            r"calibrate.landmarks.default: 7 is not one of the levels \[5, 10, 20\]",
+        ),
+        (["calibrate.landmarks.levels=[]"], r"calibrate.landmarks.levels: want integers >= 1, got \[\]"),
+        (["calibrate.landmarks.states=1"], "calibrate.landmarks.states: must be an integer >= 2, got 1"),
+    ],
+)
+def test_landmarks_stage_bad_input_names_the_key(overrides, message, compose_config, tmp_path):
+    from train.calibrate import calibrate
+
+    with pytest.raises(build.ConfigError, match="^" + message):
+        calibrate(compose_config("calibrate", [*TINY, *overrides]), tmp_path)
+
+
+@pytest.mark.slow
+def test_landmarks_stage_trains_scores_and_resumes(compose_config, tmp_path):
+    """Stage 3 on a tiny budget: one training run and one score per level, then a rerun reads them back."""
+    from train.calibrate import calibrate, frontier
+
+    confirm = tmp_path / "confirm"
+    confirm.mkdir()
+    world = {**cal.TODAY, "max_range": 10.0, "dt": 1.0}
+    (confirm / "confirm.json").write_text(
+        json.dumps({"chosen": "wX", "chosen_overrides": cal.overrides(world)})
+    )
+    tiny = [
+        "calibrate.stage=landmarks",
+        f"calibrate.confirm_dir={confirm}",
+        "calibrate.landmarks.levels=[2,3]",
+        "calibrate.landmarks.default=3",
+        "calibrate.landmarks.score_landmarks=3",
+        "calibrate.landmarks.states=4",
+        "calibrate.landmarks.draws=2",
+        "calibrate.landmarks.train=['horizon=1','psdp.m1=6','psdp.num_actions=4','psdp.cv_folds=2','num_threads=1']",
+    ]
+    run = tmp_path / "run"
+    out = calibrate(compose_config("calibrate", [*TINY, *tiny]), run)
+    assert sorted(out["levels"]) == ["2", "3"] and out["pairs"] == 8
+    assert out["chosen"] in (2, 3) and out["chosen"] in out["tied"]
+    for level in (2, 3):
+        cfg = OmegaConf.load(run / f"L0{level}" / "train" / "config.yaml")
+        assert cfg.world.num_landmarks == level and cfg.sensor.max_range == 10.0 and cfg.controller.dt == 1.0
+        score = json.loads((run / f"L0{level}" / "score" / "bounds.json").read_text())["config"]
+        assert score["world"]["num_landmarks"] == 3 and score["seed"] == 4
+        assert score["bounds"]["checkpoint"] == str(run / f"L0{level}" / "train")
+        assert 0.0 <= out["levels"][str(level)]["pose"] <= 1.0
+    assert "| 3" in frontier(out)
+    # a rerun reads every level back instead of training again
+    (run / "L02" / "score" / "bounds.json").write_text(
+        json.dumps({**json.loads((run / "L02" / "score" / "bounds.json").read_text()), "policy": 0.0})
+    )
+    again = calibrate(compose_config("calibrate", [*TINY, *tiny]), run)
+    assert again["levels"]["2"]["pose"] == 0.0 and again["levels"]["3"] == out["levels"]["3"]

@@ -213,3 +213,29 @@ def select(rows: dict[str, dict[str, Any]]) -> tuple[str, list[str]]:
     tied = [k for k, r in rows.items() if r["J"] - Jb <= 2.0 * math.hypot(r["se"], sb)]
     chosen = min(tied, key=lambda k: (*change(rows[k]["world"]), rows[k]["J"], k))
     return chosen, sorted(tied, key=lambda k: rows[k]["J"])
+
+
+def select_level(wins: dict[int, float], pairs: int, default: int = 10) -> tuple[int, list[int]]:
+    """Stage 3's rule (Amendment 2): ``(chosen level, tied levels)`` from each level's win fraction.
+
+    Levels within two standard errors of the best (binomial, ``pairs`` scored pairs each, the standard
+    error of the difference) are tied; ``default`` wins among them, else the tied level of highest fraction.
+
+    Example:
+        >>> select_level({5: 0.90, 10: 0.89, 20: 0.80}, pairs=3200)
+        (10, [5, 10])
+        >>> select_level({5: 0.95, 10: 0.89, 20: 0.80}, pairs=3200)
+        (5, [5])
+    """
+    if not wins:
+        raise ValueError("wins: no level to select from")
+    if pairs < 1:
+        raise ValueError(f"pairs: must be >= 1, got {pairs}")
+
+    def se(p: float) -> float:
+        return math.sqrt(max(p * (1.0 - p), 0.0) / pairs)
+
+    best = max(wins, key=lambda k: (wins[k], k == default))
+    tied = sorted(k for k, p in wins.items() if wins[best] - p <= 2.0 * math.hypot(se(p), se(wins[best])))
+    chosen = default if default in tied else max(tied, key=lambda k: (wins[k], -abs(k - default)))
+    return chosen, tied

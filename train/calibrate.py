@@ -3,6 +3,7 @@
 
     python train/calibrate.py                       # stage 1 (screen): 64 design worlds + 2 anchors
     python train/calibrate.py calibrate.stage=confirm calibrate.screen_dir=logs/calibrate/<stage-1 run>
+    python train/calibrate.py calibrate.stage=landmarks calibrate.confirm_dir=logs/calibrate/<stage-2 run>
 
 Each candidate world is this config (today's defaults, ``conf/calibrate.yaml``) with the values of the
 family replaced (:func:`torchslam.calibration.overrides`). A world is scored on training-distribution
@@ -18,7 +19,10 @@ at high fidelity, applies the selection rule (:func:`torchslam.calibration.selec
 ``confirm.json`` with the chosen world and its config values. Both write ``frontier.md`` (the table)
 and one ``worlds/<name>.json`` per world as it finishes: rerunning with the same ``hydra.run.dir``
 skips the worlds already scored. ``calibrate.jobs`` worlds run in parallel, one process and one torch
-thread each.
+thread each. Stage ``landmarks`` (stage 3, Amendment 2) trains one paper-scale one-step PSDP run per
+training landmark count in the chosen world (``train/psdp.py``, a subprocess each), scores each learned
+policy on the same 10-landmark states (``train/win_bounds.py bounds.checkpoint=...``) and writes
+``landmarks.json`` with the chosen count.
 
 Cost: stage 1 scores each world on ``96 x 8 x 161`` one-leg and ``48 x 8 x 161 x 5`` legs (about 1 h
 for the 66 worlds on 2 cores); stage 2 on ``400 x 16 x 161`` and ``200 x 8 x 161 x 5``.
@@ -31,6 +35,7 @@ import json
 import logging
 import math
 import multiprocessing
+import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -49,7 +54,8 @@ from torchslam.policy.io import atomic_write_json
 
 log = logging.getLogger("calibrate")
 schema.register()
-STAGES = ("screen", "confirm")
+STAGES = ("screen", "confirm", "landmarks")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def world_config(cfg: DictConfig, world: dict[str, Any]) -> DictConfig:
@@ -129,6 +135,8 @@ def candidates(c: Any) -> dict[str, dict[str, Any]]:
         raise build.ConfigError(f"calibrate.screen_dir: no screen.json in {c.calibrate.screen_dir}")
     rows = json.loads(path.read_text())["worlds"]
     best = sorted(rows, key=lambda k: (rows[k]["J"], k))[: c.calibrate.top]
+    # Longest first (by the screen's time): the worker pool then finishes its last worlds together.
+    best.sort(key=lambda k: -rows[k].get("seconds", 0.0))
     return {k: rows[k]["world"] for k in best}
 
 
@@ -141,7 +149,23 @@ def check(c: Any) -> None:
         v = getattr(k, name)
         if not (isinstance(v, int) and v >= (2 if name == "horizon" else 1)):
             raise build.ConfigError(f"calibrate.{name}: must be an integer >= 1 (horizon >= 2), got {v}")
-    for stage in STAGES:
+    L = k.landmarks
+    if not L.levels or any(not (isinstance(v, int) and v >= 1) for v in L.levels):
+        raise build.ConfigError(f"calibrate.landmarks.levels: want integers >= 1, got {list(L.levels)}")
+    if L.default not in L.levels:
+        raise build.ConfigError(
+            f"calibrate.landmarks.default: {L.default} is not one of the levels {list(L.levels)}"
+        )
+    for name in ("score_landmarks", "states", "draws"):
+        v = getattr(L, name)
+        least = 1 if name == "score_landmarks" else 2
+        if not (isinstance(v, int) and v >= least):
+            raise build.ConfigError(f"calibrate.landmarks.{name}: must be an integer >= {least}, got {v}")
+    if L.seed in (0, 1):
+        raise build.ConfigError(
+            f"calibrate.landmarks.seed: {L.seed} is the training or the evaluation seed; use another"
+        )
+    for stage in ("screen", "confirm"):
         f = getattr(k, stage)
         for name in ("one_step_states", "one_step_draws", "multi_step_states", "multi_step_draws"):
             v = getattr(f, name)
@@ -159,6 +183,8 @@ def calibrate(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     check(c)
     build.Training(OmegaConf.to_object(world_config(cfg, cal.TODAY)))  # the base config builds
     stage = c.calibrate.stage
+    if stage == "landmarks":
+        return landmarks(c, run_dir)
     fidelity = OmegaConf.to_container(cfg.calibrate[stage])
     worlds = candidates(c)
     out_dir = run_dir / "worlds"
@@ -200,8 +226,111 @@ def calibrate(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     return result
 
 
+def cli(values: dict[str, Any]) -> list[str]:
+    """Config values as Hydra command-line overrides: ``{"a.b": [1, 2]} -> ["a.b=[1, 2]"]``."""
+    return [f"{k}={json.dumps(v) if isinstance(v, list | tuple) else v}" for k, v in values.items()]
+
+
+def _script(name: str, args: list[str], out: Path) -> None:
+    """Run ``train/<name>.py args`` (its output in ``out``); a failure is one line with its last line."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w") as f:
+        p = subprocess.run([sys.executable, str(ROOT / "train" / f"{name}.py"), *args], stdout=f, stderr=f)
+    if p.returncode != 0:
+        last = (out.read_text().strip().splitlines() or ["(no output)"])[-1]
+        raise build.ConfigError(f"calibrate.landmarks: train/{name}.py failed ({out}): {last}")
+
+
+def landmarks(c: Any, run_dir: Path) -> dict[str, Any]:
+    """Stage 3 (Amendment 2): train one paper-scale one-step PSDP run per training landmark count in the
+    chosen world, score each learned policy on the same 10-landmark states, apply
+    :func:`torchslam.calibration.select_level`. Each level lives in ``L<NN>/{train,score}`` of
+    ``run_dir``; a level already scored is read back, a training run cut short is resumed."""
+    k = c.calibrate
+    if k.confirm_dir is None:
+        raise build.ConfigError("calibrate.confirm_dir: stage landmarks needs the stage-2 run directory")
+    path = Path(k.confirm_dir) / "confirm.json"
+    if not path.is_file():
+        raise build.ConfigError(f"calibrate.confirm_dir: no confirm.json in {k.confirm_dir}")
+    confirm = json.loads(path.read_text())
+    L = k.landmarks
+    world = cli(confirm["chosen_overrides"])
+    log.info("stage landmarks: world %s (%s), levels %s", confirm["chosen"], " ".join(world), L.levels)
+    rows: dict[str, dict[str, Any]] = {}
+    for level in L.levels:
+        d = run_dir.resolve() / f"L{level:02d}"
+        score = d / "score" / "bounds.json"
+        if not score.is_file():
+            t0 = time.perf_counter()
+            train = [*L.train, *world, f"world.num_landmarks={level}", "seed=0", "example_episodes=0"]
+            train += [f"hydra.run.dir={d / 'train'}"]
+            resume = ["resume=true"] if (d / "train" / "policy" / "manifest.json").is_file() else []
+            _script("psdp", train + resume, d / "train.out")
+            seconds = time.perf_counter() - t0
+            args = [*L.train, *world, f"world.num_landmarks={L.score_landmarks}", f"seed={L.seed}"]
+            args += [
+                f"bounds.states={L.states}",
+                f"bounds.draws={L.draws}",
+                f"bounds.checkpoint={d / 'train'}",
+            ]
+            _script("win_bounds", args + [f"hydra.run.dir={d / 'score'}"], d / "score.out")
+            (d / "train_seconds.json").write_text(json.dumps({"seconds": seconds}))
+        b = json.loads(score.read_text())
+        step = json.loads((d / "train" / "policy" / "manifest.json").read_text())["steps"]["1"]
+        rows[str(level)] = {
+            "level": level,
+            "pose": b["policy"],
+            "map": b["map"]["policy"],
+            "features_only_bound": b["features_only"],
+            "cv_policy_beats_hand_fraction": step.get("cv_policy_beats_hand_fraction"),
+            "policy_beats_hand_fraction": step.get("policy_beats_hand_fraction"),
+            "train_seconds": json.loads((d / "train_seconds.json").read_text())["seconds"],
+            "run": str(d / "train"),
+        }
+        log.info(
+            "L = %d: pose win %.3f, map win %.3f", level, rows[str(level)]["pose"], rows[str(level)]["map"]
+        )
+    pairs = L.states * L.draws
+    chosen, tied = cal.select_level({int(n): r["pose"] for n, r in rows.items()}, pairs, L.default)
+    return {
+        "stage": "landmarks",
+        "world": confirm["chosen"],
+        "world_overrides": confirm["chosen_overrides"],
+        "confirm_dir": k.confirm_dir,
+        "pairs": pairs,
+        "levels": rows,
+        "chosen": chosen,
+        "tied": tied,
+    }
+
+
+def landmarks_table(result: dict[str, Any]) -> str:
+    """Stage 3's table (Markdown)."""
+    out = [
+        f"world {result['world']}; every policy scored on the same {result['pairs']} (state, draw) pairs",
+        "",
+        "| training landmarks | pose win vs hand (10-landmark states) | map win | features-only bound "
+        "| cv win on its own training states | training wall [s] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in result["levels"].values():
+        mark = (
+            " **chosen**"
+            if r["level"] == result["chosen"]
+            else (" (tied)" if r["level"] in result["tied"] else "")
+        )
+        cv = r["cv_policy_beats_hand_fraction"]
+        out.append(
+            f"| {r['level']}{mark} | {r['pose']:.3f} | {r['map']:.3f} | {r['features_only_bound']:.3f} "
+            f"| {'-' if cv is None else f'{cv:.3f}'} | {r['train_seconds']:.0f} |"
+        )
+    return "\n".join(out)
+
+
 def frontier(result: dict[str, Any]) -> str:
     """The stage's table, best ``J`` first (Markdown)."""
+    if result["stage"] == "landmarks":
+        return landmarks_table(result)
     rows = result["worlds"]
     head = (
         "| world | changed from today | b_a (pose) | b_a' (map) | b_c (look-ahead) | J (se) | pose: oracle / "
@@ -247,7 +376,9 @@ def main(cfg: DictConfig) -> None:
     table = frontier(result)
     (run_dir / "frontier.md").write_text(table + "\n")
     log.info("calibration, stage %s (%s):\n%s", result["stage"], run_dir, table)
-    if "chosen" in result:
+    if result["stage"] == "landmarks":
+        log.info("chosen training landmark count: %d (tied: %s)", result["chosen"], result["tied"])
+    elif "chosen" in result:
         log.info(
             "chosen: %s, tied: %s; values %s", result["chosen"], result["tied"], result["chosen_overrides"]
         )

@@ -135,16 +135,31 @@ class FidelityConfig:
 
 
 @dataclass
+class LandmarksStageConfig:
+    """Stage 3 of the calibration: the training landmark count (docs/calibration.md, Amendment 2)."""
+
+    levels: list[int] = field(default_factory=lambda: [5, 10, 20])  # training world.num_landmarks levels
+    default: int = 10  # [-] the level tied levels fall back to (today's value)
+    score_landmarks: int = 10  # [-] landmarks of the states every level is scored on
+    seed: int = 4  # seed of the scoring states (never 0, 1, or the other stages' 2 and 3)
+    states: int = 400  # [-] N scoring states
+    draws: int = 8  # [-] R draws per state (all scored)
+    train: list[str] = field(default_factory=lambda: ["experiment=paper_one_step"])  # train/psdp.py overrides
+
+
+@dataclass
 class CalibrateConfig:
-    stage: str = "screen"  # "screen" (stage 1: the design and the anchors) or "confirm" (stage 2: the best)
+    stage: str = "screen"  # "screen" (stage 1), "confirm" (stage 2: the best) or "landmarks" (stage 3)
     worlds: int = 64  # [-] worlds of the Latin hypercube (stage 1)
     design_seed: int = 20261215  # numpy default_rng seed of the design
     horizon: int = 4  # [-] legs T of the multi-step bound
     top: int = 8  # [-] stage 2 re-scores the `top` worlds of stage 1
     screen_dir: str | None = None  # stage 2: the stage-1 run directory (holds screen.json)
+    confirm_dir: str | None = None  # stage 3: the stage-2 run directory (holds confirm.json)
     jobs: int = 2  # [-] worlds scored in parallel (processes, one torch thread each)
     screen: FidelityConfig = field(default_factory=FidelityConfig)
     confirm: FidelityConfig = field(default_factory=lambda: FidelityConfig(3, 400, 16, 200, 8))
+    landmarks: LandmarksStageConfig = field(default_factory=LandmarksStageConfig)
 
 
 @dataclass
