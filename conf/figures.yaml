@@ -6,11 +6,11 @@ defaults:
   - figures_schema
   - _self_
 
-figure: ???          # summary, c6, fig3, fig4 or timing
+figure: ???          # summary, c6, fig3, fig4, timing or claims
 run: null            # summary, c6: an evaluation run directory
 sweep: null          # fig3: an evaluation multirun directory
 checkpoint: null     # fig4: a PSDP run directory
-runs: []             # timing: PSDP run directories
+runs: []             # timing: PSDP run directories; claims: scripts/claims.sh output directories
 out: null            # the PNG to write
 dpi: 150
 title: ""

@@ -55,6 +55,14 @@ evaluate() {  # <run dir> [evaluate.py args]: skipped when its metrics.json exis
     [[ -f $dir/metrics.json ]] || "$py" train/evaluate.py "$@" "${eval_args[@]}" seed=1 "hydra.run.dir=$dir"
 }
 
+mkdir -p "$out"
+# the command that fills this directory, for the claims table (train/figures.py figure=claims)
+{
+    [[ -z ${EVAL_ARGS:-} ]] || printf 'EVAL_ARGS=%q ' "$EVAL_ARGS"
+    printf 'bash scripts/claims.sh %s %s' "$world" "$out"
+    [[ $# -eq 0 ]] || printf ' %q' "$@"
+    echo
+} >"$out/command.txt"
 train "$out/one_step" "$one" "$@"
 train "$out/four_step" "$four" "$@"
 # C1, C2 (Fig. 3): one leg, 300 trials per landmark count 5, 10, 20, 40 (the preset's sweep)
@@ -71,9 +79,24 @@ if [[ ! -f $out/c3/eval/4/metrics.json ]]; then
         "train_args=$(hydra_list "$@")" "eval_args=$(hydra_list "${eval_args[@]}")"
 fi
 
-"$py" train/figures.py figure=fig3 "sweep=$out/eval_fig3" "out=$out/fig3.png"
-"$py" train/figures.py figure=summary "run=$out/eval_fig5a" "out=$out/fig5a.png"
-"$py" train/figures.py figure=summary "run=$out/eval_fig5b" "out=$out/fig5b.png"
-"$py" train/figures.py figure=c6 "run=$out/eval_c6" "out=$out/c6.png"
-"$py" train/sweep_c3.py stage=collect "dir=$out/c3"
-echo "claims of world '$world': $out"
+stale() {  # <png> <inputs...>: true unless the png exists and is newer than every input
+    local png=$1 f
+    shift
+    [[ -f $png ]] || return 0
+    for f in "$@"; do [[ $f -nt $png ]] && return 0; done
+    return 1
+}
+if stale "$out/fig3.png" "$out"/eval_fig3/*/metrics.json; then
+    "$py" train/figures.py figure=fig3 "sweep=$out/eval_fig3" "out=$out/fig3.png"
+fi
+for f in fig5a fig5b; do
+    if stale "$out/$f.png" "$out/eval_$f/metrics.json"; then
+        "$py" train/figures.py figure=summary "run=$out/eval_$f" "out=$out/$f.png"
+    fi
+done
+if stale "$out/c6.png" "$out/eval_c6/metrics.json"; then
+    "$py" train/figures.py figure=c6 "run=$out/eval_c6" "out=$out/c6.png"
+fi
+# every claim's numbers and verdict, one line each (the claims table of docs/results.md, one column)
+"$py" train/figures.py figure=claims "runs=[$out]" "out=$out/claims.md"
+echo "claims of world '$world': $out (table: $out/claims.md)"

@@ -53,9 +53,19 @@ def test_every_claim_on_a_tiny_budget_and_a_rerun_skips(tmp_path):
     assert m["trials"] == 3 and "rl_vs_baseline" in m["comparisons"]
     assert len(list((tmp_path / "c3" / "eval").glob("*/metrics.json"))) == 5
     assert len(list((tmp_path / "eval_fig3").glob("*/metrics.json"))) == 4
+    command = (tmp_path / "command.txt").read_text().strip()
+    assert (
+        command == f"EVAL_ARGS=eval.trials=3 bash scripts/claims.sh short_range {tmp_path} {' '.join(tiny)}"
+    )
+    # the claims table of the directory: a cell for every claim, none missing, with the command
+    table = (tmp_path / "claims.md").read_text()
+    assert "(not run)" not in table and f"`{command}`" in table
+    assert len(table.strip().splitlines()) == 3 + 7
     # a second launch trains and evaluates nothing again
     stamp = (tmp_path / "eval_c6" / "metrics.json").stat().st_mtime_ns
+    drawn = {f: (tmp_path / f).stat().st_mtime_ns for f in ("fig3.png", "c6.png", "c3.png")}
     r = _run(["short_range", str(tmp_path), *tiny], env={"EVAL_ARGS": "eval.trials=3"}, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "already complete" in r.stdout + r.stderr
     assert (tmp_path / "eval_c6" / "metrics.json").stat().st_mtime_ns == stamp
+    assert {f: (tmp_path / f).stat().st_mtime_ns for f in drawn} == drawn  # figures not redrawn

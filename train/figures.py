@@ -8,6 +8,8 @@
     python train/figures.py figure=fig4 checkpoint=logs/paper/four_step seed=1 trial=0 \
         out=docs/figures/fig4.png                                                               # Fig. 4, C8
     python train/figures.py figure=timing runs=[logs/paper/one_step,logs/paper/four_step]       # C7
+    python train/figures.py figure=claims runs=[logs/claims/default,logs/claims/short_range] \
+        out=docs/claims_table.md                       # the claims table, one column per claims.sh directory
 
 ``fig3``, ``summary`` and ``c6`` only read ``metrics.json`` files and print the numbers they plot as a
 Markdown table. ``map_trace`` / ``map_sse`` are over all n landmarks (an unseen one at the world's prior),
@@ -254,7 +256,55 @@ def cmd_timing(args: SimpleNamespace) -> None:
         )
 
 
+def claims_runs(root: Path) -> Any:
+    """One world's ``scripts/claims.sh`` directory as a :class:`torchslam.claims.WorldRuns` (what is
+    missing stays empty)."""
+    from torchslam.claims import WorldRuns
+
+    if not root.is_dir():
+        raise build.ConfigError(f"worlds: no directory {root}")
+
+    def one(p: Path) -> dict[str, Any] | None:
+        return read_metrics(p) if p.is_file() else None
+
+    def manifest(p: Path) -> dict[str, Any] | None:
+        return json.loads(p.read_text()) if p.is_file() else None
+
+    fig3 = {}
+    for p in sorted((root / "eval_fig3").glob("*/metrics.json")):
+        m = read_metrics(p)
+        fig3[int(m["config"]["effective"]["world"]["num_landmarks"])] = m
+    return WorldRuns(
+        fig3=fig3,
+        fig5a=one(root / "eval_fig5a" / "metrics.json"),
+        fig5b=one(root / "eval_fig5b" / "metrics.json"),
+        c6=one(root / "eval_c6" / "metrics.json"),
+        c3=[read_metrics(p) for p in sorted((root / "c3" / "eval").glob("*/metrics.json"))],
+        one_step=manifest(root / "one_step" / "policy" / "manifest.json"),
+        four_step=manifest(root / "four_step" / "policy" / "manifest.json"),
+    )
+
+
+def cmd_claims(args: SimpleNamespace) -> None:
+    """The claims table of docs/results.md from one ``scripts/claims.sh`` directory per world."""
+    from torchslam.claims import table
+
+    runs, commands = {}, {}
+    for d in args.runs:
+        if d.name in runs:
+            raise build.ConfigError(f"runs: two directories named {d.name!r}: the columns are named by them")
+        runs[d.name] = claims_runs(d)
+        cmd = d / "command.txt"  # written by claims.sh
+        commands[d.name] = cmd.read_text().strip() if cmd.is_file() else "(unknown: no command.txt)"
+    text = table(runs, commands)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+
+
 FIGURES = {"summary": "run", "c6": "run", "fig3": "sweep", "fig4": "checkpoint", "timing": "runs"}
+FIGURES["claims"] = "runs"
 
 
 def draw(cfg: DictConfig) -> None:
@@ -265,7 +315,7 @@ def draw(cfg: DictConfig) -> None:
     need = FIGURES[c.figure]
     if not getattr(c, need):
         raise build.ConfigError(f"{need}: required for figure={c.figure}")
-    if c.figure != "timing" and not c.out:
+    if c.figure not in ("timing", "claims") and not c.out:
         raise build.ConfigError(
             f"out: required for figure={c.figure} (a PNG, e.g. docs/figures/{c.figure}.png)"
         )
@@ -275,10 +325,10 @@ def draw(cfg: DictConfig) -> None:
 
     args = SimpleNamespace(**vars(c))
     args.run, args.checkpoint, args.out = path(c.run), path(c.checkpoint), path(c.out)
-    args.runs = [path(p) for p in c.runs] if c.figure == "timing" else path(c.sweep)
-    {"summary": cmd_summary, "c6": cmd_c6, "fig3": cmd_fig3, "fig4": cmd_fig4, "timing": cmd_timing}[
-        c.figure
-    ](args)
+    args.runs = [path(p) for p in c.runs] if c.figure in ("timing", "claims") else path(c.sweep)
+    cmds = {"summary": cmd_summary, "c6": cmd_c6, "fig3": cmd_fig3, "fig4": cmd_fig4, "timing": cmd_timing}
+    cmds["claims"] = cmd_claims
+    cmds[c.figure](args)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="figures")

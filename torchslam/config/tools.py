@@ -78,12 +78,14 @@ class AggregateConfig:
 class FiguresConfig:
     """Top level of ``conf/figures.yaml``: which figure, and the inputs it reads."""
 
-    figure: str = MISSING  # summary, c6, fig3, fig4 or timing
+    figure: str = MISSING  # summary, c6, fig3, fig4, timing or claims
     run: str | None = None  # summary, c6: an evaluation run directory
     sweep: str | None = None  # fig3: an evaluation multirun (its hydra.sweep.dir)
     checkpoint: str | None = None  # fig4: a PSDP run directory
-    runs: list[str] = field(default_factory=list)  # timing: PSDP run directories
-    out: str | None = None  # the PNG to write (not for timing)
+    # timing: PSDP run directories; claims: scripts/claims.sh output directories (a column each, named by
+    # the directory)
+    runs: list[str] = field(default_factory=list)
+    out: str | None = None  # the PNG to write (not for timing; claims: an optional .md)
     dpi: int = 150
     title: str = ""
     comparison: str | None = None  # summary, c6: e.g. rl_vs_hand (default: the first)
