@@ -25,7 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "psdp", "bounds", "calibration"),
     ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator
-    ("evaluation",),
+    ("evaluation", "claims"),  # claims: the claims table from evaluation metrics (no I/O)
     ("runs",),  # listed before it exists: an absent entry is simply unused
     ("config",),
     ("plotting",),
