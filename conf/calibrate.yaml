@@ -3,16 +3,17 @@
 #   python train/calibrate.py                                    # stage 1: 64 design worlds + 2 anchors
 #   python train/calibrate.py calibrate.stage=confirm calibrate.screen_dir=logs/calibrate/<stage-1 run>
 #   python train/calibrate.py calibrate.stage=landmarks calibrate.confirm_dir=logs/calibrate/<stage-2 run>
-# Every candidate world is the config below (today's defaults) with the family's values replaced.
+# Every candidate world is the config below with the family's values replaced: the pre-calibration world
+# (the short_range groups: docs/calibration.md's "today"), whatever the defaults are now.
 defaults:
   - calibrate_schema
   - _self_
   - policy: svm
   - world: default
-  - noise: default
-  - sensor: default
-  - controller: default
-  - actions: default
+  - noise: short_range
+  - sensor: short_range
+  - controller: short_range
+  - actions: short_range
   - filter: default
 
 num_threads: 1       # per worker process

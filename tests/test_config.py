@@ -189,6 +189,18 @@ def test_short_range_presets_restore_the_pre_calibration_world(compose_config):
         for key, value in cal.overrides(cal.TODAY).items():
             got = OmegaConf.select(v, key)
             assert (list(got) if not isinstance(got, str | float | int) else got) == value, key
+    # the full-range variants: the pre-calibration world with every landmark in range and a noisy sensor
+    full = {**cal.TODAY, **cal.ANCHORS["full_range"]}
+    for name in ("full_range_one_step", "full_range_four_step"):
+        v = compose_config("psdp", [f"experiment={name}"])
+        for key, value in cal.overrides(full).items():
+            got = OmegaConf.select(v, key)
+            assert (list(got) if not isinstance(got, str | float | int) else got) == value, (name, key)
+    # the calibration starts every candidate from the pre-calibration world, whatever the defaults
+    c = compose_config("calibrate")
+    for key, value in cal.overrides(cal.TODAY).items():
+        got = OmegaConf.select(c, key)
+        assert (list(got) if not isinstance(got, str | float | int) else got) == value, key
     # the group presets alone give the same groups
     groups = ["sensor=short_range", "noise=short_range", "controller=short_range", "actions=short_range"]
     g = compose_config("psdp", groups)
