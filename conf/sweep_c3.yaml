@@ -8,7 +8,7 @@ defaults:
 stage: all                        # train, evaluate, collect or all
 dir: logs/c3                      # root of the sweep
 sigma_theta: "0.01,0.03,0.1,0.3,1.0"   # [rad/rad] the training noise values (a Hydra sweep)
-sigma_trans: "0.05"               # [m/m]
+sigma_trans: null                 # [m/m] comma-separated; null: the training world's own (0.05 short-range)
 train_preset: paper_one_step      # training preset (conf/experiment/)
 seed: 1                           # eval seed
 train_args: []                    # extra overrides for train/psdp.py, e.g. ['psdp.m1=100']

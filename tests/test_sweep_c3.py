@@ -18,6 +18,9 @@ def test_dry_run_prints_the_two_multiruns(compose_config, tmp_path, capsys):
     train, evaluate = capsys.readouterr().out.strip().splitlines()
     assert "train/psdp.py -m experiment=paper_one_step noise.sigma_theta=0.01,0.03,0.1,0.3,1.0" in train
     assert f"hydra.sweep.dir={tmp_path}/train" in train and train.endswith("psdp.m1=10")
+    assert "noise.sigma_trans" not in train  # the training world's own translation noise
+    sweep_c3.sweep(compose_config("sweep_c3", [f"dir={tmp_path}", "dry_run=true", "sigma_trans='0.01,0.05'"]))
+    assert "noise.sigma_theta=0.01,0.03,0.1,0.3,1.0 noise.sigma_trans=0.01,0.05" in capsys.readouterr().out
     assert (
         "train/evaluate.py -m eval_experiment=c3" in evaluate
         and f"hydra.sweep.dir={tmp_path}/eval" in evaluate

@@ -8,7 +8,8 @@ Three stages, each a Hydra multirun of the real scripts (``dry_run=true`` prints
     python train/sweep_c3.py stage=collect  dir=logs/paper/c3 out=docs/figures/c3.png
     python train/sweep_c3.py stage=all      dir=logs/paper/c3 out=docs/figures/c3.png
 
-``train`` runs ``train/psdp.py -m experiment=paper_one_step noise.sigma_theta=... noise.sigma_trans=...``
+``train`` runs ``train/psdp.py -m experiment=paper_one_step noise.sigma_theta=...`` (and
+``noise.sigma_trans=...`` when ``sigma_trans`` is set; by default the training world's own value)
 into ``<dir>/train/<job>``; ``evaluate`` runs ``train/evaluate.py -m eval_experiment=c3
 checkpoint=<dir>/train/0,<dir>/train/1,...`` into ``<dir>/eval/<job>`` (the noise of every evaluation is
 inherited from its checkpoint); ``collect`` reads ``<dir>/eval/*/metrics.json`` and plots
@@ -44,7 +45,7 @@ def train_command(c: SweepC3Config, root: Path) -> list[str]:
         "-m",
         f"experiment={c.train_preset}",
         f"noise.sigma_theta={c.sigma_theta}",
-        f"noise.sigma_trans={c.sigma_trans}",
+        *([] if c.sigma_trans is None else [f"noise.sigma_trans={c.sigma_trans}"]),
         f"hydra.sweep.dir={root / 'train'}",
         "hydra.sweep.subdir=${hydra.job.num}",
         *c.train_args,

@@ -52,7 +52,7 @@ class SweepC3Config:
     stage: str = "all"  # train, evaluate, collect or all
     dir: str = "logs/c3"  # root of the sweep: <dir>/train/<job>, <dir>/eval/<job>
     sigma_theta: str = "0.01,0.03,0.1,0.3,1.0"  # [rad/rad] comma-separated (a Hydra sweep)
-    sigma_trans: str = "0.05"  # [m/m] comma-separated
+    sigma_trans: str | None = None  # [m/m] comma-separated; null: the training world's own value
     # training preset (conf/experiment/); not named `experiment`: Hydra would read that as the config group
     train_preset: str = "paper_one_step"
     seed: int = 1  # eval seed (differs from the training seed 0)
