@@ -65,6 +65,8 @@ def load_log(cfg: ReplayConfig) -> SlamLog:
             max_period=ds.max_period,
             odometry_delay=ds.odometry_delay,
             odometry_scale=list(ds.odometry_scale),
+            odometry_turn_slowdown=ds.odometry_turn_slowdown,
+            odometry_drift=ds.odometry_drift,
             initial_pose_std=list(ds.initial_pose_std),
             unknown_barcode=ds.unknown_barcode,
             clip_to_groundtruth=ds.clip_to_groundtruth,

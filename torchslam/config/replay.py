@@ -64,6 +64,8 @@ class MrclamDatasetConfig(DatasetConfig):
     max_period: float = 0.1  # [s] longest control period
     odometry_delay: float = 0.0  # [s] the robot executes a logged velocity this much later
     odometry_scale: list[float] = field(default_factory=lambda: [1.0, 1.0])  # on the logged (v, omega)
+    odometry_turn_slowdown: float = 0.0  # [m/rad] forward speed lost per rad/s of logged turn rate
+    odometry_drift: float = 0.0  # [rad/m] heading change per metre driven that the log does not show
     initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
     unknown_barcode: str = "error"  # "error" refuses, "skip" skips readings of barcodes not in Barcodes.dat
     clip_to_groundtruth: bool = True

@@ -70,7 +70,14 @@ import numpy as np
 
 from .log import LogFormatError, SlamLog
 
-__all__ = ["load_mrclam", "read_table", "same_time_rows"]
+__all__ = [
+    "executed_velocities",
+    "load_mrclam",
+    "read_groundtruth",
+    "read_odometry",
+    "read_table",
+    "same_time_rows",
+]
 
 NUM_ROBOTS = 5  # subjects 1..5 are robots in every MRCLAM dataset
 
@@ -210,6 +217,29 @@ def _merge_groundtruth(gt: np.ndarray, group: np.ndarray) -> np.ndarray:
     return out
 
 
+def read_odometry(path: str | Path) -> tuple[np.ndarray, dict]:
+    """``RobotN_Odometry.dat`` as ``(N, 3)`` rows ``(time [s], v [m/s], omega [rad/s])``, exact duplicates
+    dropped (rows at one time with other values stay: each is held until the next row), and its counts."""
+    odo, lines = read_table(
+        path, ("time", "forward velocity", "angular velocity"), time_order="nondecreasing"
+    )
+    dup, same, _ = same_time_rows(odo, lines)
+    counts = _file_counts(lines, dup, same, "held for a zero-length interval (the last row at a time holds)")
+    return odo[~dup], counts
+
+
+def read_groundtruth(path: str | Path) -> tuple[np.ndarray, dict]:
+    """``RobotN_Groundtruth.dat`` as ``(N, 4)`` rows ``(time [s], x [m], y [m], theta [rad])``, one per
+    time (duplicates dropped, other rows at one time merged into their mean pose), and its counts."""
+    gt, lines = read_table(path, ("time", "x", "y", "orientation"), time_order="nondecreasing")
+    dup, same, _ = same_time_rows(gt, lines)
+    counts = _file_counts(lines, dup, same, "merged into their mean pose (circular mean of the heading)")
+    gt = gt[~dup]
+    if same.any():
+        gt = _merge_groundtruth(gt, same_time_rows(gt, lines[~dup])[2])
+    return gt, counts
+
+
 def _robot_number(robot: str) -> int:
     m = re.fullmatch(r"Robot([1-9][0-9]*)", robot)
     if m is None or not 1 <= int(m.group(1)) <= NUM_ROBOTS:
@@ -241,6 +271,39 @@ def _interp_poses(t: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return out
 
 
+def executed_velocities(
+    commanded: np.ndarray,
+    *,
+    scale: Sequence[float] = (1.0, 1.0),
+    turn_slowdown: float = 0.0,
+    drift: float = 0.0,
+) -> np.ndarray:
+    r"""The velocities an MRCLAM robot executes for the logged (commanded) ones.
+
+    .. math::
+
+        v' = \begin{cases} \max(0,\ s_v v - k |\omega|) & v > 0 \\ s_v v & v \le 0 \end{cases}
+        \qquad \omega' = s_\omega \omega + c\, v'
+
+    MRCLAM logs the commanded velocities. Against Vicon, an arc commanded at ``(0.086 m/s, +-0.40 rad/s)``
+    is driven at about ``(0.050, +-0.39)`` (the forward speed drops by ``k |omega|``, ``k ~ 0.09 m/rad``,
+    on all five shared logs), a straight line at the logged speed, and a robot commanded straight turns
+    slowly clockwise (``c ~ -0.04 rad/m``); ``docs/replay.md`` has the measurements and
+    :func:`torchslam.datasets.mrclam_odometry.fit_odometry_model` fits ``s_v, s_w, k, c``.
+
+    Args:
+        commanded: ``(N, 2)`` logged ``(v [m/s], omega [rad/s])``.
+        scale: ``(s_v, s_w)``; turn_slowdown: ``k`` [m/rad]; drift: ``c`` [rad/m].
+
+    Returns:
+        ``(N, 2)`` executed ``(v', omega')``.
+    """
+    v, w = commanded[:, 0], commanded[:, 1]
+    s_v, s_w = float(scale[0]), float(scale[1])
+    v_exec = np.where(v > 0, np.maximum(0.0, s_v * v - turn_slowdown * np.abs(w)), s_v * v)
+    return np.stack((v_exec, s_w * w + drift * v_exec), axis=-1)
+
+
 def load_mrclam(
     path: str | Path,
     robot: str = "Robot1",
@@ -248,6 +311,8 @@ def load_mrclam(
     max_period: float = 0.1,
     odometry_delay: float = 0.0,
     odometry_scale: Sequence[float] = (1.0, 1.0),
+    odometry_turn_slowdown: float = 0.0,
+    odometry_drift: float = 0.0,
     initial_pose_std: Sequence[float] = (0.01, 0.01, 0.01),
     unknown_barcode: str = "error",
     clip_to_groundtruth: bool = True,
@@ -260,8 +325,10 @@ def load_mrclam(
         max_period: longest control period [s] (see the module docstring).
         odometry_delay: the robot executes a logged velocity this much later [s] (odometry times are
             shifted by it; MRCLAM logs commanded velocities).
-        odometry_scale: ``(2,)`` factors on the logged forward and angular velocity (an odometry
-            calibration: the MRCLAM robots cover less distance and turn less than they log).
+        odometry_scale: ``(2,)`` factors ``(s_v, s_w)`` on the logged forward and angular velocity.
+        odometry_turn_slowdown: ``k`` [m/rad]: the forward speed lost per rad/s of logged turn rate
+            while driving forward (:func:`executed_velocities`).
+        odometry_drift: ``c`` [rad/m]: heading change per metre driven that the log does not show.
         initial_pose_std: ``(3,)`` std of the initial pose (x [m], y [m], theta [rad]); the initial mean is
             the ground truth interpolated at ``t_0``.
         unknown_barcode: ``"error"`` (refuse) or ``"skip"`` readings of barcodes missing from
@@ -280,6 +347,12 @@ def load_mrclam(
         raise ValueError(f"unknown_barcode: expected 'error' or 'skip', got {unknown_barcode!r}")
     if not math.isfinite(odometry_delay):
         raise ValueError(f"odometry_delay: must be finite [s], got {odometry_delay}")
+    for name, value in (
+        ("odometry_turn_slowdown", odometry_turn_slowdown),
+        ("odometry_drift", odometry_drift),
+    ):
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: must be finite, got {value}")
     if not max_period > 0:
         raise ValueError(f"max_period: must be > 0 [s], got {max_period}")
     scale = np.asarray(odometry_scale, dtype=np.float64)
@@ -337,26 +410,12 @@ def load_mrclam(
     # 3. time series; rows at one time: exact duplicates dropped, the others by the rule of the module
     # docstring (odometry: zero-length hold, ground truth: mean, measurements: all kept); counted per file
     file_info: dict[str, dict] = {}
-    odo, odo_lines = read_table(
-        files["odometry"], ("time", "forward velocity", "angular velocity"), time_order="nondecreasing"
-    )
-    dup, same, _ = same_time_rows(odo, odo_lines)
-    file_info[files["odometry"].name] = _file_counts(
-        odo_lines, dup, same, "held for a zero-length interval (the last row at a time holds)"
-    )
-    odo = odo[~dup]
+    odo, file_info[files["odometry"].name] = read_odometry(files["odometry"])
     odo[:, 0] += odometry_delay
-    odo[:, 1:] *= scale
-    gt, gt_lines = read_table(
-        files["groundtruth"], ("time", "x", "y", "orientation"), time_order="nondecreasing"
+    odo[:, 1:] = executed_velocities(
+        odo[:, 1:], scale=scale, turn_slowdown=odometry_turn_slowdown, drift=odometry_drift
     )
-    dup, same, _ = same_time_rows(gt, gt_lines)
-    file_info[files["groundtruth"].name] = _file_counts(
-        gt_lines, dup, same, "merged into their mean pose (circular mean of the heading)"
-    )
-    gt = gt[~dup]
-    if same.any():
-        gt = _merge_groundtruth(gt, same_time_rows(gt, gt_lines[~dup])[2])
+    gt, file_info[files["groundtruth"].name] = read_groundtruth(files["groundtruth"])
     meas, meas_lines = read_table(
         files["measurement"],
         ("time", "barcode", "range", "bearing"),
@@ -432,6 +491,8 @@ def load_mrclam(
         "max_period_s": float(max_period),
         "odometry_delay_s": float(odometry_delay),
         "odometry_scale": scale.tolist(),
+        "odometry_turn_slowdown": float(odometry_turn_slowdown),
+        "odometry_drift": float(odometry_drift),
         "odometry_samples": int(odo.shape[0]),
         "groundtruth_samples": int(gt.shape[0]),
         "measurements_in_file": meas_rows,

@@ -1,0 +1,169 @@
+"""What the MRCLAM logs say against Vicon: odometry execution, reading residuals, and an estimate's map rotation.
+
+    .venv/bin/python scripts/mrclam_diagnostics.py                        # the five shared logs
+    .venv/bin/python scripts/mrclam_diagnostics.py --estimates logs/replay_table/*/   # + map rotation of runs
+
+Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute their commands"):
+
+1. the execution model (:mod:`torchslam.datasets.mrclam_odometry`) fitted on each log alone and on all;
+2. commanded -> executed velocity for the commands held longest (constant-command stretches of at least
+   0.8 s, the first 0.3 s after the 0.2 s delay left out, path length and heading change from Vicon);
+3. the readings against the true pose (Vicon interpolated at the reading time) and the true landmark:
+   range and bearing residuals, robust std (1.4826 MAD), outliers, and the bearing residual with the
+   reading times shifted;
+4. with ``--estimates``: for each run directory's ``estimate.npz``, the rigid transform that best aligns
+   its map to the true one (rotation angle), and its landmark and pose RMSE before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from torchslam.datasets.mrclam import read_table
+from torchslam.datasets.mrclam_odometry import fit_odometry_model, read_log
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mrclam"
+LOGS = [("dataset6", "Robot1"), ("dataset6", "Robot2"), ("dataset6", "Robot4"), ("dataset7", "Robot1"),
+        ("dataset7", "Robot3")]  # fmt: skip
+DELAY = 0.2  # [s] the fitted delay on every log
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def fits(roots: list[tuple[Path, str]]) -> str:
+    out = ["| fitted on | delay [s] | s_v | s_w | k [m/rad] | c [rad/m] | rms distance / heading per 5 s |"]
+    out.append("| --- | --- | --- | --- | --- | --- | --- |")
+    for name, logs in [*((f"{p.name} {r}", [(p, r)]) for p, r in roots), ("all five", roots)]:
+        f = fit_odometry_model(logs)
+        out.append(
+            f"| {name} | {f.delay:.2f} | {f.scale[0]:.3f} | {f.scale[1]:.3f} | {f.turn_slowdown:.4f} | "
+            f"{f.drift:.4f} | {f.rms_trans:.4f} m / {f.rms_theta:.4f} rad |"
+        )
+    return "\n".join(out)
+
+
+def commands(roots: list[tuple[Path, str]], top: int = 6) -> str:
+    held: dict[tuple[float, float], list[tuple[float, float, float]]] = {}
+    for p, r in roots:
+        odo, gt = read_log(p, r)
+        th = np.unwrap(gt[:, 3])
+        change = np.flatnonzero(np.any(np.diff(odo[:, 1:], axis=0) != 0, axis=1)) + 1
+        for s, e in zip(np.r_[0, change], np.r_[change, len(odo) - 1]):
+            ta, tb = odo[s, 0] + DELAY + 0.3, odo[e, 0] + DELAY
+            if tb - ta < 0.5 or ta < gt[0, 0] or tb > gt[-1, 0]:
+                continue
+            i, j = np.searchsorted(gt[:, 0], [ta, tb])
+            if j - i < 5 or np.diff(gt[max(i - 1, 0) : j + 1, 0]).max() > 0.1:
+                continue
+            fine = np.linspace(ta, tb, max(2, int((tb - ta) / 0.1) + 1))
+            h = np.interp(fine, gt[:, 0], th)
+            dx, dy = (
+                np.diff(np.interp(fine, gt[:, 0], gt[:, 1])),
+                np.diff(np.interp(fine, gt[:, 0], gt[:, 2])),
+            )
+            mid = h[:-1] + 0.5 * np.diff(h)
+            dist = np.sum(dx * np.cos(mid) + dy * np.sin(mid))
+            key = (round(float(odo[s, 1]), 3), round(float(odo[s, 2]), 3))
+            held.setdefault(key, []).append((dist / (tb - ta), (h[-1] - h[0]) / (tb - ta), tb - ta))
+    out = ["| commanded v [m/s], ω [rad/s] | executed v, ω (median) | stretches | seconds |"]
+    out.append("| --- | --- | --- | --- |")
+    for key in sorted(held, key=lambda k: -sum(x[2] for x in held[k]))[:top]:
+        a = np.array(held[key])
+        out.append(
+            f"| {key[0]:.3f}, {key[1]:+.3f} | {np.median(a[:, 0]):.4f}, {np.median(a[:, 1]):+.4f} | "
+            f"{len(a)} | {a[:, 2].sum():.0f} |"
+        )
+    return "\n".join(out)
+
+
+def _residuals(me: np.ndarray, xy: np.ndarray, gt: np.ndarray, shift: float) -> tuple[np.ndarray, np.ndarray]:
+    """Range and bearing residuals of readings ``me`` of landmarks ``xy``, the truth taken ``shift`` s later."""
+    t = me[:, 0] + shift
+    x, y, h = (np.interp(t, gt[:, 0], c) for c in (gt[:, 1], gt[:, 2], np.unwrap(gt[:, 3])))
+    rng, brg = np.hypot(xy[:, 0] - x, xy[:, 1] - y), np.arctan2(xy[:, 1] - y, xy[:, 0] - x) - h
+    return me[:, 2] - rng, _wrap(me[:, 3] - brg)
+
+
+def readings(roots: list[tuple[Path, str]]) -> str:
+    out = [
+        "| log | readings | range residual mean / std / robust std [m] | > 0.5 m | "
+        "bearing mean / std / robust std [rad] | > 0.1 rad | bearing rms, times -0.1 / 0 / +0.1 s |"
+    ]
+    out.append("| --- | --- | --- | --- | --- | --- | --- |")
+    for p, r in roots:
+        _, gt = read_log(p, r)
+        me, _ = read_table(p / f"{r}_Measurement.dat", ("t", "barcode", "range", "bearing"))
+        sub = {int(b): int(s) for s, b in read_table(p / "Barcodes.dat", ("s", "b"))[0]}
+        lm = {
+            int(x[0]): x[1:3]
+            for x in read_table(p / "Landmark_Groundtruth.dat", ("s", "x", "y", "sx", "sy"))[0]
+        }
+        ok = (
+            np.array([sub.get(int(b), 0) in lm for b in me[:, 1]])
+            & (me[:, 0] > gt[0, 0])
+            & (me[:, 0] < gt[-1, 0])
+        )
+        me = me[ok]
+        k = np.searchsorted(gt[:, 0], me[:, 0])
+        me = me[gt[k, 0] - gt[k - 1, 0] < 0.1]  # Vicon without a gap around the reading
+        xy = np.array([lm[sub[int(b)]] for b in me[:, 1]])
+
+        er, eb = _residuals(me, xy, gt, 0.0)
+        rob = [1.4826 * np.median(np.abs(e - np.median(e))) for e in (er, eb)]
+        shifted = [np.sqrt(np.mean(_residuals(me, xy, gt, s)[1] ** 2)) for s in (-0.1, 0.0, 0.1)]
+        out.append(
+            f"| {p.name} {r} | {len(me)} | {er.mean():+.3f} / {er.std():.3f} / {rob[0]:.3f} | "
+            f"{np.mean(np.abs(er) > 0.5):.1%} | {eb.mean():+.4f} / {eb.std():.4f} / {rob[1]:.4f} | "
+            f"{np.mean(np.abs(eb) > 0.1):.1%} | " + " / ".join(f"{v:.4f}" for v in shifted) + " |"
+        )
+    return "\n".join(out)
+
+
+def _rms(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, 1))))
+
+
+def rotations(dirs: list[Path]) -> str:
+    out = ["| run | map rotation [rad] | landmark RMSE raw / aligned [m] | pose RMSE raw / map-aligned [m] |"]
+    out.append("| --- | --- | --- | --- |")
+    for d in dirs:
+        e = np.load(d / "estimate.npz")
+        lmk = e["landmarks"] if "landmarks" in e else e["final_mean"][3:].reshape(-1, 2)
+        ok = e["initialized"] & np.isfinite(e["true_landmarks"]).all(1)
+        A, B = lmk[ok], e["true_landmarks"][ok]
+        ma, mb = A.mean(0), B.mean(0)
+        U, _, Vt = np.linalg.svd((A - ma).T @ (B - mb))
+        D = np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+        R = Vt.T @ D @ U.T
+        tp, P = e["true_poses"][:, :2], e["poses"][:, :2]
+        A2, P2 = (R @ (A - ma).T).T + mb, (R @ (P - ma).T).T + mb
+        out.append(
+            f"| {d.name} | {np.arctan2(R[1, 0], R[0, 0]):+.3f} | {_rms(A, B):.3f} / {_rms(A2, B):.3f} | "
+            f"{_rms(P, tp):.3f} / {_rms(P2, tp):.3f} |"
+        )
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--root", type=Path, default=SHARED, help="folder holding dataset6/, dataset7/")
+    ap.add_argument("--estimates", type=Path, nargs="*", default=[], help="replay run directories")
+    a = ap.parse_args()
+    roots = [(a.root / d, r) for d, r in LOGS]
+    missing = [str(p) for p, _ in roots if not p.is_dir()]
+    if missing:
+        raise SystemExit(f"error: --root: dataset folder not found: {missing[0]}")
+    print("Execution model fitted per log:\n\n" + fits(roots) + "\n")
+    print("Commanded -> executed, the commands held longest (all five logs):\n\n" + commands(roots) + "\n")
+    print("Readings against Vicon:\n\n" + readings(roots) + "\n")
+    if a.estimates:
+        print("Map rotation of the estimates:\n\n" + rotations(a.estimates) + "\n")
+
+
+if __name__ == "__main__":
+    main()
