@@ -4,8 +4,9 @@ The numerical core of ``train/replay_lolo.py`` (protocol and results: ``docs/rep
 is a dict of replay settings (:data:`SEARCH_SPACE` names them); :func:`score_candidates` replays many
 candidates at once on each log (one batched filter per log and loading group, :func:`batch_filter`) and
 returns their errors; :func:`objective` and :func:`select` implement the selection rule, and
-:func:`leave_one_log_out` the protocol. Nothing here reads files: the caller passes a loader
-``load(log_index, odometry_delay, max_period) -> SlamLog``.
+:func:`leave_one_log_out` the protocol. Nothing here reads files: the caller passes, per fold, a loader
+``load(log_index, max_period) -> SlamLog`` (the logs converted with what that fold fitted on its training
+logs: the odometry model of :mod:`torchslam.datasets.mrclam_odometry`, amendment 2 of docs/replay.md).
 
 Example:
     >>> import numpy as np
@@ -56,13 +57,11 @@ SEARCH_SPACE: dict[str, tuple[str, Any]] = {
     "motion.floor_theta": ("log", (1e-3, 5e-2)),  # [rad] per control step
     "sensor.sigma_range": ("log", (0.05, 1.0)),  # [m]
     "sensor.sigma_bearing": ("log", (0.005, 0.2)),  # [rad]
-    "odometry_scale_trans": ("uniform", (0.80, 1.05)),  # factor on the logged forward velocity
-    "odometry_scale_theta": ("uniform", (0.85, 1.05)),  # factor on the logged angular velocity
-    "odometry_delay": ("choice", (0.1, 0.2, 0.3)),  # [s]
-    "max_period": ("choice", (0.1, 0.2)),  # [s]
+    "max_period": ("choice", (0.1,)),  # [s] (0.1 or 0.2 until amendment 2; every fold of run 3 chose 0.1)
     "gate_prob": ("choice", (None, 0.999, 0.99999)),  # chi-square(2) gate; None: off
 }
-LOADING = ("odometry_delay", "max_period")  # the settings that change the log itself
+LOADING = ("max_period",)  # the settings that change the log itself
+# (amendment 2: the odometry scale and delay left the search; each fold fits the odometry model instead)
 METRICS = ("pose_rmse_m", "landmark_rmse_m", "pose_nees_mean", "heading_rmse_rad")
 
 
@@ -91,11 +90,13 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, Tensor]
     """One batched filter for ``B = len(candidates)`` candidates, and their ``(B, 2)`` control scales.
 
     Filter ``b`` has candidate ``b``'s motion and sensor noise and gate (the torch backend: the compiled
-    kernels take one noise value). The loading settings (:data:`LOADING`) must be the same for all.
+    kernels take one noise value), and control scales ``odometry_scale_trans``, ``odometry_scale_theta``
+    where the candidate has them (1 otherwise). The loading settings (:data:`LOADING`) must be the same
+    for all.
     """
 
-    def col(key: str) -> Tensor:
-        return torch.tensor([float(c[key]) for c in candidates], dtype=torch.float64)
+    def col(key: str, default: float | None = None) -> Tensor:
+        return torch.tensor([float(c.get(key, default)) for c in candidates], dtype=torch.float64)
 
     motion = BatchMotionModel(
         *(col(f"motion.{k}") for k in ("sigma_trans", "sigma_theta", "floor_trans", "floor_theta"))
@@ -107,7 +108,7 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, Tensor]
         [math.inf if c["gate_prob"] is None else -2.0 * math.log(1.0 - c["gate_prob"]) for c in candidates],
         dtype=torch.float64,
     )
-    scale = torch.stack((col("odometry_scale_trans"), col("odometry_scale_theta")), -1)
+    scale = torch.stack((col("odometry_scale_trans", 1.0), col("odometry_scale_theta", 1.0)), -1)
     return ekf, scale
 
 
@@ -172,7 +173,7 @@ def _score_chunk(task: tuple[tuple, int, list[int]]) -> tuple[list[int], int, np
 
 def score_candidates(
     candidates: Sequence[dict[str, Any]],
-    load: Callable[[int, float, float], SlamLog],
+    load: Callable[..., SlamLog],
     num_logs: int,
     *,
     chunk: int = 128,
@@ -183,7 +184,7 @@ def score_candidates(
 
     Args:
         candidates: ``N`` candidates (keys of :data:`SEARCH_SPACE`).
-        load: ``load(i, odometry_delay, max_period)`` -> log ``i`` loaded with those settings.
+        load: ``load(i, *[candidate[k] for k in LOADING])`` -> log ``i`` loaded with those settings.
         num_logs: ``K``.
         chunk: most filters per batched replay.
         workers: processes (forked, one torch thread each) sharing the batched replays.
@@ -246,7 +247,7 @@ def select(scores: np.ndarray, logs: Sequence[int], among: Sequence[int] | None 
 
 def leave_one_log_out(
     stage1: Sequence[dict[str, Any]],
-    load: Callable[[int, float, float], SlamLog],
+    loader: Callable[[tuple[int, ...]], Callable[..., SlamLog]],
     num_logs: int,
     *,
     neighbours: int,
@@ -257,29 +258,37 @@ def leave_one_log_out(
 ) -> dict[str, Any]:
     """The two-stage protocol of ``docs/replay.md`` for every fold and for all logs together.
 
-    Stage 1 scores ``stage1`` on every log. For each fold (held-out log ``i``: trained on the others) and
-    for the fold "all" (trained on every log), stage 2 scores ``neighbours`` :func:`perturb` neighbours of
-    the stage-1 winner on the training logs (seed ``seed + fold``); the fold's choice is the winner of
-    stage 1 and its own neighbours, scored on the held-out log. Every candidate is scored on every log
-    (the held-out score is read, never used to choose).
+    For each fold (held-out log ``i``: trained on the others) and for the fold "all" (trained on every
+    log), ``loader(train)`` gives the loader of the logs converted with what was fitted on the training
+    logs ``train`` alone; stage 1 scores ``stage1`` on every log so converted, stage 2 ``neighbours``
+    :func:`perturb` neighbours of the stage-1 winner (seed ``seed + fold``), and the fold's choice is the
+    winner of stage 1 and its own neighbours on the training logs. The held-out log is scored too (read,
+    never used to choose).
 
     Returns:
-        ``{"candidates": [...], "scores": (N, K, M) array, "folds": [{"held_out", "stage1", "choice"}]}``
-        with candidate indices into ``candidates`` (the last fold is "all", ``held_out=None``).
+        ``{"folds": [{"held_out", "train", "candidates", "scores" (N_f, K, M), "stage1", "choice"}]}``,
+        indices into the fold's own ``candidates`` (its stage 1, then its neighbours); the last fold is
+        "all" (``held_out=None``).
     """
-    candidates = list(stage1)
     kw = {"chunk": chunk, "workers": workers, "progress": progress}
-    scores = score_candidates(candidates, load, num_logs, **kw)
-    n1 = len(candidates)
-    fold_logs = [*range(num_logs), None]
-    best1 = [select(scores, [i for i in range(num_logs) if i != held], range(n1)) for held in fold_logs]
-    # every fold's neighbours at once (one pool of batched replays), fold f's at n1 + f * neighbours
-    for f, b in enumerate(best1):
-        candidates += perturb(candidates[b], neighbours, seed + f)
-    scores = np.concatenate((scores, score_candidates(candidates[n1:], load, num_logs, **kw)))
+    n1 = len(stage1)
     folds = []
-    for f, held in enumerate(fold_logs):
-        train = [i for i in range(num_logs) if i != held]
-        own = [best1[f], *range(n1 + f * neighbours, n1 + (f + 1) * neighbours)]
-        folds.append({"held_out": held, "stage1": best1[f], "choice": select(scores, train, own)})
-    return {"candidates": candidates, "scores": scores, "folds": folds}
+    for f, held in enumerate([*range(num_logs), None]):
+        train = tuple(i for i in range(num_logs) if i != held)
+        load = loader(train)
+        scores = score_candidates(stage1, load, num_logs, **kw)
+        best = select(scores, train)
+        near = perturb(stage1[best], neighbours, seed + f)
+        scores = np.concatenate((scores, score_candidates(near, load, num_logs, **kw)))
+        choice = select(scores, train, [best, *range(n1, n1 + neighbours)])
+        folds.append(
+            {
+                "held_out": held,
+                "train": list(train),
+                "candidates": [*stage1, *near],
+                "scores": scores,
+                "stage1": best,
+                "choice": choice,
+            }
+        )
+    return {"folds": folds}

@@ -3,15 +3,17 @@
     python train/replay_lolo.py                                   # the five shared logs (conf/replay_lolo.yaml)
     python train/replay_lolo.py stage1=64 neighbours=8            # a quick look
 
-Reads top to bottom: config -> the logs -> stage 1 and 2 of every fold (torchslam.replay_tuning) -> the
-defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. Writes to the Hydra
-run directory (``logs/replay_lolo/<date>_<time>``): ``results.json`` (every fold's choice and its scores,
-the defaults), ``scores.npz`` (every candidate on every log) and ``lolo.md`` (the tables of
-docs/replay.md).
+Reads top to bottom: config -> the logs -> for every fold the odometry model fitted on its training logs
+(torchslam.datasets.mrclam_odometry) and stage 1 and 2 of the noise search (torchslam.replay_tuning) ->
+the defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. Writes to the Hydra
+run directory (``logs/replay_lolo/<date>_<time>``): ``results.json`` (every fold's odometry model, choice
+and scores, the defaults), ``scores.npz`` (every candidate on every log, per fold: ``(folds, N, K, M)``)
+and ``lolo.md`` (the tables of docs/replay.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import sys
@@ -29,6 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchslam.config import build
 from torchslam.config.replay import ReplayLoloConfig, register
 from torchslam.datasets import SlamLog, load_mrclam
+from torchslam.datasets.mrclam_odometry import OdometryFit, fit_odometry_model
 from torchslam.replay_tuning import (
     METRICS,
     SEARCH_SPACE,
@@ -52,6 +55,15 @@ def _row(name: str, s: np.ndarray) -> str:
     return f"| {name} | " + " | ".join(f"{v:.3f}" for v in (s[0], s[1], max(s[0], s[1]), s[2])) + " |"
 
 
+ODOMETRY_ROWS = (  # (label, key of OdometryFit.load_kwargs(), index or None)
+    ("odometry_delay [s]", "odometry_delay", None),
+    ("odometry_scale (v)", "odometry_scale", 0),
+    ("odometry_scale (omega)", "odometry_scale", 1),
+    ("odometry_turn_slowdown [m/rad]", "odometry_turn_slowdown", None),
+    ("odometry_drift [rad/m]", "odometry_drift", None),
+)
+
+
 def tables(res: dict[str, Any], names: list[str]) -> str:
     """The Markdown tables of docs/replay.md from :func:`run`'s result."""
     out = ["Leave-one-log-out (settings chosen on the other logs, scored on the held-out one):", ""]
@@ -63,10 +75,19 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
     for f in res["folds"][:-1]:
         s = np.asarray(f["held_out_scores"])
         out.append(_row(names[f["held_out"]], s) + f" {f['train_objective']:.3f} |")
-    out += ["", "Settings chosen by each fold (the held-out log in the column head):", ""]
+    out += [
+        "",
+        "Settings chosen by each fold (the held-out log in the column head; the odometry model fitted on",
+        "the fold's training logs, the noise searched):",
+        "",
+    ]
     heads = [names[f["held_out"]] for f in res["folds"][:-1]] + ["all logs", "defaults (rounded)"]
     out.append("| setting | " + " | ".join(heads) + " |")
     out.append("| --- |" + " --- |" * len(heads))
+    odo = [f["odometry"] for f in res["folds"]] + [res["defaults_odometry"]]
+    for label, key, idx in ODOMETRY_ROWS:
+        vals = [o[key] if idx is None else o[key][idx] for o in odo]
+        out.append(f"| `{label}` | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
     chosen = [f["candidate"] for f in res["folds"]] + [res["defaults"]]
     for key in SEARCH_SPACE:
         out.append(f"| `{key}` | " + " | ".join(_fmt(c[key]) for c in chosen) + " |")
@@ -78,8 +99,8 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
     chk = np.asarray(res["check_scores"])
     out += [
         "",
-        f"Neighbourhood of the defaults ({chk.shape[0]} perturbations, continuous values x/÷ up to 1.2, "
-        "scales +-0.01): the largest max(pose, landmark) RMSE over the logs ranges "
+        f"Neighbourhood of the defaults ({chk.shape[0]} perturbations of the noise values, x/÷ up to 1.2): "
+        "the largest max(pose, landmark) RMSE over the logs ranges "
         f"{objective(chk, range(len(names))).min():.3f}-{objective(chk, range(len(names))).max():.3f} m "
         f"(median {np.median(objective(chk, range(len(names)))):.3f}).",
     ]
@@ -90,29 +111,49 @@ def _fmt(v: Any) -> str:
     return "off" if v is None else f"{v:g}" if v > 0.99 else f"{v:.3g}"  # gate 0.99999 is not "1"
 
 
+def _rounded_odometry(fit: OdometryFit, digits: int = 3) -> dict[str, Any]:
+    """The fit's ``load_mrclam`` keyword arguments, each value rounded to ``digits`` significant digits."""
+    r = lambda v: float(f"{v:.{digits}g}")  # noqa: E731
+    kw = fit.load_kwargs()
+    return {k: [r(x) for x in v] if isinstance(v, list) else r(v) for k, v in kw.items()}
+
+
 def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
-    """The protocol; returns the result dict written to ``results.json`` (plus ``scores``)."""
+    """The protocol; returns the result dict written to ``results.json``."""
     paths = [(str(Path(to_absolute_path(r.path)).resolve()), r.robot) for r in c.logs]
     if len(paths) < 2:
         raise build.ConfigError(f"logs: leave-one-log-out needs at least 2 logs, got {len(paths)}")
 
     @cache
-    def load(i: int, odometry_delay: float, max_period: float) -> SlamLog:
+    def load(i: int, max_period: float, odometry: tuple) -> SlamLog:
         return load_mrclam(
             paths[i][0],
             paths[i][1],
             max_period=max_period,
-            odometry_delay=odometry_delay,
             initial_pose_std=list(c.initial_pose_std),
             unknown_barcode=c.unknown_barcode,
+            **dict((k, list(v) if isinstance(v, tuple) else v) for k, v in odometry),
         )
+
+    def frozen(kw: dict[str, Any]) -> tuple:
+        return tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in kw.items())
+
+    fits: dict[tuple[int, ...], OdometryFit] = {}
+
+    def loader(train: tuple[int, ...]):
+        """Amendment 2: the odometry model fitted on the fold's training logs only."""
+        fits[train] = fit_odometry_model([paths[i] for i in train])
+        if progress is not None:
+            progress(f"odometry model fitted on logs {list(train)}: {fits[train].load_kwargs()}")
+        odometry = frozen(fits[train].load_kwargs())
+        return lambda i, max_period: load(i, max_period, odometry)
 
     K = len(paths)
     for i in range(K):  # refuse a malformed log before the search starts
-        load(i, SEARCH_SPACE["odometry_delay"][1][0], SEARCH_SPACE["max_period"][1][0])
+        load(i, SEARCH_SPACE["max_period"][1][0], ())
     lolo = leave_one_log_out(
         sample_candidates(c.stage1, c.seed),
-        load,
+        loader,
         K,
         neighbours=c.neighbours,
         seed=c.seed + 1,
@@ -120,15 +161,15 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
         workers=c.workers,
         progress=progress,
     )
-    cands, scores = lolo["candidates"], lolo["scores"]
     folds = []
     for f in lolo["folds"]:
-        train = [i for i in range(K) if i != f["held_out"]]
-        n = f["choice"]
+        n, scores, train = f["choice"], f["scores"], f["train"]
         folds.append(
             {
                 "held_out": f["held_out"],
-                "candidate": cands[n],
+                "odometry": fits[tuple(train)].load_kwargs(),
+                "odometry_fit": dataclasses.asdict(fits[tuple(train)]),
+                "candidate": f["candidates"][n],
                 "index": n,
                 "stage1_index": f["stage1"],
                 "train_objective": float(objective(scores[n : n + 1], train)[0]),
@@ -136,26 +177,32 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
                 "scores": scores[n].tolist(),
             }
         )
-    # the defaults: the fold "all" rounded to 2 significant digits, or 3 where 2 cost more than 0.01 m
+    # the defaults: the fold "all", noise rounded to 2 significant digits (3 where 2 cost more than
+    # 0.01 m), the odometry model to 3 (amendment 2)
     everything = range(K)
+    odometry = _rounded_odometry(fits[tuple(everything)])
+    load_defaults = lambda i, max_period: load(i, max_period, frozen(odometry))  # noqa: E731
     for digits in (2, 3):
         defaults = round_candidate(folds[-1]["candidate"], digits)
-        d_scores = score_candidates([defaults], load, K)[0]
+        d_scores = score_candidates([defaults], load_defaults, K)[0]
         if objective(d_scores[None], everything)[0] <= folds[-1]["train_objective"] + 0.01:
             break
     check = perturb(defaults, c.check, c.seed + 1000, factor=1.2, shift=0.01)
-    check_scores = score_candidates(check, load, K, chunk=c.chunk, workers=c.workers, progress=progress)
+    check_scores = score_candidates(
+        check, load_defaults, K, chunk=c.chunk, workers=c.workers, progress=progress
+    )
     return {
         "logs": [{"path": p, "robot": r} for p, r in paths],
         "metrics": list(METRICS),
         "search_space": {k: [kind, list(spec)] for k, (kind, spec) in SEARCH_SPACE.items()},
         "folds": folds,
         "defaults": defaults,
+        "defaults_odometry": odometry,
         "defaults_digits": digits,
         "defaults_scores": d_scores.tolist(),
         "check_scores": check_scores.tolist(),
-        "num_candidates": len(cands),
-        "scores": scores,
+        "num_candidates": sum(len(f["candidates"]) for f in lolo["folds"]),
+        "scores": np.stack([f["scores"] for f in lolo["folds"]]),
     }
 
 
