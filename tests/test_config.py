@@ -83,7 +83,7 @@ def test_library_errors_gain_the_key_path():
         (["noise.sigma_trans=inf"], "noise.sigma_trans: must be finite and >= 0, got inf"),
         (["noise.sigma_theta=-0.1"], "noise.sigma_theta: must be finite and >= 0, got -0.1"),
         (["sensor.sigma_range=0"], "sensor.sigma_range: must be finite and > 0"),
-        (["sensor.min_range=9"], "sensor.min_range: must be <= sensor.max_range=6.0, got 9.0"),
+        (["sensor.min_range=11"], "sensor.min_range: must be <= sensor.max_range=10.0, got 11.0"),
         (
             ["sensor.noise_model=relative"],
             "sensor.noise_model: must be one of 'constant', 'proportional', got 'relative'",

@@ -120,7 +120,8 @@ def test_end_to_end_writes_every_key_in_range(checkpoint, tmp_path):
             assert s[k] >= 0 and s["std"][k] >= 0 and s["sem"][k] >= 0
             assert len(s["per_leg"][k]) == 2
         assert 0.9 < s["path_length_ratio"] < 3.0  # the goal tolerance lets the hand controller stop short
-        assert 0 < s["max_abs_turn_rad"] <= 0.5 + 1e-9  # max_turn_rate * dt
+        ctl = m["config"]["effective"]["controller"]
+        assert 0 < s["max_abs_turn_rad"] <= ctl["max_turn_rate"] * ctl["dt"] + 1e-9
         assert s["capped_legs"] >= 0 and len(s["capped_legs_per_leg"]) == 2
     # the checkpoint's training config is the default; the command line overrides single keys
     eff = m["config"]["effective"]

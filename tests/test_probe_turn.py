@@ -14,7 +14,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_probe_without_landmarks_matches_dead_reckoning(compose_config):
-    cfg = compose_config("probe_turn", ["trials=64", "landmarks=[0]", "angles=[0.3,2.0]"])
+    # the 0.5 s control step of the pre-calibration world: a 2 rad turn is four rate-limited commands
+    cfg = compose_config(
+        "probe_turn", ["trials=64", "landmarks=[0]", "angles=[0.3,2.0]", "controller=short_range"]
+    )
     small, big = probe_turn.probe_all(cfg)
     # a turn within one command is the same in both modes
     assert small["single_lower_fraction"] == 0.0
@@ -26,7 +29,10 @@ def test_probe_without_landmarks_matches_dead_reckoning(compose_config):
     assert math.isclose(big["single_trace_median"], big["single_trace_mean"], rel_tol=1e-9)
     # the groups are the script's config: another rotation noise changes the numbers
     other = probe_turn.probe_all(
-        compose_config("probe_turn", ["trials=64", "landmarks=[0]", "angles=[2.0]", "noise.sigma_theta=0.1"])
+        compose_config(
+            "probe_turn",
+            ["trials=64", "landmarks=[0]", "angles=[2.0]", "noise.sigma_theta=0.1", "controller=short_range"],
+        )
     )
     assert other[0]["single_trace_mean"] < big["single_trace_mean"]
 

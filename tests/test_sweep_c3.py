@@ -37,6 +37,7 @@ def test_collect_sorts_by_noise_and_draws_the_figure(compose_config, tmp_path, c
             "eval.waypoints=1",
             "plot.enabled=false",
             f"noise.sigma_theta={theta}",
+            "noise.sigma_trans=0.05",
         ]
         run(compose_config("evaluate", ov), tmp_path / "eval" / str(i))
     out = tmp_path / "c3.png"

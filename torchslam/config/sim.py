@@ -3,6 +3,10 @@
 Every number the paper leaves open lives here with its unit; ``docs/model.md`` gives the reasons. The
 YAML groups ``conf/{world,noise,sensor,controller,actions,filter}/default.yaml`` extend these schemas, so
 scripts reach the values as ``world.size``, ``noise.sigma_theta``, ``sensor.max_range``, ...
+The defaults are the calibrated world (``docs/calibration.md``, world ``w52``: 10 m sensor with
+range-proportional noise, ``sigma_trans`` 0.02, 1 s control step, the wider spline box); the
+``short_range`` YAML options restore the pre-calibration values. The library constructors
+(``RangeBearingSensor``, ``ControllerParams``, ...) keep their own, pre-calibration, defaults.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ class WorldConfig:
 class NoiseConfig:
     """Odometry noise of eqs. (5)-(6): std = sigma * |command| + floor."""
 
-    sigma_trans: float = 0.05  # [m/m]
+    sigma_trans: float = 0.02  # [m/m]
     sigma_theta: float = 0.3  # [rad/rad]
     floor_trans: float = 0.0  # [m] per control step
     floor_theta: float = 0.0  # [rad] per control step
@@ -34,19 +38,19 @@ class NoiseConfig:
 
 @dataclass
 class SensorConfig:
-    sigma_range: float = 0.1  # [m]
+    sigma_range: float = 0.1  # [m] (constant) or [m/m] (proportional)
     sigma_bearing: float = 0.035  # [rad] (2 deg)
-    max_range: float = 6.0  # [m]
+    max_range: float = 10.0  # [m]
     min_range: float = 0.05  # [m]
     fov: float = 2 * math.pi  # [rad] full field of view (omnidirectional)
     # range std: constant = sigma_range [m]; proportional = sigma_range [m/m] x range (torchslam/sensor.py)
-    noise_model: str = "constant"
+    noise_model: str = "proportional"
 
 
 @dataclass
 class ControllerConfig:
     speed: float = 0.5  # [m/s]
-    dt: float = 0.5  # [s] control (and sensing) period
+    dt: float = 1.0  # [s] control (and sensing) period
     max_turn_rate: float = 1.0  # [rad/s]
     lookahead: float = 1.0  # [m]
     kp: float = 1.5  # [1/s]
@@ -63,9 +67,9 @@ class ControllerConfig:
 class ActionConfig:
     """Ranges of the sampled spline action set (see :mod:`torchslam.spline`)."""
 
-    start_scale: list[float] = field(default_factory=lambda: [0.05, 1.5])  # s_0 / D
-    arrival_angle: list[float] = field(default_factory=lambda: [-0.5 * math.pi, 0.5 * math.pi])  # [rad]
-    end_scale: list[float] = field(default_factory=lambda: [0.05, 1.5])  # s_1 / D
+    start_scale: list[float] = field(default_factory=lambda: [0.05, 2.5])  # s_0 / D
+    arrival_angle: list[float] = field(default_factory=lambda: [-0.75 * math.pi, 0.75 * math.pi])  # [rad]
+    end_scale: list[float] = field(default_factory=lambda: [0.05, 2.5])  # s_1 / D
     seed: int = 0  # the action set is a fixed sample for this seed
 
 
