@@ -18,7 +18,10 @@ drawn from PSDP's proposal (robot-frame range and bearing of the next waypoint, 
 The MLP is the default ``[128, 128]`` network (trained briefly: its inference cost does not depend on
 training). Inference runs in float32, the simulation dtype. Each large-batch measurement runs in a
 child process (its own ``ru_maxrss``); the SVM is evaluated ``--rows-per-call`` rows at a time, as
-PSDP's rollouts call it on one chunk of legs (``psdp.chunk_size`` = 20,000).
+PSDP's rollouts call it on one chunk of legs (``psdp.chunk_size`` = 20,000). The action set and the
+spline tracker of the decision are those of ``--world`` (default ``short_range``, the pre-calibration
+world the table in ``docs/performance.md`` was measured in; ``default``: the calibrated
+``conf/*/default.yaml``; docs/calibration.md).
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 import torch
 
 from torchslam.config import build
-from torchslam.config.sim import ActionConfig, ControllerConfig, FilterConfig
+from torchslam.config.sim import FilterConfig
 from torchslam.controller import SplineTracker
 from torchslam.mdp import sample_start_states, waypoint_features
 from torchslam.policy import MLPClassifier, Policy, SVMClassifier
@@ -104,7 +107,7 @@ def latency(fn, repeats: int) -> float:
 
 
 def main() -> None:
-    p = common.parser(__doc__.split("\n")[0])
+    p = common.add_world_option(common.parser(__doc__.split("\n")[0]))
     p.add_argument("--child", help=__import__("argparse").SUPPRESS)
     p.add_argument("--rows", type=int, default=160_000, help="states of the large-batch measurement")
     p.add_argument("--rows-per-call", type=int, default=20_000, help="SVM rows per predict_torch call")
@@ -113,13 +116,14 @@ def main() -> None:
         child(json.loads(args.child))
         return
     common.set_threads(args.threads)
-    info = common.machine_info(args.threads, args.device)
+    info = common.machine_info(args.threads, args.device, args.world)
     if args.quick:
         n_train, A, kinds, rows, epochs, reps = 64, 8, ["svm-8", "mlp"], 2000, 2, 20
     else:
         n_train, A, kinds, rows, epochs, reps = 1000, 160, ["svm-160", "svm-20", "mlp"], args.rows, 5, 200
-    acts = build.actions(ActionConfig(), A).float()
-    tracker = SplineTracker(build.controller_params(ControllerConfig()))
+    w = common.world(args.world)
+    acts = build.actions(w["actions"], A).float()
+    tracker = SplineTracker(build.controller_params(w["controller"]))
     one = states(1, seed=2)
     pose1, wps1 = one.belief.pose.float(), one.waypoints.float()
 

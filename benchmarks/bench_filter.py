@@ -6,8 +6,10 @@
 
 One *filter step* is one predict plus the measurement updates (or initialisations) of the landmarks
 visible at that step, for one filter. ``B`` robots drive circles (0.25 m per step, a constant turn of
-0.05-0.15 rad per step, noisy odometry) among ``L`` landmarks; the default sensor (6 m range,
-omnidirectional) sees
+0.05-0.15 rad per step, noisy odometry) among ``L`` landmarks; the pre-calibration world's odometry
+noise and sensor (the ``short_range`` groups: 6 m range, constant range noise, omnidirectional; pinned,
+since the NumPy loop below models constant range noise only, and the table in ``docs/performance.md`` was
+measured in it; docs/calibration.md) sees
 
 * ``sparse``: landmarks uniform over the paper's 35 x 35 m world (about one landmark in view at L = 10),
 * ``dense``: landmarks uniform over 15 x 15 m (several in view at every step).
@@ -34,10 +36,10 @@ import torch
 
 from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.config import build
-from torchslam.config.sim import FilterConfig, NoiseConfig, SensorConfig
+from torchslam.config.sim import FilterConfig
 
 SETTINGS = {"sparse": 35.0, "dense": 15.0}  # [m] side of the square the landmarks are drawn from
-STEP_LENGTH = 0.25  # [m] per control step (controller.speed * controller.dt)
+STEP_LENGTH = 0.25  # [m] per control step (controller.speed * controller.dt of the short_range world)
 
 
 # scenario -----------------------------------------------------------------------------------------------
@@ -69,8 +71,11 @@ class Drive:
 
 
 def models() -> tuple[MotionModel, RangeBearingSensor, torch.Tensor]:
-    """The default noise and sensor config (torchslam/config/sim.py) and the initial pose covariance."""
-    n, s = NoiseConfig(), SensorConfig()
+    """The pre-calibration world's noise and sensor (``conf/{noise,sensor}/short_range.yaml``: constant
+    range noise, which the NumPy loop's fixed ``R`` assumes) and the initial pose covariance."""
+    w = common.world("short_range")
+    n, s = w["noise"], w["sensor"]
+    assert s.noise_model == "constant"
     motion = MotionModel(n.sigma_trans, n.sigma_theta, n.floor_trans, n.floor_theta)
     sensor = RangeBearingSensor(s.sigma_range, s.sigma_bearing, s.max_range, s.fov, s.min_range)
     return motion, sensor, build.pose_cov(FilterConfig())
@@ -511,7 +516,8 @@ def main() -> None:
             + "\n\nOne filter step = one predict plus the updates (or initialisations) of the landmarks "
             "visible at that step, per filter; `EKFSLAM.step` (predict + update) under `torch.no_grad`, "
             "truth generated outside the timed region. Robots drive circles (0.25 m/step) with the "
-            "default noise and a 6 m omnidirectional sensor; `sparse`: landmarks uniform over 35 x 35 m "
+            "pre-calibration world's noise and 6 m omnidirectional sensor (the `short_range` groups, "
+            "constant range noise; pinned, [calibration.md](calibration.md)); `sparse`: landmarks uniform over 35 x 35 m "
             "(the paper's world), `dense`: over 15 x 15 m. *`step`*: `EKFSLAM.step` (its predict returns "
             "a fresh copy of the covariance); *in place*: `step(..., overwrite=True)` (predict + update "
             "with `overwrite=True`) on a belief the loop owns, as `Simulator.leg` runs it; "

@@ -6,8 +6,10 @@ classifier fit and classifier inference.
     .venv/bin/python benchmarks/bench_psdp.py --m1 125 --horizons 1 4  # medium, extrapolated to it
     .venv/bin/python benchmarks/bench_psdp.py --quick                  # m1=16, 8 actions, T=1 and 2 (seconds)
 
-Each horizon runs in its own child process (its own ``ru_maxrss``): the default simulator config
-(``torchslam/config/sim.py``: 10 landmarks, 35 x 35 m), the default SVM (RBF, C = 5, gamma = 0.2),
+Each horizon runs in its own child process (its own ``ru_maxrss``): the simulator of ``--world`` (default
+``short_range``, the pre-calibration world the tables in ``docs/performance.md`` were measured in;
+``default``: the calibrated ``conf/*/default.yaml``; docs/calibration.md; 10 landmarks, 35 x 35 m in
+both), the default SVM (RBF, C = 5, gamma = 0.2),
 float32 simulation, ``m2 = 1``, ``psdp.chunk_size = 20,000`` legs. The phases are PSDP's own
 accounting: ``StepData.sim_seconds`` and ``StepData.inference_seconds`` per step, and the fit seconds
 the ``on_step`` callback receives. This is ``PSDP.train`` only: ``train/psdp.py`` adds cross-validation
@@ -36,13 +38,7 @@ import torch
 
 from torchslam.config import build
 from torchslam.config.psdp import PSDPConfig, SVMPolicyConfig
-from torchslam.config.sim import (
-    ActionConfig,
-    ControllerConfig,
-    FilterConfig,
-    NoiseConfig,
-    SensorConfig,
-)
+from torchslam.config.sim import FilterConfig
 from torchslam.mdp import sample_start_states, waypoint_features
 from torchslam.policy import MLPClassifier, SVMClassifier
 from torchslam.psdp import PSDP, PSDPSettings
@@ -69,11 +65,10 @@ def make_factory(policy: str, A: int):
 
 
 def run_psdp(cfg: dict) -> dict:
-    """PSDP.train for one configuration; per-step phase seconds, peak RSS is the caller's."""
-    flt = FilterConfig()
-    sim = build.simulator(
-        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=flt
-    )
+    """PSDP.train for one configuration (``cfg["world"]``: :data:`common.WORLDS`); per-step phase
+    seconds, peak RSS is the caller's."""
+    flt, w = FilterConfig(), common.world(cfg.get("world", "short_range"))
+    sim = build.simulator(noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=flt)
     A = cfg["actions"]
     settings = PSDPSettings(
         horizon=cfg["horizon"],
@@ -100,7 +95,7 @@ def run_psdp(cfg: dict) -> dict:
 
     learner = PSDP(
         sim,
-        build.actions(ActionConfig(), A),
+        build.actions(w["actions"], A),
         settings,
         pose_cov=build.pose_cov(flt),
         make_classifier=make_factory(cfg["policy"], A),
@@ -152,7 +147,7 @@ def probe_paper_classifier(policy: str, rows: int) -> dict:
 
 
 def main() -> None:
-    p = common.parser(__doc__.split("\n")[0])
+    p = common.add_world_option(common.parser(__doc__.split("\n")[0]))
     p.add_argument("--child", help=__import__("argparse").SUPPRESS)
     p.add_argument("--probe", help=__import__("argparse").SUPPRESS)
     p.add_argument("--m1", type=int, default=PAPER["m1"])
@@ -174,7 +169,7 @@ def main() -> None:
     common.set_threads(args.threads)
     if args.quick:
         args.m1, args.actions, args.horizons = 16, 8, [1, 2]
-    info = common.machine_info(args.threads, args.device)
+    info = common.machine_info(args.threads, args.device, args.world)
     paper = (args.m1, args.m2, args.actions) == (PAPER["m1"], PAPER["m2"], PAPER["actions"])
     m1, m2, A = args.m1, args.m2, args.actions
 
@@ -189,6 +184,7 @@ def main() -> None:
             policy=args.policy,
             dtype=args.dtype,
             threads=args.threads,
+            world=args.world,
         )
         r = common.run_child([sys.argv[0], "--child", json.dumps(cfg)], timeout=4 * 3600)
         runs[T] = r
@@ -346,8 +342,8 @@ def main() -> None:
             f"## PSDP wall time and memory, {title} (`benchmarks/bench_psdp.py`)\n\n"
             + common.info_block(info)
             + "\n\n`PSDP.train` only (no cross-validation, policy files or TensorBoard: `train/psdp.py` adds "
-            "those), default simulator config, SVM policy unless stated, float32 simulation, "
-            f"chunk {args.chunk_size:,} legs; one child process per horizon (its own `ru_maxrss`). Phase "
+            f"those), the simulator of `--world {args.world}` (above), SVM policy unless stated, float32 "
+            f"simulation, chunk {args.chunk_size:,} legs; one child process per horizon (its own `ru_maxrss`). Phase "
             "seconds are PSDP's own (`StepData.sim_seconds`, `.inference_seconds`, the fit seconds of "
             "`on_step`); *other* is the rest (state sampling, features, labels). Legs include the "
             "hand-controller baseline.\n\n" + md + ext_md

@@ -6,7 +6,9 @@ noisy motion and sensing, EKF-SLAM), and where its time goes.
     .venv/bin/python benchmarks/bench_rollout.py --quick    # seconds (CI)
 
 The workload is PSDP's: ``S`` sampled start states (``torchslam.mdp.sample_start_states``, 10
-landmarks, the default world) times every action of the default 160-action set, one leg each, with
+landmarks, the 35 x 35 m world) times every action of the 160-action set, one leg each, in the world of
+``--world`` (default ``short_range``, the pre-calibration world the table in ``docs/performance.md`` was
+measured in; ``default``: the calibrated ``conf/*/default.yaml``; docs/calibration.md), with
 common random numbers within a state, simulated ``chunk`` legs per ``Simulator.leg`` call
 (``psdp.chunk_size``, default 20,000). Every configuration runs in its own child process, so its
 ``ru_maxrss`` is its own; the table gives the RSS after set-up (imports, states) and the peak.
@@ -34,13 +36,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
 from torchslam.config import build
-from torchslam.config.sim import (
-    ActionConfig,
-    ControllerConfig,
-    FilterConfig,
-    NoiseConfig,
-    SensorConfig,
-)
+from torchslam.config.sim import FilterConfig
 from torchslam.mdp import sample_start_states
 from torchslam.noise import GroupedNoise
 from torchslam.world import WorldSettings
@@ -53,16 +49,18 @@ def setup(
     device: str,
     seed: int = 0,
     compact_below: float | None = None,
+    world: str = "short_range",
 ):
-    """The default simulator, the action set and ``num_states`` start states (PSDP's proposal).
-    ``compact_below`` overrides the simulator's active-set compaction threshold (``None``: default)."""
-    flt = FilterConfig()
-    sim = build.simulator(
-        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=flt
-    ).to(device)
+    """The simulator of ``world`` (:data:`common.WORLDS`), its action set and ``num_states`` start states
+    (PSDP's proposal). ``compact_below`` overrides the simulator's active-set compaction threshold
+    (``None``: default)."""
+    flt, w = FilterConfig(), common.world(world)
+    sim = build.simulator(noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=flt).to(
+        device
+    )
     if compact_below is not None:
         sim.compact_below = float(compact_below)
-    actions = build.actions(ActionConfig(), num_actions).to(device=device, dtype=dtype)
+    actions = build.actions(w["actions"], num_actions).to(device=device, dtype=dtype)
     st = sample_start_states(
         num_states,
         num_waypoints=1,
@@ -98,7 +96,9 @@ def child(cfg: dict) -> None:
     A, chunk = cfg["actions"], cfg["chunk"]
     per_chunk = max(1, chunk // A)
     num_states = cfg["states"]
-    sim, actions, st = setup(num_states, A, dtype, cfg["device"], compact_below=cfg.get("compact_below"))
+    sim, actions, st = setup(
+        num_states, A, dtype, cfg["device"], compact_below=cfg.get("compact_below"), world=cfg["world"]
+    )
     cfg["compact_below"] = sim.compact_below
     setup_rss = common.current_rss_bytes()
     legs, steps_sum, iters, chunks = 0, 0, 0, 0
@@ -151,10 +151,16 @@ def annotate(sim, noise_cls) -> None:
 
 
 def where_the_time_goes(
-    num_states: int, A: int, dtype: torch.dtype, device: str, top: int, compact_below: float | None = None
+    num_states: int,
+    A: int,
+    dtype: torch.dtype,
+    device: str,
+    top: int,
+    compact_below: float | None = None,
+    world: str = "short_range",
 ):
     """Profile one chunk; returns (phase rows, op rows, seconds, legs)."""
-    sim, actions, st = setup(num_states, A, dtype, device, compact_below=compact_below)
+    sim, actions, st = setup(num_states, A, dtype, device, compact_below=compact_below, world=world)
     annotate(sim, GroupedNoise)
     with torch.no_grad():
         run_chunk(sim, actions, st, 0, 1, seed=99)
@@ -178,7 +184,7 @@ def where_the_time_goes(
 
 
 def main() -> None:
-    p = common.parser(__doc__.split("\n")[0])
+    p = common.add_world_option(common.parser(__doc__.split("\n")[0]))
     p.add_argument("--child", help=argparse_hidden())
     p.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     p.add_argument("--actions", type=int, default=160)
@@ -195,7 +201,8 @@ def main() -> None:
         child(json.loads(args.child))
         return
     common.set_threads(args.threads)
-    info = common.machine_info(args.threads, args.device)
+    info = common.machine_info(args.threads, args.device, args.world)
+    w = common.world(args.world)
     A = 8 if args.quick else args.actions
     base_states = 4 if args.quick else 125
     chunks = [32] if args.quick else [1600, 5000, 20000, 40000]
@@ -223,7 +230,7 @@ def main() -> None:
 
     rows, measured = [], {}
     for c in configs:
-        cfg = dict(c, actions=A, dtype=args.dtype, device=args.device)
+        cfg = dict(c, actions=A, dtype=args.dtype, device=args.device, world=args.world)
         env = dict([c["env"].split("=")]) if c.get("env") else None
         try:
             r = common.run_child(
@@ -318,7 +325,7 @@ def main() -> None:
     if not args.no_profile:
         ns = base_states if args.quick else default_chunk // A
         phase_rows, op_rows, sec, legs, mean_steps, max_steps = where_the_time_goes(
-            ns, A, getattr(torch, args.dtype), args.device, top=15, compact_below=cb
+            ns, A, getattr(torch, args.dtype), args.device, top=15, compact_below=cb, world=args.world
         )
         pm = common.print_table(
             "phases (cpu time incl. children)", ["phase", "calls", "seconds", "% of total"], phase_rows
@@ -340,8 +347,9 @@ def main() -> None:
         body = (
             "## Rollout engine (`benchmarks/bench_rollout.py`)\n\n"
             + common.info_block(info)
-            + f"\n\nPSDP's workload: sampled start states x {A} actions, one spline leg each (default config "
-            "of `torchslam/config/sim.py`: 10 landmarks, 35 x 35 m, 6 m sensor, 400-step cap), "
+            + f"\n\nPSDP's workload: sampled start states x {A} actions, one spline leg each (the world "
+            f"above, `--world {args.world}`: 10 landmarks, 35 x 35 m, {w['sensor'].max_range:g} m sensor, "
+            f"{w['controller'].dt:g} s control step, {w['controller'].max_steps}-step cap), "
             "`Simulator.leg` on `chunk` legs at a time under `torch.no_grad`. Each row is a fresh child "
             "process (its own `ru_maxrss`). *leg-steps/s* counts control steps of unfinished legs; "
             "*batch utilisation* is that over the loop iterations of the chunk (its longest leg); "

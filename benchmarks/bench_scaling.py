@@ -11,7 +11,9 @@ for the baseline: ``a + 1``). Small configurations around a base one vary one ax
 is one base chunk (``m1 * a`` legs of the base), so every configuration runs full chunks and the time
 should follow the leg count; the fitted exponent of simulation time against predicted legs along each axis is then
 about 1. The landmark count is not in the formula: it sets the cost per leg (the state has ``3 + 2L``
-entries, the covariance ``(3 + 2L)^2``), shown as seconds per leg.
+entries, the covariance ``(3 + 2L)^2``), shown as seconds per leg. The simulator is that of ``--world``
+(default ``short_range``, the pre-calibration world the table in ``docs/performance.md`` was measured in;
+``default``: the calibrated ``conf/*/default.yaml``; docs/calibration.md).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ def slope(xs: list[float], ys: list[float]) -> float:
 
 
 def main() -> None:
-    p = common.parser(__doc__.split("\n")[0])
+    p = common.add_world_option(common.parser(__doc__.split("\n")[0]))
     p.add_argument("--child", help=__import__("argparse").SUPPRESS)
     args = p.parse_args()
     if args.child:
@@ -43,7 +45,7 @@ def main() -> None:
         common.child_result(min(runs, key=lambda r: sum(s["sim"] for s in r["steps"])))
         return
     common.set_threads(args.threads)
-    info = common.machine_info(args.threads, args.device)
+    info = common.machine_info(args.threads, args.device, args.world)
     if args.quick:
         base = dict(m1=8, actions=4, num_landmarks=10, horizon=1)
         axes = {"horizon": [1, 2]}
@@ -63,6 +65,7 @@ def main() -> None:
         key = tuple(sorted(cfg.items()))
         if key not in cache:
             full = dict(cfg, m2=1, chunk_size=chunk, policy="svm", dtype="float32", threads=args.threads)
+            full["world"] = args.world
             full["repeats"] = 1 if args.quick else 3
             r = common.run_child([sys.argv[0], "--child", json.dumps(full)], timeout=1800)
             r["sim"] = sum(s["sim"] for s in r["steps"])
@@ -138,7 +141,7 @@ def main() -> None:
             + common.info_block(info)
             + "\n\nOne axis at a time around the base configuration (m1 = "
             f"{base['m1']}, {base['actions']} actions, L = {base['num_landmarks']}, T = {base['horizon']}, "
-            f"m2 = 1), `PSDP.train` with the SVM, float32, `chunk_size` = {chunk} legs (one base chunk, so "
+            f"m2 = 1), `PSDP.train` with the SVM in the world of `--world {args.world}` (above), float32, `chunk_size` = {chunk} legs (one base chunk, so "
             "every run fills its chunks), one child process per configuration, the fastest of "
             f"{1 if args.quick else 3} runs (the machine is shared). The paper's cost is "
             "`n(n+1)/2 a m1 m2` legs; we also run one hand-controller leg per (state, rollout) per leg "

@@ -1,5 +1,5 @@
-"""Shared helpers of the benchmark scripts (issue 5): options, machine description, tables, timing,
-peak memory in a child process, and the named sections of ``docs/performance.md``.
+"""Shared helpers of the benchmark scripts (issue 5): options, the simulated world, machine description,
+tables, timing, peak memory in a child process, and the named sections of ``docs/performance.md``.
 
 Every script prints its table(s) and rewrites only its own section of the performance page, the text
 between ``<!-- <name>:start -->`` and ``<!-- <name>:end -->``; the shared targets table
@@ -46,6 +46,18 @@ ratios that were measured side by side in the same run.
 
 TARGETS_HEADER = ["target", "goal", "measured", "status", "source"]
 
+# The worlds a script can simulate: the option name of the Hydra groups conf/<group>/<name>.yaml. The
+# tables in docs/ were measured before the calibrated world became the default (docs/calibration.md), so
+# the scripts default to the pre-calibration world, "short_range", and say which world they ran.
+WORLDS = ("short_range", "default")
+WORLD_GROUPS = ("noise", "sensor", "controller", "actions")
+WORLD_NAMES = {  # as the pages in docs/ say it (the link is relative to docs/)
+    "short_range": "the pre-calibration world (`short_range` groups: 6 m sensor, constant range noise, "
+    "0.5 s control step; [calibration.md](calibration.md))",
+    "default": "the calibrated default world (`conf/*/default.yaml`, w52: 10 m sensor, range-proportional "
+    "noise, 1 s control step; [calibration.md](calibration.md))",
+}
+
 
 # options ------------------------------------------------------------------------------------------------
 def parser(description: str) -> argparse.ArgumentParser:
@@ -57,6 +69,43 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument("--no-write", action="store_true", help="print only, do not touch --out")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     return p
+
+
+def add_world_option(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """``--world {short_range,default}`` (default ``short_range``, the world the docs' tables were measured in)."""
+    p.add_argument(
+        "--world",
+        choices=WORLDS,
+        default="short_range",
+        help="simulated world: the Hydra groups noise/sensor/controller/actions=<world> "
+        "(default short_range, the pre-calibration world of the docs' tables; docs/calibration.md)",
+    )
+    return p
+
+
+def world(name: str) -> dict[str, Any]:
+    """``{"noise": NoiseConfig, "sensor": SensorConfig, "controller": ControllerConfig, "actions":
+    ActionConfig}`` of the world ``name`` (:data:`WORLDS`), read from ``conf/<group>/<name>.yaml`` (the files
+    the Hydra groups select, so a script runs exactly the world ``<group>=<name>`` composes); the world and
+    filter groups have one option each and are the schema defaults."""
+    from omegaconf import OmegaConf
+
+    from torchslam.config.sim import ActionConfig, ControllerConfig, NoiseConfig, SensorConfig
+
+    if name not in WORLDS:
+        raise SystemExit(f"error: --world: must be one of {', '.join(WORLDS)}, got {name}")
+    schemas = {
+        "noise": NoiseConfig,
+        "sensor": SensorConfig,
+        "controller": ControllerConfig,
+        "actions": ActionConfig,
+    }
+    out = {}
+    for group in WORLD_GROUPS:
+        values = OmegaConf.load(ROOT / "conf" / group / f"{name}.yaml")
+        values.pop("defaults", None)
+        out[group] = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schemas[group]), values))
+    return out
 
 
 def set_threads(n: int) -> None:
@@ -95,7 +144,8 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def machine_info(threads: int, device: str = "cpu") -> dict[str, str]:
+def machine_info(threads: int, device: str = "cpu", world_name: str | None = None) -> dict[str, str]:
+    """The machine, versions, load, date and command; with ``world_name``, also the simulated world."""
     import numpy as np
     import torch
 
@@ -111,6 +161,8 @@ def machine_info(threads: int, device: str = "cpu") -> dict[str, str]:
         "date": _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
         "command": f"`{command_line()}`",
     }
+    if world_name is not None:
+        info["world"] = f"`{world_name}`: {WORLD_NAMES[world_name]}"
     if device.startswith("cuda") and torch.cuda.is_available():
         info["GPU"] = torch.cuda.get_device_name(torch.device(device))
     return info

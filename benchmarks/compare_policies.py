@@ -2,10 +2,12 @@
 """One comparison of every decision rule on the same held-out trials (issue 15, item 3).
 
     .venv/bin/python benchmarks/compare_policies.py --svm1 <run> --mlp1 <run> --grad1 <run> \\
-        --svm4 <run> --mlp4 <run> --grad4 <run> [--trials 300] [--out docs/comparison.md]
+        --svm4 <run> --mlp4 <run> --grad4 <run> [--world short_range] [--trials 300] [--out docs/comparison.md]
 
-Sides, in the default world (the repository's ``conf/*/default.yaml``, whatever the runs were trained
-with: a run trained elsewhere is refused), one leg and four legs on the trials of eval seed 1
+Sides, in the world of ``--world`` (the Hydra groups ``noise``, ``sensor``, ``controller``, ``actions`` =
+``short_range``, the pre-calibration world ``docs/comparison.md`` was measured in and the default, or
+``default``, the calibrated ``conf/*/default.yaml``; docs/calibration.md; a run trained in another world
+is refused), one leg and four legs on the trials of eval seed 1
 (``torchslam.evaluation.sample_trials``; nothing here was tuned on them):
 
 * ``hand``: the distance-optimal hand controller;
@@ -29,17 +31,11 @@ import sys
 import time
 from pathlib import Path
 
+import common
 import torch
 
 from torchslam.config import build
-from torchslam.config.sim import (
-    ActionConfig,
-    ControllerConfig,
-    FilterConfig,
-    NoiseConfig,
-    SensorConfig,
-    WorldConfig,
-)
+from torchslam.config.sim import FilterConfig, WorldConfig
 from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
 from torchslam.noise import derive_seed
 from torchslam.policy import Policy
@@ -47,12 +43,7 @@ from torchslam.refine import DecisionSettings, OraclePolicy, RefinedPolicy
 from torchslam.runs import Checkpoint, flatten
 
 ROOT = Path(__file__).resolve().parents[1]
-SIM_GROUPS = {
-    "world": WorldConfig,
-    "noise": NoiseConfig,
-    "sensor": SensorConfig,
-    "controller": ControllerConfig,
-}
+SIM_GROUPS = ("world", "noise", "sensor", "controller")  # a run's training config must match these
 
 
 class Timed(Policy):
@@ -70,16 +61,17 @@ class Timed(Policy):
         return out
 
 
-def open_run(path: str) -> Checkpoint:
-    """A checkpoint trained in the default world (refused otherwise: the comparison is of one world)."""
+def open_run(path: str, world: dict, name: str) -> Checkpoint:
+    """A checkpoint trained in ``world`` (``{group: config}``, the world named ``name``; refused otherwise:
+    the comparison is of one world)."""
     c = Checkpoint.open(path, dtype=torch.float64)
     cfg = c.config or {}
-    for group, schema in SIM_GROUPS.items():
-        default = flatten({group: dict(vars(schema()))})
+    for group in SIM_GROUPS:
+        default = flatten({group: dict(vars(world[group]))})
         got = flatten({group: cfg.get(group, {})})
         diff = [k for k in default if got.get(k) != default[k] and not isinstance(default[k], list)]
         if diff:
-            raise SystemExit(f"error: {path}: trained outside the default world ({', '.join(diff)})")
+            raise SystemExit(f"error: {path}: trained outside the world --world {name} ({', '.join(diff)})")
     return c
 
 
@@ -128,6 +120,13 @@ def main() -> None:
                 else ""
             ),
         )
+    ap.add_argument(
+        "--world",
+        choices=common.WORLDS,
+        default="short_range",
+        help="the world of the trials and of the runs: the Hydra groups noise/sensor/controller/actions=<world> "
+        "(default short_range, the pre-calibration world docs/comparison.md was measured in)",
+    )
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--seed", type=int, default=1, help="eval seed (trials and noise derive from it)")
     ap.add_argument("--refine-steps", type=int, default=5)
@@ -140,19 +139,20 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     given = [k for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4") if getattr(args, k) is not None]
-    runs = {k: open_run(getattr(args, k)) for k in given}
+    w = dict(common.world(args.world), world=WorldConfig())
+    runs = {k: open_run(getattr(args, k), w, args.world) for k in given}
     refit = None
     if "mlp4" not in runs:
         t0 = time.perf_counter()
         refit = refit_mlp(runs["svm4"])
         refit_seconds = time.perf_counter() - t0
     sim = build.simulator(
-        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=FilterConfig()
+        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
     )
-    world = build.world_settings(WorldConfig())
+    world = build.world_settings(w["world"])
     pose_cov = build.pose_cov(FilterConfig())
-    box = build.action_box(ActionConfig())
-    actions = build.actions(ActionConfig(), 160)
+    box = build.action_box(w["actions"])
+    actions = build.actions(w["actions"], 160)
     refine = DecisionSettings(
         steps=args.refine_steps,
         lr=args.refine_lr,
@@ -170,14 +170,15 @@ def main() -> None:
         lines = [
             "# Comparison of the decision rules (issue 15)",
             "",
-            "Generated by (re-run it to regenerate this page, e.g. after the default world changes):",
+            "Generated by (re-run it to regenerate this page):",
             "",
             "    "
             + " ".join(
                 shlex.quote(a) for a in [".venv/bin/python", "benchmarks/compare_policies.py", *sys.argv[1:]]
             ),
             "",
-            f"Default world of {time.strftime('%Y-%m-%d')}; {args.trials} held-out trials of eval seed {args.seed} "
+            f"World `{args.world}`: {common.WORLD_NAMES[args.world]}; written on {time.strftime('%Y-%m-%d')}. "
+            f"{args.trials} held-out trials of eval seed {args.seed} "
             "(start states, landmarks, waypoints and noise derived from it; no choice of any learner was made on "
             "them), every side on the same trials and noise. Means with one standard error; win rates: fraction "
             "of trials with a strictly lower final value than the hand controller. Decision time: wall time of "

@@ -2,10 +2,12 @@
 """A narrow corridor pulls learned paths towards the start-goal line (Kollar & Roy Sec. IV-D; issue 15).
 
     .venv/bin/python benchmarks/corridor_figure.py --free <run> --corridor <run trained with
-        reward.corridor_width=w> [--trials 200] [--seed 1] [--out docs/figures/corridor.png]
+        reward.corridor_width=w> [--world short_range] [--trials 200] [--seed 1] [--out docs/figures/corridor.png]
 
-Both policies drive one leg of the same held-out trials (eval seed ``--seed``; same noise) in the default
-world; the figure draws the true paths of the first ``--draw`` trials with the corridor of the second run's
+Both policies drive one leg of the same held-out trials (eval seed ``--seed``; same noise) in the world of
+``--world`` (default ``short_range``, the pre-calibration world the figure and the numbers of
+``docs/differentiable.md`` were measured in; ``default``: the calibrated ``conf/*/default.yaml``;
+docs/calibration.md); the figure draws the true paths of the first ``--draw`` trials with the corridor of the second run's
 width around each start-goal line, and the script prints, for both, the mean largest distance from the
 line and the fraction of legs outside the corridor over all ``--trials`` trials (and the hand
 controller's, for reference).
@@ -18,11 +20,12 @@ import shlex
 import sys
 from pathlib import Path
 
+import common
 import numpy as np
 import torch
 
 from torchslam.config import build
-from torchslam.config.sim import ControllerConfig, FilterConfig, NoiseConfig, SensorConfig, WorldConfig
+from torchslam.config.sim import FilterConfig, WorldConfig
 from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
 from torchslam.runs import Checkpoint
 
@@ -33,6 +36,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--free", required=True, help="run directory trained without a corridor")
     ap.add_argument("--corridor", required=True, help="run directory trained with reward.corridor_width")
+    ap.add_argument(
+        "--world",
+        choices=common.WORLDS,
+        default="short_range",
+        help="simulated world: the Hydra groups noise/sensor/controller/actions=<world> (default short_range, "
+        "the pre-calibration world of docs/differentiable.md's corridor numbers; docs/calibration.md)",
+    )
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--draw", type=int, default=6)
     ap.add_argument("--seed", type=int, default=1)
@@ -41,8 +51,9 @@ def main() -> None:
     torch.set_num_threads(1)
     free, corr = (Checkpoint.open(p, dtype=torch.float64) for p in (args.free, args.corridor))
     width = float(corr.config["reward"]["corridor_width"])
+    w = common.world(args.world)
     sim = build.simulator(
-        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=FilterConfig()
+        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
     )
     world = build.world_settings(WorldConfig())
     trials = sample_trials(
@@ -60,7 +71,9 @@ def main() -> None:
         pairs=(("corridor", "free"),),
         corridor_width=width,
     )
-    lines = [f"corridor width {width} m, {args.trials} one-leg trials of eval seed {args.seed}:"]
+    lines = [
+        f"corridor width {width} m, {args.trials} one-leg trials of eval seed {args.seed}, world {args.world}:"
+    ]
     for k in sides:
         s = summary[k]
         lines.append(

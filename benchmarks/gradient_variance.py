@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Gradient norm and variance of the training objective against the number of legs backpropagated.
 
-    .venv/bin/python benchmarks/gradient_variance.py [--batches 8] [--batch 16] [--no-write]
+    .venv/bin/python benchmarks/gradient_variance.py [--world short_range] [--batches 8] [--batch 16] [--no-write]
 
 For ``T = 1..4`` legs, the gradient of the mean ``T``-leg return (``torchslam.gradient.episode_return``)
 with respect to the parameters of the first leg's actor, ``g_k``, on ``K`` independent batches (own
@@ -9,7 +9,9 @@ states and noise, training seed streams), at the fresh actors (box centre) and w
 weights of the scale training reaches. Reported: the mean norm ``|g|``, the norm of the mean
 ``|mean g|`` and the relative spread ``sqrt(mean |g_k - mean g|^2) / |mean g|`` (0 for a noise-free
 gradient; about ``sqrt(K - 1)`` when the batches share no direction at all), for the training pass
-(tanh saturation), the unmodified simulator (clamped saturation) and truncation to one leg. The table
+(tanh saturation), the unmodified simulator (clamped saturation) and truncation to one leg, in the world
+of ``--world`` (default ``short_range``, the pre-calibration world the table was measured in; ``default``:
+the calibrated ``conf/*/default.yaml``; docs/calibration.md). The table
 replaces the section between ``<!-- gradient_variance:start -->`` and ``<!-- gradient_variance:end -->``
 of ``docs/differentiable.md``.
 """
@@ -22,10 +24,11 @@ import sys
 import time
 from pathlib import Path
 
+import common
 import torch
 
 from torchslam.config import build
-from torchslam.config.sim import ControllerConfig, FilterConfig, NoiseConfig, SensorConfig, WorldConfig
+from torchslam.config.sim import FilterConfig, WorldConfig
 from torchslam.gradient import GradientLearner, GradientSettings, episode_return, training_simulator
 from torchslam.noise import derive_seed
 
@@ -41,19 +44,30 @@ def main() -> None:
     ap.add_argument(
         "--inits", default="centre,random", help="actors: centre (fresh), random (trained-scale weights)"
     )
+    ap.add_argument(
+        "--world",
+        choices=common.WORLDS,
+        default="short_range",
+        help="simulated world: the Hydra groups noise/sensor/controller/actions=<world> (default short_range, "
+        "the pre-calibration world the table of docs/differentiable.md was measured in; docs/calibration.md)",
+    )
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    w = common.world(args.world)
     sim = build.simulator(
-        noise=NoiseConfig(), sensor=SensorConfig(), controller=ControllerConfig(), filter=FilterConfig()
+        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
     )
     world = build.world_settings(WorldConfig())
+    box = build.action_box(w["actions"])  # the actors' output box
     rows = []
     t_start = time.perf_counter()
     for init in args.inits.split(","):
         for T in (1, 2, 3, 4):
             s = GradientSettings(horizon=T, batch=args.batch, seed=7, world=world)
-            learner = GradientLearner(sim, s, pose_cov=build.pose_cov(FilterConfig()), dtype=torch.float64)
+            learner = GradientLearner(
+                sim, s, pose_cov=build.pose_cov(FilterConfig()), box=box, dtype=torch.float64
+            )
             actors = learner.make_actors()
             if init == "random":
                 g = torch.Generator().manual_seed(derive_seed("variance", T))
@@ -100,7 +114,8 @@ def main() -> None:
         shlex.quote(a) for a in [".venv/bin/python", "benchmarks/gradient_variance.py", *sys.argv[1:]]
     )
     lines = [
-        f"Measured by `{cmd}` on {time.strftime('%Y-%m-%d')} ({args.batches} batches of {args.batch} states, "
+        f"Measured by `{cmd}` on {time.strftime('%Y-%m-%d')} in world `{args.world}` "
+        f"({common.WORLD_NAMES[args.world]}; {args.batches} batches of {args.batch} states, "
         f"{time.perf_counter() - t_start:.0f} s on the shared 2-core machine); gradients with respect to the "
         "first actor's parameters.",
         "",

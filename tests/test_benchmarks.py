@@ -139,3 +139,15 @@ def test_an_extrapolation_does_not_replace_a_measurement(tmp_path):
     assert "| t2 | <= 1 | extrapolated: 2 | not measured (extrapolated: would miss) | bench |" in text
     common.update_targets(page, [["t1", "<= 1", "1.5", "missed", "bench"]])  # a new measurement replaces it
     assert "| t1 | <= 1 | 1.5 | missed | bench |" in page.read_text()
+
+
+@pytest.mark.parametrize("name", common.WORLDS)
+def test_a_world_is_what_its_hydra_groups_compose(compose_config, name):
+    """``--world <name>`` simulates exactly ``noise=<name> sensor=<name> controller=<name> actions=<name>``."""
+    from omegaconf import OmegaConf
+
+    cfg = compose_config("psdp", [f"{g}={name}" for g in common.WORLD_GROUPS])
+    world = common.world(name)
+    for g in common.WORLD_GROUPS:
+        assert world[g] == OmegaConf.to_object(cfg[g]), g
+    assert common.world("short_range")["sensor"].max_range == 6.0  # the docs' tables' world

@@ -58,6 +58,7 @@ def _main(module: str, argv: list[str]) -> None:
 def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
     out = tmp_path / "comparison.md"
     args = [f"--{k}={runs[k]}" for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4")]
+    args.append("--world=default")  # the tiny runs are trained in the default world
     _main(
         "compare_policies",
         [*args, "--trials=3", "--refine-steps=1", "--refine-draws=1", "--oracle-draws=1", f"--out={out}"],
@@ -85,6 +86,7 @@ def test_corridor_figure_and_variance_table(runs, tmp_path, capsys):
         [
             f"--free={runs['svm1']}",
             f"--corridor={runs['corridor']}",
+            "--world=default",
             "--trials=4",
             "--draw=2",
             f"--out={fig}",
