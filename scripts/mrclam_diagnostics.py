@@ -11,8 +11,9 @@ Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute the
 3. the readings against the true pose (Vicon interpolated at the reading time) and the true landmark:
    range and bearing residuals, robust std (1.4826 MAD), outliers, and the bearing residual with the
    reading times shifted;
-4. with ``--estimates``: for each run directory's ``estimate.npz``, the rigid transform that best aligns
-   its map to the true one (rotation angle), and its landmark and pose RMSE before and after.
+4. with ``--estimates``: for each run directory's ``estimate.npz`` (the smoother's and the filter's map
+   with ``estimator=gtsam``), the rigid transform that best aligns the map to the true one (its rotation
+   angle), and the landmark and pose RMSE before and after applying it.
 """
 
 from __future__ import annotations
@@ -129,23 +130,30 @@ def _rms(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def rotations(dirs: list[Path]) -> str:
-    out = ["| run | map rotation [rad] | landmark RMSE raw / aligned [m] | pose RMSE raw / map-aligned [m] |"]
-    out.append("| --- | --- | --- | --- |")
+    out = [
+        "| run | estimator | map rotation [rad] | landmark RMSE raw / aligned [m] | pose RMSE raw / map-aligned [m] |"
+    ]
+    out.append("| --- | --- | --- | --- | --- |")
     for d in dirs:
         e = np.load(d / "estimate.npz")
-        lmk = e["landmarks"] if "landmarks" in e else e["final_mean"][3:].reshape(-1, 2)
-        ok = e["initialized"] & np.isfinite(e["true_landmarks"]).all(1)
-        A, B = lmk[ok], e["true_landmarks"][ok]
-        ma, mb = A.mean(0), B.mean(0)
-        U, _, Vt = np.linalg.svd((A - ma).T @ (B - mb))
-        D = np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-        R = Vt.T @ D @ U.T
-        tp, P = e["true_poses"][:, :2], e["poses"][:, :2]
-        A2, P2 = (R @ (A - ma).T).T + mb, (R @ (P - ma).T).T + mb
-        out.append(
-            f"| {d.name} | {np.arctan2(R[1, 0], R[0, 0]):+.3f} | {_rms(A, B):.3f} / {_rms(A2, B):.3f} | "
-            f"{_rms(P, tp):.3f} / {_rms(P2, tp):.3f} |"
-        )
+        found = [("smoother", e["landmarks"], e["initialized"], e["poses"])] if "landmarks" in e else []
+        for pre in ("ekf_", ""):  # the filter's arrays: ekf_* next to the smoother's, else the plain keys
+            if f"{pre}final_mean" in e:
+                mean = e[f"{pre}final_mean"]
+                found.append(("EKF", mean[3:].reshape(-1, 2), e[f"{pre}initialized"], e[f"{pre}poses"]))
+                break
+        for name, lmk, seen, poses in found:
+            ok = seen & np.isfinite(e["true_landmarks"]).all(1)
+            A, B = lmk[ok], e["true_landmarks"][ok]
+            ma, mb = A.mean(0), B.mean(0)
+            U, _, Vt = np.linalg.svd((A - ma).T @ (B - mb))
+            R = Vt.T @ np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T  # rotation, no reflection
+            tp, P = e["true_poses"][:, :2], poses[:, :2]
+            A2, P2 = (R @ (A - ma).T).T + mb, (R @ (P - ma).T).T + mb
+            out.append(
+                f"| {d.parent.name}/{d.name} | {name} | {np.arctan2(R[1, 0], R[0, 0]):+.3f} | "
+                f"{_rms(A, B):.3f} / {_rms(A2, B):.3f} | {_rms(P, tp):.3f} / {_rms(P2, tp):.3f} |"
+            )
     return "\n".join(out)
 
 

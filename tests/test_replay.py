@@ -210,11 +210,11 @@ def conf():
 def test_configs_compose(conf) -> None:
     cfg = conf("replay")
     assert cfg.dataset.name == "mrclam" and cfg.dataset.path == "../shared/data/mrclam/dataset6"
-    assert cfg.gate_prob is None and cfg.dtype == "float64"
+    assert cfg.gate_prob == 0.999 and cfg.dtype == "float64"  # the leave-one-log-out choice
     MotionModel(**OmegaConf.to_container(cfg.dataset.motion))
     RangeBearingSensor(**OmegaConf.to_container(cfg.dataset.sensor))
-    cfg = conf("replay", overrides=["dataset=npz", "dataset.path=x.npz", "gate_prob=0.999"])
-    assert cfg.dataset.name == "npz" and cfg.gate_prob == 0.999
+    cfg = conf("replay", overrides=["dataset=npz", "dataset.path=x.npz", "gate_prob=null"])
+    assert cfg.dataset.name == "npz" and cfg.gate_prob is None
     with pytest.raises(ConfigCompositionException):
         conf("replay", overrides=["dataset.robott=Robot2"])  # typo: no such key
     with pytest.raises(ConfigCompositionException):
@@ -350,7 +350,7 @@ def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
     assert m["landmarks_seen"] == 15 and m["log"]["skipped"]["other_robot"] == 407
     assert m["log"]["files"]["Robot1_Measurement.dat"]["same_time_rows"] == 708  # counted in metrics.json
     assert m["log"]["files"]["Robot1_Odometry.dat"]["duplicates_dropped"] == 0
-    assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 1.1, m  # docs/replay.md: 0.681, 0.927
+    assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 0.45, m  # docs/replay.md: 0.306, 0.369
     assert m["dead_reckoning_pose_rmse_m"] > 1.5 * m["pose_rmse_m"], m
     assert m["replay_time_s"] < 60
     est = np.load(out / "estimate.npz")
@@ -389,24 +389,39 @@ def replay_shared(dataset: str, robot: str) -> dict:
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]
 SHARED_IDS = [" ".join(k) for k in SHARED_LOGS]
+# docs/replay.md, "The defaults on every log" (run 4): (pose RMSE, landmark RMSE) [m] with the defaults
+DOCUMENTED = {
+    ("dataset6", "Robot1"): (0.306, 0.369),
+    ("dataset6", "Robot2"): (0.204, 0.237),
+    ("dataset6", "Robot4"): (0.312, 0.381),
+    ("dataset7", "Robot1"): (0.422, 0.505),
+    ("dataset7", "Robot3"): (0.126, 0.172),
+}
+# the logs on which the defaults miss issue 14's targets (< 0.3 m each): strict xfails, so that a fix shows
+MISSED = "issue 14's target (pose and landmark RMSE < 0.3 m) is not met on this log (docs/replay.md)"
+TARGET_PARAMS = [
+    pytest.param(
+        *k,
+        marks=([] if k == SHARED_LOGS[0] else [pytest.mark.slow])
+        + ([pytest.mark.xfail(strict=True, reason=MISSED)] if max(DOCUMENTED[k]) >= 0.3 else []),
+    )
+    for k in SHARED_LOGS
+]
 
 
 @pytest.mark.parametrize(("dataset", "robot"), SHARED_PARAMS, ids=SHARED_IDS)
 def test_shared_log_replays_as_documented(dataset: str, robot: str) -> None:
-    """The shipped defaults on each shared log: all landmarks seen, max(pose, landmark RMSE) below 1.1 m
-    (docs/replay.md: 0.64-1.0 m with the leave-one-log-out defaults) and well below dead reckoning."""
+    """The shipped defaults on each shared log: all landmarks seen, pose and landmark RMSE as documented
+    (docs/replay.md, run 4 of the leave-one-log-out search) and well below dead reckoning."""
     m = replay_shared(dataset, robot)
-    assert m["landmarks_seen"] == 15 and m["measurements_gated"] == 0  # the defaults do not gate
-    assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 1.1, m
+    assert m["landmarks_seen"] == 15 and m["measurements_gated"] > 0  # the defaults gate (0.999)
+    pose, landmark = DOCUMENTED[(dataset, robot)]
+    assert m["pose_rmse_m"] == pytest.approx(pose, abs=0.01), m
+    assert m["landmark_rmse_m"] == pytest.approx(landmark, abs=0.01), m
     assert m["dead_reckoning_pose_rmse_m"] > 1.5 * m["pose_rmse_m"], m
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 14's targets are not met: no setting of the search space reaches them on all five logs "
-    "(docs/replay.md, leave-one-log-out); strict, so that a filter that meets them shows here",
-)
-@pytest.mark.parametrize(("dataset", "robot"), SHARED_PARAMS, ids=SHARED_IDS)
+@pytest.mark.parametrize(("dataset", "robot"), TARGET_PARAMS, ids=SHARED_IDS)
 def test_shared_log_meets_the_targets(dataset: str, robot: str) -> None:
     """Issue 14's targets with the defaults: pose and landmark RMSE < 0.3 m on every shared log."""
     m = replay_shared(dataset, robot)

@@ -1,23 +1,28 @@
-# UTIAS MRCLAM dataset (Leung et al., IJRR 2011), one robot. One set of settings for every log: chosen by
-# leave-one-log-out over the five shared logs (train/replay_lolo.py; protocol, results and the reason for
-# each value: docs/replay.md).
+# UTIAS MRCLAM dataset (Leung et al., IJRR 2011), one robot. One set of settings for every log: the
+# odometry model fitted against Vicon and the noise values searched, by leave-one-log-out over the five
+# shared logs (train/replay_lolo.py, run 4; protocol, amendment 2, results and the reason for each value:
+# docs/replay.md).
 #   python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
 defaults:
   - /schema/dataset/mrclam@_here_
 name: mrclam
 path: ../shared/data/mrclam/dataset6  # relative paths: against the launch directory (the repository root)
 robot: Robot1
-max_period: 0.1  # [s] longest control period (chosen from 0.1, 0.2); steps also end at every measurement time
-odometry_delay: 0.1  # [s] logged (commanded) velocities reach the wheels later (chosen from 0.1, 0.2, 0.3)
-odometry_scale: [0.92, 0.85]  # on the logged (v, omega): the robots cover less distance and turn less than logged
+max_period: 0.1  # [s] longest control period (fixed by amendment 2); steps also end at every measurement time
+# what the robot executes for the logged (commanded) velocities, fitted against Vicon on all five logs:
+#   v' = max(0, s_v v - k |omega|) while driving forward, omega' = s_w omega + c v', delayed by odometry_delay
+odometry_delay: 0.2  # [s] the robots follow their commands 0.2 s late (step response and fit)
+odometry_scale: [1.04, 0.948]  # (s_v, s_w)
+odometry_turn_slowdown: 0.0927  # k [m/rad]: an arc commanded at (0.086 m/s, 0.40 rad/s) is driven at ~0.050 m/s
+odometry_drift: -0.0454  # c [rad/m]: commanded straight, the robots turn slowly clockwise
 initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad] around the ground truth at the first step (fixed)
 unknown_barcode: skip  # misread barcodes (dataset 6 Robot1 line 1098, Robot4, dataset 7 Robot3); "error" refuses
 clip_to_groundtruth: true
-motion:  # std = sigma * |command| + floor, per control step (<= 0.1 s); chosen by leave-one-log-out
-  sigma_trans: 0.033  # [m/m]
-  sigma_theta: 0.25  # [rad/rad]
-  floor_trans: 0.00041  # [m] per step
-  floor_theta: 0.022  # [rad] per step
-sensor:  # chosen by leave-one-log-out; ~2x the per-reading residual std (0.12-0.19 m) and ~1x (0.011-0.027 rad)
-  sigma_range: 0.24  # [m]
-  sigma_bearing: 0.013  # [rad]
+motion:  # std = sigma * |command| + floor, per control step (<= 0.1 s); searched by leave-one-log-out
+  sigma_trans: 0.045  # [m/m]
+  sigma_theta: 0.381  # [rad/rad]
+  floor_trans: 0.0017  # [m] per step
+  floor_theta: 0.00116  # [rad] per step
+sensor:  # searched by leave-one-log-out; range ~1.1-3x the robust residual std against Vicon, bearing ~0.5x
+  sigma_range: 0.218  # [m]
+  sigma_bearing: 0.00504  # [rad]

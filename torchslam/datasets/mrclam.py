@@ -23,8 +23,9 @@ split evenly so that no control period exceeds it. Each odometry sample is held 
 
     d_trans = integral of v dt,    d_theta = integral of omega dt
 
-computed exactly from the cumulative integrals, after scaling the logged velocities by
-``odometry_scale`` (an odometry calibration) and shifting their times by ``odometry_delay``. With
+computed exactly from the cumulative integrals, after mapping the logged (commanded) velocities to
+the executed ones (:func:`executed_velocities`: ``odometry_scale``, ``odometry_turn_slowdown``,
+``odometry_drift``) and shifting their times by ``odometry_delay``. With
 periods of ``max_period = 0.1 s`` the translate-then-rotate model of :mod:`torchslam.motion` lags the
 arc's heading by at most ``omega * dt / 2 <= 0.02 rad`` within a period; this is not cumulative.
 
