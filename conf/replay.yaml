@@ -15,6 +15,7 @@ smoother:  # estimator=gtsam only
   lateral_std: 0.001  # [m] per step: sideways std of the between factors (the odometry model has none)
   max_iterations: 100
   marginals: true  # pose covariances, for pose_nees_mean
+  readings: kept  # kept (the readings the filter did not gate: the same data as the filter) or all
 gate_prob: 0.999  # chi-square innovation gate probability (chosen by leave-one-log-out on MRCLAM, docs/replay.md); null disables gating
 dtype: float64
 num_threads: 1

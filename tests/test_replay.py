@@ -301,6 +301,8 @@ def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
     assert m["estimator"] == "gtsam" and m["smoother"]["optimizer"] == "lm"
     assert m["pose_rmse_m"] < m["ekf"]["pose_rmse_m"] < m["dead_reckoning_pose_rmse_m"], m
     assert m["smoother"]["final_error"] < m["smoother"]["initial_error"]
+    assert m["smoother"]["readings"] == "kept"  # the readings the filter did not gate
+    assert m["smoother"]["readings_used"] == m["measurements"] - m["ekf"]["measurements_gated"]
     est = np.load(out / "estimate.npz")
     _, poses = read_tum(out / "estimate.txt")
     np.testing.assert_allclose(poses[:, :2], est["poses"][:, :2], atol=1e-8)
@@ -310,6 +312,10 @@ def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
         "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "estimator=gtsam", "smoother.optimizer=gn"
     )
     assert bad.returncode == 2 and "smoother.optimizer: expected one of lm, isam2, got 'gn'" in bad.stderr
+    bad = run_script(
+        "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "estimator=gtsam", "smoother.readings=some"
+    )
+    assert bad.returncode == 2 and "smoother.readings: expected one of kept, all, got 'some'" in bad.stderr
 
 
 @pytest.mark.parametrize("kind", ["npz", "mrclam", "no_path"])

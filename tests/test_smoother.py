@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -88,3 +89,27 @@ def test_smoother_bad_arguments() -> None:
     with pytest.raises(ValueError, match="lateral_std: must be finite and > 0"):
         smooth(log, MOTION, SENSOR, lateral_std=0.0)
     assert math.isfinite(smooth(log, MOTION, SENSOR, marginals=False).final_error)
+    with pytest.raises(ValueError, match=r"^readings: expected a bool mask of shape \("):
+        smooth(log, MOTION, SENSOR, readings=np.ones(3, dtype=bool))
+
+
+@pytest.mark.parametrize("optimizer", ["lm", "isam2"])
+def test_smoother_uses_only_the_readings_given(optimizer: str) -> None:
+    """``readings``: the masked-out readings are no factors (a landmark without any is not estimated), and
+    dropping a corrupted reading is what fixes the estimate."""
+    log = simulate_log(13, T=120)
+    bad = log.meas_range.copy()
+    bad[5] += 20.0  # a wild outlier
+    corrupt = dataclasses.replace(log, meas_range=bad)
+    keep = np.ones(log.num_measurements, dtype=bool)
+    keep[5] = False
+    clean = smooth(log, MOTION, SENSOR, optimizer=optimizer, marginals=False)
+    masked = smooth(corrupt, MOTION, SENSOR, optimizer=optimizer, marginals=False, readings=keep)
+    wild = smooth(corrupt, MOTION, SENSOR, optimizer=optimizer, marginals=False)
+    err = lambda r: np.abs(r.poses[:, :2] - log.true_poses[:, :2]).max()  # noqa: E731
+    assert err(masked) < 2 * err(clean) + 0.05 < err(wild)
+    j = int(log.meas_landmark[0])
+    only = np.flatnonzero(log.meas_landmark == j)
+    none_of_j = np.ones(log.num_measurements, dtype=bool)
+    none_of_j[only] = False
+    assert not smooth(log, MOTION, SENSOR, optimizer=optimizer, marginals=False, readings=none_of_j).seen[j]

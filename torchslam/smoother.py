@@ -16,7 +16,8 @@ Factor graph (state: poses ``x_0..x_T`` as ``Pose2``, landmarks ``l_j`` as ``Poi
   ``s_th = sigma_theta |d_theta| + floor_theta`` (eqs. 5-6, exactly the filter's), ``A = blockdiag(R(-d_theta), 1)``
   and ``s_lat = lateral_std``: a small sideways std the odometry model has none of (its covariance would
   be singular);
-* per reading, a bearing-range factor ``x_k -> l_j`` with std ``(sigma_bearing, sigma_range)``.
+* per reading (all, or those of ``readings``: the replay passes the ones its filter did not gate), a
+  bearing-range factor ``x_k -> l_j`` with std ``(sigma_bearing, sigma_range)``.
 
 Solved by Levenberg-Marquardt (``optimizer="lm"``, from the initial guess given: the replay passes the
 EKF's trajectory and map) or incrementally by iSAM2 (``optimizer="isam2"``: poses predicted by the
@@ -136,6 +137,7 @@ def smooth(
     initial_landmarks: np.ndarray | None = None,
     max_iterations: int = 100,
     marginals: bool = True,
+    readings: np.ndarray | None = None,
 ) -> SmootherResult:
     """Smooth ``log`` (factor graph of the module docstring).
 
@@ -149,6 +151,8 @@ def smooth(
             their first reading from the initial pose of that step.
         max_iterations: LM iterations at most.
         marginals: compute the pose marginal covariances (``SmootherResult.pose_covs``).
+        readings: ``(M,)`` bool, the readings that become factors (default: all); e.g. those the filter
+            did not gate, so that both estimators see the same data.
 
     Returns:
         :class:`SmootherResult`.
@@ -159,13 +163,19 @@ def smooth(
     if not (math.isfinite(lateral_std) and lateral_std > 0):
         raise ValueError(f"lateral_std: must be finite and > 0 [m], got {lateral_std}")
     T, L = log.num_steps, log.num_landmarks
+    use = np.ones(log.num_measurements, dtype=bool) if readings is None else np.asarray(readings)
+    if use.shape != (log.num_measurements,) or use.dtype != bool:
+        raise ValueError(
+            f"readings: expected a bool mask of shape ({log.num_measurements},), got {use.dtype} {use.shape}"
+        )
+    used = np.flatnonzero(use)
     X = lambda k: gtsam.symbol("x", k)  # noqa: E731
     Lm = lambda j: gtsam.symbol("l", j)  # noqa: E731
     prior_cov = 0.5 * (log.initial_cov + log.initial_cov.T) + 1e-12 * np.eye(3)
     meas_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sensor.sigma_bearing, sensor.sigma_range]))
     by_step: dict[int, list[int]] = {}
-    for i, k in enumerate(log.meas_step.tolist()):
-        by_step.setdefault(k, []).append(i)
+    for i in used.tolist():
+        by_step.setdefault(int(log.meas_step[i]), []).append(i)
 
     def odometry_factor(k: int):
         u = log.controls[k - 1]
@@ -190,7 +200,7 @@ def smooth(
         X(0), gtsam.Pose2(*map(float, log.initial_pose)), gtsam.noiseModel.Gaussian.Covariance(prior_cov)
     )
     seen = np.zeros(L, dtype=bool)
-    seen[np.unique(log.meas_landmark)] = True
+    seen[np.unique(log.meas_landmark[used])] = True
 
     if optimizer == "lm":
         # 1. the whole graph and the initial guess
@@ -198,7 +208,7 @@ def smooth(
         graph.add(prior)
         for k in range(1, T + 1):
             graph.add(odometry_factor(k))
-        for i in range(log.num_measurements):
+        for i in used.tolist():
             graph.add(reading_factor(i))
         if initial_poses is None:
             initial_poses = np.empty((T + 1, 3))
@@ -211,7 +221,7 @@ def smooth(
         values = gtsam.Values()
         for k in range(T + 1):
             values.insert(X(k), gtsam.Pose2(*map(float, initial_poses[k])))
-        for i in range(log.num_measurements):  # first reading of a landmark without an initial value
+        for i in used.tolist():  # first reading of a landmark without an initial value
             j = int(log.meas_landmark[i])
             if not np.isfinite(lm0[j]).all():
                 lm0[j] = _sighting(

@@ -43,12 +43,13 @@ from torchslam.config import build
 from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
-from torchslam.replay import replay, replay_metrics, trajectory_metrics
+from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
 from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
 
 log = logging.getLogger(__name__)
 register()
 ESTIMATORS = ("ekf", "gtsam")
+SMOOTHER_READINGS = ("kept", "all")  # smoother.readings: those the filter did not gate, or every one
 # the EKF's headline metrics, kept under "ekf" in metrics.json when the smoother is the estimator
 EKF_KEYS = ("pose_rmse_m", "landmark_rmse_m", "heading_rmse_rad", "pose_nees_mean", "mean_nis",
             "pose_max_error_m", "landmarks_seen", "measurements_gated")  # fmt: skip
@@ -103,6 +104,10 @@ def main(cfg: DictConfig) -> None:
                 raise build.ConfigError(
                     f"smoother.optimizer: expected one of {', '.join(OPTIMIZERS)}, got {c.smoother.optimizer!r}"
                 )
+            if c.smoother.readings not in SMOOTHER_READINGS:
+                raise build.ConfigError(
+                    f"smoother.readings: expected one of {', '.join(SMOOTHER_READINGS)}, got {c.smoother.readings!r}"
+                )
             if not c.smoother.lateral_std > 0:
                 raise build.ConfigError(
                     f"smoother.lateral_std: must be > 0 [m], got {c.smoother.lateral_std}"
@@ -120,6 +125,7 @@ def main(cfg: DictConfig) -> None:
     poses = result.poses.cpu().numpy()
     if c.estimator == "gtsam":
         seen = result.final.initialized[0].cpu().numpy()
+        keep = None if c.smoother.readings == "all" else result.status.cpu().numpy() != GATED
         sm = smooth(
             data,
             MotionNoise(**dataclasses.asdict(c.dataset.motion)),
@@ -130,6 +136,7 @@ def main(cfg: DictConfig) -> None:
             initial_landmarks=np.where(seen[:, None], result.final.landmarks[0].cpu().numpy(), np.nan),
             max_iterations=c.smoother.max_iterations,
             marginals=c.smoother.marginals,
+            readings=keep,
         )
         ekf_metrics, poses = metrics, sm.poses
         metrics = {
@@ -148,6 +155,7 @@ def main(cfg: DictConfig) -> None:
             "ekf": {k: ekf_metrics[k] for k in EKF_KEYS if k in ekf_metrics},
             "smoother": {
                 **dataclasses.asdict(c.smoother),
+                "readings_used": data.num_measurements if keep is None else int(keep.sum()),
                 "initial_error": sm.initial_error,
                 "final_error": sm.final_error,
                 "iterations": sm.iterations,

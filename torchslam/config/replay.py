@@ -86,6 +86,7 @@ class SmootherConfig:
     lateral_std: float = 0.001  # [m] per step: sideways slip, which the odometry model has none of
     max_iterations: int = 100  # Levenberg-Marquardt iterations at most
     marginals: bool = True  # pose covariances (pose NEES); a few seconds on a 6000-pose log
+    readings: str = "kept"  # "kept" (those the filter did not gate: the same data) or "all"
 
 
 @dataclass
