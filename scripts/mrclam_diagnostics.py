@@ -11,7 +11,8 @@ Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute the
 3. the readings against the true pose (Vicon interpolated at the reading time) and the true landmark:
    range and bearing residuals, robust std (1.4826 MAD), outliers, and the bearing residual with the
    reading times shifted;
-4. with ``--estimates``: for each run directory's ``estimate.npz`` (the smoother's and the filter's map
+4. when the first landmarks are first seen (seconds after the replay starts);
+5. with ``--estimates``: for each run directory's ``estimate.npz`` (the smoother's and the filter's map
    with ``estimator=gtsam``), the rigid transform that best aligns the map to the true one (its rotation
    angle), and the landmark and pose RMSE before and after applying it.
 """
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torchslam.datasets import load_mrclam
 from torchslam.datasets.mrclam import read_table
 from torchslam.datasets.mrclam_odometry import fit_odometry_model, read_log
 
@@ -125,6 +127,21 @@ def readings(roots: list[tuple[Path, str]]) -> str:
     return "\n".join(out)
 
 
+def first_sightings(roots: list[tuple[Path, str]], n: int = 4) -> str:
+    out = [
+        f"| log | first sightings of the first {n} landmarks [s after the replay starts] |",
+        "| --- | --- |",
+    ]
+    for p, r in roots:
+        log = load_mrclam(p, r, odometry_delay=DELAY, unknown_barcode="skip")
+        first: dict[int, int] = {}
+        for k, j in zip(log.meas_step.tolist(), log.meas_landmark.tolist()):
+            first.setdefault(j, k)
+        times = sorted(log.step_times[k] for k in first.values())[:n]
+        out.append(f"| {p.name} {r} | " + ", ".join(f"{t:.1f}" for t in times) + " |")
+    return "\n".join(out)
+
+
 def _rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((a - b) ** 2, 1))))
 
@@ -169,6 +186,7 @@ def main() -> None:
     print("Execution model fitted per log:\n\n" + fits(roots) + "\n")
     print("Commanded -> executed, the commands held longest (all five logs):\n\n" + commands(roots) + "\n")
     print("Readings against Vicon:\n\n" + readings(roots) + "\n")
+    print("First landmark sightings:\n\n" + first_sightings(roots) + "\n")
     if a.estimates:
         print("Map rotation of the estimates:\n\n" + rotations(a.estimates) + "\n")
 
