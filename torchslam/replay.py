@@ -16,6 +16,25 @@ Step ``k = 0..T`` of the replay (the convention of :mod:`torchslam.ekf` and :mod
 Dead reckoning integrates the same controls through the noise-free motion model from the same initial
 pose: ``p_k = g(p_{k-1}, u_k)``.
 
+Two options of the replay, both off by default (exploratory, docs/replay.md "Proposed amendment 3"):
+
+* ``heading_bias``: a heading-rate bias ``b`` [rad/s] (a gyro-like drift the odometry does not show) as
+  one more state, a random walk, estimated by the filter. The state is ``[x, y, theta, m_1, ..., m_L, b, 0]``:
+  the bias sits in an extra landmark slot that is marked initialised and never observed (its second entry
+  stays zero with zero variance), so :class:`~torchslam.ekf.EKFSLAM` updates it through the
+  cross-covariances and nothing in the filter changes. After each ``predict`` with ``u_k`` over
+  ``dt_k = t_k - t_{k-1}``::
+
+      theta' = theta + dt_k b,   b' = b + N(0, walk^2 dt_k)
+      Sigma' = A Sigma A^T + walk^2 dt_k e_b e_b^T,   A = I + dt_k e_theta e_b^T
+
+  exact, since the translate-then-rotate model's ``x, y`` do not depend on the new heading. The prior is
+  ``b ~ N(0, initial_std^2)``, uncorrelated with everything.
+* ``init_noise_scale`` ``s``: a landmark's first reading is taken with its noise std times ``s`` when it
+  initialises the landmark (``Smm = Gx Sxx Gx^T + s^2 Gz R Gz^T``), so the filter trusts a one-reading
+  landmark less; later readings are fused with the plain ``R``. With ``s != 1`` each round initialises
+  its new landmarks first, then fuses the others (``s = 1``: one update per round, in slot order).
+
 Example:
     >>> import numpy as np
     >>> from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
@@ -42,12 +61,14 @@ from torch import Tensor
 from .consistency import nees, pose_errors
 from .datasets.log import SlamLog
 from .ekf import EKFSLAM, initial_belief
-from .types import POSE_DIM, Belief
+from .geometry import wrap_angle
+from .types import LANDMARK_DIM, POSE_DIM, Belief
 
 __all__ = [
     "FUSED",
     "GATED",
     "INITIALIZED",
+    "HeadingBias",
     "ReplayResult",
     "replay",
     "replay_batch",
@@ -59,6 +80,27 @@ __all__ = [
 FUSED = 0  # fused into an initialised landmark
 INITIALIZED = 1  # initialised the landmark (first sighting)
 GATED = 2  # rejected by the chi-square innovation gate
+
+
+@dataclass(frozen=True)
+class HeadingBias:
+    """A heading-rate bias state of the replay (module docstring, ``heading_bias``).
+
+    Attributes:
+        initial_std: prior std of the bias [rad/s], > 0.
+        walk: random-walk std of the bias [rad/s per sqrt(s)], >= 0 (0: a constant bias).
+    """
+
+    initial_std: float
+    walk: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.initial_std) and self.initial_std > 0):
+            raise ValueError(
+                f"heading_bias.initial_std: must be finite and > 0 [rad/s], got {self.initial_std}"
+            )
+        if not (math.isfinite(self.walk) and self.walk >= 0):
+            raise ValueError(f"heading_bias.walk: must be finite and >= 0 [rad/s/sqrt(s)], got {self.walk}")
 
 
 @dataclass(frozen=True)
@@ -74,6 +116,8 @@ class ReplayResult:
         nis: ``(M,)`` normalised innovation squared of each reading (NaN where it initialised a landmark).
         status: ``(M,)`` int64, :data:`FUSED`, :data:`INITIALIZED` or :data:`GATED`.
         landmark_ids: ``(L,)`` the log's landmark ids.
+        heading_bias: with the ``heading_bias`` option, ``(T + 1, 2)`` the posterior bias mean and std
+            [rad/s] after each step (``final`` holds the landmarks only); ``None`` without it.
     """
 
     poses: Tensor
@@ -83,6 +127,7 @@ class ReplayResult:
     nis: Tensor
     status: Tensor
     landmark_ids: np.ndarray
+    heading_bias: Tensor | None = None
 
     @property
     def pose_cov_trace(self) -> Tensor:
@@ -122,6 +167,8 @@ def replay(
     log: SlamLog,
     ekf: EKFSLAM,
     *,
+    heading_bias: HeadingBias | None = None,
+    init_noise_scale: float = 1.0,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> ReplayResult:
@@ -130,13 +177,47 @@ def replay(
     Args:
         log: a validated log.
         ekf: the filter (its motion and sensor noise are the replay's noise model; gating is its option).
+        heading_bias: optional heading-rate bias state (module docstring; needs ``log.step_times``).
+        init_noise_scale: factor on the reading noise std of a landmark's initialising reading (> 0).
         dtype: computation dtype (float64 recommended for long logs).
         device: computation device.
 
     Returns:
         :class:`ReplayResult`.
     """
-    return replay_batch(log, ekf, 1, dtype=dtype, device=device)[0]
+    return replay_batch(
+        log, ekf, 1, heading_bias=heading_bias, init_noise_scale=init_noise_scale, dtype=dtype, device=device
+    )[0]
+
+
+def _init_filter(ekf: EKFSLAM, scale: float) -> EKFSLAM:
+    """``ekf`` with its sensor's noise std times ``scale`` (the filter that initialises landmarks)."""
+    s = ekf.sensor
+    sensor = type(s)(
+        sigma_range=s.sigma_range * scale,
+        sigma_bearing=s.sigma_bearing * scale,
+        max_range=s.max_range,
+        fov=s.fov,
+        min_range=s.min_range,
+        noise_model=s.noise_model,
+    )
+    init = EKFSLAM(ekf.motion, sensor, joseph=ekf.joseph, update=ekf.update_mode, backend=ekf.backend)
+    init.gate_prob, init.gate_threshold = ekf.gate_prob, ekf.gate_threshold
+    return init
+
+
+def _bias_predict(belief: Belief, i: int, dt: float, walk: float) -> Belief:
+    """The heading-bias part of the prediction (module docstring): ``theta += dt b`` with ``b`` at state
+    index ``i``, ``Sigma = A Sigma A^T + walk^2 dt e_b e_b^T``, ``A = I + dt e_theta e_b^T``."""
+    mean, cov, init = belief
+    mean, cov = mean.clone(), cov.clone()
+    mean[:, 2] = wrap_angle(mean[:, 2] + dt * mean[:, i])
+    r = dt * cov[:, i]  # (B, d): A adds dt * (row i) to row 2, and the same to column 2
+    cov[:, 2, :] += r
+    cov[:, :, 2] += r
+    cov[:, 2, 2] += dt * r[:, i]
+    cov[:, i, i] += walk**2 * dt
+    return Belief(mean, cov, init)
 
 
 def replay_batch(
@@ -145,6 +226,8 @@ def replay_batch(
     batch_size: int,
     *,
     control_scale: Tensor | None = None,
+    heading_bias: HeadingBias | None = None,
+    init_noise_scale: float = 1.0,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> list[ReplayResult]:
@@ -161,11 +244,17 @@ def replay_batch(
         batch_size: ``B``.
         control_scale: optional ``(B, 2)`` factors on the controls ``(d_trans, d_theta)`` of each filter
             (dead reckoning too): an odometry calibration.
+        heading_bias: optional heading-rate bias state, the same for every filter (module docstring).
+        init_noise_scale: factor on the noise std of a landmark's initialising reading (module docstring).
         dtype: computation dtype; device: computation device.
 
     Returns:
         ``B`` results, filter ``b``'s at index ``b``.
     """
+    if not (math.isfinite(init_noise_scale) and init_noise_scale > 0):
+        raise ValueError(f"init_noise_scale: must be finite and > 0, got {init_noise_scale}")
+    if heading_bias is not None and log.step_times is None:
+        raise ValueError("heading_bias: the log has no step_times (the bias is per second)")
     device = torch.device(device) if device is not None else None
     T, L, M = log.num_steps, log.num_landmarks, log.num_measurements
     B = int(batch_size)
@@ -173,8 +262,27 @@ def replay_batch(
     controls = torch.as_tensor(log.controls, **kw)
     scale = None if control_scale is None else torch.as_tensor(control_scale, **kw).expand(B, 2)
     pose0 = torch.as_tensor(log.initial_pose, **kw)[None].expand(B, POSE_DIM).contiguous()
-    belief = initial_belief(pose0, torch.as_tensor(log.initial_cov, **kw), L)
+    aug = heading_bias is not None  # the bias in slot L (state index ib), marked initialised, never seen
+    belief = initial_belief(pose0, torch.as_tensor(log.initial_cov, **kw), L + int(aug))
     rounds = _update_rounds(log, dtype, device)
+    ib = POSE_DIM + LANDMARK_DIM * L
+    if aug:
+        mean, cov, init = belief
+        init = init.clone()
+        init[:, L] = True
+        cov = cov.clone()
+        cov[:, ib, ib] = heading_bias.initial_std**2
+        belief = Belief(mean, cov, init)
+        step_dt = np.diff(log.step_times).tolist()
+        pad_z = torch.zeros(1, 1, 2, **kw)
+        pad_v = torch.zeros(1, 1, dtype=torch.bool, device=device)
+        rounds = {
+            k: [(torch.cat((z, pad_z), 1), torch.cat((v, pad_v), 1), which) for z, v, which in rs]
+            for k, rs in rounds.items()
+        }
+        biases = [torch.stack((belief.mean[:, ib], belief.cov[:, ib, ib].sqrt()), -1)]
+    init_ekf = None if init_noise_scale == 1.0 else _init_filter(ekf, init_noise_scale)
+    Ls = L + int(aug)  # slots the filter carries
     nis = torch.full((M, B), math.nan, **kw)
     status = torch.full((M, B), -1, dtype=torch.int64, device=device)
     poses, covs, dead = [], [], [pose0]
@@ -185,15 +293,25 @@ def replay_batch(
             if scale is not None:
                 u = u * scale
             belief = ekf.predict(belief, u)
+            if aug:
+                belief = _bias_predict(belief, ib, step_dt[k - 1], heading_bias.walk)
             dead.append(ekf.motion(dead[-1], u))
         # 2. update with the readings taken at the end of step k, one reading per landmark and round
         for z, visible, which in rounds.get(k, ()):
-            belief, info = ekf.update(belief, z.expand(B, L, 2), visible.expand(B, L))
+            z, visible = z.expand(B, Ls, 2), visible.expand(B, Ls)
+            if init_ekf is None:
+                belief, info = ekf.update(belief, z, visible)
+                initialized, gated = info.initialized, info.gated
+            else:  # new landmarks first (inflated noise), then the others
+                new = visible & ~belief.initialized
+                belief, first = init_ekf.update(belief, z, new)
+                belief, info = ekf.update(belief, z, visible & ~new)
+                initialized, gated = first.initialized, info.gated
             slots = np.flatnonzero(which >= 0)
             idx = torch.as_tensor(which[slots], device=device)
             sl = torch.as_tensor(slots, device=device)
             code = torch.where(
-                info.initialized[:, sl], INITIALIZED, torch.where(info.gated[:, sl], GATED, FUSED)
+                initialized[:, sl], INITIALIZED, torch.where(gated[:, sl], GATED, FUSED)
             ).mT  # (readings, B)
             status[idx] = code
             nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[:, sl].mT)
@@ -201,18 +319,25 @@ def replay_batch(
         # (copies: a view would keep each step's whole (B, d, d) covariance alive)
         poses.append(belief.mean[:, :POSE_DIM].clone())
         covs.append(belief.cov[:, :POSE_DIM, :POSE_DIM].clone())
+        if aug and k > 0:
+            biases.append(torch.stack((belief.mean[:, ib], belief.cov[:, ib, ib].sqrt()), -1))
     # gated readings carry NIS zero in UpdateInfo; report theirs as NaN too (it was not fused)
     nis = torch.where(status == GATED, math.nan, nis)
     poses_t, covs_t, dead_t = torch.stack(poses, 1), torch.stack(covs, 1), torch.stack(dead, 1)
+    bias_t = torch.stack(biases, 1) if aug else None
+    mean, cov, init = belief
+    if aug:  # the landmarks only, as without the option
+        mean, cov, init = mean[:, :ib], cov[:, :ib, :ib], init[:, :L]
     return [
         ReplayResult(
             poses=poses_t[b],
             pose_covs=covs_t[b],
             dead_reckoning=dead_t[b],
-            final=Belief(belief.mean[b : b + 1], belief.cov[b : b + 1], belief.initialized[b : b + 1]),
+            final=Belief(mean[b : b + 1], cov[b : b + 1], init[b : b + 1]),
             nis=nis[:, b],
             status=status[:, b],
             landmark_ids=log.landmark_ids.copy(),
+            heading_bias=None if bias_t is None else bias_t[b],
         )
         for b in range(B)
     ]

@@ -43,7 +43,7 @@ from torchslam.config import build
 from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
-from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
+from torchslam.replay import GATED, HeadingBias, replay, replay_metrics, trajectory_metrics
 from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
 
 log = logging.getLogger(__name__)
@@ -95,6 +95,11 @@ def main(cfg: DictConfig) -> None:
         sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
         with build.keys("", {"gate_prob": "gate_prob"}):
             ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
+        bias = None
+        if c.heading_bias.initial_std is not None:  # HeadingBias names the key and value when refused
+            bias = HeadingBias(initial_std=c.heading_bias.initial_std, walk=c.heading_bias.walk)
+        if not (np.isfinite(c.init_noise_scale) and c.init_noise_scale > 0):
+            raise build.ConfigError(f"init_noise_scale: must be finite and > 0, got {c.init_noise_scale}")
         if c.estimator not in ESTIMATORS:
             raise build.ConfigError(
                 f"estimator: expected one of {', '.join(ESTIMATORS)}, got {c.estimator!r}"
@@ -115,13 +120,21 @@ def main(cfg: DictConfig) -> None:
             if not gtsam_available():
                 raise build.ConfigError("estimator=gtsam: GTSAM is not installed (pip install -e '.[gtsam]')")
         data = load_log(c)
+        if bias is not None and data.step_times is None:
+            raise build.ConfigError(
+                "heading_bias.initial_std: the bias is per second and the log has no step_times, "
+                f"got {c.heading_bias.initial_std}"
+            )
     t_loaded = time.perf_counter()
 
     # 3. replay (the filter), then with estimator=gtsam the smoother from the filter's trajectory and map
     with torch.inference_mode():
-        result = replay(data, ekf, dtype=dtype)
+        result = replay(data, ekf, heading_bias=bias, init_noise_scale=c.init_noise_scale, dtype=dtype)
     t_replayed = time.perf_counter()
     metrics = replay_metrics(data, result)
+    if result.heading_bias is not None:
+        metrics["heading_bias_final"] = float(result.heading_bias[-1, 0])  # [rad/s]
+        metrics["heading_bias_final_std"] = float(result.heading_bias[-1, 1])
     poses = result.poses.cpu().numpy()
     if c.estimator == "gtsam":
         seen = result.final.initialized[0].cpu().numpy()
@@ -173,6 +186,8 @@ def main(cfg: DictConfig) -> None:
             "sensor": dataclasses.asdict(c.dataset.sensor),
         },
         gate_prob=c.gate_prob,
+        heading_bias=dataclasses.asdict(c.heading_bias),
+        init_noise_scale=c.init_noise_scale,
         dtype=c.dtype,
         load_time_s=t_loaded - t_start,
         replay_time_s=t_replayed - t_loaded,
@@ -200,6 +215,8 @@ def main(cfg: DictConfig) -> None:
         "nis": result.nis.cpu().numpy(),
         "status": result.status.cpu().numpy(),
     }
+    if result.heading_bias is not None:
+        arrays["heading_bias"] = result.heading_bias.cpu().numpy()  # (T + 1, 2) mean, std [rad/s]
     if c.estimator == "gtsam":  # the smoother's trajectory and map; the filter's under ekf_
         arrays = {f"ekf_{k}": v for k, v in arrays.items() if k != "landmark_ids"}
         arrays.update(

@@ -15,6 +15,7 @@ from omegaconf import MISSING
 
 __all__ = [
     "DatasetConfig",
+    "HeadingBiasConfig",
     "LogRef",
     "MotionNoiseConfig",
     "MrclamDatasetConfig",
@@ -90,6 +91,14 @@ class SmootherConfig:
 
 
 @dataclass
+class HeadingBiasConfig:
+    """``heading_bias``: a heading-rate bias state of the filter (:class:`torchslam.replay.HeadingBias`)."""
+
+    initial_std: float | None = None  # [rad/s] prior std of the bias; null: no bias state (the default)
+    walk: float = 0.0  # [rad/s per sqrt(s)] random-walk std of the bias
+
+
+@dataclass
 class ReplayConfig:
     """Top level of ``conf/replay.yaml``."""
 
@@ -97,6 +106,8 @@ class ReplayConfig:
     estimator: str = "ekf"  # "ekf" (the filter) or "gtsam" (the batch smoother, an accuracy reference)
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
     gate_prob: float | None = None  # chi-square innovation gate probability, e.g. 0.999; null disables
+    heading_bias: HeadingBiasConfig = field(default_factory=HeadingBiasConfig)
+    init_noise_scale: float = 1.0  # factor on the reading noise std when a reading initialises a landmark
     dtype: str = "float64"  # "float64" or "float32"
     num_threads: int = 1  # torch intra-op threads (B = 1: more threads only add overhead)
     plot: bool = True  # write replay.png

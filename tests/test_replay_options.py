@@ -1,0 +1,206 @@
+"""The replay's exploratory filter options (off by default): the heading-rate bias state and the inflated
+noise of a landmark's initialising reading (``torchslam/replay.py``; docs/replay.md, proposed amendment 3)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
+from torchslam.datasets import SlamLog, save_npz_log
+from torchslam.replay import HeadingBias, _bias_predict, replay, replay_metrics
+from torchslam.types import Belief
+
+REPO = Path(__file__).resolve().parents[1]
+F64 = torch.float64
+MOTION = dict(sigma_trans=0.05, sigma_theta=0.05, floor_trans=0.002, floor_theta=0.002)
+SENSOR = dict(sigma_range=0.05, sigma_bearing=0.01)
+DT = 0.1  # [s] per step
+
+
+def biased_log(seed: int, *, bias: float, T: int = 600, L: int = 12) -> SlamLog:
+    """A robot on loops among random landmarks whose heading drifts at ``bias`` [rad/s] on top of the
+    package's own motion noise (the odometry does not show the drift)."""
+    g = torch.Generator().manual_seed(seed)
+    motion, sensor = MotionModel(**MOTION), RangeBearingSensor(**SENSOR, max_range=4.0)
+    landmarks = (torch.rand(1, L, 2, generator=g, dtype=F64) - 0.5) * 12.0  # [m]
+    controls = torch.stack((torch.full((T,), 0.1, dtype=F64), torch.full((T,), 0.02, dtype=F64)), -1)
+    pose = torch.tensor([[0.0, -5.0, 0.0]], dtype=F64)
+    poses, steps, slots, zs = [pose], [], [], []
+    for t in range(T + 1):
+        if t > 0:
+            drift = torch.tensor([[0.0, bias * DT]], dtype=F64)
+            pose, _ = motion.sample(
+                pose, controls[t - 1 : t] + drift, torch.randn(1, 2, generator=g, dtype=F64)
+            )
+            poses.append(pose)
+        vis = sensor.visible(pose, landmarks)[0]
+        z = sensor.sample(pose, landmarks, torch.randn(1, L, 2, generator=g, dtype=F64))[0]
+        for j in torch.nonzero(vis)[:, 0].tolist():
+            steps.append(t)
+            slots.append(j)
+            zs.append(z[j].tolist())
+    z = np.asarray(zs)
+    return SlamLog(
+        initial_pose=poses[0][0].numpy(),
+        initial_cov=np.diag([1e-6, 1e-6, 1e-6]),
+        controls=controls.numpy(),
+        meas_step=np.asarray(steps),
+        meas_landmark=np.asarray(slots),
+        meas_range=z[:, 0],
+        meas_bearing=z[:, 1],
+        landmark_ids=np.arange(L),
+        step_times=DT * np.arange(T + 1),
+        true_poses=torch.cat(poses).numpy(),
+        true_landmarks=landmarks[0].numpy(),
+    )
+
+
+def ekf() -> EKFSLAM:
+    return EKFSLAM(MotionModel(**MOTION), RangeBearingSensor(**SENSOR))
+
+
+def test_bias_predict_is_the_dense_linear_map() -> None:
+    # theta += dt b; Sigma -> A Sigma A^T + walk^2 dt e_b e_b^T, A = I + dt e_theta e_b^T
+    g = torch.Generator().manual_seed(0)
+    d, i, dt, walk = 9, 7, 0.13, 0.02
+    X = torch.randn(2, d, d, generator=g, dtype=F64)
+    cov = X @ X.mT + 0.1 * torch.eye(d, dtype=F64)
+    mean = torch.randn(2, d, generator=g, dtype=F64)
+    init = torch.ones(2, 3, dtype=torch.bool)
+    out = _bias_predict(Belief(mean, cov, init), i, dt, walk)
+    A = torch.eye(d, dtype=F64)
+    A[2, i] = dt
+    Q = torch.zeros(d, d, dtype=F64)
+    Q[i, i] = walk**2 * dt
+    torch.testing.assert_close(out.cov, A @ cov @ A.mT + Q, rtol=0, atol=1e-12)
+    torch.testing.assert_close(out.mean[:, 2], mean[:, 2] + dt * mean[:, i], rtol=0, atol=1e-12)
+    torch.testing.assert_close(out.mean[:, 3:], mean[:, 3:], rtol=0, atol=0)
+    torch.testing.assert_close(cov, X @ X.mT + 0.1 * torch.eye(d, dtype=F64), rtol=0, atol=0)  # not in place
+
+
+def test_defaults_and_a_vanishing_bias_leave_the_replay_as_it_is() -> None:
+    log = biased_log(1, bias=0.0, T=200)
+    with torch.inference_mode():
+        plain = replay(log, ekf())
+        neutral = replay(log, ekf(), heading_bias=None, init_noise_scale=1.0)
+        tiny = replay(log, ekf(), heading_bias=HeadingBias(initial_std=1e-12, walk=0.0))
+    torch.testing.assert_close(neutral.poses, plain.poses, rtol=0, atol=0)
+    torch.testing.assert_close(neutral.final.cov, plain.final.cov, rtol=0, atol=0)
+    assert plain.heading_bias is None
+    torch.testing.assert_close(tiny.poses, plain.poses, rtol=0, atol=1e-9)
+    # the bias slot is not part of the final belief: the landmarks only
+    assert tiny.final.mean.shape == plain.final.mean.shape and tiny.final.cov.shape == plain.final.cov.shape
+    assert tiny.heading_bias.shape == (log.num_steps + 1, 2)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_bias_state_recovers_a_heading_drift(seed: int) -> None:
+    bias = 0.01  # [rad/s]: 0.6 rad over the log, far above the heading noise per step
+    log = biased_log(seed, bias=bias)
+    with torch.inference_mode():
+        plain = replay_metrics(log, replay(log, ekf()))
+        res = replay(log, ekf(), heading_bias=HeadingBias(initial_std=0.02, walk=1e-4))
+        with_bias = replay_metrics(log, res)
+    b, std = res.heading_bias[-1].tolist()
+    assert abs(b - bias) < max(3 * std, 1e-3), (b, std)
+    assert std < 0.02  # it learnt something
+    assert with_bias["pose_rmse_m"] < 0.7 * plain["pose_rmse_m"], (with_bias, plain)
+    assert with_bias["pose_nees_mean"] < plain["pose_nees_mean"]
+
+
+def test_init_noise_scale_inflates_only_the_initialising_reading() -> None:
+    # one reading at step 0 initialises the landmark: Smm = Gx Sxx Gx^T + s^2 Gz R Gz^T
+    log = SlamLog(
+        initial_pose=np.array([0.0, 0.0, 0.1]),
+        initial_cov=np.diag([1e-3, 1e-3, 1e-3]),
+        controls=np.array([[0.2, 0.05]]),
+        meas_step=np.array([0, 1]),
+        meas_landmark=np.array([0, 0]),
+        meas_range=np.array([2.0, 1.85]),
+        meas_bearing=np.array([0.5, 0.55]),
+        landmark_ids=np.array([4]),
+    )
+    f = ekf()
+    with torch.inference_mode():
+        one = replay(log, f)
+        bel = initial_belief(torch.tensor([[0.0, 0.0, 0.1]], dtype=F64), torch.eye(3, dtype=F64) * 1e-3, 1)
+        z = torch.tensor([[[2.0, 0.5]]], dtype=F64)
+        _, Gz = f.sensor.inverse_jacobians(bel.mean[:, :3], z)
+        R = f.sensor.unit_cov(z)
+        extra = 3.0 * Gz[0, 0] @ R @ Gz[0, 0].mT  # (2^2 - 1) Gz R Gz^T
+        # the same filter by hand: inflated initialisation, then the plain predict and fusion
+        big = EKFSLAM(MotionModel(**MOTION), RangeBearingSensor(sigma_range=0.1, sigma_bearing=0.02))
+        seen = torch.ones(1, 1, dtype=torch.bool)
+        plain, _ = f.update(bel, z, seen)
+        bel, _ = big.update(bel, z, seen)
+        torch.testing.assert_close(bel.cov[0, 3:, 3:] - plain.cov[0, 3:, 3:], extra, rtol=0, atol=1e-12)
+        torch.testing.assert_close(bel.cov[0, :3], plain.cov[0, :3], rtol=0, atol=0)  # cross terms: Gx Sxx
+        bel = f.predict(bel, torch.tensor([[0.2, 0.05]], dtype=F64))
+        bel, _ = f.update(bel, torch.tensor([[[1.85, 0.55]]], dtype=F64), torch.ones(1, 1, dtype=torch.bool))
+        two = replay(log, f, init_noise_scale=2.0)
+    torch.testing.assert_close(two.final.mean, bel.mean, rtol=0, atol=1e-12)
+    torch.testing.assert_close(two.final.cov, bel.cov, rtol=0, atol=1e-12)
+    assert not torch.equal(two.final.mean, one.final.mean)
+    assert two.status.tolist() == one.status.tolist() == [1, 0]
+
+
+def test_bad_option_values_are_refused_naming_the_key() -> None:
+    log = biased_log(0, bias=0.0, T=5)
+    for kw, words in (
+        (dict(initial_std=0.0), "heading_bias.initial_std: must be finite and > 0"),
+        (dict(initial_std=math.nan), "heading_bias.initial_std"),
+        (dict(initial_std=0.01, walk=-1.0), "heading_bias.walk: must be finite and >= 0"),
+    ):
+        with pytest.raises(ValueError, match=words):
+            HeadingBias(**kw)
+    with pytest.raises(ValueError, match="init_noise_scale: must be finite and > 0, got 0.0"):
+        replay(log, ekf(), init_noise_scale=0.0)
+    no_times = SlamLog(**{**{k: getattr(log, k) for k in (
+        "initial_pose", "initial_cov", "controls", "meas_step", "meas_landmark", "meas_range", "meas_bearing",
+        "landmark_ids",
+    )}})  # fmt: skip
+    with pytest.raises(ValueError, match="heading_bias: the log has no step_times"):
+        replay(no_times, ekf(), heading_bias=HeadingBias(0.01))
+
+
+def _run(*overrides: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    env.pop("HYDRA_FULL_ERROR", None)
+    cmd = [sys.executable, str(REPO / "train" / "replay.py"), *overrides]
+    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_train_replay_with_the_options(tmp_path: Path) -> None:
+    log = biased_log(2, bias=0.01, T=150)
+    save_npz_log(log, tmp_path / "sim.npz")
+    noise = [f"dataset.motion.{k}={v}" for k, v in MOTION.items()]
+    noise += [f"dataset.sensor.{k}={v}" for k, v in SENSOR.items()]
+    args = ["dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "plot=false", "gate_prob=null", *noise]
+    out = tmp_path / "run"
+    opts = ["heading_bias.initial_std=0.02", "heading_bias.walk=0.0001", "init_noise_scale=1.5"]
+    proc = _run(*args, *opts, f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["heading_bias"] == {"initial_std": 0.02, "walk": 0.0001} and m["init_noise_scale"] == 1.5
+    with torch.inference_mode():
+        ref = replay(log, ekf(), heading_bias=HeadingBias(0.02, 1e-4), init_noise_scale=1.5)
+    assert m["pose_rmse_m"] == pytest.approx(replay_metrics(log, ref)["pose_rmse_m"], rel=1e-9)
+    assert m["heading_bias_final"] == pytest.approx(float(ref.heading_bias[-1, 0]), rel=1e-9)
+    est = np.load(out / "estimate.npz")
+    assert est["heading_bias"].shape == (log.num_steps + 1, 2)
+    # a bad value: one line naming the key and the value, exit status 2
+    proc = _run(*args, "heading_bias.initial_std=-0.5", f"hydra.run.dir={tmp_path / 'bad'}")
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert (
+        lines[0].startswith("error: heading_bias.initial_std: must be finite and > 0") and "-0.5" in lines[0]
+    )
