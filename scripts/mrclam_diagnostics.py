@@ -15,6 +15,10 @@ Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute the
 5. with ``--estimates``: for each run directory's ``estimate.npz`` (the smoother's and the filter's map
    with ``estimator=gtsam``), the rigid transform that best aligns the map to the true one (its rotation
    angle), and the landmark and pose RMSE before and after applying it.
+
+``--probes`` prints instead the table of docs/replay.md "Probes of what is left": the replay defaults
+(``conf/``) on each log, with the motion floor per second (a probe, not an option of the replay), with the
+replay's ``init_noise_scale`` and ``heading_bias`` options, and with both (about 5 min on one core).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
 from torchslam.datasets import load_mrclam
 from torchslam.datasets.mrclam import read_table
 from torchslam.datasets.mrclam_odometry import fit_odometry_model, read_log
@@ -174,15 +179,96 @@ def rotations(dirs: list[Path]) -> str:
     return "\n".join(out)
 
 
+class _FloorPerSecond(MotionModel):
+    """The probe (c): the floors times ``sqrt(dt_k / ref)`` at step ``k`` (a floor per second, today's at
+    steps of ``ref``). It counts its calls: ``replay`` calls ``control_cov`` once per prediction, in order."""
+
+    def __init__(self, dts: np.ndarray, ref: float, **noise: float) -> None:
+        super().__init__(**noise)
+        self.factors, self.calls = np.sqrt(np.asarray(dts) / ref), 0
+
+    def noise_std(self, control):
+        sigma = np.array([float(self.sigma_trans), float(self.sigma_theta)])
+        floor = np.array([float(self.floor_trans), float(self.floor_theta)]) * self.factors[self.calls]
+        self.calls += 1
+        return control.abs() * control.new_tensor(sigma) + control.new_tensor(floor)
+
+
+PROBES = [  # (name, per-second floor ref [s], init_noise_scale, heading_bias (initial_std, walk))
+    ("defaults (run 4)", None, 1.0, None),
+    *((f"(c) floor per second, `f sqrt(dt / {r:g} s)`", r, 1.0, None) for r in (0.1, 0.05, 0.025)),
+    *((f"(b) `init_noise_scale={s:g}`", None, s, None) for s in (1.5, 2.0, 2.5, 3.0)),
+    *(
+        (f"(a) bias {p:g} / {q:g}", None, 1.0, (p, q))
+        for p, q in (
+            (1e-3, 3e-5),
+            (1e-3, 1e-4),
+            (3e-3, 3e-5),
+            (3e-3, 1e-4),
+            (3e-3, 3e-4),
+            (1e-2, 1e-3),
+            (1e-2, 3e-3),
+        )
+    ),
+    *(
+        (f"(a) + (b) bias {p:g} / {q:g}, scale 2", None, 2.0, (p, q))
+        for p, q in ((1e-3, 3e-5), (1e-3, 1e-4), (3e-3, 3e-5), (3e-3, 1e-4), (3e-3, 3e-4))
+    ),
+]
+
+
+def probes(roots: list[tuple[Path, str]]) -> str:
+    import torch
+    from omegaconf import OmegaConf
+
+    from torchslam.replay import HeadingBias, replay, replay_metrics
+
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    ds, top = OmegaConf.load(conf / "dataset" / "mrclam.yaml"), OmegaConf.load(conf / "replay.yaml")
+    logs = [
+        load_mrclam(p, r, max_period=ds.max_period, odometry_delay=ds.odometry_delay,
+                    odometry_scale=list(ds.odometry_scale), odometry_turn_slowdown=ds.odometry_turn_slowdown,
+                    odometry_drift=ds.odometry_drift, initial_pose_std=list(ds.initial_pose_std),
+                    unknown_barcode=ds.unknown_barcode)
+        for p, r in roots
+    ]  # fmt: skip
+    head = " | ".join(f"{p.name.replace('dataset', 'd')} {r}" for p, r in roots)
+    out = [f"| probe | {head} | worst | median pose / landmark |", "| --- " * (len(roots) + 3) + "|"]
+    for name, ref, scale, bias in PROBES:
+        cells = []
+        for log in logs:
+            noise = dict(ds.motion)
+            motion = (
+                MotionModel(**noise)
+                if ref is None
+                else _FloorPerSecond(np.diff(log.step_times), ref, **noise)
+            )
+            ekf = EKFSLAM(motion, RangeBearingSensor(**ds.sensor), gate_prob=top.gate_prob)
+            hb = None if bias is None else HeadingBias(*bias)
+            with torch.inference_mode():
+                m = replay_metrics(log, replay(log, ekf, heading_bias=hb, init_noise_scale=scale))
+            cells.append((m["pose_rmse_m"], m["landmark_rmse_m"]))
+        c = np.array(cells)
+        out.append(
+            f"| {name} | " + " | ".join(f"{a:.3f} / {b:.3f}" for a, b in cells)
+            + f" | {c.max():.3f} | {np.median(c[:, 0]):.3f} / {np.median(c[:, 1]):.3f} |"
+        )  # fmt: skip
+    return "\n".join(out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", type=Path, default=SHARED, help="folder holding dataset6/, dataset7/")
     ap.add_argument("--estimates", type=Path, nargs="*", default=[], help="replay run directories")
+    ap.add_argument("--probes", action="store_true", help="only the table of the probes of what is left")
     a = ap.parse_args()
     roots = [(a.root / d, r) for d, r in LOGS]
     missing = [str(p) for p, _ in roots if not p.is_dir()]
     if missing:
         raise SystemExit(f"error: --root: dataset folder not found: {missing[0]}")
+    if a.probes:
+        print("Probes of what is left (docs/replay.md):\n\n" + probes(roots) + "\n")
+        return
     print("Execution model fitted per log:\n\n" + fits(roots) + "\n")
     print("Commanded -> executed, the commands held longest (all five logs):\n\n" + commands(roots) + "\n")
     print("Readings against Vicon:\n\n" + readings(roots) + "\n")
