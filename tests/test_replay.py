@@ -17,6 +17,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+from tests.simlog import record_log
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.config.replay import register
 from torchslam.datasets import SlamLog, save_npz_log
@@ -43,30 +44,17 @@ def simulate_log(seed: int, *, T: int = 400, L: int = 16, max_range: float = 5.0
         (torch.full((T,), 0.1, dtype=F64), 0.02 + 0.03 * torch.sin(2 * math.pi * k / 150)), -1
     )
     pose = torch.tensor([[0.0, -5.0, 0.0]], dtype=F64)  # on a 5 m circle around the square centre
-    poses, steps, slots, zs = [pose], [], [], []
-    for t in range(T + 1):
-        if t > 0:
-            pose, _ = motion.sample(pose, controls[t - 1 : t], torch.randn(1, 2, generator=g, dtype=F64))
-            poses.append(pose)
-        vis = sensor.visible(pose, landmarks)[0]
-        z = sensor.sample(pose, landmarks, torch.randn(1, L, 2, generator=g, dtype=F64))[0]
-        for j in torch.nonzero(vis)[:, 0].tolist():
-            steps.append(t)
-            slots.append(j)
-            zs.append(z[j].tolist())
-    z = np.asarray(zs)
-    return SlamLog(
-        initial_pose=poses[0][0].numpy(),
-        initial_cov=np.diag([1e-4, 1e-4, 1e-4]),
-        controls=controls.numpy(),
-        meas_step=np.asarray(steps),
-        meas_landmark=np.asarray(slots),
-        meas_range=z[:, 0],
-        meas_bearing=z[:, 1],
-        landmark_ids=np.arange(100, 100 + L),
-        step_times=0.1 * np.arange(T + 1),
-        true_poses=torch.cat(poses).numpy(),
-        true_landmarks=landmarks[0].numpy(),
+    ids = np.arange(100, 100 + L)
+    return record_log(
+        motion,
+        sensor,
+        landmarks,
+        controls,
+        pose,
+        g,
+        dt=0.1,
+        initial_cov=1e-4,
+        landmark_ids=ids,
         source=f"<simulated seed {seed}>",
     )
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.simlog import record_log
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.datasets import SlamLog, save_npz_log
 from torchslam.replay import HeadingBias, _bias_predict, replay, replay_metrics
@@ -34,33 +35,18 @@ def biased_log(seed: int, *, bias: float, T: int = 600, L: int = 12) -> SlamLog:
     landmarks = (torch.rand(1, L, 2, generator=g, dtype=F64) - 0.5) * 12.0  # [m]
     controls = torch.stack((torch.full((T,), 0.1, dtype=F64), torch.full((T,), 0.02, dtype=F64)), -1)
     pose = torch.tensor([[0.0, -5.0, 0.0]], dtype=F64)
-    poses, steps, slots, zs = [pose], [], [], []
-    for t in range(T + 1):
-        if t > 0:
-            drift = torch.tensor([[0.0, bias * DT]], dtype=F64)
-            pose, _ = motion.sample(
-                pose, controls[t - 1 : t] + drift, torch.randn(1, 2, generator=g, dtype=F64)
-            )
-            poses.append(pose)
-        vis = sensor.visible(pose, landmarks)[0]
-        z = sensor.sample(pose, landmarks, torch.randn(1, L, 2, generator=g, dtype=F64))[0]
-        for j in torch.nonzero(vis)[:, 0].tolist():
-            steps.append(t)
-            slots.append(j)
-            zs.append(z[j].tolist())
-    z = np.asarray(zs)
-    return SlamLog(
-        initial_pose=poses[0][0].numpy(),
-        initial_cov=np.diag([1e-6, 1e-6, 1e-6]),
-        controls=controls.numpy(),
-        meas_step=np.asarray(steps),
-        meas_landmark=np.asarray(slots),
-        meas_range=z[:, 0],
-        meas_bearing=z[:, 1],
+    drift = torch.tensor([[0.0, bias * DT]], dtype=F64)
+    return record_log(
+        motion,
+        sensor,
+        landmarks,
+        controls,
+        pose,
+        g,
+        dt=DT,
+        initial_cov=1e-6,
         landmark_ids=np.arange(L),
-        step_times=DT * np.arange(T + 1),
-        true_poses=torch.cat(poses).numpy(),
-        true_landmarks=landmarks[0].numpy(),
+        drift=drift,
     )
 
 
