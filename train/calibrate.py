@@ -261,12 +261,10 @@ def landmarks(c: Any, run_dir: Path) -> dict[str, Any]:
         d = run_dir.resolve() / f"L{level:02d}"
         score = d / "score" / "bounds.json"
         if not score.is_file():
-            t0 = time.perf_counter()
             train = [*L.train, *world, f"world.num_landmarks={level}", "seed=0", "example_episodes=0"]
             train += [f"hydra.run.dir={d / 'train'}"]
             resume = ["resume=true"] if (d / "train" / "policy" / "manifest.json").is_file() else []
             _script("psdp", train + resume, d / "train.out")
-            seconds = time.perf_counter() - t0
             args = [*L.train, *world, f"world.num_landmarks={L.score_landmarks}", f"seed={L.seed}"]
             args += [
                 f"bounds.states={L.states}",
@@ -274,9 +272,9 @@ def landmarks(c: Any, run_dir: Path) -> dict[str, Any]:
                 f"bounds.checkpoint={d / 'train'}",
             ]
             _script("win_bounds", args + [f"hydra.run.dir={d / 'score'}"], d / "score.out")
-            (d / "train_seconds.json").write_text(json.dumps({"seconds": seconds}))
         b = json.loads(score.read_text())
-        step = json.loads((d / "train" / "policy" / "manifest.json").read_text())["steps"]["1"]
+        manifest = json.loads((d / "train" / "policy" / "manifest.json").read_text())
+        step = manifest["steps"]["1"]
         rows[str(level)] = {
             "level": level,
             "pose": b["policy"],
@@ -284,7 +282,7 @@ def landmarks(c: Any, run_dir: Path) -> dict[str, Any]:
             "features_only_bound": b["features_only"],
             "cv_policy_beats_hand_fraction": step.get("cv_policy_beats_hand_fraction"),
             "policy_beats_hand_fraction": step.get("policy_beats_hand_fraction"),
-            "train_seconds": json.loads((d / "train_seconds.json").read_text())["seconds"],
+            "train_seconds": manifest["wall_seconds"],  # the run's own training wall time
             "run": str(d / "train"),
         }
         log.info(
