@@ -85,25 +85,25 @@ def _p(p: float) -> str:
 
 
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's rank correlation (average ranks for ties; NaN when one side is constant).
+    """Spearman's rank correlation (``scipy.stats.spearmanr``: average ranks for ties); NaN when one side
+    is constant.
 
     Example:
         >>> round(spearman(np.array([1.0, 2.0, 3.0]), np.array([3.0, 5.0, 4.0])), 3)
         0.5
     """
+    from scipy.stats import spearmanr  # imported here: scipy.stats is slow to import
 
-    def rank(v: np.ndarray) -> np.ndarray:
-        order = np.argsort(v, kind="stable")
-        r = np.empty(len(v))
-        r[order] = np.arange(len(v), dtype=float)
-        for u in np.unique(v):  # ties share their mean rank
-            r[v == u] = r[v == u].mean()
-        return r
-
-    rx, ry = rank(np.asarray(x, float)), rank(np.asarray(y, float))
-    if rx.std() == 0 or ry.std() == 0:
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if np.ptp(x) == 0 or np.ptp(y) == 0:  # undefined (scipy would warn and return NaN)
         return float("nan")
-    return float(np.corrcoef(rx, ry)[0, 1])
+    return float(spearmanr(x, y).statistic)
+
+
+def _noise_ratio(m: dict[str, Any]) -> float:
+    """``sigma_theta / sigma_trans`` of an evaluation's effective noise."""
+    noise = m["config"]["effective"]["noise"]
+    return noise["sigma_theta"] / noise["sigma_trans"]
 
 
 def c1(w: WorldRuns) -> Cell:
@@ -140,20 +140,8 @@ def c2(w: WorldRuns) -> Cell:
 def c3(w: WorldRuns) -> Cell:
     if not w.c3:
         return Cell("(not run)", "-")
-    rows = sorted(
-        w.c3,
-        key=lambda m: (
-            m["config"]["effective"]["noise"]["sigma_theta"]
-            / m["config"]["effective"]["noise"]["sigma_trans"]
-        ),
-    )
-    ratio = np.array(
-        [
-            m["config"]["effective"]["noise"]["sigma_theta"]
-            / m["config"]["effective"]["noise"]["sigma_trans"]
-            for m in rows
-        ]
-    )
+    rows = sorted(w.c3, key=_noise_ratio)
+    ratio = np.array([_noise_ratio(m) for m in rows])
     path = np.array([m["rl"]["path_length_ratio"] for m in rows])
     turn = np.array([m["rl"]["turn_per_m"] for m in rows])
     low = rows[0]["rl"]["path_length_ratio"] / rows[0]["hand"]["path_length_ratio"] - 1.0

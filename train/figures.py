@@ -262,7 +262,7 @@ def claims_runs(root: Path) -> Any:
     from torchslam.claims import WorldRuns
 
     if not root.is_dir():
-        raise build.ConfigError(f"worlds: no directory {root}")
+        raise build.ConfigError(f"runs: no directory {root}")
 
     def one(p: Path) -> dict[str, Any] | None:
         return read_metrics(p) if p.is_file() else None
