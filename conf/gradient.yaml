@@ -2,6 +2,7 @@
 # Schema: torchslam/config/gradient.py; choices and pitfalls: docs/differentiable.md.
 #   python train/gradient.py horizon=1
 #   python train/gradient.py horizon=4 gradient.iterations=100
+#   python train/gradient.py horizon=4 gradient.init_from=<one-step run>   # start from the iterated one-step actor
 #   python train/gradient.py horizon=1 reward.corridor_width=1.0
 defaults:
   - gradient_schema
@@ -35,6 +36,7 @@ gradient:
   validate_every: 10
   keep_best: true
   checkpoint_every: 25
+  init_from: null    # a gradient run of the same world: its actors start this run's (e.g. a one-step run for horizon=4)
 reward:
   metric: trace
   corridor_width: null  # [m] e.g. 1.0: penalise leaving the corridor around each start-goal line

@@ -231,6 +231,64 @@ def test_run_directory_loads_evaluates_and_resumes_byte_identically(compose_conf
         assert (part / "policy" / f).read_bytes() == (full / "policy" / f).read_bytes(), f
 
 
+def test_widened_actor_computes_the_narrow_one_from_the_first_features():
+    a = SplineActor(2, LO, HI, hidden=(8, 4), feature_mean=torch.tensor([3.0, 0.1]), feature_scale=[2.0, 1.5])
+    with torch.no_grad():
+        for p in a.parameters():
+            p.add_(torch.randn_like(p))
+    w = a.widened(8, torch.zeros(8), torch.ones(8) * 3, seed=5)
+    X = torch.randn(40, 8, dtype=F64) * 4
+    assert torch.allclose(w(X), a(X[:, :2]), rtol=1e-12, atol=1e-12)
+    assert w.in_dim == 8 and torch.equal(w.feature_scale[2:], torch.full((6,), 3.0, dtype=F64))
+    w(X).sum().backward()  # the added inputs' weights start at zero but get a gradient
+    assert float(w.net[0].weight.grad[:, 2:].abs().sum()) > 0
+    with pytest.raises(ValueError, match="in_dim: must be >= the actor's 2"):
+        a.widened(1, torch.zeros(1), torch.ones(1))
+
+
+@pytest.mark.slow
+def test_warm_start_from_a_one_step_run_is_the_iterated_one_step_policy(compose_config, tmp_path):
+    """gradient.init_from: a two-step run started from a one-step run begins with the one-step actor at
+    both legs (its first validation equals the iterated one-step actor's), records its source, and refuses
+    a run of another world with one line naming the key."""
+    from omegaconf import OmegaConf
+
+    from torchslam.config import build
+
+    one = tmp_path / "one"
+    _train(compose_config, one, ["horizon=1"])
+    job = build.GradientTraining(
+        OmegaConf.to_object(compose_config("gradient", [*TINY, f"gradient.init_from={one}"]))
+    )
+    learner = job.learner()
+    actors, record = job.initial_actors(learner)
+    assert record == {"path": str(one), "simulated_legs": 4 * 6 + 3 * 6}
+    src = torchslam.load_policy(one).classifiers[0]
+    iterated = [lambda x: src(x[:, :2]).to(x.dtype)] * 2  # the one-step actor sees the next waypoint
+    X = torch.rand(64, 4) * torch.tensor([12.0, 6.0, 12.0, 6.0]) - torch.tensor([0.0, 3.0, 0.0, 3.0])
+    for a in actors:  # float32 actors: the same actions to float32 rounding
+        assert torch.allclose(a(X), iterated[0](X), rtol=1e-5, atol=1e-5)
+    centre = learner.validate(learner.make_actors())
+    warm, ref = learner.validate(actors), learner.validate(iterated)
+    assert abs(warm - ref) < 1e-3 * abs(ref) and abs(centre - ref) > 100 * abs(warm - ref)
+    two = tmp_path / "two"
+    _train(compose_config, two, [f"gradient.init_from={one}"])
+    m = json.loads((two / "policy" / "manifest.json").read_text())
+    assert m["init_from"] == record and m["complete"]
+    other = OmegaConf.to_object(
+        compose_config("gradient", [*TINY, f"gradient.init_from={one}", "sensor.max_range=3.0"])
+    )
+    with pytest.raises(build.ConfigError) as e:
+        build.GradientTraining(other).initial_actors(learner)
+    assert str(e.value).startswith("gradient.init_from: ") and "sensor.max_range" in str(e.value)
+    assert "\n" not in str(e.value)
+    missing = OmegaConf.to_object(
+        compose_config("gradient", [*TINY, f"gradient.init_from={tmp_path / 'none'}"])
+    )
+    with pytest.raises(build.ConfigError, match="^gradient.init_from: not a directory"):
+        build.GradientTraining(missing).initial_actors(learner)
+
+
 def test_script_end_to_end(tmp_path):
     """The one subprocess run of train/gradient.py."""
     env = dict(os.environ, HYDRA_FULL_ERROR="0")

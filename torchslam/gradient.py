@@ -309,14 +309,46 @@ class GradientLearner:
         )
         return st.to(device=self.device, dtype=self.dtype)
 
-    def make_actors(self) -> list[SplineActor]:
-        """Fresh actors (output at the box centre), features standardised by 4096 training-seed states."""
+    def make_actors(self, init: Sequence[SplineActor] | None = None) -> list[SplineActor]:
+        """Fresh actors, features standardised by 4096 training-seed states.
+
+        Without ``init`` every actor's output starts at the box centre. With ``init`` (the steps of a
+        trained run, e.g. a one-step run: a warm start) actor ``t`` starts as ``init[min(t, len - 1)]``
+        widened to this run's features (:meth:`SplineActor.widened`): the new actors then compute the
+        ``init`` policy exactly, a one-step actor iterated over the ``T`` legs, and training starts there.
+        """
         s, b = self.settings, self.box
         st = self.states(4096, (s.seed, "grad-scaling"))
         X = waypoint_features(st.belief.pose, st.waypoints).double().cpu()
         std = X.std(0)
         lo = torch.tensor([b.start_scale[0], b.arrival_angle[0], b.end_scale[0]], dtype=torch.float64)
         hi = torch.tensor([b.start_scale[1], b.arrival_angle[1], b.end_scale[1]], dtype=torch.float64)
+        scale = torch.where(std > 0, std, torch.ones_like(std))
+        if init is not None:
+            if not init or not all(isinstance(a, SplineActor) for a in init):
+                raise ValueError(
+                    "init: need the steps of a gradient-trained run (SplineActor), got another policy"
+                )
+            for a in init:
+                a_lo, a_hi = a.low.double().cpu(), a.high.double().cpu()
+                if not (
+                    torch.allclose(a_lo, lo, rtol=1e-6) and torch.allclose(a_hi, hi, rtol=1e-6)
+                ):  # float32 files
+                    raise ValueError(
+                        f"init: its action box {a_lo.tolist()}..{a_hi.tolist()} is not this run's "
+                        f"{lo.tolist()}..{hi.tolist()}"
+                    )
+                if a.in_dim > X.shape[1] or a.hidden != tuple(s.hidden):
+                    raise ValueError(
+                        f"init: an actor with {a.in_dim} features and hidden {list(a.hidden)} cannot start one "
+                        f"with {X.shape[1]} features and hidden {list(s.hidden)}"
+                    )
+            return [
+                init[min(t, len(init) - 1)]
+                .widened(X.shape[1], X.mean(0), scale, seed=derive_seed(s.seed, "actor", t + 1))
+                .to(device=self.device, dtype=self.dtype)
+                for t in range(s.horizon)
+            ]
         return [
             SplineActor(
                 X.shape[1],
@@ -324,7 +356,7 @@ class GradientLearner:
                 hi,
                 hidden=s.hidden,
                 feature_mean=X.mean(0),
-                feature_scale=torch.where(std > 0, std, torch.ones_like(std)),
+                feature_scale=scale,
                 seed=derive_seed(s.seed, "actor", t + 1),
             ).to(device=self.device, dtype=self.dtype)
             for t in range(s.horizon)

@@ -76,6 +76,8 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         cfg = build.resume_config(cfg, read_manifest(run_dir)[1].get("config", {}), given)
     job = build.GradientTraining(OmegaConf.to_object(cfg))
     c, s = job.cfg, job.settings
+    learner = job.learner()
+    init_actors, init_record = job.initial_actors(learner)
     T = s.horizon
     header = policy_header("actor_mlp", T, torch.zeros(0, 3))
     header["features"] = header["features"] + "; continuous actions in the box " + str(job.box)
@@ -141,8 +143,10 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         atomic_write_json(run.policy_dir / MANIFEST, run.manifest)
         writer.flush()
 
-    learner = job.learner()
+    if init_record is not None:
+        run.manifest["init_from"] = init_record
     policy, final = learner.train(
+        actors=init_actors,
         resume=resume,
         on_iteration=on_iteration,
         on_checkpoint=on_checkpoint,

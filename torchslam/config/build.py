@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import json
 import re
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -412,6 +413,7 @@ class Training:
 
 
 # gradient training -------------------------------------------------------------------------------------
+_RUN_KEYS = ("checkpoint_every", "init_from")  # gradient.* keys of the run, not of the learner
 _GRADIENT_KEYS = {
     "horizon": "horizon",
     "seed": "seed",
@@ -434,7 +436,7 @@ def gradient_settings(cfg: GradientRunConfig) -> GradientSettings:
     with keys("gradient", names):
         return GradientSettings(
             horizon=cfg.horizon,
-            **{f.name: getattr(g, f.name) for f in dataclasses.fields(g) if f.name != "checkpoint_every"},
+            **{f.name: getattr(g, f.name) for f in dataclasses.fields(g) if f.name not in _RUN_KEYS},
             metric=r.metric,
             corridor_width=r.corridor_width,
             corridor_penalty=r.corridor_penalty,
@@ -469,6 +471,36 @@ class GradientTraining:
         self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
         self.pose_cov = pose_cov(cfg.filter)
         self.box = action_box(cfg.actions)
+
+    def initial_actors(self, learner: GradientLearner) -> tuple[list | None, dict[str, Any] | None]:
+        """The warm start of ``gradient.init_from``: ``(actors, record)`` (``record``: the source run's
+        path and simulated legs, for the manifest), or ``(None, None)`` without one.
+
+        The source must be a gradient run of the same world (every simulator group equal) and action box.
+        """
+        spec = self.cfg.gradient.init_from
+        if spec is None:
+            return None, None
+        key = "gradient.init_from"
+        ck = checkpoint(key, spec, torch.float64, torch.device("cpu"))
+        if ck is None:
+            raise ConfigError(f"{key}: must be a gradient run directory, got {spec}")
+        theirs = ck.config or {}
+        for group in ("world", "noise", "sensor", "controller", "actions", "filter"):
+            mine = json.loads(json.dumps(dataclasses.asdict(getattr(self.cfg, group))))
+            other = theirs.get(group)
+            if other != mine:
+                diff = sorted(k for k in mine if not isinstance(other, dict) or other.get(k) != mine[k])
+                raise ConfigError(
+                    f"{key}: {spec} was trained in another world ({group}.{diff[0] if diff else '?'}: "
+                    f"{(other or {}).get(diff[0]) if diff else other} there, {mine[diff[0]] if diff else mine} here)"
+                )
+        try:
+            actors = learner.make_actors(list(ck.policy.classifiers))
+        except ValueError as e:
+            raise ConfigError(f"{key}: {spec}: {e}") from None
+        legs = ck.manifest.get("simulated_legs")
+        return actors, {"path": str(spec), "simulated_legs": None if legs is None else int(legs)}
 
     def learner(self) -> GradientLearner:
         return GradientLearner(

@@ -32,6 +32,7 @@ class GradientConfig:
     validate_every: int = 10  # [iterations]; 0 disables validation and keep_best
     keep_best: bool = True  # save the best validated actors, not the last
     checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
+    init_from: str | None = None  # a gradient run directory: its actors start this run's (warm start)
 
 
 @dataclass

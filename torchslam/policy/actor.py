@@ -109,6 +109,29 @@ class SplineActor(nn.Module):
     def predict_torch(self, features: Tensor) -> Tensor:
         raise TypeError("SplineActor: a continuous policy step has no action labels (use act_torch)")
 
+    def widened(self, in_dim: int, feature_mean: Tensor, feature_scale: Tensor, seed: int = 0) -> SplineActor:
+        """A copy that reads ``in_dim >= self.in_dim`` features and computes this actor's output from the
+        first ``self.in_dim`` of them, exactly: ``widened(x) == self(x[:, :self.in_dim])``.
+
+        The weights of the added inputs start at zero (their standardisation is ``feature_mean``,
+        ``feature_scale`` ``(in_dim,)``, of which the first ``self.in_dim`` entries are replaced by this
+        actor's), so training can give them weight. This is how a one-step actor starts a ``T``-step one
+        (:mod:`torchslam.gradient`, ``init_from``): the features of the next waypoint come first.
+        """
+        if in_dim < self.in_dim:
+            raise ValueError(f"in_dim: must be >= the actor's {self.in_dim}, got {in_dim}")
+        k = self.in_dim
+        mean = torch.as_tensor(feature_mean, dtype=torch.float64).clone()
+        scale = torch.as_tensor(feature_scale, dtype=torch.float64).clone()
+        mean[:k], scale[:k] = self.feature_mean.double().cpu(), self.feature_scale.double().cpu()
+        out = SplineActor(in_dim, self.low, self.high, self.hidden, mean, scale, seed=seed)
+        src = {n: v.detach().double().cpu() for n, v in self.net.state_dict().items()}
+        first = out.net[0].weight.detach().clone().zero_()
+        first[:, :k] = src["0.weight"]
+        src["0.weight"] = first
+        out.net.load_state_dict(src)
+        return out.to(device=self.low.device, dtype=self.low.dtype)
+
     # (de)serialisation ---------------------------------------------------------------------------------
     def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         arrays = {k: v.detach().double().cpu().numpy() for k, v in self.state_dict().items()}
