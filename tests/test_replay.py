@@ -22,7 +22,7 @@ from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.config.replay import register
 from torchslam.datasets import SlamLog, save_npz_log
 from torchslam.datasets.tum import read_tum
-from torchslam.replay import FUSED, GATED, INITIALIZED, replay, replay_metrics
+from torchslam.replay import FUSED, GATED, INITIALIZED, HeadingBias, replay, replay_metrics
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
@@ -377,8 +377,11 @@ def replay_shared(dataset: str, robot: str) -> dict:
     motion = build.motion_model(c.dataset.motion, prefix="dataset.motion")
     sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
     log = load_log(c)
+    hb = c.heading_bias
+    bias = None if hb.initial_std is None else HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
+    ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
     with torch.inference_mode():
-        return replay_metrics(log, replay(log, EKFSLAM(motion, sensor, gate_prob=c.gate_prob)))
+        return replay_metrics(log, replay(log, ekf, heading_bias=bias, init_noise_scale=c.init_noise_scale))
 
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]

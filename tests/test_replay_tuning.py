@@ -14,10 +14,12 @@ import torch
 from test_datasets import write_mrclam
 from test_mrclam_odometry import write_robot
 from test_replay import REPO, simulate_log
+from test_replay_options import biased_log
 
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
-from torchslam.replay import replay, replay_batch, replay_metrics
+from torchslam.replay import HeadingBias, replay, replay_batch, replay_metrics
 from torchslam.replay_tuning import (
+    OPTIONS,
     SEARCH_SPACE,
     batch_filter,
     leave_one_log_out,
@@ -37,9 +39,11 @@ def test_batched_candidates_equal_one_replay_each() -> None:
     cands[0]["gate_prob"], cands[1]["gate_prob"], cands[2]["gate_prob"] = 0.5, 0.999, None
     for c, (s_v, s_w) in zip(cands[:2], ((0.9, 1.05), (1.02, 0.93))):  # the third: no scale keys (1, 1)
         c["odometry_scale_trans"], c["odometry_scale_theta"] = s_v, s_w
-    ekf, scale = batch_filter(cands)
+    for c in cands:  # the options off: this test is about the noise values
+        c["heading_bias"], c["init_noise_scale"] = False, 1.0
+    ekf, kw = batch_filter(cands)
     with torch.inference_mode():
-        batch = replay_batch(log, ekf, 3, control_scale=scale)
+        batch = replay_batch(log, ekf, 3, **kw)
     gated = 0
     for c, got in zip(cands, batch):
         motion = MotionModel(
@@ -61,6 +65,65 @@ def test_batched_candidates_equal_one_replay_each() -> None:
     assert gated > 0  # the gate_prob=0.5 filter rejects some readings: the per-filter gate is exercised
 
 
+def _one_replay(log, c: dict):
+    """What train/replay.py computes for candidate ``c`` alone: plain models, the options as given."""
+    motion = MotionModel(
+        *(c[f"motion.{k}"] for k in ("sigma_trans", "sigma_theta", "floor_trans", "floor_theta"))
+    )
+    sensor = RangeBearingSensor(c["sensor.sigma_range"], c["sensor.sigma_bearing"])
+    bias = HeadingBias(c["heading_bias.initial_std"], c["heading_bias.walk"]) if c["heading_bias"] else None
+    ekf = EKFSLAM(motion, sensor, gate_prob=c["gate_prob"], backend="torch")
+    return replay(log, ekf, heading_bias=bias, init_noise_scale=c["init_noise_scale"])
+
+
+@pytest.mark.parametrize("scales", [(1.0, 1.0, 1.0, 1.0), (1.5, 3.0, 1.2, 2.0)])
+def test_batched_options_equal_one_replay_each(scales: tuple[float, ...]) -> None:
+    """Amendment 3: each filter of a batch has its own heading bias (on with its own prior and walk, or
+    off) and its own init_noise_scale, and computes what replay() computes with them alone; an "off"
+    filter beside "on" ones (zero prior, zero walk in the shared extra slot) is the replay without the
+    bias, to rounding."""
+    log = biased_log(3, bias=0.004, T=300)
+    cands = sample_candidates(4, seed=2)
+    for c, on, std, walk, s in zip(cands, (True, False, True, False), (0.003, 1.0, 0.0005, 1.0),
+                                   (1e-4, 1.0, 0.0, 1.0), scales):  # fmt: skip
+        c.update({"heading_bias": on, "heading_bias.initial_std": std, "heading_bias.walk": walk})
+        c["init_noise_scale"], c["gate_prob"] = s, 0.999
+    ekf, kw = batch_filter(cands)
+    with torch.inference_mode():
+        batch = replay_batch(log, ekf, 4, **kw)
+        refs = [_one_replay(log, c) for c in cands]
+    for c, got, ref in zip(cands, batch, refs):
+        torch.testing.assert_close(got.poses, ref.poses, rtol=0, atol=1e-12)
+        torch.testing.assert_close(got.pose_covs, ref.pose_covs, rtol=0, atol=1e-12)
+        torch.testing.assert_close(got.final.mean, ref.final.mean, rtol=0, atol=1e-12)
+        torch.testing.assert_close(got.final.cov, ref.final.cov, rtol=0, atol=1e-12)
+        torch.testing.assert_close(got.nis, ref.nis, equal_nan=True, rtol=0, atol=1e-10)
+        assert torch.equal(got.status, ref.status)
+        if c["heading_bias"]:
+            torch.testing.assert_close(got.heading_bias, ref.heading_bias, rtol=0, atol=1e-12)
+        else:
+            assert got.heading_bias is None and ref.heading_bias is None
+    # the options matter on this log: the four filters differ
+    assert len({round(float(r.poses[-1, 2]), 6) for r in refs}) == 4
+
+
+def test_batches_are_grouped_by_update_order() -> None:
+    """init_noise_scale 1 and != 1 take different update orders (torchslam.replay): replay_batch refuses
+    a batch that mixes them, and score_candidates replays them in separate batches."""
+    log = biased_log(4, bias=0.0, T=80)
+    cands = sample_candidates(3, seed=4)
+    cands[0]["init_noise_scale"], cands[1]["init_noise_scale"] = 1.0, 2.0
+    ekf, kw = batch_filter(cands)
+    with pytest.raises(ValueError, match="init_noise_scale: a batch's scales must be all 1 or none 1"):
+        replay_batch(log, ekf, 3, **kw)
+    scores = score_candidates(cands, lambda i, period: log, 1)
+    for n, c in enumerate(cands):
+        with torch.inference_mode():
+            ref = replay_metrics(log, _one_replay(log, c))
+        assert scores[n, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12, abs=1e-12)
+        assert scores[n, 0, 1] == pytest.approx(ref["landmark_rmse_m"], rel=1e-12, abs=1e-12)
+
+
 def test_score_candidates_groups_by_loading_settings() -> None:
     logs = {0.1: simulate_log(8, T=60), 0.2: simulate_log(9, T=60)}
     loads = []
@@ -76,8 +139,8 @@ def test_score_candidates_groups_by_loading_settings() -> None:
     assert sorted(set(loads)) == [(0, 0.1), (0, 0.2)] and scores.shape == (4, 1, 4)
     # two forked workers and other chunks: the same numbers
     np.testing.assert_array_equal(score_candidates(cands, load, 1, chunk=3, workers=2), scores)
-    ekf, scale = batch_filter(cands[1:2])
-    ref = replay_metrics(logs[0.2], replay_batch(logs[0.2], ekf, 1, control_scale=scale)[0])
+    ekf, kw = batch_filter(cands[1:2])
+    ref = replay_metrics(logs[0.2], replay_batch(logs[0.2], ekf, 1, **kw)[0])
     assert scores[1, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12)
 
 
@@ -106,11 +169,34 @@ def test_candidates_stay_in_the_space_and_round() -> None:
             assert spec[0] <= min(vals) and max(vals) <= spec[1], name
     near = perturb(cands[0], 50, seed=1, factor=1.5, shift=0.03)
     for c in near:
-        assert c["max_period"] == cands[0]["max_period"] and c["gate_prob"] == cands[0]["gate_prob"]
-        r = c["sensor.sigma_range"] / cands[0]["sensor.sigma_range"]
-        assert 1 / 1.5 <= r <= 1.5
-    r = round_candidate({**cands[0], "motion.sigma_trans": 0.012345, "sensor.sigma_bearing": 0.098765})
-    assert r["motion.sigma_trans"] == 0.012 and r["sensor.sigma_bearing"] == 0.099
+        for key in ("max_period", "gate_prob", "heading_bias"):  # the choices are kept
+            assert c[key] == cands[0][key], key
+        for key in ("sensor.sigma_range", "heading_bias.walk", "init_noise_scale"):
+            assert 1 / 1.5 <= c[key] / cands[0][key] <= 1.5, key
+    r = round_candidate(
+        {
+            **cands[0],
+            "motion.sigma_trans": 0.012345,
+            "sensor.sigma_bearing": 0.098765,
+            "init_noise_scale": 1.96,
+        }
+    )
+    assert (
+        r["motion.sigma_trans"] == 0.012
+        and r["sensor.sigma_bearing"] == 0.099
+        and r["init_noise_scale"] == 2.0
+    )
+
+
+def test_the_options_leave_the_other_draws_as_they_were() -> None:
+    """Amendment 3: the new settings come from a generator of their own, so the other settings of stage 1
+    (seed 0) are run 4's, e.g. candidate 0's (the values drawn before the options existed)."""
+    c0 = sample_candidates(128, seed=0)[0]
+    assert c0["motion.sigma_trans"] == 0.12083111989782845 and c0["sensor.sigma_range"] == 0.5715562525909231
+    assert c0["gate_prob"] == 0.999
+    mixed = sample_candidates(200, seed=0)
+    assert {c["heading_bias"] for c in mixed} == {False, True}
+    assert all(set(c) == set(SEARCH_SPACE) for c in mixed) and set(OPTIONS) <= set(SEARCH_SPACE)
 
 
 def test_leave_one_log_out_protocol() -> None:
@@ -141,7 +227,7 @@ def test_leave_one_log_out_protocol() -> None:
 
 
 @pytest.mark.slow  # ~30 s: six odometry fits and a dozen replays in a subprocess
-def test_train_replay_lolo_end_to_end(tmp_path: Path) -> None:
+def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     """train/replay_lolo.py on two tiny synthetic MRCLAM logs: every fold fits its odometry model on its
     training log, and the files and tables come out."""
     for n in (0, 1):
@@ -172,4 +258,17 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path) -> None:
     )
     md = (out / "lolo.md").read_text()
     assert "| `odometry_turn_slowdown [m/rad]` |" in md and "The defaults on every log:" in md
+    assert "| `heading_bias` |" in md and "| `init_noise_scale` |" in md
     assert np.load(out / "scores.npz")["scores"].shape == (3, 3, 2, 4)  # folds, candidates, logs, metrics
+    # the defaults as train/replay.py overrides: they compose with conf/replay.yaml and mean the defaults
+    overrides = md.strip().splitlines()[-1].split()
+    cfg = compose_config("replay", overrides)
+    d, top = res["defaults"], res["defaults_config"]
+    assert cfg.dataset.motion.sigma_trans == d["motion.sigma_trans"] and cfg.gate_prob == d["gate_prob"]
+    assert cfg.init_noise_scale == pytest.approx(d["init_noise_scale"], rel=1e-5)
+    assert (
+        (cfg.heading_bias.initial_std is not None)
+        == d["heading_bias"]
+        == (top["heading_bias.initial_std"] is not None)
+    )
+    assert list(cfg.dataset.odometry_scale) == res["defaults_odometry"]["odometry_scale"]

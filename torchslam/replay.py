@@ -16,7 +16,7 @@ Step ``k = 0..T`` of the replay (the convention of :mod:`torchslam.ekf` and :mod
 Dead reckoning integrates the same controls through the noise-free motion model from the same initial
 pose: ``p_k = g(p_{k-1}, u_k)``.
 
-Two options of the replay, both off by default (exploratory, docs/replay.md "Proposed amendment 3"):
+Two options of the replay, both off by default (exploratory; searched by docs/replay.md "Amendment 3"):
 
 * ``heading_bias``: a heading-rate bias ``b`` [rad/s] (a gyro-like drift the odometry does not show) as
   one more state, a random walk, estimated by the filter. The state is ``[x, y, theta, m_1, ..., m_L, b, 0]``:
@@ -35,6 +35,13 @@ Two options of the replay, both off by default (exploratory, docs/replay.md "Pro
   landmark less; later readings are fused with the plain ``R``. With ``s != 1`` each round initialises
   its new landmarks first, then fuses the others (``s = 1``: one update per round, in slot order).
 
+:func:`replay_batch` takes either option per filter (a :class:`HeadingBias` or ``None`` each, a scale each),
+so that a batch of candidates can differ in them (``torchslam.replay_tuning``). A filter without the bias in
+a batch where others have it carries the slot with zero prior and zero walk: its bias stays exactly 0 with
+zero variance and zero cross-covariances, and its heading is left as it is where ``b = 0`` (not wrapped
+again), so it computes what the replay without the option computes (``tests/test_replay_tuning.py``: to the
+last bit). A batch's scales are either all 1 or none (the two orders of the update above differ).
+
 Example:
     >>> import numpy as np
     >>> from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
@@ -51,6 +58,7 @@ Example:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -190,9 +198,16 @@ def replay(
     )[0]
 
 
-def _init_filter(ekf: EKFSLAM, scale: float) -> EKFSLAM:
-    """``ekf`` with its sensor's noise std times ``scale`` (the filter that initialises landmarks)."""
+def _init_filter(ekf: EKFSLAM, scale: float | Tensor) -> EKFSLAM:
+    """``ekf`` with its sensor's noise std times ``scale`` (the filter that initialises landmarks); a
+    ``(B,)`` ``scale`` needs a sensor with one noise value per filter (``(B,)`` buffers)."""
     s = ekf.sensor
+    if isinstance(scale, Tensor) and s.sigma_range.ndim != 1:
+        raise ValueError(
+            "init_noise_scale: one value per filter needs a sensor with (B,) noise values "
+            f"(torchslam.replay_tuning.BatchRangeBearingSensor), got sigma_range of shape "
+            f"{tuple(s.sigma_range.shape)}"
+        )
     sensor = type(s)(
         sigma_range=s.sigma_range * scale,
         sigma_bearing=s.sigma_bearing * scale,
@@ -206,12 +221,14 @@ def _init_filter(ekf: EKFSLAM, scale: float) -> EKFSLAM:
     return init
 
 
-def _bias_predict(belief: Belief, i: int, dt: float, walk: float) -> Belief:
+def _bias_predict(belief: Belief, i: int, dt: float, walk: float | Tensor) -> Belief:
     """The heading-bias part of the prediction (module docstring): ``theta += dt b`` with ``b`` at state
-    index ``i``, ``Sigma = A Sigma A^T + walk^2 dt e_b e_b^T``, ``A = I + dt e_theta e_b^T``."""
+    index ``i`` (the heading untouched where ``b = 0``), ``Sigma = A Sigma A^T + walk^2 dt e_b e_b^T``,
+    ``A = I + dt e_theta e_b^T``; ``walk`` a float or ``(B,)``, one per filter."""
     mean, cov, init = belief
     mean, cov = mean.clone(), cov.clone()
-    mean[:, 2] = wrap_angle(mean[:, 2] + dt * mean[:, i])
+    b = mean[:, i]
+    mean[:, 2] = torch.where(b == 0, mean[:, 2], wrap_angle(mean[:, 2] + dt * b))
     r = dt * cov[:, i]  # (B, d): A adds dt * (row i) to row 2, and the same to column 2
     cov[:, 2, :] += r
     cov[:, :, 2] += r
@@ -226,8 +243,8 @@ def replay_batch(
     batch_size: int,
     *,
     control_scale: Tensor | None = None,
-    heading_bias: HeadingBias | None = None,
-    init_noise_scale: float = 1.0,
+    heading_bias: HeadingBias | Sequence[HeadingBias | None] | None = None,
+    init_noise_scale: float | Sequence[float] = 1.0,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> list[ReplayResult]:
@@ -235,8 +252,9 @@ def replay_batch(
 
     The filters differ only where ``ekf``'s models do: a motion model or sensor whose noise parameters
     have one value per filter (``(B,)``, e.g. :class:`torchslam.replay_tuning.BatchMotionModel`), a
-    per-filter gate threshold, or ``control_scale``. Every filter sees the same readings at the same
-    steps, so filter ``b`` computes exactly what :func:`replay` computes with filter ``b``'s values.
+    per-filter gate threshold, ``control_scale``, or the two options given per filter. Every filter sees
+    the same readings at the same steps, so filter ``b`` computes what :func:`replay` computes with filter
+    ``b``'s values.
 
     Args:
         log: a validated log.
@@ -244,21 +262,37 @@ def replay_batch(
         batch_size: ``B``.
         control_scale: optional ``(B, 2)`` factors on the controls ``(d_trans, d_theta)`` of each filter
             (dead reckoning too): an odometry calibration.
-        heading_bias: optional heading-rate bias state, the same for every filter (module docstring).
-        init_noise_scale: factor on the noise std of a landmark's initialising reading (module docstring).
+        heading_bias: optional heading-rate bias state (module docstring): one for every filter, or a
+            sequence of ``B``, one :class:`HeadingBias` or ``None`` (no bias) per filter.
+        init_noise_scale: factor on the noise std of a landmark's initialising reading (module
+            docstring): one for every filter, or ``B`` values (all 1 or none 1; different values need a
+            sensor with ``(B,)`` noise values).
         dtype: computation dtype; device: computation device.
 
     Returns:
         ``B`` results, filter ``b``'s at index ``b``.
     """
-    if not (math.isfinite(init_noise_scale) and init_noise_scale > 0):
-        raise ValueError(f"init_noise_scale: must be finite and > 0, got {init_noise_scale}")
-    if heading_bias is not None and log.step_times is None:
-        raise ValueError("heading_bias: the log has no step_times (the bias is per second)")
     device = torch.device(device) if device is not None else None
     T, L, M = log.num_steps, log.num_landmarks, log.num_measurements
     B = int(batch_size)
     kw = {"dtype": dtype, "device": device}
+    scales = [init_noise_scale] * B if isinstance(init_noise_scale, (int, float)) else list(init_noise_scale)
+    hbs = (
+        [heading_bias] * B
+        if heading_bias is None or isinstance(heading_bias, HeadingBias)
+        else list(heading_bias)
+    )
+    for name, per in (("init_noise_scale", scales), ("heading_bias", hbs)):
+        if len(per) != B:
+            raise ValueError(f"{name}: one value or one per filter ({B}), got {len(per)}")
+    for s in scales:
+        if not (math.isfinite(s) and s > 0):
+            raise ValueError(f"init_noise_scale: must be finite and > 0, got {s}")
+    if len({s == 1.0 for s in scales}) > 1:
+        raise ValueError("init_noise_scale: a batch's scales must be all 1 or none 1 (two update orders)")
+    heading_bias = None if all(h is None for h in hbs) else hbs
+    if heading_bias is not None and log.step_times is None:
+        raise ValueError("heading_bias: the log has no step_times (the bias is per second)")
     controls = torch.as_tensor(log.controls, **kw)
     scale = None if control_scale is None else torch.as_tensor(control_scale, **kw).expand(B, 2)
     pose0 = torch.as_tensor(log.initial_pose, **kw)[None].expand(B, POSE_DIM).contiguous()
@@ -271,7 +305,10 @@ def replay_batch(
         init = init.clone()
         init[:, L] = True
         cov = cov.clone()
-        cov[:, ib, ib] = heading_bias.initial_std**2
+        # filters without the bias: zero prior and zero walk (their bias stays 0, uncorrelated)
+        bias_std = torch.tensor([0.0 if h is None else h.initial_std for h in hbs], **kw)
+        bias_walk = torch.tensor([0.0 if h is None else h.walk for h in hbs], **kw)
+        cov[:, ib, ib] = bias_std**2
         belief = Belief(mean, cov, init)
         step_dt = np.diff(log.step_times).tolist()
         pad_z = torch.zeros(1, 1, 2, **kw)
@@ -281,7 +318,12 @@ def replay_batch(
             for k, rs in rounds.items()
         }
         biases = [torch.stack((belief.mean[:, ib], belief.cov[:, ib, ib].sqrt()), -1)]
-    init_ekf = None if init_noise_scale == 1.0 else _init_filter(ekf, init_noise_scale)
+    if scales[0] == 1.0:
+        init_ekf = None
+    elif len(set(scales)) == 1:
+        init_ekf = _init_filter(ekf, float(scales[0]))
+    else:
+        init_ekf = _init_filter(ekf, torch.tensor(scales, dtype=torch.float64))
     Ls = L + int(aug)  # slots the filter carries
     nis = torch.full((M, B), math.nan, **kw)
     status = torch.full((M, B), -1, dtype=torch.int64, device=device)
@@ -294,7 +336,7 @@ def replay_batch(
                 u = u * scale
             belief = ekf.predict(belief, u)
             if aug:
-                belief = _bias_predict(belief, ib, step_dt[k - 1], heading_bias.walk)
+                belief = _bias_predict(belief, ib, step_dt[k - 1], bias_walk)
             dead.append(ekf.motion(dead[-1], u))
         # 2. update with the readings taken at the end of step k, one reading per landmark and round
         for z, visible, which in rounds.get(k, ()):
@@ -337,7 +379,7 @@ def replay_batch(
             nis=nis[:, b],
             status=status[:, b],
             landmark_ids=log.landmark_ids.copy(),
-            heading_bias=None if bias_t is None else bias_t[b],
+            heading_bias=None if bias_t is None or hbs[b] is None else bias_t[b],
         )
         for b in range(B)
     ]

@@ -31,11 +31,12 @@ from torch import Tensor
 from .datasets.log import SlamLog
 from .ekf import EKFSLAM
 from .motion import MotionModel
-from .replay import replay_batch, replay_metrics
+from .replay import HeadingBias, replay_batch, replay_metrics
 from .sensor import RangeBearingSensor
 
 __all__ = [
     "METRICS",
+    "OPTIONS",
     "SEARCH_SPACE",
     "BatchMotionModel",
     "BatchRangeBearingSensor",
@@ -59,7 +60,17 @@ SEARCH_SPACE: dict[str, tuple[str, Any]] = {
     "sensor.sigma_bearing": ("log", (0.005, 0.2)),  # [rad]
     "max_period": ("choice", (0.1,)),  # [s] (0.1 or 0.2 until amendment 2; every fold of run 3 chose 0.1)
     "gate_prob": ("choice", (None, 0.999, 0.99999)),  # chi-square(2) gate; None: off
+    # amendment 3: the replay's two filter options (torchslam.replay); initial_std and walk are drawn for
+    # every candidate and used only where heading_bias is on
+    "heading_bias": ("choice", (False, True)),
+    "heading_bias.initial_std": ("log", (3e-4, 1e-2)),  # [rad/s] prior std of the bias
+    "heading_bias.walk": ("log", (1e-6, 1e-3)),  # [rad/s per sqrt(s)] random walk of the bias
+    "init_noise_scale": ("log", (1.0, 4.0)),  # factor on the std of a landmark's initialising reading
 }
+# the settings added by amendment 3: drawn (and perturbed) with a numpy generator of their own,
+# default_rng([seed, 3]), so that every other setting of candidate n is what it was before (run 4's)
+OPTIONS = ("heading_bias", "heading_bias.initial_std", "heading_bias.walk", "init_noise_scale")
+OPTIONS_STREAM = 3
 LOADING = ("max_period",)  # the settings that change the log itself
 # (amendment 2: the odometry scale and delay left the search; each fold fits the odometry model instead)
 METRICS = ("pose_rmse_m", "landmark_rmse_m", "pose_nees_mean", "heading_rmse_rad")
@@ -86,13 +97,21 @@ class BatchRangeBearingSensor(RangeBearingSensor):
         return torch.diag_embed(torch.stack((self.sigma_range, self.sigma_bearing), -1).square()).to(like)
 
 
-def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, Tensor]:
-    """One batched filter for ``B = len(candidates)`` candidates, and their ``(B, 2)`` control scales.
+def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[str, Any]]:
+    """One batched filter for ``B = len(candidates)`` candidates, and the rest of their settings as
+    keyword arguments of :func:`torchslam.replay.replay_batch`.
 
     Filter ``b`` has candidate ``b``'s motion and sensor noise and gate (the torch backend: the compiled
-    kernels take one noise value), and control scales ``odometry_scale_trans``, ``odometry_scale_theta``
-    where the candidate has them (1 otherwise). The loading settings (:data:`LOADING`) must be the same
-    for all.
+    kernels take one noise value); the keywords give it control scales ``odometry_scale_trans``,
+    ``odometry_scale_theta`` where the candidate has them (1 otherwise), its heading-bias state (where
+    ``heading_bias`` is true) and ``init_noise_scale`` (1 where absent). The loading settings
+    (:data:`LOADING`) must be the same for all, and ``init_noise_scale`` all 1 or none
+    (:func:`score_candidates` groups them so).
+
+    Example:
+        >>> ekf, kw = batch_filter(sample_candidates(3, seed=0))
+        >>> sorted(kw), tuple(kw["control_scale"].shape)
+        (['control_scale', 'heading_bias', 'init_noise_scale'], (3, 2))
     """
 
     def col(key: str, default: float | None = None) -> Tensor:
@@ -109,38 +128,52 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, Tensor]
         dtype=torch.float64,
     )
     scale = torch.stack((col("odometry_scale_trans", 1.0), col("odometry_scale_theta", 1.0)), -1)
-    return ekf, scale
+    bias = [
+        HeadingBias(c["heading_bias.initial_std"], c["heading_bias.walk"]) if c.get("heading_bias") else None
+        for c in candidates
+    ]
+    init = [float(c.get("init_noise_scale", 1.0)) for c in candidates]
+    return ekf, {"control_scale": scale, "heading_bias": bias, "init_noise_scale": init}
+
+
+def _draw(rng: np.random.Generator, kind: str, spec: Any) -> Any:
+    """One value of a :data:`SEARCH_SPACE` entry."""
+    if kind == "log":
+        return float(np.exp(rng.uniform(math.log(spec[0]), math.log(spec[1]))))
+    if kind == "uniform":
+        return float(rng.uniform(*spec))
+    return spec[int(rng.integers(len(spec)))]
 
 
 def sample_candidates(n: int, seed: int) -> list[dict[str, Any]]:
-    """``n`` candidates drawn independently from :data:`SEARCH_SPACE` (numpy generator ``seed``)."""
-    rng = np.random.default_rng(seed)
+    """``n`` candidates drawn independently from :data:`SEARCH_SPACE`: the settings not in
+    :data:`OPTIONS` from numpy's ``default_rng(seed)``, in the table's order, candidate after candidate (as
+    before amendment 3: the same values); those in :data:`OPTIONS` from ``default_rng([seed, 3])``, the
+    same way (the bias's two values drawn whether it is on or not)."""
+    rng, rng_options = np.random.default_rng(seed), np.random.default_rng([seed, OPTIONS_STREAM])
     out = []
     for _ in range(n):
         c: dict[str, Any] = {}
         for name, (kind, spec) in SEARCH_SPACE.items():
-            if kind == "log":
-                c[name] = float(np.exp(rng.uniform(math.log(spec[0]), math.log(spec[1]))))
-            elif kind == "uniform":
-                c[name] = float(rng.uniform(*spec))
-            else:
-                c[name] = spec[int(rng.integers(len(spec)))]
+            c[name] = _draw(rng_options if name in OPTIONS else rng, kind, spec)
         out.append(c)
     return out
 
 
 def perturb(center: dict[str, Any], n: int, seed: int, *, factor: float = 1.5, shift: float = 0.03):
     """``n`` neighbours of ``center``: each log-uniform value times ``exp(U(-ln factor, ln factor))``, each
-    uniform one plus ``U(-shift, shift)``; the choices are kept."""
-    rng = np.random.default_rng(seed)
+    uniform one plus ``U(-shift, shift)``; the choices are kept. Draws as in :func:`sample_candidates`:
+    :data:`OPTIONS` from ``default_rng([seed, 3])``, the rest from ``default_rng(seed)``."""
+    rng, rng_options = np.random.default_rng(seed), np.random.default_rng([seed, OPTIONS_STREAM])
     out = []
     for _ in range(n):
         c = dict(center)
         for name, (kind, _) in SEARCH_SPACE.items():
+            r = rng_options if name in OPTIONS else rng
             if kind == "log":
-                c[name] = float(center[name] * math.exp(rng.uniform(-math.log(factor), math.log(factor))))
+                c[name] = float(center[name] * math.exp(r.uniform(-math.log(factor), math.log(factor))))
             elif kind == "uniform":
-                c[name] = float(center[name] + rng.uniform(-shift, shift))
+                c[name] = float(center[name] + r.uniform(-shift, shift))
         out.append(c)
     return out
 
@@ -160,10 +193,10 @@ _TASK: dict[str, Any] = {}  # the candidates and loader of the current score_can
 def _score_chunk(task: tuple[tuple, int, list[int]]) -> tuple[list[int], int, np.ndarray]:
     """Replay candidates ``idx`` (one loading group ``key``) on log ``i``: ``(idx, i, (len(idx), M))``."""
     key, i, idx = task
-    log = _TASK["load"](i, *key)
-    ekf, scale = batch_filter([_TASK["candidates"][n] for n in idx])
+    log = _TASK["load"](i, *key[: len(LOADING)])
+    ekf, kw = batch_filter([_TASK["candidates"][n] for n in idx])
     with torch.inference_mode():
-        results = replay_batch(log, ekf, len(idx), control_scale=scale)
+        results = replay_batch(log, ekf, len(idx), **kw)
     out = np.full((len(idx), len(METRICS)), np.nan)
     for row, res in enumerate(results):
         m = replay_metrics(log, res)
@@ -197,7 +230,9 @@ def score_candidates(
     out = np.full((len(candidates), num_logs, len(METRICS)), np.nan)
     groups: dict[tuple, list[int]] = {}
     for n, c in enumerate(candidates):
-        groups.setdefault(tuple(c[k] for k in LOADING), []).append(n)
+        # one batch per loading settings and update order (init_noise_scale 1 or not: torchslam.replay)
+        key = (*(c[k] for k in LOADING), float(c.get("init_noise_scale", 1.0)) == 1.0)
+        groups.setdefault(key, []).append(n)
     tasks = [
         (key, i, members[start : start + chunk])
         for key, members in groups.items()

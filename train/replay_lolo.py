@@ -8,7 +8,9 @@ Reads top to bottom: config -> the logs -> for every fold the odometry model fit
 the defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. Writes to the Hydra
 run directory (``logs/replay_lolo/<date>_<time>``): ``results.json`` (every fold's odometry model, choice
 and scores, the defaults), ``scores.npz`` (every candidate on every log, per fold: ``(folds, N, K, M)``)
-and ``lolo.md`` (the tables of docs/replay.md).
+and ``lolo.md`` (the tables of docs/replay.md, and the defaults as ``train/replay.py`` overrides: the
+``dataset.*`` keys of conf/dataset/mrclam.yaml and the top-level ``gate_prob``, ``heading_bias.*``,
+``init_noise_scale`` of conf/replay.yaml).
 """
 
 from __future__ import annotations
@@ -90,7 +92,7 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
         out.append(f"| `{label}` | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
     chosen = [f["candidate"] for f in res["folds"]] + [res["defaults"]]
     for key in SEARCH_SPACE:
-        out.append(f"| `{key}` | " + " | ".join(_fmt(c[key]) for c in chosen) + " |")
+        out.append(f"| `{key}` | " + " | ".join(_fmt(_shown(c, key)) for c in chosen) + " |")
     out += ["", "The defaults on every log:", ""]
     out.append("| log | pose RMSE [m] | landmark RMSE [m] | max [m] | pose NEES |")
     out.append("| --- | --- | --- | --- | --- |")
@@ -99,16 +101,57 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
     chk = np.asarray(res["check_scores"])
     out += [
         "",
-        f"Neighbourhood of the defaults ({chk.shape[0]} perturbations of the noise values, x/÷ up to 1.2): "
-        "the largest max(pose, landmark) RMSE over the logs ranges "
+        f"Neighbourhood of the defaults ({chk.shape[0]} perturbations of the searched values, x/÷ up to "
+        "1.2, the choices kept): the largest max(pose, landmark) RMSE over the logs ranges "
         f"{objective(chk, range(len(names))).min():.3f}-{objective(chk, range(len(names))).max():.3f} m "
         f"(median {np.median(objective(chk, range(len(names)))):.3f}).",
+        "",
+        "The defaults as `train/replay.py` overrides (conf/dataset/mrclam.yaml, conf/replay.yaml):",
+        "",
+        "    " + " ".join(f"{k}={_override(v)}" for k, v in res["defaults_config"].items()),
     ]
     return "\n".join(out) + "\n"
 
 
+def _shown(c: dict[str, Any], key: str) -> Any:
+    """The value of ``key`` as the tables show it: the bias's two values only where it is on."""
+    if key.startswith("heading_bias.") and not c.get("heading_bias"):
+        return "-"
+    return c[key]
+
+
 def _fmt(v: Any) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, bool):
+        return "on" if v else "off"
     return "off" if v is None else f"{v:g}" if v > 0.99 else f"{v:.3g}"  # gate 0.99999 is not "1"
+
+
+def _override(v: Any) -> str:
+    return (
+        "null"
+        if v is None
+        else "[" + ",".join(f"{x:g}" for x in v) + "]"
+        if isinstance(v, list)
+        else f"{v:g}"
+    )
+
+
+def replay_config(candidate: dict[str, Any], odometry: dict[str, Any]) -> dict[str, Any]:
+    """A candidate and an odometry model as the keys of ``train/replay.py``'s config: ``dataset.*``
+    (conf/dataset/mrclam.yaml) and the top-level ``gate_prob``, ``heading_bias.*`` and
+    ``init_noise_scale`` (conf/replay.yaml; ``heading_bias.initial_std`` null: no bias state)."""
+    cfg = {f"dataset.{k}": v for k, v in odometry.items()}
+    for key in SEARCH_SPACE:
+        if key.startswith(("motion.", "sensor.")) or key == "max_period":
+            cfg[f"dataset.{key}"] = candidate[key]
+    on = bool(candidate.get("heading_bias"))
+    cfg["gate_prob"] = candidate["gate_prob"]
+    cfg["heading_bias.initial_std"] = candidate["heading_bias.initial_std"] if on else None
+    cfg["heading_bias.walk"] = candidate["heading_bias.walk"] if on else 0.0
+    cfg["init_noise_scale"] = candidate.get("init_noise_scale", 1.0)
+    return cfg
 
 
 def _rounded_odometry(fit: OdometryFit, digits: int = 3) -> dict[str, Any]:
@@ -198,6 +241,7 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
         "folds": folds,
         "defaults": defaults,
         "defaults_odometry": odometry,
+        "defaults_config": replay_config(defaults, odometry),
         "defaults_digits": digits,
         "defaults_scores": d_scores.tolist(),
         "check_scores": check_scores.tolist(),
