@@ -11,10 +11,10 @@ logs:  # the five shared logs; relative paths against the launch directory (the 
   - {path: ../shared/data/mrclam/dataset6, robot: Robot4}
   - {path: ../shared/data/mrclam/dataset7, robot: Robot1}
   - {path: ../shared/data/mrclam/dataset7, robot: Robot3}
-stage1: 128      # (512 registered, 256 by amendment 1, 128 by amendment 2 of docs/replay.md) random candidates from torchslam.replay_tuning.SEARCH_SPACE; every fold scores them on every log
+stage1: 256      # (512 registered, 256 by amendment 1, 128 by amendment 2, 256 by amendment 3 of docs/replay.md) random candidates from torchslam.replay_tuning.SEARCH_SPACE; every fold scores them on every log
 neighbours: 32   # (64 registered, 32 by amendments 1, 2) stage 2: perturbations around each fold's stage-1 winner
 seed: 0
-chunk: 128       # filters per batched replay (one batch per log and fold: the cost is mostly per step, not per filter)
+chunk: 256       # filters per batched replay (one batch per log and fold: the cost is mostly per step, not per filter; 256 take 1.4 x the time of 128)
 workers: 1       # processes sharing the batched replays (the results do not depend on chunk or workers)
 check: 16        # (32 registered, 16 by amendments 1, 2) perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
 initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.yaml
