@@ -17,11 +17,7 @@ smoother:  # estimator=gtsam only
   marginals: true  # pose covariances, for pose_nees_mean
   readings: kept  # kept (the readings the filter did not gate: the same data as the filter) or all
 gate_prob: 0.999  # chi-square innovation gate probability (chosen by leave-one-log-out on MRCLAM, docs/replay.md); null disables gating
-# exploratory filter options, off by default (searched by docs/replay.md "Amendment 3", run 5):
-heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random walk
-  initial_std: null  # [rad/s] prior std; null: no bias state
-  walk: 0.0  # [rad/s per sqrt(s)]
-init_noise_scale: 1.0  # reading noise std x this when the reading initialises a landmark
+# the filter's two options (heading_bias, init_noise_scale) are dataset keys: conf/dataset/mrclam.yaml
 dtype: float64
 num_threads: 1
 plot: true

@@ -377,11 +377,11 @@ def replay_shared(dataset: str, robot: str) -> dict:
     motion = build.motion_model(c.dataset.motion, prefix="dataset.motion")
     sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
     log = load_log(c)
-    hb = c.heading_bias
+    hb, scale = c.dataset.heading_bias, c.dataset.init_noise_scale
     bias = None if hb.initial_std is None else HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
     ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
     with torch.inference_mode():
-        return replay_metrics(log, replay(log, ekf, heading_bias=bias, init_noise_scale=c.init_noise_scale))
+        return replay_metrics(log, replay(log, ekf, heading_bias=bias, init_noise_scale=scale))
 
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]

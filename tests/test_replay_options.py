@@ -172,7 +172,11 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
     noise += [f"dataset.sensor.{k}={v}" for k, v in SENSOR.items()]
     args = ["dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "plot=false", "gate_prob=null", *noise]
     out = tmp_path / "run"
-    opts = ["heading_bias.initial_std=0.02", "heading_bias.walk=0.0001", "init_noise_scale=1.5"]
+    opts = [
+        "dataset.heading_bias.initial_std=0.02",
+        "dataset.heading_bias.walk=0.0001",
+        "dataset.init_noise_scale=1.5",
+    ]
     proc = _run(*args, *opts, f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
@@ -184,9 +188,10 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
     est = np.load(out / "estimate.npz")
     assert est["heading_bias"].shape == (log.num_steps + 1, 2)
     # a bad value: one line naming the key and the value, exit status 2
-    proc = _run(*args, "heading_bias.initial_std=-0.5", f"hydra.run.dir={tmp_path / 'bad'}")
+    proc = _run(*args, "dataset.heading_bias.initial_std=-0.5", f"hydra.run.dir={tmp_path / 'bad'}")
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert (
-        lines[0].startswith("error: heading_bias.initial_std: must be finite and > 0") and "-0.5" in lines[0]
+        lines[0].startswith("error: dataset.heading_bias.initial_std: must be finite and > 0")
+        and "-0.5" in lines[0]
     )

@@ -265,10 +265,7 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     cfg = compose_config("replay", overrides)
     d, top = res["defaults"], res["defaults_config"]
     assert cfg.dataset.motion.sigma_trans == d["motion.sigma_trans"] and cfg.gate_prob == d["gate_prob"]
-    assert cfg.init_noise_scale == pytest.approx(d["init_noise_scale"], rel=1e-5)
-    assert (
-        (cfg.heading_bias.initial_std is not None)
-        == d["heading_bias"]
-        == (top["heading_bias.initial_std"] is not None)
-    )
+    assert cfg.dataset.init_noise_scale == pytest.approx(d["init_noise_scale"], rel=1e-5)
+    on = top["dataset.heading_bias.initial_std"] is not None
+    assert (cfg.dataset.heading_bias.initial_std is not None) == d["heading_bias"] == on
     assert list(cfg.dataset.odometry_scale) == res["defaults_odometry"]["odometry_scale"]

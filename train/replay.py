@@ -95,11 +95,14 @@ def main(cfg: DictConfig) -> None:
         sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
         with build.keys("", {"gate_prob": "gate_prob"}):
             ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
-        bias = None
-        if c.heading_bias.initial_std is not None:  # HeadingBias names the key and value when refused
-            bias = HeadingBias(initial_std=c.heading_bias.initial_std, walk=c.heading_bias.walk)
-        if not (np.isfinite(c.init_noise_scale) and c.init_noise_scale > 0):
-            raise build.ConfigError(f"init_noise_scale: must be finite and > 0, got {c.init_noise_scale}")
+        bias, hb, init_scale = None, c.dataset.heading_bias, c.dataset.init_noise_scale
+        if hb.initial_std is not None:  # HeadingBias names the key (heading_bias.*) and value when refused
+            try:
+                bias = HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
+            except ValueError as e:
+                raise build.ConfigError(f"dataset.{e}") from None
+        if not (np.isfinite(init_scale) and init_scale > 0):
+            raise build.ConfigError(f"dataset.init_noise_scale: must be finite and > 0, got {init_scale}")
         if c.estimator not in ESTIMATORS:
             raise build.ConfigError(
                 f"estimator: expected one of {', '.join(ESTIMATORS)}, got {c.estimator!r}"
@@ -122,14 +125,14 @@ def main(cfg: DictConfig) -> None:
         data = load_log(c)
         if bias is not None and data.step_times is None:
             raise build.ConfigError(
-                "heading_bias.initial_std: the bias is per second and the log has no step_times, "
-                f"got {c.heading_bias.initial_std}"
+                "dataset.heading_bias.initial_std: the bias is per second and the log has no step_times, "
+                f"got {hb.initial_std}"
             )
     t_loaded = time.perf_counter()
 
     # 3. replay (the filter), then with estimator=gtsam the smoother from the filter's trajectory and map
     with torch.inference_mode():
-        result = replay(data, ekf, heading_bias=bias, init_noise_scale=c.init_noise_scale, dtype=dtype)
+        result = replay(data, ekf, heading_bias=bias, init_noise_scale=init_scale, dtype=dtype)
     t_replayed = time.perf_counter()
     metrics = replay_metrics(data, result)
     if result.heading_bias is not None:
@@ -186,8 +189,8 @@ def main(cfg: DictConfig) -> None:
             "sensor": dataclasses.asdict(c.dataset.sensor),
         },
         gate_prob=c.gate_prob,
-        heading_bias=dataclasses.asdict(c.heading_bias),
-        init_noise_scale=c.init_noise_scale,
+        heading_bias=dataclasses.asdict(c.dataset.heading_bias),
+        init_noise_scale=c.dataset.init_noise_scale,
         dtype=c.dtype,
         load_time_s=t_loaded - t_start,
         replay_time_s=t_replayed - t_loaded,

@@ -9,8 +9,7 @@ the defaults (the fold trained on all logs, rounded) and their neighbourhood -> 
 run directory (``logs/replay_lolo/<date>_<time>``): ``results.json`` (every fold's odometry model, choice
 and scores, the defaults), ``scores.npz`` (every candidate on every log, per fold: ``(folds, N, K, M)``)
 and ``lolo.md`` (the tables of docs/replay.md, and the defaults as ``train/replay.py`` overrides: the
-``dataset.*`` keys of conf/dataset/mrclam.yaml and the top-level ``gate_prob``, ``heading_bias.*``,
-``init_noise_scale`` of conf/replay.yaml).
+``dataset.*`` keys of conf/dataset/mrclam.yaml and ``gate_prob`` of conf/replay.yaml).
 """
 
 from __future__ import annotations
@@ -106,7 +105,7 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
         f"{objective(chk, range(len(names))).min():.3f}-{objective(chk, range(len(names))).max():.3f} m "
         f"(median {np.median(objective(chk, range(len(names)))):.3f}).",
         "",
-        "The defaults as `train/replay.py` overrides (conf/dataset/mrclam.yaml, conf/replay.yaml):",
+        "The defaults as `train/replay.py` overrides (conf/dataset/mrclam.yaml; gate_prob: conf/replay.yaml):",
         "",
         "    " + " ".join(f"{k}={_override(v)}" for k, v in res["defaults_config"].items()),
     ]
@@ -140,17 +139,17 @@ def _override(v: Any) -> str:
 
 def replay_config(candidate: dict[str, Any], odometry: dict[str, Any]) -> dict[str, Any]:
     """A candidate and an odometry model as the keys of ``train/replay.py``'s config: ``dataset.*``
-    (conf/dataset/mrclam.yaml) and the top-level ``gate_prob``, ``heading_bias.*`` and
-    ``init_noise_scale`` (conf/replay.yaml; ``heading_bias.initial_std`` null: no bias state)."""
+    (conf/dataset/mrclam.yaml; ``dataset.heading_bias.initial_std`` null: no bias state) and the top-level
+    ``gate_prob`` (conf/replay.yaml)."""
     cfg = {f"dataset.{k}": v for k, v in odometry.items()}
     for key in SEARCH_SPACE:
         if key.startswith(("motion.", "sensor.")) or key == "max_period":
             cfg[f"dataset.{key}"] = candidate[key]
     on = bool(candidate.get("heading_bias"))
+    cfg["dataset.heading_bias.initial_std"] = candidate["heading_bias.initial_std"] if on else None
+    cfg["dataset.heading_bias.walk"] = candidate["heading_bias.walk"] if on else 0.0
+    cfg["dataset.init_noise_scale"] = candidate.get("init_noise_scale", 1.0)
     cfg["gate_prob"] = candidate["gate_prob"]
-    cfg["heading_bias.initial_std"] = candidate["heading_bias.initial_std"] if on else None
-    cfg["heading_bias.walk"] = candidate["heading_bias.walk"] if on else 0.0
-    cfg["init_noise_scale"] = candidate.get("init_noise_scale", 1.0)
     return cfg
 
 

@@ -26,3 +26,7 @@ motion:  # std = sigma * |command| + floor, per control step (<= 0.1 s); searche
 sensor:  # searched by leave-one-log-out; range ~1.1-3x the robust residual std against Vicon, bearing ~0.5x
   sigma_range: 0.218  # [m]
   sigma_bearing: 0.00504  # [rad]
+heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random walk (docs/replay.md, amendment 3)
+  initial_std: null  # [rad/s] prior std; null: no bias state
+  walk: 0.0  # [rad/s per sqrt(s)]
+init_noise_scale: 1.0  # reading noise std x this when the reading initialises a landmark

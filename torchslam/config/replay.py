@@ -47,13 +47,24 @@ class SensorNoiseConfig:
 
 
 @dataclass
+class HeadingBiasConfig:
+    """``heading_bias``: a heading-rate bias state of the filter (:class:`torchslam.replay.HeadingBias`)."""
+
+    initial_std: float | None = None  # [rad/s] prior std of the bias; null: no bias state (the default)
+    walk: float = 0.0  # [rad/s per sqrt(s)] random-walk std of the bias
+
+
+@dataclass
 class DatasetConfig:
-    """A log to replay and the noise model that suits the robot that recorded it."""
+    """A log to replay and the noise model that suits the robot that recorded it (with the filter's two
+    options, chosen with the noise values for MRCLAM: docs/replay.md, amendment 3)."""
 
     name: str = MISSING
     path: str = MISSING  # relative paths are resolved against the directory the script was started in
     motion: MotionNoiseConfig = field(default_factory=MotionNoiseConfig)
     sensor: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
+    heading_bias: HeadingBiasConfig = field(default_factory=HeadingBiasConfig)
+    init_noise_scale: float = 1.0  # factor on the reading noise std when a reading initialises a landmark
 
 
 @dataclass
@@ -91,14 +102,6 @@ class SmootherConfig:
 
 
 @dataclass
-class HeadingBiasConfig:
-    """``heading_bias``: a heading-rate bias state of the filter (:class:`torchslam.replay.HeadingBias`)."""
-
-    initial_std: float | None = None  # [rad/s] prior std of the bias; null: no bias state (the default)
-    walk: float = 0.0  # [rad/s per sqrt(s)] random-walk std of the bias
-
-
-@dataclass
 class ReplayConfig:
     """Top level of ``conf/replay.yaml``."""
 
@@ -106,8 +109,6 @@ class ReplayConfig:
     estimator: str = "ekf"  # "ekf" (the filter) or "gtsam" (the batch smoother, an accuracy reference)
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
     gate_prob: float | None = None  # chi-square innovation gate probability, e.g. 0.999; null disables
-    heading_bias: HeadingBiasConfig = field(default_factory=HeadingBiasConfig)
-    init_noise_scale: float = 1.0  # factor on the reading noise std when a reading initialises a landmark
     dtype: str = "float64"  # "float64" or "float32"
     num_threads: int = 1  # torch intra-op threads (B = 1: more threads only add overhead)
     plot: bool = True  # write replay.png
