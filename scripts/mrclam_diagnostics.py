@@ -16,8 +16,9 @@ Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute the
    with ``estimator=gtsam``), the rigid transform that best aligns the map to the true one (its rotation
    angle), and the landmark and pose RMSE before and after applying it.
 
-``--probes`` prints instead the table of docs/replay.md "Probes of what is left": the replay defaults
-(``conf/``) on each log, with the motion floor per second (a probe, not an option of the replay), with the
+``--probes`` prints instead the table of docs/replay.md "Probes of what is left": run 4's replay defaults
+(:data:`RUN4`, the noise values and gate the probes were made around; the odometry model from ``conf/``)
+on each log, with the motion floor per second (a probe, not an option of the replay), with the
 replay's ``init_noise_scale`` and ``heading_bias`` options, and with both (about 5 min on one core).
 """
 
@@ -194,6 +195,12 @@ class _FloorPerSecond(MotionModel):
         return control.abs() * control.new_tensor(sigma) + control.new_tensor(floor)
 
 
+# the replay defaults of run 4 (docs/replay.md), around which the probes were made (run 5 changed them)
+RUN4 = {
+    "motion": {"sigma_trans": 0.045, "sigma_theta": 0.381, "floor_trans": 0.0017, "floor_theta": 0.00116},
+    "sensor": {"sigma_range": 0.218, "sigma_bearing": 0.00504},  # [m], [rad]
+    "gate_prob": 0.999,
+}
 PROBES = [  # (name, per-second floor ref [s], init_noise_scale, heading_bias (initial_std, walk))
     ("defaults (run 4)", None, 1.0, None),
     *((f"(c) floor per second, `f sqrt(dt / {r:g} s)`", r, 1.0, None) for r in (0.1, 0.05, 0.025)),
@@ -224,7 +231,7 @@ def probes(roots: list[tuple[Path, str]]) -> str:
     from torchslam.replay import HeadingBias, replay, replay_metrics
 
     conf = Path(__file__).resolve().parents[1] / "conf"
-    ds, top = OmegaConf.load(conf / "dataset" / "mrclam.yaml"), OmegaConf.load(conf / "replay.yaml")
+    ds = OmegaConf.load(conf / "dataset" / "mrclam.yaml")
     logs = [
         load_mrclam(p, r, max_period=ds.max_period, odometry_delay=ds.odometry_delay,
                     odometry_scale=list(ds.odometry_scale), odometry_turn_slowdown=ds.odometry_turn_slowdown,
@@ -237,13 +244,13 @@ def probes(roots: list[tuple[Path, str]]) -> str:
     for name, ref, scale, bias in PROBES:
         cells = []
         for log in logs:
-            noise = dict(ds.motion)
+            noise = dict(RUN4["motion"])
             motion = (
                 MotionModel(**noise)
                 if ref is None
                 else _FloorPerSecond(np.diff(log.step_times), ref, **noise)
             )
-            ekf = EKFSLAM(motion, RangeBearingSensor(**ds.sensor), gate_prob=top.gate_prob)
+            ekf = EKFSLAM(motion, RangeBearingSensor(**RUN4["sensor"]), gate_prob=RUN4["gate_prob"])
             hb = None if bias is None else HeadingBias(*bias)
             with torch.inference_mode():
                 m = replay_metrics(log, replay(log, ekf, heading_bias=hb, init_noise_scale=scale))

@@ -198,11 +198,13 @@ def conf():
 def test_configs_compose(conf) -> None:
     cfg = conf("replay")
     assert cfg.dataset.name == "mrclam" and cfg.dataset.path == "../shared/data/mrclam/dataset6"
-    assert cfg.gate_prob == 0.999 and cfg.dtype == "float64"  # the leave-one-log-out choice
+    assert cfg.gate_prob == 0.99999 and cfg.dtype == "float64"  # the leave-one-log-out choice (run 5)
+    assert cfg.dataset.heading_bias.initial_std == 0.000363 and cfg.dataset.init_noise_scale == 5.07
     MotionModel(**OmegaConf.to_container(cfg.dataset.motion))
     RangeBearingSensor(**OmegaConf.to_container(cfg.dataset.sensor))
     cfg = conf("replay", overrides=["dataset=npz", "dataset.path=x.npz", "gate_prob=null"])
     assert cfg.dataset.name == "npz" and cfg.gate_prob is None
+    assert cfg.dataset.heading_bias.initial_std is None and cfg.dataset.init_noise_scale == 1.0  # off
     with pytest.raises(ConfigCompositionException):
         conf("replay", overrides=["dataset.robott=Robot2"])  # typo: no such key
     with pytest.raises(ConfigCompositionException):
@@ -344,7 +346,7 @@ def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
     assert m["landmarks_seen"] == 15 and m["log"]["skipped"]["other_robot"] == 407
     assert m["log"]["files"]["Robot1_Measurement.dat"]["same_time_rows"] == 708  # counted in metrics.json
     assert m["log"]["files"]["Robot1_Odometry.dat"]["duplicates_dropped"] == 0
-    assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 0.45, m  # docs/replay.md: 0.306, 0.369
+    assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 0.45, m  # docs/replay.md: 0.355, 0.357
     assert m["dead_reckoning_pose_rmse_m"] > 1.5 * m["pose_rmse_m"], m
     assert m["replay_time_s"] < 60
     est = np.load(out / "estimate.npz")
@@ -386,13 +388,13 @@ def replay_shared(dataset: str, robot: str) -> dict:
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]
 SHARED_IDS = [" ".join(k) for k in SHARED_LOGS]
-# docs/replay.md, "The defaults on every log" (run 4): (pose RMSE, landmark RMSE) [m] with the defaults
+# docs/replay.md, "The defaults on every log" (run 5): (pose RMSE, landmark RMSE) [m] with the defaults
 DOCUMENTED = {
-    ("dataset6", "Robot1"): (0.306, 0.369),
-    ("dataset6", "Robot2"): (0.204, 0.237),
-    ("dataset6", "Robot4"): (0.312, 0.381),
-    ("dataset7", "Robot1"): (0.422, 0.505),
-    ("dataset7", "Robot3"): (0.126, 0.172),
+    ("dataset6", "Robot1"): (0.355, 0.357),
+    ("dataset6", "Robot2"): (0.194, 0.174),
+    ("dataset6", "Robot4"): (0.375, 0.448),
+    ("dataset7", "Robot1"): (0.652, 0.869),
+    ("dataset7", "Robot3"): (0.193, 0.366),
 }
 # the logs on which the defaults miss issue 14's targets (< 0.3 m each): strict xfails, so that a fix shows
 MISSED = "issue 14's target (pose and landmark RMSE < 0.3 m) is not met on this log (docs/replay.md)"
@@ -409,9 +411,10 @@ TARGET_PARAMS = [
 @pytest.mark.parametrize(("dataset", "robot"), SHARED_PARAMS, ids=SHARED_IDS)
 def test_shared_log_replays_as_documented(dataset: str, robot: str) -> None:
     """The shipped defaults on each shared log: all landmarks seen, pose and landmark RMSE as documented
-    (docs/replay.md, run 4 of the leave-one-log-out search) and well below dead reckoning."""
+    (docs/replay.md, run 5 of the leave-one-log-out search) and well below dead reckoning."""
     m = replay_shared(dataset, robot)
-    assert m["landmarks_seen"] == 15 and m["measurements_gated"] > 0  # the defaults gate (0.999)
+    assert m["landmarks_seen"] == 15  # the gate (0.99999) rejects 0-3 readings per log
+    assert m["measurements_gated"] <= 0.01 * m["measurements"], m
     pose, landmark = DOCUMENTED[(dataset, robot)]
     assert m["pose_rmse_m"] == pytest.approx(pose, abs=0.01), m
     assert m["landmark_rmse_m"] == pytest.approx(landmark, abs=0.01), m
@@ -425,8 +428,14 @@ def test_shared_log_meets_the_targets(dataset: str, robot: str) -> None:
     assert m["pose_rmse_m"] < 0.3 and m["landmark_rmse_m"] < 0.3, m
 
 
+# the documented medians decide whether the median target is a strict xfail or a plain assertion
+MEDIANS_MET = all(np.median([v[i] for v in DOCUMENTED.values()]) < 0.25 for i in (0, 1))
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 14's targets are not met (docs/replay.md)")
+@pytest.mark.xfail(
+    not MEDIANS_MET, strict=True, reason="issue 14's median target is not met (docs/replay.md)"
+)
 def test_shared_logs_median_meets_the_target() -> None:
     """...and their median below 0.25 m (pose and landmark RMSE each)."""
     ms = [replay_shared(*k) for k in SHARED_LOGS]
