@@ -46,6 +46,20 @@ ROOT = Path(__file__).resolve().parents[1]
 SIM_GROUPS = ("world", "noise", "sensor", "controller")  # a run's training config must match these
 
 
+def command_args() -> list[str]:
+    """This command's arguments without ``--legs`` (the page's command measures both blocks)."""
+    out, skip = [], False
+    for a in sys.argv[1:]:
+        if a == "--legs" or a.startswith("--legs="):
+            skip = a == "--legs"
+            continue
+        if skip and a.isdigit():
+            continue
+        skip = False
+        out.append(a)
+    return out
+
+
 class Timed(Policy):
     """A policy whose ``decide`` calls are timed (seconds and decisions are counted)."""
 
@@ -77,10 +91,16 @@ def open_run(path: str, world: dict, name: str) -> Checkpoint:
 
 def training_cost(c: Checkpoint) -> tuple[float, int]:
     """``(wall seconds, simulated legs)`` of a run: PSDP values ``A`` actions and the hand controller on
-    ``m1 m2`` states per step, each for ``T - t + 1`` legs; a gradient run counts its own."""
+    ``m1 m2`` states per step, each for ``T - t + 1`` legs; a gradient run counts its own, plus its warm
+    start's (``init_from``)."""
     m = c.manifest
     if "simulated_legs" in m:  # a gradient run; one stopped early has no wall time
-        return m.get("wall_seconds"), int(m["simulated_legs"])
+        wall, legs = m.get("wall_seconds"), int(m["simulated_legs"])
+        src = m.get("init_from")  # a warm start: the source run's cost counts too
+        if src is not None:
+            wall = None if wall is None or src.get("wall_seconds") is None else wall + src["wall_seconds"]
+            legs += int(src["simulated_legs"] or 0)
+        return wall, legs
     p, T = m["config"]["psdp"], int(m["horizon"])
     legs = sum((T - t + 1) * (p["num_actions"] + 1) * p["m1"] * p["m2"] for t in range(1, T + 1))
     return m["wall_seconds"], legs
@@ -135,7 +155,21 @@ def main() -> None:
     ap.add_argument("--oracle-draws", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "comparison.md")
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        help="write every number here; a block (1 or 4 legs) it already holds from the same arguments is kept, "
+        "not measured again",
+    )
+    ap.add_argument(
+        "--legs",
+        type=int,
+        nargs="+",
+        choices=(1, 4),
+        default=[1, 4],
+        help="the blocks to measure (default both)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     given = [k for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4") if getattr(args, k) is not None]
@@ -164,6 +198,19 @@ def main() -> None:
         draws=args.oracle_draws, world_size=world.size, seed=derive_seed(args.seed, "oracle")
     )
     blocks, report = {}, {}
+    # what the numbers depend on: every argument but the blocks chosen and where the outputs go
+    meta = {
+        k: (str(v) if isinstance(v, Path) else v)
+        for k, v in vars(args).items()
+        if k not in ("legs", "out", "json")
+    }
+    if args.json is not None and args.json.is_file():
+        old = json.loads(args.json.read_text())
+        if old.get("arguments") == meta:
+            for legs in (1, 4):
+                if str(legs) in old and legs not in args.legs:
+                    blocks[legs] = (old[str(legs)]["sides"], old[str(legs)])
+                    report[legs] = old[str(legs)]
 
     def write_page() -> None:
         """The page for the blocks measured so far (rewritten after every block)."""
@@ -174,10 +221,17 @@ def main() -> None:
             "",
             "    "
             + " ".join(
-                shlex.quote(a) for a in [".venv/bin/python", "benchmarks/compare_policies.py", *sys.argv[1:]]
+                shlex.quote(a)
+                for a in [".venv/bin/python", "benchmarks/compare_policies.py", *command_args()]
             ),
             "",
-            f"World `{args.world}`: {common.WORLD_NAMES[args.world]}; written on {time.strftime('%Y-%m-%d')}. "
+            f"World `{args.world}`: {common.WORLD_NAMES[args.world]}; written on {time.strftime('%Y-%m-%d')}"
+            + (
+                " (its blocks were measured by separate runs of it with `--legs 1` and `--legs 4`, the same numbers)"
+                if len(blocks) > 1 and set(args.legs) != {1, 4}
+                else ""
+            )
+            + ". "
             f"{args.trials} held-out trials of eval seed {args.seed} "
             "(start states, landmarks, waypoints and noise derived from it; no choice of any learner was made on "
             "them), every side on the same trials and noise. Means with one standard error; win rates: fraction "
@@ -187,7 +241,7 @@ def main() -> None:
             "hand baseline on every training state, for every remaining leg).",
             "",
         ]
-        for legs, (sides, s) in blocks.items():
+        for legs, (sides, s) in sorted(blocks.items()):
             lines += [f"## {legs} leg{'s' if legs > 1 else ''}", ""]
             lines += [
                 "| side | pose trace | map trace | map SSE | win pose | win map | win SSE | decision [ms/leg] | training [s] | simulated legs |",
@@ -259,12 +313,15 @@ def main() -> None:
                 "cost: that run's plus the fits"
             )
         lines.append("")
-        if 4 not in blocks:
-            lines += ["(The four-leg block had not finished when this page was written.)", ""]
+        for legs in (1, 4):
+            if legs not in blocks:
+                lines += [f"(The {legs}-leg block had not been measured when this page was written.)", ""]
         args.out.write_text("\n".join(lines))
         print("\n".join(lines))
 
     for legs, h in ((1, "1"), (4, "4")):
+        if legs not in args.legs:
+            continue
         pol = {k: runs[k + h].policy for k in ("svm", "mlp", "grad") if k + h in runs}
         if "mlp" not in pol:
             pol["mlp"] = refit
@@ -308,11 +365,12 @@ def main() -> None:
             summary[k]["decision_ms_per_leg"] = (
                 0.0 if p is None else 1e3 * p.seconds / max(1, p.calls * args.trials)
             )
-        blocks[legs] = (sides, summary)
+        summary["sides"] = list(sides)
+        blocks[legs] = (list(sides), summary)
         report[legs] = summary
         write_page()
         if args.json is not None:
-            args.json.write_text(json.dumps(report, indent=1, default=float))
+            args.json.write_text(json.dumps({"arguments": meta, **report}, indent=1, default=float))
 
 
 if __name__ == "__main__":

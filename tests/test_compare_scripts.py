@@ -59,11 +59,17 @@ def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
     out = tmp_path / "comparison.md"
     args = [f"--{k}={runs[k]}" for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4")]
     args.append("--world=default")  # the tiny runs are trained in the default world
-    _main(
-        "compare_policies",
-        [*args, "--trials=3", "--refine-steps=1", "--refine-draws=1", "--oracle-draws=1", f"--out={out}"],
-    )
+    args += ["--trials=3", "--refine-steps=1", "--refine-draws=1", "--oracle-draws=1", f"--out={out}"]
+    js = tmp_path / "comparison.json"
+    # one block per run, as a long comparison is measured: the second run keeps the first's block
+    _main("compare_policies", [*args, f"--json={js}", "--legs", "1"])
+    first = out.read_text()
+    assert "## 1 leg" in first and "(The 4-leg block had not been measured" in first
+    one_leg = first[first.index("## 1 leg") : first.index("Runs:")]
+    _main("compare_policies", [*args, f"--json={js}", "--legs", "4"])
     text = out.read_text()
+    command = next(line for line in text.splitlines() if "benchmarks/compare_policies.py" in line)
+    assert one_leg in text and "had not been measured" not in text and "--legs" not in command
     assert "benchmarks/compare_policies.py" in text and "--trials=3" in text
     for side in (
         "| hand |",

@@ -262,7 +262,8 @@ def test_warm_start_from_a_one_step_run_is_the_iterated_one_step_policy(compose_
     )
     learner = job.learner()
     actors, record = job.initial_actors(learner)
-    assert record == {"path": str(one), "simulated_legs": 4 * 6 + 3 * 6}
+    wall = json.loads((one / "policy" / "manifest.json").read_text())["wall_seconds"]
+    assert record == {"path": str(one), "simulated_legs": 4 * 6 + 3 * 6, "wall_seconds": wall}
     src = torchslam.load_policy(one).classifiers[0]
     iterated = [lambda x: src(x[:, :2]).to(x.dtype)] * 2  # the one-step actor sees the next waypoint
     X = torch.rand(64, 4) * torch.tensor([12.0, 6.0, 12.0, 6.0]) - torch.tensor([0.0, 3.0, 0.0, 3.0])

@@ -474,7 +474,7 @@ class GradientTraining:
 
     def initial_actors(self, learner: GradientLearner) -> tuple[list | None, dict[str, Any] | None]:
         """The warm start of ``gradient.init_from``: ``(actors, record)`` (``record``: the source run's
-        path and simulated legs, for the manifest), or ``(None, None)`` without one.
+        path, simulated legs and wall time, for the manifest), or ``(None, None)`` without one.
 
         The source must be a gradient run of the same world (every simulator group equal) and action box.
         """
@@ -499,8 +499,12 @@ class GradientTraining:
             actors = learner.make_actors(list(ck.policy.classifiers))
         except ValueError as e:
             raise ConfigError(f"{key}: {spec}: {e}") from None
-        legs = ck.manifest.get("simulated_legs")
-        return actors, {"path": str(spec), "simulated_legs": None if legs is None else int(legs)}
+        legs, wall = ck.manifest.get("simulated_legs"), ck.manifest.get("wall_seconds")
+        return actors, {
+            "path": str(spec),
+            "simulated_legs": None if legs is None else int(legs),
+            "wall_seconds": wall,
+        }
 
     def learner(self) -> GradientLearner:
         return GradientLearner(
