@@ -152,6 +152,8 @@ def main() -> None:
     ap.add_argument("--refine-steps", type=int, default=5)
     ap.add_argument("--refine-lr", type=float, default=0.05)
     ap.add_argument("--refine-draws", type=int, default=4)
+    ap.add_argument("--refine-method", choices=("linesearch", "adam"), default="linesearch")
+    ap.add_argument("--refine-backtrack", type=int, default=7)
     ap.add_argument("--oracle-draws", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "comparison.md")
@@ -191,6 +193,8 @@ def main() -> None:
         steps=args.refine_steps,
         lr=args.refine_lr,
         draws=args.refine_draws,
+        method=args.refine_method,
+        backtrack=args.refine_backtrack,
         world_size=world.size,
         seed=derive_seed(args.seed, "refine"),
     )
@@ -283,8 +287,10 @@ def main() -> None:
                 f"p = {c['sign_test_p']['pose_trace']:.3g}).",
                 f"* svm+refine: refinement lowered its starting action's objective (on its own belief-world draws) "
                 f"for {100 * s['refinement_improved_fraction']:.1f} % of the decisions (mean gain "
-                f"{s['refinement_mean_gain']:.4f}; {args.refine_steps} steps, lr {args.refine_lr}, "
-                f"{args.refine_draws} draws).",
+                f"{s['refinement_mean_gain']:.4f}; {args.refine_method}, {args.refine_steps} steps, lr "
+                f"{args.refine_lr}, {args.refine_draws} draws"
+                + (f", {args.refine_backtrack} trial steps" if args.refine_method == "linesearch" else "")
+                + ").",
             ]
             if legs == 4:
                 c = s["comparisons"]["gradient_vs_gradient (1-step, iterated)"]

@@ -35,6 +35,8 @@ refine:                # gradient refinement of the checkpoint's actions at deci
   steps: 0
   lr: 0.05             # box units
   draws: 4             # belief worlds per decision
+  method: linesearch   # linesearch (backtracking steepest descent: never a worse step) or adam
+  backtrack: 7         # line search: trial steps lr 2^-j, j < backtrack
 plot:
   enabled: true
   example_trial: 0

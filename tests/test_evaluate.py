@@ -175,6 +175,14 @@ def test_hand_against_itself_gives_zero_win_rates_and_identical_means(tmp_path, 
         (["checkpoint={ckpt}", f"seed={TRAIN_SEED}"], f"seed: {TRAIN_SEED} equals the training seed"),
         (["checkpoint=hand", "eval.require_baseline=true"], "baseline: this preset compares two checkpoints"),
         (["checkpoint=hand", "baseline={tmp}"], "baseline: "),
+        (
+            ["checkpoint={ckpt}", "refine.steps=2", "refine.method=newton"],
+            "refine.method: must be 'linesearch'",
+        ),
+        (
+            ["checkpoint={ckpt}", "refine.steps=2", "refine.backtrack=0"],
+            "refine.backtrack: must be an integer",
+        ),
     ],
 )
 def test_bad_input_fails_fast_with_one_line(checkpoint, tmp_path, compose_config, args, needle):

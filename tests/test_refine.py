@@ -3,6 +3,7 @@ draws and inside the action box; belief worlds; the oracle; refinement inside an
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from torchslam import MotionModel, RangeBearingSensor
@@ -13,6 +14,7 @@ from torchslam.refine import (
     DecisionSettings,
     OraclePolicy,
     RefinedPolicy,
+    _objective,
     belief_worlds,
     best_of_set,
     refine_actions,
@@ -49,12 +51,13 @@ def test_belief_worlds_sample_the_pose_from_the_belief_and_unmapped_landmarks_fr
     assert 15 < float(lms[:, 1:].mean()) < 20 and float(lms.min()) >= 0 and float(lms.max()) <= 35
 
 
-def test_refinement_is_never_worse_than_its_start_and_stays_in_the_box():
+@pytest.mark.parametrize("method", ["linesearch", "adam"])
+def test_refinement_is_never_worse_than_its_start_and_stays_in_the_box(method):
     st = _states(12, seed=4)
     acts = sample_action_set(160, seed=2)[:12]
     acts[0] = LO  # starts on the box's corners and faces
     acts[1] = HI
-    s = DecisionSettings(steps=4, lr=0.1, draws=2)
+    s = DecisionSettings(steps=4, lr=0.1, draws=2, method=method)
     r = refine_actions(_sim(), st.belief, st.waypoints[:, 0], acts, box=BOX, settings=s, key=(3,))
     assert torch.equal(r.objectives[0], r.start_objective) and r.objectives.shape == (5, 12)
     assert bool((r.best_objective <= r.start_objective).all())
@@ -118,3 +121,36 @@ def test_deciders_drive_episodes():
                 noise_seed=0,
             )
         assert len(legs) == 2 and pol.decisions == 2 and bool(legs[-1].reached.all())
+
+
+def test_line_search_scores_every_trial_step_in_the_same_worlds_and_noise():
+    """The batched trial points of one line-search step score what each scores alone (common random
+    numbers), so the step taken is the best of them; the objectives never increase."""
+    st = _states(5, seed=6)
+    s = DecisionSettings(steps=3, lr=0.2, draws=3)
+    g = torch.Generator().manual_seed(1)
+    worlds = belief_worlds(st.belief, s.draws, world_size=35.0, generator=g)
+    acts = LO + (HI - LO) * torch.rand(5, 4, 3, generator=g, dtype=F64)
+    goal = st.waypoints[:, 0]
+    with torch.no_grad():
+        batched = _objective(_sim(), worlds, goal, acts, s, 11, smooth=False)
+        alone = torch.stack(
+            [_objective(_sim(), worlds, goal, acts[:, j], s, 11, smooth=False) for j in range(4)], 1
+        )
+    assert batched.shape == (5, 4) and torch.allclose(batched, alone, rtol=1e-12, atol=1e-12)
+    r = refine_actions(_sim(), st.belief, goal, acts[:, 0], box=BOX, settings=s, key=(5,))
+    assert bool((r.objectives[1:] <= r.objectives[:-1]).all()) and r.objectives.shape == (4, 5)
+    unmoved = r.best_objective == r.start_objective
+    assert torch.equal(r.actions[unmoved], acts[:, 0][unmoved])  # not improved: the start itself
+
+
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        ({"method": "newton"}, "method: must be 'linesearch' or 'adam'"),
+        ({"backtrack": 0}, "backtrack: must be"),
+    ],
+)
+def test_bad_refinement_settings_name_the_field(kw, needle):
+    with pytest.raises(ValueError, match=needle):
+        DecisionSettings(**kw)

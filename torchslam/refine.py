@@ -15,10 +15,19 @@ score an action ``a`` of state ``b`` by the mean end-of-leg pose uncertainty
 with the worlds ``w`` and noise ``eps`` fixed for the whole decision (common random numbers). Two
 deciders use it:
 
-* :func:`refine_actions`: from a starting action (the policy's), ``steps`` Adam steps on ``f`` in
-  box-normalised coordinates ``y = (a - lo) / (hi - lo)``, projected back into ``[0, 1]^3`` after every
-  step (the action stays in the box); ``f`` of every iterate is computed, and the best one is returned,
-  so the result is never worse than the start on these draws.
+* :func:`refine_actions`: from a starting action (the policy's), ``steps`` gradient steps on ``f`` in
+  box-normalised coordinates ``y = (a - lo) / (hi - lo)``, projected into ``[0, 1]^3`` (the action stays
+  in the box), the best iterate returned, so the result is never worse than the start on these draws.
+  Two methods: ``"linesearch"`` (the default), projected steepest descent with a batched backtracking line
+  search: from ``y`` with gradient ``g``, the trial points
+  ``clip(y - lr 2^{-j} g / |g|_inf, 0, 1)``, ``j = 0..backtrack-1`` (the largest coordinate moves by
+  ``lr 2^{-j}``), are scored in one batched simulation and the best is taken if it beats ``f(y)``;
+  and ``"adam"``, projected Adam with step ``lr``. ``f`` is piecewise smooth (a leg's step count and a
+  landmark's visibility change in jumps the pathwise gradient cannot see), so a fixed step often lands
+  past a jump: on 100 development states of the default world (seed 7, not an evaluation seed; the
+  numbers in ``docs/differentiable.md``) 5 Adam steps of 0.05 improved 70 % of the starts (83 % with 16
+  draws), the line search with 7 step sizes 98 %. Cost per step: one leg with a graph and ``backtrack``
+  legs without one, per belief world.
 * :func:`best_of_set`: ``f`` of every action of a fixed set (the 160 of PSDP), the argmin: the oracle
   "best of the 160 actions simulated at decision time".
 
@@ -48,9 +57,11 @@ from .types import Belief, Landmarks, Pose
 class DecisionSettings:
     """How a decision is simulated (plain values)."""
 
-    steps: int = 5  # [-] refinement: Adam steps; 0: no refinement
+    steps: int = 5  # [-] refinement: gradient steps; 0: no refinement
     lr: float = 0.05  # refinement step size in box units (1 = the whole range of a parameter)
     draws: int = 4  # [-] R belief worlds per decision
+    method: str = "linesearch"  # "linesearch" (backtracking steepest descent) or "adam" (module docstring)
+    backtrack: int = 7  # [-] line search: trial step sizes lr 2^-j, j < backtrack
     metric: str = "trace"
     world_size: float = 35.0  # [m] the prior of an unmapped landmark
     corridor_width: float | None = None  # [m] (torchslam.mdp.corridor_penalty)
@@ -65,6 +76,10 @@ class DecisionSettings:
             raise ValueError(f"draws: must be an integer >= 1, got {self.draws!r}")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise ValueError(f"lr: must be finite and > 0, got {self.lr}")
+        if self.method not in ("linesearch", "adam"):
+            raise ValueError(f"method: must be 'linesearch' or 'adam', got {self.method!r}")
+        if not (isinstance(self.backtrack, int) and self.backtrack >= 1):
+            raise ValueError(f"backtrack: must be an integer >= 1, got {self.backtrack!r}")
 
 
 def belief_worlds(
@@ -102,21 +117,30 @@ def _objective(
     noise_seed: int,
     smooth: bool,
 ) -> Tensor:
-    """``(B,)`` ``f_b(a)`` of ``action (B, 3)`` in the belief worlds (fixed noise for ``noise_seed``)."""
+    """``(B,)`` ``f_b(a)`` of ``action (B, 3)`` in the belief worlds (fixed noise for ``noise_seed``); or,
+    for ``action (B, J, 3)``, ``(B, J)``: every one of ``J`` actions per state in the same worlds and noise."""
     pose, lms, bel = worlds
     R = s.draws
+    B = goal.shape[0]
+    J = 1 if action.dim() == 2 else action.shape[1]
+    # rows (b, j, r): belief world (b, r), the same noise group (b, r) for every action j
+    world = (
+        torch.arange(B, device=pose.device)[:, None, None] * R + torch.arange(R, device=pose.device)
+    ).expand(B, J, R)
+    rows = world.reshape(-1)
     res = sim.leg(
-        true_pose=pose,
-        belief=bel,
-        landmarks=lms,
-        goal=goal.repeat_interleave(R, 0),
-        action=action.repeat_interleave(R, 0),
-        noise=GroupedNoise.independent(pose.shape[0], noise_seed, device=pose.device),
+        true_pose=pose[rows],
+        belief=Belief(*(x[rows] for x in bel)),
+        landmarks=lms[rows],
+        goal=goal.repeat_interleave(J * R, 0),
+        action=action.reshape(B * J, 3).repeat_interleave(R, 0),
+        noise=GroupedNoise(rows, torch.Generator(device=pose.device).manual_seed(noise_seed), B * R),
     )
     cost = uncertainty(res.belief, s.metric) + corridor_penalty(
         res.max_line_distance, s.corridor_width, s.corridor_penalty, s.corridor_softness if smooth else None
     )
-    return cost.reshape(-1, R).mean(1)
+    f = cost.reshape(B, J, R).mean(2)
+    return f[:, 0] if action.dim() == 2 else f
 
 
 class Refinement(NamedTuple):
@@ -126,7 +150,8 @@ class Refinement(NamedTuple):
         actions: ``(B, 3)`` the best iterate of every state (inside the box).
         start_objective: ``(B,)`` ``f`` of the starting actions.
         best_objective: ``(B,)`` ``f`` of ``actions`` (``<= start_objective``).
-        objectives: ``(K + 1, B)`` ``f`` of every iterate, the start first.
+        objectives: ``(K + 1, B)`` ``f`` of every iterate, the start first (line search: of the iterate
+            kept after every step, so non-increasing).
     """
 
     actions: Tensor
@@ -151,29 +176,56 @@ def refine_actions(
     settings: DecisionSettings,
     key: tuple,
 ) -> Refinement:
-    """Projected Adam on ``f`` from ``start (B, 3)`` (module docstring); belief worlds and noise keyed by
-    ``key``. ``goal (B, 2)``; the objective is the unsmoothed ``f`` except that the corridor penalty the
-    gradient sees is the smooth one (the returned objectives use the exact penalty)."""
+    """Projected gradient descent on ``f`` from ``start (B, 3)`` (module docstring: ``settings.method``);
+    belief worlds and noise keyed by ``key``. ``goal (B, 2)``; the objective is the unsmoothed ``f`` except
+    that the corridor penalty the gradient sees is the smooth one (the returned objectives use the exact
+    penalty)."""
     s = settings
     lo, hi = _box(box, start)
     gen = torch.Generator().manual_seed(derive_seed(*key, "worlds"))
     with torch.no_grad():
         worlds = belief_worlds(belief, s.draws, world_size=s.world_size, generator=gen)
     noise_seed = derive_seed(*key, "noise")
-    y = ((start.detach() - lo) / (hi - lo)).clamp(0.0, 1.0).requires_grad_(True)
+    smooth = s.corridor_width is not None
+
+    def f_exact(a: Tensor) -> Tensor:
+        with torch.no_grad():
+            return _objective(sim, worlds, goal, a, s, noise_seed, smooth=False)
+
+    def f_grad(y: Tensor) -> tuple[Tensor, Tensor]:
+        """``(f, df/dy)`` at ``y`` (the gradient of the smooth penalty, if any)."""
+        y = y.detach().requires_grad_(True)
+        f = _objective(sim, worlds, goal, lo + (hi - lo) * y, s, noise_seed, smooth=smooth)
+        (g,) = torch.autograd.grad(f.sum(), y)  # states are independent: the sum's gradient is each one's
+        return f.detach(), g
+
+    y = ((start.detach() - lo) / (hi - lo)).clamp(0.0, 1.0)
+    if s.method == "linesearch":
+        cur = f_exact(start.detach())
+        history, moved = [cur], torch.zeros_like(cur, dtype=torch.bool)
+        sizes = s.lr * 0.5 ** torch.arange(s.backtrack, dtype=y.dtype, device=y.device)
+        B = y.shape[0]
+        for _ in range(s.steps):
+            _, g = f_grad(y)
+            d = -g / g.abs().amax(1, keepdim=True).clamp_min(torch.finfo(g.dtype).tiny)
+            trial = (y[:, None, :] + sizes[None, :, None] * d[:, None, :]).clamp(0.0, 1.0)  # (B, J, 3)
+            ft = f_exact(lo + (hi - lo) * trial)
+            best, j = ft.min(1)
+            better = best < cur
+            y = torch.where(better[:, None], trial[torch.arange(B, device=y.device), j], y)
+            cur, moved = torch.where(better, best, cur), moved | better
+            history.append(cur)
+        actions = torch.where(moved[:, None], lo + (hi - lo) * y, start.detach())
+        return Refinement(actions, history[0], cur, torch.stack(history))
+    y = y.requires_grad_(True)
     opt = torch.optim.Adam([y], lr=s.lr)
     best_a, best_f, history = start.detach().clone(), None, []
     for k in range(s.steps + 1):
         a = lo + (hi - lo) * y
         last = k == s.steps
         with torch.set_grad_enabled(not last):
-            smooth = s.corridor_width is not None and not last
-            f = _objective(sim, worlds, goal, a, s, noise_seed, smooth=smooth)
-            exact = f if not smooth else None
-        if exact is None:  # the score of this iterate under the exact penalty (no gradient)
-            with torch.no_grad():
-                exact = _objective(sim, worlds, goal, a.detach(), s, noise_seed, smooth=False)
-        fd = exact.detach()
+            f = _objective(sim, worlds, goal, a, s, noise_seed, smooth=smooth and not last)
+        fd = f.detach() if not (smooth and not last) else f_exact(a.detach())
         history.append(fd)
         if best_f is None:
             best_f = fd.clone()

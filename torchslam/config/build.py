@@ -602,6 +602,8 @@ class Evaluation:
                     steps=r.steps,
                     lr=r.lr,
                     draws=r.draws,
+                    method=r.method,
+                    backtrack=r.backtrack,
                     metric=reward.get("metric", "trace"),
                     world_size=self.world.size,
                     corridor_width=self.corridor_width,

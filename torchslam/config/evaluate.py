@@ -59,9 +59,11 @@ class EvalConfig:
 class RefineConfig:
     """Gradient refinement of the checkpoint's actions at decision time (torchslam.refine)."""
 
-    steps: int = 0  # [-] projected Adam steps on the expected end-of-leg pose trace; 0: off
+    steps: int = 0  # [-] projected gradient steps on the expected end-of-leg pose trace; 0: off
     lr: float = 0.05  # step size in box units (1 = a parameter's whole range)
     draws: int = 4  # [-] belief worlds (pose from the belief, unmapped landmarks from the prior) per decision
+    method: str = "linesearch"  # "linesearch" (backtracking steepest descent) or "adam"
+    backtrack: int = 7  # [-] line search: trial steps lr 2^-j, j < backtrack
 
 
 @dataclass
