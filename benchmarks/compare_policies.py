@@ -25,6 +25,7 @@ owns entirely) with the command that produced it; ``--json`` also writes every n
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import shlex
 import sys
@@ -106,6 +107,11 @@ def training_cost(c: Checkpoint) -> tuple[float, int]:
     return m["wall_seconds"], legs
 
 
+def fingerprint(c: Checkpoint) -> str:
+    """A run's policy files as they are now (their checksums): a kept block must be of the same policies."""
+    return hashlib.sha256(json.dumps(c.manifest.get("steps"), sort_keys=True).encode()).hexdigest()
+
+
 def refit_mlp(svm: Checkpoint) -> Policy:
     """PSDP-MLP from a PSDP-SVM run's saved data: every step's MLP classifier (the ``policy=mlp`` defaults)
     fitted on the step's features and action values. The values of step ``t < T`` were simulated with the
@@ -178,7 +184,7 @@ def main() -> None:
     w = dict(common.world(args.world), world=WorldConfig())
     runs = {k: open_run(getattr(args, k), w, args.world) for k in given}
     refit = None
-    if "mlp4" not in runs:
+    if "mlp4" not in runs and 4 in args.legs:
         t0 = time.perf_counter()
         refit = refit_mlp(runs["svm4"])
         refit_seconds = time.perf_counter() - t0
@@ -202,6 +208,27 @@ def main() -> None:
         draws=args.oracle_draws, world_size=world.size, seed=derive_seed(args.seed, "oracle")
     )
     blocks, report = {}, {}
+
+    def block_runs(legs: int) -> list[str]:
+        """The runs a block's numbers depend on."""
+        return (
+            ["svm1", "mlp1", "grad1"]
+            if legs == 1
+            else ["svm1", "grad1", "svm4", "grad4", *(["mlp4"] if "mlp4" in runs else [])]
+        )
+
+    def side_cost(k: str, legs: int) -> tuple[float | None, int | None]:
+        """``(training wall seconds, simulated legs)`` of side ``k`` of the block of ``legs``."""
+        run_key = {"svm": "svm", "mlp": "mlp", "gradient": "grad", "svm+refine": "svm"}.get(k)
+        if k == "gradient (1-step, iterated)":
+            return training_cost(runs["grad1"])
+        if k == "mlp" and legs == 4 and refit is not None:  # the SVM run's simulation, then the fits
+            wall, n = training_cost(runs["svm4"])
+            return wall + refit_seconds, n
+        if run_key is not None:
+            return training_cost(runs[run_key + str(legs)])
+        return (0.0, 0) if k == "oracle" else (None, None)
+
     # what the numbers depend on: every argument but the blocks chosen and where the outputs go
     meta = {
         k: (str(v) if isinstance(v, Path) else v)
@@ -212,7 +239,9 @@ def main() -> None:
         old = json.loads(args.json.read_text())
         if old.get("arguments") == meta:
             for legs in (1, 4):
-                if str(legs) in old and legs not in args.legs:
+                kept = old.get(str(legs), {})
+                same = kept.get("runs") == {k: fingerprint(runs[k]) for k in block_runs(legs)}
+                if kept and same and legs not in args.legs:
                     blocks[legs] = (old[str(legs)]["sides"], old[str(legs)])
                     report[legs] = old[str(legs)]
 
@@ -254,20 +283,7 @@ def main() -> None:
             for k in sides:
                 m, e = s[k], s[k]["sem"]
                 w = s["comparisons"].get(f"{k}_vs_hand", {}).get("win_rate", {})
-                run_key = {"svm": "svm", "mlp": "mlp", "gradient": "grad", "svm+refine": "svm"}.get(k)
-                if k == "gradient (1-step, iterated)":
-                    wall, n = training_cost(runs["grad1"])
-                elif (
-                    k == "mlp" and legs == 4 and refit is not None
-                ):  # the SVM run's simulation, then the fits
-                    wall, n = training_cost(runs["svm4"])
-                    wall += refit_seconds
-                elif run_key is not None:
-                    wall, n = training_cost(runs[run_key + str(legs)])
-                elif k == "oracle":
-                    wall, n = 0.0, 0
-                else:
-                    wall, n = None, None
+                wall, n = s[k]["training_seconds"], s[k]["simulated_legs"]
                 cells = [
                     k,
                     f"{m['pose_trace']:.4f} ± {e['pose_trace']:.4f}",
@@ -372,6 +388,9 @@ def main() -> None:
                 0.0 if p is None else 1e3 * p.seconds / max(1, p.calls * args.trials)
             )
         summary["sides"] = list(sides)
+        for k in sides:
+            summary[k]["training_seconds"], summary[k]["simulated_legs"] = side_cost(k, legs)
+        summary["runs"] = {k: fingerprint(runs[k]) for k in block_runs(legs)}
         blocks[legs] = (list(sides), summary)
         report[legs] = summary
         write_page()

@@ -71,6 +71,9 @@ def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
     command = next(line for line in text.splitlines() if "benchmarks/compare_policies.py" in line)
     assert one_leg in text and "had not been measured" not in text and "--legs" not in command
     assert "benchmarks/compare_policies.py" in text and "--trials=3" in text
+    # a block of other arguments is measured again, not kept
+    _main("compare_policies", [*args[:-1], "--trials=2", f"--out={out}", f"--json={js}", "--legs", "4"])
+    assert "(The 1-leg block had not been measured" in out.read_text()
     for side in (
         "| hand |",
         "| svm |",
