@@ -1,5 +1,5 @@
 """The issue-15 scripts of benchmarks/ (the comparison table, the gradient-variance table, the corridor
-figure) end to end on tiny runs, in-process with their command lines; they write to temporary files."""
+figure, the refinement methods' table) end to end on tiny runs, in-process with their command lines; they write to temporary files."""
 
 from __future__ import annotations
 
@@ -108,3 +108,17 @@ def test_corridor_figure_and_variance_table(runs, tmp_path, capsys):
     text = doc.read_text()
     assert text.startswith("head\n") and text.endswith("tail\n") and "old" not in text
     assert text.count("| centre |") == 11 and text.count("| random |") == 11 and "relative spread" in text
+
+
+@pytest.mark.slow
+def test_refine_methods_writes_its_table(runs, tmp_path):
+    doc = tmp_path / "d.md"
+    doc.write_text("head\n<!-- refine_methods:start -->\nold\n<!-- refine_methods:end -->\ntail\n")
+    _main("refine_methods", [f"--checkpoint={runs['svm1']}", "--states=2", f"--out={doc}"])
+    text = doc.read_text()
+    assert text.startswith("head\n") and text.endswith("tail\n") and "old" not in text
+    assert text.count("| linesearch |") == 4 and text.count("| adam |") == 4 and "development seed 7" in text
+    bare = tmp_path / "bare.md"
+    bare.write_text("no section\n")
+    with pytest.raises(SystemExit, match="has no <!-- refine_methods:start --> section"):
+        _main("refine_methods", [f"--checkpoint={runs['svm1']}", "--states=2", f"--out={bare}"])
