@@ -328,7 +328,7 @@ def main() -> None:
             )
 
         lines += ["Runs:", ""] + [describe(k) for k in runs]
-        if refit is not None:
+        if "mlp4" not in runs:
             lines.append(
                 "* `mlp`, 4 legs: MLP classifiers (the `policy=mlp` defaults) re-fitted on the saved PSDP data of "
                 "the `svm4` run (its values of step t < 4 were simulated with the SVM's later steps); training "
