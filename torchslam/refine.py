@@ -24,9 +24,9 @@ deciders use it:
   ``lr 2^{-j}``), are scored in one batched simulation and the best is taken if it beats ``f(y)``;
   and ``"adam"``, projected Adam with step ``lr``. ``f`` is piecewise smooth (a leg's step count and a
   landmark's visibility change in jumps the pathwise gradient cannot see), so a fixed step often lands
-  past a jump: on 100 development states of the default world (seed 7, not an evaluation seed; the
-  numbers in ``docs/differentiable.md``) 5 Adam steps of 0.05 improved 70 % of the starts (83 % with 16
-  draws), the line search with 7 step sizes 98 %. Cost per step: one leg with a graph and ``backtrack``
+  past a jump: on 100 development states of the default world (seed 7, not an evaluation seed;
+  ``benchmarks/refine_methods.py``, table in ``docs/differentiable.md``) 5 Adam steps of 0.05 improved
+  71 % of the starts (75 % with 16 draws), the line search with 7 step sizes 99 %. Cost per step: one leg with a graph and ``backtrack``
   legs without one, per belief world.
 * :func:`best_of_set`: ``f`` of every action of a fixed set (the 160 of PSDP), the argmin: the oracle
   "best of the 160 actions simulated at decision time".
