@@ -123,23 +123,21 @@ def _objective(
     R = s.draws
     B = goal.shape[0]
     J = 1 if action.dim() == 2 else action.shape[1]
-    # rows (b, j, r): belief world (b, r), the same noise group (b, r) for every action j
-    world = (
-        torch.arange(B, device=pose.device)[:, None, None] * R + torch.arange(R, device=pose.device)
-    ).expand(B, J, R)
-    rows = world.reshape(-1)
+    acts = action.reshape(B, 1, J, 3).expand(B, R, J, 3).reshape(-1, 3)
+    # rows (b, r, j): belief world (b, r) and its noise group for every action j
+    rows = torch.arange(B * R, device=pose.device).repeat_interleave(J)
     res = sim.leg(
         true_pose=pose[rows],
         belief=Belief(*(x[rows] for x in bel)),
         landmarks=lms[rows],
-        goal=goal.repeat_interleave(J * R, 0),
-        action=action.reshape(B * J, 3).repeat_interleave(R, 0),
+        goal=goal.repeat_interleave(R * J, 0),
+        action=acts,
         noise=GroupedNoise(rows, torch.Generator(device=pose.device).manual_seed(noise_seed), B * R),
     )
     cost = uncertainty(res.belief, s.metric) + corridor_penalty(
         res.max_line_distance, s.corridor_width, s.corridor_penalty, s.corridor_softness if smooth else None
     )
-    f = cost.reshape(B, J, R).mean(2)
+    f = cost.reshape(B, R, J).mean(1)
     return f[:, 0] if action.dim() == 2 else f
 
 
@@ -192,12 +190,11 @@ def refine_actions(
         with torch.no_grad():
             return _objective(sim, worlds, goal, a, s, noise_seed, smooth=False)
 
-    def f_grad(y: Tensor) -> tuple[Tensor, Tensor]:
-        """``(f, df/dy)`` at ``y`` (the gradient of the smooth penalty, if any)."""
+    def grad(y: Tensor) -> Tensor:
+        """``df/dy`` at ``y`` (the gradient of the smooth penalty, if any)."""
         y = y.detach().requires_grad_(True)
         f = _objective(sim, worlds, goal, lo + (hi - lo) * y, s, noise_seed, smooth=smooth)
-        (g,) = torch.autograd.grad(f.sum(), y)  # states are independent: the sum's gradient is each one's
-        return f.detach(), g
+        return torch.autograd.grad(f.sum(), y)[0]  # states are independent: the sum's gradient is each one's
 
     y = ((start.detach() - lo) / (hi - lo)).clamp(0.0, 1.0)
     if s.method == "linesearch":
@@ -206,7 +203,7 @@ def refine_actions(
         sizes = s.lr * 0.5 ** torch.arange(s.backtrack, dtype=y.dtype, device=y.device)
         B = y.shape[0]
         for _ in range(s.steps):
-            _, g = f_grad(y)
+            g = grad(y)
             d = -g / g.abs().amax(1, keepdim=True).clamp_min(torch.finfo(g.dtype).tiny)
             trial = (y[:, None, :] + sizes[None, :, None] * d[:, None, :]).clamp(0.0, 1.0)  # (B, J, 3)
             ft = f_exact(lo + (hi - lo) * trial)
@@ -251,22 +248,10 @@ def best_of_set(
     B, A = belief.initialized.shape[0], actions.shape[0]
     gen = torch.Generator().manual_seed(derive_seed(*key, "worlds"))
     with torch.no_grad():
-        pose, lms, bel = belief_worlds(belief, s.draws, world_size=s.world_size, generator=gen)
-        # element (b, r, a): row (b R + r) A + a; one noise group per (b, r)
-        rep = torch.arange(B * s.draws, device=pose.device).repeat_interleave(A)
-        res = sim.leg(
-            true_pose=pose[rep],
-            belief=Belief(*(x[rep] for x in bel)),
-            landmarks=lms[rep],
-            goal=goal.repeat_interleave(s.draws * A, 0),
-            action=actions.to(pose).repeat(B * s.draws, 1),
-            noise=GroupedNoise(rep, torch.Generator().manual_seed(derive_seed(*key, "noise")), B * s.draws),
-        )
-        cost = uncertainty(res.belief, s.metric) + corridor_penalty(
-            res.max_line_distance, s.corridor_width, s.corridor_penalty
-        )
-        f = cost.reshape(B, s.draws, A).mean(1)
-    return actions.to(pose)[f.argmin(1)], f
+        worlds = belief_worlds(belief, s.draws, world_size=s.world_size, generator=gen)
+        acts = actions.to(worlds[0])
+        f = _objective(sim, worlds, goal, acts.expand(B, A, 3), s, derive_seed(*key, "noise"), smooth=False)
+    return acts[f.argmin(1)], f
 
 
 class _Decider(Policy):
