@@ -38,7 +38,7 @@ from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings
 from ..refine import DecisionSettings, RefinedPolicy
 from ..rollout import Simulator
-from ..runs import Checkpoint, RunError, RunExistsError, discard_unused
+from ..runs import Checkpoint, RunError, RunExistsError, config_differences, discard_unused, flatten
 from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
@@ -485,16 +485,16 @@ class GradientTraining:
         ck = checkpoint(key, spec, torch.float64, torch.device("cpu"))
         if ck is None:
             raise ConfigError(f"{key}: must be a gradient run directory, got {spec}")
-        theirs = ck.config or {}
-        for group in ("world", "noise", "sensor", "controller", "actions", "filter"):
-            mine = json.loads(json.dumps(dataclasses.asdict(getattr(self.cfg, group))))
-            other = theirs.get(group)
-            if other != mine:
-                diff = sorted(k for k in mine if not isinstance(other, dict) or other.get(k) != mine[k])
-                raise ConfigError(
-                    f"{key}: {spec} was trained in another world ({group}.{diff[0] if diff else '?'}: "
-                    f"{(other or {}).get(diff[0]) if diff else other} there, {mine[diff[0]] if diff else mine} here)"
-                )
+        groups = ("world", "noise", "sensor", "controller", "actions", "filter")
+        mine = json.loads(json.dumps({g: dataclasses.asdict(getattr(self.cfg, g)) for g in groups}))
+        theirs = {g: (ck.config or {}).get(g, {}) for g in groups}
+        diff = config_differences(theirs, mine, ignore=())
+        if diff:
+            k = diff[0]
+            raise ConfigError(
+                f"{key}: {spec} was trained in another world ({k}: {flatten(theirs).get(k)} there, "
+                f"{flatten(mine).get(k)} here)"
+            )
         try:
             actors = learner.make_actors(list(ck.policy.classifiers))
         except ValueError as e:
