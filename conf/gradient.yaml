@@ -3,6 +3,7 @@
 #   python train/gradient.py horizon=1
 #   python train/gradient.py horizon=4 gradient.iterations=100
 #   python train/gradient.py horizon=4 gradient.init_from=<one-step run>   # start from the iterated one-step actor
+#   python train/gradient.py horizon=4 gradient.init_from=<one-step run> gradient.estimator=zeroth_order gradient.train_legs=[1,2,3]
 #   python train/gradient.py horizon=1 reward.corridor_width=1.0
 defaults:
   - gradient_schema
@@ -37,6 +38,11 @@ gradient:
   keep_best: true
   checkpoint_every: 25
   init_from: null    # a gradient run of the same world: its actors start this run's (e.g. a one-step run for horizon=4)
+  estimator: pathwise  # or zeroth_order: antithetic perturbations of one leg's action, scored in the unmodified simulator
+  zo_sigma: 0.1      # [box widths] zeroth-order smoothing scale
+  zo_pairs: 4        # antithetic pairs per state (zeroth_order)
+  zo_shaping: difference  # or sign (zeroth_order)
+  train_legs: null   # e.g. [1, 2, 3]: only these legs' actors are trained, the others stay as they start
 reward:
   metric: trace
   corridor_width: null  # [m] e.g. 1.0: penalise leaving the corridor around each start-goal line

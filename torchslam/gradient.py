@@ -30,7 +30,31 @@ detaches the pose and the belief every ``k`` legs: leg ``j``'s action then only 
 the end of its window (SHAC's short horizons, without its critic). What is and is not differentiable,
 and why these choices: ``docs/differentiable.md``.
 
-Cost: ``iterations x batch x T`` simulated legs, plus ``validation_states x T`` per validation.
+**The zeroth-order estimator** (``estimator="zeroth_order"``). The pathwise gradient of a ``T``-leg
+return does not see its jumps (a landmark coming into range, a leg ending one control step later), and
+on four legs following it *lowers* the return of the unmodified simulator (docs/differentiable.md).
+Suh et al. (ICML 2022, "Do differentiable simulators give better policy gradients?") show that the
+zeroth-order (randomised-smoothing) gradient is unbiased for such objectives. Iteration ``i`` trains the
+actor of one leg ``k`` (cycling through ``train_legs``, as PSDP trains one step at a time with the
+others fixed): the current actors drive legs ``1..k-1`` of ``batch`` states; at leg ``k`` the actor's
+action ``a`` (as ``u = (a - low) / (high - low)``, box widths) is perturbed by ``pairs`` antithetic pairs
+``u +- sigma eps`` (``eps ~ N(0, I)``, clipped to the box), the *unmodified* simulator drives legs
+``k..T`` of every copy (legs after ``k`` by the current actors), all copies of a state on the same noise
+and new waypoints (common random numbers), and
+
+.. math::
+
+    \hat g_u = \frac{1}{2 \sigma P} \sum_{p=1}^{P} \big(R(u + \sigma\varepsilon_p)
+              - R(u - \sigma\varepsilon_p)\big)\, \varepsilon_p
+
+(``R`` the return of legs ``k..T``; ``shaping="sign"`` replaces the difference by its sign: a rank
+shaping that bounds the heavy-tailed differences). The surrogate ``-mean(g_u . u(theta))`` then carries
+``g_u`` into the actor's parameters by one backward pass through the actor alone; clipping, Adam and the
+schedule are the pathwise estimator's. ``truncate`` and ``smooth_saturation`` do not apply (no gradient
+flows through the simulator).
+
+Cost: ``iterations x batch x T`` simulated legs, plus ``validation_states x T`` per validation (the
+zeroth-order estimator: ``batch x (k - 1 + 2 pairs (T - k + 1))`` legs at an iteration of leg ``k``).
 """
 
 from __future__ import annotations
@@ -63,6 +87,10 @@ from .types import Belief
 from .world import WorldSettings
 
 
+ESTIMATORS = ("pathwise", "zeroth_order")
+SHAPINGS = ("difference", "sign")
+
+
 @dataclass(frozen=True)
 class GradientSettings:
     """Everything the gradient learner needs besides the simulator (plain values)."""
@@ -84,6 +112,11 @@ class GradientSettings:
     corridor_width: float | None = None  # [m] corridor around the start-goal line; None: off
     corridor_penalty: float = 100.0  # [reward units] P of leaving the corridor
     corridor_softness: float = 0.02  # [m] tau of the smooth penalty used by the gradient
+    estimator: str = "pathwise"  # "pathwise" (backpropagation) or "zeroth_order" (module docstring)
+    zo_sigma: float = 0.1  # [box widths] smoothing scale of the zeroth-order estimator
+    zo_pairs: int = 4  # [-] antithetic perturbation pairs per state
+    zo_shaping: str = "difference"  # "difference" or "sign" of each pair's returns
+    train_legs: tuple[int, ...] | None = None  # 1-based legs whose actors are trained; None: all
     world: WorldSettings = WorldSettings()
     seed: int = 0
 
@@ -114,6 +147,37 @@ class GradientSettings:
             raise ValueError("validation_states: must be >= 1 when validate_every > 0, got 0")
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             raise ValueError(f"hidden: need at least one layer width >= 1, got {list(self.hidden)}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator: must be one of {list(ESTIMATORS)}, got {self.estimator!r}")
+        if not (math.isfinite(self.zo_sigma) and 0 < self.zo_sigma <= 1):
+            raise ValueError(f"zo_sigma: must be in (0, 1] box widths, got {self.zo_sigma}")
+        if not (isinstance(self.zo_pairs, int) and not isinstance(self.zo_pairs, bool) and self.zo_pairs >= 1):
+            raise ValueError(f"zo_pairs: must be an integer >= 1, got {self.zo_pairs!r}")
+        if self.zo_shaping not in SHAPINGS:
+            raise ValueError(f"zo_shaping: must be one of {list(SHAPINGS)}, got {self.zo_shaping!r}")
+        if self.estimator == "zeroth_order" and self.truncate:
+            raise ValueError(
+                f"truncate: applies to the pathwise estimator only (no gradient flows through the "
+                f"simulator with estimator=zeroth_order), got {self.truncate}"
+            )
+        if self.train_legs is not None:
+            legs = list(self.train_legs)
+            if not legs or len(set(legs)) != len(legs) or not all(
+                isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= self.horizon for k in legs
+            ):
+                raise ValueError(
+                    f"train_legs: must be distinct legs in 1..{self.horizon} (horizon), got {legs}"
+                )
+
+    @property
+    def trained_legs(self) -> tuple[int, ...]:
+        """The 1-based legs whose actors are trained, in the order the zeroth-order estimator cycles."""
+        return tuple(range(1, self.horizon + 1)) if self.train_legs is None else tuple(self.train_legs)
+
+    def zo_leg(self, i: int) -> int:
+        """The (1-based) leg trained at iteration ``i`` by the zeroth-order estimator."""
+        legs = self.trained_legs
+        return legs[i % len(legs)]
 
     def learning_rate(self, i: int) -> float:
         """The learning rate of (0-based) iteration ``i``: linear warm-up, then cosine to ``lr * lr_final``."""
@@ -123,15 +187,22 @@ class GradientSettings:
         frac = min(1.0, (i - self.warmup_iterations) / span)
         return self.lr * (self.lr_final + (1 - self.lr_final) * 0.5 * (1 + math.cos(math.pi * frac)))
 
-    @property
-    def legs_per_iteration(self) -> int:
-        return self.batch * self.horizon
+    def legs_of_iteration(self, i: int) -> int:
+        """Legs simulated by iteration ``i`` (its validation not counted)."""
+        if self.estimator == "pathwise":
+            return self.batch * self.horizon
+        k = self.zo_leg(i)
+        return self.batch * (k - 1 + 2 * self.zo_pairs * (self.horizon - k + 1))
 
     def simulated_legs(self, iterations: int | None = None) -> int:
         """Legs simulated by ``iterations`` (default all) iterations and their validations."""
         n = self.iterations if iterations is None else iterations
         validations = 0 if self.validate_every == 0 else n // self.validate_every + 1
-        return n * self.legs_per_iteration + validations * self.validation_states * self.horizon
+        if self.estimator == "pathwise":
+            train = n * self.batch * self.horizon
+        else:
+            train = sum(self.legs_of_iteration(i) for i in range(n))
+        return train + validations * self.validation_states * self.horizon
 
 
 def training_simulator(sim: Simulator, smooth_saturation: bool) -> Simulator:
@@ -215,6 +286,129 @@ def episode_return(
                 generator=gen,
             )
     return total, {"capped_legs": capped, "actions": torch.stack(acts), "penalty": penalty}
+
+
+class ZerothOrder(NamedTuple):
+    """One zeroth-order gradient estimate (:func:`zeroth_order_gradient`).
+
+    Attributes:
+        features: ``(B, 2T)`` features of the states at the trained leg (the actor's input).
+        gradient: ``(B, 3)`` estimated gradient of the return of legs ``k..T`` with respect to the
+            action in box widths, ``u = (a - low) / (high - low)``.
+        returns: ``(B, P, 2)`` returns of the ``+`` and ``-`` copies of every pair.
+        capped_legs: legs stopped by the step cap, over all copies.
+        penalty: ``(B,)`` mean corridor penalty over the copies.
+    """
+
+    features: Tensor
+    gradient: Tensor
+    returns: Tensor
+    capped_legs: int
+    penalty: Tensor
+
+
+def zeroth_order_gradient(
+    sim: Simulator,
+    actors: Sequence[Callable[[Tensor], Tensor]],
+    states: StartStates,
+    leg: int,
+    *,
+    sigma: float,
+    pairs: int,
+    noise_seed: int,
+    world: WorldSettings,
+    low: Tensor,
+    high: Tensor,
+    shaping: str = "difference",
+    metric: str = "trace",
+    corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
+) -> ZerothOrder:
+    """The antithetic zeroth-order estimate of d(return of legs ``leg..T``)/d(leg ``leg``'s action).
+
+    Legs ``1..leg-1`` are driven by ``actors`` (each state its own noise, as :func:`episode_return`
+    draws it for the same ``noise_seed``); at leg ``leg`` the action ``a = actors[leg - 1](x)`` becomes
+    ``2 pairs`` copies ``clip(a +- sigma (high - low) eps_p)``; the copies of one state share every noise
+    draw and every new waypoint of legs ``leg..T`` (common random numbers), so a pair's difference is
+    the effect of its perturbation alone. Nothing here carries a graph.
+
+    Args:
+        sim: the simulator (the unmodified one: the estimate sees its jumps).
+        actors: ``T`` callables ``(B, 2T) -> (B, 3)``.
+        states: ``B`` start states with ``T`` waypoints.
+        leg: the 1-based leg whose action is perturbed.
+        sigma: smoothing scale in box widths; pairs: ``P``.
+        noise_seed: the streams: legs before ``leg`` ``(noise_seed, "leg", j)`` (and ``"waypoints"``),
+            the copies' legs ``(noise_seed, "zo-leg", j)`` and ``(noise_seed, "zo-waypoints", j)``, the
+            perturbations ``(noise_seed, "zo-eps")``.
+        low, high: ``(3,)`` the action box.
+        shaping: ``"difference"`` (the estimator of the module docstring) or ``"sign"``.
+
+    Returns:
+        :class:`ZerothOrder`.
+    """
+    B, T = states.true_pose.shape[0], len(actors)
+    if not 1 <= leg <= T:
+        raise ValueError(f"leg: must be in 1..{T}, got {leg}")
+    if shaping not in SHAPINGS:
+        raise ValueError(f"shaping: must be one of {list(SHAPINGS)}, got {shaping!r}")
+    dev, dt = states.true_pose.device, states.true_pose.dtype
+    low, high = low.to(device=dev, dtype=dt), high.to(device=dev, dtype=dt)
+    width, P = high - low, pairs
+    groups = torch.arange(B, device=dev)
+    true_pose, belief, wps = states.true_pose, states.belief, states.waypoints
+    shift = {"min_travel": world.min_travel, "max_travel": world.max_travel, "size": world.size}
+    width_c, penalty_c, _ = corridor
+    with torch.no_grad():
+        for j in range(leg - 1):  # the states the current actors reach at leg `leg`
+            res = sim.leg(
+                true_pose=true_pose,
+                belief=belief,
+                landmarks=states.landmarks,
+                goal=wps[:, 0],
+                action=actors[j](waypoint_features(belief.pose, wps)),
+                noise=GroupedNoise.independent(B, derive_seed(noise_seed, "leg", j), device=dev),
+            )
+            true_pose, belief = res.true_pose, res.belief
+            gen = torch.Generator().manual_seed(derive_seed(noise_seed, "waypoints", j))
+            wps = shift_waypoints(wps, groups, groups, generator=gen, **shift)
+        feats = waypoint_features(belief.pose, wps)
+        base = actors[leg - 1](feats)
+        g = torch.Generator().manual_seed(derive_seed(noise_seed, "zo-eps"))
+        eps = torch.randn(B, P, 3, generator=g, dtype=torch.float64).to(device=dev, dtype=dt)
+        u = torch.stack((eps, -eps), 2) * sigma  # (B, P, 2, 3): element (i, p, s) -> (2 p + s) + 2 P i
+        first = (base[:, None, None] + u * width).clamp(low, high).reshape(B * 2 * P, 3)
+        idx = groups.repeat_interleave(2 * P)
+        reps = groups * 2 * P
+        true_pose, belief = true_pose[idx], Belief(*(x[idx] for x in belief))
+        landmarks, wps = states.landmarks[idx], wps[idx]
+        u0 = uncertainty(belief, metric)
+        total = torch.zeros_like(u0)
+        capped = 0
+        for j in range(leg - 1, T):
+            action = first if j == leg - 1 else actors[j](waypoint_features(belief.pose, wps))
+            gen = torch.Generator().manual_seed(derive_seed(noise_seed, "zo-waypoints", j))
+            res = sim.leg(
+                true_pose=true_pose,
+                belief=belief,
+                landmarks=landmarks,
+                goal=wps[:, 0],
+                action=action,
+                noise=GroupedNoise(
+                    idx, torch.Generator().manual_seed(derive_seed(noise_seed, "zo-leg", j)), B
+                ),
+            )
+            total = total - corridor_penalty(res.max_line_distance, width_c, penalty_c, None)
+            capped += int((~res.reached).sum())
+            true_pose, belief = res.true_pose, res.belief
+            if j < T - 1:
+                wps = shift_waypoints(wps, idx, reps, generator=gen, **shift)
+        penalty = -total
+        R = (u0 - uncertainty(belief, metric) + total).reshape(B, P, 2)
+        d = R[..., 0] - R[..., 1]
+        if shaping == "sign":
+            d = torch.sign(d)
+        grad = (d[..., None] * eps).mean(1) / (2 * sigma)
+    return ZerothOrder(feats, grad, R, capped, penalty.reshape(B, 2 * P).mean(1))
 
 
 class TrainerState(NamedTuple):
@@ -378,6 +572,30 @@ class GradientLearner:
             corridor=self.corridor_train,
         )
 
+    def zeroth_order(self, actors: Sequence[SplineActor], iteration: int) -> tuple[int, ZerothOrder]:
+        """``(leg, estimate)`` of iteration ``iteration`` with the zeroth-order estimator (its states and
+        noise are those :meth:`objective` would use)."""
+        s, b = self.settings, self.box
+        k = s.zo_leg(iteration)
+        low = torch.tensor([b.start_scale[0], b.arrival_angle[0], b.end_scale[0]], dtype=torch.float64)
+        high = torch.tensor([b.start_scale[1], b.arrival_angle[1], b.end_scale[1]], dtype=torch.float64)
+        zo = zeroth_order_gradient(
+            self.sim,
+            actors,
+            self.states(s.batch, (s.seed, "grad", iteration)),
+            k,
+            sigma=s.zo_sigma,
+            pairs=s.zo_pairs,
+            noise_seed=derive_seed(s.seed, "grad-noise", iteration),
+            world=s.world,
+            low=low,
+            high=high,
+            shaping=s.zo_shaping,
+            metric=s.metric,
+            corridor=self.corridor_exact,
+        )
+        return k, zo
+
     def validate(self, actors: Sequence[SplineActor]) -> float:
         """Mean return on the fixed validation states of the training seed, in the unmodified simulator
         with the exact corridor penalty, without a graph."""
@@ -415,7 +633,10 @@ class GradientLearner:
         """
         s = self.settings
         actors = self.make_actors() if actors is None else actors
-        params = [p for a in actors for p in a.parameters()]
+        trained = set(s.trained_legs)
+        for t, a in enumerate(actors, start=1):  # the others stay as they start (fixed later steps)
+            a.requires_grad_(t in trained)
+        params = [p for t, a in enumerate(actors, start=1) if t in trained for p in a.parameters()]
         opt = torch.optim.Adam(params, lr=s.lr)
         best_value, best = -math.inf, None
         start = 0
@@ -456,8 +677,17 @@ class GradientLearner:
             lr = s.learning_rate(i)
             for g in opt.param_groups:
                 g["lr"] = lr
-            ret, info = self.objective(actors, i)
-            loss = -ret.mean()
+            extra: dict[str, float] = {}
+            if s.estimator == "pathwise":
+                ret, info = self.objective(actors, i)
+                loss = -ret.mean()
+            else:  # the surrogate whose gradient is J_theta(u)^T g_u (module docstring)
+                k, zo = self.zeroth_order(actors, i)
+                a = actors[k - 1]
+                u = (a(zo.features) - a.low) / (a.high - a.low)
+                loss = -(zo.gradient * u).sum(-1).mean()
+                ret, info = zo.returns.mean((1, 2)), {"capped_legs": zo.capped_legs, "penalty": zo.penalty}
+                extra = {"leg": float(k)}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             norm = torch.nn.utils.clip_grad_norm_(params, s.grad_clip if s.grad_clip > 0 else math.inf)
@@ -471,6 +701,7 @@ class GradientLearner:
                 "capped_legs": float(info["capped_legs"]),
                 "penalty": float(info["penalty"].mean()),
                 "seconds": time.perf_counter() - t0,
+                **extra,
             }
             if s.validate_every > 0 and ((i + 1) % s.validate_every == 0 or i + 1 == s.iterations):
                 v = self.validate(actors)

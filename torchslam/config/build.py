@@ -467,6 +467,7 @@ class GradientTraining:
         self.dtype, self.device = dtype(cfg.dtype), device(cfg.device)
         g = cfg.gradient
         g.hidden = tuple(g.hidden)
+        g.train_legs = None if g.train_legs is None else tuple(g.train_legs)
         self.settings = gradient_settings(cfg)
         self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
         self.pose_cov = pose_cov(cfg.filter)

@@ -33,6 +33,11 @@ class GradientConfig:
     keep_best: bool = True  # save the best validated actors, not the last
     checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
     init_from: str | None = None  # a gradient run directory: its actors start this run's (warm start)
+    estimator: str = "pathwise"  # "pathwise" (backpropagation) or "zeroth_order" (antithetic smoothing)
+    zo_sigma: float = 0.1  # [box widths] zeroth-order smoothing scale
+    zo_pairs: int = 4  # [-] zeroth-order antithetic pairs per state
+    zo_shaping: str = "difference"  # "difference" or "sign" of each pair's returns
+    train_legs: list[int] | None = None  # 1-based legs whose actors are trained (others fixed); null: all
 
 
 @dataclass
