@@ -15,9 +15,15 @@ import torch
 
 import torchslam
 from torchslam import MotionModel, RangeBearingSensor
-from torchslam.gradient import GradientLearner, GradientSettings, episode_return, training_simulator
-from torchslam.mdp import sample_start_states
-from torchslam.noise import derive_seed
+from torchslam.gradient import (
+    GradientLearner,
+    GradientSettings,
+    episode_return,
+    training_simulator,
+    zeroth_order_gradient,
+)
+from torchslam.mdp import sample_start_states, uncertainty
+from torchslam.noise import GroupedNoise, derive_seed
 from torchslam.policy import SplineActor
 from torchslam.rollout import Simulator
 from torchslam.spline import ActionRanges
@@ -164,6 +170,14 @@ def test_defaults_use_no_more_legs_than_psdp_at_paper_scale(compose_config):
         ("gradient.checkpoint_every=0", "gradient.checkpoint_every: must be >= 1, got 0"),
         ("gradient.hidden=[]", "gradient.hidden: need at least one layer"),
         ("dtype=float16", "dtype: must be float32 or float64, got float16"),
+        ("gradient.estimator=adjoint", "gradient.estimator: must be one of ['pathwise', 'zeroth_order']"),
+        ("gradient.zo_sigma=0", "gradient.zo_sigma: must be in (0, 1] box widths, got 0"),
+        ("gradient.zo_shaping=rank", "gradient.zo_shaping: must be one of ['difference', 'sign']"),
+        ("gradient.train_legs=[3]", "gradient.train_legs: must be distinct legs in 1..1 (horizon), got [3]"),
+        (
+            "gradient.truncate=1 gradient.estimator=zeroth_order",
+            "gradient.truncate: applies to the pathwise estimator only",
+        ),
     ],
 )
 def test_bad_values_are_one_line_naming_the_key(compose_config, override, needle):
@@ -172,8 +186,106 @@ def test_bad_values_are_one_line_naming_the_key(compose_config, override, needle
     from torchslam.config import build
 
     with pytest.raises(build.ConfigError) as e:
-        build.GradientTraining(OmegaConf.to_object(compose_config("gradient", [override])))
+        build.GradientTraining(OmegaConf.to_object(compose_config("gradient", override.split())))
     assert str(e.value).startswith(needle) and "\n" not in str(e.value)
+
+
+def test_zeroth_order_estimate_matches_central_differences():
+    """On one leg away from the jumps (float64, sigma 1e-4 box widths, 400 pairs), the antithetic estimate
+    of d(return)/d(action in box widths) points where central differences on the same noise point; the
+    sign shaping keeps the direction."""
+    world = WorldSettings()
+    g = torch.Generator().manual_seed(4)
+    states = sample_start_states(3, num_waypoints=1, world=world, pose_cov=P0, generator=g)
+    action = torch.tensor(
+        [[1.2, 0.3, 0.9], [0.8, -0.5, 1.4], [1.1, 0.1, 0.6]], dtype=F64
+    )  # inside the box: no clipping
+    sim = _sim()
+
+    def actor(x):
+        return action[: x.shape[0]]
+
+    zo = {
+        sh: zeroth_order_gradient(
+            sim,
+            [actor],
+            states,
+            1,
+            sigma=1e-4,
+            pairs=400,
+            noise_seed=8,
+            world=world,
+            low=LO,
+            high=HI,
+            shaping=sh,
+        )
+        for sh in ("difference", "sign")
+    }
+
+    def R(a):  # the return on the noise stream the estimator's copies use (legs from 0: "zo-leg", 0)
+        gen = torch.Generator().manual_seed(derive_seed(8, "zo-leg", 0))
+        res = sim.leg(
+            true_pose=states.true_pose,
+            belief=states.belief,
+            landmarks=states.landmarks,
+            goal=states.waypoints[:, 0],
+            action=a,
+            noise=GroupedNoise(torch.arange(3), gen, 3),
+        )
+        return uncertainty(states.belief, "trace") - uncertainty(res.belief, "trace")
+
+    h = 1e-5
+    fd = torch.stack(
+        [
+            (R(action + h * (HI - LO) * e) - R(action - h * (HI - LO) * e)) / (2 * h)
+            for e in torch.eye(3, dtype=F64)
+        ],
+        1,
+    )
+    assert zo["difference"].gradient.shape == (3, 3) and zo["difference"].returns.shape == (3, 400, 2)
+    for sh, z in zo.items():
+        cos = torch.nn.functional.cosine_similarity(z.gradient, fd, dim=1)
+        assert bool((cos > 0.9).all()), (sh, cos, z.gradient, fd)
+    ratio = zo["difference"].gradient.norm(dim=1) / fd.norm(dim=1)
+    assert bool(((ratio > 0.8) & (ratio < 1.25)).all()), ratio
+
+
+def test_zeroth_order_training_moves_only_the_trained_legs_and_counts_its_legs():
+    """estimator=zeroth_order, train_legs=[1] on T=2: leg 2's actor is returned unchanged, leg 1's moves, and
+    GradientSettings.simulated_legs is the number of legs the simulator ran (leg-count wrapper)."""
+    s = GradientSettings(
+        horizon=2,
+        iterations=3,
+        batch=4,
+        estimator="zeroth_order",
+        zo_pairs=2,
+        validate_every=2,
+        validation_states=3,
+        hidden=(4,),
+        train_legs=(1,),
+        keep_best=False,
+        seed=2,
+    )
+    sim = _sim()
+    legs = [0]
+    leg = sim.leg
+
+    def counting(**kw):
+        legs[0] += kw["true_pose"].shape[0]
+        return leg(**kw)
+
+    sim.leg = counting
+    learner = GradientLearner(sim, s, pose_cov=P0, dtype=F64)
+    actors = learner.make_actors()
+    with torch.no_grad():
+        for p in actors[0].parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=torch.Generator().manual_seed(0), dtype=F64))
+    before = [[p.detach().clone() for p in a.parameters()] for a in actors]
+    policy, _ = learner.train(actors=actors)
+    after = [list(a.parameters()) for a in policy.classifiers]
+    assert all(torch.equal(p, q) for p, q in zip(before[1], after[1]))
+    assert not all(torch.equal(p, q) for p, q in zip(before[0], after[0]))
+    assert legs[0] == s.simulated_legs() == 3 * 4 * (2 * 2 * 2) + 3 * 3 * 2
 
 
 def _train(compose_config, run_dir, extra=()):
@@ -227,6 +339,39 @@ def test_run_directory_loads_evaluates_and_resumes_byte_identically(compose_conf
     monkeypatch.setattr(script, "state_arrays", real)
     assert json.loads((part / "policy" / "manifest.json").read_text())["trainer_state"]["iteration"] == 2
     _train(compose_config, part, ["resume=true"])
+    for f in ("step_1.npz", "step_2.npz", "trainer_state.npz"):
+        assert (part / "policy" / f).read_bytes() == (full / "policy" / f).read_bytes(), f
+
+
+def test_zeroth_order_run_resumes_byte_identically(compose_config, tmp_path, monkeypatch):
+    """A zeroth-order run (legs 1 of 2 trained) interrupted after its first checkpoint and resumed ends
+    with the files of an uninterrupted one, and its manifest counts its legs (leg 1: 2 x 2 pairs x 2 legs)."""
+    import train.gradient as script
+
+    extra = [
+        "gradient.estimator=zeroth_order",
+        "gradient.zo_pairs=2",
+        "gradient.train_legs=[1]",
+        "example_episodes=0",
+    ]
+    full, part = tmp_path / "full", tmp_path / "part"
+    _train(compose_config, full, extra)
+    m = json.loads((full / "policy" / "manifest.json").read_text())
+    assert m["complete"] and m["simulated_legs"] == 4 * 6 * (2 * 2 * 2) + 3 * 6 * 2
+    calls = {"n": 0}
+    real = script.state_arrays
+
+    def interrupt(state):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(state)
+
+    monkeypatch.setattr(script, "state_arrays", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        _train(compose_config, part, extra)
+    monkeypatch.setattr(script, "state_arrays", real)
+    _train(compose_config, part, [*extra, "resume=true"])
     for f in ("step_1.npz", "step_2.npz", "trainer_state.npz"):
         assert (part / "policy" / f).read_bytes() == (full / "policy" / f).read_bytes(), f
 

@@ -44,8 +44,8 @@ and new waypoints (common random numbers), and
 
 .. math::
 
-    \hat g_u = \frac{1}{2 \sigma P} \sum_{p=1}^{P} \big(R(u + \sigma\varepsilon_p)
-              - R(u - \sigma\varepsilon_p)\big)\, \varepsilon_p
+    \\hat g_u = \\frac{1}{2 \\sigma P} \\sum_{p=1}^{P} \\big(R(u + \\sigma\\varepsilon_p)
+              - R(u - \\sigma\\varepsilon_p)\\big)\\, \\varepsilon_p
 
 (``R`` the return of legs ``k..T``; ``shaping="sign"`` replaces the difference by its sign: a rank
 shaping that bounds the heavy-tailed differences). The surrogate ``-mean(g_u . u(theta))`` then carries
@@ -85,7 +85,6 @@ from .rollout import Simulator
 from .spline import ActionRanges
 from .types import Belief
 from .world import WorldSettings
-
 
 ESTIMATORS = ("pathwise", "zeroth_order")
 SHAPINGS = ("difference", "sign")
@@ -151,7 +150,9 @@ class GradientSettings:
             raise ValueError(f"estimator: must be one of {list(ESTIMATORS)}, got {self.estimator!r}")
         if not (math.isfinite(self.zo_sigma) and 0 < self.zo_sigma <= 1):
             raise ValueError(f"zo_sigma: must be in (0, 1] box widths, got {self.zo_sigma}")
-        if not (isinstance(self.zo_pairs, int) and not isinstance(self.zo_pairs, bool) and self.zo_pairs >= 1):
+        if not (
+            isinstance(self.zo_pairs, int) and not isinstance(self.zo_pairs, bool) and self.zo_pairs >= 1
+        ):
             raise ValueError(f"zo_pairs: must be an integer >= 1, got {self.zo_pairs!r}")
         if self.zo_shaping not in SHAPINGS:
             raise ValueError(f"zo_shaping: must be one of {list(SHAPINGS)}, got {self.zo_shaping!r}")
@@ -162,8 +163,12 @@ class GradientSettings:
             )
         if self.train_legs is not None:
             legs = list(self.train_legs)
-            if not legs or len(set(legs)) != len(legs) or not all(
-                isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= self.horizon for k in legs
+            if (
+                not legs
+                or len(set(legs)) != len(legs)
+                or not all(
+                    isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= self.horizon for k in legs
+                )
             ):
                 raise ValueError(
                     f"train_legs: must be distinct legs in 1..{self.horizon} (horizon), got {legs}"
@@ -197,7 +202,8 @@ class GradientSettings:
     def simulated_legs(self, iterations: int | None = None) -> int:
         """Legs simulated by ``iterations`` (default all) iterations and their validations."""
         n = self.iterations if iterations is None else iterations
-        validations = 0 if self.validate_every == 0 else n // self.validate_every + 1
+        ve = self.validate_every  # the initial actors, every ve-th iteration and the last one
+        validations = 0 if ve == 0 else 1 + n // ve + int(n == self.iterations and n % ve != 0)
         if self.estimator == "pathwise":
             train = n * self.batch * self.horizon
         else:

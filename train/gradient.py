@@ -4,6 +4,8 @@
     python train/gradient.py horizon=1
     python train/gradient.py horizon=4 gradient.iterations=100 gradient.batch=128
     python train/gradient.py horizon=1 reward.corridor_width=1.0
+    python train/gradient.py horizon=4 gradient.init_from=<one-step run> gradient.estimator=zeroth_order \
+        gradient.train_legs=[1,2,3] gradient.iterations=200 gradient.lr=0.001
     python train/gradient.py resume=true hydra.run.dir=<run>
 
 Reads top to bottom: build everything from the config (``torchslam.config.build.GradientTraining``: every
