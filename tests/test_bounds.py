@@ -344,3 +344,31 @@ def test_script_reports_a_checkpoints_win_fraction(compose_config, tmp_path):
         )
     with pytest.raises(build.ConfigError, match="^bounds.checkpoint: not a directory"):
         bounds(compose_config("win_bounds", [*base, f"bounds.checkpoint={tmp_path / 'nope'}"]))
+
+
+def test_actor_multistep_values_share_the_draws_of_a_state():
+    """A candidate equal to the actor's own first action has the actor's value (common random numbers,
+    to rounding), a different first action gives other values, two draws differ, and the values repeat."""
+    from torchslam.bounds import actor_multistep_values
+
+    learner = _learner(horizon=2, actions=4)
+    states = learner.start_states(1)
+    own = torch.tensor([0.7, 0.2, 0.9], dtype=torch.float64)
+
+    def actor(x):
+        return own.expand(x.shape[0], 3)
+
+    acts = torch.cat([learner.actions[:3], own[None]])
+    world = learner.settings.world
+    kw = {"seed": 4, "world": world, "others": (actor,)}
+    v = actor_multistep_values(learner.sim, [actor, actor], acts, states, 2, chunk=10, **kw)
+    assert v.values.shape == (6, 2, 6) and v.features.shape == (6, 4) and v.start.shape == (6,)
+    # to rounding: the copies sit at other places of the batch (active-set compaction regroups them)
+    np.testing.assert_allclose(v.values[:, :, 3], v.values[:, :, 4], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(v.values[:, :, 4], v.values[:, :, 5], rtol=1e-10, atol=1e-12)
+    assert not np.allclose(v.values[:, :, 0], v.values[:, :, 4])  # the first action matters
+    assert not np.array_equal(v.values[:, 0], v.values[:, 1])  # two draws
+    again = actor_multistep_values(learner.sim, [actor, actor], acts, states, 2, chunk=10, **kw)
+    np.testing.assert_array_equal(v.values, again.values)  # seeded (the chunk is part of the key, as in PSDP)
+    with pytest.raises(ValueError, match="want 1 waypoints"):
+        actor_multistep_values(learner.sim, [actor], acts, states, 2, seed=4, world=world)

@@ -1,5 +1,5 @@
 """The issue-15 scripts of benchmarks/ (the comparison table, the gradient-variance table, the corridor
-figure, the refinement methods' table) end to end on tiny runs, in-process with their command lines; they write to temporary files."""
+figure, the refinement methods' table, the look-ahead bound) end to end on tiny runs, in-process with their command lines; they write to temporary files."""
 
 from __future__ import annotations
 
@@ -122,3 +122,19 @@ def test_refine_methods_writes_its_table(runs, tmp_path):
     bare.write_text("no section\n")
     with pytest.raises(SystemExit, match="has no <!-- refine_methods:start --> section"):
         _main("refine_methods", [f"--checkpoint={runs['svm1']}", "--states=2", f"--out={bare}"])
+
+
+def test_lookahead_bound_writes_its_table(runs, tmp_path):
+    doc = tmp_path / "d.md"
+    doc.write_text("head\n<!-- lookahead_bound:start -->\nold\n<!-- lookahead_bound:end -->\ntail\n")
+    args = [f"--grad1={runs['grad1']}", "--grad4", str(runs["grad4"]), "--states=3", "--draws=2"]
+    _main("lookahead_bound", [*args, f"--out={doc}"])
+    text = doc.read_text()
+    assert text.startswith("head\n") and text.endswith("tail\n") and "old" not in text
+    assert (
+        "| the iterated one-step actor | 0.500 |" in text and f"| first action of `{runs['grad4']}` |" in text
+    )
+    with pytest.raises(SystemExit, match="1 is the evaluation seed"):
+        _main("lookahead_bound", [*args, "--seed=1", f"--out={doc}"])
+    with pytest.raises(SystemExit, match="not a gradient-trained run"):
+        _main("lookahead_bound", [f"--grad1={runs['svm1']}", "--states=3", "--draws=2", f"--out={doc}"])

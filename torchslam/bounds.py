@@ -68,11 +68,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .gradient import continuation_returns
 from .labels import BANDWIDTH_GRID, choose_bandwidth, smoothed_values
 from .mdp import StartStates, uncertainty, waypoint_features
+from .noise import derive_seed
 from .policy import Policy
 from .policy.base import feature_scaling
 from .psdp import PSDP, PSDPSettings
+from .rollout import Simulator
+from .world import WorldSettings
 
 
 class DrawValues(NamedTuple):
@@ -315,6 +319,93 @@ def multistep_draw_values(learner: PSDP, states: StartStates, draws: int, *, see
     start = uncertainty(states.belief, learner.settings.metric).double().cpu().numpy()
     bws = np.array([r.bandwidth for r in rules])
     return MultiStepValues(values, one_leg, first, feats, start, folds, bws, capped)
+
+
+class ActorValues(NamedTuple):
+    """Values of candidate first actions over ``T`` legs, later legs by continuous actors
+    (:func:`actor_multistep_values`).
+
+    Attributes:
+        values: ``(N, R, A + 1 + K)`` drop in pose uncertainty over all ``T`` legs: columns ``0..A-1`` the
+            action set, column ``A`` the later-leg actors' own first action (the iterated one-step
+            policy when they are one actor repeated), columns ``A + 1 ..`` the first actions of ``K`` other
+            policies (e.g. learned four-step ones).
+        features: ``(N, 2T)``; start: ``(N,)`` pose uncertainty ``u_1``; capped_legs: step-cap stops.
+    """
+
+    values: np.ndarray
+    features: np.ndarray
+    start: np.ndarray
+    capped_legs: int
+
+
+def actor_multistep_values(
+    sim: Simulator,
+    actors: list,
+    actions: Tensor,
+    states: StartStates,
+    draws: int,
+    *,
+    seed: int,
+    world: WorldSettings,
+    others: tuple = (),
+    metric: str = "trace",
+    chunk: int = 8000,
+) -> ActorValues:
+    """The multi-step values of :func:`multistep_draw_values` with continuous actors on legs ``2..T``.
+
+    Every (state, draw) pair runs all ``A + 1 + K`` first actions on common random numbers
+    (:func:`torchslam.gradient.continuation_returns`, noise keyed by ``(seed, "actor-bounds", r, c0)``
+    for draw ``r`` of the chunk starting at state ``c0``); legs ``2..T`` follow ``actors[1:]``. With
+    ``first = A`` (the actors' own choice) :func:`multistep_bounds` then says how often a first action
+    chosen with the features of all ``T`` waypoints can beat the iterated actor.
+
+    Args:
+        actors: ``T`` callables ``(B, 2T) -> (B, 3)``.
+        actions: ``(A, 3)`` the candidate action set (e.g. the 160 PSDP actions).
+        states: ``N`` start states with ``T`` waypoints; draws: ``R``.
+        others: ``K`` callables ``(B, 2T) -> (B, 3)``: further first actions valued on the same draws.
+        chunk: at most this many simulated elements per batch (part of the noise key, as in
+            :meth:`~torchslam.psdp.PSDP.value_draws`: the same chunk gives the same values).
+
+    Returns:
+        :class:`ActorValues`.
+    """
+    N, T = states.true_pose.shape[0], len(actors)
+    if states.waypoints.shape[1] != T:
+        raise ValueError(f"states: want {T} waypoints (one per actor), got {states.waypoints.shape[1]}")
+    if draws < 1:
+        raise ValueError(f"draws: must be >= 1, got {draws}")
+    dev, dt = states.true_pose.device, states.true_pose.dtype
+    acts = actions.to(device=dev, dtype=dt)
+    M = acts.shape[0] + 1 + len(others)
+    per = max(1, chunk // M)
+    values = np.zeros((N, draws, M))
+    capped = 0
+    with torch.no_grad():
+        for c0 in range(0, N, per):
+            sub = states.index(torch.arange(c0, min(N, c0 + per), device=dev))
+            x = waypoint_features(sub.belief.pose, sub.waypoints)
+            b = x.shape[0]
+            first = torch.cat(
+                [acts.expand(b, -1, -1), actors[0](x)[:, None], *(o(x)[:, None] for o in others)], 1
+            )
+            for r in range(draws):
+                ret, _, cap = continuation_returns(
+                    sim,
+                    actors,
+                    sub,
+                    1,
+                    first,
+                    noise_seed=derive_seed(seed, "actor-bounds", r, c0),
+                    world=world,
+                    metric=metric,
+                )
+                values[c0 : c0 + b, r] = ret.double().cpu().numpy()
+                capped += cap
+    feats = waypoint_features(states.belief.pose, states.waypoints).double().cpu().numpy()
+    start = uncertainty(states.belief, metric).double().cpu().numpy()
+    return ActorValues(values, feats, start, capped)
 
 
 def one_step_rules(features: np.ndarray, one_leg: np.ndarray, folds: np.ndarray) -> list[KernelRule]:
