@@ -293,6 +293,8 @@ def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
     assert m["smoother"]["final_error"] < m["smoother"]["initial_error"]
     assert m["smoother"]["readings"] == "kept"  # the readings the filter did not gate
     assert m["smoother"]["readings_used"] == m["measurements"] - m["ekf"]["measurements_gated"]
+    for est in (m, m["ekf"]):  # both estimators' maps scored after aligning them to the truth as well
+        assert est["landmark_rmse_aligned_m"] <= est["landmark_rmse_m"] and "map_rotation_rad" in est
     est = np.load(out / "estimate.npz")
     _, poses = read_tum(out / "estimate.txt")
     np.testing.assert_allclose(poses[:, :2], est["poses"][:, :2], atol=1e-8)

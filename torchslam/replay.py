@@ -66,6 +66,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .alignment import align_points
 from .consistency import nees, pose_errors
 from .datasets.log import SlamLog
 from .ekf import EKFSLAM, initial_belief
@@ -398,7 +399,11 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
     ``pose_rmse_time_weighted_m`` weights the squared error by time instead (trapezoidal rule), so that
     stretches with many short steps (e.g. frequent readings) do not dominate. ``landmark_rmse_m`` is the
     RMS position error over the landmarks that were initialised and have truth, in the log's frame (no
-    alignment: the replay starts at the logged initial pose). Keys whose truth is absent are omitted.
+    alignment: the replay starts at the logged initial pose). With at least two such landmarks, the rigid
+    transform that best aligns them to the truth (:func:`torchslam.alignment.align_points`, Kabsch on the
+    landmarks, unweighted) gives ``map_rotation_rad`` (its angle), ``landmark_rmse_aligned_m`` (the
+    landmark RMSE after it: the map's shape error) and ``pose_rmse_map_aligned_m`` (the trajectory moved by
+    the same transform). Keys whose truth is absent are omitted.
 
     Returns:
         A dict with (always) ``steps``, ``measurements``, ``measurements_fused``,
@@ -407,7 +412,9 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
         ``pose_mean_error_m``, ``pose_max_error_m``, ``pose_final_error_m``, ``pose_rmse_time_weighted_m``
         (with ``step_times``), ``pose_nees_mean`` (3 dof), the same prefixed ``dead_reckoning_`` (except
         NEES), ``pose_truth_steps``; (with landmark truth) ``landmark_rmse_m``,
-        ``landmark_max_error_m``, ``landmark_errors_m`` (by id), ``landmarks_evaluated``.
+        ``landmark_max_error_m``, ``landmark_errors_m`` (by id), ``landmarks_evaluated``; (with two or more
+        of them) ``map_rotation_rad``, ``landmark_rmse_aligned_m``, ``pose_rmse_map_aligned_m`` (with pose
+        truth).
     """
     status = result.status.cpu().numpy()
     nis = result.nis.detach().cpu().numpy()
@@ -494,4 +501,13 @@ def trajectory_metrics(
             out["landmark_rmse_m"] = None
             out["landmark_max_error_m"] = None
         out["landmark_errors_m"] = {str(int(i)): float(e) for i, e, s in zip(log.landmark_ids, errs, ok) if s}
+        if ok.sum() >= 2:  # the error left after the rigid transform that best aligns the map to the truth
+            fit = align_points(np.asarray(landmarks)[ok], log.true_landmarks[ok])
+            moved = fit.apply(np.asarray(landmarks)[ok]) - log.true_landmarks[ok]
+            out["map_rotation_rad"] = fit.rotation
+            out["landmark_rmse_aligned_m"] = float(np.sqrt(np.mean(np.sum(moved**2, axis=1))))
+            if log.has_pose_truth:
+                sel = np.isfinite(log.true_poses).all(axis=1)
+                pos = fit.apply(np.asarray(poses)[sel, :2]) - log.true_poses[sel, :2]
+                out["pose_rmse_map_aligned_m"] = float(np.sqrt(np.mean(np.sum(pos**2, axis=1))))
     return out

@@ -52,7 +52,8 @@ ESTIMATORS = ("ekf", "gtsam")
 SMOOTHER_READINGS = ("kept", "all")  # smoother.readings: those the filter did not gate, or every one
 # the EKF's headline metrics, kept under "ekf" in metrics.json when the smoother is the estimator
 EKF_KEYS = ("pose_rmse_m", "landmark_rmse_m", "heading_rmse_rad", "pose_nees_mean", "mean_nis",
-            "pose_max_error_m", "landmarks_seen", "measurements_gated")  # fmt: skip
+            "pose_max_error_m", "landmarks_seen", "measurements_gated", "map_rotation_rad",
+            "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m")  # fmt: skip
 
 
 def load_log(cfg: ReplayConfig) -> SlamLog:
