@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
+from torchslam.alignment import align_points
 from torchslam.datasets import load_mrclam
 from torchslam.datasets.mrclam import read_table
 from torchslam.datasets.mrclam_odometry import fit_odometry_model, read_log
@@ -168,14 +169,11 @@ def rotations(dirs: list[Path]) -> str:
         for name, lmk, seen, poses in found:
             ok = seen & np.isfinite(e["true_landmarks"]).all(1)
             A, B = lmk[ok], e["true_landmarks"][ok]
-            ma, mb = A.mean(0), B.mean(0)
-            U, _, Vt = np.linalg.svd((A - ma).T @ (B - mb))
-            R = Vt.T @ np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T  # rotation, no reflection
+            fit = align_points(A, B)  # Kabsch on the landmarks: rotation and translation, no reflection
             tp, P = e["true_poses"][:, :2], poses[:, :2]
-            A2, P2 = (R @ (A - ma).T).T + mb, (R @ (P - ma).T).T + mb
             out.append(
-                f"| {d.parent.name}/{d.name} | {name} | {np.arctan2(R[1, 0], R[0, 0]):+.3f} | "
-                f"{_rms(A, B):.3f} / {_rms(A2, B):.3f} | {_rms(P, tp):.3f} / {_rms(P2, tp):.3f} |"
+                f"| {d.parent.name}/{d.name} | {name} | {fit.rotation:+.3f} | "
+                f"{_rms(A, B):.3f} / {_rms(fit.apply(A), B):.3f} | {_rms(P, tp):.3f} / {_rms(fit.apply(P), tp):.3f} |"
             )
     return "\n".join(out)
 
