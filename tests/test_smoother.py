@@ -91,6 +91,10 @@ def test_smoother_bad_arguments() -> None:
     assert math.isfinite(smooth(log, MOTION, SENSOR, marginals=False).final_error)
     with pytest.raises(ValueError, match=r"^readings: expected a bool mask of shape \("):
         smooth(log, MOTION, SENSOR, readings=np.ones(3, dtype=bool))
+    with pytest.raises(ValueError, match="loss: expected one of l2, huber, cauchy, got 'l1'"):
+        smooth(log, MOTION, SENSOR, loss="l1")
+    with pytest.raises(ValueError, match="loss_scale: must be finite and > 0"):
+        smooth(log, MOTION, SENSOR, loss="huber", loss_scale=0.0)
 
 
 @pytest.mark.parametrize("optimizer", ["lm", "isam2"])
@@ -108,6 +112,13 @@ def test_smoother_uses_only_the_readings_given(optimizer: str) -> None:
     wild = smooth(corrupt, MOTION, SENSOR, optimizer=optimizer, marginals=False)
     err = lambda r: np.abs(r.poses[:, :2] - log.true_poses[:, :2]).max()  # noqa: E731
     assert err(masked) < 2 * err(clean) + 0.05 < err(wild)
+    # a robust loss keeps the outlier as a factor but bounds its pull (LM only: iSAM2 takes it too, untested)
+    if optimizer == "lm":
+        for loss in ("huber", "cauchy"):
+            robust = smooth(corrupt, MOTION, SENSOR, marginals=False, loss=loss)
+            assert err(robust) < 2 * err(clean) + 0.05, loss
+        same = smooth(log, MOTION, SENSOR, marginals=False, loss="huber", loss_scale=1e6)  # never reached
+        np.testing.assert_allclose(same.poses, clean.poses, atol=1e-9)
     j = int(log.meas_landmark[0])
     only = np.flatnonzero(log.meas_landmark == j)
     none_of_j = np.ones(log.num_measurements, dtype=bool)

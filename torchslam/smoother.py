@@ -17,7 +17,10 @@ Factor graph (state: poses ``x_0..x_T`` as ``Pose2``, landmarks ``l_j`` as ``Poi
   and ``s_lat = lateral_std``: a small sideways std the odometry model has none of (its covariance would
   be singular);
 * per reading (all, or those of ``readings``: the replay passes the ones its filter did not gate), a
-  bearing-range factor ``x_k -> l_j`` with std ``(sigma_bearing, sigma_range)``.
+  bearing-range factor ``x_k -> l_j`` with std ``(sigma_bearing, sigma_range)``; with ``loss="huber"`` or
+  ``"cauchy"`` its squared whitened error ``r^2`` becomes GTSAM's M-estimator ``rho(r)`` with threshold
+  ``loss_scale`` (``r`` in stds; the default 1.345 and 2.3849 are the 95 %-efficiency constants), so that
+  a reading far off its prediction pulls less than in least squares.
 
 Solved by Levenberg-Marquardt (``optimizer="lm"``, from the initial guess given: the replay passes the
 EKF's trajectory and map) or incrementally by iSAM2 (``optimizer="isam2"``: poses predicted by the
@@ -45,9 +48,10 @@ import numpy as np
 
 from .datasets.log import SlamLog
 
-__all__ = ["MotionNoise", "SensorNoise", "SmootherResult", "gtsam_available", "smooth"]
+__all__ = ["LOSSES", "MotionNoise", "SensorNoise", "SmootherResult", "gtsam_available", "smooth"]
 
 OPTIMIZERS = ("lm", "isam2")
+LOSSES = {"l2": None, "huber": 1.345, "cauchy": 2.3849}  # the reading factors' loss: default threshold [std]
 
 
 class MotionNoise(NamedTuple):
@@ -138,6 +142,8 @@ def smooth(
     max_iterations: int = 100,
     marginals: bool = True,
     readings: np.ndarray | None = None,
+    loss: str = "l2",
+    loss_scale: float | None = None,
 ) -> SmootherResult:
     """Smooth ``log`` (factor graph of the module docstring).
 
@@ -153,6 +159,8 @@ def smooth(
         marginals: compute the pose marginal covariances (``SmootherResult.pose_covs``).
         readings: ``(M,)`` bool, the readings that become factors (default: all); e.g. those the filter
             did not gate, so that both estimators see the same data.
+        loss: the reading factors' loss, ``"l2"`` (least squares), ``"huber"`` or ``"cauchy"``.
+        loss_scale: the robust loss's threshold in stds of the whitened error (> 0; default: ``LOSSES``).
 
     Returns:
         :class:`SmootherResult`.
@@ -162,6 +170,11 @@ def smooth(
         raise ValueError(f"optimizer: expected one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
     if not (math.isfinite(lateral_std) and lateral_std > 0):
         raise ValueError(f"lateral_std: must be finite and > 0 [m], got {lateral_std}")
+    if loss not in LOSSES:
+        raise ValueError(f"loss: expected one of {', '.join(LOSSES)}, got {loss!r}")
+    k = LOSSES[loss] if loss_scale is None else float(loss_scale)
+    if loss != "l2" and not (math.isfinite(k) and k > 0):
+        raise ValueError(f"loss_scale: must be finite and > 0 [std], got {loss_scale}")
     T, L = log.num_steps, log.num_landmarks
     use = np.ones(log.num_measurements, dtype=bool) if readings is None else np.asarray(readings)
     if use.shape != (log.num_measurements,) or use.dtype != bool:
@@ -173,6 +186,9 @@ def smooth(
     Lm = lambda j: gtsam.symbol("l", j)  # noqa: E731
     prior_cov = 0.5 * (log.initial_cov + log.initial_cov.T) + 1e-12 * np.eye(3)
     meas_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sensor.sigma_bearing, sensor.sigma_range]))
+    if loss != "l2":
+        estimator = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
+        meas_noise = gtsam.noiseModel.Robust.Create(estimator[loss].Create(k), meas_noise)
     by_step: dict[int, list[int]] = {}
     for i in used.tolist():
         by_step.setdefault(int(log.meas_step[i]), []).append(i)
