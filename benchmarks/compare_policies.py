@@ -173,10 +173,11 @@ def main() -> None:
     ap.add_argument(
         "--legs",
         type=int,
-        nargs="+",
+        nargs="*",
         choices=(1, 4),
         default=[1, 4],
-        help="the blocks to measure (default both)",
+        help="the blocks to measure (default both); with no value, nothing is measured and the page is "
+        "rewritten from the blocks --json holds for the same arguments",
     )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -260,7 +261,9 @@ def main() -> None:
             "",
             f"World `{args.world}`: {common.WORLD_NAMES[args.world]}; written on {time.strftime('%Y-%m-%d')}"
             + (
-                " (its blocks were measured by separate runs of it with `--legs 1` and `--legs 4`, the same numbers)"
+                " (rewritten from the numbers its `--json` file holds, measured by this command)"
+                if not args.legs
+                else " (its blocks were measured by separate runs of it with `--legs 1` and `--legs 4`, the same numbers)"
                 if len(blocks) > 1 and set(args.legs) != {1, 4}
                 else ""
             )
@@ -396,6 +399,12 @@ def main() -> None:
         write_page()
         if args.json is not None:
             args.json.write_text(json.dumps({"arguments": meta, **report}, indent=1, default=float))
+    if not args.legs:
+        if not blocks:
+            raise SystemExit(
+                f"error: --legs: nothing to measure and no block of these arguments in --json {args.json}"
+            )
+        write_page()
 
 
 if __name__ == "__main__":

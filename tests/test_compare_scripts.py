@@ -71,6 +71,13 @@ def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
     command = next(line for line in text.splitlines() if "benchmarks/compare_policies.py" in line)
     assert one_leg in text and "had not been measured" not in text and "--legs" not in command
     assert "benchmarks/compare_policies.py" in text and "--trials=3" in text
+    # `--legs` with no value measures nothing: the page is rewritten from the file, the same numbers
+    out.write_text("stale")
+    _main("compare_policies", [*args, f"--json={js}", "--legs"])
+    again = out.read_text()
+    assert again[again.index("## 1 leg") :] == text[text.index("## 1 leg") :] and "rewritten from" in again
+    with pytest.raises(SystemExit, match="nothing to measure"):
+        _main("compare_policies", [*args, f"--json={tmp_path / 'none.json'}", "--legs"])
     # a block of other arguments is measured again, not kept
     _main("compare_policies", [*args[:-1], "--trials=2", f"--out={out}", f"--json={js}", "--legs", "4"])
     assert "(The 1-leg block had not been measured" in out.read_text()
