@@ -184,8 +184,9 @@ def coordinate_search(
 def first_sightings(data: SlamLog, ekf: ReplayResult, n: int = 3) -> list[tuple[float, float]]:
     """``(time [s], dead-reckoning heading error [rad])`` at the first sightings of the first ``n`` landmarks.
 
-    Every factor but the prior on ``x_0`` and the odometry is relative, so the map's orientation is tied
-    to the truth's only through the odometry up to the poses that see it first."""
+    Every factor but the prior on ``x_0`` is unchanged by a rigid motion of all later poses and the map
+    together, and the readings begin at the first sighting, so only the prior and the odometry up to that
+    step tie the map's orientation to the true frame."""
     first: dict[int, int] = {}
     for k, j in zip(data.meas_step.tolist(), data.meas_landmark.tolist()):
         first.setdefault(j, k)
