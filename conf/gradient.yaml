@@ -3,7 +3,7 @@
 #   python train/gradient.py horizon=1
 #   python train/gradient.py horizon=4 gradient.iterations=100
 #   python train/gradient.py horizon=4 gradient.init_from=<one-step run>   # start from the iterated one-step actor
-#   python train/gradient.py horizon=4 gradient.init_from=<one-step run> gradient.estimator=zeroth_order gradient.train_legs=[1,2,3]
+#   python train/gradient.py gradient_experiment=look_ahead gradient.init_from=<one-step run>   # zeroth-order, sign-shaped
 #   python train/gradient.py horizon=1 reward.corridor_width=1.0
 defaults:
   - gradient_schema
@@ -14,6 +14,7 @@ defaults:
   - controller: default
   - actions: default
   - filter: default
+  - gradient_experiment: null  # last, so that a preset overrides the values above (e.g. look_ahead)
 
 horizon: 1
 seed: 0

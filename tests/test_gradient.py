@@ -161,6 +161,22 @@ def test_defaults_use_no_more_legs_than_psdp_at_paper_scale(compose_config):
         assert job.settings.simulated_legs() <= T * (T + 1) // 2 * 160 * 1000
 
 
+def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
+    """gradient_experiment=look_ahead is the run of docs/differentiable.md's amendment 1; with the default
+    one-step run it starts from, it simulates fewer legs than four-step PSDP at paper scale."""
+    from omegaconf import OmegaConf
+
+    from torchslam.config import build
+
+    cfg = compose_config("gradient", ["gradient_experiment=look_ahead", "gradient.init_from=some/run"])
+    s = build.GradientTraining(OmegaConf.to_object(cfg)).settings
+    assert (s.horizon, s.estimator, s.zo_shaping, s.train_legs) == (4, "zeroth_order", "sign", (1, 2, 3))
+    assert (s.iterations, s.lr, s.validation_states, s.zo_pairs, s.zo_sigma) == (200, 0.001, 1024, 4, 0.1)
+    one = build.GradientTraining(OmegaConf.to_object(compose_config("gradient", ["horizon=1"]))).settings
+    assert s.simulated_legs() == 1_367_808
+    assert s.simulated_legs() + one.simulated_legs() <= 10 * 160 * 1000
+
+
 @pytest.mark.parametrize(
     "override, needle",
     [
@@ -178,6 +194,11 @@ def test_defaults_use_no_more_legs_than_psdp_at_paper_scale(compose_config):
             "gradient.truncate=1 gradient.estimator=zeroth_order",
             "gradient.truncate: applies to the pathwise estimator only",
         ),
+        (
+            "horizon=2 gradient.train_legs=[1]",
+            "gradient.train_legs: legs [2] are not trained and would stay at the box centre",
+        ),
+        ("gradient_experiment=look_ahead", "gradient.train_legs: legs [4] are not trained"),
     ],
 )
 def test_bad_values_are_one_line_naming_the_key(compose_config, override, needle):
@@ -344,20 +365,20 @@ def test_run_directory_loads_evaluates_and_resumes_byte_identically(compose_conf
 
 
 def test_zeroth_order_run_resumes_byte_identically(compose_config, tmp_path, monkeypatch):
-    """A zeroth-order run (legs 1 of 2 trained) interrupted after its first checkpoint and resumed ends
-    with the files of an uninterrupted one, and its manifest counts its legs (leg 1: 2 x 2 pairs x 2 legs)."""
+    """A zeroth-order run interrupted after its first checkpoint and resumed ends with the files of an
+    uninterrupted one, and its manifest counts its legs (the trained leg cycles 1, 2, 1, 2)."""
     import train.gradient as script
 
     extra = [
         "gradient.estimator=zeroth_order",
         "gradient.zo_pairs=2",
-        "gradient.train_legs=[1]",
         "example_episodes=0",
     ]
     full, part = tmp_path / "full", tmp_path / "part"
     _train(compose_config, full, extra)
     m = json.loads((full / "policy" / "manifest.json").read_text())
-    assert m["complete"] and m["simulated_legs"] == 4 * 6 * (2 * 2 * 2) + 3 * 6 * 2
+    # legs 1, 2, 1, 2: 6 states x (2 pairs x 2 copies x 2 legs), then 6 x (1 + 2 x 2 x 1); 3 validations
+    assert m["complete"] and m["simulated_legs"] == 2 * 6 * 8 + 2 * 6 * 5 + 3 * 6 * 2
     calls = {"n": 0}
     real = script.state_arrays
 

@@ -469,6 +469,12 @@ class GradientTraining:
         g.hidden = tuple(g.hidden)
         g.train_legs = None if g.train_legs is None else tuple(g.train_legs)
         self.settings = gradient_settings(cfg)
+        frozen = sorted(set(range(1, cfg.horizon + 1)) - set(self.settings.trained_legs))
+        if frozen and g.init_from is None:
+            raise ConfigError(
+                f"gradient.train_legs: legs {frozen} are not trained and would stay at the box centre; "
+                "start them from a trained run with gradient.init_from=<run>"
+            )
         self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
         self.pose_cov = pose_cov(cfg.filter)
         self.box = action_box(cfg.actions)

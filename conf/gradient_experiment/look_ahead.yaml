@@ -1,0 +1,15 @@
+# @package _global_
+# The four-step actor that beats its iterated one-step version (docs/differentiable.md, amendment 1):
+# warm-started from a one-step gradient run (required), legs 1-3 retrained by the sign-shaped
+# zeroth-order estimator in the unmodified simulator; 1.37 M legs with its validations (PSDP at paper
+# scale: 1.61 M), about 4 min on one core.
+#   python train/gradient.py gradient_experiment=look_ahead gradient.init_from=<one-step gradient run>
+horizon: 4
+gradient:
+  estimator: zeroth_order
+  zo_shaping: sign
+  train_legs: [1, 2, 3]
+  iterations: 200
+  lr: 0.001
+  validation_states: 1024
+  # gradient.init_from=<one-step gradient run of the same world> is required: leg 4's actor is not trained
