@@ -68,7 +68,7 @@ def run_psdp(cfg: dict) -> dict:
     """PSDP.train for one configuration (``cfg["world"]``: :data:`common.WORLDS`); per-step phase
     seconds, peak RSS is the caller's."""
     flt, w = FilterConfig(), common.world(cfg.get("world", "short_range"))
-    sim = build.simulator(noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=flt)
+    sim = common.simulator(w, flt)
     A = cfg["actions"]
     settings = PSDPSettings(
         horizon=cfg["horizon"],

@@ -55,9 +55,7 @@ def setup(
     (PSDP's proposal). ``compact_below`` overrides the simulator's active-set compaction threshold
     (``None``: default)."""
     flt, w = FilterConfig(), common.world(world)
-    sim = build.simulator(noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=flt).to(
-        device
-    )
+    sim = common.simulator(w, flt).to(device)
     if compact_below is not None:
         sim.compact_below = float(compact_below)
     actions = build.actions(w["actions"], num_actions).to(device=device, dtype=dtype)

@@ -108,6 +108,16 @@ def world(name: str) -> dict[str, Any]:
     return out
 
 
+def simulator(w: dict[str, Any], flt: Any = None) -> Any:
+    """The :class:`~torchslam.rollout.Simulator` of a world of :func:`world` (``flt``: a
+    ``FilterConfig``; default the schema's)."""
+    from torchslam.config import build
+    from torchslam.config.sim import FilterConfig
+
+    flt = FilterConfig() if flt is None else flt
+    return build.simulator(noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=flt)
+
+
 def set_threads(n: int) -> None:
     """``n`` torch intra-op threads and ``n`` BLAS/OpenMP threads for numpy and scikit-learn."""
     import torch

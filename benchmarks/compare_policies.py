@@ -189,9 +189,7 @@ def main() -> None:
         t0 = time.perf_counter()
         refit = refit_mlp(runs["svm4"])
         refit_seconds = time.perf_counter() - t0
-    sim = build.simulator(
-        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
-    )
+    sim = common.simulator(w)
     world = build.world_settings(w["world"])
     pose_cov = build.pose_cov(FilterConfig())
     box = build.action_box(w["actions"])

@@ -52,9 +52,7 @@ def main() -> None:
     free, corr = (Checkpoint.open(p, dtype=torch.float64) for p in (args.free, args.corridor))
     width = float(corr.config["reward"]["corridor_width"])
     w = common.world(args.world)
-    sim = build.simulator(
-        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
-    )
+    sim = common.simulator(w)
     world = build.world_settings(WorldConfig())
     trials = sample_trials(
         TrialSettings(args.trials, 1, 1, world), pose_cov=build.pose_cov(FilterConfig()), seed=args.seed

@@ -55,9 +55,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     w = common.world(args.world)
-    sim = build.simulator(
-        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
-    )
+    sim = common.simulator(w)
     world = build.world_settings(WorldConfig())
     box = build.action_box(w["actions"])  # the actors' output box
     rows = []

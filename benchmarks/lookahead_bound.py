@@ -77,9 +77,7 @@ def main() -> None:
         raise SystemExit(f"error: --out: {args.out} has no {start_m} section")
     torch.set_num_threads(args.threads)
     w = common.world(args.world)
-    sim = build.simulator(
-        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
-    )
+    sim = common.simulator(w)
     world = build.world_settings(WorldConfig())
     actions = build.actions(w["actions"], 160)
     g = torch.Generator().manual_seed(derive_seed(args.seed, "lookahead-states"))

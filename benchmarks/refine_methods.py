@@ -63,9 +63,7 @@ def main() -> None:
         raise SystemExit(f"error: --out: {args.out} has no {start_m} section")
     torch.set_num_threads(1)
     w = common.world(args.world)
-    sim = build.simulator(
-        noise=w["noise"], sensor=w["sensor"], controller=w["controller"], filter=FilterConfig()
-    )
+    sim = common.simulator(w)
     world = build.world_settings(WorldConfig())
     box = build.action_box(w["actions"])
     policy = Checkpoint.open(args.checkpoint, dtype=torch.float64).policy
