@@ -18,12 +18,12 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torchslam"
 
 # bottom to top; an entry may import its own layer and the layers below it
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("types", "geometry", "noise", "csrc"),
+    ("types", "geometry", "noise", "csrc", "alignment"),  # alignment: rigid fits of estimated maps
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
     ("ekf", "controller", "map_metrics"),
     ("rollout", "mdp", "replay", "replay_tuning", "smoother"),  # smoother: the replay's GTSAM reference
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
-    ("episodes", "psdp", "bounds", "calibration"),
+    ("episodes", "actor_rollouts", "psdp", "bounds", "calibration"),
     ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator
     ("evaluation", "claims"),  # claims: the claims table from evaluation metrics (no I/O)
     ("runs",),  # listed before it exists: an absent entry is simply unused

@@ -68,7 +68,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .gradient import continuation_returns
+from .actor_rollouts import continuation_returns
 from .labels import BANDWIDTH_GRID, choose_bandwidth, smoothed_values
 from .mdp import StartStates, uncertainty, waypoint_features
 from .noise import derive_seed
@@ -355,7 +355,7 @@ def actor_multistep_values(
     """The multi-step values of :func:`multistep_draw_values` with continuous actors on legs ``2..T``.
 
     Every (state, draw) pair runs all ``A + 1 + K`` first actions on common random numbers
-    (:func:`torchslam.gradient.continuation_returns`, noise keyed by ``(seed, "actor-bounds", r, c0)``
+    (:func:`torchslam.actor_rollouts.continuation_returns`, noise keyed by ``(seed, "actor-bounds", r, c0)``
     for draw ``r`` of the chunk starting at state ``c0``); legs ``2..T`` follow ``actors[1:]``. With
     ``first = A`` (the actors' own choice) :func:`multistep_bounds` then says how often a first action
     chosen with the features of all ``T`` waypoints can beat the iterated actor.
