@@ -494,3 +494,21 @@ def test_script_end_to_end(tmp_path):
         bad.returncode == 2 and bad.stderr.strip() == "error: gradient.batch: must be an integer >= 1, got 0"
     )
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="no CUDA on this machine: the CPU path is tested above"
+)
+def test_zeroth_order_estimate_on_cuda_equals_the_cpu_one():
+    """The zeroth-order estimate of iteration 0 (leg 1) with device=cuda (float64) equals the CPU one: the
+    same states, perturbations and copies' noise (drawn by CPU generators, moved), the same simulation to
+    rounding. (Legs before the trained one draw from generators on the device, as episode_return does.)"""
+    s = GradientSettings(horizon=2, batch=4, estimator="zeroth_order", zo_pairs=2, hidden=(4,), seed=5)
+    out = {}
+    for dev in ("cpu", "cuda"):
+        learner = GradientLearner(_sim().to(dev), s, pose_cov=P0, dtype=F64, device=dev)
+        leg, zo = learner.zeroth_order(learner.make_actors(), 0)
+        out[dev] = (leg, zo.gradient.cpu(), zo.returns.cpu())
+    assert out["cpu"][0] == out["cuda"][0]
+    torch.testing.assert_close(out["cuda"][2], out["cpu"][2], rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(out["cuda"][1], out["cpu"][1], rtol=1e-6, atol=1e-9)
