@@ -187,8 +187,12 @@ def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
         ("gradient.hidden=[]", "gradient.hidden: need at least one layer"),
         ("dtype=float16", "dtype: must be float32 or float64, got float16"),
         ("gradient.estimator=adjoint", "gradient.estimator: must be one of ['pathwise', 'zeroth_order']"),
-        ("gradient.zo_sigma=0", "gradient.zo_sigma: must be in (0, 1] box widths, got 0"),
+        (
+            "gradient.zo_sigma=0 gradient.estimator=zeroth_order",
+            "gradient.zo_sigma: must be in (0, 1] box widths, got 0",
+        ),
         ("gradient.zo_shaping=rank", "gradient.zo_shaping: must be one of ['difference', 'sign']"),
+        ("gradient.zo_shaping=sign", "gradient.zo_shaping: applies to gradient.estimator=zeroth_order only"),
         ("gradient.train_legs=[3]", "gradient.train_legs: must be distinct legs in 1..1 (horizon), got [3]"),
         (
             "gradient.truncate=1 gradient.estimator=zeroth_order",

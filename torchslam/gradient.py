@@ -157,6 +157,13 @@ class GradientSettings:
             raise ValueError(f"zo_pairs: must be an integer >= 1, got {self.zo_pairs!r}")
         if self.zo_shaping not in SHAPINGS:
             raise ValueError(f"zo_shaping: must be one of {list(SHAPINGS)}, got {self.zo_shaping!r}")
+        if self.estimator == "pathwise":
+            for name, default in (("zo_sigma", 0.1), ("zo_pairs", 4), ("zo_shaping", "difference")):
+                if getattr(self, name) != default:
+                    raise ValueError(
+                        f"{name}: applies to estimator=zeroth_order only (the estimator is pathwise), "
+                        f"got {getattr(self, name)!r}"
+                    )
         if self.estimator == "zeroth_order" and self.truncate:
             raise ValueError(
                 f"truncate: applies to the pathwise estimator only (no gradient flows through the "
