@@ -317,6 +317,14 @@ def write_section(path: Path, name: str, body: str) -> None:
     print(f"\nwrote section '{name}' of {path}", flush=True)
 
 
+def require_section(path: Path, name: str) -> None:
+    """Refuse, before any work, a page that has no section ``name`` (the scripts that rewrite a section of
+    a docs page other than the performance page, which :func:`write_section` would otherwise append to)."""
+    start, _ = _markers(name)
+    if start not in path.read_text():
+        raise SystemExit(f"error: --out: {path} has no {start} section")
+
+
 def _section_body(text: str, name: str) -> str | None:
     start, end = _markers(name)
     i, j = text.find(start), text.find(end)

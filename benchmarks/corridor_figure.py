@@ -16,8 +16,6 @@ controller's, for reference).
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 from pathlib import Path
 
 import common
@@ -130,9 +128,7 @@ def main() -> None:
     fig.subplots_adjust(bottom=0.12, top=0.9, wspace=0.3, hspace=0.35)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=150)
-    cmd = " ".join(
-        shlex.quote(x) for x in [".venv/bin/python", "benchmarks/corridor_figure.py", *sys.argv[1:]]
-    )
+    cmd = common.command_line()
     print(f"wrote {args.out} ({cmd})")
 
 

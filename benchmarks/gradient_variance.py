@@ -19,7 +19,6 @@ of ``docs/differentiable.md``.
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -53,6 +52,8 @@ def main() -> None:
     )
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
+    if not args.no_write:
+        common.require_section(args.out, "gradient_variance")
     torch.set_num_threads(1)
     w = common.world(args.world)
     sim = common.simulator(w)
@@ -108,9 +109,7 @@ def main() -> None:
                     )
                 )
                 print(rows[-1], file=sys.stderr)
-    cmd = " ".join(
-        shlex.quote(a) for a in [".venv/bin/python", "benchmarks/gradient_variance.py", *sys.argv[1:]]
-    )
+    cmd = common.command_line()
     lines = [
         f"Measured by `{cmd}` on {time.strftime('%Y-%m-%d')} in world `{args.world}` "
         f"({common.WORLD_NAMES[args.world]}; {args.batches} batches of {args.batch} states, "
@@ -124,10 +123,7 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
-        text = args.out.read_text()
-        start, end = "<!-- gradient_variance:start -->", "<!-- gradient_variance:end -->"
-        i, j = text.index(start) + len(start), text.index(end)
-        args.out.write_text(text[:i] + "\n" + table + "\n" + text[j:])
+        common.write_section(args.out, "gradient_variance", table)
 
 
 if __name__ == "__main__":

@@ -24,8 +24,6 @@ Cost: ``states x draws x (163 + K) x 4`` legs (400 x 16 x 164 x 4 = 4.2 M, about
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 import time
 from pathlib import Path
 
@@ -72,9 +70,8 @@ def main() -> None:
         raise SystemExit("error: --seed: 1 is the evaluation seed; choose another (default 2)")
     if args.states < 2 or args.draws < 2:
         raise SystemExit(f"error: --states, --draws: need >= 2 each, got {args.states}, {args.draws}")
-    start_m, end_m = "<!-- lookahead_bound:start -->", "<!-- lookahead_bound:end -->"
-    if not args.no_write and start_m not in args.out.read_text():  # before any work
-        raise SystemExit(f"error: --out: {args.out} has no {start_m} section")
+    if not args.no_write:
+        common.require_section(args.out, "lookahead_bound")
     torch.set_num_threads(args.threads)
     w = common.world(args.world)
     sim = common.simulator(w)
@@ -110,9 +107,7 @@ def main() -> None:
         col = v.values[:, :, A + 1 + k]
         win = float(((col > base) + 0.5 * (col == base)).mean())
         rows.append((f"first action of `{run}`", win, float((v.start[:, None] - col).mean()), "all"))
-    cmd = " ".join(
-        shlex.quote(a) for a in [".venv/bin/python", "benchmarks/lookahead_bound.py", *sys.argv[1:]]
-    )
+    cmd = common.command_line()
     lines = [
         f"Measured by `{cmd}` on {time.strftime('%Y-%m-%d')} in world `{args.world}` "
         f"({common.WORLD_NAMES[args.world]}); {args.states} training-distribution states of seed {args.seed} "
@@ -135,9 +130,7 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
-        text = args.out.read_text()
-        i, j = text.index(start_m) + len(start_m), text.index(end_m)
-        args.out.write_text(text[:i] + "\n" + table + "\n" + text[j:])
+        common.write_section(args.out, "lookahead_bound", table)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ the wall time of the whole batch (one thread). The table replaces the section be
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -58,9 +57,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=DOC)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    start_m, end_m = "<!-- refine_methods:start -->", "<!-- refine_methods:end -->"
-    if not args.no_write and start_m not in args.out.read_text():  # before any work
-        raise SystemExit(f"error: --out: {args.out} has no {start_m} section")
+    if not args.no_write:
+        common.require_section(args.out, "refine_methods")
     torch.set_num_threads(1)
     w = common.world(args.world)
     sim = common.simulator(w)
@@ -95,9 +93,7 @@ def main() -> None:
             (method, steps, lr, draws, trial, f"{100 * improved:.0f} %", f"{gain:.3f}", f"{seconds:.0f}")
         )
         print(rows[-1], file=sys.stderr, flush=True)
-    cmd = " ".join(
-        shlex.quote(a) for a in [".venv/bin/python", "benchmarks/refine_methods.py", *sys.argv[1:]]
-    )
+    cmd = common.command_line()
     headers = ["method", "steps", "lr", "draws", "trial steps", "improved", "mean gain", "seconds"]
     body = "\n".join(
         [
@@ -110,9 +106,7 @@ def main() -> None:
     )
     print(body)
     if not args.no_write:
-        text = args.out.read_text()
-        i, j = text.index(start_m) + len(start_m), text.index(end_m)
-        args.out.write_text(text[:i] + "\n" + body + "\n" + text[j:])
+        common.write_section(args.out, "refine_methods", body)
 
 
 if __name__ == "__main__":
