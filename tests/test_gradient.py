@@ -319,9 +319,32 @@ def _train(compose_config, run_dir, extra=()):
     return train(compose_config("gradient", [*TINY, *extra]), run_dir)
 
 
+def _interrupt_resume_and_compare(compose_config, part, full, monkeypatch, extra=()):
+    """Train ``part`` with ``extra``, interrupted at its second checkpoint (after iteration 2), resume it,
+    and check that it ends with the files of the uninterrupted run ``full``, byte for byte."""
+    import train.gradient as script
+
+    calls = {"n": 0}
+    real = script.state_arrays
+
+    def interrupt(state):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(state)
+
+    monkeypatch.setattr(script, "state_arrays", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        _train(compose_config, part, extra)
+    monkeypatch.setattr(script, "state_arrays", real)
+    assert json.loads((part / "policy" / "manifest.json").read_text())["trainer_state"]["iteration"] == 2
+    _train(compose_config, part, [*extra, "resume=true"])
+    for f in ("step_1.npz", "step_2.npz", "trainer_state.npz"):
+        assert (part / "policy" / f).read_bytes() == (full / "policy" / f).read_bytes(), f
+
+
 @pytest.mark.slow
 def test_run_directory_loads_evaluates_and_resumes_byte_identically(compose_config, tmp_path, monkeypatch):
-    import train.gradient as script
 
     full = tmp_path / "full"
     _train(compose_config, full)
@@ -348,30 +371,12 @@ def test_run_directory_loads_evaluates_and_resumes_byte_identically(compose_conf
     )
     assert metrics["sides"]["rl"]["policy"] == "actor_mlp" and 0 <= metrics["win_rate"]["pose_trace"] <= 1
     # interrupted after the first checkpoint, then resumed: the same files, byte for byte
-    part = tmp_path / "part"
-    calls = {"n": 0}
-    real = script.state_arrays
-
-    def interrupt(state):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt
-        return real(state)
-
-    monkeypatch.setattr(script, "state_arrays", interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        _train(compose_config, part)
-    monkeypatch.setattr(script, "state_arrays", real)
-    assert json.loads((part / "policy" / "manifest.json").read_text())["trainer_state"]["iteration"] == 2
-    _train(compose_config, part, ["resume=true"])
-    for f in ("step_1.npz", "step_2.npz", "trainer_state.npz"):
-        assert (part / "policy" / f).read_bytes() == (full / "policy" / f).read_bytes(), f
+    _interrupt_resume_and_compare(compose_config, tmp_path / "part", full, monkeypatch)
 
 
 def test_zeroth_order_run_resumes_byte_identically(compose_config, tmp_path, monkeypatch):
     """A zeroth-order run interrupted after its first checkpoint and resumed ends with the files of an
     uninterrupted one, and its manifest counts its legs (the trained leg cycles 1, 2, 1, 2)."""
-    import train.gradient as script
 
     extra = [
         "gradient.estimator=zeroth_order",
@@ -383,22 +388,7 @@ def test_zeroth_order_run_resumes_byte_identically(compose_config, tmp_path, mon
     m = json.loads((full / "policy" / "manifest.json").read_text())
     # legs 1, 2, 1, 2: 6 states x (2 pairs x 2 copies x 2 legs), then 6 x (1 + 2 x 2 x 1); 3 validations
     assert m["complete"] and m["simulated_legs"] == 2 * 6 * 8 + 2 * 6 * 5 + 3 * 6 * 2
-    calls = {"n": 0}
-    real = script.state_arrays
-
-    def interrupt(state):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt
-        return real(state)
-
-    monkeypatch.setattr(script, "state_arrays", interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        _train(compose_config, part, extra)
-    monkeypatch.setattr(script, "state_arrays", real)
-    _train(compose_config, part, [*extra, "resume=true"])
-    for f in ("step_1.npz", "step_2.npz", "trainer_state.npz"):
-        assert (part / "policy" / f).read_bytes() == (full / "policy" / f).read_bytes(), f
+    _interrupt_resume_and_compare(compose_config, part, full, monkeypatch, extra)
 
 
 def test_widened_actor_computes_the_narrow_one_from_the_first_features():
