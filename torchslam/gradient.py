@@ -60,6 +60,7 @@ zeroth-order estimator: ``batch x (k - 1 + 2 pairs (T - k + 1))`` legs at an ite
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -158,11 +159,11 @@ class GradientSettings:
         if self.zo_shaping not in SHAPINGS:
             raise ValueError(f"zo_shaping: must be one of {list(SHAPINGS)}, got {self.zo_shaping!r}")
         if self.estimator == "pathwise":
-            for name, default in (("zo_sigma", 0.1), ("zo_pairs", 4), ("zo_shaping", "difference")):
-                if getattr(self, name) != default:
+            for f in dataclasses.fields(self):
+                if f.name.startswith("zo_") and getattr(self, f.name) != f.default:
                     raise ValueError(
-                        f"{name}: applies to estimator=zeroth_order only (the estimator is pathwise), "
-                        f"got {getattr(self, name)!r}"
+                        f"{f.name}: applies to estimator=zeroth_order only (the estimator is pathwise), "
+                        f"got {getattr(self, f.name)!r}"
                     )
         if self.estimator == "zeroth_order" and self.truncate:
             raise ValueError(
@@ -551,10 +552,8 @@ class GradientLearner:
     def zeroth_order(self, actors: Sequence[SplineActor], iteration: int) -> tuple[int, ZerothOrder]:
         """``(leg, estimate)`` of iteration ``iteration`` with the zeroth-order estimator (its states and
         noise are those :meth:`objective` would use)."""
-        s, b = self.settings, self.box
+        s = self.settings
         k = s.zo_leg(iteration)
-        low = torch.tensor([b.start_scale[0], b.arrival_angle[0], b.end_scale[0]], dtype=torch.float64)
-        high = torch.tensor([b.start_scale[1], b.arrival_angle[1], b.end_scale[1]], dtype=torch.float64)
         zo = zeroth_order_gradient(
             self.sim,
             actors,
@@ -564,8 +563,8 @@ class GradientLearner:
             pairs=s.zo_pairs,
             noise_seed=derive_seed(s.seed, "grad-noise", iteration),
             world=s.world,
-            low=low,
-            high=high,
+            low=actors[k - 1].low,  # the action box, as the actor holds it
+            high=actors[k - 1].high,
             shaping=s.zo_shaping,
             metric=s.metric,
             corridor=self.corridor_exact,
