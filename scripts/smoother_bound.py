@@ -51,11 +51,10 @@ sys.path.insert(0, str(REPO))  # train.replay's loader: the log exactly as train
 
 from mrclam_diagnostics import LOGS, SHARED  # noqa: E402
 
-from torchslam import EKFSLAM  # noqa: E402
 from torchslam.config import build  # noqa: E402
 from torchslam.config.replay import ReplayConfig, register  # noqa: E402
 from torchslam.datasets import SlamLog  # noqa: E402
-from torchslam.replay import GATED, HeadingBias, ReplayResult, replay, replay_metrics, trajectory_metrics  # noqa: E402
+from torchslam.replay import GATED, ReplayResult, replay, replay_metrics, trajectory_metrics  # noqa: E402
 from torchslam.smoother import MotionNoise, SensorNoise, smooth  # noqa: E402
 from train.replay import load_log  # noqa: E402
 
@@ -80,15 +79,9 @@ def run_ekf(c: ReplayConfig, *, oracle: bool = False) -> tuple[SlamLog, ReplayRe
     data = load_log(c)
     if oracle:
         data = from_first_sighting(data)
-    ekf = EKFSLAM(
-        build.motion_model(c.dataset.motion), build.range_sensor(c.dataset.sensor), gate_prob=c.gate_prob
-    )
-    hb = c.dataset.heading_bias
-    bias = None if hb.initial_std is None else HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
+    ekf, bias, init_scale = build.replay_filter(c)
     with torch.inference_mode():
-        result = replay(
-            data, ekf, heading_bias=bias, init_noise_scale=c.dataset.init_noise_scale, dtype=torch.float64
-        )
+        result = replay(data, ekf, heading_bias=bias, init_noise_scale=init_scale, dtype=torch.float64)
     return data, result, replay_metrics(data, result)
 
 

@@ -38,12 +38,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam import EKFSLAM
 from torchslam.config import build
 from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
-from torchslam.replay import GATED, HeadingBias, replay, replay_metrics, trajectory_metrics
+from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
 from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
 
 log = logging.getLogger(__name__)
@@ -92,18 +91,8 @@ def main(cfg: DictConfig) -> None:
         c: ReplayConfig = OmegaConf.to_object(cfg)
         dtype = build.dtype(c.dtype)
         build.num_threads(c.num_threads)
-        motion = build.motion_model(c.dataset.motion, prefix="dataset.motion")
-        sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
-        with build.keys("", {"gate_prob": "gate_prob"}):
-            ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
-        bias, hb, init_scale = None, c.dataset.heading_bias, c.dataset.init_noise_scale
-        if hb.initial_std is not None:  # HeadingBias names the key (heading_bias.*) and value when refused
-            try:
-                bias = HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
-            except ValueError as e:
-                raise build.ConfigError(f"dataset.{e}") from None
-        if not (np.isfinite(init_scale) and init_scale > 0):
-            raise build.ConfigError(f"dataset.init_noise_scale: must be finite and > 0, got {init_scale}")
+        ekf, bias, init_scale = build.replay_filter(c)
+        hb = c.dataset.heading_bias
         if c.estimator not in ESTIMATORS:
             raise build.ConfigError(
                 f"estimator: expected one of {', '.join(ESTIMATORS)}, got {c.estimator!r}"

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import json
+import math
 import re
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -29,6 +30,7 @@ from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
 from ..controller import ControllerParams
+from ..ekf import EKFSLAM
 from ..evaluation import TrialSettings
 from ..gradient import GradientLearner, GradientSettings
 from ..motion import MotionModel
@@ -37,6 +39,7 @@ from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge,
 from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings
 from ..refine import DecisionSettings, RefinedPolicy
+from ..replay import HeadingBias
 from ..rollout import Simulator
 from ..runs import Checkpoint, RunError, RunExistsError, config_differences, discard_unused, flatten
 from ..sensor import RangeBearingSensor
@@ -45,6 +48,7 @@ from ..world import WorldSettings
 from .evaluate import HAND, EvalRunConfig, effective_sim_config, split
 from .gradient import GradientRunConfig
 from .psdp import MLPPolicyConfig, SVMPolicyConfig, TrainConfig, ValueKRRPolicyConfig, ValueMLPPolicyConfig
+from .replay import ReplayConfig
 from .sim import ActionConfig, ControllerConfig, FilterConfig, NoiseConfig, SensorConfig, WorldConfig
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -172,6 +176,25 @@ def simulator(
             update=filter.update,
             backend=filter.backend,
         )
+
+
+def replay_filter(cfg: ReplayConfig) -> tuple[EKFSLAM, HeadingBias | None, float]:
+    """The filter ``train/replay.py`` replays a log with: the EKF of the dataset's motion and sensor noise
+    and the gate, the heading-bias state (``None``: off) and the initialising reading's noise scale; a bad
+    value is a :class:`ConfigError` naming its key."""
+    motion = motion_model(cfg.dataset.motion, prefix="dataset.motion")
+    sensor = range_sensor(cfg.dataset.sensor, prefix="dataset.sensor")
+    with keys("", {"gate_prob": "gate_prob"}):
+        ekf = EKFSLAM(motion, sensor, gate_prob=cfg.gate_prob)
+    bias, hb, init_scale = None, cfg.dataset.heading_bias, cfg.dataset.init_noise_scale
+    if hb.initial_std is not None:  # HeadingBias names the key (heading_bias.*) and value when refused
+        try:
+            bias = HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
+        except ValueError as e:
+            raise ConfigError(f"dataset.{e}") from None
+    if not (math.isfinite(init_scale) and init_scale > 0):
+        raise ConfigError(f"dataset.init_noise_scale: must be finite and > 0, got {init_scale}")
+    return ekf, bias, init_scale
 
 
 def pose_cov(cfg: FilterConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
