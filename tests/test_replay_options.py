@@ -50,8 +50,8 @@ def biased_log(seed: int, *, bias: float, T: int = 600, L: int = 12) -> SlamLog:
     )
 
 
-def ekf() -> EKFSLAM:
-    return EKFSLAM(MotionModel(**MOTION), RangeBearingSensor(**SENSOR))
+def ekf(error: str = "additive") -> EKFSLAM:
+    return EKFSLAM(MotionModel(**MOTION), RangeBearingSensor(**SENSOR), error=error)
 
 
 def test_bias_predict_is_the_dense_linear_map() -> None:
@@ -88,13 +88,15 @@ def test_defaults_and_a_vanishing_bias_leave_the_replay_as_it_is() -> None:
     assert tiny.heading_bias.shape == (log.num_steps + 1, 2)
 
 
+@pytest.mark.parametrize("error", ["additive", "invariant"])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_bias_state_recovers_a_heading_drift(seed: int) -> None:
+def test_bias_state_recovers_a_heading_drift(seed: int, error: str) -> None:
+    """With either filter error (the invariant one leaves the bias slot out of its transport)."""
     bias = 0.01  # [rad/s]: 0.6 rad over the log, far above the heading noise per step
     log = biased_log(seed, bias=bias)
     with torch.inference_mode():
-        plain = replay_metrics(log, replay(log, ekf()))
-        res = replay(log, ekf(), heading_bias=HeadingBias(initial_std=0.02, walk=1e-4))
+        plain = replay_metrics(log, replay(log, ekf(error)))
+        res = replay(log, ekf(error), heading_bias=HeadingBias(initial_std=0.02, walk=1e-4))
         with_bias = replay_metrics(log, res)
     b, std = res.heading_bias[-1].tolist()
     assert abs(b - bias) < max(3 * std, 1e-3), (b, std)
@@ -176,13 +178,15 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
         "dataset.heading_bias.initial_std=0.02",
         "dataset.heading_bias.walk=0.0001",
         "dataset.init_noise_scale=1.5",
+        "dataset.error=invariant",
     ]
     proc = _run(*args, *opts, f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["heading_bias"] == {"initial_std": 0.02, "walk": 0.0001} and m["init_noise_scale"] == 1.5
+    assert m["error"] == "invariant"
     with torch.inference_mode():
-        ref = replay(log, ekf(), heading_bias=HeadingBias(0.02, 1e-4), init_noise_scale=1.5)
+        ref = replay(log, ekf("invariant"), heading_bias=HeadingBias(0.02, 1e-4), init_noise_scale=1.5)
     assert m["pose_rmse_m"] == pytest.approx(replay_metrics(log, ref)["pose_rmse_m"], rel=1e-9)
     assert m["heading_bias_final"] == pytest.approx(float(ref.heading_bias[-1, 0]), rel=1e-9)
     est = np.load(out / "estimate.npz")
@@ -195,3 +199,7 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
         lines[0].startswith("error: dataset.heading_bias.initial_std: must be finite and > 0")
         and "-0.5" in lines[0]
     )
+    proc = _run(*args, "dataset.error=lie", f"hydra.run.dir={tmp_path / 'bad_error'}")
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        "error: dataset.error: must be one of 'additive', 'invariant', got 'lie'"
+    ], proc.stderr

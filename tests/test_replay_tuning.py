@@ -72,7 +72,8 @@ def _one_replay(log, c: dict):
     )
     sensor = RangeBearingSensor(c["sensor.sigma_range"], c["sensor.sigma_bearing"])
     bias = HeadingBias(c["heading_bias.initial_std"], c["heading_bias.walk"]) if c["heading_bias"] else None
-    ekf = EKFSLAM(motion, sensor, gate_prob=c["gate_prob"], backend="torch")
+    error = c.get("error", "additive")
+    ekf = EKFSLAM(motion, sensor, gate_prob=c["gate_prob"], backend="torch", error=error)
     return replay(log, ekf, heading_bias=bias, init_noise_scale=c["init_noise_scale"])
 
 
@@ -122,6 +123,62 @@ def test_batches_are_grouped_by_update_order() -> None:
             ref = replay_metrics(log, _one_replay(log, c))
         assert scores[n, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12, abs=1e-12)
         assert scores[n, 0, 1] == pytest.approx(ref["landmark_rmse_m"], rel=1e-12, abs=1e-12)
+
+
+def test_batches_are_grouped_by_filter_error() -> None:
+    """Amendment 4: a batch shares the filter's error; candidates of both are scored as each alone."""
+    log = biased_log(5, bias=0.005, T=120)
+    cands = sample_candidates(4, seed=6)
+    for c, e in zip(cands, ("invariant", "additive", "invariant", "additive")):
+        c["error"] = e
+    with pytest.raises(ValueError, match=r"error: a batch's candidates must share the filter's error"):
+        batch_filter(cands)
+    scores = score_candidates(cands, lambda i, period: log, 1)
+    for n, c in enumerate(cands):
+        with torch.inference_mode():
+            ref = replay_metrics(log, _one_replay(log, c))
+        assert scores[n, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12, abs=1e-12)
+        assert scores[n, 0, 2] == pytest.approx(ref["pose_nees_mean"], rel=1e-12, abs=1e-12)
+    with torch.inference_mode():  # the error matters: the same settings, the other error
+        other = replay_metrics(log, _one_replay(log, {**cands[0], "error": "additive"}))
+    assert other["pose_nees_mean"] != pytest.approx(scores[0, 0, 2], rel=1e-6)
+
+
+def _result(choices: list[list[list[float]]], tag: str) -> dict:
+    """A results.json of train/replay_lolo.py on two logs: per fold (held out 0, 1, all) the choice's
+    scores ``(logs, 4)``."""
+    logs = [{"path": "/d6", "robot": "Robot1"}, {"path": "/d7", "robot": "Robot1"}]
+    folds = [
+        {"held_out": h, "candidate": {"error": tag, "n": f}, "scores": [[*s, 3.0, 0.1] for s in sc]}
+        for f, (h, sc) in enumerate(zip((0, 1, None), choices))
+    ]
+    keep = (
+        "defaults",
+        "defaults_odometry",
+        "defaults_config",
+        "defaults_digits",
+        "defaults_scores",
+        "check_scores",
+    )
+    return {"logs": logs, "metrics": ["a"], "folds": folds, "num_candidates": 10, **{k: tag for k in keep}}
+
+
+def test_merge_takes_each_fold_from_the_run_that_did_best_on_its_training_logs() -> None:
+    from train.replay_lolo import merge_runs
+
+    a = _result([[[0.9, 0.1], [0.3, 0.3]], [[0.2, 0.2], [0.1, 0.1]], [[0.4, 0.2], [0.3, 0.3]]], "additive")
+    b = _result([[[0.1, 0.1], [0.4, 0.2]], [[0.3, 0.3], [0.9, 0.9]], [[0.3, 0.3], [0.3, 0.3]]], "invariant")
+    m = merge_runs([a, b], ["a.json", "b.json"])
+    # fold 0 trains on log 1: a 0.3 < b 0.4 (b's better held-out score does not count); fold 1 on log 0:
+    # b 0.3 > a 0.2; fold "all" (both logs): worst log a 0.4, b 0.3
+    assert [f["source"] for f in m["folds"]] == ["a.json", "a.json", "b.json"]
+    assert m["defaults"] == "invariant" and m["check_scores"] == "invariant" and m["num_candidates"] == 20
+    tie = _result([[[0.1, 0.1], [0.3, 0.3]], [[0.2, 0.1], [0.2, 0.2]], [[0.4, 0.1], [0.2, 0.2]]], "tie")
+    assert merge_runs([a, tie], ["a", "t"])["folds"][0]["source"] == "a"  # a tie: the earlier run
+    assert merge_runs([a, tie], ["a", "t"])["folds"][2]["source"] == "t"  # same worst log 0.4, better mean
+    other = {**b, "logs": [*b["logs"][:1], {"path": "/d8", "robot": "Robot1"}]}
+    with pytest.raises(ValueError, match="merge: b.json was run on other logs than a.json"):
+        merge_runs([a, other], ["a.json", "b.json"])
 
 
 def test_score_candidates_groups_by_loading_settings() -> None:
@@ -239,7 +296,7 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "stage1=2", "neighbours=1",
-         "check=1", "workers=1", f"hydra.run.dir={out}"],
+         "check=1", "workers=1", "error=invariant", f"hydra.run.dir={out}"],
         cwd=REPO, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -269,3 +326,14 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     on = top["dataset.heading_bias.initial_std"] is not None
     assert (cfg.dataset.heading_bias.initial_std is not None) == d["heading_bias"] == on
     assert list(cfg.dataset.odometry_scale) == res["defaults_odometry"]["odometry_scale"]
+    assert cfg.dataset.error == "invariant" and "| `error` | invariant | invariant | invariant |" in md
+    # merge: a run merged with itself is that run (every tie goes to the first), without replaying
+    merged = tmp_path / "merged"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"merge=[{out}/results.json,{out}/results.json]",
+         f"hydra.run.dir={merged}"],
+        cwd=REPO, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (merged / "lolo.md").read_text() == md and not (merged / "scores.npz").exists()
+    assert json.loads((merged / "results.json").read_text())["merged_from"] == [str(out / "results.json")] * 2

@@ -69,6 +69,33 @@ every step of the filter guarantees, a symmetric covariance. Where it applies:
   (heading-row multiples into the x, y rows, mirrored pose columns, the new pose block) compiled
   (kernel ``predict_cov``).
 
+Invariant error (``error="invariant"``)
+---------------------------------------
+The filter above is the standard EKF: its error is additive, ``e = mu - x``, and its Jacobians are
+evaluated at the current estimate, which makes EKF-SLAM gain spurious information about the global
+heading, which nothing observes (Huang, Mourikis & Roumeliotis, "Analysis and improvement of the
+consistency of extended Kalman filter based SLAM", ICRA 2008): the filter becomes over-confident.
+``error="invariant"`` keeps the covariance of the *right-invariant* error instead (Barrau & Bonnabel, "An
+EKF-SLAM algorithm with consistency properties", arXiv:1510.06263, 2015): the state read as an element of
+``SE_{1+L}(2)``, ``eta = chi_hat chi^{-1}``, whose linearisation ``xi`` is, with ``J = [[0, -1], [1, 0]]``
+and every world-frame position ``p`` (the robot's and each landmark's)::
+
+    xi_theta = e_theta,     xi_p = e_p - e_theta J p_hat,     i.e.  xi = T(mu) e
+
+In ``xi`` the unobservable directions (a global translation or rotation) are constant, whatever the
+estimate, so no linearisation point can make them observable. The prediction and the initialisation above
+are already that filter written in ``e`` (``G``'s heading column is ``J (p_{k|k-1} - p_{k-1|k-1})``: the
+identity in ``xi``). What differs is the update: where the invariant filter keeps ``xi``'s covariance as the
+mean moves by ``delta = K nu``, the covariance in ``e`` at the new mean is transported::
+
+    Sigma' <- M Sigma' M^T,   M = T(mu + delta)^{-1} T(mu) = I + w e_theta^T,   w_p = J delta_p
+
+(``w`` is zero at the heading and at slots that are not positions). ``M Sigma M^T = Sigma + w s^T + s w^T +
+Sigma_theta,theta w w^T`` with ``s = Sigma e_theta`` (O(d^2), exactly symmetric). The mean is corrected
+additively, the exponential map's first order. Only the torch code implements it (the compiled loops are
+not used); with ``update="joint"`` the transport follows the stacked update. ``update(positions=...)``
+names the slots that hold positions (the replay's heading-bias slot does not).
+
 Optional innovation gating: a measurement whose NIS ``nu^T S^-1 nu`` exceeds the chi-square(2) quantile
 ``-2 ln(1 - gate_prob)`` is rejected (reported in :class:`UpdateInfo`).
 
@@ -119,6 +146,7 @@ from .sensor import RangeBearingSensor
 from .types import LANDMARK_DIM, POSE_DIM, Belief, Control, Landmarks, Measurement, Pose, landmark_index
 
 UPDATE_MODES = ("sequential", "joint")
+ERRORS = ("additive", "invariant")
 BACKENDS = ("auto", "torch", "cpp")
 _fallback_warned = False  # "auto" warns once per process when the compiled update cannot be built
 
@@ -209,6 +237,8 @@ class EKFSLAM(nn.Module):
             (compiled when it can be built, one warning and torch otherwise). Either compiled choice
             runs torch where the compiled loops do not apply (module docstring); ``TORCHSLAM_NO_EXT=1``
             forces torch.
+        error: ``"additive"`` (the standard EKF) or ``"invariant"`` (the covariance of the right-invariant
+            error, transported at each correction: module docstring; torch code only).
 
     Example:
         >>> import torch
@@ -230,8 +260,11 @@ class EKFSLAM(nn.Module):
         joseph: str = "expanded",
         update: str = "sequential",
         backend: str = "auto",
+        error: str = "additive",
     ) -> None:
         super().__init__()
+        if error not in ERRORS:
+            raise ValueError(f"error: must be one of {', '.join(map(repr, ERRORS))}, got {error!r}")
         if joseph not in ("expanded", "full"):
             raise ValueError(f"joseph: must be 'expanded' or 'full', got {joseph!r}")
         if update not in UPDATE_MODES:
@@ -246,6 +279,7 @@ class EKFSLAM(nn.Module):
                 "use backend='auto' or 'torch'"
             )
         self.backend = backend
+        self.error = error
         self.motion = motion
         self.sensor = sensor
         self.joseph = joseph
@@ -299,7 +333,13 @@ class EKFSLAM(nn.Module):
 
     # 2. update ----------------------------------------------------------------------------------------
     def update(
-        self, belief: Belief, z: Measurement, visible: Tensor, *, overwrite: bool = False
+        self,
+        belief: Belief,
+        z: Measurement,
+        visible: Tensor,
+        *,
+        overwrite: bool = False,
+        positions: Tensor | None = None,
     ) -> tuple[Belief, UpdateInfo]:
         """Measurement step ``belief_{k|k-1} -> belief_{k|k}`` with known data association.
 
@@ -310,16 +350,41 @@ class EKFSLAM(nn.Module):
             visible: ``(B, L)`` bool, which slots were observed at this step.
             overwrite: the caller hands ``belief``'s tensors over (e.g. fresh from :meth:`predict`), so
                 they are updated in place instead of copied first.
+            positions: optional ``(L,)`` bool, the slots that hold world-frame positions (default: all);
+                with ``error="invariant"`` only they move with the heading (module docstring).
 
         Returns:
             The posterior belief and :class:`UpdateInfo`.
         """
+        L = belief.initialized.shape[1]
+        if positions is not None and positions.shape != (L,):
+            raise ValueError(f"positions: must have shape ({L},), got {tuple(positions.shape)}")
         if self.update_mode == "joint":
-            return self._update_joint(belief, z, visible, overwrite)
-        return self._update_sequential(belief, z, visible, overwrite)
+            return self._update_joint(belief, z, visible, overwrite, positions)
+        return self._update_sequential(belief, z, visible, overwrite, positions)
+
+    def _transport(self, cov: Tensor, delta: Tensor, positions: Tensor | None) -> Tensor:
+        """``error="invariant"``: ``M cov M^T`` for a correction ``delta (b, d)`` of the mean (module
+        docstring), ``cov (b, d, d)``; ``cov`` itself for the additive error."""
+        if self.error != "invariant":
+            return cov
+        b = delta.shape[0]
+        xy = delta[:, POSE_DIM:].reshape(b, -1, LANDMARK_DIM)
+        if positions is not None:
+            xy = xy * positions[:, None].to(delta.dtype)
+        w = torch.cat(
+            (
+                torch.stack((-delta[:, 1], delta[:, 0], torch.zeros_like(delta[:, 0])), -1),  # J delta_p, 0
+                torch.stack((-xy[..., 1], xy[..., 0]), -1).reshape(b, -1),  # J delta_l
+            ),
+            dim=1,
+        )
+        s = cov[:, :, 2]  # (b, d) = Sigma e_theta
+        ws = w[:, :, None] * s[:, None, :]
+        return cov + ws + ws.mT + cov[:, 2, 2, None, None] * (w[:, :, None] * w[:, None, :])
 
     def _update_sequential(
-        self, belief: Belief, z: Measurement, visible: Tensor, overwrite: bool
+        self, belief: Belief, z: Measurement, visible: Tensor, overwrite: bool, positions: Tensor | None
     ) -> tuple[Belief, UpdateInfo]:
         """``update="sequential"``: one visible landmark at a time, in slot order (the reference)."""
         mean, cov, init = belief
@@ -351,7 +416,9 @@ class EKFSLAM(nn.Module):
             nu_j, nis_j, upd_j, g_j = mean.new_zeros(B, 2), zeros_f, zeros_b, zeros_b
             if upd_idx.numel():
                 # 2a. fuse landmarks already in the map
-                m_sub, c_sub, nu, nis, upd, g = self._fuse(mean[upd_idx], cov[upd_idx], i, z[upd_idx, j], R)
+                m_sub, c_sub, nu, nis, upd, g = self._fuse(
+                    mean[upd_idx], cov[upd_idx], i, z[upd_idx, j], R, positions
+                )
                 mean[upd_idx] = m_sub
                 cov[upd_idx] = c_sub
                 nu_j = nu_j.index_put((upd_idx,), nu)
@@ -397,6 +464,8 @@ class EKFSLAM(nn.Module):
         call's further tensors (same dtype; none may require grad)."""
         if self.backend == "torch" or self.update_mode != "sequential" or self.joseph != "expanded":
             return None
+        if self.error != "additive":  # the compiled loops implement the additive error only
+            return None
         if csrc.disabled():
             return None
         if mean.device.type != "cpu" or mean.dtype not in (torch.float32, torch.float64):
@@ -435,7 +504,7 @@ class EKFSLAM(nn.Module):
         return Belief(mean, cov, new_init), info
 
     def _update_joint(
-        self, belief: Belief, z: Measurement, visible: Tensor, overwrite: bool
+        self, belief: Belief, z: Measurement, visible: Tensor, overwrite: bool, positions: Tensor | None
     ) -> tuple[Belief, UpdateInfo]:
         """``update="joint"``: one stacked update of every visible, initialised landmark (module docstring).
 
@@ -532,6 +601,11 @@ class EKFSLAM(nn.Module):
                     cov.copy_(P)
                 else:
                     cov.index_copy_(0, rows, P)
+            if self.error == "invariant":  # the transport of the stacked correction
+                if rows is None:
+                    cov = self._transport(cov, dmean, positions)
+                else:
+                    cov.index_copy_(0, rows, self._transport(cov[rows], dmean, positions))
             mean = mean + dmean if rows is None else mean.index_add(0, rows, dmean)
             # 7. diagnostics back into (B, L) slot layout
             bidx = (
@@ -558,13 +632,13 @@ class EKFSLAM(nn.Module):
         return Belief(mean, cov, new_init), info
 
     def _fuse(
-        self, mean: Tensor, cov: Tensor, i: int, zj: Tensor, R: Tensor
+        self, mean: Tensor, cov: Tensor, i: int, zj: Tensor, R: Tensor, positions: Tensor | None = None
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
         """Fuse the measurement of the landmark at state index ``i`` for filters that all observed it.
 
         Args:
             mean: ``(b, d)``, cov: ``(b, d, d)``, zj: ``(b, 2)``, R: ``(2, 2)`` (:meth:`_noise_at`: the
-                proportional model scales it at the predicted range).
+                proportional model scales it at the predicted range); positions: see :meth:`update`.
 
         Returns:
             mean, cov, innovation ``(b, 2)`` and NIS ``(b,)`` (zero where gated), fused ``(b,)``,
@@ -585,7 +659,8 @@ class EKFSLAM(nn.Module):
         g = nis > self.gate_threshold
         w = (~g).to(mean.dtype)
         K = (U @ S_inv) * w[:, None, None]  # (b, d, 2), zero where gated
-        mean = mean + (K @ nu[..., None])[..., 0]
+        delta = (K @ nu[..., None])[..., 0]
+        mean = mean + delta
         if self.joseph == "expanded":
             # Sigma - K U^T - U K^T + K S K^T  ==  Sigma + K (K S - U)^T - U K^T   (two fused bmm-adds)
             cov = torch.baddbmm(cov, K, (K @ S - U).mT)
@@ -596,7 +671,8 @@ class EKFSLAM(nn.Module):
             H = torch.cat((Hx, H[:, :, POSE_DIM:i], Hm, H[:, :, i + LANDMARK_DIM :]), dim=2)
             A = torch.eye(d, dtype=cov.dtype, device=cov.device) - K @ H
             cov = A @ cov @ A.mT + K @ R @ K.mT
-        return mean, symmetrize(cov), nu * w[:, None], nis * w, ~g, g
+        cov = self._transport(symmetrize(cov), delta, positions)
+        return mean, cov, nu * w[:, None], nis * w, ~g, g
 
     def _sighting(
         self, pose: Tensor, pose_rows: Tensor, zj: Tensor, R: Tensor

@@ -217,7 +217,9 @@ def _init_filter(ekf: EKFSLAM, scale: float | Tensor) -> EKFSLAM:
         min_range=s.min_range,
         noise_model=s.noise_model,
     )
-    init = EKFSLAM(ekf.motion, sensor, joseph=ekf.joseph, update=ekf.update_mode, backend=ekf.backend)
+    init = EKFSLAM(
+        ekf.motion, sensor, joseph=ekf.joseph, update=ekf.update_mode, backend=ekf.backend, error=ekf.error
+    )
     init.gate_prob, init.gate_threshold = ekf.gate_prob, ekf.gate_threshold
     return init
 
@@ -326,6 +328,8 @@ def replay_batch(
     else:
         init_ekf = _init_filter(ekf, torch.tensor(scales, dtype=torch.float64))
     Ls = L + int(aug)  # slots the filter carries
+    # the bias slot is not a position: the invariant error's transport leaves it alone (torchslam.ekf)
+    positions = torch.arange(Ls, device=device) < L if aug else None
     nis = torch.full((M, B), math.nan, **kw)
     status = torch.full((M, B), -1, dtype=torch.int64, device=device)
     poses, covs, dead = [], [], [pose0]
@@ -343,12 +347,12 @@ def replay_batch(
         for z, visible, which in rounds.get(k, ()):
             z, visible = z.expand(B, Ls, 2), visible.expand(B, Ls)
             if init_ekf is None:
-                belief, info = ekf.update(belief, z, visible)
+                belief, info = ekf.update(belief, z, visible, positions=positions)
                 initialized, gated = info.initialized, info.gated
             else:  # new landmarks first (inflated noise), then the others
                 new = visible & ~belief.initialized
-                belief, first = init_ekf.update(belief, z, new)
-                belief, info = ekf.update(belief, z, visible & ~new)
+                belief, first = init_ekf.update(belief, z, new, positions=positions)
+                belief, info = ekf.update(belief, z, visible & ~new, positions=positions)
                 initialized, gated = first.initialized, info.gated
             slots = np.flatnonzero(which >= 0)
             idx = torch.as_tensor(which[slots], device=device)

@@ -102,7 +102,8 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[st
     keyword arguments of :func:`torchslam.replay.replay_batch`.
 
     Filter ``b`` has candidate ``b``'s motion and sensor noise and gate (the torch backend: the compiled
-    kernels take one noise value); the keywords give it control scales ``odometry_scale_trans``,
+    kernels take one noise value) and the candidates' ``error`` (the same for all; ``"additive"`` where
+    absent); the keywords give it control scales ``odometry_scale_trans``,
     ``odometry_scale_theta`` where the candidate has them (1 otherwise), its heading-bias state (where
     ``heading_bias`` is true) and ``init_noise_scale`` (1 where absent). The loading settings
     (:data:`LOADING`) must be the same for all, and ``init_noise_scale`` all 1 or none
@@ -121,7 +122,10 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[st
         *(col(f"motion.{k}") for k in ("sigma_trans", "sigma_theta", "floor_trans", "floor_theta"))
     )
     sensor = BatchRangeBearingSensor(col("sensor.sigma_range"), col("sensor.sigma_bearing"))
-    ekf = EKFSLAM(motion, sensor, backend="torch")
+    errors = {c.get("error", "additive") for c in candidates}
+    if len(errors) != 1:
+        raise ValueError(f"error: a batch's candidates must share the filter's error, got {sorted(errors)}")
+    ekf = EKFSLAM(motion, sensor, backend="torch", error=errors.pop())
     # per-filter chi-square(2) threshold -2 ln(1 - p) (inf: no gate), as EKFSLAM computes it for one value
     ekf.gate_threshold = torch.tensor(
         [math.inf if c["gate_prob"] is None else -2.0 * math.log(1.0 - c["gate_prob"]) for c in candidates],
@@ -230,8 +234,13 @@ def score_candidates(
     out = np.full((len(candidates), num_logs, len(METRICS)), np.nan)
     groups: dict[tuple, list[int]] = {}
     for n, c in enumerate(candidates):
-        # one batch per loading settings and update order (init_noise_scale 1 or not: torchslam.replay)
-        key = (*(c[k] for k in LOADING), float(c.get("init_noise_scale", 1.0)) == 1.0)
+        # one batch per loading settings, update order (init_noise_scale 1 or not: torchslam.replay) and
+        # filter error (amendment 4)
+        key = (
+            *(c[k] for k in LOADING),
+            float(c.get("init_noise_scale", 1.0)) == 1.0,
+            c.get("error", "additive"),
+        )
         groups.setdefault(key, []).append(n)
     tasks = [
         (key, i, members[start : start + chunk])

@@ -2,10 +2,14 @@
 
     python train/replay_lolo.py                                   # the five shared logs (conf/replay_lolo.yaml)
     python train/replay_lolo.py stage1=64 neighbours=8            # a quick look
+    python train/replay_lolo.py error=invariant                   # every candidate with the invariant error
+    python train/replay_lolo.py merge=[<run>/results.json,<run>/results.json]   # choose among finished runs
 
 Reads top to bottom: config -> the logs -> for every fold the odometry model fitted on its training logs
 (torchslam.datasets.mrclam_odometry) and stage 1 and 2 of the noise search (torchslam.replay_tuning) ->
-the defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. Writes to the Hydra
+the defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. With ``merge``
+it replays nothing: each fold takes the choice of the run whose choice did best on that fold's training
+logs (:func:`merge_runs`), so that runs over different parts of a search space are one search. Writes to the Hydra
 run directory (``logs/replay_lolo/<date>_<time>``): ``results.json`` (every fold's odometry model, choice
 and scores, the defaults), ``scores.npz`` (every candidate on every log, per fold: ``(folds, N, K, M)``)
 and ``lolo.md`` (the tables of docs/replay.md, and the defaults as ``train/replay.py`` overrides: the
@@ -33,6 +37,7 @@ from torchslam.config import build
 from torchslam.config.replay import ReplayLoloConfig, register
 from torchslam.datasets import SlamLog, load_mrclam
 from torchslam.datasets.mrclam_odometry import OdometryFit, fit_odometry_model
+from torchslam.ekf import ERRORS
 from torchslam.replay_tuning import (
     METRICS,
     SEARCH_SPACE,
@@ -42,6 +47,7 @@ from torchslam.replay_tuning import (
     round_candidate,
     sample_candidates,
     score_candidates,
+    select,
 )
 
 log = logging.getLogger(__name__)
@@ -90,6 +96,7 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
         vals = [o[key] if idx is None else o[key][idx] for o in odo]
         out.append(f"| `{label}` | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
     chosen = [f["candidate"] for f in res["folds"]] + [res["defaults"]]
+    out.append("| `error` | " + " | ".join(c.get("error", "additive") for c in chosen) + " |")
     for key in SEARCH_SPACE:
         out.append(f"| `{key}` | " + " | ".join(_fmt(_shown(c, key)) for c in chosen) + " |")
     out += ["", "The defaults on every log:", ""]
@@ -131,6 +138,8 @@ def _override(v: Any) -> str:
     return (
         "null"
         if v is None
+        else v
+        if isinstance(v, str)
         else "[" + ",".join(f"{x:g}" for x in v) + "]"
         if isinstance(v, list)
         else f"{v:g}"
@@ -149,8 +158,47 @@ def replay_config(candidate: dict[str, Any], odometry: dict[str, Any]) -> dict[s
     cfg["dataset.heading_bias.initial_std"] = candidate["heading_bias.initial_std"] if on else None
     cfg["dataset.heading_bias.walk"] = candidate["heading_bias.walk"] if on else 0.0
     cfg["dataset.init_noise_scale"] = candidate.get("init_noise_scale", 1.0)
+    cfg["dataset.error"] = candidate.get("error", "additive")
     cfg["gate_prob"] = candidate["gate_prob"]
     return cfg
+
+
+def merge_runs(runs: list[dict[str, Any]], sources: list[str]) -> dict[str, Any]:
+    """One search from several finished ones over disjoint parts of a space (amendment 4: the additive and
+    the invariant error), by the selection rule applied to the runs' choices: for each fold the choice
+    with the smallest objective on that fold's training logs, ties broken by the smaller mean score over
+    them and then by the earlier run; the defaults and their checks are those of the run chosen for the
+    fold "all". ``runs``: :func:`run`'s results (``results.json``), same logs and folds; ``sources``:
+    their names, recorded as ``source`` in each fold."""
+    logs = [(r["path"], r["robot"]) for r in runs[0]["logs"]]
+    for name, r in zip(sources, runs):
+        if [(x["path"], x["robot"]) for x in r["logs"]] != logs:
+            raise ValueError(f"merge: {name} was run on other logs than {sources[0]}")
+        if [f["held_out"] for f in r["folds"]] != [f["held_out"] for f in runs[0]["folds"]]:
+            raise ValueError(f"merge: {name} has other folds than {sources[0]}")
+    folds, picks = [], []
+    for f, held in enumerate(f["held_out"] for f in runs[0]["folds"]):
+        train = [i for i in range(len(logs)) if i != held]
+        n = select(np.array([r["folds"][f]["scores"] for r in runs], dtype=float), train)
+        picks.append(n)
+        folds.append({**runs[n]["folds"][f], "source": sources[n]})
+    best = runs[picks[-1]]
+    keep = (
+        "defaults",
+        "defaults_odometry",
+        "defaults_config",
+        "defaults_digits",
+        "defaults_scores",
+        "check_scores",
+    )
+    return {
+        "logs": runs[0]["logs"],
+        "metrics": runs[0]["metrics"],
+        "merged_from": list(sources),
+        "folds": folds,
+        **{k: best[k] for k in keep},
+        "num_candidates": sum(r["num_candidates"] for r in runs),
+    }
 
 
 def _rounded_odometry(fit: OdometryFit, digits: int = 3) -> dict[str, Any]:
@@ -194,7 +242,7 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
     for i in range(K):  # refuse a malformed log before the search starts
         load(i, SEARCH_SPACE["max_period"][1][0], ())
     lolo = leave_one_log_out(
-        sample_candidates(c.stage1, c.seed),
+        [{**cand, "error": c.error} for cand in sample_candidates(c.stage1, c.seed)],
         loader,
         K,
         neighbours=c.neighbours,
@@ -256,9 +304,22 @@ def main(cfg: DictConfig) -> None:
     with build.one_line_errors(out_dir):
         c: ReplayLoloConfig = OmegaConf.to_object(cfg)
         build.num_threads(c.num_threads)
-        res = run(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))
+        if c.merge:
+            sources = [str(Path(to_absolute_path(p)).resolve()) for p in c.merge]
+            runs = []
+            for p in sources:
+                if not Path(p).is_file():
+                    raise build.ConfigError(f"merge: no such results.json: {p}")
+                runs.append(json.loads(Path(p).read_text()))
+            with build.keys("", {"merge": "merge"}):
+                res = merge_runs(runs, sources)
+        else:
+            if c.error not in ERRORS:
+                raise build.ConfigError(f"error: expected one of {', '.join(ERRORS)}, got {c.error!r}")
+            res = run(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))
     names = [log_name(r["path"], r["robot"]) for r in res["logs"]]
-    np.savez(out_dir / "scores.npz", scores=res.pop("scores"), metrics=np.array(METRICS))
+    if "scores" in res:
+        np.savez(out_dir / "scores.npz", scores=res.pop("scores"), metrics=np.array(METRICS))
     res["wall_time_s"] = time.perf_counter() - t0
     (out_dir / "results.json").write_text(json.dumps(res, indent=2) + "\n")
     md = tables(res, names)

@@ -29,4 +29,5 @@ sensor:  # searched by leave-one-log-out; range ~2.8-7.3x the robust residual st
 heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random walk (searched, run 5)
   initial_std: 0.000363  # [rad/s] prior std; null: no bias state
   walk: 2.81e-06  # [rad/s per sqrt(s)]
+error: additive  # the filter's error: additive (the standard EKF) or invariant (torchslam/ekf.py; amendment 4)
 init_noise_scale: 5.07  # reading noise std x this when the reading initialises a landmark (searched, run 5)

@@ -65,6 +65,7 @@ class DatasetConfig:
     sensor: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
     heading_bias: HeadingBiasConfig = field(default_factory=HeadingBiasConfig)
     init_noise_scale: float = 1.0  # factor on the reading noise std when a reading initialises a landmark
+    error: str = "additive"  # the filter's error: "additive" (standard EKF) or "invariant" (torchslam.ekf)
 
 
 @dataclass
@@ -136,6 +137,10 @@ class ReplayLoloConfig:
     initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
     unknown_barcode: str = "skip"
     num_threads: int = 1
+    error: str = "additive"  # the filter's error for every candidate (amendment 4): additive or invariant
+    merge: list[str] = field(
+        default_factory=list
+    )  # earlier runs' results.json: choose among them, no replays
 
 
 def register() -> None:
