@@ -73,3 +73,23 @@ def test_metrics_report_the_error_left_after_aligning_the_map() -> None:
     # the filter's replay carries them too, and aligning never raises the landmark RMSE
     res = replay_metrics(log, replay(log, sim_ekf()))
     assert res["landmark_rmse_aligned_m"] <= res["landmark_rmse_m"] and abs(res["map_rotation_rad"]) < 0.1
+
+
+def test_a_diverged_estimate_has_undefined_nees_and_no_alignment() -> None:
+    """A filter that diverged (non-finite poses or covariances) gets NaN NEES and RMSE, which the
+    leave-one-log-out search counts as infinitely bad, instead of stopping the search."""
+    log = simulate_log(4, T=60)
+    poses = log.true_poses.copy()
+    covs = np.broadcast_to(1e-4 * np.eye(3), (log.num_steps + 1, 3, 3)).copy()
+    ok = trajectory_metrics(log, poses=poses, pose_covs=covs, landmarks=log.true_landmarks,
+                            seen=np.ones(log.num_landmarks, dtype=bool))  # fmt: skip
+    assert ok["pose_nees_mean"] == 0.0 and ok["map_rotation_rad"] == pytest.approx(0.0, abs=1e-12)
+    poses[30:], covs[30:] = np.nan, np.inf
+    lms = log.true_landmarks.copy()
+    lms[2] = np.nan
+    m = trajectory_metrics(log, poses=poses, pose_covs=covs, landmarks=lms,
+                           seen=np.ones(log.num_landmarks, dtype=bool))  # fmt: skip
+    assert (
+        math.isnan(m["pose_nees_mean"]) and math.isnan(m["pose_rmse_m"]) and math.isnan(m["landmark_rmse_m"])
+    )
+    assert "map_rotation_rad" not in m

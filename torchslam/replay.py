@@ -448,6 +448,17 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
     return out
 
 
+def _mean_nees(err: Tensor, cov: Tensor) -> float:
+    """The mean pose NEES, NaN for a diverged estimate (a non-finite error or covariance, or one whose
+    pseudo-inverse does not converge): undefined, which the leave-one-log-out search counts as bad."""
+    if not (torch.isfinite(err).all() and torch.isfinite(cov).all()):
+        return math.nan
+    try:
+        return float(nees(err, cov).mean())
+    except torch.linalg.LinAlgError:
+        return math.nan
+
+
 def trajectory_metrics(
     log: SlamLog,
     *,
@@ -493,7 +504,7 @@ def trajectory_metrics(
             est = torch.as_tensor(np.asarray(poses)[ok], dtype=torch.float64)
             err = pose_errors(torch.as_tensor(truth[ok], dtype=torch.float64), est)
             cov = torch.as_tensor(np.asarray(pose_covs)[ok], dtype=torch.float64)
-            out["pose_nees_mean"] = float(nees(err, cov).mean())
+            out["pose_nees_mean"] = _mean_nees(err, cov)
     if log.has_landmark_truth:
         ok = np.asarray(seen, dtype=bool) & np.isfinite(log.true_landmarks).all(axis=1)
         errs = np.linalg.norm(np.asarray(landmarks) - log.true_landmarks, axis=1)
@@ -505,7 +516,8 @@ def trajectory_metrics(
             out["landmark_rmse_m"] = None
             out["landmark_max_error_m"] = None
         out["landmark_errors_m"] = {str(int(i)): float(e) for i, e, s in zip(log.landmark_ids, errs, ok) if s}
-        if ok.sum() >= 2:  # the error left after the rigid transform that best aligns the map to the truth
+        finite = np.isfinite(np.asarray(landmarks)[ok]).all() and np.isfinite(np.asarray(poses)).all()
+        if ok.sum() >= 2 and finite:  # the error left after the rigid transform that best aligns the map
             fit = align_points(np.asarray(landmarks)[ok], log.true_landmarks[ok])
             moved = fit.apply(np.asarray(landmarks)[ok]) - log.true_landmarks[ok]
             out["map_rotation_rad"] = fit.rotation
