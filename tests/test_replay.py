@@ -22,7 +22,7 @@ from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.config.replay import register
 from torchslam.datasets import SlamLog, save_npz_log
 from torchslam.datasets.tum import read_tum
-from torchslam.replay import FUSED, GATED, INITIALIZED, HeadingBias, replay, replay_metrics
+from torchslam.replay import FUSED, GATED, INITIALIZED, replay, replay_metrics
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
@@ -198,13 +198,15 @@ def conf():
 def test_configs_compose(conf) -> None:
     cfg = conf("replay")
     assert cfg.dataset.name == "mrclam" and cfg.dataset.path == "../shared/data/mrclam/dataset6"
-    assert cfg.gate_prob == 0.99999 and cfg.dtype == "float64"  # the leave-one-log-out choice (run 5)
-    assert cfg.dataset.heading_bias.initial_std == 0.000363 and cfg.dataset.init_noise_scale == 5.07
+    assert cfg.gate_prob == 0.999 and cfg.dtype == "float64"  # the leave-one-log-out choice (run 6)
+    assert cfg.dataset.heading_bias.initial_std == 0.01 and cfg.dataset.init_noise_scale == 2.2
+    assert cfg.dataset.error == "invariant"
     MotionModel(**OmegaConf.to_container(cfg.dataset.motion))
     RangeBearingSensor(**OmegaConf.to_container(cfg.dataset.sensor))
     cfg = conf("replay", overrides=["dataset=npz", "dataset.path=x.npz", "gate_prob=null"])
     assert cfg.dataset.name == "npz" and cfg.gate_prob is None
     assert cfg.dataset.heading_bias.initial_std is None and cfg.dataset.init_noise_scale == 1.0  # off
+    assert cfg.dataset.error == "additive"  # the schema's default
     with pytest.raises(ConfigCompositionException):
         conf("replay", overrides=["dataset.robott=Robot2"])  # typo: no such key
     with pytest.raises(ConfigCompositionException):
@@ -350,6 +352,7 @@ def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
     assert m["log"]["files"]["Robot1_Odometry.dat"]["duplicates_dropped"] == 0
     assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 0.45, m  # docs/replay.md: 0.355, 0.357
     assert m["dead_reckoning_pose_rmse_m"] > 1.5 * m["pose_rmse_m"], m
+    assert 2.0 < m["pose_nees_mean"] < 5.0, m
     assert m["replay_time_s"] < 60
     est = np.load(out / "estimate.npz")
     assert est["landmark_ids"].tolist() == list(range(6, 21)) and est["final_mean"].shape == (33,)
@@ -378,25 +381,21 @@ def replay_shared(dataset: str, robot: str) -> dict:
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
         cfg = compose("replay", overrides=[f"dataset.path={root}", f"dataset.robot={robot}"])
     c: ReplayConfig = OmegaConf.to_object(cfg)
-    motion = build.motion_model(c.dataset.motion, prefix="dataset.motion")
-    sensor = build.range_sensor(c.dataset.sensor, prefix="dataset.sensor")
     log = load_log(c)
-    hb, scale = c.dataset.heading_bias, c.dataset.init_noise_scale
-    bias = None if hb.initial_std is None else HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
-    ekf = EKFSLAM(motion, sensor, gate_prob=c.gate_prob)
+    ekf, bias, scale = build.replay_filter(c)  # what train/replay.py replays with
     with torch.inference_mode():
         return replay_metrics(log, replay(log, ekf, heading_bias=bias, init_noise_scale=scale))
 
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]
 SHARED_IDS = [" ".join(k) for k in SHARED_LOGS]
-# docs/replay.md, "The defaults on every log" (run 5): (pose RMSE, landmark RMSE) [m] with the defaults
+# docs/replay.md, "The defaults on every log" (run 6): (pose RMSE, landmark RMSE) [m] with the defaults
 DOCUMENTED = {
-    ("dataset6", "Robot1"): (0.355, 0.357),
-    ("dataset6", "Robot2"): (0.194, 0.174),
-    ("dataset6", "Robot4"): (0.375, 0.448),
-    ("dataset7", "Robot1"): (0.652, 0.869),
-    ("dataset7", "Robot3"): (0.193, 0.366),
+    ("dataset6", "Robot1"): (0.221, 0.234),
+    ("dataset6", "Robot2"): (0.333, 0.253),
+    ("dataset6", "Robot4"): (0.390, 0.387),
+    ("dataset7", "Robot1"): (0.344, 0.388),
+    ("dataset7", "Robot3"): (0.182, 0.247),
 }
 # the logs on which the defaults miss issue 14's targets (< 0.3 m each): strict xfails, so that a fix shows
 MISSED = "issue 14's target (pose and landmark RMSE < 0.3 m) is not met on this log (docs/replay.md)"
@@ -413,9 +412,10 @@ TARGET_PARAMS = [
 @pytest.mark.parametrize(("dataset", "robot"), SHARED_PARAMS, ids=SHARED_IDS)
 def test_shared_log_replays_as_documented(dataset: str, robot: str) -> None:
     """The shipped defaults on each shared log: all landmarks seen, pose and landmark RMSE as documented
-    (docs/replay.md, run 5 of the leave-one-log-out search) and well below dead reckoning."""
+    (docs/replay.md, run 6 of the leave-one-log-out search) and well below dead reckoning; the pose NEES
+    of the invariant filter near 3 (2.3-4.6)."""
     m = replay_shared(dataset, robot)
-    assert m["landmarks_seen"] == 15  # the gate (0.99999) rejects 0-3 readings per log
+    assert m["landmarks_seen"] == 15  # the gate (0.999) rejects 0-3 readings per log
     assert m["measurements_gated"] <= 0.01 * m["measurements"], m
     pose, landmark = DOCUMENTED[(dataset, robot)]
     assert m["pose_rmse_m"] == pytest.approx(pose, abs=0.01), m
