@@ -25,6 +25,7 @@ from torchslam.replay_tuning import (
     leave_one_log_out,
     objective,
     perturb,
+    rank_keys,
     round_candidate,
     sample_candidates,
     score_candidates,
@@ -216,6 +217,43 @@ def test_selection_rule() -> None:
     assert select(s, [0, 1, 2], among=[0, 1]) == 1
 
 
+def test_targets_rule() -> None:
+    """Amendment 5: fewest logs at or above the 0.3 m target, then the median, the worst, the mean."""
+    s = np.array(
+        [
+            [[0.1, 0.1], [0.1, 0.1], [0.9, 0.9]],  # one miss, median 0.1, worst 0.9
+            [[0.31, 0.2], [0.31, 0.2], [0.31, 0.2]],  # three misses though the worst log is best
+            [[0.28, 0.1], [0.2, 0.29], [0.5, 0.1]],  # one miss, median 0.28
+            [[0.1, 0.1], [0.1, 0.1], [0.4, 0.1]],  # one miss, median 0.1, worst 0.4: best
+        ]
+    )
+    assert select(s, [0, 1, 2], rule="targets") == 3 and select(s, [0, 1, 2]) == 1
+    assert select(s, [0, 1, 2], among=[0, 2], rule="targets") == 0  # the median decides
+    keys = rank_keys(s, [0, 1, 2], "targets")
+    assert keys[0].tolist() == [1, 3, 1, 1] and keys[1].tolist() == [0.1, 0.31, 0.29, 0.1]
+    with pytest.raises(ValueError, match="rule: must be one of 'worst', 'targets', got 'best'"):
+        rank_keys(s, [0], "best")
+
+
+def test_stage1_scores_are_reused_and_checked() -> None:
+    """Stored stage-1 scores give the protocol's choices without replaying stage 1; stored scores that
+    are not what the replays give are refused."""
+    logs = [simulate_log(30, T=40), simulate_log(31, T=40)]
+    loader = lambda train: lambda i, period: logs[i]  # noqa: E731
+    stage1 = sample_candidates(5, seed=2)
+    kw = dict(neighbours=2, seed=3, chunk=8, workers=1, rule="targets")
+    fresh = leave_one_log_out(stage1, loader, 2, **kw)
+    stored = [f["scores"][:5] for f in fresh["folds"]]
+    again = leave_one_log_out(stage1, loader, 2, stage1_scores=stored, **kw)
+    for a, b in zip(fresh["folds"], again["folds"]):
+        assert (a["stage1"], a["choice"]) == (b["stage1"], b["choice"])
+        np.testing.assert_array_equal(a["scores"], b["scores"])
+    bad = [x.copy() for x in stored]
+    bad[0][fresh["folds"][0]["stage1"], 0, 0] += 0.05
+    with pytest.raises(ValueError, match=r"stage1_scores\[0\]: candidate \d+ replays to"):
+        leave_one_log_out(stage1, loader, 2, stage1_scores=bad, **kw)
+
+
 def test_candidates_stay_in_the_space_and_round() -> None:
     cands = sample_candidates(200, seed=0)
     for name, (kind, spec) in SEARCH_SPACE.items():
@@ -337,3 +375,15 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (merged / "lolo.md").read_text() == md and not (merged / "scores.npz").exists()
     assert json.loads((merged / "results.json").read_text())["merged_from"] == [str(out / "results.json")] * 2
+    # reuse: stage 1 of the finished run (its two candidates, scores not replayed), the targets rule
+    again = tmp_path / "again"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "neighbours=1", "check=1",
+         "workers=1", "rule=targets", f"reuse=[{out}]", f"hydra.run.dir={again}"],
+        cwd=REPO, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    res2 = json.loads((again / "results.json").read_text())
+    assert res2["rule"] == "targets" and res2["reused"] == [str(out)]
+    assert "| training logs >= 0.3 m | median on the training logs [m] |" in (again / "lolo.md").read_text()
+    assert np.load(again / "scores.npz")["scores"].shape == (3, 3, 2, 4)  # 2 reused + 1 neighbour

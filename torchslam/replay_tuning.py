@@ -44,6 +44,7 @@ __all__ = [
     "leave_one_log_out",
     "objective",
     "perturb",
+    "rank_keys",
     "round_candidate",
     "sample_candidates",
     "score_candidates",
@@ -74,6 +75,8 @@ OPTIONS_STREAM = 3
 LOADING = ("max_period",)  # the settings that change the log itself
 # (amendment 2: the odometry scale and delay left the search; each fold fits the odometry model instead)
 METRICS = ("pose_rmse_m", "landmark_rmse_m", "pose_nees_mean", "heading_rmse_rad")
+RULES = ("worst", "targets")  # the selection rules of rank_keys
+TARGET = 0.3  # [m] issue 14's per-log target for pose and landmark RMSE
 
 
 class BatchMotionModel(MotionModel):
@@ -270,22 +273,44 @@ def score_candidates(
     return out
 
 
-def objective(scores: np.ndarray, logs: Sequence[int]) -> np.ndarray:
-    """``(N,)`` the selection objective: the largest, over ``logs``, of ``max(pose RMSE, landmark RMSE)``
-    (``scores (N, K, >=2)`` as from :func:`score_candidates`); NaN counts as infinitely bad."""
+def _per_log(scores: np.ndarray, logs: Sequence[int]) -> np.ndarray:
+    """``(N, len(logs))`` ``max(pose RMSE, landmark RMSE)`` per log, NaN as infinitely bad."""
     per_log = np.max(scores[:, list(logs), :2], axis=-1)
-    per_log = np.where(np.isfinite(per_log), per_log, np.inf)
-    return per_log.max(axis=1)
+    return np.where(np.isfinite(per_log), per_log, np.inf)
 
 
-def select(scores: np.ndarray, logs: Sequence[int], among: Sequence[int] | None = None) -> int:
-    """The candidate (index into ``scores``) with the smallest :func:`objective` on ``logs``, ties broken by
-    the mean over ``logs`` of ``max(pose, landmark)`` and then by index; only ``among`` if given."""
+def objective(scores: np.ndarray, logs: Sequence[int]) -> np.ndarray:
+    """``(N,)`` the selection objective of rule ``"worst"``: the largest, over ``logs``, of ``max(pose RMSE,
+    landmark RMSE)`` (``scores (N, K, >=2)`` as from :func:`score_candidates`); NaN counts as infinitely
+    bad."""
+    return _per_log(scores, logs).max(axis=1)
+
+
+def rank_keys(scores: np.ndarray, logs: Sequence[int], rule: str = "worst") -> list[np.ndarray]:
+    """The selection rule's keys on ``logs``, most significant first, each ``(N,)`` (smaller is better),
+    with ``s`` the per-log ``max(pose, landmark)`` RMSE:
+
+    * ``"worst"``: the largest ``s`` (:func:`objective`), then the mean ``s``;
+    * ``"targets"`` (amendment 5): the number of logs with ``s >= TARGET`` (issue 14's per-log target),
+      then the median ``s`` (its median target), then the largest, then the mean.
+    """
+    per_log = _per_log(scores, logs)
+    if rule == "worst":
+        return [per_log.max(axis=1), per_log.mean(axis=1)]
+    if rule == "targets":
+        misses = (per_log >= TARGET).sum(axis=1).astype(float)
+        return [misses, np.median(per_log, axis=1), per_log.max(axis=1), per_log.mean(axis=1)]
+    raise ValueError(f"rule: must be one of {', '.join(map(repr, RULES))}, got {rule!r}")
+
+
+def select(
+    scores: np.ndarray, logs: Sequence[int], among: Sequence[int] | None = None, rule: str = "worst"
+) -> int:
+    """The candidate (index into ``scores``) that is best by :func:`rank_keys` on ``logs``, remaining ties
+    broken by index; only ``among`` if given."""
     idx = np.arange(scores.shape[0]) if among is None else np.asarray(among)
-    obj = objective(scores[idx], logs)
-    per_log = np.max(scores[idx][:, list(logs), :2], axis=-1)
-    mean = np.where(np.isfinite(per_log), per_log, np.inf).mean(axis=1)
-    order = np.lexsort((idx, mean, obj))
+    keys = rank_keys(scores[idx], logs, rule)
+    order = np.lexsort((idx, *reversed(keys)))
     return int(idx[order[0]])
 
 
@@ -299,6 +324,8 @@ def leave_one_log_out(
     chunk: int = 128,
     workers: int = 1,
     progress: Callable[[str], None] | None = None,
+    rule: str = "worst",
+    stage1_scores: Sequence[np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """The two-stage protocol of ``docs/replay.md`` for every fold and for all logs together.
 
@@ -306,8 +333,12 @@ def leave_one_log_out(
     log), ``loader(train)`` gives the loader of the logs converted with what was fitted on the training
     logs ``train`` alone; stage 1 scores ``stage1`` on every log so converted, stage 2 ``neighbours``
     :func:`perturb` neighbours of the stage-1 winner (seed ``seed + fold``), and the fold's choice is the
-    winner of stage 1 and its own neighbours on the training logs. The held-out log is scored too (read,
-    never used to choose).
+    winner of stage 1 and its own neighbours on the training logs, by :func:`select` with ``rule``. The
+    held-out log is scored too (read, never used to choose).
+
+    ``stage1_scores``: optional, per fold, the ``(len(stage1), K, M)`` scores of ``stage1`` from an earlier
+    run of the same loaders (the replays are deterministic); stage 1 is then not replayed, except its winner,
+    whose scores must be the stored ones (to 1e-9; ``ValueError`` otherwise).
 
     Returns:
         ``{"folds": [{"held_out", "train", "candidates", "scores" (N_f, K, M), "stage1", "choice"}]}``,
@@ -316,15 +347,29 @@ def leave_one_log_out(
     """
     kw = {"chunk": chunk, "workers": workers, "progress": progress}
     n1 = len(stage1)
+    if stage1_scores is not None and len(stage1_scores) != num_logs + 1:
+        raise ValueError(f"stage1_scores: one array per fold ({num_logs + 1}), got {len(stage1_scores)}")
     folds = []
     for f, held in enumerate([*range(num_logs), None]):
         train = tuple(i for i in range(num_logs) if i != held)
         load = loader(train)
-        scores = score_candidates(stage1, load, num_logs, **kw)
-        best = select(scores, train)
+        if stage1_scores is None:
+            scores = score_candidates(stage1, load, num_logs, **kw)
+            best = select(scores, train, rule=rule)
+        else:
+            scores = np.asarray(stage1_scores[f], dtype=float)
+            if scores.shape[:2] != (n1, num_logs):
+                raise ValueError(f"stage1_scores[{f}]: expected ({n1}, {num_logs}, ...), got {scores.shape}")
+            best = select(scores, train, rule=rule)
+            again = score_candidates([stage1[best]], load, num_logs, **kw)[0]
+            if not np.allclose(again, scores[best], rtol=1e-9, atol=1e-12, equal_nan=True):
+                raise ValueError(
+                    f"stage1_scores[{f}]: candidate {best} replays to {again[:, :2].tolist()}, "
+                    f"not the stored {scores[best, :, :2].tolist()}"
+                )
         near = perturb(stage1[best], neighbours, seed + f)
         scores = np.concatenate((scores, score_candidates(near, load, num_logs, **kw)))
-        choice = select(scores, train, [best, *range(n1, n1 + neighbours)])
+        choice = select(scores, train, [best, *range(n1, n1 + neighbours)], rule=rule)
         folds.append(
             {
                 "held_out": held,

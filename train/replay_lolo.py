@@ -4,6 +4,7 @@
     python train/replay_lolo.py stage1=64 neighbours=8            # a quick look
     python train/replay_lolo.py error=invariant                   # every candidate with the invariant error
     python train/replay_lolo.py merge=[<run>/results.json,<run>/results.json]   # choose among finished runs
+    python train/replay_lolo.py rule=targets reuse=[<run>,<run>]  # stage 1 of finished runs, another rule
 
 Reads top to bottom: config -> the logs -> for every fold the odometry model fitted on its training logs
 (torchslam.datasets.mrclam_odometry) and stage 1 and 2 of the noise search (torchslam.replay_tuning) ->
@@ -40,10 +41,12 @@ from torchslam.datasets.mrclam_odometry import OdometryFit, fit_odometry_model
 from torchslam.ekf import ERRORS
 from torchslam.replay_tuning import (
     METRICS,
+    RULES,
     SEARCH_SPACE,
     leave_one_log_out,
     objective,
     perturb,
+    rank_keys,
     round_candidate,
     sample_candidates,
     score_candidates,
@@ -74,14 +77,19 @@ ODOMETRY_ROWS = (  # (label, key of OdometryFit.load_kwargs(), index or None)
 def tables(res: dict[str, Any], names: list[str]) -> str:
     """The Markdown tables of docs/replay.md from :func:`run`'s result."""
     out = ["Leave-one-log-out (settings chosen on the other logs, scored on the held-out one):", ""]
+    targets = res.get("rule", "worst") == "targets"
+    extra = " training logs >= 0.3 m | median on the training logs [m] |" if targets else ""
     out.append(
         "| held-out log | pose RMSE [m] | landmark RMSE [m] | max [m] | pose NEES | "
-        "objective on the training logs [m] |"
+        "objective on the training logs [m] |" + extra
     )
-    out.append("| --- | --- | --- | --- | --- | --- |")
+    out.append("| --- | --- | --- | --- | --- | --- |" + " --- | --- |" * targets)
     for f in res["folds"][:-1]:
         s = np.asarray(f["held_out_scores"])
-        out.append(_row(names[f["held_out"]], s) + f" {f['train_objective']:.3f} |")
+        row = _row(names[f["held_out"]], s) + f" {f['train_objective']:.3f} |"
+        if targets:
+            row += f" {f['train_keys'][0]:.0f} | {f['train_keys'][1]:.3f} |"
+        out.append(row)
     out += [
         "",
         "Settings chosen by each fold (the held-out log in the column head; the odometry model fitted on",
@@ -201,6 +209,45 @@ def merge_runs(runs: list[dict[str, Any]], sources: list[str]) -> dict[str, Any]
     }
 
 
+def rounding_costs_little(scores: np.ndarray, keys: list[float], rule: str) -> bool:
+    """Whether the rounded defaults' ``scores (K, M)`` on every log are within what rounding may cost
+    against the unrounded choice's :func:`rank_keys` ``keys``: rule ``"worst"``, the worst log no more
+    than 0.01 m higher; ``"targets"`` (amendment 5), no more logs missing the target and the median no
+    more than 0.01 m higher."""
+    got = [float(k[0]) for k in rank_keys(scores[None], range(scores.shape[0]), rule)]
+    if rule == "worst":
+        return got[0] <= keys[0] + 0.01
+    return got[0] <= keys[0] and got[1] <= keys[1] + 0.01
+
+
+def reused_stage1(
+    runs: list[str], paths: list[tuple[str, str]]
+) -> tuple[list[dict[str, Any]], list[np.ndarray], dict[tuple[int, ...], dict[str, Any]]]:
+    """Stage 1 of earlier runs of this script (their directories), in order: their candidates (from each
+    run's own ``stage1``, ``seed`` and ``error``, ``.hydra/config.yaml``), their stored stage-1 scores per
+    fold (``scores.npz``) and, per fold's training logs, each run's odometry model (``results.json``), which
+    this run's fits must equal. A run on other logs is refused."""
+    candidates, scores, odometry = [], [], {}
+    for run_dir in runs:
+        d = Path(to_absolute_path(run_dir)).resolve()
+        files = [d / ".hydra" / "config.yaml", d / "results.json", d / "scores.npz"]
+        for file in files:
+            if not file.is_file():
+                raise build.ConfigError(f"reuse: no {file.relative_to(d)} in {d}")
+        cfg = OmegaConf.load(files[0])
+        res = json.loads(files[1].read_text())
+        if [(r["path"], r["robot"]) for r in res["logs"]] != paths:
+            raise build.ConfigError(f"reuse: {d} was run on other logs")
+        n = int(cfg.stage1)
+        error = str(cfg.get("error", "additive"))  # (runs before amendment 4: the additive EKF)
+        candidates += [{**x, "error": error} for x in sample_candidates(n, int(cfg.seed))]
+        scores.append(np.load(files[2])["scores"][:, :n])
+        for f in res["folds"]:
+            train = tuple(i for i in range(len(paths)) if i != f["held_out"])
+            odometry.setdefault(train, {})[str(d)] = f["odometry"]
+    return candidates, list(np.concatenate(scores, axis=1)), odometry
+
+
 def _rounded_odometry(fit: OdometryFit, digits: int = 3) -> dict[str, Any]:
     """The fit's ``load_mrclam`` keyword arguments, each value rounded to ``digits`` significant digits."""
     r = lambda v: float(f"{v:.{digits}g}")  # noqa: E731
@@ -241,15 +288,32 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
     K = len(paths)
     for i in range(K):  # refuse a malformed log before the search starts
         load(i, SEARCH_SPACE["max_period"][1][0], ())
+    if c.reuse:  # amendment 5: stage 1 is the earlier runs' stage 1, their scores reused
+        stage1, stage1_scores, odometry_of = reused_stage1(c.reuse, paths)
+
+        def checked(train: tuple[int, ...]):
+            fold_loader = loader(train)
+            for name, odo in odometry_of[train].items():
+                if odo != fits[train].load_kwargs():
+                    raise build.ConfigError(
+                        f"reuse: {name} fitted another odometry model on logs {list(train)}"
+                    )
+            return fold_loader
+
+    else:
+        stage1 = [{**cand, "error": c.error} for cand in sample_candidates(c.stage1, c.seed)]
+        stage1_scores, checked = None, loader
     lolo = leave_one_log_out(
-        [{**cand, "error": c.error} for cand in sample_candidates(c.stage1, c.seed)],
-        loader,
+        stage1,
+        checked,
         K,
         neighbours=c.neighbours,
         seed=c.seed + 1,
         chunk=c.chunk,
         workers=c.workers,
         progress=progress,
+        rule=c.rule,
+        stage1_scores=stage1_scores,
     )
     folds = []
     for f in lolo["folds"]:
@@ -263,6 +327,7 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
                 "index": n,
                 "stage1_index": f["stage1"],
                 "train_objective": float(objective(scores[n : n + 1], train)[0]),
+                "train_keys": [float(k[0]) for k in rank_keys(scores[n : n + 1], train, c.rule)],
                 "held_out_scores": None if f["held_out"] is None else scores[n, f["held_out"]].tolist(),
                 "scores": scores[n].tolist(),
             }
@@ -275,7 +340,7 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
     for digits in (2, 3):
         defaults = round_candidate(folds[-1]["candidate"], digits)
         d_scores = score_candidates([defaults], load_defaults, K)[0]
-        if objective(d_scores[None], everything)[0] <= folds[-1]["train_objective"] + 0.01:
+        if rounding_costs_little(d_scores, folds[-1]["train_keys"], c.rule):
             break
     check = perturb(defaults, c.check, c.seed + 1000, factor=1.2, shift=0.01)
     check_scores = score_candidates(
@@ -284,6 +349,8 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
     return {
         "logs": [{"path": p, "robot": r} for p, r in paths],
         "metrics": list(METRICS),
+        "rule": c.rule,
+        "reused": list(c.reuse),
         "search_space": {k: [kind, list(spec)] for k, (kind, spec) in SEARCH_SPACE.items()},
         "folds": folds,
         "defaults": defaults,
@@ -316,6 +383,8 @@ def main(cfg: DictConfig) -> None:
         else:
             if c.error not in ERRORS:
                 raise build.ConfigError(f"error: expected one of {', '.join(ERRORS)}, got {c.error!r}")
+            if c.rule not in RULES:
+                raise build.ConfigError(f"rule: expected one of {', '.join(RULES)}, got {c.rule!r}")
             res = run(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))
     names = [log_name(r["path"], r["robot"]) for r in res["logs"]]
     if "scores" in res:

@@ -138,9 +138,11 @@ class ReplayLoloConfig:
     unknown_barcode: str = "skip"
     num_threads: int = 1
     error: str = "additive"  # the filter's error for every candidate (amendment 4): additive or invariant
-    merge: list[str] = field(
-        default_factory=list
-    )  # earlier runs' results.json: choose among them, no replays
+    # earlier runs' results.json: choose among them, no replays
+    merge: list[str] = field(default_factory=list)
+    rule: str = "worst"  # the selection rule: worst (the worst log) or targets (amendment 5)
+    # earlier run directories whose stage 1 (candidates and stored scores) is this run's (amendment 5)
+    reuse: list[str] = field(default_factory=list)
 
 
 def register() -> None:
