@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -198,9 +199,9 @@ def conf():
 def test_configs_compose(conf) -> None:
     cfg = conf("replay")
     assert cfg.dataset.name == "mrclam" and cfg.dataset.path == "../shared/data/mrclam/dataset6"
-    assert cfg.gate_prob == 0.99999 and cfg.dtype == "float64"  # the leave-one-log-out choice (run 7)
-    assert cfg.dataset.heading_bias.initial_std == 0.0044 and cfg.dataset.init_noise_scale == 3.1
-    assert cfg.dataset.error == "additive"
+    assert cfg.gate_prob == 0.999 and cfg.dtype == "float64"  # the leave-one-log-out choice (run 6)
+    assert cfg.dataset.heading_bias.initial_std == 0.01 and cfg.dataset.init_noise_scale == 2.2
+    assert cfg.dataset.error == "invariant"
     MotionModel(**OmegaConf.to_container(cfg.dataset.motion))
     RangeBearingSensor(**OmegaConf.to_container(cfg.dataset.sensor))
     cfg = conf("replay", overrides=["dataset=npz", "dataset.path=x.npz", "gate_prob=null"])
@@ -350,7 +351,7 @@ def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
     assert m["landmarks_seen"] == 15 and m["log"]["skipped"]["other_robot"] == 407
     assert m["log"]["files"]["Robot1_Measurement.dat"]["same_time_rows"] == 708  # counted in metrics.json
     assert m["log"]["files"]["Robot1_Odometry.dat"]["duplicates_dropped"] == 0
-    assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 0.45, m  # docs/replay.md: 0.213, 0.192
+    assert max(m["pose_rmse_m"], m["landmark_rmse_m"]) < 0.45, m  # docs/replay.md: 0.221, 0.234
     assert m["dead_reckoning_pose_rmse_m"] > 1.5 * m["pose_rmse_m"], m
     assert m["replay_time_s"] < 60
     est = np.load(out / "estimate.npz")
@@ -368,10 +369,17 @@ SHARED_LOGS = [
 
 
 def replay_shared(dataset: str, robot: str) -> dict:
-    """The shipped defaults (conf/replay.yaml, conf/dataset/mrclam.yaml) on one shared log, in-process."""
+    """The shipped defaults (conf/replay.yaml, conf/dataset/mrclam.yaml) on one shared log, in-process (once
+    per log and test process: the documented-numbers and the targets tests share the replay)."""
     root = SHARED / "data" / "mrclam" / dataset
     if not root.is_dir():
         pytest.skip(f"MRCLAM {dataset} not found at {root}")
+    return dict(_replay_shared(dataset, robot))
+
+
+@functools.cache
+def _replay_shared(dataset: str, robot: str) -> dict:
+    root = SHARED / "data" / "mrclam" / dataset
     from torchslam.config import build
     from torchslam.config.replay import ReplayConfig
     from train.replay import load_log
@@ -388,20 +396,20 @@ def replay_shared(dataset: str, robot: str) -> dict:
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]
 SHARED_IDS = [" ".join(k) for k in SHARED_LOGS]
-# docs/replay.md, "The defaults on every log" (run 7): (pose RMSE, landmark RMSE) [m] with the defaults
+# docs/replay.md, "The defaults on every log" (run 6): (pose RMSE, landmark RMSE) [m] with the defaults
 DOCUMENTED = {
-    ("dataset6", "Robot1"): (0.213, 0.192),
-    ("dataset6", "Robot2"): (0.216, 0.178),
-    ("dataset6", "Robot4"): (0.594, 0.937),
-    ("dataset7", "Robot1"): (1.051, 1.540),
-    ("dataset7", "Robot3"): (0.110, 0.184),
+    ("dataset6", "Robot1"): (0.221, 0.234),
+    ("dataset6", "Robot2"): (0.333, 0.253),
+    ("dataset6", "Robot4"): (0.390, 0.387),
+    ("dataset7", "Robot1"): (0.344, 0.388),
+    ("dataset7", "Robot3"): (0.182, 0.247),
 }
 DOCUMENTED_NEES = {  # the same table's pose NEES
-    ("dataset6", "Robot1"): 2.42,
-    ("dataset6", "Robot2"): 2.36,
-    ("dataset6", "Robot4"): 5.34,
-    ("dataset7", "Robot1"): 11.61,
-    ("dataset7", "Robot3"): 1.63,
+    ("dataset6", "Robot1"): 2.40,
+    ("dataset6", "Robot2"): 3.40,
+    ("dataset6", "Robot4"): 2.29,
+    ("dataset7", "Robot1"): 4.64,
+    ("dataset7", "Robot3"): 3.93,
 }
 # the logs on which the defaults miss issue 14's targets (< 0.3 m each): strict xfails, so that a fix shows
 MISSED = "issue 14's target (pose and landmark RMSE < 0.3 m) is not met on this log (docs/replay.md)"
@@ -418,10 +426,10 @@ TARGET_PARAMS = [
 @pytest.mark.parametrize(("dataset", "robot"), SHARED_PARAMS, ids=SHARED_IDS)
 def test_shared_log_replays_as_documented(dataset: str, robot: str) -> None:
     """The shipped defaults on each shared log: all landmarks seen, pose and landmark RMSE as documented
-    (docs/replay.md, run 7 of the leave-one-log-out search), pose NEES as documented, and well below
+    (docs/replay.md, run 6 of the leave-one-log-out search), pose NEES as documented, and well below
     dead reckoning."""
     m = replay_shared(dataset, robot)
-    assert m["landmarks_seen"] == 15  # the gate (0.99999) rejects 0-3 readings per log
+    assert m["landmarks_seen"] == 15  # the gate (0.999) rejects 0-3 readings per log
     assert m["measurements_gated"] <= 0.01 * m["measurements"], m
     pose, landmark = DOCUMENTED[(dataset, robot)]
     assert m["pose_rmse_m"] == pytest.approx(pose, abs=0.01), m

@@ -1,7 +1,7 @@
 # UTIAS MRCLAM dataset (Leung et al., IJRR 2011), one robot. One set of settings for every log: the
 # odometry model fitted against Vicon and the noise values and filter options searched, by
-# leave-one-log-out over the five shared logs (train/replay_lolo.py, run 7: rule targets over runs 5 and 6;
-# protocol, amendments 2-5,
+# leave-one-log-out over the five shared logs (train/replay_lolo.py, run 6 merged with run 5, kept over run 7
+# by amendment 6; protocol, amendments 2-6,
 # results and the reason for each value: docs/replay.md).
 #   python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
 defaults:
@@ -20,15 +20,15 @@ initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad] around the ground truth at t
 unknown_barcode: skip  # misread barcodes (dataset 6 Robot1 line 1098, Robot4, dataset 7 Robot3); "error" refuses
 clip_to_groundtruth: true
 motion:  # std = sigma * |command| + floor, per control step (<= 0.1 s); searched by leave-one-log-out
-  sigma_trans: 0.42  # [m/m]
-  sigma_theta: 0.2  # [rad/rad]
-  floor_trans: 0.00026  # [m] per step
-  floor_theta: 0.012  # [rad] per step
-sensor:  # searched by leave-one-log-out; range ~2.7-7.3x the robust residual std against Vicon, bearing ~4-11x
-  sigma_range: 0.49  # [m]
-  sigma_bearing: 0.071  # [rad]
-heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random walk (searched, run 7)
-  initial_std: 0.0044  # [rad/s] prior std; null: no bias state
-  walk: 9.8e-05  # [rad/s per sqrt(s)]
-error: additive  # the filter's error: additive (the standard EKF) or invariant (torchslam/ekf.py; amendment 4; run 7 chose additive)
-init_noise_scale: 3.1  # reading noise std x this when the reading initialises a landmark (searched, run 7)
+  sigma_trans: 0.57  # [m/m]
+  sigma_theta: 0.24  # [rad/rad]
+  floor_trans: 0.0058  # [m] per step
+  floor_theta: 0.0023  # [rad] per step
+sensor:  # searched by leave-one-log-out; range ~1.3-3.6x the robust residual std against Vicon, bearing ~3-8x
+  sigma_range: 0.24  # [m]
+  sigma_bearing: 0.056  # [rad]
+heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random walk (searched, run 6)
+  initial_std: 0.01  # [rad/s] prior std; null: no bias state
+  walk: 0.0007  # [rad/s per sqrt(s)]
+error: invariant  # the filter's error: additive (the standard EKF) or invariant (torchslam/ekf.py; amendment 4, run 6)
+init_noise_scale: 2.2  # reading noise std x this when the reading initialises a landmark (searched, run 6)
