@@ -131,7 +131,8 @@ def test_consistent_on_the_standard_monte_carlo(simulate, update: str) -> None:
 
 
 def test_batched_equals_per_sample_and_compiled_backend_is_not_used() -> None:
-    """Filters side by side compute what each computes alone; ``backend="auto"`` runs the torch code."""
+    """Filters side by side compute what each computes alone; ``backend="auto"`` (the compiled covariance
+    writes of the prediction where they build, the torch update) computes the same to rounding."""
     init = torch.tensor([[True, True, False], [True, False, True], [False, False, False]])
     bel = _belief(init, seed=3)
     visible = torch.tensor([[True, True, True], [True, True, False], [False, True, False]])
@@ -139,9 +140,9 @@ def test_batched_equals_per_sample_and_compiled_backend_is_not_used() -> None:
     z = _measure(ekf, bel, seed=4, noise=2.0)
     u = torch.tensor([[0.2, 0.1], [0.0, -0.3], [0.4, 0.0]], dtype=F64)
     both, _ = ekf.step(bel, u, z, visible)
-    auto, _ = _ekf("invariant", backend="auto").step(bel, u, z, visible)
-    torch.testing.assert_close(auto.mean, both.mean, rtol=0, atol=0)
-    torch.testing.assert_close(auto.cov, both.cov, rtol=0, atol=0)
+    auto, _ = _ekf("invariant", backend="auto").step(bel, u, z, visible)  # compiled prediction, torch update
+    torch.testing.assert_close(auto.mean, both.mean, rtol=0, atol=1e-13)
+    torch.testing.assert_close(auto.cov, both.cov, rtol=0, atol=1e-13)
     for b in range(3):
         one = Belief(bel.mean[b : b + 1], bel.cov[b : b + 1], bel.initialized[b : b + 1])
         alone, _ = ekf.step(one, u[b : b + 1], z[b : b + 1], visible[b : b + 1])

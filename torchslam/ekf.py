@@ -92,8 +92,9 @@ mean moves by ``delta = K nu``, the covariance in ``e`` at the new mean is trans
 
 (``w`` is zero at the heading and at slots that are not positions). ``M Sigma M^T = Sigma + w s^T + s w^T +
 Sigma_theta,theta w w^T`` with ``s = Sigma e_theta`` (O(d^2), exactly symmetric). The mean is corrected
-additively, the exponential map's first order. Only the torch code implements it (the compiled loops are
-not used); with ``update="joint"`` the transport follows the stacked update. ``update(positions=...)``
+additively, the exponential map's first order. Only the torch code implements the update (the compiled
+prediction is used, the compiled update and step are not); with ``update="joint"`` the transport follows
+the stacked update. ``update(positions=...)``
 names the slots that hold positions (the replay's heading-bias slot does not).
 
 Optional innovation gating: a measurement whose NIS ``nu^T S^-1 nu`` exceeds the chi-square(2) quantile
@@ -315,7 +316,7 @@ class EKFSLAM(nn.Module):
             g02, g12 = g02 * w, g12 * w
             new_pose = torch.where(active[:, None], new_pose, pose)
             Sxx = torch.where(active[:, None, None], Sxx, Pxx)
-        ext = self._extension(mean, cov, control, Sxx)
+        ext = self._extension(mean, cov, control, Sxx, updates=False)
         if ext is not None:  # the same writes in one pass over each filter's covariance
             new_cov = cov if overwrite else cov.clone()
             with torch.no_grad():
@@ -459,12 +460,13 @@ class EKFSLAM(nn.Module):
         sigma_bearing^2)`` for the proportional one."""
         return self.sensor.noise_cov(R, ranges) if self.sensor.proportional else R
 
-    def _extension(self, mean: Tensor, cov: Tensor, *others: Tensor):
+    def _extension(self, mean: Tensor, cov: Tensor, *others: Tensor, updates: bool = True):
         """The compiled module if this call can use it (module docstring), else ``None``. ``others``: the
-        call's further tensors (same dtype; none may require grad)."""
+        call's further tensors (same dtype; none may require grad); ``updates``: the call fuses readings
+        (the prediction's covariance writes are the same for either error)."""
         if self.backend == "torch" or self.update_mode != "sequential" or self.joseph != "expanded":
             return None
-        if self.error != "additive":  # the compiled loops implement the additive error only
+        if updates and self.error != "additive":  # the compiled updates implement the additive error only
             return None
         if csrc.disabled():
             return None
