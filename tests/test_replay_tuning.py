@@ -19,6 +19,7 @@ from test_replay_options import biased_log
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
 from torchslam.replay import HeadingBias, replay, replay_batch, replay_metrics
 from torchslam.replay_tuning import (
+    METRICS,
     OPTIONS,
     SEARCH_SPACE,
     batch_filter,
@@ -78,6 +79,18 @@ def _one_replay(log, c: dict):
     return replay(log, ekf, heading_bias=bias, init_noise_scale=c["init_noise_scale"])
 
 
+def _assert_scored_as_alone(log, cands: list[dict], metrics: tuple[str, ...]) -> np.ndarray:
+    """score_candidates on one log gives each candidate's ``metrics`` as its own replay does (to 1e-12);
+    returns the scores."""
+    scores = score_candidates(cands, lambda i, period: log, 1)
+    for n, c in enumerate(cands):
+        with torch.inference_mode():
+            ref = replay_metrics(log, _one_replay(log, c))
+        for key in metrics:
+            assert scores[n, 0, METRICS.index(key)] == pytest.approx(ref[key], rel=1e-12, abs=1e-12), key
+    return scores
+
+
 @pytest.mark.parametrize("scales", [(1.0, 1.0, 1.0, 1.0), (1.5, 3.0, 1.2, 2.0)])
 def test_batched_options_equal_one_replay_each(scales: tuple[float, ...]) -> None:
     """Amendment 3: each filter of a batch has its own heading bias (on with its own prior and walk, or
@@ -118,12 +131,7 @@ def test_batches_are_grouped_by_update_order() -> None:
     ekf, kw = batch_filter(cands)
     with pytest.raises(ValueError, match="init_noise_scale: a batch's scales must be all 1 or none 1"):
         replay_batch(log, ekf, 3, **kw)
-    scores = score_candidates(cands, lambda i, period: log, 1)
-    for n, c in enumerate(cands):
-        with torch.inference_mode():
-            ref = replay_metrics(log, _one_replay(log, c))
-        assert scores[n, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12, abs=1e-12)
-        assert scores[n, 0, 1] == pytest.approx(ref["landmark_rmse_m"], rel=1e-12, abs=1e-12)
+    _assert_scored_as_alone(log, cands, ("pose_rmse_m", "landmark_rmse_m"))
 
 
 def test_batches_are_grouped_by_filter_error() -> None:
@@ -134,12 +142,7 @@ def test_batches_are_grouped_by_filter_error() -> None:
         c["error"] = e
     with pytest.raises(ValueError, match=r"error: a batch's candidates must share the filter's error"):
         batch_filter(cands)
-    scores = score_candidates(cands, lambda i, period: log, 1)
-    for n, c in enumerate(cands):
-        with torch.inference_mode():
-            ref = replay_metrics(log, _one_replay(log, c))
-        assert scores[n, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12, abs=1e-12)
-        assert scores[n, 0, 2] == pytest.approx(ref["pose_nees_mean"], rel=1e-12, abs=1e-12)
+    scores = _assert_scored_as_alone(log, cands, ("pose_rmse_m", "pose_nees_mean"))
     with torch.inference_mode():  # the error matters: the same settings, the other error
         other = replay_metrics(log, _one_replay(log, {**cands[0], "error": "additive"}))
     assert other["pose_nees_mean"] != pytest.approx(scores[0, 0, 2], rel=1e-6)
@@ -153,15 +156,15 @@ def _result(choices: list[list[list[float]]], tag: str) -> dict:
         {"held_out": h, "candidate": {"error": tag, "n": f}, "scores": [[*s, 3.0, 0.1] for s in sc]}
         for f, (h, sc) in enumerate(zip((0, 1, None), choices))
     ]
-    keep = (
-        "defaults",
-        "defaults_odometry",
-        "defaults_config",
-        "defaults_digits",
-        "defaults_scores",
-        "check_scores",
-    )
-    return {"logs": logs, "metrics": ["a"], "folds": folds, "num_candidates": 10, **{k: tag for k in keep}}
+    from train.replay_lolo import DEFAULTS_KEYS
+
+    return {
+        "logs": logs,
+        "metrics": ["a"],
+        "folds": folds,
+        "num_candidates": 10,
+        **{k: tag for k in DEFAULTS_KEYS},
+    }
 
 
 def test_merge_takes_each_fold_from_the_run_that_did_best_on_its_training_logs() -> None:

@@ -355,12 +355,12 @@ def leave_one_log_out(
         load = loader(train)
         if stage1_scores is None:
             scores = score_candidates(stage1, load, num_logs, **kw)
-            best = select(scores, train, rule=rule)
         else:
             scores = np.asarray(stage1_scores[f], dtype=float)
             if scores.shape[:2] != (n1, num_logs):
                 raise ValueError(f"stage1_scores[{f}]: expected ({n1}, {num_logs}, ...), got {scores.shape}")
-            best = select(scores, train, rule=rule)
+        best = select(scores, train, rule=rule)
+        if stage1_scores is not None:  # the stored scores must be what the winner replays to
             again = score_candidates([stage1[best]], load, num_logs, **kw)[0]
             if not np.allclose(again, scores[best], rtol=1e-9, atol=1e-12, equal_nan=True):
                 raise ValueError(

@@ -55,6 +55,15 @@ from torchslam.replay_tuning import (
 
 log = logging.getLogger(__name__)
 register()
+# the keys of run()'s result that describe the defaults (a merge takes them from one run)
+DEFAULTS_KEYS = (
+    "defaults",
+    "defaults_odometry",
+    "defaults_config",
+    "defaults_digits",
+    "defaults_scores",
+    "check_scores",
+)
 
 
 def log_name(path: str, robot: str) -> str:
@@ -191,20 +200,12 @@ def merge_runs(runs: list[dict[str, Any]], sources: list[str]) -> dict[str, Any]
         picks.append(n)
         folds.append({**runs[n]["folds"][f], "source": sources[n]})
     best = runs[picks[-1]]
-    keep = (
-        "defaults",
-        "defaults_odometry",
-        "defaults_config",
-        "defaults_digits",
-        "defaults_scores",
-        "check_scores",
-    )
     return {
         "logs": runs[0]["logs"],
         "metrics": runs[0]["metrics"],
         "merged_from": list(sources),
         "folds": folds,
-        **{k: best[k] for k in keep},
+        **{k: best[k] for k in DEFAULTS_KEYS},
         "num_candidates": sum(r["num_candidates"] for r in runs),
     }
 
