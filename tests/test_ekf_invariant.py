@@ -9,17 +9,13 @@ per-sample loops; autograd.
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import pytest
+import test_consistency as mc  # the Monte Carlo harness and its rules
 import torch
+from test_ekf_joint import _belief, _measure
 
 from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor, initial_belief
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import test_consistency as mc  # noqa: E402  (the Monte Carlo harness and its rules)
-from test_ekf_joint import _belief, _measure  # noqa: E402
 
 F64 = torch.float64
 

@@ -374,12 +374,11 @@ def replay_shared(dataset: str, robot: str) -> dict:
     root = SHARED / "data" / "mrclam" / dataset
     if not root.is_dir():
         pytest.skip(f"MRCLAM {dataset} not found at {root}")
-    return dict(_replay_shared(dataset, robot))
+    return dict(_replay_shared(root, robot))
 
 
 @functools.cache
-def _replay_shared(dataset: str, robot: str) -> dict:
-    root = SHARED / "data" / "mrclam" / dataset
+def _replay_shared(root: Path, robot: str) -> dict:
     from torchslam.config import build
     from torchslam.config.replay import ReplayConfig
     from train.replay import load_log
