@@ -23,7 +23,7 @@ from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.config.replay import register
 from torchslam.datasets import SlamLog, save_npz_log
 from torchslam.datasets.tum import read_tum
-from torchslam.replay import FUSED, GATED, INITIALIZED, replay, replay_metrics
+from torchslam.replay import FUSED, GATED, INITIALIZED, replay, replay_metrics, trajectory_metrics
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
@@ -302,7 +302,28 @@ def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
     _, poses = read_tum(out / "estimate.txt")
     np.testing.assert_allclose(poses[:, :2], est["poses"][:, :2], atol=1e-8)
     assert "ekf_poses" in est and est["pose_covs"].shape == (201, 3, 3)
-    assert not (out / "replay.png").exists()
+    assert not (out / "replay.png").exists() and "online" not in m and "online_poses" not in est
+    # iSAM2: its online (causal) estimate is scored too, and worse than its smoothed one here
+    inc = tmp_path / "isam2"
+    proc = run_script(
+        "dataset=npz",
+        f"dataset.path={tmp_path / 'sim.npz'}",
+        f"hydra.run.dir={inc}",
+        "estimator=gtsam",
+        "smoother.optimizer=isam2",
+        "smoother.marginals=false",
+        *noise,
+    )
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((inc / "metrics.json").read_text())
+    keys = {"pose_rmse_m", "heading_rmse_rad", "pose_max_error_m", "pose_rmse_time_weighted_m"}
+    assert set(m["online"]) == keys, m["online"]
+    assert m["pose_rmse_m"] < m["online"]["pose_rmse_m"] < m["dead_reckoning_pose_rmse_m"], m
+    est = np.load(inc / "estimate.npz")
+    online = trajectory_metrics(
+        log, poses=est["online_poses"], pose_covs=None, landmarks=est["landmarks"], seen=est["initialized"]
+    )
+    assert online["pose_rmse_m"] == m["online"]["pose_rmse_m"]
     bad = run_script(
         "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "estimator=gtsam", "smoother.optimizer=gn"
     )

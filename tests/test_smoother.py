@@ -124,3 +124,45 @@ def test_smoother_uses_only_the_readings_given(optimizer: str) -> None:
     none_of_j = np.ones(log.num_measurements, dtype=bool)
     none_of_j[only] = False
     assert not smooth(log, MOTION, SENSOR, optimizer=optimizer, marginals=False, readings=none_of_j).seen[j]
+
+
+def test_isam2_online_estimate_is_causal() -> None:
+    """``online_poses`` (iSAM2): each pose from the data up to it. The same log cut after step ``m`` gives
+    the same online poses up to ``m - 1``, to rounding (the cut log has no data after ``m``); before the
+    first reading they are dead reckoning; the online estimate is worse than the smoothed one (which
+    uses the future too) and better than dead reckoning. LM has none."""
+    log = simulate_log(14, T=240)
+    full = smooth(log, MOTION, SENSOR, optimizer="isam2", marginals=False)
+    assert smooth(log, MOTION, SENSOR, marginals=False).online_poses is None
+    m = 150
+    keep = log.meas_step <= m
+    cut = dataclasses.replace(
+        log,
+        controls=log.controls[:m],
+        meas_step=log.meas_step[keep],
+        meas_landmark=log.meas_landmark[keep],
+        meas_range=log.meas_range[keep],
+        meas_bearing=log.meas_bearing[keep],
+        step_times=None if log.step_times is None else log.step_times[: m + 1],
+        true_poses=log.true_poses[: m + 1],
+    )
+    part = smooth(cut, MOTION, SENSOR, optimizer="isam2", marginals=False)
+    assert full.online_poses.shape == (log.num_steps + 1, 3) and part.online_poses.shape == (m + 1, 3)
+    np.testing.assert_allclose(part.online_poses[:m], full.online_poses[:m], atol=1e-9)
+    assert np.abs(part.poses[:m] - full.poses[:m]).max() > 1e-3  # the smoothed poses do use the future
+    first = int(log.meas_step[0])
+    dead = np.empty((first + 1, 3))
+    dead[0] = log.initial_pose
+    for k in range(1, first + 1):
+        d, dth = log.controls[k - 1]
+        dead[k] = dead[k - 1] + (d * math.cos(dead[k - 1, 2]), d * math.sin(dead[k - 1, 2]), dth)
+    np.testing.assert_allclose(full.online_poses[:first], dead[:first], atol=1e-12)
+
+    def rmse(poses: np.ndarray) -> float:
+        return trajectory_metrics(log, poses=poses, pose_covs=None, landmarks=full.landmarks, seen=full.seen)[
+            "pose_rmse_m"
+        ]
+
+    with torch.inference_mode():
+        dr = replay(log, sim_ekf()).dead_reckoning.numpy()
+    assert rmse(full.poses) < rmse(full.online_poses) < 0.5 * rmse(dr)

@@ -25,6 +25,8 @@ Factor graph (state: poses ``x_0..x_T`` as ``Pose2``, landmarks ``l_j`` as ``Poi
 Solved by Levenberg-Marquardt (``optimizer="lm"``, from the initial guess given: the replay passes the
 EKF's trajectory and map) or incrementally by iSAM2 (``optimizer="isam2"``: poses predicted by the
 odometry from the current estimate, landmarks initialised at their first reading; no EKF involved).
+iSAM2 also gives the online estimate (``SmootherResult.online_poses``): each pose as known from the data
+up to it, what a causal estimator with the same model and noise values could report.
 
 Example:
     >>> import numpy as np
@@ -82,6 +84,11 @@ class SmootherResult:
         initial_error, final_error: the graph's error ``0.5 sum ||r||^2`` at the initial guess and at the
             solution.
         iterations: optimiser iterations (LM) or updates (iSAM2).
+        online_poses: iSAM2 only (else ``None``): ``(T + 1, 3)`` the pose as an online estimator knows
+            it at each step: at a step with readings, iSAM2's estimate of that step's pose from the
+            data up to it (the causal maximum a posteriori estimate, up to iSAM2's partial
+            relinearisation); between them, that estimate moved on by the odometry. ``poses`` is the
+            same solver's smoothed trajectory (every pose from the whole log).
     """
 
     poses: np.ndarray
@@ -91,6 +98,7 @@ class SmootherResult:
     initial_error: float
     final_error: float
     iterations: int
+    online_poses: np.ndarray | None = None
 
 
 def gtsam_available() -> bool:
@@ -268,6 +276,7 @@ def smooth(
         pose = np.array(log.initial_pose, dtype=float)
         added = np.zeros(L, dtype=bool)
         iterations = 0
+        online = np.empty((T + 1, 3))
         for k in range(T + 1):
             if k > 0:
                 pose = _compose(pose, log.controls[k - 1])
@@ -292,6 +301,7 @@ def smooth(
                 graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
                 last = isam.calculateEstimatePose2(X(k))
                 pose = np.array([last.x(), last.y(), last.theta()])
+            online[k] = pose
         isam.update(graph, values)
         for _ in range(10):  # more relinearisations of the whole problem
             isam.update()
@@ -322,6 +332,7 @@ def smooth(
         initial_error=float(initial_error),
         final_error=float(graph.error(result)),
         iterations=iterations,
+        online_poses=online if optimizer == "isam2" else None,
     )
 
 

@@ -17,7 +17,10 @@ the Hydra run directory (``logs/replay/<date>_<time>`` unless ``hydra.run.dir=..
 
 With ``estimator=gtsam`` the EKF runs first (its trajectory and map start the smoother, its metrics go to
 ``metrics.json`` under ``ekf``), then :func:`torchslam.smoother.smooth` with the same noise values; the
-top-level metrics, ``estimate.txt`` and ``estimate.npz`` are then the smoother's.
+top-level metrics, ``estimate.txt`` and ``estimate.npz`` are then the smoother's. With
+``smoother.optimizer=isam2`` the smoother's online estimate (each pose from the data up to it: what a
+causal estimator with the same model could report) is scored too, under ``online`` in ``metrics.json``,
+and saved as ``online_poses``.
 
 A malformed log is reported as one line (file and line) on stderr, exit status 2. See docs/replay.md.
 """
@@ -53,6 +56,8 @@ SMOOTHER_READINGS = ("kept", "all")  # smoother.readings: those the filter did n
 EKF_KEYS = ("pose_rmse_m", "landmark_rmse_m", "heading_rmse_rad", "pose_nees_mean", "mean_nis",
             "pose_max_error_m", "landmarks_seen", "measurements_gated", "map_rotation_rad",
             "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m")  # fmt: skip
+# smoother.optimizer=isam2: the pose errors of its online (causal) estimate, kept under "online"
+ONLINE_KEYS = ("pose_rmse_m", "heading_rmse_rad", "pose_max_error_m", "pose_rmse_time_weighted_m")
 
 
 def load_log(cfg: ReplayConfig) -> SlamLog:
@@ -168,6 +173,11 @@ def main(cfg: DictConfig) -> None:
                 "time_s": time.perf_counter() - t_replayed,
             },
         }
+        if sm.online_poses is not None:  # iSAM2: the causal estimate at each step (torchslam.smoother)
+            online = trajectory_metrics(
+                data, poses=sm.online_poses, pose_covs=None, landmarks=sm.landmarks, seen=sm.seen
+            )
+            metrics["online"] = {k: v for k, v in online.items() if k in ONLINE_KEYS}
 
     # 4. metrics and files
     metrics.update(
@@ -222,6 +232,8 @@ def main(cfg: DictConfig) -> None:
         )
         if sm.pose_covs is not None:
             arrays["pose_covs"] = sm.pose_covs
+        if sm.online_poses is not None:
+            arrays["online_poses"] = sm.online_poses
     for key in ("step_times", "true_poses", "true_landmarks"):
         if getattr(data, key) is not None:
             arrays[key] = getattr(data, key)
