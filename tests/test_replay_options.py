@@ -203,3 +203,37 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
     assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
         "error: dataset.error: must be one of 'additive', 'invariant', got 'lie'"
     ], proc.stderr
+
+
+def test_train_replay_gtsam_with_the_bias_state(tmp_path: Path) -> None:
+    """estimator=gtsam with the filter's bias state: the smoother takes it too (smoother.heading_bias,
+    on by default), and does better than without it; iSAM2 with it is refused in one line."""
+    pytest.importorskip("gtsam", reason="the gtsam extra is not installed (pip install -e '.[gtsam]')")
+    log = biased_log(4, bias=0.01, T=300)
+    save_npz_log(log, tmp_path / "sim.npz")
+    noise = [f"dataset.motion.{k}={v}" for k, v in MOTION.items()]
+    noise += [f"dataset.sensor.{k}={v}" for k, v in SENSOR.items()]
+    args = [
+        "dataset=npz",
+        f"dataset.path={tmp_path / 'sim.npz'}",
+        "estimator=gtsam",
+        "gate_prob=null",
+        *noise,
+    ]
+    args += ["dataset.heading_bias.initial_std=0.02", "dataset.heading_bias.walk=0.0001"]
+    out = tmp_path / "run"
+    proc = _run(*args, f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["smoother"]["heading_bias"] is True and m["smoother"]["heading_bias_state"] is True
+    est = np.load(out / "estimate.npz")
+    assert est["heading_bias"].shape == (log.num_steps + 1,) and est["ekf_heading_bias"].shape == (
+        log.num_steps + 1,
+        2,
+    )
+    assert m["pose_rmse_m"] < m["ekf"]["pose_rmse_m"], m
+    proc = _run(*args, "smoother.optimizer=isam2", f"hydra.run.dir={tmp_path / 'bad'}")
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        "error: smoother.heading_bias: the bias state needs smoother.optimizer=lm, got 'isam2' "
+        "(smoother.heading_bias=false smooths without it)"
+    ], proc.stderr

@@ -166,3 +166,88 @@ def test_isam2_online_estimate_is_causal() -> None:
     with torch.inference_mode():
         dr = replay(log, sim_ekf()).dead_reckoning.numpy()
     assert rmse(full.poses) < rmse(full.online_poses) < 0.5 * rmse(dr)
+
+
+def test_biased_odometry_factor_jacobians_match_finite_differences() -> None:
+    """The bias's odometry factor: GTSAM's linearisation of the custom factor equals central differences
+    of its error in each variable's own retraction (poses: Pose2.retract, the bias: +-)."""
+    from torchslam.smoother import _biased_odometry_error
+
+    factor = gtsam.CustomFactor(
+        gtsam.noiseModel.Unit.Create(3), [1, 2, 3], _biased_odometry_error(0.12, 0.3, 0.1)
+    )
+    values = gtsam.Values()
+    values.insert(1, gtsam.Pose2(0.1, 0.2, 0.3))
+    values.insert(2, gtsam.Pose2(0.25, 0.3, 0.62))
+    values.insert(3, np.array([0.4]))
+    A, _ = factor.linearize(values).jacobian()
+    numeric = []
+    for key, dim in ((1, 3), (2, 3), (3, 1)):
+        for i in range(dim):
+            step = np.zeros(dim)
+            step[i] = 1e-6
+            plus, minus = gtsam.Values(values), gtsam.Values(values)
+            if dim == 3:
+                plus.update(key, values.atPose2(key).retract(step))
+                minus.update(key, values.atPose2(key).retract(-step))
+            else:
+                plus.update(key, values.atVector(key) + step)
+                minus.update(key, values.atVector(key) - step)
+            numeric.append((factor.unwhitenedError(plus) - factor.unwhitenedError(minus)) / 2e-6)
+    np.testing.assert_allclose(A, np.array(numeric).T, atol=1e-8)
+    # with a zero bias it is GTSAM's own between factor
+    values.update(3, np.zeros(1))
+    own = gtsam.BetweenFactorPose2(1, 2, gtsam.Pose2(0.12, 0.0, 0.3), gtsam.noiseModel.Unit.Create(3))
+    np.testing.assert_allclose(factor.unwhitenedError(values), own.unwhitenedError(values), atol=1e-15)
+
+
+def test_smoother_with_the_heading_bias_state() -> None:
+    """``heading_bias``: on a log whose heading drifts (the filter's test log), the smoother with the bias
+    state recovers the drift and beats itself without it; a vanishing bias gives the plain smoother's
+    optimum (the custom factor and the Python Levenberg-Marquardt against GTSAM's own); refusals."""
+    from test_replay_options import MOTION as B_MOTION
+    from test_replay_options import SENSOR as B_SENSOR
+    from test_replay_options import biased_log
+
+    from torchslam.smoother import BiasNoise
+
+    log = biased_log(3, bias=0.01, T=400)
+    motion, sensor = MotionNoise(**B_MOTION), SensorNoise(**B_SENSOR)
+    plain = smooth(log, motion, sensor, marginals=False)
+    res = smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4))
+    const = smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, 0.0), marginals=False)
+
+    def rmse(r) -> float:
+        return trajectory_metrics(log, poses=r.poses, pose_covs=None, landmarks=r.landmarks, seen=r.seen)[
+            "pose_rmse_m"
+        ]
+
+    assert rmse(res) < 0.7 * rmse(plain) and rmse(const) < 0.7 * rmse(plain), (
+        rmse(res),
+        rmse(const),
+        rmse(plain),
+    )
+    assert res.heading_bias.shape == (log.num_steps + 1,) and plain.heading_bias is None
+    assert abs(res.heading_bias.mean() - 0.01) < 2e-3 and abs(const.heading_bias[0] - 0.01) < 2e-3
+    assert np.ptp(const.heading_bias) == 0.0  # one constant bias without a walk
+    m = trajectory_metrics(
+        log, poses=res.poses, pose_covs=res.pose_covs, landmarks=res.landmarks, seen=res.seen
+    )
+    assert 1.0 < m["pose_nees_mean"] < 6.0, m
+    tiny = smooth(log, motion, sensor, heading_bias=BiasNoise(1e-9, 0.0), marginals=False)
+    np.testing.assert_allclose(tiny.poses[:, :2], plain.poses[:, :2], atol=1e-5)
+    np.testing.assert_allclose(tiny.landmarks[plain.seen], plain.landmarks[plain.seen], atol=1e-5)
+    # from the truth's bias it reaches the same optimum
+    again = smooth(
+        log, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4), initial_bias=np.full(log.num_steps + 1, 0.01)
+    )
+    np.testing.assert_allclose(again.poses[:, :2], res.poses[:, :2], atol=1e-4)
+    with pytest.raises(ValueError, match="heading_bias: needs optimizer='lm'"):
+        smooth(log, motion, sensor, optimizer="isam2", heading_bias=BiasNoise(0.02, 1e-4))
+    with pytest.raises(ValueError, match=r"heading_bias.walk: must be finite and >= 0 .*got -1.0"):
+        smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, -1.0))
+    with pytest.raises(ValueError, match=r"^initial_bias: expected \(401,\)"):
+        smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4), initial_bias=np.zeros(3))
+    no_times = dataclasses.replace(log, step_times=None)
+    with pytest.raises(ValueError, match="heading_bias: the log has no step_times"):
+        smooth(no_times, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4))

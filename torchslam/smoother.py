@@ -22,6 +22,19 @@ Factor graph (state: poses ``x_0..x_T`` as ``Pose2``, landmarks ``l_j`` as ``Poi
   ``loss_scale`` (``r`` in stds; the default 1.345 and 2.3849 are the 95 %-efficiency constants), so that
   a reading far off its prediction pulls less than in least squares.
 
+With ``heading_bias`` (the filter's heading-rate bias state, :mod:`torchslam.replay`) the graph holds the
+bias too, as the filter models it: variables ``b_0..b_T`` [rad/s] (``Vector1``), a prior
+``b_0 ~ N(0, initial_std^2)``, per step a between factor ``b_k - b_{k-1} ~ N(0, walk^2 dt_k)`` (with
+``walk = 0`` one constant ``b_0`` for every step), and the odometry factor of step ``k`` measures
+``(d_trans, 0, d_theta + dt_k b_{k-1})`` (the filter's ``theta += dt_k b`` after the translate-then-rotate
+step). That factor is a GTSAM ``CustomFactor`` (Python) with the error of ``BetweenFactorPose2``,
+``Local(m(b), x_{k-1}^-1 x_k)``, and GTSAM's own Jacobians of ``between`` and ``localCoordinates``
+(``m(b + db) = m Exp(dt_k db e_theta)``; checked against finite differences in the tests). GTSAM's C++
+optimisers call Python factors at a cost that grows with the graph (docs/replay.md, "The online
+estimate"), so with the bias Levenberg-Marquardt runs as a Python loop over GTSAM's linearisation and
+sparse solve (:func:`_levenberg_marquardt`: the same damping schedule as GTSAM's defaults), and iSAM2 is
+refused.
+
 Solved by Levenberg-Marquardt (``optimizer="lm"``, from the initial guess given: the replay passes the
 EKF's trajectory and map) or incrementally by iSAM2 (``optimizer="isam2"``: poses predicted by the
 odometry from the current estimate, landmarks initialised at their first reading; no EKF involved).
@@ -50,7 +63,7 @@ import numpy as np
 
 from .datasets.log import SlamLog
 
-__all__ = ["LOSSES", "MotionNoise", "SensorNoise", "SmootherResult", "gtsam_available", "smooth"]
+__all__ = ["LOSSES", "BiasNoise", "MotionNoise", "SensorNoise", "SmootherResult", "gtsam_available", "smooth"]
 
 OPTIMIZERS = ("lm", "isam2")
 LOSSES = {"l2": None, "huber": 1.345, "cauchy": 2.3849}  # the reading factors' loss: default threshold [std]
@@ -72,6 +85,13 @@ class SensorNoise(NamedTuple):
     sigma_bearing: float  # [rad]
 
 
+class BiasNoise(NamedTuple):
+    """The heading-rate bias state of the replay (:class:`torchslam.replay.HeadingBias`)."""
+
+    initial_std: float  # [rad/s] prior std of b_0, > 0
+    walk: float  # [rad/s per sqrt(s)] random-walk std, >= 0 (0: one constant bias)
+
+
 @dataclass(frozen=True)
 class SmootherResult:
     """Output of :func:`smooth` (``T`` steps, ``L`` landmarks; B-less numpy arrays).
@@ -89,6 +109,8 @@ class SmootherResult:
             data up to it (the causal maximum a posteriori estimate, up to iSAM2's partial
             relinearisation); between them, that estimate moved on by the odometry. ``poses`` is the
             same solver's smoothed trajectory (every pose from the whole log).
+        heading_bias: with ``heading_bias`` (else ``None``): ``(T + 1,)`` the smoothed bias ``b_k``
+            [rad/s], the one in force during step ``k + 1``.
     """
 
     poses: np.ndarray
@@ -99,6 +121,7 @@ class SmootherResult:
     final_error: float
     iterations: int
     online_poses: np.ndarray | None = None
+    heading_bias: np.ndarray | None = None
 
 
 def gtsam_available() -> bool:
@@ -129,6 +152,70 @@ def _odometry_cov(u: np.ndarray, motion: MotionNoise, lateral_std: float) -> np.
     return A @ np.diag([s_t**2, lateral_std**2, s_th**2]) @ A.T
 
 
+def _biased_odometry_error(d_trans: float, d_theta: float, dt: float):
+    """The error function of the odometry factor with the bias (module docstring), for ``CustomFactor``:
+    keys ``(x_{k-1}, x_k, b)``, error ``Local(m(b), x_{k-1}^-1 x_k)``, ``m(b) = (d_trans, 0, d_theta + dt b)``."""
+    import gtsam
+
+    def error(this, values, jacobians):
+        keys = this.keys()
+        x1, x2 = values.atPose2(keys[0]), values.atPose2(keys[1])
+        m = gtsam.Pose2(d_trans, 0.0, d_theta + dt * float(values.atVector(keys[2])[0]))
+        if jacobians is None:
+            return m.localCoordinates(x1.between(x2))
+        Hb1, Hb2, Hm, Hh = (np.zeros((3, 3), order="F") for _ in range(4))
+        e = m.localCoordinates(x1.between(x2, Hb1, Hb2), Hm, Hh)
+        jacobians[0] = Hh @ Hb1
+        jacobians[1] = Hh @ Hb2
+        jacobians[2] = dt * Hm[:, 2:3]  # m(b + db) = m Exp(dt db e_theta)
+        return e
+
+    return error
+
+
+def _levenberg_marquardt(
+    graph, values, max_iterations: int, *, relative_tol: float = 1e-5, absolute_tol: float = 1e-5
+):
+    """Levenberg-Marquardt as a Python loop over GTSAM's linearisation and sparse solve, for graphs with
+    Python factors (module docstring). The damping of GTSAM's defaults: ``lambda`` from 1e-5, times 10
+    after a rejected step and divided by 10 after an accepted one, ``lambda I`` added per variable; it
+    stops when an iteration lowers the error by less than ``absolute_tol`` or ``relative_tol`` times the
+    error, when ``lambda`` exceeds 1e5, or after ``max_iterations``.
+
+    Returns:
+        ``(values, iterations)``.
+    """
+    import gtsam
+
+    size = {"x": 3, "l": 2, "b": 1}  # Pose2, Point2, Vector1 by the keys' symbols (smooth)
+    dims = {int(key): size[chr(gtsam.Symbol(key).chr())] for key in values.keys()}
+    error = graph.error(values)
+    lam, iterations = 1e-5, 0
+    while iterations < max_iterations:
+        linear = graph.linearize(values)
+        iterations += 1
+        while True:
+            damped = linear.clone()
+            for key, d in dims.items():
+                damped.add(
+                    gtsam.JacobianFactor(
+                        key, math.sqrt(lam) * np.eye(d), np.zeros(d), gtsam.noiseModel.Unit.Create(d)
+                    )
+                )
+            trial = values.retract(damped.optimize())
+            new_error = graph.error(trial)
+            if new_error < error:
+                break
+            lam *= 10.0
+            if lam > 1e5:
+                return values, iterations
+        lam /= 10.0
+        decrease, values, error = error - new_error, trial, new_error
+        if decrease < absolute_tol or decrease < relative_tol * (error + decrease):
+            break
+    return values, iterations
+
+
 def _compose(p: np.ndarray, u: np.ndarray) -> np.ndarray:
     """The noise-free translate-then-rotate motion (x + d cos th, y + d sin th, th + d_theta)."""
     return np.array([p[0] + u[0] * math.cos(p[2]), p[1] + u[0] * math.sin(p[2]), p[2] + u[1]])
@@ -152,6 +239,8 @@ def smooth(
     readings: np.ndarray | None = None,
     loss: str = "l2",
     loss_scale: float | None = None,
+    heading_bias: BiasNoise | None = None,
+    initial_bias: np.ndarray | None = None,
 ) -> SmootherResult:
     """Smooth ``log`` (factor graph of the module docstring).
 
@@ -169,6 +258,10 @@ def smooth(
             did not gate, so that both estimators see the same data.
         loss: the reading factors' loss, ``"l2"`` (least squares), ``"huber"`` or ``"cauchy"``.
         loss_scale: the robust loss's threshold in stds of the whitened error (> 0; default: ``LOSSES``).
+        heading_bias: the filter's heading-rate bias state (module docstring; needs ``log.step_times``
+            and ``optimizer="lm"``), or ``None``: no bias.
+        initial_bias: ``(T + 1,)`` the initial ``b_0..b_T`` [rad/s] (the replay passes the filter's
+            estimate; default: zero).
 
     Returns:
         :class:`SmootherResult`.
@@ -184,6 +277,25 @@ def smooth(
     if loss != "l2" and not (math.isfinite(k) and k > 0):
         raise ValueError(f"loss_scale: must be finite and > 0 [std], got {loss_scale}")
     T, L = log.num_steps, log.num_landmarks
+    if heading_bias is not None:
+        if log.step_times is None:
+            raise ValueError("heading_bias: the log has no step_times (the bias is per second)")
+        if optimizer != "lm":
+            raise ValueError(
+                f"heading_bias: needs optimizer='lm' (iSAM2 would call its Python factor from C++), got {optimizer!r}"
+            )
+        b_std, b_walk = float(heading_bias.initial_std), float(heading_bias.walk)
+        if not (math.isfinite(b_std) and b_std > 0):
+            raise ValueError(f"heading_bias.initial_std: must be finite and > 0 [rad/s], got {b_std}")
+        if not (math.isfinite(b_walk) and b_walk >= 0):
+            raise ValueError(f"heading_bias.walk: must be finite and >= 0 [rad/s/sqrt(s)], got {b_walk}")
+        step_dt = np.diff(log.step_times)
+    if initial_bias is not None:
+        initial_bias = np.asarray(initial_bias, dtype=float)
+        if heading_bias is None or initial_bias.shape != (T + 1,) or not np.isfinite(initial_bias).all():
+            raise ValueError(
+                f"initial_bias: expected ({T + 1},) finite values with heading_bias, got shape {initial_bias.shape}"
+            )
     use = np.ones(log.num_measurements, dtype=bool) if readings is None else np.asarray(readings)
     if use.shape != (log.num_measurements,) or use.dtype != bool:
         raise ValueError(
@@ -192,6 +304,8 @@ def smooth(
     used = np.flatnonzero(use)
     X = lambda k: gtsam.symbol("x", k)  # noqa: E731
     Lm = lambda j: gtsam.symbol("l", j)  # noqa: E731
+    # Bk(k): the key of b_k (k = 0..T), the bias in force during step k + 1; one b_0 without a walk
+    Bk = lambda k: gtsam.symbol("b", 0 if heading_bias is None or b_walk == 0 else k)  # noqa: E731
     prior_cov = 0.5 * (log.initial_cov + log.initial_cov.T) + 1e-12 * np.eye(3)
     meas_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sensor.sigma_bearing, sensor.sigma_range]))
     if loss != "l2":
@@ -203,13 +317,24 @@ def smooth(
 
     def odometry_factor(k: int):
         u = log.controls[k - 1]
-        cov = _odometry_cov(u, motion, lateral_std)
-        return gtsam.BetweenFactorPose2(
-            X(k - 1),
-            X(k),
-            gtsam.Pose2(float(u[0]), 0.0, float(u[1])),
-            gtsam.noiseModel.Gaussian.Covariance(cov),
-        )
+        noise = gtsam.noiseModel.Gaussian.Covariance(_odometry_cov(u, motion, lateral_std))
+        if heading_bias is None:
+            return gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(float(u[0]), 0.0, float(u[1])), noise)
+        error = _biased_odometry_error(float(u[0]), float(u[1]), float(step_dt[k - 1]))
+        return gtsam.CustomFactor(noise, [X(k - 1), X(k), Bk(k - 1)], error)
+
+    def bias_factors(k: int) -> list:
+        """The bias's prior (k = 0) and its random-walk step k (none without a bias or a walk)."""
+        if heading_bias is None or (k > 0 and b_walk == 0):
+            return []
+        if k == 0:
+            return [gtsam.PriorFactorVector(Bk(0), np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, b_std))]
+        sigma = b_walk * math.sqrt(float(step_dt[k - 1]))  # b_k - b_{k-1} ~ N(0, walk^2 dt_k)
+        return [
+            gtsam.BetweenFactorVector(
+                Bk(k - 1), Bk(k), np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, sigma)
+            )
+        ]
 
     def reading_factor(i: int):
         return gtsam.BearingRangeFactor2D(
@@ -230,8 +355,11 @@ def smooth(
         # 1. the whole graph and the initial guess
         graph = gtsam.NonlinearFactorGraph()
         graph.add(prior)
-        for k in range(1, T + 1):
-            graph.add(odometry_factor(k))
+        for k in range(T + 1):
+            if k > 0:
+                graph.add(odometry_factor(k))
+            for f in bias_factors(k):
+                graph.add(f)
         for i in used.tolist():
             graph.add(reading_factor(i))
         if initial_poses is None:
@@ -253,13 +381,20 @@ def smooth(
                 )
         for j in np.flatnonzero(seen):
             values.insert(Lm(int(j)), gtsam.Point2(*map(float, lm0[j])))
-        # 2. Levenberg-Marquardt
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(int(max_iterations))
-        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        if heading_bias is not None:
+            b0 = np.zeros(T + 1) if initial_bias is None else initial_bias
+            for k in range(T + 1 if b_walk > 0 else 1):
+                values.insert(Bk(k), np.array([b0[k]]))
+        # 2. Levenberg-Marquardt (with the bias's Python factors: from Python, module docstring)
         initial_error = graph.error(values)
-        result = opt.optimize()
-        iterations = int(opt.iterations())
+        if heading_bias is None:
+            params = gtsam.LevenbergMarquardtParams()
+            params.setMaxIterations(int(max_iterations))
+            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+            result = opt.optimize()
+            iterations = int(opt.iterations())
+        else:
+            result, iterations = _levenberg_marquardt(graph, values, int(max_iterations))
     else:
         # 1'. iSAM2: one update per step, new poses from the odometry, landmarks at their first reading
         isam_params = gtsam.ISAM2Params()
@@ -315,9 +450,13 @@ def smooth(
     landmarks = np.full((L, 2), np.nan)
     for j in np.flatnonzero(seen):
         landmarks[j] = result.atPoint2(Lm(int(j)))
+    bias_t = None
+    if heading_bias is not None:
+        bias_t = np.array([result.atVector(Bk(k))[0] for k in range(T + 1)])
     covs = None
     if marginals:
-        marg = gtsam.Marginals(graph, result)
+        # from the graph linearised in Python (GTSAM would linearise the Python factors from C++)
+        marg = gtsam.Marginals(graph.linearize(result), result)
         covs = np.empty((T + 1, 3, 3))
         for k in range(T + 1):
             # GTSAM's Pose2 covariance is in the body frame: rotate its translation block to the world
@@ -333,6 +472,7 @@ def smooth(
         final_error=float(graph.error(result)),
         iterations=iterations,
         online_poses=online if optimizer == "isam2" else None,
+        heading_bias=bias_t,
     )
 
 

@@ -46,7 +46,7 @@ from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
 from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
-from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
+from torchslam.smoother import OPTIMIZERS, BiasNoise, MotionNoise, SensorNoise, gtsam_available, smooth
 
 log = logging.getLogger(__name__)
 register()
@@ -115,6 +115,11 @@ def main(cfg: DictConfig) -> None:
                 raise build.ConfigError(
                     f"smoother.lateral_std: must be > 0 [m], got {c.smoother.lateral_std}"
                 )
+            if bias is not None and c.smoother.heading_bias and c.smoother.optimizer != "lm":
+                raise build.ConfigError(
+                    "smoother.heading_bias: the bias state needs smoother.optimizer=lm, got "
+                    f"{c.smoother.optimizer!r} (smoother.heading_bias=false smooths without it)"
+                )
             if not gtsam_available():
                 raise build.ConfigError("estimator=gtsam: GTSAM is not installed (pip install -e '.[gtsam]')")
         data = load_log(c)
@@ -137,6 +142,7 @@ def main(cfg: DictConfig) -> None:
     if c.estimator == "gtsam":
         seen = result.final.initialized[0].cpu().numpy()
         keep = None if c.smoother.readings == "all" else result.status.cpu().numpy() != GATED
+        sm_bias = bias is not None and c.smoother.heading_bias  # the filter's bias state in the graph too
         sm = smooth(
             data,
             MotionNoise(**dataclasses.asdict(c.dataset.motion)),
@@ -148,6 +154,8 @@ def main(cfg: DictConfig) -> None:
             max_iterations=c.smoother.max_iterations,
             marginals=c.smoother.marginals,
             readings=keep,
+            heading_bias=BiasNoise(bias.initial_std, bias.walk) if sm_bias else None,
+            initial_bias=result.heading_bias[:, 0].cpu().numpy() if sm_bias else None,
         )
         ekf_metrics, poses = metrics, sm.poses
         metrics = {
@@ -167,6 +175,7 @@ def main(cfg: DictConfig) -> None:
             "smoother": {
                 **dataclasses.asdict(c.smoother),
                 "readings_used": data.num_measurements if keep is None else int(keep.sum()),
+                "heading_bias_state": sm_bias,
                 "initial_error": sm.initial_error,
                 "final_error": sm.final_error,
                 "iterations": sm.iterations,
@@ -234,6 +243,8 @@ def main(cfg: DictConfig) -> None:
             arrays["pose_covs"] = sm.pose_covs
         if sm.online_poses is not None:
             arrays["online_poses"] = sm.online_poses
+        if sm.heading_bias is not None:
+            arrays["heading_bias"] = sm.heading_bias  # (T + 1,) the smoothed bias [rad/s]; the filter's: ekf_
     for key in ("step_times", "true_poses", "true_landmarks"):
         if getattr(data, key) is not None:
             arrays[key] = getattr(data, key)

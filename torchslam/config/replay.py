@@ -100,6 +100,9 @@ class SmootherConfig:
     max_iterations: int = 100  # Levenberg-Marquardt iterations at most
     marginals: bool = True  # pose covariances (pose NEES); a few seconds on a 6000-pose log
     readings: str = "kept"  # "kept" (those the filter did not gate: the same data) or "all"
+    heading_bias: bool = (
+        True  # the filter's heading-rate bias state in the graph too (when it has one; LM only)
+    )
 
 
 @dataclass
