@@ -290,6 +290,13 @@ def smooth(
         if not (math.isfinite(b_walk) and b_walk >= 0):
             raise ValueError(f"heading_bias.walk: must be finite and >= 0 [rad/s/sqrt(s)], got {b_walk}")
         step_dt = np.diff(log.step_times)
+        try:  # the bias's factor takes GTSAM's Pose2 Jacobians, exposed to Python from GTSAM 4.3 on
+            gtsam.Pose2().between(gtsam.Pose2(), np.zeros((3, 3), order="F"), np.zeros((3, 3), order="F"))
+        except TypeError:
+            raise ValueError(
+                "heading_bias: needs GTSAM >= 4.3 (Pose2 Jacobians in Python; pip install -U gtsam), got "
+                f"{getattr(gtsam, '__version__', 'an older version')}"
+            ) from None
     if initial_bias is not None:
         initial_bias = np.asarray(initial_bias, dtype=float)
         if heading_bias is None or initial_bias.shape != (T + 1,) or not np.isfinite(initial_bias).all():
