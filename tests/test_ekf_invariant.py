@@ -190,3 +190,66 @@ def test_gradcheck_through_the_invariant_update() -> None:
 def test_bad_error_is_refused() -> None:
     with pytest.raises(ValueError, match=r"error: must be one of 'additive', 'invariant', got 'lie'"):
         _ekf("lie")
+
+
+def _positions(mean: torch.Tensor) -> torch.Tensor:
+    """``(B, 1 + L, 2)`` the robot's and each landmark's position."""
+    return torch.cat((mean[:, None, :2], mean[:, 3:].reshape(mean.shape[0], -1, 2)), 1)
+
+
+def test_exponential_retraction_applies_a_rotation_of_the_map_as_one() -> None:
+    """``retraction="exponential"``: a correction that is a rotation of the whole map by ``phi`` about the
+    origin (``xi = (phi, 0, ..., 0)``, i.e. ``delta_q = phi J q``) rotates every position exactly; the
+    additive one is off by ``|q| phi^2 / 2`` (to leading order). A small correction gives the additive
+    result to second order; slots not initialised or not positions are corrected additively."""
+    g = torch.Generator().manual_seed(3)
+    ekf = EKFSLAM(MotionModel(), RangeBearingSensor(), error="invariant", retraction="exponential")
+    mean = torch.randn(2, 3 + 2 * 4, generator=g, dtype=F64) * 3.0
+    q = _positions(mean)
+    phi = torch.tensor([0.4, -0.25], dtype=F64)
+    Jq = torch.stack((-q[..., 1], q[..., 0]), -1)
+    delta = torch.cat(
+        (phi[:, None] * Jq[:, 0], phi[:, None], (phi[:, None, None] * Jq[:, 1:]).reshape(2, -1)), 1
+    )
+    init = torch.ones(2, 4, dtype=torch.bool)
+    out = ekf._exponential(mean, delta, init, None)
+    c, s = torch.cos(phi)[:, None], torch.sin(phi)[:, None]
+    rotated = torch.stack((c * q[..., 0] - s * q[..., 1], s * q[..., 0] + c * q[..., 1]), -1)
+    torch.testing.assert_close(_positions(out), rotated, rtol=0, atol=1e-12)
+    torch.testing.assert_close(out[:, 2], mean[:, 2] + phi, rtol=0, atol=1e-15)
+    additive_err = (_positions(mean + delta) - rotated).norm(dim=-1)
+    torch.testing.assert_close(additive_err, q.norm(dim=-1) * phi[:, None] ** 2 / 2, rtol=0.1, atol=0.0)
+    # second order: halving a generic correction quarters the difference from the additive one
+    d = torch.randn(2, 11, generator=g, dtype=F64) * 0.05
+    gap = [(ekf._exponential(mean, a * d, init, None) - (mean + a * d)).abs().max() for a in (1.0, 0.5)]
+    assert 3.5 < float(gap[0] / gap[1]) < 4.5, gap
+    # not initialised (slot 1) or not a position (slot 3): additive
+    init[:, 1] = False
+    positions = torch.tensor([True, True, True, False])
+    out = ekf._exponential(mean, delta, init, positions)
+    for j in (1, 3):
+        torch.testing.assert_close(out[:, 3 + 2 * j : 5 + 2 * j], (mean + delta)[:, 3 + 2 * j : 5 + 2 * j])
+    torch.testing.assert_close(_positions(out)[:, [0, 1, 3]], rotated[:, [0, 1, 3]], rtol=0, atol=1e-12)
+
+
+def test_exponential_retraction_is_consistent_on_the_hard_monte_carlo(simulate, monkeypatch) -> None:
+    """The hard Monte Carlo above with the exponential correction: consistent too."""
+    monkeypatch.setattr(mc, "STEPS", 120)
+    sensor = RangeBearingSensor(sigma_range=0.05, sigma_bearing=0.01, max_range=4.0)
+    ekf = EKFSLAM(MotionModel(**HARD_MOTION), sensor, error="invariant", retraction="exponential")
+    run = mc._monte_carlo(simulate, sensor, ekf)
+    mc._assert_consistent(run)
+    assert 2.6 <= float(run.nees.mean()) <= 3.6
+
+
+def test_bad_retraction_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"retraction: must be one of 'additive', 'exponential', got 'exp'"):
+        EKFSLAM(MotionModel(), RangeBearingSensor(), error="invariant", retraction="exp")
+    with pytest.raises(
+        ValueError, match=r"retraction: 'exponential' needs error='invariant' and update='sequential'"
+    ):
+        EKFSLAM(MotionModel(), RangeBearingSensor(), retraction="exponential")
+    with pytest.raises(ValueError, match=r"got error='invariant', update='joint'"):
+        EKFSLAM(
+            MotionModel(), RangeBearingSensor(), error="invariant", update="joint", retraction="exponential"
+        )

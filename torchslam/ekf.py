@@ -91,8 +91,13 @@ mean moves by ``delta = K nu``, the covariance in ``e`` at the new mean is trans
     Sigma' <- M Sigma' M^T,   M = T(mu + delta)^{-1} T(mu) = I + w e_theta^T,   w_p = J delta_p
 
 (``w`` is zero at the heading and at slots that are not positions). ``M Sigma M^T = Sigma + w s^T + s w^T +
-Sigma_theta,theta w w^T`` with ``s = Sigma e_theta`` (O(d^2), exactly symmetric). The mean is corrected
-additively, the exponential map's first order. Only the torch code implements the update (the compiled
+Sigma_theta,theta w w^T`` with ``s = Sigma e_theta`` (O(d^2), exactly symmetric). By default
+(``retraction="additive"``) the mean is corrected additively, the exponential map's first order; with
+``retraction="exponential"`` by the group's exponential of ``xi = T(mu) delta``, ``chi <- exp(xi) chi``
+(Barrau & Bonnabel 2015): ``theta += phi`` and each position ``q <- R(phi) q + V(phi) (delta_q - phi J q)``,
+``phi = delta_theta``, ``V`` the left Jacobian of SO(2), so that a correction which is a rotation of the whole
+map is applied as one, however large (the additive one moves each position along its tangent, off by
+``|q| phi^2 / 2``); ``delta_p`` of the transport is then what the mean moved by. Only the torch code implements the update (the compiled
 prediction is used, the compiled update and step are not); with ``update="joint"`` the transport follows
 the stacked update. ``update(positions=...)``
 names the slots that hold positions (the replay's heading-bias slot does not).
@@ -148,6 +153,7 @@ from .types import LANDMARK_DIM, POSE_DIM, Belief, Control, Landmarks, Measureme
 
 UPDATE_MODES = ("sequential", "joint")
 ERRORS = ("additive", "invariant")
+RETRACTIONS = ("additive", "exponential")  # how the invariant filter's mean takes a correction
 BACKENDS = ("auto", "torch", "cpp")
 _fallback_warned = False  # "auto" warns once per process when the compiled update cannot be built
 
@@ -240,6 +246,9 @@ class EKFSLAM(nn.Module):
             forces torch.
         error: ``"additive"`` (the standard EKF) or ``"invariant"`` (the covariance of the right-invariant
             error, transported at each correction: module docstring; torch code only).
+        retraction: with ``error="invariant"``, how the mean takes a correction: ``"additive"`` (the
+            exponential map's first order, the default) or ``"exponential"`` (the group's exponential,
+            exact for large heading corrections; module docstring; ``update="sequential"`` only).
 
     Example:
         >>> import torch
@@ -262,10 +271,20 @@ class EKFSLAM(nn.Module):
         update: str = "sequential",
         backend: str = "auto",
         error: str = "additive",
+        retraction: str = "additive",
     ) -> None:
         super().__init__()
         if error not in ERRORS:
             raise ValueError(f"error: must be one of {', '.join(map(repr, ERRORS))}, got {error!r}")
+        if retraction not in RETRACTIONS:
+            raise ValueError(
+                f"retraction: must be one of {', '.join(map(repr, RETRACTIONS))}, got {retraction!r}"
+            )
+        if retraction == "exponential" and (error != "invariant" or update != "sequential"):
+            raise ValueError(
+                f"retraction: 'exponential' needs error='invariant' and update='sequential', got error={error!r}, "
+                f"update={update!r}"
+            )
         if joseph not in ("expanded", "full"):
             raise ValueError(f"joseph: must be 'expanded' or 'full', got {joseph!r}")
         if update not in UPDATE_MODES:
@@ -281,6 +300,7 @@ class EKFSLAM(nn.Module):
             )
         self.backend = backend
         self.error = error
+        self.retraction = retraction
         self.motion = motion
         self.sensor = sensor
         self.joseph = joseph
@@ -384,6 +404,38 @@ class EKFSLAM(nn.Module):
         ws = w[:, :, None] * s[:, None, :]
         return cov + ws + ws.mT + cov[:, 2, 2, None, None] * (w[:, :, None] * w[:, None, :])
 
+    def _exponential(
+        self, mean: Tensor, delta: Tensor, init: Tensor | None, positions: Tensor | None
+    ) -> Tensor:
+        """``retraction="exponential"``: the mean ``(b, d)`` corrected by ``delta (b, d)`` (in ``e``) through
+        the exponential of ``SE_{1+L}(2)`` (module docstring): ``theta += phi`` and, for the robot's and every
+        initialised landmark's position ``q``, ``q <- R(phi) q + V(phi) (delta_q - phi J q)`` with
+        ``phi = delta_theta`` and ``V(phi) = [[sin phi, cos phi - 1], [1 - cos phi, sin phi]] / phi``;
+        other slots (not positions, not initialised) are corrected additively."""
+        b = mean.shape[0]
+        phi = delta[:, 2, None]  # (b, 1), broadcast over the positions
+        small = phi.abs() < 1e-6
+        safe = torch.where(small, torch.ones_like(phi), phi)
+        sinc = torch.where(small, 1.0 - phi**2 / 6.0, torch.sin(phi) / safe)
+        cosc = torch.where(small, 0.5 * phi, (1.0 - torch.cos(phi)) / safe)
+        c, s = torch.cos(phi), torch.sin(phi)
+        q = torch.cat(
+            (mean[:, None, :2], mean[:, POSE_DIM:].reshape(b, -1, LANDMARK_DIM)), 1
+        )  # (b, 1 + L, 2)
+        dq = torch.cat((delta[:, None, :2], delta[:, POSE_DIM:].reshape(b, -1, LANDMARK_DIM)), 1)
+        xi = dq - phi[..., None] * torch.stack((-q[..., 1], q[..., 0]), -1)  # delta_q - phi J q
+        x = c * q[..., 0] - s * q[..., 1] + sinc * xi[..., 0] - cosc * xi[..., 1]
+        y = s * q[..., 0] + c * q[..., 1] + cosc * xi[..., 0] + sinc * xi[..., 1]
+        moved = q + dq
+        use = torch.ones(b, q.shape[1], dtype=torch.bool, device=mean.device)
+        if init is not None:
+            use[:, 1:] &= init
+        if positions is not None:
+            use[:, 1:] &= positions
+        moved = torch.where(use[..., None], torch.stack((x, y), -1), moved)
+        heading = mean[:, 2:3] + delta[:, 2:3]
+        return torch.cat((moved[:, 0], heading, moved[:, 1:].reshape(b, -1)), 1)
+
     def _update_sequential(
         self, belief: Belief, z: Measurement, visible: Tensor, overwrite: bool, positions: Tensor | None
     ) -> tuple[Belief, UpdateInfo]:
@@ -418,7 +470,7 @@ class EKFSLAM(nn.Module):
             if upd_idx.numel():
                 # 2a. fuse landmarks already in the map
                 m_sub, c_sub, nu, nis, upd, g = self._fuse(
-                    mean[upd_idx], cov[upd_idx], i, z[upd_idx, j], R, positions
+                    mean[upd_idx], cov[upd_idx], i, z[upd_idx, j], R, positions, new_init[upd_idx]
                 )
                 mean[upd_idx] = m_sub
                 cov[upd_idx] = c_sub
@@ -634,13 +686,21 @@ class EKFSLAM(nn.Module):
         return Belief(mean, cov, new_init), info
 
     def _fuse(
-        self, mean: Tensor, cov: Tensor, i: int, zj: Tensor, R: Tensor, positions: Tensor | None = None
+        self,
+        mean: Tensor,
+        cov: Tensor,
+        i: int,
+        zj: Tensor,
+        R: Tensor,
+        positions: Tensor | None = None,
+        init: Tensor | None = None,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
         """Fuse the measurement of the landmark at state index ``i`` for filters that all observed it.
 
         Args:
             mean: ``(b, d)``, cov: ``(b, d, d)``, zj: ``(b, 2)``, R: ``(2, 2)`` (:meth:`_noise_at`: the
-                proportional model scales it at the predicted range); positions: see :meth:`update`.
+                proportional model scales it at the predicted range); positions: see :meth:`update`;
+            init: ``(b, L)`` the initialised slots (``retraction="exponential"`` moves only those).
 
         Returns:
             mean, cov, innovation ``(b, 2)`` and NIS ``(b,)`` (zero where gated), fused ``(b,)``,
@@ -662,7 +722,11 @@ class EKFSLAM(nn.Module):
         w = (~g).to(mean.dtype)
         K = (U @ S_inv) * w[:, None, None]  # (b, d, 2), zero where gated
         delta = (K @ nu[..., None])[..., 0]
-        mean = mean + delta
+        if self.retraction == "additive":
+            mean = mean + delta
+        else:  # the transport takes what the mean moved by (module docstring)
+            old, mean = mean, self._exponential(mean, delta, init, positions)
+            delta = mean - old
         if self.joseph == "expanded":
             # Sigma - K U^T - U K^T + K S K^T  ==  Sigma + K (K S - U)^T - U K^T   (two fused bmm-adds)
             cov = torch.baddbmm(cov, K, (K @ S - U).mT)

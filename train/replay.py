@@ -201,6 +201,7 @@ def main(cfg: DictConfig) -> None:
         heading_bias=dataclasses.asdict(c.dataset.heading_bias),
         init_noise_scale=c.dataset.init_noise_scale,
         error=c.dataset.error,
+        retraction=c.dataset.retraction,
         dtype=c.dtype,
         load_time_s=t_loaded - t_start,
         replay_time_s=t_replayed - t_loaded,

@@ -31,4 +31,5 @@ heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random 
   initial_std: 0.01  # [rad/s] prior std; null: no bias state
   walk: 0.0007  # [rad/s per sqrt(s)]
 error: invariant  # the filter's error: additive (the standard EKF) or invariant (torchslam/ekf.py; amendment 4, run 6)
+retraction: additive  # invariant error: additive (first-order) or exponential mean correction (not searched; docs/replay.md probe)
 init_noise_scale: 2.2  # reading noise std x this when the reading initialises a landmark (searched, run 6)

@@ -66,6 +66,9 @@ class DatasetConfig:
     heading_bias: HeadingBiasConfig = field(default_factory=HeadingBiasConfig)
     init_noise_scale: float = 1.0  # factor on the reading noise std when a reading initialises a landmark
     error: str = "additive"  # the filter's error: "additive" (standard EKF) or "invariant" (torchslam.ekf)
+    retraction: str = (
+        "additive"  # error=invariant: "additive" or "exponential" mean correction (torchslam.ekf)
+    )
 
 
 @dataclass
