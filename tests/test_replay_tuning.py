@@ -74,8 +74,10 @@ def _one_replay(log, c: dict):
     )
     sensor = RangeBearingSensor(c["sensor.sigma_range"], c["sensor.sigma_bearing"])
     bias = HeadingBias(c["heading_bias.initial_std"], c["heading_bias.walk"]) if c["heading_bias"] else None
-    error = c.get("error", "additive")
-    ekf = EKFSLAM(motion, sensor, gate_prob=c["gate_prob"], backend="torch", error=error)
+    error, retraction = c.get("error", "additive"), c.get("retraction", "additive")
+    ekf = EKFSLAM(
+        motion, sensor, gate_prob=c["gate_prob"], backend="torch", error=error, retraction=retraction
+    )
     return replay(log, ekf, heading_bias=bias, init_noise_scale=c["init_noise_scale"])
 
 
@@ -135,17 +137,22 @@ def test_batches_are_grouped_by_update_order() -> None:
 
 
 def test_batches_are_grouped_by_filter_error() -> None:
-    """Amendment 4: a batch shares the filter's error; candidates of both are scored as each alone."""
+    """Amendment 4: a batch shares the filter's error (and retraction); candidates of each are scored as
+    each alone."""
     log = biased_log(5, bias=0.005, T=120)
-    cands = sample_candidates(4, seed=6)
-    for c, e in zip(cands, ("invariant", "additive", "invariant", "additive")):
+    cands = sample_candidates(5, seed=6)
+    for c, e in zip(cands, ("invariant", "additive", "invariant", "additive", "invariant")):
         c["error"] = e
+    cands[4]["retraction"] = "exponential"
     with pytest.raises(ValueError, match=r"error: a batch's candidates must share the filter's error"):
         batch_filter(cands)
     scores = _assert_scored_as_alone(log, cands, ("pose_rmse_m", "pose_nees_mean"))
     with torch.inference_mode():  # the error matters: the same settings, the other error
         other = replay_metrics(log, _one_replay(log, {**cands[0], "error": "additive"}))
     assert other["pose_nees_mean"] != pytest.approx(scores[0, 0, 2], rel=1e-6)
+    with torch.inference_mode():  # and so does the retraction
+        other = replay_metrics(log, _one_replay(log, {**cands[4], "retraction": "additive"}))
+    assert other["pose_rmse_m"] != pytest.approx(scores[4, 0, 0], rel=1e-9)
 
 
 def _result(choices: list[list[list[float]]], tag: str) -> dict:
@@ -337,7 +344,7 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "stage1=2", "neighbours=1",
-         "check=1", "workers=1", "error=invariant", f"hydra.run.dir={out}"],
+         "check=1", "workers=1", "error=invariant", "retraction=exponential", f"hydra.run.dir={out}"],
         cwd=REPO, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -368,6 +375,7 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     assert (cfg.dataset.heading_bias.initial_std is not None) == d["heading_bias"] == on
     assert list(cfg.dataset.odometry_scale) == res["defaults_odometry"]["odometry_scale"]
     assert cfg.dataset.error == "invariant" and "| `error` | invariant | invariant | invariant |" in md
+    assert cfg.dataset.retraction == "exponential" and "| `retraction` | exponential | exponential |" in md
     # merge: a run merged with itself is that run (every tie goes to the first), without replaying
     merged = tmp_path / "merged"
     proc = subprocess.run(

@@ -125,10 +125,13 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[st
         *(col(f"motion.{k}") for k in ("sigma_trans", "sigma_theta", "floor_trans", "floor_theta"))
     )
     sensor = BatchRangeBearingSensor(col("sensor.sigma_range"), col("sensor.sigma_bearing"))
-    errors = {c.get("error", "additive") for c in candidates}
+    errors = {(c.get("error", "additive"), c.get("retraction", "additive")) for c in candidates}
     if len(errors) != 1:
-        raise ValueError(f"error: a batch's candidates must share the filter's error, got {sorted(errors)}")
-    ekf = EKFSLAM(motion, sensor, backend="torch", error=errors.pop())
+        raise ValueError(
+            f"error: a batch's candidates must share the filter's error and retraction, got {sorted(errors)}"
+        )
+    error, retraction = errors.pop()
+    ekf = EKFSLAM(motion, sensor, backend="torch", error=error, retraction=retraction)
     # per-filter chi-square(2) threshold -2 ln(1 - p) (inf: no gate), as EKFSLAM computes it for one value
     ekf.gate_threshold = torch.tensor(
         [math.inf if c["gate_prob"] is None else -2.0 * math.log(1.0 - c["gate_prob"]) for c in candidates],
@@ -238,11 +241,12 @@ def score_candidates(
     groups: dict[tuple, list[int]] = {}
     for n, c in enumerate(candidates):
         # one batch per loading settings, update order (init_noise_scale 1 or not: torchslam.replay) and
-        # filter error (amendment 4)
+        # filter error (amendment 4) and retraction
         key = (
             *(c[k] for k in LOADING),
             float(c.get("init_noise_scale", 1.0)) == 1.0,
             c.get("error", "additive"),
+            c.get("retraction", "additive"),
         )
         groups.setdefault(key, []).append(n)
     tasks = [

@@ -3,6 +3,7 @@
     python train/replay_lolo.py                                   # the five shared logs (conf/replay_lolo.yaml)
     python train/replay_lolo.py stage1=64 neighbours=8            # a quick look
     python train/replay_lolo.py error=invariant                   # every candidate with the invariant error
+    python train/replay_lolo.py error=invariant retraction=exponential   # ... corrected by the group exponential
     python train/replay_lolo.py merge=[<run>/results.json,<run>/results.json]   # choose among finished runs
     python train/replay_lolo.py rule=targets reuse=[<run>,<run>]  # stage 1 of finished runs, another rule
 
@@ -38,7 +39,7 @@ from torchslam.config import build
 from torchslam.config.replay import ReplayLoloConfig, register
 from torchslam.datasets import SlamLog, load_mrclam
 from torchslam.datasets.mrclam_odometry import OdometryFit, fit_odometry_model
-from torchslam.ekf import ERRORS
+from torchslam.ekf import ERRORS, RETRACTIONS
 from torchslam.replay_tuning import (
     METRICS,
     RULES,
@@ -114,6 +115,7 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
         out.append(f"| `{label}` | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
     chosen = [f["candidate"] for f in res["folds"]] + [res["defaults"]]
     out.append("| `error` | " + " | ".join(c.get("error", "additive") for c in chosen) + " |")
+    out.append("| `retraction` | " + " | ".join(c.get("retraction", "additive") for c in chosen) + " |")
     for key in SEARCH_SPACE:
         out.append(f"| `{key}` | " + " | ".join(_fmt(_shown(c, key)) for c in chosen) + " |")
     out += ["", "The defaults on every log:", ""]
@@ -176,6 +178,7 @@ def replay_config(candidate: dict[str, Any], odometry: dict[str, Any]) -> dict[s
     cfg["dataset.heading_bias.walk"] = candidate["heading_bias.walk"] if on else 0.0
     cfg["dataset.init_noise_scale"] = candidate.get("init_noise_scale", 1.0)
     cfg["dataset.error"] = candidate.get("error", "additive")
+    cfg["dataset.retraction"] = candidate.get("retraction", "additive")
     cfg["gate_prob"] = candidate["gate_prob"]
     return cfg
 
@@ -241,7 +244,9 @@ def reused_stage1(
             raise build.ConfigError(f"reuse: {d} was run on other logs")
         n = int(cfg.stage1)
         error = str(cfg.get("error", "additive"))  # (runs before amendment 4: the additive EKF)
-        candidates += [{**x, "error": error} for x in sample_candidates(n, int(cfg.seed))]
+        retraction = str(cfg.get("retraction", "additive"))  # (runs before it: additive)
+        filt = {"error": error, "retraction": retraction}
+        candidates += [{**x, **filt} for x in sample_candidates(n, int(cfg.seed))]
         scores.append(np.load(files[2])["scores"][:, :n])
         for f in res["folds"]:
             train = tuple(i for i in range(len(paths)) if i != f["held_out"])
@@ -302,7 +307,8 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
             return fold_loader
 
     else:
-        stage1 = [{**cand, "error": c.error} for cand in sample_candidates(c.stage1, c.seed)]
+        filt = {"error": c.error, "retraction": c.retraction}
+        stage1 = [{**cand, **filt} for cand in sample_candidates(c.stage1, c.seed)]
         stage1_scores, checked = None, loader
     lolo = leave_one_log_out(
         stage1,
@@ -384,6 +390,11 @@ def main(cfg: DictConfig) -> None:
         else:
             if c.error not in ERRORS:
                 raise build.ConfigError(f"error: expected one of {', '.join(ERRORS)}, got {c.error!r}")
+            if c.retraction not in RETRACTIONS or (c.retraction != "additive" and c.error != "invariant"):
+                raise build.ConfigError(
+                    f"retraction: expected one of {', '.join(RETRACTIONS)} (exponential with error=invariant), "
+                    f"got {c.retraction!r}"
+                )
             if c.rule not in RULES:
                 raise build.ConfigError(f"rule: expected one of {', '.join(RULES)}, got {c.rule!r}")
             res = run(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))

@@ -144,6 +144,9 @@ class ReplayLoloConfig:
     unknown_barcode: str = "skip"
     num_threads: int = 1
     error: str = "additive"  # the filter's error for every candidate (amendment 4): additive or invariant
+    retraction: str = (
+        "additive"  # error=invariant: every candidate's mean correction, additive or exponential
+    )
     # earlier runs' results.json: choose among them, no replays
     merge: list[str] = field(default_factory=list)
     rule: str = "worst"  # the selection rule: worst (the worst log) or targets (amendment 5)
