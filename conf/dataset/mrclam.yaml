@@ -1,7 +1,7 @@
 # UTIAS MRCLAM dataset (Leung et al., IJRR 2011), one robot. One set of settings for every log: the
 # odometry model fitted against Vicon and the noise values and filter options searched, by
 # leave-one-log-out over the five shared logs (train/replay_lolo.py, run 6 merged with run 5, kept over run 7
-# by amendment 6; protocol, amendments 2-6,
+# by amendment 6 and in the merge with run 8 of amendment 7; protocol, amendments 2-7,
 # results and the reason for each value: docs/replay.md).
 #   python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
 defaults:
@@ -31,5 +31,5 @@ heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random 
   initial_std: 0.01  # [rad/s] prior std; null: no bias state
   walk: 0.0007  # [rad/s per sqrt(s)]
 error: invariant  # the filter's error: additive (the standard EKF) or invariant (torchslam/ekf.py; amendment 4, run 6)
-retraction: additive  # invariant error: additive (first-order) or exponential mean correction (not searched; docs/replay.md probe)
+retraction: additive  # invariant error: additive (first-order) or exponential mean correction (run 8, amendment 7: kept additive)
 init_noise_scale: 2.2  # reading noise std x this when the reading initialises a landmark (searched, run 6)
