@@ -469,8 +469,9 @@ class EKFSLAM(nn.Module):
             nu_j, nis_j, upd_j, g_j = mean.new_zeros(B, 2), zeros_f, zeros_b, zeros_b
             if upd_idx.numel():
                 # 2a. fuse landmarks already in the map
+                sub_init = new_init[upd_idx] if self.retraction == "exponential" else None  # its only use
                 m_sub, c_sub, nu, nis, upd, g = self._fuse(
-                    mean[upd_idx], cov[upd_idx], i, z[upd_idx, j], R, positions, new_init[upd_idx]
+                    mean[upd_idx], cov[upd_idx], i, z[upd_idx, j], R, positions, sub_init
                 )
                 mean[upd_idx] = m_sub
                 cov[upd_idx] = c_sub
