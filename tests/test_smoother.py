@@ -209,13 +209,13 @@ def test_smoother_with_the_heading_bias_state() -> None:
     from test_replay_options import SENSOR as B_SENSOR
     from test_replay_options import biased_log
 
-    from torchslam.smoother import BiasNoise
+    from torchslam.replay import HeadingBias
 
     log = biased_log(3, bias=0.01, T=400)
     motion, sensor = MotionNoise(**B_MOTION), SensorNoise(**B_SENSOR)
     plain = smooth(log, motion, sensor, marginals=False)
-    res = smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4))
-    const = smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, 0.0), marginals=False)
+    res = smooth(log, motion, sensor, heading_bias=HeadingBias(0.02, 1e-4))
+    const = smooth(log, motion, sensor, heading_bias=HeadingBias(0.02, 0.0), marginals=False)
 
     def rmse(r) -> float:
         return trajectory_metrics(log, poses=r.poses, pose_covs=None, landmarks=r.landmarks, seen=r.seen)[
@@ -234,20 +234,20 @@ def test_smoother_with_the_heading_bias_state() -> None:
         log, poses=res.poses, pose_covs=res.pose_covs, landmarks=res.landmarks, seen=res.seen
     )
     assert 1.0 < m["pose_nees_mean"] < 6.0, m
-    tiny = smooth(log, motion, sensor, heading_bias=BiasNoise(1e-9, 0.0), marginals=False)
+    tiny = smooth(log, motion, sensor, heading_bias=HeadingBias(1e-9, 0.0), marginals=False)
     np.testing.assert_allclose(tiny.poses[:, :2], plain.poses[:, :2], atol=1e-5)
     np.testing.assert_allclose(tiny.landmarks[plain.seen], plain.landmarks[plain.seen], atol=1e-5)
     # from the truth's bias it reaches the same optimum
     again = smooth(
-        log, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4), initial_bias=np.full(log.num_steps + 1, 0.01)
+        log, motion, sensor, heading_bias=HeadingBias(0.02, 1e-4), initial_bias=np.full(log.num_steps + 1, 0.01)
     )
     np.testing.assert_allclose(again.poses[:, :2], res.poses[:, :2], atol=1e-4)
     with pytest.raises(ValueError, match="heading_bias: needs optimizer='lm'"):
-        smooth(log, motion, sensor, optimizer="isam2", heading_bias=BiasNoise(0.02, 1e-4))
+        smooth(log, motion, sensor, optimizer="isam2", heading_bias=HeadingBias(0.02, 1e-4))
     with pytest.raises(ValueError, match=r"heading_bias.walk: must be finite and >= 0 .*got -1.0"):
-        smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, -1.0))
+        smooth(log, motion, sensor, heading_bias=HeadingBias(0.02, -1.0))
     with pytest.raises(ValueError, match=r"^initial_bias: expected \(401,\)"):
-        smooth(log, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4), initial_bias=np.zeros(3))
+        smooth(log, motion, sensor, heading_bias=HeadingBias(0.02, 1e-4), initial_bias=np.zeros(3))
     no_times = dataclasses.replace(log, step_times=None)
     with pytest.raises(ValueError, match="heading_bias: the log has no step_times"):
-        smooth(no_times, motion, sensor, heading_bias=BiasNoise(0.02, 1e-4))
+        smooth(no_times, motion, sensor, heading_bias=HeadingBias(0.02, 1e-4))

@@ -62,8 +62,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .datasets.log import SlamLog
+from .replay import HeadingBias
 
-__all__ = ["LOSSES", "BiasNoise", "MotionNoise", "SensorNoise", "SmootherResult", "gtsam_available", "smooth"]
+__all__ = ["LOSSES", "MotionNoise", "SensorNoise", "SmootherResult", "gtsam_available", "smooth"]
 
 OPTIMIZERS = ("lm", "isam2")
 LOSSES = {"l2": None, "huber": 1.345, "cauchy": 2.3849}  # the reading factors' loss: default threshold [std]
@@ -83,13 +84,6 @@ class SensorNoise(NamedTuple):
 
     sigma_range: float  # [m]
     sigma_bearing: float  # [rad]
-
-
-class BiasNoise(NamedTuple):
-    """The heading-rate bias state of the replay (:class:`torchslam.replay.HeadingBias`)."""
-
-    initial_std: float  # [rad/s] prior std of b_0, > 0
-    walk: float  # [rad/s per sqrt(s)] random-walk std, >= 0 (0: one constant bias)
 
 
 @dataclass(frozen=True)
@@ -239,7 +233,7 @@ def smooth(
     readings: np.ndarray | None = None,
     loss: str = "l2",
     loss_scale: float | None = None,
-    heading_bias: BiasNoise | None = None,
+    heading_bias: HeadingBias | None = None,
     initial_bias: np.ndarray | None = None,
 ) -> SmootherResult:
     """Smooth ``log`` (factor graph of the module docstring).
@@ -258,8 +252,8 @@ def smooth(
             did not gate, so that both estimators see the same data.
         loss: the reading factors' loss, ``"l2"`` (least squares), ``"huber"`` or ``"cauchy"``.
         loss_scale: the robust loss's threshold in stds of the whitened error (> 0; default: ``LOSSES``).
-        heading_bias: the filter's heading-rate bias state (module docstring; needs ``log.step_times``
-            and ``optimizer="lm"``), or ``None``: no bias.
+        heading_bias: the filter's heading-rate bias state, the replay's own (validated) settings
+            (module docstring; needs ``log.step_times`` and ``optimizer="lm"``), or ``None``: no bias.
         initial_bias: ``(T + 1,)`` the initial ``b_0..b_T`` [rad/s] (the replay passes the filter's
             estimate; default: zero).
 
@@ -284,11 +278,7 @@ def smooth(
             raise ValueError(
                 f"heading_bias: needs optimizer='lm' (iSAM2 would call its Python factor from C++), got {optimizer!r}"
             )
-        b_std, b_walk = float(heading_bias.initial_std), float(heading_bias.walk)
-        if not (math.isfinite(b_std) and b_std > 0):
-            raise ValueError(f"heading_bias.initial_std: must be finite and > 0 [rad/s], got {b_std}")
-        if not (math.isfinite(b_walk) and b_walk >= 0):
-            raise ValueError(f"heading_bias.walk: must be finite and >= 0 [rad/s/sqrt(s)], got {b_walk}")
+        b_std, b_walk = float(heading_bias.initial_std), float(heading_bias.walk)  # HeadingBias checked them
         step_dt = np.diff(log.step_times)
         try:  # the bias's factor takes GTSAM's Pose2 Jacobians, exposed to Python from GTSAM 4.3 on
             gtsam.Pose2().between(gtsam.Pose2(), np.zeros((3, 3), order="F"), np.zeros((3, 3), order="F"))

@@ -46,7 +46,7 @@ from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
 from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
-from torchslam.smoother import OPTIMIZERS, BiasNoise, MotionNoise, SensorNoise, gtsam_available, smooth
+from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
 
 log = logging.getLogger(__name__)
 register()
@@ -154,7 +154,7 @@ def main(cfg: DictConfig) -> None:
             max_iterations=c.smoother.max_iterations,
             marginals=c.smoother.marginals,
             readings=keep,
-            heading_bias=BiasNoise(bias.initial_std, bias.walk) if sm_bias else None,
+            heading_bias=bias if sm_bias else None,
             initial_bias=result.heading_bias[:, 0].cpu().numpy() if sm_bias else None,
         )
         ekf_metrics, poses = metrics, sm.poses
