@@ -239,7 +239,11 @@ def test_smoother_with_the_heading_bias_state() -> None:
     np.testing.assert_allclose(tiny.landmarks[plain.seen], plain.landmarks[plain.seen], atol=1e-5)
     # from the truth's bias it reaches the same optimum
     again = smooth(
-        log, motion, sensor, heading_bias=HeadingBias(0.02, 1e-4), initial_bias=np.full(log.num_steps + 1, 0.01)
+        log,
+        motion,
+        sensor,
+        heading_bias=HeadingBias(0.02, 1e-4),
+        initial_bias=np.full(log.num_steps + 1, 0.01),
     )
     np.testing.assert_allclose(again.poses[:, :2], res.poses[:, :2], atol=1e-4)
     with pytest.raises(ValueError, match="heading_bias: needs optimizer='lm'"):
