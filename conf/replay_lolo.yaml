@@ -19,6 +19,7 @@ workers: 1       # processes sharing the batched replays (the results do not dep
 check: 16        # (32 registered, 16 by amendments 1, 2) perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
 initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.yaml
 unknown_barcode: skip
+fit_range: false  # true: each fold also fits the cameras' range distortion on its training logs (amendment 8)
 num_threads: 1
 
 hydra:

@@ -11,6 +11,8 @@ Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute the
 3. the readings against the true pose (Vicon interpolated at the reading time) and the true landmark:
    range and bearing residuals, robust std (1.4826 MAD), outliers, and the bearing residual with the
    reading times shifted;
+   then the range distortion (:mod:`torchslam.datasets.mrclam_sensor`): the relative range error by
+   bearing, and the range residual corrected by the fit on the other logs;
 4. when the first landmarks are first seen (seconds after the replay starts);
 5. with ``--estimates``: for each run directory's ``estimate.npz`` (the smoother's and the filter's map
    with ``estimator=gtsam``), the rigid transform that best aligns the map to the true one (its rotation
@@ -32,8 +34,9 @@ import numpy as np
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
 from torchslam.alignment import align_points
 from torchslam.datasets import load_mrclam
-from torchslam.datasets.mrclam import read_table
+from torchslam.datasets.mrclam import corrected_ranges
 from torchslam.datasets.mrclam_odometry import fit_odometry_model, read_log
+from torchslam.datasets.mrclam_sensor import fit_range_model, reading_residuals, robust_std
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mrclam"
 LOGS = [("dataset6", "Robot1"), ("dataset6", "Robot2"), ("dataset6", "Robot4"), ("dataset7", "Robot1"),
@@ -91,14 +94,6 @@ def commands(roots: list[tuple[Path, str]], top: int = 6) -> str:
     return "\n".join(out)
 
 
-def _residuals(me: np.ndarray, xy: np.ndarray, gt: np.ndarray, shift: float) -> tuple[np.ndarray, np.ndarray]:
-    """Range and bearing residuals of readings ``me`` of landmarks ``xy``, the truth taken ``shift`` s later."""
-    t = me[:, 0] + shift
-    x, y, h = (np.interp(t, gt[:, 0], c) for c in (gt[:, 1], gt[:, 2], np.unwrap(gt[:, 3])))
-    rng, brg = np.hypot(xy[:, 0] - x, xy[:, 1] - y), np.arctan2(xy[:, 1] - y, xy[:, 0] - x) - h
-    return me[:, 2] - rng, _wrap(me[:, 3] - brg)
-
-
 def readings(roots: list[tuple[Path, str]]) -> str:
     out = [
         "| log | readings | range residual mean / std / robust std [m] | > 0.5 m | "
@@ -106,31 +101,57 @@ def readings(roots: list[tuple[Path, str]]) -> str:
     ]
     out.append("| --- | --- | --- | --- | --- | --- | --- |")
     for p, r in roots:
-        _, gt = read_log(p, r)
-        me, _ = read_table(p / f"{r}_Measurement.dat", ("t", "barcode", "range", "bearing"))
-        sub = {int(b): int(s) for s, b in read_table(p / "Barcodes.dat", ("s", "b"))[0]}
-        lm = {
-            int(x[0]): x[1:3]
-            for x in read_table(p / "Landmark_Groundtruth.dat", ("s", "x", "y", "sx", "sy"))[0]
-        }
-        ok = (
-            np.array([sub.get(int(b), 0) in lm for b in me[:, 1]])
-            & (me[:, 0] > gt[0, 0])
-            & (me[:, 0] < gt[-1, 0])
-        )
-        me = me[ok]
-        k = np.searchsorted(gt[:, 0], me[:, 0])
-        me = me[gt[k, 0] - gt[k - 1, 0] < 0.1]  # Vicon without a gap around the reading
-        xy = np.array([lm[sub[int(b)]] for b in me[:, 1]])
-
-        er, eb = _residuals(me, xy, gt, 0.0)
-        rob = [1.4826 * np.median(np.abs(e - np.median(e))) for e in (er, eb)]
-        shifted = [np.sqrt(np.mean(_residuals(me, xy, gt, s)[1] ** 2)) for s in (-0.1, 0.0, 0.1)]
+        res = reading_residuals(p, r)
+        er, eb = res["range"] - res["true_range"], _wrap(res["bearing"] - res["true_bearing"])
+        rob = [robust_std(e) for e in (er, eb)]
+        shifted = []
+        for s in (-0.1, 0.0, 0.1):
+            x = reading_residuals(p, r, shift=s)
+            shifted.append(np.sqrt(np.mean(_wrap(x["bearing"] - x["true_bearing"]) ** 2)))
         out.append(
-            f"| {p.name} {r} | {len(me)} | {er.mean():+.3f} / {er.std():.3f} / {rob[0]:.3f} | "
+            f"| {p.name} {r} | {len(er)} | {er.mean():+.3f} / {er.std():.3f} / {rob[0]:.3f} | "
             f"{np.mean(np.abs(er) > 0.5):.1%} | {eb.mean():+.4f} / {eb.std():.4f} / {rob[1]:.4f} | "
             f"{np.mean(np.abs(eb) > 0.1):.1%} | " + " / ".join(f"{v:.4f}" for v in shifted) + " |"
         )
+    return "\n".join(out)
+
+
+BEARING_BINS = (0.0, 0.15, 0.3, 0.45, 0.6)  # [rad] |bearing| bins of the range table
+
+
+def ranges(roots: list[tuple[Path, str]]) -> str:
+    """The range distortion: per log, the median relative range error by |bearing| (readings within 25 %
+    and 0.1 rad of the truth), and the range residual with the distortion fitted on the other logs."""
+    bins = list(zip(BEARING_BINS[:-1], BEARING_BINS[1:]))
+    head = " | ".join(f"{lo:.2f}-{hi:.2f}" for lo, hi in bins)
+    out = [
+        f"| log | median (r / r_true - 1) by abs(bearing) [rad]: {head} | fitted on the other logs: a, b | "
+        "range residual robust std / std [m], logged -> corrected |"
+    ]
+    out.append("| --- | --- | --- | --- |")
+    for i, (p, r) in enumerate(roots):
+        res = reading_residuals(p, r)
+        rel = res["range"] / res["true_range"] - 1.0
+        inl = (np.abs(rel) < 0.25) & (np.abs(_wrap(res["bearing"] - res["true_bearing"])) < 0.1)
+        beta = np.abs(res["bearing"])
+        cells = []
+        for lo, hi in bins:
+            m = inl & (beta >= lo) & (beta < hi)
+            cells.append(f"{np.median(rel[m]):+.3f}" if m.any() else "-")
+        fit = fit_range_model([x for j, x in enumerate(roots) if j != i]) if len(roots) > 1 else None
+        if fit is None:
+            out.append(f"| {p.name} {r} | " + " / ".join(cells) + " | - | - |")
+            continue
+        err = res["range"] - res["true_range"]
+        cor = corrected_ranges(res["range"], res["bearing"], offset=fit.offset, bearing_sq=fit.bearing_sq)
+        cor = cor - res["true_range"]
+        out.append(
+            f"| {p.name} {r} | " + " / ".join(cells) + f" | {fit.offset:+.4f}, {fit.bearing_sq:+.3f} | "
+            f"{robust_std(err):.3f} / {err.std():.3f} -> {robust_std(cor):.3f} / {cor.std():.3f} |"
+        )
+    if len(roots) > 1:
+        f = fit_range_model(roots)
+        out.append(f"| all five (the fit) | | {f.offset:+.4f}, {f.bearing_sq:+.3f} | |")
     return "\n".join(out)
 
 
@@ -277,6 +298,7 @@ def main() -> None:
     print("Execution model fitted per log:\n\n" + fits(roots) + "\n")
     print("Commanded -> executed, the commands held longest (all five logs):\n\n" + commands(roots) + "\n")
     print("Readings against Vicon:\n\n" + readings(roots) + "\n")
+    print("The range distortion:\n\n" + ranges(roots) + "\n")
     print("First landmark sightings:\n\n" + first_sightings(roots) + "\n")
     if a.estimates:
         print("Map rotation of the estimates:\n\n" + rotations(a.estimates) + "\n")

@@ -13,6 +13,7 @@ import pytest
 import torch
 from test_datasets import write_mrclam
 from test_mrclam_odometry import write_robot
+from test_mrclam_sensor import CAMERA, readings_from_truth
 from test_replay import REPO, simulate_log
 from test_replay_options import biased_log
 
@@ -171,6 +172,7 @@ def _result(choices: list[list[list[float]]], tag: str) -> dict:
         "folds": folds,
         "num_candidates": 10,
         **{k: tag for k in DEFAULTS_KEYS},
+        "defaults_config": {"dataset.error": tag},
     }
 
 
@@ -184,6 +186,12 @@ def test_merge_takes_each_fold_from_the_run_that_did_best_on_its_training_logs()
     # b 0.3 > a 0.2; fold "all" (both logs): worst log a 0.4, b 0.3
     assert [f["source"] for f in m["folds"]] == ["a.json", "a.json", "b.json"]
     assert m["defaults"] == "invariant" and m["check_scores"] == "invariant" and m["num_candidates"] == 20
+    # a run before amendment 8 read the logged ranges: its overrides say so whatever conf/ says
+    assert m["defaults_config"] == {
+        "dataset.range_offset": 0.0,
+        "dataset.range_bearing_sq": 0.0,
+        "dataset.error": "invariant",
+    }
     tie = _result([[[0.1, 0.1], [0.3, 0.3]], [[0.2, 0.1], [0.2, 0.2]], [[0.4, 0.1], [0.2, 0.2]]], "tie")
     assert merge_runs([a, tie], ["a", "t"])["folds"][0]["source"] == "a"  # a tie: the earlier run
     assert merge_runs([a, tie], ["a", "t"])["folds"][2]["source"] == "t"  # same worst log 0.4, better mean
@@ -340,11 +348,13 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
         files = write_mrclam(tmp_path / f"m{n}", duration=30.0)
         for name in ("Robot1_Odometry.dat", "Robot1_Groundtruth.dat"):  # the moving robot, same landmarks
             files[name].write_text((tmp_path / f"d{n}" / name).read_text())
+        readings_from_truth(tmp_path / f"m{n}")  # read by a camera with a range distortion
     logs = ",".join(f"{{path:{tmp_path / f'm{n}'},robot:Robot1}}" for n in (0, 1))
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "stage1=2", "neighbours=1",
-         "check=1", "workers=1", "error=invariant", "retraction=exponential", f"hydra.run.dir={out}"],
+         "check=1", "workers=1", "error=invariant", "retraction=exponential", "fit_range=true",
+         f"hydra.run.dir={out}"],
         cwd=REPO, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -358,6 +368,10 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
             "odometry_drift",
         }
     assert res["folds"][0]["odometry"] != res["folds"][1]["odometry"]  # fitted on different logs
+    for f in res["folds"]:  # fit_range: each fold's range distortion fitted on its training logs too
+        assert f["range_model"]["range_offset"] == pytest.approx(CAMERA["offset"], abs=0.01)
+        assert f["range_model"]["range_bearing_sq"] == pytest.approx(CAMERA["bearing_sq"], abs=0.05)
+    assert res["folds"][0]["range_model"] != res["folds"][1]["range_model"]
     assert res["defaults_odometry"]["odometry_delay"] == pytest.approx(
         res["folds"][-1]["odometry"]["odometry_delay"]
     )
@@ -374,6 +388,8 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     on = top["dataset.heading_bias.initial_std"] is not None
     assert (cfg.dataset.heading_bias.initial_std is not None) == d["heading_bias"] == on
     assert list(cfg.dataset.odometry_scale) == res["defaults_odometry"]["odometry_scale"]
+    assert cfg.dataset.range_bearing_sq == res["defaults_range_model"]["range_bearing_sq"]
+    assert "| `range_bearing_sq [1/rad^2]` |" in md
     assert cfg.dataset.error == "invariant" and "| `error` | invariant | invariant | invariant |" in md
     assert cfg.dataset.retraction == "exponential" and "| `retraction` | exponential | exponential |" in md
     # merge: a run merged with itself is that run (every tie goes to the first), without replaying
@@ -390,7 +406,7 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     again = tmp_path / "again"
     proc = subprocess.run(
         [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "neighbours=1", "check=1",
-         "workers=1", "rule=targets", f"reuse=[{out}]", f"hydra.run.dir={again}"],
+         "workers=1", "rule=targets", "fit_range=true", f"reuse=[{out}]", f"hydra.run.dir={again}"],
         cwd=REPO, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -398,3 +414,11 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     assert res2["rule"] == "targets" and res2["reused"] == [str(out)]
     assert "| training logs >= 0.3 m | median on the training logs [m] |" in (again / "lolo.md").read_text()
     assert np.load(again / "scores.npz")["scores"].shape == (3, 3, 2, 4)  # 2 reused + 1 neighbour
+    # ... but not into a run that reads the logged ranges: its scores are of other readings
+    from train.replay_lolo import reused_stage1
+
+    paths = [(str(tmp_path / f"m{n}"), "Robot1") for n in (0, 1)]
+    with pytest.raises(
+        ValueError, match=r"^reuse: .* was run with fit_range=True, this run has fit_range=False"
+    ):
+        reused_stage1([str(out)], paths, fit_range=False)

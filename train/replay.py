@@ -44,6 +44,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchslam.config import build
 from torchslam.config.replay import ReplayConfig, register
 from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
+from torchslam.datasets.mrclam import check_range_model
 from torchslam.datasets.tum import write_tum
 from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
 from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
@@ -65,6 +66,9 @@ def load_log(cfg: ReplayConfig) -> SlamLog:
     ds = cfg.dataset
     path = str(Path(to_absolute_path(ds.path)).resolve())
     if ds.name == "mrclam":
+        names = {k: f"dataset.{k}" for k in ("range_offset", "range_bearing_sq", "range_max_bearing")}
+        with build.keys("dataset", names):  # a range model the loader cannot apply names its dataset.* keys
+            check_range_model(ds.range_offset, ds.range_bearing_sq, ds.range_max_bearing)
         return load_mrclam(
             path,
             ds.robot,
@@ -73,6 +77,9 @@ def load_log(cfg: ReplayConfig) -> SlamLog:
             odometry_scale=list(ds.odometry_scale),
             odometry_turn_slowdown=ds.odometry_turn_slowdown,
             odometry_drift=ds.odometry_drift,
+            range_offset=ds.range_offset,
+            range_bearing_sq=ds.range_bearing_sq,
+            range_max_bearing=ds.range_max_bearing,
             initial_pose_std=list(ds.initial_pose_std),
             unknown_barcode=ds.unknown_barcode,
             clip_to_groundtruth=ds.clip_to_groundtruth,

@@ -4,11 +4,13 @@
     python train/replay_lolo.py stage1=64 neighbours=8            # a quick look
     python train/replay_lolo.py error=invariant                   # every candidate with the invariant error
     python train/replay_lolo.py error=invariant retraction=exponential   # ... corrected by the group exponential
+    python train/replay_lolo.py error=invariant fit_range=true    # the ranges corrected by each fold's fit too
     python train/replay_lolo.py merge=[<run>/results.json,<run>/results.json]   # choose among finished runs
     python train/replay_lolo.py rule=targets reuse=[<run>,<run>]  # stage 1 of finished runs, another rule
 
 Reads top to bottom: config -> the logs -> for every fold the odometry model fitted on its training logs
-(torchslam.datasets.mrclam_odometry) and stage 1 and 2 of the noise search (torchslam.replay_tuning) ->
+(torchslam.datasets.mrclam_odometry; with ``fit_range=true`` the camera's range distortion too,
+torchslam.datasets.mrclam_sensor) and stage 1 and 2 of the noise search (torchslam.replay_tuning) ->
 the defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. With ``merge``
 it replays nothing: each fold takes the choice of the run whose choice did best on that fold's training
 logs (:func:`merge_runs`), so that runs over different parts of a search space are one search. Writes to the Hydra
@@ -39,6 +41,7 @@ from torchslam.config import build
 from torchslam.config.replay import ReplayLoloConfig, register
 from torchslam.datasets import SlamLog, load_mrclam
 from torchslam.datasets.mrclam_odometry import OdometryFit, fit_odometry_model
+from torchslam.datasets.mrclam_sensor import RangeFit, fit_range_model
 from torchslam.ekf import ERRORS, RETRACTIONS
 from torchslam.replay_tuning import (
     METRICS,
@@ -60,6 +63,7 @@ register()
 DEFAULTS_KEYS = (
     "defaults",
     "defaults_odometry",
+    "defaults_range_model",
     "defaults_config",
     "defaults_digits",
     "defaults_scores",
@@ -82,6 +86,9 @@ ODOMETRY_ROWS = (  # (label, key of OdometryFit.load_kwargs(), index or None)
     ("odometry_turn_slowdown [m/rad]", "odometry_turn_slowdown", None),
     ("odometry_drift [rad/m]", "odometry_drift", None),
 )
+RANGE_ROWS = (("range_offset", "range_offset"), ("range_bearing_sq [1/rad^2]", "range_bearing_sq"))
+# the logged ranges (runs before amendment 8, or fit_range=false): train/replay.py's keys spelled out
+RANGE_OFF = {"range_offset": 0.0, "range_bearing_sq": 0.0}
 
 
 def tables(res: dict[str, Any], names: list[str]) -> str:
@@ -102,8 +109,8 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
         out.append(row)
     out += [
         "",
-        "Settings chosen by each fold (the held-out log in the column head; the odometry model fitted on",
-        "the fold's training logs, the noise searched):",
+        "Settings chosen by each fold (the held-out log in the column head; the odometry model, and with",
+        "fit_range the range distortion, fitted on the fold's training logs, the noise searched):",
         "",
     ]
     heads = [names[f["held_out"]] for f in res["folds"][:-1]] + ["all logs", "defaults (rounded)"]
@@ -113,6 +120,9 @@ def tables(res: dict[str, Any], names: list[str]) -> str:
     for label, key, idx in ODOMETRY_ROWS:
         vals = [o[key] if idx is None else o[key][idx] for o in odo]
         out.append(f"| `{label}` | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
+    rng = [f.get("range_model") for f in res["folds"]] + [res.get("defaults_range_model")]
+    for label, key in RANGE_ROWS:
+        out.append(f"| `{label}` | " + " | ".join("-" if r is None else f"{r[key]:.3g}" for r in rng) + " |")
     chosen = [f["candidate"] for f in res["folds"]] + [res["defaults"]]
     out.append("| `error` | " + " | ".join(c.get("error", "additive") for c in chosen) + " |")
     out.append("| `retraction` | " + " | ".join(c.get("retraction", "additive") for c in chosen) + " |")
@@ -165,11 +175,13 @@ def _override(v: Any) -> str:
     )
 
 
-def replay_config(candidate: dict[str, Any], odometry: dict[str, Any]) -> dict[str, Any]:
-    """A candidate and an odometry model as the keys of ``train/replay.py``'s config: ``dataset.*``
-    (conf/dataset/mrclam.yaml; ``dataset.heading_bias.initial_std`` null: no bias state) and the top-level
-    ``gate_prob`` (conf/replay.yaml)."""
-    cfg = {f"dataset.{k}": v for k, v in odometry.items()}
+def replay_config(
+    candidate: dict[str, Any], odometry: dict[str, Any], range_model: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """A candidate, an odometry model and a range distortion (``None``: the logged ranges) as the keys of
+    ``train/replay.py``'s config: ``dataset.*`` (conf/dataset/mrclam.yaml; ``dataset.heading_bias.initial_std``
+    null: no bias state) and the top-level ``gate_prob`` (conf/replay.yaml)."""
+    cfg = {f"dataset.{k}": v for k, v in {**odometry, **(range_model or RANGE_OFF)}.items()}
     for key in SEARCH_SPACE:
         if key.startswith(("motion.", "sensor.")) or key == "max_period":
             cfg[f"dataset.{key}"] = candidate[key]
@@ -203,12 +215,16 @@ def merge_runs(runs: list[dict[str, Any]], sources: list[str]) -> dict[str, Any]
         picks.append(n)
         folds.append({**runs[n]["folds"][f], "source": sources[n]})
     best = runs[picks[-1]]
+    defaults = {k: best.get(k) for k in DEFAULTS_KEYS}  # (runs before amendment 8: no range model)
+    defaults["defaults_config"] = dict(best["defaults_config"])
+    for k, v in RANGE_OFF.items():
+        defaults["defaults_config"].setdefault(f"dataset.{k}", v)
     return {
         "logs": runs[0]["logs"],
         "metrics": runs[0]["metrics"],
         "merged_from": list(sources),
         "folds": folds,
-        **{k: best[k] for k in DEFAULTS_KEYS},
+        **defaults,
         "num_candidates": sum(r["num_candidates"] for r in runs),
     }
 
@@ -225,12 +241,12 @@ def rounding_costs_little(scores: np.ndarray, keys: list[float], rule: str) -> b
 
 
 def reused_stage1(
-    runs: list[str], paths: list[tuple[str, str]]
+    runs: list[str], paths: list[tuple[str, str]], fit_range: bool = False
 ) -> tuple[list[dict[str, Any]], list[np.ndarray], dict[tuple[int, ...], dict[str, Any]]]:
     """Stage 1 of earlier runs of this script (their directories), in order: their candidates (from each
     run's own ``stage1``, ``seed`` and ``error``, ``.hydra/config.yaml``), their stored stage-1 scores per
     fold (``scores.npz``) and, per fold's training logs, each run's odometry model (``results.json``), which
-    this run's fits must equal. A run on other logs is refused."""
+    this run's fits must equal. A run on other logs, or with another ``fit_range``, is refused."""
     candidates, scores, odometry = [], [], {}
     for run_dir in runs:
         d = Path(to_absolute_path(run_dir)).resolve()
@@ -243,6 +259,11 @@ def reused_stage1(
         if [(r["path"], r["robot"]) for r in res["logs"]] != paths:
             raise build.ConfigError(f"reuse: {d} was run on other logs")
         n = int(cfg.stage1)
+        if bool(cfg.get("fit_range", False)) != fit_range:  # (runs before amendment 8: the logged ranges)
+            raise build.ConfigError(
+                f"reuse: {d} was run with fit_range={bool(cfg.get('fit_range', False))}, this run has "
+                f"fit_range={fit_range}: its scores are of other readings"
+            )
         error = str(cfg.get("error", "additive"))  # (runs before amendment 4: the additive EKF)
         retraction = str(cfg.get("retraction", "additive"))  # (runs before it: additive)
         filt = {"error": error, "retraction": retraction}
@@ -254,7 +275,7 @@ def reused_stage1(
     return candidates, list(np.concatenate(scores, axis=1)), odometry
 
 
-def _rounded_odometry(fit: OdometryFit, digits: int = 3) -> dict[str, Any]:
+def _rounded(fit: OdometryFit | RangeFit, digits: int = 3) -> dict[str, Any]:
     """The fit's ``load_mrclam`` keyword arguments, each value rounded to ``digits`` significant digits."""
     r = lambda v: float(f"{v:.{digits}g}")  # noqa: E731
     kw = fit.load_kwargs()
@@ -282,20 +303,26 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
         return tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in kw.items())
 
     fits: dict[tuple[int, ...], OdometryFit] = {}
+    range_fits: dict[tuple[int, ...], RangeFit] = {}
 
     def loader(train: tuple[int, ...]):
-        """Amendment 2: the odometry model fitted on the fold's training logs only."""
+        """Amendment 2: the odometry model fitted on the fold's training logs only; amendment 8 (with
+        ``fit_range``): the range distortion too."""
         fits[train] = fit_odometry_model([paths[i] for i in train])
+        kwargs = fits[train].load_kwargs()
+        if c.fit_range:
+            range_fits[train] = fit_range_model([paths[i] for i in train])
+            kwargs.update(range_fits[train].load_kwargs())
         if progress is not None:
-            progress(f"odometry model fitted on logs {list(train)}: {fits[train].load_kwargs()}")
-        odometry = frozen(fits[train].load_kwargs())
+            progress(f"odometry (and range) model fitted on logs {list(train)}: {kwargs}")
+        odometry = frozen(kwargs)
         return lambda i, max_period: load(i, max_period, odometry)
 
     K = len(paths)
     for i in range(K):  # refuse a malformed log before the search starts
         load(i, SEARCH_SPACE["max_period"][1][0], ())
     if c.reuse:  # amendment 5: stage 1 is the earlier runs' stage 1, their scores reused
-        stage1, stage1_scores, odometry_of = reused_stage1(c.reuse, paths)
+        stage1, stage1_scores, odometry_of = reused_stage1(c.reuse, paths, c.fit_range)
 
         def checked(train: tuple[int, ...]):
             fold_loader = loader(train)
@@ -330,6 +357,8 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
                 "held_out": f["held_out"],
                 "odometry": fits[tuple(train)].load_kwargs(),
                 "odometry_fit": dataclasses.asdict(fits[tuple(train)]),
+                "range_model": range_fits[tuple(train)].load_kwargs() if c.fit_range else None,
+                "range_fit": dataclasses.asdict(range_fits[tuple(train)]) if c.fit_range else None,
                 "candidate": f["candidates"][n],
                 "index": n,
                 "stage1_index": f["stage1"],
@@ -340,10 +369,12 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
             }
         )
     # the defaults: the fold "all", noise rounded to 2 significant digits (3 where 2 cost more than
-    # 0.01 m), the odometry model to 3 (amendment 2)
+    # 0.01 m), the odometry model (and the range distortion, amendment 8) to 3 (amendment 2)
     everything = range(K)
-    odometry = _rounded_odometry(fits[tuple(everything)])
-    load_defaults = lambda i, max_period: load(i, max_period, frozen(odometry))  # noqa: E731
+    odometry = _rounded(fits[tuple(everything)])
+    range_model = _rounded(range_fits[tuple(everything)]) if c.fit_range else None
+    load_kw = frozen({**odometry, **(range_model or {})})
+    load_defaults = lambda i, max_period: load(i, max_period, load_kw)  # noqa: E731
     for digits in (2, 3):
         defaults = round_candidate(folds[-1]["candidate"], digits)
         d_scores = score_candidates([defaults], load_defaults, K)[0]
@@ -362,7 +393,8 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
         "folds": folds,
         "defaults": defaults,
         "defaults_odometry": odometry,
-        "defaults_config": replay_config(defaults, odometry),
+        "defaults_range_model": range_model,
+        "defaults_config": replay_config(defaults, odometry, range_model),
         "defaults_digits": digits,
         "defaults_scores": d_scores.tolist(),
         "check_scores": check_scores.tolist(),

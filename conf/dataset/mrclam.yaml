@@ -16,6 +16,11 @@ odometry_delay: 0.2  # [s] the robots follow their commands 0.2 s late (step res
 odometry_scale: [1.04, 0.948]  # (s_v, s_w)
 odometry_turn_slowdown: 0.0927  # k [m/rad]: an arc commanded at (0.086 m/s, 0.40 rad/s) is driven at ~0.050 m/s
 odometry_drift: -0.0454  # c [rad/m]: commanded straight, the robots turn slowly clockwise
+# the camera's range distortion, each range / (1 + a + b min(|bearing|, range_max_bearing)^2) (docs/replay.md,
+# "The readings"); a = b = 0: the logged ranges
+range_offset: 0.0  # a
+range_bearing_sq: 0.0  # b [1/rad^2]
+range_max_bearing: 0.6  # [rad] the edge of the cameras' field of view (every logged bearing is within 0.58)
 initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad] around the ground truth at the first step (fixed)
 unknown_barcode: skip  # misread barcodes (dataset 6 Robot1 line 1098, Robot4, dataset 7 Robot3); "error" refuses
 clip_to_groundtruth: true

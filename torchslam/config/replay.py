@@ -82,6 +82,10 @@ class MrclamDatasetConfig(DatasetConfig):
     odometry_scale: list[float] = field(default_factory=lambda: [1.0, 1.0])  # on the logged (v, omega)
     odometry_turn_slowdown: float = 0.0  # [m/rad] forward speed lost per rad/s of logged turn rate
     odometry_drift: float = 0.0  # [rad/m] heading change per metre driven that the log does not show
+    # the camera's range distortion: each range / (1 + a + b min(|bearing|, max_bearing)^2)
+    range_offset: float = 0.0  # a
+    range_bearing_sq: float = 0.0  # b [1/rad^2]
+    range_max_bearing: float = 0.6  # [rad] bearings beyond it corrected as at it
     initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
     unknown_barcode: str = "error"  # "error" refuses, "skip" skips readings of barcodes not in Barcodes.dat
     clip_to_groundtruth: bool = True
@@ -147,6 +151,8 @@ class ReplayLoloConfig:
     retraction: str = (
         "additive"  # error=invariant: every candidate's mean correction, additive or exponential
     )
+    # amendment 8: each fold's range distortion fitted on its training logs too (else the logged ranges)
+    fit_range: bool = False
     # earlier runs' results.json: choose among them, no replays
     merge: list[str] = field(default_factory=list)
     rule: str = "worst"  # the selection rule: worst (the worst log) or targets (amendment 5)

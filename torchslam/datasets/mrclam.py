@@ -29,6 +29,9 @@ the executed ones (:func:`executed_velocities`: ``odometry_scale``, ``odometry_t
 periods of ``max_period = 0.1 s`` the translate-then-rotate model of :mod:`torchslam.motion` lags the
 arc's heading by at most ``omega * dt / 2 <= 0.02 rad`` within a period; this is not cumulative.
 
+Each reading's range is divided by the camera's range distortion (:func:`corrected_ranges`:
+``range_offset``, ``range_bearing_sq``, ``range_max_bearing``; none by default).
+
 Rows with equal timestamps
 --------------------------
 MRCLAM logs, as recorded, repeat timestamps: most measurement files hold several readings per time stamp,
@@ -72,6 +75,8 @@ import numpy as np
 from .log import LogFormatError, SlamLog
 
 __all__ = [
+    "check_range_model",
+    "corrected_ranges",
     "executed_velocities",
     "load_mrclam",
     "read_groundtruth",
@@ -305,6 +310,60 @@ def executed_velocities(
     return np.stack((v_exec, s_w * w + drift * v_exec), axis=-1)
 
 
+def corrected_ranges(
+    ranges: np.ndarray,
+    bearings: np.ndarray,
+    *,
+    offset: float = 0.0,
+    bearing_sq: float = 0.0,
+    max_bearing: float = 0.6,
+) -> np.ndarray:
+    r"""The ranges an MRCLAM camera would read without its range distortion.
+
+    .. math::
+
+        r = \frac{r_{\text{logged}}}{1 + a + b \min(\beta, \beta_{\max})^2}
+
+    MRCLAM's ranges come from the apparent size of a landmark's barcode in the camera image. Against Vicon
+    they are about 3 % long near the image centre and 8-10 % short at its edge (``|beta| ~ 0.55 rad``) on
+    all five shared logs, the same shape on each (``docs/replay.md``, "The readings");
+    :func:`torchslam.datasets.mrclam_sensor.fit_range_model` fits ``a, b``. Bearings beyond
+    ``max_bearing`` (outside the field of view the model was fitted over) are corrected as at it.
+
+    Args:
+        ranges, bearings: ``(M,)`` logged range [m] and bearing [rad] of each reading.
+        offset: ``a``; bearing_sq: ``b`` [1/rad^2]; max_bearing: ``beta_max`` [rad].
+
+    Returns:
+        ``(M,)`` corrected ranges [m].
+
+    Raises:
+        ValueError: a value that is not finite, ``max_bearing`` not > 0, or a divisor not > 0 on
+            ``|beta| <= max_bearing``.
+    """
+    check_range_model(offset, bearing_sq, max_bearing)
+    beta = np.minimum(np.abs(np.asarray(bearings, dtype=np.float64)), max_bearing)
+    return np.asarray(ranges, dtype=np.float64) / (1.0 + offset + bearing_sq * beta**2)
+
+
+def check_range_model(offset: float, bearing_sq: float, max_bearing: float) -> None:
+    """Refuse a range model :func:`corrected_ranges` cannot apply (``ValueError`` naming the parameter)."""
+    for name, value in (("range_offset", offset), ("range_bearing_sq", bearing_sq)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: must be finite, got {value}")
+    if not (math.isfinite(max_bearing) and max_bearing > 0):
+        raise ValueError(f"range_max_bearing: must be finite and > 0 [rad], got {max_bearing}")
+    for name, value in (
+        ("range_offset", 1.0 + offset),
+        ("range_bearing_sq", 1.0 + offset + bearing_sq * max_bearing**2),
+    ):
+        if not value > 0:
+            raise ValueError(
+                f"{name}: the divisor 1 + a + b beta^2 must be > 0 for |beta| <= range_max_bearing, got "
+                f"{value:g} (range_offset={offset}, range_bearing_sq={bearing_sq}, range_max_bearing={max_bearing})"
+            )
+
+
 def load_mrclam(
     path: str | Path,
     robot: str = "Robot1",
@@ -314,6 +373,9 @@ def load_mrclam(
     odometry_scale: Sequence[float] = (1.0, 1.0),
     odometry_turn_slowdown: float = 0.0,
     odometry_drift: float = 0.0,
+    range_offset: float = 0.0,
+    range_bearing_sq: float = 0.0,
+    range_max_bearing: float = 0.6,
     initial_pose_std: Sequence[float] = (0.01, 0.01, 0.01),
     unknown_barcode: str = "error",
     clip_to_groundtruth: bool = True,
@@ -330,6 +392,9 @@ def load_mrclam(
         odometry_turn_slowdown: ``k`` [m/rad]: the forward speed lost per rad/s of logged turn rate
             while driving forward (:func:`executed_velocities`).
         odometry_drift: ``c`` [rad/m]: heading change per metre driven that the log does not show.
+        range_offset, range_bearing_sq, range_max_bearing: the camera's range distortion ``a``, ``b``
+            [1/rad^2], ``beta_max`` [rad]; every reading's range is divided by it (:func:`corrected_ranges`;
+            ``a = b = 0``: the logged ranges).
         initial_pose_std: ``(3,)`` std of the initial pose (x [m], y [m], theta [rad]); the initial mean is
             the ground truth interpolated at ``t_0``.
         unknown_barcode: ``"error"`` (refuse) or ``"skip"`` readings of barcodes missing from
@@ -356,6 +421,7 @@ def load_mrclam(
             raise ValueError(f"{name}: must be finite, got {value}")
     if not max_period > 0:
         raise ValueError(f"max_period: must be > 0 [s], got {max_period}")
+    check_range_model(range_offset, range_bearing_sq, range_max_bearing)
     scale = np.asarray(odometry_scale, dtype=np.float64)
     if scale.shape != (2,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
         raise ValueError(f"odometry_scale: expected 2 finite values > 0, got {list(odometry_scale)}")
@@ -466,6 +532,13 @@ def load_mrclam(
         raise LogFormatError(
             f"range must be > 0, got {kept[bad[0], 2]}", path=str(files["measurement"]), line=line
         )
+    kept[:, 2] = corrected_ranges(
+        kept[:, 2],
+        kept[:, 3],
+        offset=range_offset,
+        bearing_sq=range_bearing_sq,
+        max_bearing=range_max_bearing,
+    )
 
     # 5. control steps: boundaries at measurement times, odometry integrated exactly (zero-order hold)
     times = _step_boundaries(t0, t_end, kept[:, 0], max_period)
@@ -494,6 +567,11 @@ def load_mrclam(
         "odometry_scale": scale.tolist(),
         "odometry_turn_slowdown": float(odometry_turn_slowdown),
         "odometry_drift": float(odometry_drift),
+        "range_model": {
+            "offset": float(range_offset),
+            "bearing_sq": float(range_bearing_sq),
+            "max_bearing": float(range_max_bearing),
+        },
         "odometry_samples": int(odo.shape[0]),
         "groundtruth_samples": int(gt.shape[0]),
         "measurements_in_file": meas_rows,
