@@ -2,6 +2,8 @@
 
 - :mod:`torchslam.datasets.log`: :class:`SlamLog` (validated in-memory log) and :class:`LogFormatError`.
 - :mod:`torchslam.datasets.mrclam`: the UTIAS MRCLAM text files -> :class:`SlamLog`.
+- :mod:`torchslam.datasets.mrclam_odometry`, :mod:`torchslam.datasets.mrclam_sensor`: how MRCLAM robots
+  execute their commands and what their cameras read, fitted against Vicon.
 - :mod:`torchslam.datasets.npzlog`: the generic ``.npz`` log format (reader and writer).
 """
 
