@@ -1,8 +1,8 @@
 # UTIAS MRCLAM dataset (Leung et al., IJRR 2011), one robot. One set of settings for every log: the
 # odometry model fitted against Vicon and the noise values and filter options searched, by
 # leave-one-log-out over the five shared logs (train/replay_lolo.py, run 6 merged with run 5, kept over run 7
-# by amendment 6 and in the merge with run 8 of amendment 7; protocol, amendments 2-7,
-# results and the reason for each value: docs/replay.md).
+# by amendment 6 and in the merges with run 8 of amendment 7 and run 9 of amendment 8; protocol, amendments
+# 2-8, results and the reason for each value: docs/replay.md).
 #   python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
 defaults:
   - /schema/dataset/mrclam@_here_
@@ -17,7 +17,8 @@ odometry_scale: [1.04, 0.948]  # (s_v, s_w)
 odometry_turn_slowdown: 0.0927  # k [m/rad]: an arc commanded at (0.086 m/s, 0.40 rad/s) is driven at ~0.050 m/s
 odometry_drift: -0.0454  # c [rad/m]: commanded straight, the robots turn slowly clockwise
 # the camera's range distortion, each range / (1 + a + b min(|bearing|, range_max_bearing)^2) (docs/replay.md,
-# "The readings"); a = b = 0: the logged ranges
+# "The readings"); a = b = 0: the logged ranges, run 6's choice (amendment 8's search with the corrected ranges,
+# run 9, did not replace it: its values are the line of logs/replay_lolo/run9/lolo.md in docs/replay.md)
 range_offset: 0.0  # a
 range_bearing_sq: 0.0  # b [1/rad^2]
 range_max_bearing: 0.6  # [rad] the edge of the cameras' field of view (every logged bearing is within 0.58)
