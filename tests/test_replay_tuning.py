@@ -414,7 +414,24 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     assert res2["rule"] == "targets" and res2["reused"] == [str(out)]
     assert "| training logs >= 0.3 m | median on the training logs [m] |" in (again / "lolo.md").read_text()
     assert np.load(again / "scores.npz")["scores"].shape == (3, 3, 2, 4)  # 2 reused + 1 neighbour
-    # ... but not into a run that reads the logged ranges: its scores are of other readings
+    # ... not from a run whose fold fitted another range model (its scores are of other readings) ...
+    import shutil
+
+    tampered = tmp_path / "tampered"
+    shutil.copytree(out, tampered)
+    res_t = json.loads((tampered / "results.json").read_text())
+    res_t["folds"][0]["range_model"]["range_offset"] += 0.01
+    (tampered / "results.json").write_text(json.dumps(res_t))
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "neighbours=1", "check=1",
+         "workers=1", "fit_range=true", f"reuse=[{tampered}]", f"hydra.run.dir={tmp_path / 'refused'}"],
+        cwd=REPO, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"error: reuse: {tampered} fitted another odometry or range model on logs [1]"
+    )
+    # ... and not into a run that reads the logged ranges
     from train.replay_lolo import reused_stage1
 
     paths = [(str(tmp_path / f"m{n}"), "Robot1") for n in (0, 1)]

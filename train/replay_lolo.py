@@ -245,8 +245,8 @@ def reused_stage1(
 ) -> tuple[list[dict[str, Any]], list[np.ndarray], dict[tuple[int, ...], dict[str, Any]]]:
     """Stage 1 of earlier runs of this script (their directories), in order: their candidates (from each
     run's own ``stage1``, ``seed`` and ``error``, ``.hydra/config.yaml``), their stored stage-1 scores per
-    fold (``scores.npz``) and, per fold's training logs, each run's odometry model (``results.json``), which
-    this run's fits must equal. A run on other logs, or with another ``fit_range``, is refused."""
+    fold (``scores.npz``) and, per fold's training logs, each run's odometry model and range distortion
+    (``results.json``), which this run's fits must equal. A run on other logs, or with another ``fit_range``, is refused."""
     candidates, scores, odometry = [], [], {}
     for run_dir in runs:
         d = Path(to_absolute_path(run_dir)).resolve()
@@ -271,7 +271,7 @@ def reused_stage1(
         scores.append(np.load(files[2])["scores"][:, :n])
         for f in res["folds"]:
             train = tuple(i for i in range(len(paths)) if i != f["held_out"])
-            odometry.setdefault(train, {})[str(d)] = f["odometry"]
+            odometry.setdefault(train, {})[str(d)] = {**f["odometry"], **(f.get("range_model") or {})}
     return candidates, list(np.concatenate(scores, axis=1)), odometry
 
 
@@ -326,10 +326,13 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
 
         def checked(train: tuple[int, ...]):
             fold_loader = loader(train)
+            want = fits[train].load_kwargs()
+            if c.fit_range:
+                want.update(range_fits[train].load_kwargs())
             for name, odo in odometry_of[train].items():
-                if odo != fits[train].load_kwargs():
+                if odo != want:
                     raise build.ConfigError(
-                        f"reuse: {name} fitted another odometry model on logs {list(train)}"
+                        f"reuse: {name} fitted another odometry or range model on logs {list(train)}"
                     )
             return fold_loader
 
