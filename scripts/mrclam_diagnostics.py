@@ -119,16 +119,31 @@ def readings(roots: list[tuple[Path, str]]) -> str:
 BEARING_BINS = (0.0, 0.15, 0.3, 0.45, 0.6)  # [rad] |bearing| bins of the range table
 
 
+def lag_correlation(res: dict[str, np.ndarray], err: np.ndarray, within: float = 2.0) -> float:
+    """Correlation of the residuals ``err`` of consecutive readings of one landmark less than ``within``
+    seconds apart (both within 0.5 m: misreadings left out)."""
+    a, b = [], []
+    for s in np.unique(res["subject"]):
+        i = np.flatnonzero(res["subject"] == s)
+        dt = np.diff(res["time"][i])
+        ok = (dt > 0) & (dt < within) & (np.abs(err[i][:-1]) < 0.5) & (np.abs(err[i][1:]) < 0.5)
+        a.append(err[i][:-1][ok])
+        b.append(err[i][1:][ok])
+    return float(np.corrcoef(np.concatenate(a), np.concatenate(b))[0, 1])
+
+
 def ranges(roots: list[tuple[Path, str]]) -> str:
     """The range distortion: per log, the median relative range error by |bearing| (readings within 25 %
-    and 0.1 rad of the truth), and the range residual with the distortion fitted on the other logs."""
+    and 0.1 rad of the truth), and the range residual (its spread and its correlation in time) with the
+    distortion fitted on the other logs."""
     bins = list(zip(BEARING_BINS[:-1], BEARING_BINS[1:]))
-    head = " | ".join(f"{lo:.2f}-{hi:.2f}" for lo, hi in bins)
+    head = " / ".join(f"{lo:.2f}-{hi:.2f}" for lo, hi in bins)
     out = [
         f"| log | median (r / r_true - 1) by abs(bearing) [rad]: {head} | fitted on the other logs: a, b | "
-        "range residual robust std / std [m], logged -> corrected |"
+        "range residual robust std / std [m], logged -> corrected | "
+        "correlation of consecutive readings (< 2 s), logged -> corrected |"
     ]
-    out.append("| --- | --- | --- | --- |")
+    out.append("| --- | --- | --- | --- | --- |")
     for i, (p, r) in enumerate(roots):
         res = reading_residuals(p, r)
         rel = res["range"] / res["true_range"] - 1.0
@@ -140,18 +155,19 @@ def ranges(roots: list[tuple[Path, str]]) -> str:
             cells.append(f"{np.median(rel[m]):+.3f}" if m.any() else "-")
         fit = fit_range_model([x for j, x in enumerate(roots) if j != i]) if len(roots) > 1 else None
         if fit is None:
-            out.append(f"| {p.name} {r} | " + " / ".join(cells) + " | - | - |")
+            out.append(f"| {p.name} {r} | " + " / ".join(cells) + " | - | - | - |")
             continue
         err = res["range"] - res["true_range"]
         cor = corrected_ranges(res["range"], res["bearing"], offset=fit.offset, bearing_sq=fit.bearing_sq)
         cor = cor - res["true_range"]
         out.append(
             f"| {p.name} {r} | " + " / ".join(cells) + f" | {fit.offset:+.4f}, {fit.bearing_sq:+.3f} | "
-            f"{robust_std(err):.3f} / {err.std():.3f} -> {robust_std(cor):.3f} / {cor.std():.3f} |"
+            f"{robust_std(err):.3f} / {err.std():.3f} -> {robust_std(cor):.3f} / {cor.std():.3f} | "
+            f"{lag_correlation(res, err):.2f} -> {lag_correlation(res, cor):.2f} |"
         )
     if len(roots) > 1:
         f = fit_range_model(roots)
-        out.append(f"| all five (the fit) | | {f.offset:+.4f}, {f.bearing_sq:+.3f} | |")
+        out.append(f"| all five (the fit) | | {f.offset:+.4f}, {f.bearing_sq:+.3f} | | |")
     return "\n".join(out)
 
 

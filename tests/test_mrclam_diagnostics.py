@@ -24,9 +24,19 @@ def test_mrclam_diagnostics_prints_its_tables() -> None:
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = proc.stdout
-    for head in ("Execution model fitted per log:", "Readings against Vicon:", "First landmark sightings:"):
+    heads = (
+        "Execution model fitted per log:",
+        "Readings against Vicon:",
+        "The range distortion:",
+        "First landmark sightings:",
+    )
+    for head in heads:
         assert head in out, head
     for name in LOGS:
-        assert out.count(f"| {name} |") >= 3, name  # in the fits, the readings and the first sightings
+        assert out.count(f"| {name} |") >= 4, (
+            name
+        )  # in the fits, the readings, the ranges, the first sightings
     fit_all = next(line for line in out.splitlines() if line.startswith("| all five |"))
     assert fit_all.split(" | ")[1] == "0.20"  # the delay of the execution model (docs/replay.md)
+    ranges = next(line for line in out.splitlines() if line.startswith("| all five (the fit) |"))
+    assert [c.strip() for c in ranges.split("|")][3] == "+0.0332, -0.458"  # the range distortion fitted on all five logs
