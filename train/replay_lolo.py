@@ -246,7 +246,8 @@ def reused_stage1(
     """Stage 1 of earlier runs of this script (their directories), in order: their candidates (from each
     run's own ``stage1``, ``seed`` and ``error``, ``.hydra/config.yaml``), their stored stage-1 scores per
     fold (``scores.npz``) and, per fold's training logs, each run's odometry model and range distortion
-    (``results.json``), which this run's fits must equal. A run on other logs, or with another ``fit_range``, is refused."""
+    (``results.json``), which this run's fits must equal. A run on other logs, or with another
+    ``fit_range``, is refused."""
     candidates, scores, odometry = [], [], {}
     for run_dir in runs:
         d = Path(to_absolute_path(run_dir)).resolve()

@@ -322,7 +322,7 @@ def corrected_ranges(
 
     .. math::
 
-        r = \frac{r_{\text{logged}}}{1 + a + b \min(\beta, \beta_{\max})^2}
+        r = \frac{r_{\text{logged}}}{1 + a + b \min(|\beta|, \beta_{\max})^2}
 
     MRCLAM's ranges come from the apparent size of a landmark's barcode in the camera image. Against Vicon
     they are about 3 % long near the image centre and 8-10 % short at its edge (``|beta| ~ 0.55 rad``) on

@@ -19,8 +19,8 @@ logs only):
 
 Example:
     >>> fit = fit_range_model([("../shared/data/mrclam/dataset6", "Robot1")])  # doctest: +SKIP
-    >>> fit.load_kwargs()                                                       # doctest: +SKIP
-    {'range_offset': 0.03, 'range_bearing_sq': -0.45, 'range_max_bearing': 0.6}
+    >>> round(fit.offset, 2), round(fit.bearing_sq, 2)                          # doctest: +SKIP
+    (0.03, -0.46)
 """
 
 from __future__ import annotations
@@ -32,10 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from .mrclam import NUM_ROBOTS, corrected_ranges, read_groundtruth, read_table
+from .mrclam_odometry import MAX_GT_GAP  # [s] readings within a longer gap of the Vicon data are left out
 
-__all__ = ["MAX_GT_GAP", "RangeFit", "fit_range_model", "reading_residuals", "robust_std"]
-
-MAX_GT_GAP = 0.1  # [s] readings within a longer gap of the Vicon data are left out
+__all__ = ["RangeFit", "fit_range_model", "reading_residuals", "robust_std"]
 
 
 def robust_std(x: np.ndarray) -> float:
