@@ -39,4 +39,6 @@ def test_mrclam_diagnostics_prints_its_tables() -> None:
     fit_all = next(line for line in out.splitlines() if line.startswith("| all five |"))
     assert fit_all.split(" | ")[1] == "0.20"  # the delay of the execution model (docs/replay.md)
     ranges = next(line for line in out.splitlines() if line.startswith("| all five (the fit) |"))
-    assert [c.strip() for c in ranges.split("|")][3] == "+0.0332, -0.458"  # the range distortion fitted on all five logs
+    assert [c.strip() for c in ranges.split("|")][
+        3
+    ] == "+0.0332, -0.458"  # the range distortion fitted on all five logs
