@@ -162,3 +162,29 @@ def test_train_replay_passes_the_range_model(tmp_path: Path, compose_config) -> 
         ConfigError, match=r"^dataset\.range_bearing_sq: the divisor .* dataset\.range_max_bearing=0\.6\)$"
     ):
         load_log(OmegaConf.to_object(bad))
+
+
+def test_train_replay_names_the_key_of_every_bad_loader_argument(tmp_path: Path, compose_config) -> None:
+    """A value load_mrclam refuses is one error naming its ``dataset.*`` key; a malformed file still names
+    the file (not a key)."""
+    from omegaconf import OmegaConf
+
+    from torchslam.config.build import ConfigError
+    from torchslam.datasets import LogFormatError
+    from train.replay import load_log
+
+    write_mrclam(tmp_path)
+    bad = {
+        "dataset.odometry_drift=nan": r"^dataset\.odometry_drift: must be finite, got nan$",
+        "dataset.max_period=0": r"^dataset\.max_period: must be > 0 \[s\], got 0\.0$",
+        "dataset.robot=Robot9": r"^dataset\.robot: expected 'Robot1'\.\.'Robot5', got 'Robot9'$",
+        "dataset.unknown_barcode=maybe": r"^dataset\.unknown_barcode: expected 'error' or 'skip', got 'maybe'$",
+        "dataset.odometry_scale=[1,0]": r"^dataset\.odometry_scale: expected 2 finite values > 0, got \[1\.0, 0\.0\]$",
+    }
+    for override, match in bad.items():
+        cfg = compose_config("replay", [f"dataset.path={tmp_path}", override])
+        with pytest.raises(ConfigError, match=match):
+            load_log(OmegaConf.to_object(cfg))
+    cfg = compose_config("replay", [f"dataset.path={tmp_path / 'nowhere'}"])
+    with pytest.raises(LogFormatError, match="nowhere: dataset directory not found$"):
+        load_log(OmegaConf.to_object(cfg))

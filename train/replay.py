@@ -42,9 +42,8 @@ from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
 from torchslam.config import build
-from torchslam.config.replay import ReplayConfig, register
-from torchslam.datasets import SlamLog, load_mrclam, load_npz_log
-from torchslam.datasets.mrclam import check_range_model
+from torchslam.config.replay import MrclamDatasetConfig, ReplayConfig, register
+from torchslam.datasets import LogFormatError, SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
 from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
 from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
@@ -66,24 +65,28 @@ def load_log(cfg: ReplayConfig) -> SlamLog:
     ds = cfg.dataset
     path = str(Path(to_absolute_path(ds.path)).resolve())
     if ds.name == "mrclam":
-        names = {k: f"dataset.{k}" for k in ("range_offset", "range_bearing_sq", "range_max_bearing")}
-        with build.keys("dataset", names):  # a range model the loader cannot apply names its dataset.* keys
-            check_range_model(ds.range_offset, ds.range_bearing_sq, ds.range_max_bearing)
-        return load_mrclam(
-            path,
-            ds.robot,
-            max_period=ds.max_period,
-            odometry_delay=ds.odometry_delay,
-            odometry_scale=list(ds.odometry_scale),
-            odometry_turn_slowdown=ds.odometry_turn_slowdown,
-            odometry_drift=ds.odometry_drift,
-            range_offset=ds.range_offset,
-            range_bearing_sq=ds.range_bearing_sq,
-            range_max_bearing=ds.range_max_bearing,
-            initial_pose_std=list(ds.initial_pose_std),
-            unknown_barcode=ds.unknown_barcode,
-            clip_to_groundtruth=ds.clip_to_groundtruth,
-        )
+        try:
+            return load_mrclam(
+                path,
+                ds.robot,
+                max_period=ds.max_period,
+                odometry_delay=ds.odometry_delay,
+                odometry_scale=list(ds.odometry_scale),
+                odometry_turn_slowdown=ds.odometry_turn_slowdown,
+                odometry_drift=ds.odometry_drift,
+                range_offset=ds.range_offset,
+                range_bearing_sq=ds.range_bearing_sq,
+                range_max_bearing=ds.range_max_bearing,
+                initial_pose_std=list(ds.initial_pose_std),
+                unknown_barcode=ds.unknown_barcode,
+                clip_to_groundtruth=ds.clip_to_groundtruth,
+            )
+        except LogFormatError:
+            raise  # a malformed file: it names the file and line
+        except ValueError as e:  # a bad argument: the loader names its parameter, the error its key
+            names = {f.name: f"dataset.{f.name}" for f in dataclasses.fields(MrclamDatasetConfig)}
+            with build.keys("dataset", names):
+                raise e from None
     if ds.name == "npz":
         return load_npz_log(path)
     raise ValueError(f"dataset.name: expected 'mrclam' or 'npz', got {ds.name!r}")
