@@ -141,9 +141,9 @@ def ranges(roots: list[tuple[Path, str]]) -> str:
     out = [
         f"| log | median (r / r_true - 1) by abs(bearing) [rad]: {head} | fitted on the other logs: a, b | "
         "range residual robust std / std [m], logged -> corrected | "
-        "correlation of consecutive readings (< 2 s), logged -> corrected |"
+        "correlation of consecutive readings (< 2 s), logged -> corrected | > 0.5 m off, logged -> corrected |"
     ]
-    out.append("| --- | --- | --- | --- | --- |")
+    out.append("| --- | --- | --- | --- | --- | --- |")
     for i, (p, r) in enumerate(roots):
         res = reading_residuals(p, r)
         rel = res["range"] / res["true_range"] - 1.0
@@ -155,7 +155,7 @@ def ranges(roots: list[tuple[Path, str]]) -> str:
             cells.append(f"{np.median(rel[m]):+.3f}" if m.any() else "-")
         fit = fit_range_model([x for j, x in enumerate(roots) if j != i]) if len(roots) > 1 else None
         if fit is None:
-            out.append(f"| {p.name} {r} | " + " / ".join(cells) + " | - | - | - |")
+            out.append(f"| {p.name} {r} | " + " / ".join(cells) + " | - | - | - | - |")
             continue
         err = res["range"] - res["true_range"]
         cor = corrected_ranges(res["range"], res["bearing"], offset=fit.offset, bearing_sq=fit.bearing_sq)
@@ -163,11 +163,12 @@ def ranges(roots: list[tuple[Path, str]]) -> str:
         out.append(
             f"| {p.name} {r} | " + " / ".join(cells) + f" | {fit.offset:+.4f}, {fit.bearing_sq:+.3f} | "
             f"{robust_std(err):.3f} / {err.std():.3f} -> {robust_std(cor):.3f} / {cor.std():.3f} | "
-            f"{lag_correlation(res, err):.2f} -> {lag_correlation(res, cor):.2f} |"
+            f"{lag_correlation(res, err):.2f} -> {lag_correlation(res, cor):.2f} | "
+            f"{np.mean(np.abs(err) > 0.5):.1%} -> {np.mean(np.abs(cor) > 0.5):.1%} |"
         )
     if len(roots) > 1:
         f = fit_range_model(roots)
-        out.append(f"| all five (the fit) | | {f.offset:+.4f}, {f.bearing_sq:+.3f} | | |")
+        out.append(f"| all five (the fit) | | {f.offset:+.4f}, {f.bearing_sq:+.3f} | | | |")
     return "\n".join(out)
 
 
