@@ -305,12 +305,13 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
 
     fits: dict[tuple[int, ...], OdometryFit] = {}
     range_fits: dict[tuple[int, ...], RangeFit] = {}
+    load_kwargs: dict[tuple[int, ...], dict[str, Any]] = {}  # per fold: the fits as load_mrclam's kwargs
 
     def loader(train: tuple[int, ...]):
         """Amendment 2: the odometry model fitted on the fold's training logs only; amendment 8 (with
         ``fit_range``): the range distortion too."""
         fits[train] = fit_odometry_model([paths[i] for i in train])
-        kwargs = fits[train].load_kwargs()
+        kwargs = load_kwargs[train] = fits[train].load_kwargs()
         if c.fit_range:
             range_fits[train] = fit_range_model([paths[i] for i in train])
             kwargs.update(range_fits[train].load_kwargs())
@@ -327,11 +328,8 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
 
         def checked(train: tuple[int, ...]):
             fold_loader = loader(train)
-            want = fits[train].load_kwargs()
-            if c.fit_range:
-                want.update(range_fits[train].load_kwargs())
             for name, odo in odometry_of[train].items():
-                if odo != want:
+                if odo != load_kwargs[train]:
                     raise build.ConfigError(
                         f"reuse: {name} fitted another odometry or range model on logs {list(train)}"
                     )
