@@ -36,7 +36,7 @@ from torchslam.alignment import align_points
 from torchslam.datasets import load_mrclam
 from torchslam.datasets.mrclam import corrected_ranges
 from torchslam.datasets.mrclam_odometry import fit_odometry_model, read_log
-from torchslam.datasets.mrclam_sensor import fit_range_model, reading_residuals, robust_std
+from torchslam.datasets.mrclam_sensor import fit_range_residuals, reading_residuals, robust_std
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mrclam"
 LOGS = [("dataset6", "Robot1"), ("dataset6", "Robot2"), ("dataset6", "Robot4"), ("dataset7", "Robot1"),
@@ -106,7 +106,7 @@ def readings(roots: list[tuple[Path, str]]) -> str:
         rob = [robust_std(e) for e in (er, eb)]
         shifted = []
         for s in (-0.1, 0.0, 0.1):
-            x = reading_residuals(p, r, shift=s)
+            x = res if s == 0.0 else reading_residuals(p, r, shift=s)
             shifted.append(np.sqrt(np.mean(_wrap(x["bearing"] - x["true_bearing"]) ** 2)))
         out.append(
             f"| {p.name} {r} | {len(er)} | {er.mean():+.3f} / {er.std():.3f} / {rob[0]:.3f} | "
@@ -144,8 +144,8 @@ def ranges(roots: list[tuple[Path, str]]) -> str:
         "correlation of consecutive readings (< 2 s), logged -> corrected | > 0.5 m off, logged -> corrected |"
     ]
     out.append("| --- | --- | --- | --- | --- | --- |")
-    for i, (p, r) in enumerate(roots):
-        res = reading_residuals(p, r)
+    every = [reading_residuals(p, r) for p, r in roots]  # each log read once
+    for i, ((p, r), res) in enumerate(zip(roots, every)):
         rel = res["range"] / res["true_range"] - 1.0
         inl = (np.abs(rel) < 0.25) & (np.abs(_wrap(res["bearing"] - res["true_bearing"])) < 0.1)
         beta = np.abs(res["bearing"])
@@ -153,7 +153,7 @@ def ranges(roots: list[tuple[Path, str]]) -> str:
         for lo, hi in bins:
             m = inl & (beta >= lo) & (beta < hi)
             cells.append(f"{np.median(rel[m]):+.3f}" if m.any() else "-")
-        fit = fit_range_model([x for j, x in enumerate(roots) if j != i]) if len(roots) > 1 else None
+        fit = fit_range_residuals([x for j, x in enumerate(every) if j != i]) if len(roots) > 1 else None
         if fit is None:
             out.append(f"| {p.name} {r} | " + " / ".join(cells) + " | - | - | - | - |")
             continue
@@ -167,7 +167,7 @@ def ranges(roots: list[tuple[Path, str]]) -> str:
             f"{np.mean(np.abs(err) > 0.5):.1%} -> {np.mean(np.abs(cor) > 0.5):.1%} |"
         )
     if len(roots) > 1:
-        f = fit_range_model(roots)
+        f = fit_range_residuals(every)
         out.append(f"| all five (the fit) | | {f.offset:+.4f}, {f.bearing_sq:+.3f} | | | |")
     return "\n".join(out)
 

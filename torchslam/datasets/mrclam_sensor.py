@@ -34,7 +34,7 @@ import numpy as np
 from .mrclam import NUM_ROBOTS, corrected_ranges, read_groundtruth, read_table
 from .mrclam_odometry import MAX_GT_GAP  # [s] readings within a longer gap of the Vicon data are left out
 
-__all__ = ["RangeFit", "fit_range_model", "reading_residuals", "robust_std"]
+__all__ = ["RangeFit", "fit_range_model", "fit_range_residuals", "reading_residuals", "robust_std"]
 
 
 def robust_std(x: np.ndarray) -> float:
@@ -126,13 +126,23 @@ def fit_range_model(
     """
     if not logs:
         raise ValueError("logs: expected at least one (path, robot) pair, got none")
+    return fit_range_residuals([reading_residuals(p, r) for p, r in logs], max_bearing=max_bearing, clip=clip)
+
+
+def fit_range_residuals(
+    residuals: Sequence[dict[str, np.ndarray]], *, max_bearing: float = 0.6, clip: float = 4.0
+) -> RangeFit:
+    """Steps 2-3 on logs already read by :func:`reading_residuals` (one dict per log).
+
+    Raises:
+        ValueError: as :func:`fit_range_model`.
+    """
     if not (np.isfinite(max_bearing) and max_bearing > 0):
         raise ValueError(f"max_bearing: must be finite and > 0 [rad], got {max_bearing}")
     if not clip > 0:
         raise ValueError(f"clip: must be > 0 (robust standard deviations), got {clip}")
-    res = [reading_residuals(p, r) for p, r in logs]
     rng, brg, true_r, true_b = (
-        np.concatenate([x[k] for x in res]) for k in ("range", "bearing", "true_range", "true_bearing")
+        np.concatenate([x[k] for x in residuals]) for k in ("range", "bearing", "true_range", "true_bearing")
     )
     beta2 = np.minimum(np.abs(brg), max_bearing) ** 2
     rel = rng / true_r - 1.0
