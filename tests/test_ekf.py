@@ -49,6 +49,7 @@ def _random_belief(init: torch.Tensor, dtype: torch.dtype, seed: int) -> Belief:
     A = 0.1 * torch.randn(B, d, d, generator=gen, dtype=dtype)
     cov = A @ A.mT + 1e-3 * torch.eye(d, dtype=dtype)
     cov = cov * (mask[:, :, None] & mask[:, None, :])
+    cov = 0.5 * (cov + cov.mT)  # A @ A^T is symmetric only to round-off on some CPUs' BLAS kernels
     mean = torch.cat(
         (
             torch.randn(B, 2, generator=gen, dtype=dtype),

@@ -42,6 +42,9 @@ def _belief(init: torch.Tensor, seed: int, scale: float = 1.0) -> Belief:
     mask = torch.cat((torch.ones(B, 3, dtype=torch.bool), init.repeat_interleave(2, dim=1)), dim=1)
     A = 0.1 * torch.randn(B, d, d, generator=gen, dtype=F64)
     cov = scale * (A @ A.mT + 1e-3 * torch.eye(d, dtype=F64)) * (mask[:, :, None] & mask[:, None, :])
+    # A @ A^T is symmetric only to round-off: a CPU's BLAS kernel may sum (i, j) and (j, i) in different
+    # orders (it does on AMD EPYC's MKL path); the filter's promise is for an exactly symmetric prior
+    cov = 0.5 * (cov + cov.mT)
     pose = torch.cat(
         (
             torch.randn(B, 2, generator=gen, dtype=F64),

@@ -213,8 +213,13 @@ def test_score_candidates_groups_by_loading_settings() -> None:
         c["max_period"] = d
     scores = score_candidates(cands, load, 1, chunk=1)
     assert sorted(set(loads)) == [(0, 0.1), (0, 0.2)] and scores.shape == (4, 1, 4)
-    # two forked workers and other chunks: the same numbers
-    np.testing.assert_array_equal(score_candidates(cands, load, 1, chunk=3, workers=2), scores)
+    # two forked workers and other chunks: the same numbers to float64 round-off. Not bitwise: a batched
+    # kernel (MKL's) may sum in another order for another batch size or thread count, by CPU (on AMD EPYC
+    # 4 of 16 scores differ, by at most 1.4e-14 relative); 1e-12 relative leaves 70x that margin, far
+    # below any difference the selection rule could act on (the scores differ by 1e-3 and more)
+    np.testing.assert_allclose(
+        score_candidates(cands, load, 1, chunk=3, workers=2), scores, rtol=1e-12, atol=0
+    )
     ekf, kw = batch_filter(cands[1:2])
     ref = replay_metrics(logs[0.2], replay_batch(logs[0.2], ekf, 1, **kw)[0])
     assert scores[1, 0, 0] == pytest.approx(ref["pose_rmse_m"], rel=1e-12)

@@ -235,7 +235,9 @@ def score_candidates(
 
     Returns:
         ``(N, K, len(METRICS))`` float64 (NaN where a metric is undefined, e.g. a diverged filter). The
-        result does not depend on ``chunk`` or ``workers``.
+        result does not depend on ``chunk`` or ``workers`` beyond float64 round-off (relative ~1e-14: a
+        batched BLAS kernel may sum in another order for another batch size or thread count, and which
+        order depends on the CPU); the same ``chunk`` and ``workers`` on the same machine repeat it bitwise.
     """
     out = np.full((len(candidates), num_logs, len(METRICS)), np.nan)
     groups: dict[tuple, list[int]] = {}
