@@ -1,4 +1,6 @@
 import json
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -212,3 +214,20 @@ def test_svm_fit_on_many_distinct_labels_is_quiet():
         warnings.simplefilter("error")
         clf = SVMClassifier().fit(X, y)
     assert set(clf.predict(X)) <= set(y)
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_atomic_writes_honour_the_umask(tmp_path, umask):
+    """Step files, manifests and metrics get an ordinary file's mode (0o666 less the umask), as the plots
+    beside them do, so colleagues on a shared filesystem can read a run; no temporary file is left."""
+    old = os.umask(umask)
+    try:
+        atomic_write_json(tmp_path / "a.json", {"x": 1})
+        save_step(tmp_path / "policy", 1, ConstantClassifier(2))
+        (tmp_path / "plain.txt").write_text("x")  # what open() gives under this umask
+    finally:
+        os.umask(old)
+    want = 0o666 & ~umask
+    for f in (tmp_path / "a.json", tmp_path / "policy" / "step_1.npz", tmp_path / "plain.txt"):
+        assert stat.S_IMODE(f.stat().st_mode) == want, f
+    assert not list(tmp_path.rglob("*.tmp"))

@@ -14,7 +14,7 @@ import hashlib
 import io
 import json
 import os
-import tempfile
+import secrets
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -43,11 +43,25 @@ class PolicyFileError(ValueError):
     """A policy directory or file that cannot be trusted (missing, truncated, tampered, unknown kind)."""
 
 
+def _create_temp(path: Path) -> tuple[int, str]:
+    """A new, empty temporary file beside ``path``, opened for writing, with the mode an ordinary file
+    gets (``0o666`` less the umask; ``tempfile.mkstemp`` would make it ``0o600`` whatever the umask, so
+    colleagues on a shared filesystem could not read a saved run)."""
+    for _ in range(100):
+        tmp = str(path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{path}: no free temporary name beside it after 100 tries")
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same directory, fsync and rename."""
+    """Write ``data`` to ``path`` via a temporary file in the same directory, fsync and rename; the file's
+    mode follows the umask, as ``open(path, "wb")`` would."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _create_temp(path)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
