@@ -30,6 +30,8 @@ from torchslam.evaluation import (
     eval_seeds,
     evaluate,
     sample_trials,
+    summarize_side,
+    verdict,
 )
 from torchslam.policy import ConstantClassifier, Policy
 from torchslam.runs import flatten
@@ -128,6 +130,10 @@ def test_end_to_end_writes_every_key_in_range(checkpoint, tmp_path):
     assert eff["noise"]["sigma_theta"] == TRAINED_NOISE and eff["world"]["num_landmarks"] == 4
     assert m["config"]["training"]["noise"]["sigma_theta"] == TRAINED_NOISE
     assert m["config"]["training"]["world"]["num_landmarks"] == 10
+    # the evaluation block shows the values used, not '???', and which keys came from the checkpoint
+    ev = m["config"]["evaluation"]
+    assert "???" not in json.dumps(ev) and ev["world"] == eff["world"] and ev["noise"] == eff["noise"]
+    assert "noise.sigma_theta" in ev["from_checkpoint"] and "world.num_landmarks" not in ev["from_checkpoint"]
     assert m["seeds"]["training"]["checkpoint"] == TRAIN_SEED and m["seeds"]["eval"] == 3
     assert m["sides"]["rl"]["horizon"] == 1
     for f in ("summary.png", "example_trial.png"):
@@ -329,6 +335,35 @@ def test_two_policies_on_the_same_trials_and_the_win_rate_definition():
     w = compare(side([1.0, 2.0, 3.0, 4.0]), side([2.0, 2.0, 1.0, 6.0]))
     assert w["win_rate"]["pose_trace"] == 0.5 and w["tie_rate"]["pose_trace"] == 0.25  # strictly lower wins
     assert w["difference_mean"]["map_sse"] == pytest.approx(-0.25)
+
+
+def test_verdict_shows_median_paired_win_and_says_why_a_mean_can_disagree():
+    """A learner lower on 4 of 5 trials, one trial much worse: higher mean, win rate 0.8. The console shows
+    both medians, the paired win with its sign test beside the mean difference, labels the standard
+    error, and says why the two disagree; a consistent comparison gets no such note."""
+
+    def side(x):
+        x = np.asarray(x, dtype=float)
+        return SideResult(
+            [], {k: x for k in METRICS}, {k: x[None] for k in METRICS}, np.ones((1, len(x)), bool)
+        )
+
+    rl, hand = side([1.0, 1.0, 1.0, 1.0, 30.0]), side([2.0, 2.0, 2.0, 2.0, 2.0])
+    summary = {
+        "rl": summarize_side(rl),
+        "hand": summarize_side(hand),
+        "comparisons": {"rl_vs_hand": compare(rl, hand)},
+    }
+    assert summary["rl"]["median"]["pose_trace"] == 1.0 and summary["rl"]["pose_trace"] == pytest.approx(6.8)
+    lines = verdict(summary, ["rl", "hand"])
+    assert "pose trace mean 6.8000 (s.e. " in lines[0] and "median 1.0000" in lines[0]
+    assert (
+        "paired win rate rl_vs_hand" in lines[2]
+        and "pose_trace 0.800 (p 0.38, mean difference +4.8000)" in lines[2]
+    )
+    assert lines[-1].startswith("note: a side can win most paired trials")
+    fair = {**summary, "comparisons": {"rl_vs_hand": compare(side([1.0] * 5), hand)}}
+    assert not verdict(fair, ["rl", "hand"])[-1].startswith("note:")
 
 
 def test_plots_render_to_png_without_a_display():

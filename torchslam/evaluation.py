@@ -45,6 +45,7 @@ plotting; the world size comes from the caller (``world_size``, :attr:`TrialSett
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -258,10 +259,11 @@ def corridor_violations(res: SideResult, width: float | None) -> np.ndarray | No
 
 
 def summarize_side(res: SideResult, corridor_width: float | None = None) -> dict[str, Any]:
-    """``{metric: mean, "std": {...}, "sem": {...}, "per_leg": {metric: [N means]}, "capped_legs": ...}``;
+    """``{metric: mean, "std": {...}, "sem": {...}, "median": {...}, "per_leg": {metric: [N means]},
+    "capped_legs": ...}`` (over trials);
     ``corridor_violations`` (mean legs per trial outside the corridor, ``None`` without a width) and
     ``corridor_violation_trials`` (fraction of trials with one)."""
-    out: dict[str, Any] = {"std": {}, "sem": {}, "per_leg": {}, "per_leg_sem": {}}
+    out: dict[str, Any] = {"std": {}, "sem": {}, "median": {}, "per_leg": {}, "per_leg_sem": {}}
     v = corridor_violations(res, corridor_width)
     out["corridor_width"] = corridor_width
     out["corridor_violations"] = None if v is None else float(v.mean())
@@ -269,6 +271,7 @@ def summarize_side(res: SideResult, corridor_width: float | None = None) -> dict
     for m in METRICS:
         mean, std, sem = _stats(res.per_trial[m])
         out[m], out["std"][m], out["sem"][m] = mean, std, sem
+        out["median"][m] = float(np.median(res.per_trial[m])) if res.per_trial[m].size else float("nan")
         leg = [_stats(v) for v in res.per_leg[m]]
         out["per_leg"][m] = [s[0] for s in leg]
         out["per_leg_sem"][m] = [s[2] for s in leg]
@@ -408,24 +411,51 @@ def example_episodes(
     }
 
 
+def _mean_se_median(side: dict[str, Any], m: str) -> str:
+    """``"mean x (s.e. y), median z"`` of metric ``m`` in a :func:`summarize_side` block."""
+    out = f"mean {side[m]:.4f} (s.e. {side['sem'][m]:.4f})"
+    return out + (f", median {side['median'][m]:.4f}" if m in side.get("median", {}) else "")
+
+
 def verdict(summary: dict[str, Any], sides: list[str]) -> list[str]:
-    """A few lines of text: every side's means (with their standard errors) and every comparison's win rates."""
+    """A few lines of text: every side's means with their standard errors ("s.e.") and medians, every
+    comparison's paired win rates (with the sign test) beside the paired mean difference, and, when a side's
+    mean and its win rate disagree, why (a heavy tail: a few trials much worse move the mean, not the win)."""
     lines = []
     for side in sides:
-        s, e = summary[side], summary[side]["sem"]
+        s = summary[side]
+        stat = functools.partial(_mean_se_median, s)
         lines.append(
-            f"{side:8s} pose trace {s['pose_trace']:.4f} +- {e['pose_trace']:.4f}, map trace {s['map_trace']:.4f} "
-            f"+- {e['map_trace']:.4f} (mapped {s['map_trace_mapped']:.4f}), SSE {s['map_sse']:.4f} (mapped "
-            f"{s['map_sse_mapped']:.4f}), path ratio {s['path_length_ratio']:.3f}, max turn "
-            f"{s['max_abs_turn_rad']:.3f} rad, pose NEES {s['pose_nees']:.1f}, {s['capped_legs']} capped legs"
+            f"{side:8s} pose trace {stat('pose_trace')}; map trace {stat('map_trace')} (mapped "
+            f"{s['map_trace_mapped']:.4f}); SSE {stat('map_sse')} (mapped {s['map_sse_mapped']:.4f}); "
+            f"path ratio {s['path_length_ratio']:.3f}, max turn {s['max_abs_turn_rad']:.3f} rad, pose NEES "
+            f"{s['pose_nees']:.1f}, {s['capped_legs']} capped legs"
             + (
                 ""
                 if s.get("corridor_violations") is None
                 else f", {s['corridor_violations']:.2f} corridor violations per trial (width {s['corridor_width']} m)"
             )
         )
+    tail = False
     for name, c in summary["comparisons"].items():
-        lines.append(f"win rate {name}: " + ", ".join(f"{m} {v:.3f}" for m, v in c["win_rate"].items()))
+        parts = []
+        for m, v in c["win_rate"].items():
+            part = f"{m} {v:.3f}"
+            if m in c.get("sign_test_p", {}):
+                part += f" (p {c['sign_test_p'][m]:.2g}"
+                if m in c.get("difference_mean", {}):
+                    d = c["difference_mean"][m]
+                    part += f", mean difference {d:+.4f}"
+                    loss = 1.0 - v - c.get("tie_rate", {}).get(m, 0.0)
+                    tail |= (v > 0.5 and d > 0) or (loss > 0.5 and d < 0)  # wins most, yet worse on the mean
+                part += ")"
+            parts.append(part)
+        lines.append(f"paired win rate {name} (fraction of trials lower; sign test p): " + ", ".join(parts))
+    if tail:
+        lines.append(
+            "note: a side can win most paired trials and still have the higher mean when a few trials are much "
+            "worse (a heavy tail): compare the medians"
+        )
     return lines
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 import torchslam
 from torchslam.config import build
@@ -97,7 +97,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             "training": None if ckpt["rl"] is None else ckpt["rl"].config,
             "baseline_training": None if ckpt["baseline"] is None else ckpt["baseline"].config,
             "effective": schema.as_plain(job.sim_cfg),
-            "evaluation": OmegaConf.to_container(cfg, resolve=True),
+            "evaluation": schema.resolved_evaluation(cfg, job.sim_cfg),
             "overrides": list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [],
         },
         torchslam_version=torchslam.__version__,

@@ -183,3 +183,22 @@ def effective_sim_config(
 def as_plain(cfg: dict[str, Any]) -> dict[str, Any]:
     """``{group: dict}`` of :func:`effective_sim_config`'s dataclasses (for JSON)."""
     return {g: dataclasses.asdict(v) for g, v in cfg.items()}
+
+
+def resolved_evaluation(cfg: DictConfig, effective: dict[str, Any]) -> dict[str, Any]:
+    """The evaluation config as plain data with every simulator group's values those the run used.
+
+    ``cfg``'s simulator groups hold ``???`` for every key taken from the checkpoint (``from_checkpoint``);
+    here they are replaced by ``effective`` (:func:`effective_sim_config`), and ``from_checkpoint`` lists
+    the dotted keys that came from the checkpoint rather than from a preset or the command line.
+    """
+    out = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+    taken = []
+    for group in SIM_GROUPS:
+        node = cfg.get(group)
+        if node is None or group not in effective:
+            continue
+        taken += [f"{group}.{k}" for k in node if OmegaConf.is_missing(node, k)]
+        out[group] = dataclasses.asdict(effective[group])
+    out["from_checkpoint"] = taken
+    return out
