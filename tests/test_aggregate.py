@@ -1,12 +1,14 @@
 """train/aggregate.py: a multirun's jobs in one table (CSV and plot), training and evaluation sweeps."""
 
 import csv
+import shlex
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
+from torchslam.config.callbacks import SweepSummary, plot_command
 from train import aggregate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,12 +68,14 @@ def test_bad_input_is_one_line(sweeps, compose_config, overrides, needle):
         aggregate.aggregate(compose_config("aggregate", ov))
 
 
-def test_script_writes_csv_and_plot(sweeps):
+def test_script_writes_csv_and_plot(sweeps, tmp_path, capsys):
+    """The multirun's closing hint is a command that runs as printed, from another directory too."""
+    cfg = OmegaConf.create({"hydra": {"sweep": {"dir": str(sweeps / "eval")}}})
+    SweepSummary().on_multirun_end(cfg)
+    hint = capsys.readouterr().out.strip().splitlines()[-1]
+    assert hint.split("; plot: ")[1] == plot_command(sweeps / "eval")
     r = subprocess.run(
-        [sys.executable, str(ROOT / "train" / "aggregate.py"), f"sweep={sweeps / 'eval'}"],
-        capture_output=True,
-        text=True,
-        timeout=120,
+        shlex.split(hint.split("; plot: ")[1]), capture_output=True, text=True, timeout=120, cwd=tmp_path
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert "| job | world.num_landmarks |" in r.stdout

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shlex
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -28,4 +30,11 @@ class SweepSummary(Callback):
         atomic_write_bytes(sweep / "aggregate.csv", to_csv(rows).encode())
         shown = [m for m in self.HEADLINE if any(r.get(m) is not None for r in rows)]
         print(f"\nsweep of {len(rows)} jobs, {sweep}:\n" + sweep_table(rows, ["job", *swept, *shown]))
-        print(f"all columns: {sweep / 'aggregate.csv'}; plot: train/aggregate.py sweep={sweep}")
+        print(f"all columns: {sweep / 'aggregate.csv'}; plot: {plot_command(sweep)}")
+
+
+def plot_command(sweep: Path) -> str:
+    """The shell command that draws ``sweep``'s plot, runnable as printed from any directory: this
+    interpreter, the checkout's ``train/aggregate.py`` and the sweep's absolute path, quoted for the shell."""
+    script = Path(__file__).resolve().parents[2] / "train" / "aggregate.py"
+    return " ".join(shlex.quote(str(a)) for a in (sys.executable, script, f"sweep={Path(sweep).resolve()}"))
