@@ -190,6 +190,8 @@ def test_progress_eta_counts_the_inference_of_later_steps(monkeypatch):
 
     for t in (3, 2, 1):
         p(t, 0, m1)
+        if t == 3:  # the first line: nothing timed yet, so no number (not "at least 0 s")
+            assert lines[-1][0].endswith("ETA after the first states")
         for d in range(1, m1 + 1):
             clock[0] += tau(t)
             p(t, d, m1)

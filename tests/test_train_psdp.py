@@ -61,6 +61,9 @@ def _check_run(run_dir, policy):
     assert {"hparams/value_policy_mean", "hparams/wall_seconds", "train/train_accuracy"} <= set(
         ea.Tags()["scalars"]
     )
+    # the curves' x axis is the policy step t = 1..T (pi_1 left), whatever order PSDP trains them in
+    acc = {e.step: e.value for e in ea.Scalars("train/train_accuracy")}
+    assert sorted(acc) == [1, 2] and acc[1] == pytest.approx(manifest["steps"]["1"]["train_accuracy"])
     assert (run_dir / "examples.png").stat().st_size > 1000
     assert (run_dir / "config.yaml").is_file()  # the run's resolved config, written once
     pol = torchslam.load_policy(run_dir)

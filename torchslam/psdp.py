@@ -329,16 +329,19 @@ class Progress:
             self.current, self.step_start = t, now
         self.seen[t] = (now - self.step_start, done)
         if now - self.last >= self.every_s or done == total:
-            eta, lower = self.eta(t, done, total)
+            if not any(n > 0 for _, n in self.seen.values()):  # nothing timed yet: no rate to extrapolate
+                fmt, eta_args = "ETA %s", ("after the first states",)
+            else:
+                eta, lower = self.eta(t, done, total)
+                fmt, eta_args = "ETA %s%.0f s", ("at least " if lower else "", eta)
             self.report(
-                "  step t=%d/%d: %d/%d states valued, elapsed %.0f s, ETA %s%.0f s",
+                "  step t=%d/%d: %d/%d states valued, elapsed %.0f s, " + fmt,
                 t,
                 self.T,
                 done,
                 total,
                 now - self.t_start,
-                "at least " if lower else "",
-                eta,
+                *eta_args,
             )
             self.last = now
 

@@ -95,7 +95,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         )
         arrays = {k: getattr(data, k) for k in ("features", "values", "hand_values", "labels")}
         run.record_step(data.t, clf, stats, arrays if c.psdp.save_data else None)
-        step = T - data.t  # TensorBoard x-axis: training order
+        step = data.t  # TensorBoard x-axis: the policy step t (pi_1 left); PSDP fills it from the right
         writer.add_histogram("train/labels", data.labels, step)
         for k in SCALARS:
             writer.add_scalar(f"train/{k}", stats[k], step)
