@@ -22,17 +22,17 @@ fi
 .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 .venv/bin/python -c "import torch, torchslam; print('torchslam', torchslam.__version__, 'torch', torch.__version__)"
 # Build the optional compiled kernels (torchslam/csrc) now, so that the first training run does not pay
-# for it (~30 s per kernel; the two build in parallel); they land in a cache directory keyed by this
+# for it (~30 s per kernel; they build in parallel); they land in a cache directory keyed by this
 # environment (see torchslam/csrc/__init__.py). Without a compiler or ninja the library falls back to
 # torch: reported here, never fatal.
-for kind in ekf svm; do
+for kind in ekf svm leg; do
   .venv/bin/python -c "from torchslam import csrc; csrc.${kind}_extension()" >/dev/null 2>&1 &
 done
 wait
 .venv/bin/python -c "
 from torchslam import csrc
 failed = []
-for kind, get, why in (('ekf', csrc.ekf_extension, csrc.ekf_extension_error), ('svm', csrc.svm_extension, csrc.svm_extension_error)):
+for kind, get, why in (('ekf', csrc.ekf_extension, csrc.ekf_extension_error), ('svm', csrc.svm_extension, csrc.svm_extension_error), ('leg', csrc.leg_extension, csrc.leg_extension_error)):
     if get() is None:
         failed.append(f'{kind}: {why()}')
 if failed:

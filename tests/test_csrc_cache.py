@@ -14,7 +14,7 @@ import torch.utils.cpp_extension
 
 from torchslam import csrc
 
-KINDS = ("ekf", "svm")
+KINDS = ("ekf", "svm", "leg")
 
 
 @pytest.fixture(autouse=True)
@@ -81,6 +81,16 @@ def test_key_follows_source_content_and_path(kind, monkeypatch, tmp_path):
     assert csrc.cache_key(kind) != copied  # the content is hashed too
     copy.write_text(text)
     assert csrc.cache_key(kind) == copied
+
+
+def test_leg_key_follows_the_filter_source_it_includes(monkeypatch, tmp_path):
+    """leg_pass.cpp #includes ekf_update.cpp: a change there must rebuild the leg pass too."""
+    for kind in ("leg", "ekf"):
+        (tmp_path / csrc.source_path(kind).name).write_text(csrc.source_path(kind).read_text())
+    monkeypatch.setattr(csrc, "source_path", lambda k: tmp_path / csrc._SOURCES[k][1])
+    key = csrc.cache_key("leg")
+    (tmp_path / "ekf_update.cpp").write_text(csrc.source_path("ekf").read_text() + "\n// changed\n")
+    assert csrc.cache_key("leg") != key
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -259,6 +259,7 @@ def _leg_pair(B, L, seed, act, make_noise, compact_below, update="sequential", *
             max_steps=150,
             compact_below=c,
             update=update,
+            whole_leg=False,  # compaction is the torch loop's
         )
         runs.append(
             sim.leg(
@@ -317,7 +318,9 @@ def test_compaction_float32_and_inputs_untouched():
     res = []
     with torch.no_grad():
         for c in (0.0, 0.9):
-            sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0), compact_below=c)
+            sim = Simulator(
+                MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0), compact_below=c, whole_leg=False
+            )
             noise = GroupedNoise(torch.arange(B) // 8, torch.Generator().manual_seed(1))
             res.append(
                 sim.leg(true_pose=pose, belief=bel, landmarks=lms, goal=goal, action=actions, noise=noise)
@@ -353,7 +356,11 @@ def test_compaction_keeps_gradients():
         a = actions.clone().requires_grad_(True)
         s_th = torch.tensor(0.3, dtype=F64, requires_grad=True)
         sim = Simulator(
-            MotionModel(0.05, s_th), RangeBearingSensor(max_range=6.0), max_steps=K, compact_below=c
+            MotionModel(0.05, s_th),
+            RangeBearingSensor(max_range=6.0),
+            max_steps=K,
+            compact_below=c,
+            whole_leg=False,
         )
         res = sim.leg(true_pose=pose, belief=bel, landmarks=lms, goal=goal, action=a, noise=noise.reset())
         (res.pose_trace.sum() + res.map_trace_mapped.sum()).backward()

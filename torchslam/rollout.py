@@ -30,6 +30,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
+from . import leg_pass
 from .controller import ControllerParams, HandController, SplineTracker
 from .ekf import EKFSLAM
 from .geometry import segment_distance
@@ -106,6 +107,9 @@ class Simulator(nn.Module):
             set's legs are still running, the running ones are gathered into a smaller working set (the
             finished ones are written back to the batch). ``0`` disables it. Results equal the
             uncompacted loop up to the last bits of vectorised float kernels (see :meth:`leg`).
+        whole_leg: forward-only legs run in the whole-leg compiled pass (:mod:`torchslam.leg_pass`) where
+            it applies (CPU, no autograd, ``record`` off, the stock models; ``TORCHSLAM_NO_EXT=1`` or no
+            compiler: never); ``False`` always runs the torch loop (the differentiable reference).
 
     Example:
         >>> import torch
@@ -131,6 +135,7 @@ class Simulator(nn.Module):
         compact_below: float = 0.75,
         update: str = "sequential",
         backend: str = "auto",
+        whole_leg: bool = True,
     ) -> None:
         super().__init__()
         if max_steps < 1:
@@ -145,6 +150,7 @@ class Simulator(nn.Module):
         if not 0.0 <= compact_below <= 1.0:
             raise ValueError(f"compact_below: must be in [0, 1], got {compact_below}")
         self.compact_below = float(compact_below)  # [-] fraction of running legs that triggers compaction
+        self.whole_leg = bool(whole_leg)
 
     def leg(
         self,
@@ -180,7 +186,21 @@ class Simulator(nn.Module):
         relative in float64 and 1e-4 in float32 (the float32 filter amplifies 1-ulp differences); a leg
         ending one step earlier or later is possible in principle. Gathers and write-backs are
         differentiable (in place only under ``torch.no_grad``).
+
+        Whole-leg pass (``whole_leg`` and :func:`torchslam.leg_pass.applies`): the loop below runs as one
+        compiled loop per filter (:mod:`torchslam.leg_pass`), on the same draws and with the same results
+        to rounding (a held leg is not re-wrapped either), the noise source left where this loop leaves it.
         """
+        tensors = (true_pose, belief.mean, belief.cov, landmarks, goal)
+        if leg_pass.applies(self, tensors if action is None else (*tensors, action), noise, action, record):
+            pose, bel, _, path, max_turn, total_turn, steps, max_line, reached = leg_pass.run(
+                self, true_pose=true_pose, belief=belief, landmarks=landmarks, goal=goal, action=action,
+                noise=noise,
+            )  # fmt: skip
+            return LegResult(
+                pose, bel, uncertainty(bel, "trace"), uncertainty(bel, "det"), map_trace_mapped(bel),
+                map_sse_mapped(bel, landmarks), path, max_turn, steps, reached, None, max_line, total_turn,
+            )  # fmt: skip
         B, L = belief.initialized.shape
         dtype, device = true_pose.dtype, true_pose.device
         # one copy per leg; the filter then updates its own belief in place every step

@@ -5,16 +5,19 @@ compiler) into a cache directory of their own per environment.
 sequential update of each filter in one pass, used by ``EKFSLAM.step``; ``sequential_update`` and
 ``predict_cov``, used by ``EKFSLAM.update`` and ``EKFSLAM.predict``; when each applies: see
 :mod:`torchslam.ekf` and :class:`torchslam.ekf.EKFSLAM`, ``backend``) and :func:`svm_extension` the SVM
-inference of ``svm_predict.cpp`` (see :class:`torchslam.policy.SVMClassifier`), or ``None`` when they
-cannot be built; :func:`ekf_extension_error` / :func:`svm_extension_error` then say why.
+inference of ``svm_predict.cpp`` (see :class:`torchslam.policy.SVMClassifier`) and :func:`leg_extension`
+the whole-leg forward pass of ``leg_pass.cpp`` (see :meth:`torchslam.rollout.Simulator.leg`), or ``None``
+when they cannot be built; :func:`ekf_extension_error` / :func:`svm_extension_error` /
+:func:`leg_extension_error` then say why.
 ``TORCHSLAM_NO_EXT=1`` disables them without trying. The build runs at most once per process.
 
 Cache location (:func:`build_dir`): ``$TORCHSLAM_EXTENSIONS_DIR/<key>/<name>`` if that variable is set,
 else ``<root>/torchslam/<key>/<name>`` with ``<root>`` torch's extension root (``$TORCH_EXTENSIONS_DIR``,
 default ``~/.cache/torch_extensions``, i.e. ``$XDG_CACHE_HOME/torch_extensions``). ``<name>`` is
-``torchslam_ekf_update`` or ``torchslam_svm_predict``; ``<key>`` (:func:`cache_key`) is a 16-digit hash
-of the torch version, torch's git version and CUDA / ROCm versions, the Python version and ``sys.prefix``
-(the environment), the compiler (``$CXX``) and flags, and the source file's content and path. The module is
+``torchslam_ekf_update``, ``torchslam_svm_predict`` or ``torchslam_leg_pass``; ``<key>`` (:func:`cache_key`)
+is a 16-digit hash of the torch version, torch's git version and CUDA / ROCm versions, the Python version
+and ``sys.prefix`` (the environment), the compiler (``$CXX``) and flags, and the source file's content (with
+the sources it includes) and path. The module is
 loaded as ``<name>_<key>``, so two environments, two torch builds or two versions of a source never
 reuse or overwrite each other's ``.so``; each builds once (about 35 s) and later processes load it in
 about a second. Directories of old keys are not removed; deleting them is always safe.
@@ -32,7 +35,10 @@ from types import ModuleType
 _SOURCES = {
     "ekf": ("torchslam_ekf_update", "ekf_update.cpp"),
     "svm": ("torchslam_svm_predict", "svm_predict.cpp"),
+    "leg": ("torchslam_leg_pass", "leg_pass.cpp"),
 }
+# sources a kernel's source #includes (hashed into its cache key with it)
+_INCLUDES = {"leg": ("ekf_update.cpp",)}
 # -fopenmp: at::parallel_for (OpenMP in torch's CPU builds) splits the batch over
 # torch.get_num_threads() threads; without it the loops run on one thread
 _CFLAGS = ("-O3", "-fno-math-errno", "-fopenmp")
@@ -46,7 +52,7 @@ def disabled() -> bool:
 
 
 def source_path(kind: str) -> Path:
-    """The C++ source of ``kind`` (``"ekf"`` or ``"svm"``)."""
+    """The C++ source of ``kind`` (``"ekf"``, ``"svm"`` or ``"leg"``)."""
     return Path(__file__).with_name(_SOURCES[kind][1])
 
 
@@ -61,6 +67,9 @@ def cache_key(kind: str) -> str:
 
     source = source_path(kind)
     content = source.read_bytes() if source.is_file() else b""
+    for name in _INCLUDES.get(kind, ()):
+        dep = source.with_name(name)
+        content += b"\0" + (dep.read_bytes() if dep.is_file() else b"")
     parts = [
         "torchslam-csrc-1",  # bump to invalidate every cache when the build itself changes
         _SOURCES[kind][0],
@@ -158,3 +167,14 @@ def svm_extension() -> ModuleType | None:
 def svm_extension_error() -> str | None:
     """Why :func:`svm_extension` returned ``None``."""
     return _error("svm")
+
+
+def leg_extension() -> ModuleType | None:
+    """The whole-leg forward pass of ``leg_pass.cpp`` (see :meth:`torchslam.rollout.Simulator.leg`; it
+    includes the filter of ``ekf_update.cpp``), or ``None`` if disabled or unbuildable."""
+    return _extension("leg")
+
+
+def leg_extension_error() -> str | None:
+    """Why :func:`leg_extension` returned ``None``."""
+    return _error("leg")

@@ -477,8 +477,11 @@ void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tens
 
 }  // namespace
 
+// leg_pass.cpp includes this file for the filter functions above and defines its own module.
+#ifndef TORCHSLAM_EKF_NO_MODULE
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("sequential_update", &sequential_update, "Fused sequential EKF-SLAM update (in place)");
   m.def("predict_cov", &predict_cov, "Covariance part of the EKF-SLAM prediction (in place)");
   m.def("step", &step, "Fused EKF-SLAM prediction and sequential update, one pass per filter (in place)");
 }
+#endif  // TORCHSLAM_EKF_NO_MODULE
