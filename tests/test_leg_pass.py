@@ -228,3 +228,39 @@ def test_unsupported_falls_back_to_torch(case, monkeypatch):
     if case == "grad":
         res.pose_trace.sum().backward()
         assert actions.grad is not None
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_tiny_psdp_run_same_labels_and_step_files(dtype, tmp_path, compose_config):
+    """train/psdp.py with the pass (the default) and with the torch loop (``filter.whole_leg=false``):
+    the same labels and, to rounding, the same step files (features, action values, hand values).
+    float32 (PSDP's default dtype): values agree to ~1e-3 of their scale; labels are equal on this seed
+    (two actions whose values lie within that could swap)."""
+    import json
+
+    import numpy as np
+
+    from train.psdp import train
+
+    tiny = ["psdp.m1=16", "psdp.num_actions=6", "horizon=2", "psdp.cv_folds=2", "example_episodes=0"]
+    runs = {}
+    for whole in ("true", "false"):
+        run = tmp_path / whole
+        train(compose_config("psdp", [*tiny, f"dtype={dtype}", f"filter.whole_leg={whole}"]), run)
+        runs[whole] = run / "policy"
+    steps = json.loads((runs["true"] / "manifest.json").read_text())["steps"]
+    other = json.loads((runs["false"] / "manifest.json").read_text())["steps"]
+    tol = TOL[getattr(torch, dtype)]
+    for t, st in steps.items():
+        assert st["label_histogram"] == other[t]["label_histogram"]
+        with (
+            np.load(runs["true"] / st["data"]["file"]) as a,
+            np.load(runs["false"] / st["data"]["file"]) as b,
+        ):
+            assert sorted(a.files) == sorted(b.files)
+            np.testing.assert_array_equal(a["labels"], b["labels"])
+            for key in ("features", "values", "hand_values"):
+                # float32: a value is a difference of traces after two legs, whose 1-ulp differences the
+                # float32 filter grows to ~1e-4 of the traces: absolute tolerance on the values' scale
+                atol = tol["atol"] * (1.0 if dtype == "float64" else 10.0 * float(np.abs(b[key]).max()))
+                np.testing.assert_allclose(a[key], b[key], rtol=tol["rtol"], atol=atol, err_msg=key)

@@ -7,3 +7,6 @@ update: sequential                  # sequential: one landmark at a time (refere
                                     # landmarks of a step in one stacked update (docs/model.md)
 backend: auto                       # sequential filter on CPU: auto (compiled C++ loop if it builds, else
                                     # torch), torch (the reference), cpp (error if it cannot be built)
+whole_leg: true                     # forward-only CPU legs as one compiled loop per filter (controller,
+                                    # truth, filter, metrics; torchslam/leg_pass.py) where it applies;
+                                    # false: the torch loop (same results to rounding)

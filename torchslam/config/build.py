@@ -175,6 +175,7 @@ def simulator(
             filter.gate_prob,
             update=filter.update,
             backend=filter.backend,
+            whole_leg=filter.whole_leg,
         )
 
 

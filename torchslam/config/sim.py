@@ -79,6 +79,7 @@ class FilterConfig:
     gate_prob: float | None = None  # chi-square innovation gate; null disables it
     update: str = "sequential"  # measurement update: sequential (per landmark) or joint (stacked)
     backend: str = "auto"  # sequential filter on CPU: auto (compiled if it builds), torch, cpp
+    whole_leg: bool = True  # forward-only CPU legs in the whole-leg compiled pass where it applies
 
 
 GROUPS = {
