@@ -17,7 +17,8 @@
 //   3. readings of every landmark from the new true pose (torchslam/sensor.py): r = sqrt(max(q, 1e-12)),
 //      b = wrap(atan2(dy, dx) - theta), z_r = r + sigma_r eps (constant) or r + (sigma_r r) eps
 //      (proportional), z_b = wrap(b + sigma_b eps); visible: q <= c_hi and q >= c_lo (the sqrt bounds of
-//      max_range / min_range) for the full circle, else r in [min, max] and |b| <= fov / 2;
+//      max_range / min_range) for the full circle, else r in [min, max] and |b| <= fov / 2 (readings of
+//      slots not seen are not computed: the filter never reads them);
 //   4. the filter step (ekf_update.cpp: filter_predict, filter_update);
 //   5. metrics: path += |u'_0|, max_turn = max(max_turn, |u_1|), total_turn += |u_1|,
 //      max_line = max(max_line, distance of the true position from the segment line_start -> goal),
@@ -153,13 +154,15 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
     for (int64_t j = 0; j < L; ++j) {
       const T dx = lms[2 * j] - pose[0], dy = lms[2 * j + 1] - pose[1];
       const T q = dx * dx + dy * dy;
+      bool v = p.full_fov && !p.none_visible && q <= p.range_hi && (p.skip_lo || q >= p.range_lo);
+      vis[j] = v;
+      if (p.full_fov && !v) continue;  // a slot not seen: its reading is never read (nor drawn apart)
       T r = std::sqrt(std::max(q, eps12));
       const T b = wrap(std::atan2(dy, dx) - pose[2]);
-      bool v;
-      if (p.full_fov) {
-        v = !p.none_visible && q <= p.range_hi && (p.skip_lo || q >= p.range_lo);
-      } else {
+      if (!p.full_fov) {
         v = r <= p.max_range && r >= p.min_range && std::abs(b) <= p.half_fov;
+        vis[j] = v;
+        if (!v) continue;
       }
       if (Prop) {
         r = r + (p.sigma_range * r) * e[2 + 2 * j];
@@ -168,7 +171,6 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
       }
       z[2 * j] = r;
       z[2 * j + 1] = wrap(b + p.sigma_bearing * e[3 + 2 * j]);
-      vis[j] = v;
     }
     // 4. the filter: prediction, then the sequential update (ekf_update.cpp)
     const int64_t n = active_indices(init, L, idx);
