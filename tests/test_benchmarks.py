@@ -36,6 +36,7 @@ SECTIONS = {  # script -> the section of the performance page its --quick mode w
     "bench_psdp": "bench_psdp_quick",
     "bench_classifier": "bench_classifier",
     "bench_scaling": "bench_scaling",
+    "bench_leg_pass": "bench_leg_pass",
 }
 SUBPROCESS = "bench_filter"
 QUICK = ["--quick", "--threads", "1"]
@@ -151,3 +152,41 @@ def test_a_world_is_what_its_hydra_groups_compose(compose_config, name):
     for g in common.WORLD_GROUPS:
         assert world[g] == OmegaConf.to_object(cfg[g]), g
     assert common.world("short_range")["sensor"].max_range == 6.0  # the docs' tables' world
+
+
+def test_gpu_rows_dry_run_runs_every_job_on_the_cpu(tmp_path, monkeypatch, capsys):
+    """benchmarks/gpu_rows.py --dry-run: every job in its --quick mode on the CPU (in this process), the
+    page's gpu section written with one heading and table per job, marked as a dry run."""
+    import gpu_rows
+
+    monkeypatch.setattr(common, "run_child", _in_process_child)
+    monkeypatch.setattr(common, "set_threads", _torch_threads)
+    monkeypatch.setattr(GroupedNoise, "draw", GroupedNoise.draw)
+    ran = []
+
+    def in_process(script, args, timeout):
+        assert "--quick" in args and args[args.index("--device") + 1] == "cpu"
+        with mock.patch.object(sys, "argv", [str(BENCH / f"{script}.py"), *args]):
+            importlib.import_module(script).main()
+        ran.append(script)
+        return 0, ""
+
+    monkeypatch.setattr(gpu_rows, "run_script", in_process)
+    out = tmp_path / "performance.md"
+    assert gpu_rows.main(["--dry-run", "--out", str(out)]) == 0
+    assert ran == [j[0] for j in gpu_rows.JOBS]
+    text = out.read_text()
+    body = text[text.index("<!-- gpu:start -->") : text.index("<!-- gpu:end -->")]
+    assert "Dry run on the CPU" in body
+    for script in ran:
+        assert f"### {script} (" in body
+    assert body.count("| --- |") >= len(ran)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="machine has CUDA")
+def test_gpu_rows_without_cuda_is_refused(tmp_path):
+    import gpu_rows
+
+    with pytest.raises(SystemExit, match="cuda is not available here"):
+        gpu_rows.main(["--out", str(tmp_path / "p.md")])
+    assert not (tmp_path / "p.md").exists()

@@ -20,7 +20,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torchslam"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc", "alignment"),  # alignment: rigid fits of estimated maps
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
-    ("ekf", "controller", "map_metrics"),
+    ("ekf", "controller", "map_metrics", "leg_pass"),  # leg_pass: the compiled leg of rollout
     ("rollout", "mdp", "replay", "replay_tuning", "smoother"),  # smoother: the replay's GTSAM reference
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "actor_rollouts", "psdp", "bounds", "calibration"),

@@ -119,7 +119,7 @@ def test_pass_equals_torch_loop(dtype, sensor, controller):
 
 @pytest.mark.parametrize(
     "option",
-    ["gate", "motion_floor", "hand_single", "capped", "window", "fixed_noise", "b1"],
+    ["gate", "motion_floor", "hand_single", "capped", "window", "fixed_noise", "b1", "own_tracker"],
 )
 def test_pass_options(option):
     dtype, B, L = torch.float64, 32, 8
@@ -145,7 +145,10 @@ def test_pass_options(option):
         noise_of = lambda: GroupedNoise.independent(1, 11)  # noqa: E731
 
     def make(whole):
-        return _sim(whole, motion=motion, params=params, max_steps=max_steps, **kw)
+        sim = _sim(whole, motion=motion, params=params, max_steps=max_steps, **kw)
+        if option == "own_tracker":  # the tracker's own parameters, not the simulator's, steer the leg
+            sim.tracker = SplineTracker(ControllerParams(kp=2.5, kd=0.3, lookahead=1.4))
+        return sim
 
     a, b = _both(make, pose, goal, lms, act, bel, noise_of)
     if option == "capped":

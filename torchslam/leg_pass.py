@@ -108,9 +108,9 @@ def applies(sim, tensors: tuple[Tensor, ...], noise: object, action: Tensor | No
     return csrc.leg_extension() is not None
 
 
-def _params(sim, dtype: torch.dtype) -> tuple[list[float], dict[str, object]]:
-    """The kernel's parameter vector (``leg_pass.cpp``, ``Param``) and its flags."""
-    c = sim.params
+def _params(sim, c, dtype: torch.dtype) -> tuple[list[float], dict[str, object]]:
+    """The kernel's parameter vector (``leg_pass.cpp``, ``Param``) and its flags; ``c`` the controller's
+    :class:`~torchslam.controller.ControllerParams`."""
     s = sim.sensor
     m = sim.motion
     full = s.fov >= 2 * math.pi
@@ -195,7 +195,7 @@ def run(
     goal: Tensor,
     action: Tensor | None,
     noise: GroupedNoise | FixedNoise,
-) -> tuple[Tensor, Belief, object, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
+) -> tuple[Tensor, Belief, object, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
     """The leg loop of :meth:`Simulator.leg` in the compiled pass (call only where :func:`applies`).
 
     Returns:
@@ -235,7 +235,7 @@ def run(
         turning = torch.zeros(B, dtype=torch.bool)
     lms = landmarks.contiguous()
     R = sim.sensor.unit_cov(mean)
-    params, flags = _params(sim, dtype)
+    params, flags = _params(sim, ctrl.params, dtype)
     draws = _Draws(noise, B, L, dtype)
     iters = 0
     with torch.no_grad():
