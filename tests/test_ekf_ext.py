@@ -128,7 +128,8 @@ def test_initialisation_before_a_later_update_in_one_step(ext):
 
 def _leg(backend, dtype):
     motion, sensor = MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0)
-    s = Simulator(motion, sensor, max_steps=150, backend=backend, gate_prob=0.999)
+    # the filter's backends inside the torch loop (the whole-leg pass: tests/test_leg_pass.py)
+    s = Simulator(motion, sensor, max_steps=150, backend=backend, gate_prob=0.999, whole_leg=False)
     st = build.pose_cov(sim_config.FilterConfig(), dtype)
     g = torch.Generator().manual_seed(4)
     B, L = 48, 8
