@@ -24,6 +24,7 @@ import numpy as np
 from .actor import SplineActor
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
+from .network import NetworkStep
 from .svm import SVMClassifier
 from .value import ValueKernelRidge, ValueMLP
 
@@ -34,9 +35,10 @@ KINDS: dict[str, Any] = {
     "value_krr": ValueKernelRidge,
     "constant": ConstantClassifier,
     "actor_mlp": SplineActor,
+    "rl_mlp": NetworkStep,
 }
 # kinds whose from_arrays takes the device
-ON_DEVICE = frozenset({"mlp", "value_mlp", "value_krr", "actor_mlp"})
+ON_DEVICE = frozenset({"mlp", "value_mlp", "value_krr", "actor_mlp", "rl_mlp"})
 
 
 class PolicyFileError(ValueError):
