@@ -97,9 +97,11 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 def _compose(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     """``conf/<config_name>.yaml`` composed with ``overrides``, as the script's ``@hydra.main`` would
     (without the ``hydra`` node); every schema registered first."""
-    from torchslam.config import evaluate, gradient, psdp, replay, tools
+    from torchslam.config import evaluate, gradient, ppo, psdp, replay, tools, tune
 
     tools.register()
+    ppo.register()
+    tune.register()
     gradient.register()
     psdp.register()
     evaluate.register()

@@ -28,7 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("evaluation", "claims"),  # claims: the claims table from evaluation metrics (no I/O)
     ("runs",),  # listed before it exists: an absent entry is simply unused
     ("config",),
-    ("rl",),  # the Gymnasium environment built from config groups, its SB3 adapter and export
+    ("rl", "tuning"),  # the Gymnasium env, SB3 adapter, export; the tuner on training seeds
     ("plotting",),
 )
 EXEMPT = {"torchslam/__init__.py"}

@@ -22,6 +22,7 @@ import os
 import random
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import hydra
@@ -34,6 +35,7 @@ from torchslam.config import build
 from torchslam.config import ppo as schema
 from torchslam.evaluation import example_episodes
 from torchslam.noise import derive_seed
+from torchslam.policy import Policy
 from torchslam.runs import MANIFEST, TrainingRun, hparams, policy_header, read_manifest
 
 log = logging.getLogger("ppo")
@@ -43,11 +45,17 @@ OmegaConf.register_new_resolver(
 )
 
 
-def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> TrainingRun:
+def train(
+    cfg: DictConfig,
+    run_dir: Path,
+    given: list[str] | None = None,
+    report: Callable[[int, Policy], None] | None = None,
+) -> TrainingRun:
     """Train (or resume) the PPO run of ``cfg`` in ``run_dir``; returns it, complete.
 
     ``given``: the keys set on the command line (``build.resume_config``); raises ``ConfigError``,
-    ``RunError`` or ``PolicyFileError`` before any work starts.
+    ``RunError`` or ``PolicyFileError`` before any work starts. ``report(legs, policy)`` is called at
+    every checkpoint with the exported policy (the tuner's pruning hook; it may raise to stop the run).
     """
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import configure
@@ -117,8 +125,11 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
                 last_log[0] = now
                 log.info("  %d / %d legs (elapsed %.0f s)", legs, job.total_legs, now - t_start)
             if legs >= self.next_at:
-                save_checkpoint(run, model, job.policy(model, venv.env), legs)
+                policy = job.policy(model, venv.env)
+                save_checkpoint(run, model, policy, legs)
                 self.next_at = legs + c.ppo.checkpoint_every
+                if report is not None:
+                    report(legs, policy)
 
     # SB3 counts a resumed learn() on from the model's own timesteps (= the legs at its checkpoint)
     model.learn(
