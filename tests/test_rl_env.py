@@ -154,3 +154,20 @@ def test_bad_values_name_their_key(kwargs, needle):
     with pytest.raises(build.ConfigError) as e:
         gym.make_vec(ENV_ID, num_envs=2, **kwargs)
     assert needle in str(e.value) and "\n" not in str(e.value)
+
+
+def test_benchmark_quick_mode_writes_its_section(tmp_path, monkeypatch, capsys):
+    """benchmarks/bench_env.py --quick: the table (raw leg, vector env, SB3 adapter) into its section."""
+    pytest.importorskip("stable_baselines3", reason="the [rl] extra (stable-baselines3) is not installed")
+    import importlib
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    monkeypatch.syspath_prepend(str(bench))
+    page = tmp_path / "rl.md"
+    page.write_text("# page\n\n<!-- bench_env:start -->\n<!-- bench_env:end -->\n")
+    monkeypatch.setattr(sys, "argv", ["bench_env.py", "--quick", "--out", str(page)])
+    importlib.import_module("bench_env").main()
+    text = page.read_text()
+    assert "| 8 | raw Simulator.leg |" in text and "| 8 | SB3 adapter |" in text and "--quick" in text
