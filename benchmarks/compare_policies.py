@@ -15,7 +15,9 @@ is refused), one leg and four legs on the trials of eval seed 1
   four legs);
 * ``gradient``: the gradient-trained actor (``train/gradient.py``);
 * ``svm+refine``: the SVM's action refined at decision time (``torchslam.refine``);
-* ``oracle``: the best of the 160 actions simulated at decision time in belief worlds.
+* ``oracle``: the best of the 160 actions simulated at decision time in belief worlds;
+* ``ppo (box)``, ``ppo (discrete)``: PPO runs (``train/ppo.py``, optional ``--ppo-box1`` ... ``--ppo-discrete4``),
+  each also compared with ``svm`` (paired win rate and sign test).
 
 Four legs also run ``gradient (1-step, iterated)``: the one-leg actor applied at every leg, for the sign
 test of the four-step actor against it. The table goes to ``--out`` (a Markdown page that this script
@@ -45,6 +47,8 @@ from torchslam.runs import Checkpoint, flatten
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM_GROUPS = ("world", "noise", "sensor", "controller")  # a run's training config must match these
+PPO_SIDES = {"ppo (box)": "ppo_box", "ppo (discrete)": "ppo_discrete"}  # side -> run option (less legs)
+PPO_RUNS = tuple(f"{k}{legs}" for legs in (1, 4) for k in PPO_SIDES.values())
 
 
 def command_args() -> list[str]:
@@ -179,9 +183,17 @@ def main() -> None:
         help="the blocks to measure (default both); with no value, nothing is measured and the page is "
         "rewritten from the blocks --json holds for the same arguments",
     )
+    for k in PPO_RUNS:
+        ap.add_argument(
+            f"--{k.replace('_', '-')}", dest=k, help="a train/ppo.py run directory (optional side)"
+        )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    given = [k for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4") if getattr(args, k) is not None]
+    given = [
+        k
+        for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4", *PPO_RUNS)
+        if getattr(args, k) is not None
+    ]
     w = dict(common.world(args.world), world=WorldConfig())
     runs = {k: open_run(getattr(args, k), w, args.world) for k in given}
     refit = None
@@ -210,15 +222,16 @@ def main() -> None:
 
     def block_runs(legs: int) -> list[str]:
         """The runs a block's numbers depend on."""
+        ppo = [k for k in PPO_RUNS if k.endswith(str(legs)) and k in runs]
         return (
-            ["svm1", "mlp1", "grad1"]
+            ["svm1", "mlp1", "grad1", *ppo]
             if legs == 1
-            else ["svm1", "grad1", "svm4", "grad4", *(["mlp4"] if "mlp4" in runs else [])]
+            else ["svm1", "grad1", "svm4", "grad4", *(["mlp4"] if "mlp4" in runs else []), *ppo]
         )
 
     def side_cost(k: str, legs: int) -> tuple[float | None, int | None]:
         """``(training wall seconds, simulated legs)`` of side ``k`` of the block of ``legs``."""
-        run_key = {"svm": "svm", "mlp": "mlp", "gradient": "grad", "svm+refine": "svm"}.get(k)
+        run_key = {"svm": "svm", "mlp": "mlp", "gradient": "grad", "svm+refine": "svm", **PPO_SIDES}.get(k)
         if k == "gradient (1-step, iterated)":
             return training_cost(runs["grad1"])
         if k == "mlp" and legs == 4 and refit is not None:  # the SVM run's simulation, then the fits
@@ -309,6 +322,14 @@ def main() -> None:
                 + (f", {args.refine_backtrack} trial steps" if args.refine_method == "linesearch" else "")
                 + ").",
             ]
+            for side in PPO_SIDES:
+                if f"{side}_vs_svm" in s["comparisons"]:
+                    c = s["comparisons"][f"{side}_vs_svm"]
+                    lines.append(
+                        f"* {side} - svm, pose trace: {c['difference_mean']['pose_trace']:+.4f} ± "
+                        f"{c['difference_sem']['pose_trace']:.4f} (win rate {c['win_rate']['pose_trace']:.3f}, "
+                        f"sign test p = {c['sign_test_p']['pose_trace']:.3g})."
+                    )
             if legs == 4:
                 c = s["comparisons"]["gradient_vs_gradient (1-step, iterated)"]
                 lines.append(
@@ -325,7 +346,7 @@ def main() -> None:
             it = (m.get("trainer_state") or {}).get("iteration")
             return (
                 f"* `{k}`: `{getattr(args, k)}` (stopped at its checkpoint of iteration {it} of "
-                f"{m['config']['gradient']['iterations']}: not complete, no wall time recorded)"
+                f"{m['config'].get('gradient', {}).get('iterations')}: not complete, no wall time recorded)"
             )
 
         lines += ["Runs:", ""] + [describe(k) for k in runs]
@@ -358,6 +379,9 @@ def main() -> None:
         }
         if legs == 4:
             sides["gradient (1-step, iterated)"] = Timed(runs["grad1"].policy)
+        for side, key in PPO_SIDES.items():
+            if key + h in runs:
+                sides[side] = Timed(runs[key + h].policy)
         window = max(p.horizon for p in sides.values() if p is not None)
         trials = sample_trials(
             TrialSettings(args.trials, legs, window, world), pose_cov=pose_cov, seed=args.seed
@@ -367,6 +391,7 @@ def main() -> None:
             pairs += (("gradient", "gradient (1-step, iterated)"), ("gradient", "svm"))
         else:
             pairs += (("gradient", "svm"),)
+        pairs += tuple((k, "svm") for k in PPO_SIDES if k in sides)
         t0 = time.perf_counter()
         results, summary = evaluate(
             sim,

@@ -4,6 +4,7 @@ figure, the refinement methods' table, the look-ahead bound) end to end on tiny 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import sys
 from pathlib import Path
 from unittest import mock
@@ -45,6 +46,14 @@ def runs(tmp_path_factory, compose_config):
         compose_config("psdp", ["horizon=1", *PSDP_TINY, "reward.corridor_width=0.5"]), root / "corridor"
     )
     out["corridor"] = root / "corridor"
+    if importlib.util.find_spec("stable_baselines3") is not None:  # the [rl] extra: PPO sides too
+        from train.ppo import train as train_ppo
+
+        ppo = ["ppo.total_legs=64", "ppo.n_envs=8", "ppo.batch_size=32", "ppo.n_epochs=1", "ppo.net_arch=[4]"]
+        for key, action, h in (("ppo_box1", "box", 1), ("ppo_discrete4", "discrete", 4)):
+            extra = ["example_episodes=0", f"env.action={action}", f"horizon={h}"]
+            train_ppo(compose_config("ppo", [*ppo, *extra]), root / key)
+            out[key] = root / key
     return out
 
 
@@ -59,6 +68,8 @@ def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
     out = tmp_path / "comparison.md"
     args = [f"--{k}={runs[k]}" for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4")]
     args.append("--world=default")  # the tiny runs are trained in the default world
+    ppo = [k for k in ("ppo_box1", "ppo_discrete4") if k in runs]
+    args += [f"--{k.replace('_', '-')}={runs[k]}" for k in ppo]
     args += ["--trials=3", "--refine-steps=1", "--refine-draws=1", "--oracle-draws=1", f"--out={out}"]
     js = tmp_path / "comparison.json"
     # one block per run, as a long comparison is measured: the second run keeps the first's block
@@ -92,6 +103,9 @@ def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
     ):
         assert side in text, side
     assert "sign test p" in text and "## 4 legs" in text
+    if ppo:
+        assert "| ppo (box) |" in one_leg and "| ppo (discrete) |" in text[text.index("## 4 legs") :]
+        assert "* ppo (box) - svm, pose trace:" in one_leg and "* ppo (discrete) - svm" in text
 
 
 @pytest.mark.slow
