@@ -94,7 +94,7 @@ def _train(compose_config, run_dir, extra=()):
 
 
 def test_ppo_run_trains_resumes_after_an_interrupt_exports_and_evaluates(
-    compose_config, tmp_path, monkeypatch
+    compose_config, tmp_path, monkeypatch, capsys
 ):
     import torchslam.rl.training as training
 
@@ -140,6 +140,30 @@ def test_ppo_run_trains_resumes_after_an_interrupt_exports_and_evaluates(
         tmp_path / "ev",
     )
     assert metrics["sides"]["rl"]["policy"] == "ppo_box" and 0 <= metrics["win_rate"]["pose_trace"] <= 1
+    # against a baseline (itself here): benchmarks/learner_table.py puts the evaluations in one table
+    evaluate(
+        compose_config(
+            "evaluate",
+            [
+                f"checkpoint={run}",
+                f"baseline={run}",
+                "eval.trials=3",
+                "eval.waypoints=1",
+                "plot.enabled=false",
+            ],
+        ),
+        tmp_path / "ev2",
+    )
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import importlib
+    from unittest import mock
+
+    with mock.patch.object(sys, "argv", ["learner_table.py", str(tmp_path / "ev2")]):
+        importlib.import_module("learner_table").main()
+    table = capsys.readouterr().out
+    assert (
+        "| ppo_box (`ev2`) |" in table and "| +0.0000 ± 0.0000 | 0.000 | 1 | " in table and "| 512 |" in table
+    )
     # a complete run is not trained again
     _train(compose_config, run, ["resume=true"])
     assert json.loads((run / "policy" / "manifest.json").read_text())["simulated_legs"] == 512
