@@ -32,6 +32,10 @@ psdp:
   save_data: true      # write policy/data_<t>.npz (features, action values, hand values, labels) per step
   warmup: none         # start states of step t: none (paper: a fresh belief) or hand (after t - 1 hand legs)
   warmup_extra: 0      # hand legs added before every step's start states
+  features: all        # the state of pi_t: all (the next T waypoints, before issue 28) or remaining (waypoints t..T)
+  constant_fallback: false  # a step whose cv policy value is below the best constant action's plays that action
+  search_folds: 3      # k of the per-step search over policy.search (scored by cv policy value) and of the fallback
+  waypoint_stream: keyed  # new waypoints from their own keyed stream (leg: the leg's generator, before issue 28)
 reward:
   metric: trace
   corridor_width: null    # [m] Sec. IV-D's corridor (off): a leg farther than width/2 from its start-goal line

@@ -22,6 +22,7 @@ stream as its actions. The cost is ``sum_t (T - t + 1) * A * m1 * m2 = T(T+1)/2 
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -45,11 +46,13 @@ from .mdp import (
 )
 from .noise import GroupedNoise, derive_seed
 from .policy import Policy
-from .policy.base import Classifier, ConstantClassifier
+from .policy.base import BestConstantClassifier, Classifier, ConstantClassifier, step_features
 from .rollout import LegResult, Simulator
 from .world import WorldSettings
 
 WARMUP_MODES = ("none", "hand")
+FEATURE_MODES = ("all", "remaining")  # every step sees the T waypoints (today's) / only those still to come
+WAYPOINT_STREAMS = ("keyed", "leg")  # new waypoints from their own keyed stream / from the leg's generator
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,14 @@ class PSDPSettings:
     warmup_extra: int = 0  # hand legs added before the start states of every step
     corridor_width: float | None = None  # [m] Sec. IV-D's corridor around each start-goal line; None: off
     corridor_penalty: float = 100.0  # [reward units] subtracted from the value per leg that leaves it
+    features: str = (
+        "all"  # "all": pi_t sees waypoints 1..T of its list; "remaining": the T - t + 1 still to come
+    )
+    constant_fallback: bool = False  # a step whose cv value is below the best constant action's plays it
+    search_folds: int = 3  # k of the per-step parameter search (and of the fallback's comparison)
+    # "keyed": new waypoints drawn from a stream of their own (the hand and the actions of a state share
+    # them); "leg": from the leg's generator after the leg (before issue 28; reproduces older runs)
+    waypoint_stream: str = "keyed"
 
     def __post_init__(self) -> None:
         for name in ("horizon", "m1", "m2", "chunk_size"):
@@ -89,10 +100,22 @@ class PSDPSettings:
             raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {self.corridor_width}")
         if not (math.isfinite(self.corridor_penalty) and self.corridor_penalty >= 0):
             raise ValueError(f"corridor_penalty: must be finite and >= 0, got {self.corridor_penalty}")
+        if self.features not in FEATURE_MODES:
+            raise ValueError(f"features: must be one of {FEATURE_MODES}, got {self.features!r}")
+        if self.waypoint_stream not in WAYPOINT_STREAMS:
+            raise ValueError(
+                f"waypoint_stream: must be one of {WAYPOINT_STREAMS}, got {self.waypoint_stream!r}"
+            )
+        if not (isinstance(self.search_folds, int) and self.search_folds >= 2):
+            raise ValueError(f"search_folds: must be an integer >= 2, got {self.search_folds!r}")
 
     def warmup_legs(self, t: int) -> int:
         """Hand-controller legs run before the start states of step ``t`` are valued."""
         return (t - 1 if self.warmup == "hand" else 0) + self.warmup_extra
+
+    def feature_width(self, t: int) -> int:
+        """Feature columns ``pi_t`` reads: ``2 (T - t + 1)`` (waypoints t..T) or ``2 T`` (``features="all"``)."""
+        return 2 * (self.horizon - t + 1 if self.features == "remaining" else self.horizon)
 
 
 class Draws(NamedTuple):
@@ -145,6 +168,7 @@ class StepData(NamedTuple):
     sim_seconds: float
     inference_seconds: float
     label_bandwidth: float | None = None  # smoothed labels: the bandwidth used
+    selection: dict[str, Any] | None = None  # the step's parameter search and fallback (:func:`select_step`)
 
 
 def fit_classifier(
@@ -206,6 +230,97 @@ def cross_validate(
     }
 
 
+def param_grid(search: dict[str, Sequence[float]]) -> list[dict[str, float]]:
+    """The points of a search grid ``{name: values}`` in the given key order (the first key varies slowest);
+    a key with no values is not searched. ``[]`` when nothing is searched."""
+    keys = [k for k, v in search.items() if len(v) > 0]
+    if not keys:
+        return []
+    return [dict(zip(keys, p, strict=True)) for p in itertools.product(*(search[k] for k in keys))]
+
+
+def constant_cv_value(values: np.ndarray, folds: int, seed: int) -> tuple[float, int]:
+    """Cross-validated value of the best *constant* action: per fold the action with the best mean value on
+    the training folds, scored on the held-out states; returns ``(mean held-out value, the best action on
+    all n states)``. ``values``: ``(n, A)``; the folds are those of :func:`select_step` (same ``seed``)."""
+    n = len(values)
+    perm = np.random.default_rng(seed).permutation(n)
+    got = np.zeros(n)
+    for f in range(folds):
+        test = perm[f::folds]
+        train = np.setdiff1d(perm, test)
+        got[test] = values[test, int(values[train].mean(0).argmax())]
+    return float(got.mean()), int(values.mean(0).argmax())
+
+
+def select_step(
+    make: Callable[..., Classifier],
+    t: int,
+    X: np.ndarray,
+    values: np.ndarray,
+    *,
+    grid: Sequence[dict[str, float]],
+    folds: int,
+    seed: int,
+    fallback: bool,
+    labels: str = "argmax",
+    bandwidth: float = 0.0,
+) -> dict[str, Any]:
+    """The per-step parameter search (issue 28, item 1) and the constant-action fallback (item 3).
+
+    Every grid point ``p`` (``make(t, **p)``; the configured classifier when ``grid`` is empty) is scored
+    by the ``folds``-fold cross-validated *policy value* ``mean_i V(s_i, pi_p(s_i))`` on the step's own
+    states ``X (n, f)``, labels derived from the training folds only (:func:`fit_classifier`): the
+    quantity PSDP maximises (Bagnell et al. 2003, Sec. 3), not the label accuracy. The best point wins
+    (ties: the first in grid order). With ``fallback`` the step plays the best constant action instead
+    when that action's cross-validated value (:func:`constant_cv_value`, the same folds) is higher.
+
+    Returns ``{"params", "cv_value", "grid": [{"params", "cv_value"}], "constant_action",
+    "constant_cv_value", "fallback", "seconds"}`` (``params`` ``None`` when nothing was searched).
+    """
+    t0 = time.perf_counter()
+    n = len(X)
+    perm = np.random.default_rng(seed).permutation(n)
+    rows = []
+    for p in list(grid) or [{}]:
+        pred = np.zeros(n, dtype=np.int64)
+        for f in range(folds):
+            test = perm[f::folds]
+            train = np.setdiff1d(perm, test)
+            clf = fit_classifier(
+                lambda k, p=p: make(k, **p), t, X[train], values[train], labels=labels, bandwidth=bandwidth
+            )
+            pred[test] = clf.predict(X[test])
+        rows.append(
+            {"params": dict(p) if grid else None, "cv_value": float(values[np.arange(n), pred].mean())}
+        )
+    best = max(range(len(rows)), key=lambda i: (rows[i]["cv_value"], -i))
+    const_v, const_a = constant_cv_value(values, folds, seed)
+    fell = bool(fallback and const_v > rows[best]["cv_value"])
+    return {
+        "params": rows[best]["params"],
+        "cv_value": rows[best]["cv_value"],
+        "grid": rows if grid else [],
+        "constant_action": const_a,
+        "constant_cv_value": const_v,
+        "fallback": fell,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def bound_factory(
+    make: Callable[..., Classifier], selection: dict[str, Any] | None
+) -> Callable[[int], Classifier]:
+    """``t -> Classifier`` of a step's selection: ``make`` with the chosen parameters, or the best constant
+    action when the fallback fired (for the step's cross-validated statistics)."""
+    if selection is None:
+        return make
+    if selection["fallback"]:
+        return lambda t: BestConstantClassifier()
+    params = selection["params"] or {}
+    return lambda t: make(t, **params)
+
+
 def step_statistics(
     data: StepData,
     clf: Classifier,
@@ -222,6 +337,7 @@ def step_statistics(
     folds) and a one-line account."""
     t, n, A = data.t, len(data.labels), data.values.shape[1]
     t0 = time.perf_counter()
+    make = bound_factory(make, data.selection)
     cv = cross_validate(
         make,
         t,
@@ -254,6 +370,8 @@ def step_statistics(
         "value_hand_mean": float(data.hand_values.mean()),
         "value_std": float(data.values.std()),
         "policy_beats_hand_fraction": float((v_pol > data.hand_values).mean()),
+        "feature_width": int(data.features.shape[1]),
+        "selection": data.selection,
         "capped_legs": data.capped_legs,
         "seconds": {
             "simulation": data.sim_seconds,
@@ -268,6 +386,17 @@ def step_statistics(
         f"value policy {stats['value_policy_mean']:.4f} vs hand {stats['value_hand_mean']:.4f}, "
         f"sim {data.sim_seconds:.1f} s, fit {fit_seconds:.2f} s"
     )
+    sel = data.selection
+    if sel is not None:
+        chosen = (
+            "" if sel["params"] is None else " ".join(f"{k}={v:g}" for k, v in sel["params"].items()) + ", "
+        )
+        summary += (
+            f"; search: {chosen}search cv value {sel['cv_value']:.4f} vs constant action "
+            f"{sel['constant_action']} {sel['constant_cv_value']:.4f}"
+        )
+        if sel["fallback"]:
+            summary += f" -> plays constant action {sel['constant_action']} (its cv value is higher)"
     if cv is not None and stats["train_accuracy"] - cv["accuracy"] > 0.5:
         summary += " (the classifier memorises its labels: train acc far above cv acc)"
     if data.capped_legs:
@@ -354,6 +483,8 @@ class PSDP:
         make_classifier: ``t -> Classifier`` for step ``t``.
         progress: optional ``callback(t, states_done, states_total)`` called when a step's valuation
             starts (``states_done = 0``) and after every chunk (e.g. :class:`Progress`).
+        param_grid: points ``{name: value}`` of the per-step search (:func:`select_step`;
+            ``make_classifier(t, **point)``); empty: the configured classifier, no search.
         dtype, device: of the simulation.
     """
 
@@ -366,10 +497,12 @@ class PSDP:
         pose_cov: Tensor,
         make_classifier: Callable[[int], Classifier],
         progress: Callable[[int, int, int], None] | None = None,
+        param_grid: Sequence[dict[str, float]] = (),
         dtype: torch.dtype = torch.float32,
         device: torch.device | str = "cpu",
     ) -> None:
         self.sim, self.settings = sim, settings
+        self.param_grid = [dict(p) for p in param_grid]
         self.actions = actions.to(dtype=dtype, device=device)
         self.pose_cov = pose_cov
         self.make_classifier = make_classifier
@@ -403,8 +536,18 @@ class PSDP:
         with torch.no_grad():
             for leg in range(legs):
                 gen = torch.Generator().manual_seed(derive_seed(*key, leg))
-                states, _ = self._leg(states, None, groups, groups, n, gen, shift=True)
+                wp_gen = self._waypoint_generator(gen, key, leg)
+                states, _ = self._leg(states, None, groups, groups, n, gen, wp_gen, shift=True)
         return states
+
+    def _waypoint_generator(self, gen: torch.Generator, key: tuple, leg: int) -> torch.Generator:
+        """The generator of the new waypoints after leg ``leg``: a stream of its own keyed by
+        ``(*key, "waypoints", leg)``, so every batch of the same key draws the same new waypoints whatever
+        its legs consumed; with ``waypoint_stream="leg"`` the leg's own ``gen`` (before issue 28: the
+        hand controller's batch, whose longest leg is shorter, drew other waypoints than its actions)."""
+        if self.settings.waypoint_stream == "leg":
+            return gen
+        return torch.Generator().manual_seed(derive_seed(*key, "waypoints", leg))
 
     def _leg(
         self,
@@ -414,13 +557,14 @@ class PSDP:
         reps: Tensor,
         num_groups: int,
         gen: torch.Generator,
+        wp_gen: torch.Generator,
         *,
         shift: bool,
     ) -> tuple[StartStates, LegResult]:
         """One leg of every element towards its first waypoint, then (``shift``) the waypoint transition.
 
         ``groups`` ``(B,)`` are the noise groups (common random numbers within a group), ``reps``
-        ``(G,)`` one element of each group; the leg and the new waypoints draw from ``gen``.
+        ``(G,)`` one element of each group; the leg draws from ``gen``, the new waypoints from ``wp_gen``.
         """
         s = self.settings
         res = self.sim.leg(
@@ -440,7 +584,7 @@ class PSDP:
                 min_travel=s.world.min_travel,
                 max_travel=s.world.max_travel,
                 size=s.world.size,
-                generator=gen,
+                generator=wp_gen,
             )
         return StartStates(res.true_pose, res.belief, states.landmarks, wps), res
 
@@ -478,10 +622,12 @@ class PSDP:
             else:
                 t0 = time.perf_counter()
                 feats = waypoint_features(states.belief.pose, states.waypoints)
-                action = act_set[policies[k - t - 1].predict_torch(feats).to(self.device)]
+                clf = policies[k - t - 1]
+                action = act_set[clf.predict_torch(step_features(clf, feats)).to(self.device)]
                 infer += time.perf_counter() - t0
             gen = torch.Generator().manual_seed(derive_seed(*key, "leg", k))
-            states, res = self._leg(states, action, groups, reps, G, gen, shift=k < s.horizon)
+            wp_gen = self._waypoint_generator(gen, (*key, "leg"), k)
+            states, res = self._leg(states, action, groups, reps, G, gen, wp_gen, shift=k < s.horizon)
             capped += int((~res.reached).sum())
             penalty = penalty + corridor_penalty(res.max_line_distance, s.corridor_width, s.corridor_penalty)
         m1 = map_trace(states.belief, size=s.world.size)
@@ -541,18 +687,50 @@ class PSDP:
         d = self.value_draws(t, states, policies, s.m2, key=(s.seed, "noise", t))
         values = d.values.mean(1).double().cpu().numpy()
         hand = d.hand.mean(1).double().cpu().numpy()
-        feats = waypoint_features(states.belief.pose, states.waypoints).double().cpu().numpy()
+        feats = waypoint_features(states.belief.pose, states.waypoints[:, : s.feature_width(t) // 2])
+        feats = feats.double().cpu().numpy()
         labels, h = make_labels(feats, values, s.labels, s.label_bandwidth)
         return StepData(t, feats, values, hand, labels, d.capped_legs, d.sim_seconds, d.infer_seconds, h)
 
-    def fit(self, t: int, data: StepData) -> Classifier:
-        """Fit ``pi_t`` (a constant classifier when every state has the same label)."""
-        s = self.settings
+    def _bandwidth(self, data: StepData) -> float:
         # the bandwidth value_states chose: the same labels, without repeating the leave-one-out search
-        h = s.label_bandwidth if data.label_bandwidth is None else data.label_bandwidth
-        return fit_classifier(
-            self.make_classifier, t, data.features, data.values, labels=s.labels, bandwidth=h
+        return self.settings.label_bandwidth if data.label_bandwidth is None else data.label_bandwidth
+
+    def select(self, t: int, data: StepData) -> dict[str, Any] | None:
+        """Step ``t``'s parameter search and fallback (:func:`select_step`), or ``None`` when there is no
+        grid and no fallback (the paper's procedure: one fixed classifier)."""
+        s = self.settings
+        if not self.param_grid and not s.constant_fallback:
+            return None
+        return select_step(
+            self.make_classifier,
+            t,
+            data.features,
+            data.values,
+            grid=self.param_grid,
+            folds=min(s.search_folds, len(data.features)),
+            seed=derive_seed(s.seed, "search", t),
+            fallback=s.constant_fallback,
+            labels=s.labels,
+            bandwidth=self._bandwidth(data),
         )
+
+    def fit(self, t: int, data: StepData) -> Classifier:
+        """Fit ``pi_t`` (a constant classifier when every state has the same label) with the parameters of
+        ``data.selection``, or its best constant action when the fallback fired. With
+        ``features="remaining"`` the classifier gets ``input_width`` (the leading feature columns it reads,
+        saved in its step file's metadata)."""
+        s, sel = self.settings, data.selection
+        if sel is not None and sel["fallback"]:
+            clf: Classifier = ConstantClassifier(sel["constant_action"])
+        else:
+            make = bound_factory(self.make_classifier, sel)
+            clf = fit_classifier(
+                make, t, data.features, data.values, labels=s.labels, bandwidth=self._bandwidth(data)
+            )
+        if s.features == "remaining":
+            clf.input_width = s.feature_width(t)
+        return clf
 
     def train(
         self,
@@ -566,6 +744,7 @@ class PSDP:
         later: list[Classifier] = list(start_from)
         for t in range(self.settings.horizon - len(later), 0, -1):
             data = self.value_states(t, self.start_states(t), later)
+            data = data._replace(selection=self.select(t, data))
             t0 = time.perf_counter()
             clf = self.fit(t, data)
             fit_s = time.perf_counter() - t0

@@ -103,6 +103,13 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
             writer.add_scalar(f"train/cv_{k}", v, step)
         if data.label_bandwidth is not None:
             writer.add_scalar("train/label_bandwidth", data.label_bandwidth, step)
+        sel = data.selection
+        if sel is not None:  # the per-step search's choice and the fallback (issue 28)
+            for k, v in (sel["params"] or {}).items():
+                writer.add_scalar(f"search/{k}", v, step)
+            writer.add_scalar("search/cv_value", sel["cv_value"], step)
+            writer.add_scalar("search/constant_cv_value", sel["constant_cv_value"], step)
+            writer.add_scalar("search/fallback", float(sel["fallback"]), step)
         for k, v in stats["seconds"].items():
             writer.add_scalar(f"time/{k}_s", v, step)
         writer.flush()

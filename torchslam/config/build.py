@@ -37,7 +37,7 @@ from ..motion import MotionModel
 from ..noise import derive_seed
 from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge, ValueMLP
 from ..policy.io import PolicyFileError
-from ..psdp import PSDP, PSDPSettings
+from ..psdp import PSDP, PSDPSettings, param_grid
 from ..refine import DecisionSettings, RefinedPolicy
 from ..replay import HeadingBias
 from ..rollout import Simulator
@@ -229,7 +229,19 @@ _PSDP_KEYS = {
     **{f"corridor_{k}": f"reward.corridor_{k}" for k in ("width", "penalty")},
     **{
         k: f"psdp.{k}"
-        for k in ("m1", "m2", "chunk_size", "labels", "label_bandwidth", "warmup", "warmup_extra")
+        for k in (
+            "m1",
+            "m2",
+            "chunk_size",
+            "labels",
+            "label_bandwidth",
+            "warmup",
+            "warmup_extra",
+            "features",
+            "constant_fallback",
+            "search_folds",
+            "waypoint_stream",
+        )
     },
 }
 
@@ -253,6 +265,10 @@ def psdp_settings(cfg: TrainConfig) -> PSDPSettings:
             warmup_extra=p.warmup_extra,
             corridor_width=cfg.reward.corridor_width,
             corridor_penalty=cfg.reward.corridor_penalty,
+            features=p.features,
+            constant_fallback=p.constant_fallback,
+            search_folds=p.search_folds,
+            waypoint_stream=p.waypoint_stream,
         )
 
 
@@ -278,14 +294,35 @@ def classifier_factory(cfg: TrainConfig, num_actions: int) -> Callable[[int], Cl
     kwargs = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if f.name in params}
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
 
-    def make(t: int) -> Classifier:
+    def make(t: int, **override: float) -> Classifier:
+        kw = {**kwargs, **override}
         if not sized:
-            return cls(**kwargs)
-        return cls(num_actions, **kwargs, seed=derive_seed(cfg.seed, p.name, t), device=str(cfg.device))
+            return cls(**kw)
+        return cls(num_actions, **kw, seed=derive_seed(cfg.seed, p.name, t), device=str(cfg.device))
 
     with keys("policy"):
         make(1)
     return make
+
+
+def search_grid(cfg: TrainConfig) -> list[dict[str, float]]:
+    """The points of ``policy.search`` (:func:`torchslam.psdp.param_grid`), each checked by building its
+    classifier: a name the classifier does not take or a value it refuses is one error naming the key."""
+    p = cfg.policy
+    search = dict(getattr(p, "search", None) or {})
+    cls = CLASSIFIERS[type(p)][0]
+    params = inspect.signature(cls).parameters
+    for k, v in search.items():
+        if k not in params or k in ("num_actions", "seed", "device"):
+            raise ConfigError(f"policy.search: {p.name} has no parameter {k!r} to search")
+        if not all(isinstance(x, (int, float)) and x > 0 for x in v):
+            raise ConfigError(f"policy.search.{k}: every value must be a number > 0, got {list(v)}")
+    grid = param_grid({k: list(v) for k, v in search.items()})
+    make = classifier_factory(cfg, 1)
+    for point in grid:
+        with keys("policy.search"):
+            make(1, **point)  # a value the classifier refuses, e.g. "C: must be > 0", as policy.search.C
+    return grid
 
 
 def check_train(cfg: TrainConfig) -> None:
@@ -425,6 +462,7 @@ class Training:
         self.pose_cov = pose_cov(cfg.filter)
         self.actions = actions(cfg.actions, cfg.psdp.num_actions)
         self.make_classifier = classifier_factory(cfg, self.actions.shape[0])
+        self.param_grid = search_grid(cfg)
 
     def learner(
         self, settings: PSDPSettings | None = None, progress: Callable[[int, int, int], None] | None = None
@@ -437,6 +475,7 @@ class Training:
             pose_cov=self.pose_cov,
             make_classifier=self.make_classifier,
             progress=progress,
+            param_grid=self.param_grid,
             dtype=self.dtype,
             device=self.device,
         )

@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Dict, List  # noqa: UP035 (OmegaConf's structured configs)
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -31,6 +31,16 @@ class PSDPConfig:
     save_data: bool = True  # also write each step's features, action values and labels (policy/data_t.npz)
     warmup: str = "none"  # start states of step t: "none" (paper: fresh) or "hand" (after t - 1 hand legs)
     warmup_extra: int = 0  # hand legs added before every step's start states (e.g. for iterated use)
+    # the state pi_t sees: "all" (every step the next T waypoints, before issue 28) or "remaining" (the
+    # T - t + 1 waypoints still to come: the paper's "sequence of destinations")
+    features: str = "all"
+    constant_fallback: bool = (
+        False  # a step whose cv policy value is below the best constant action's plays it
+    )
+    search_folds: int = 3  # k of the per-step search over policy.search (and of the fallback's comparison)
+    # new waypoints: "keyed" (a stream of their own; the hand baseline and the actions share them) or "leg"
+    # (the leg's generator, as before issue 28: reproduces older runs bit for bit)
+    waypoint_stream: str = "keyed"
 
 
 @dataclass
@@ -49,6 +59,9 @@ class SVMPolicyConfig:
     C: float = 5.0  # paper
     gamma: float = 0.2  # paper
     standardize: bool = False  # features as given: range [m], bearing [rad]
+    # per-step search grid {parameter: values} (issue 28): every point cross-validated by policy value on
+    # the step's states (torchslam.psdp.select_step); a parameter with no values keeps its value above
+    search: Dict[str, List[float]] = field(default_factory=lambda: {"C": [], "gamma": []})  # noqa: UP006
 
 
 @dataclass
@@ -83,6 +96,7 @@ class ValueKRRPolicyConfig:
     gamma: float = 0.1  # RBF width on standardised features
     alpha: float = 10.0  # ridge penalty (kernel diagonal = 1)
     max_centers: int = 2000  # kernel centres at most (seeded random states above; bounds inference cost)
+    search: Dict[str, List[float]] = field(default_factory=lambda: {"gamma": [], "alpha": []})  # noqa: UP006
 
 
 @dataclass

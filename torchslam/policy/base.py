@@ -22,6 +22,18 @@ def feature_scaling(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return X.mean(0), np.where(std > 0, std, 1.0)
 
 
+def step_features(clf: Any, features: Tensor) -> Tensor:
+    """The columns of ``features (B, F)`` that ``clf`` reads: the leading ``clf.input_width`` (a step of a
+    policy over the waypoints still to come, :class:`torchslam.psdp.PSDPSettings` ``features="remaining"``)
+    or all of them when it has none."""
+    width = getattr(clf, "input_width", None)
+    if width is None:
+        return features
+    if features.shape[-1] < width:
+        raise ValueError(f"features: pi_t reads {width} columns, got {features.shape[-1]}")
+    return features[..., :width]
+
+
 class Classifier(Protocol):
     kind: str
 
@@ -68,3 +80,14 @@ class ConstantClassifier:
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> ConstantClassifier:
         return cls(int(meta["label"]))
+
+
+class BestConstantClassifier(ConstantClassifier):
+    """The constant action with the best mean value ``argmax_a mean_i values[i, a]`` (the labels are not
+    used): the fallback of a PSDP step (issue 28, item 3); saved as a plain ``constant`` classifier."""
+
+    def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> BestConstantClassifier:
+        if values is None:
+            raise ValueError("BestConstantClassifier.fit: needs values (n, A)")
+        self.label = int(np.asarray(values).mean(0).argmax())
+        return self

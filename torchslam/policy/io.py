@@ -90,6 +90,8 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
 def save_step(policy_dir: Path, t: int, clf: Classifier) -> dict[str, Any]:
     """Write ``step_<t>.npz``; returns the manifest entry (file name, checksum, classifier metadata)."""
     arrays, meta = clf.to_arrays()
+    if getattr(clf, "input_width", None) is not None:  # a step over the waypoints still to come
+        meta = {**meta, "input_width": int(clf.input_width)}
     data = npz_bytes(arrays)
     name = f"step_{t}.npz"
     atomic_write_bytes(Path(policy_dir) / name, data)
@@ -113,9 +115,16 @@ def load_classifier(policy_dir: Path, entry: dict[str, Any], device: str = "cpu"
     kind = meta.get("kind")
     if kind not in KINDS:
         raise PolicyFileError(f"{path}: unknown classifier kind {kind!r}")
+    width = meta.get("input_width")
+    if width is not None and not (isinstance(width, int) and width >= 2 and width % 2 == 0):
+        raise PolicyFileError(f"{path}: input_width must be an even integer >= 2, got {width!r}")
     try:
         if kind in ON_DEVICE:
-            return KINDS[kind].from_arrays(arrays, meta, device=device)
-        return KINDS[kind].from_arrays(arrays, meta)
+            clf = KINDS[kind].from_arrays(arrays, meta, device=device)
+        else:
+            clf = KINDS[kind].from_arrays(arrays, meta)
     except (KeyError, ValueError) as e:  # arrays or metadata missing or inconsistent
         raise PolicyFileError(f"{path}: not a valid {kind} policy file ({e})") from None
+    if width is not None:
+        clf.input_width = width
+    return clf

@@ -3,7 +3,8 @@
 PSDP (:mod:`torchslam.psdp`) learns it, :func:`torchslam.runs.load_policy` reads it from a run
 directory, and :func:`torchslam.episodes.run_episodes` drives legs with it. ``pi_t`` sees the features of
 :func:`torchslam.mdp.waypoint_features` (the robot-frame range and bearing of the next ``K`` waypoints
-from the estimated pose) and returns an index into the ``(A, 3)`` action set.
+from the estimated pose; a step with ``input_width`` reads only its leading columns, the waypoints still
+to come) and returns an index into the ``(A, 3)`` action set.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from torch import Tensor
 
 from ..mdp import waypoint_features
 from ..types import Belief
-from .base import Classifier
+from .base import Classifier, step_features
 
 
 class Policy:
@@ -46,7 +47,7 @@ class Policy:
         clf = self._check(t, pose, waypoints)
         if getattr(clf, "continuous", False):
             raise ValueError(f"t: pi_{t} is a continuous step ({clf.kind}): it has actions, not labels")
-        return clf.predict_torch(waypoint_features(pose, waypoints))
+        return clf.predict_torch(step_features(clf, waypoint_features(pose, waypoints)))
 
     def _check(self, t: int, pose: Tensor, waypoints: Tensor):
         """``pi_t`` after checking ``t`` and the shapes (:meth:`labels`)."""
@@ -71,6 +72,6 @@ class Policy:
         """``(B, 3)`` spline actions of ``pi_t`` (arguments as :meth:`labels`)."""
         clf = self._check(t, pose, waypoints)
         if getattr(clf, "continuous", False):
-            return clf.act_torch(waypoint_features(pose, waypoints))
-        labels = clf.predict_torch(waypoint_features(pose, waypoints))
+            return clf.act_torch(step_features(clf, waypoint_features(pose, waypoints)))
+        labels = clf.predict_torch(step_features(clf, waypoint_features(pose, waypoints)))
         return self.actions.to(device=pose.device, dtype=pose.dtype)[labels.to(pose.device)]
