@@ -22,8 +22,8 @@ resume: false       # true: continue the run in hydra.run.dir from its last comp
 example_episodes: 4
 log_every_s: 10.0
 psdp:
-  m1: 1000
-  m2: 1
+  m1: 500              # x m2 = the paper's 1,000 (state, rollout) pairs per step (paper: m1 = 1000, m2 = 1)
+  m2: 2                # rollouts per (state, action) on common random numbers (issue 28's selection)
   num_actions: 160
   chunk_size: 20000
   cv_folds: 3
@@ -32,8 +32,8 @@ psdp:
   save_data: true      # write policy/data_<t>.npz (features, action values, hand values, labels) per step
   warmup: none         # start states of step t: none (paper: a fresh belief) or hand (after t - 1 hand legs)
   warmup_extra: 0      # hand legs added before every step's start states
-  features: all        # the state of pi_t: all (the next T waypoints, before issue 28) or remaining (waypoints t..T)
-  constant_fallback: false  # a step whose cv policy value is below the best constant action's plays that action
+  features: remaining  # the state of pi_t: remaining (waypoints t..T, the paper's) or all (the next T, before issue 28)
+  constant_fallback: true  # a step whose cv policy value is below the best constant action's plays that action
   search_folds: 3      # k of the per-step search over policy.search (scored by cv policy value) and of the fallback
   waypoint_stream: keyed  # new waypoints from their own keyed stream (leg: the leg's generator, before issue 28)
 reward:

@@ -77,6 +77,11 @@ def test_library_errors_gain_the_key_path():
         (["psdp.labels=best"], "psdp.labels: must be one of ('argmax', 'smoothed'), got 'best'"),
         (["psdp.warmup=policy"], "psdp.warmup: must be one of"),
         (["psdp.warmup_extra=-2"], "psdp.warmup_extra: must be an integer >= 0, got -2"),
+        (["psdp.features=future"], "psdp.features: must be one of ('all', 'remaining'), got 'future'"),
+        (["psdp.waypoint_stream=x"], "psdp.waypoint_stream: must be one of ('keyed', 'leg'), got 'x'"),
+        (["psdp.search_folds=1"], "psdp.search_folds: must be an integer >= 2, got 1"),
+        (["policy.search.C=[0.5,-1]"], "policy.search.C: every value must be a number > 0, got [0.5, -1.0]"),
+        (["+policy.search.degree=[2]"], "policy.search: svm has no parameter 'degree' to search"),
         (["horizon=0"], "horizon: must be an integer >= 1, got 0"),
         (["reward.metric=max"], "reward.metric: must be 'trace' or 'det', got 'max'"),
         (["noise.sigma_theta=nan"], "noise.sigma_theta: must be finite and >= 0, got nan"),
@@ -143,9 +148,18 @@ def test_mistyped_preset_fails_naming_the_options(compose_config, config, group,
 def test_training_config_builds_the_paper_defaults(compose_config):
     job = build.Training(OmegaConf.to_object(compose_config("psdp")))
     s = job.settings
-    assert (s.horizon, s.m1, s.m2, s.world) == (1, 1000, 1, WorldSettings())
+    # issue 28's selection: the paper's 1,000 (state, rollout) pairs as m1 = 500 x m2 = 2, the state of
+    # step t = the waypoints still to come, the constant fallback, and the per-step (C, gamma) search
+    assert (s.horizon, s.m1, s.m2, s.world) == (1, 500, 2, WorldSettings())
+    assert (s.features, s.constant_fallback, s.waypoint_stream) == ("remaining", True, "keyed")
     assert job.actions.shape == (160, 3) and isinstance(job.cfg.policy, SVMPolicyConfig)
-    assert (job.make_classifier(1).C, job.make_classifier(1).gamma) == (5.0, 0.2)
+    assert len(job.param_grid) == 16 and job.param_grid[0] == {"C": 0.5, "gamma": 0.03}
+    assert job.make_classifier(1).standardize and job.make_classifier(1, C=8.0).C == 8.0
+    exact = build.Training(OmegaConf.to_object(compose_config("psdp", ["experiment=paper_exact_four_step"])))
+    assert (exact.settings.m1, exact.settings.m2, exact.settings.features) == (1000, 1, "all")
+    assert exact.param_grid == [] and not exact.settings.constant_fallback
+    assert (exact.make_classifier(1).C, exact.make_classifier(1).gamma) == (5.0, 0.2)
+    assert not exact.make_classifier(1).standardize
     mlp = build.Training(OmegaConf.to_object(compose_config("psdp", ["policy=mlp", "psdp.num_actions=7"])))
     assert isinstance(mlp.cfg.policy, MLPPolicyConfig) and mlp.make_classifier(1).num_classes == 7
 
@@ -164,14 +178,16 @@ def test_every_training_preset_composes_and_builds(compose_config):
         ["experiment=strong_four_step"],
         ["experiment=short_range_one_step"],
         ["experiment=short_range_four_step"],
+        ["experiment=paper_exact_one_step"],
+        ["experiment=paper_exact_four_step"],
     ]
     for ov in overrides:
         job = build.Training(OmegaConf.to_object(compose_config("psdp", ov)))
         assert job.settings.m1 >= 1
     d = compose_config("psdp")
-    # the defaults reproduce the paper's scale
-    assert (d.psdp.m1, d.psdp.m2, d.psdp.num_actions, d.world.size) == (1000, 1, 160, 35.0)
-    assert (d.policy.C, d.policy.gamma) == (5.0, 0.2)
+    # the defaults keep the paper's budget (m1 x m2 = 1,000 pairs per step; issue 28 split it 500 x 2)
+    assert (d.psdp.m1, d.psdp.m2, d.psdp.num_actions, d.world.size) == (500, 2, 160, 35.0)
+    assert (d.policy.C, d.policy.gamma) == (5.0, 0.2)  # used where policy.search leaves a key empty
     assert compose_config("psdp", ["experiment=paper_four_step"]).horizon == 4
     # the full-range variants: the paper's scale with every landmark in range; the command line wins
     for name, horizon in (("full_range_one_step", 1), ("full_range_four_step", 4)):
@@ -260,7 +276,7 @@ def test_given_keys_and_the_resumed_config(compose_config):
     out = build.resume_config(now, saved, ["resume", "noise.sigma_theta"])
     assert (out.psdp.m1, out.horizon, out.noise.sigma_theta, out.resume) == (40, 3, 0.2, True)  # given wins
     # a preset may set any key: with one on the command line nothing is taken from the saved run
-    assert build.resume_config(now, saved, ["resume", "experiment"]).psdp.m1 == 1000
+    assert build.resume_config(now, saved, ["resume", "experiment"]).psdp.m1 == 500  # the default
 
 
 @pytest.mark.parametrize(

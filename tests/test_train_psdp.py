@@ -48,7 +48,8 @@ def _check_run(run_dir, policy):
         assert st["value_best_mean"] >= st["value_policy_mean"] - 1e-12
         assert st["labels"] == "argmax" and st["label_bandwidth"] is None
         with np.load(run_dir / "policy" / st["data"]["file"], allow_pickle=False) as d:
-            assert d["values"].shape == (24, 8) and d["features"].shape == (24, 4)
+            # the state of step t: the waypoints still to come (t..T), 2 features each
+            assert d["values"].shape == (24, 8) and d["features"].shape == (24, 2 * (3 - int(t)))
             assert (d["labels"] == d["values"].argmax(1)).all() and d["hand_values"].shape == (24,)
     assert manifest["config"]["psdp"]["m1"] == 24 and manifest["num_actions"] == 8
     assert 50 < manifest["peak_rss_mib"] < 16384
