@@ -202,6 +202,19 @@ def test_procedure_run_records_the_search_in_manifest_and_log(tmp_path, compose_
             assert steps[t]["classifier"]["C"] == sel["params"]["C"]
             assert steps[t]["classifier"]["input_width"] == width
     assert "search: C=" in caplog.text
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(tmp_path / "tb"))
+    ea.Reload()
+    tags = set(ea.Tags()["scalars"])
+    assert {
+        "search/C",
+        "search/gamma",
+        "search/cv_value",
+        "search/constant_cv_value",
+        "search/fallback",
+    } <= tags
+    assert [round(e.value, 6) for e in ea.Scalars("search/gamma")] == [0.3, 0.3]  # float32 events
     pol = Policy  # the run loads and acts (widths from the step files)
     from torchslam.runs import load_policy
 
