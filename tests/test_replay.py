@@ -237,9 +237,14 @@ def test_train_replay_npz_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "run"
     noise = [f"dataset.motion.{k}={v}" for k, v in SIM_MOTION.items()]
     noise += [f"dataset.sensor.{k}={v}" for k, v in SIM_SENSOR.items()]
-    proc = run_script("dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", f"hydra.run.dir={out}", *noise)
+    rule = ["gate_prob=0.999", "dataset.recovery.gated_run=10"]  # the lost-lock rule on: never fires here
+    proc = run_script(
+        "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", f"hydra.run.dir={out}", *noise, *rule
+    )
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
+    assert m["recovery_triggers"] == 0 and m["recovery"]["gated_run"] == 10
+    assert "lost_lock_recoveries=0" in proc.stdout and "WARNING" not in proc.stdout, proc.stdout
     for key in (
         "pose_rmse_m",
         "landmark_rmse_m",
@@ -253,7 +258,7 @@ def test_train_replay_npz_end_to_end(tmp_path: Path) -> None:
     assert m["steps"] == 200 and m["wall_time_s"] > 0
     # the script's numbers are the library's
     with torch.inference_mode():
-        ref = replay_metrics(log, replay(log, sim_ekf()))
+        ref = replay_metrics(log, replay(log, sim_ekf(gate_prob=0.999)))
     assert m["pose_rmse_m"] == pytest.approx(ref["pose_rmse_m"], rel=1e-9)
     est = np.load(out / "estimate.npz")
     L = log.num_landmarks

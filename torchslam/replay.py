@@ -36,7 +36,22 @@ Two options of the replay, both off by default (exploratory; searched by docs/re
   its new landmarks first, then fuses the others (``s = 1``: one update per round, in slot order).
 
 :func:`replay_batch` takes either option per filter (a :class:`HeadingBias` or ``None`` each, a scale each),
-so that a batch of candidates can differ in them (``torchslam.replay_tuning``). A filter without the bias in
+so that a batch of candidates can differ in them (``torchslam.replay_tuning``).
+
+Losing lock, and the recovery rule (``recovery``, a :class:`Recovery`; off by default). A filter whose
+pose has drifted away while its covariance stayed small rejects every reading at the gate, and the gate
+keeps it lost: nothing can pull it back. The replay declares **lost lock** when ``gated_run`` readings of
+initialised landmarks in a row are gated with none fused between them (a round that fuses any reading
+resets the count), and then **inflates the pose covariance**::
+
+    Sxx' = Sxx + diag(position_std^2, position_std^2, heading_std^2)
+
+(a positive semi-definite addition to the pose block: the joint covariance stays positive semi-definite,
+the cross-covariances and the map are kept), after the round that completed the run. The count restarts,
+so while readings keep failing the gate the inflation is applied again every ``gated_run`` gated
+readings, until readings pass the gate again and pull the pose back (re-acquisition through the map the
+filter kept). Every trigger is counted (:attr:`ReplayResult.recoveries`). It needs the gate; without one
+nothing is ever rejected and nothing triggers. A filter without the bias in
 a batch where others have it carries the slot with zero prior and zero walk: its bias stays exactly 0 with
 zero variance and zero cross-covariances, and its heading is left as it is where ``b = 0`` (not wrapped
 again), so it computes what the replay without the option computes (``tests/test_replay_tuning.py``: to the
@@ -78,6 +93,7 @@ __all__ = [
     "GATED",
     "INITIALIZED",
     "HeadingBias",
+    "Recovery",
     "ReplayResult",
     "replay",
     "replay_batch",
@@ -113,6 +129,33 @@ class HeadingBias:
 
 
 @dataclass(frozen=True)
+class Recovery:
+    """The lost-lock rule of the replay (module docstring, "Losing lock").
+
+    Attributes:
+        gated_run: gated readings of initialised landmarks in a row, none fused between, that declare lost
+            lock; an integer >= 1.
+        position_std: std added to the pose's x and y per trigger [m], >= 0.
+        heading_std: std added to the heading per trigger [rad], >= 0 (not both zero).
+    """
+
+    gated_run: int = 10
+    position_std: float = 0.5
+    heading_std: float = 0.2
+
+    def __post_init__(self) -> None:
+        g = self.gated_run
+        if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 1:
+            raise ValueError(f"recovery.gated_run: must be an integer >= 1 (readings), got {g!r}")
+        for name in ("position_std", "heading_std"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"recovery.{name}: must be finite and >= 0, got {v!r}")
+        if self.position_std == 0 and self.heading_std == 0:
+            raise ValueError("recovery.position_std: position_std and heading_std cannot both be 0, got 0")
+
+
+@dataclass(frozen=True)
 class ReplayResult:
     """Output of :func:`replay` (``T`` steps, ``M`` readings, ``L`` landmarks; B-less, one robot).
 
@@ -127,6 +170,8 @@ class ReplayResult:
         landmark_ids: ``(L,)`` the log's landmark ids.
         heading_bias: with the ``heading_bias`` option, ``(T + 1, 2)`` the posterior bias mean and std
             [rad/s] after each step (``final`` holds the landmarks only); ``None`` without it.
+        recoveries: ``(T + 1,)`` int64, the lost-lock triggers of the ``recovery`` rule at each step (all
+            zero without it).
     """
 
     poses: Tensor
@@ -137,6 +182,7 @@ class ReplayResult:
     status: Tensor
     landmark_ids: np.ndarray
     heading_bias: Tensor | None = None
+    recoveries: Tensor | None = None
 
     @property
     def pose_cov_trace(self) -> Tensor:
@@ -178,6 +224,7 @@ def replay(
     *,
     heading_bias: HeadingBias | None = None,
     init_noise_scale: float = 1.0,
+    recovery: Recovery | None = None,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> ReplayResult:
@@ -188,6 +235,7 @@ def replay(
         ekf: the filter (its motion and sensor noise are the replay's noise model; gating is its option).
         heading_bias: optional heading-rate bias state (module docstring; needs ``log.step_times``).
         init_noise_scale: factor on the reading noise std of a landmark's initialising reading (> 0).
+        recovery: optional lost-lock rule (module docstring; needs the filter's gate).
         dtype: computation dtype (float64 recommended for long logs).
         device: computation device.
 
@@ -195,7 +243,14 @@ def replay(
         :class:`ReplayResult`.
     """
     return replay_batch(
-        log, ekf, 1, heading_bias=heading_bias, init_noise_scale=init_noise_scale, dtype=dtype, device=device
+        log,
+        ekf,
+        1,
+        heading_bias=heading_bias,
+        init_noise_scale=init_noise_scale,
+        recovery=recovery,
+        dtype=dtype,
+        device=device,
     )[0]
 
 
@@ -248,6 +303,7 @@ def replay_batch(
     control_scale: Tensor | None = None,
     heading_bias: HeadingBias | Sequence[HeadingBias | None] | None = None,
     init_noise_scale: float | Sequence[float] = 1.0,
+    recovery: Recovery | Sequence[Recovery | None] | None = None,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> list[ReplayResult]:
@@ -270,6 +326,8 @@ def replay_batch(
         init_noise_scale: factor on the noise std of a landmark's initialising reading (module
             docstring): one for every filter, or ``B`` values (all 1 or none 1; different values need a
             sensor with ``(B,)`` noise values).
+        recovery: optional lost-lock rule (module docstring): one for every filter, or ``B``, one
+            :class:`Recovery` or ``None`` (off) per filter.
         dtype: computation dtype; device: computation device.
 
     Returns:
@@ -285,7 +343,8 @@ def replay_batch(
         if heading_bias is None or isinstance(heading_bias, HeadingBias)
         else list(heading_bias)
     )
-    for name, per in (("init_noise_scale", scales), ("heading_bias", hbs)):
+    recs = [recovery] * B if recovery is None or isinstance(recovery, Recovery) else list(recovery)
+    for name, per in (("init_noise_scale", scales), ("heading_bias", hbs), ("recovery", recs)):
         if len(per) != B:
             raise ValueError(f"{name}: one value or one per filter ({B}), got {len(per)}")
     for s in scales:
@@ -296,6 +355,8 @@ def replay_batch(
     heading_bias = None if all(h is None for h in hbs) else hbs
     if heading_bias is not None and log.step_times is None:
         raise ValueError("heading_bias: the log has no step_times (the bias is per second)")
+    if any(r is not None for r in recs) and not torch.isfinite(torch.as_tensor(ekf.gate_threshold)).any():
+        raise ValueError("recovery: the lost-lock rule needs the innovation gate (gate_prob), got no gate")
     controls = torch.as_tensor(log.controls, **kw)
     scale = None if control_scale is None else torch.as_tensor(control_scale, **kw).expand(B, 2)
     pose0 = torch.as_tensor(log.initial_pose, **kw)[None].expand(B, POSE_DIM).contiguous()
@@ -332,6 +393,17 @@ def replay_batch(
     positions = torch.arange(Ls, device=device) < L if aug else None
     nis = torch.full((M, B), math.nan, **kw)
     status = torch.full((M, B), -1, dtype=torch.int64, device=device)
+    rec_on = any(r is not None for r in recs)
+    if rec_on:  # per filter: the run length that triggers (inf: off) and the pose variance it adds
+        rec_run = torch.tensor([math.inf if r is None else float(r.gated_run) for r in recs], **kw)
+        rec_add = torch.diag_embed(
+            torch.tensor(
+                [[0.0] * 3 if r is None else [r.position_std**2] * 2 + [r.heading_std**2] for r in recs],
+                **kw,
+            )
+        )  # (B, 3, 3)
+        run = torch.zeros(B, **kw)
+    triggers = torch.zeros(T + 1, B, dtype=torch.int64, device=device)
     poses, covs, dead = [], [], [pose0]
     for k in range(T + 1):
         # 1. predict with u_k
@@ -362,6 +434,17 @@ def replay_batch(
             ).mT  # (readings, B)
             status[idx] = code
             nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[:, sl].mT)
+            if rec_on:  # lost lock: gated_run gated readings in a row, none fused between
+                fused_any = (code == FUSED).any(0)
+                run = torch.where(fused_any, 0.0, run + (code == GATED).sum(0))
+                fire = run >= rec_run
+                if bool(fire.any()):
+                    mean, cov, init = belief
+                    cov = cov.clone()
+                    cov[:, :POSE_DIM, :POSE_DIM] += fire[:, None, None] * rec_add
+                    belief = Belief(mean, cov, init)
+                    run = torch.where(fire, 0.0, run)
+                    triggers[k] += fire
         # 3. record the posterior pose
         # (copies: a view would keep each step's whole (B, d, d) covariance alive)
         poses.append(belief.mean[:, :POSE_DIM].clone())
@@ -385,6 +468,7 @@ def replay_batch(
             status=status[:, b],
             landmark_ids=log.landmark_ids.copy(),
             heading_bias=None if bias_t is None or hbs[b] is None else bias_t[b],
+            recoveries=triggers[:, b],
         )
         for b in range(B)
     ]
@@ -435,6 +519,10 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
         "landmarks_seen": int(init.sum()),
         "final_pose_cov_trace": float(result.pose_cov_trace[-1]),
     }
+    rec = result.recoveries
+    rec_steps = [] if rec is None else torch.nonzero(rec)[:, 0].tolist()
+    out["recovery_triggers"] = 0 if rec is None else int(rec.sum())
+    out["recovery_steps"] = rec_steps[:50]  # the first 50 steps at which the lost-lock rule fired
     out.update(
         trajectory_metrics(
             log,
@@ -445,6 +533,8 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
             dead_reckoning=result.dead_reckoning.detach().cpu().numpy(),
         )
     )
+    if "pose_rmse_m" in out and "dead_reckoning_pose_rmse_m" in out:
+        out["worse_than_dead_reckoning"] = bool(out["pose_rmse_m"] > out["dead_reckoning_pose_rmse_m"])
     return out
 
 

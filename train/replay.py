@@ -55,7 +55,8 @@ SMOOTHER_READINGS = ("kept", "all")  # smoother.readings: those the filter did n
 # the EKF's headline metrics, kept under "ekf" in metrics.json when the smoother is the estimator
 EKF_KEYS = ("pose_rmse_m", "landmark_rmse_m", "heading_rmse_rad", "pose_nees_mean", "mean_nis",
             "pose_max_error_m", "landmarks_seen", "measurements_gated", "map_rotation_rad",
-            "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m")  # fmt: skip
+            "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m", "recovery_triggers",
+            "worse_than_dead_reckoning")  # fmt: skip
 # smoother.optimizer=isam2: the pose errors of its online (causal) estimate, kept under "online"
 ONLINE_KEYS = ("pose_rmse_m", "heading_rmse_rad", "pose_max_error_m", "pose_rmse_time_weighted_m")
 
@@ -107,6 +108,7 @@ def main(cfg: DictConfig) -> None:
         dtype = build.dtype(c.dtype)
         build.num_threads(c.num_threads)
         ekf, bias, init_scale = build.replay_filter(c)
+        recovery = build.replay_recovery(c)
         hb = c.dataset.heading_bias
         if c.estimator not in ESTIMATORS:
             raise build.ConfigError(
@@ -142,7 +144,9 @@ def main(cfg: DictConfig) -> None:
 
     # 3. replay (the filter), then with estimator=gtsam the smoother from the filter's trajectory and map
     with torch.inference_mode():
-        result = replay(data, ekf, heading_bias=bias, init_noise_scale=init_scale, dtype=dtype)
+        result = replay(
+            data, ekf, heading_bias=bias, init_noise_scale=init_scale, recovery=recovery, dtype=dtype
+        )
     t_replayed = time.perf_counter()
     metrics = replay_metrics(data, result)
     if result.heading_bias is not None:
@@ -209,6 +213,7 @@ def main(cfg: DictConfig) -> None:
         },
         gate_prob=c.gate_prob,
         heading_bias=dataclasses.asdict(c.dataset.heading_bias),
+        recovery=dataclasses.asdict(c.dataset.recovery),
         init_noise_scale=c.dataset.init_noise_scale,
         error=c.dataset.error,
         retraction=c.dataset.retraction,
@@ -238,6 +243,7 @@ def main(cfg: DictConfig) -> None:
         "dead_reckoning": result.dead_reckoning.cpu().numpy(),
         "nis": result.nis.cpu().numpy(),
         "status": result.status.cpu().numpy(),
+        "recoveries": result.recoveries.cpu().numpy(),  # (T + 1,) lost-lock triggers per step
     }
     if result.heading_bias is not None:
         arrays["heading_bias"] = result.heading_bias.cpu().numpy()  # (T + 1, 2) mean, std [rad/s]
@@ -270,21 +276,28 @@ def main(cfg: DictConfig) -> None:
     metrics["wall_time_s"] = time.perf_counter() - t_start
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
 
-    summary = ", ".join(
+    log.info(summary_line(metrics, out_dir))
+
+
+def summary_line(metrics: dict, out_dir: Path) -> str:
+    """The run's one-line summary: errors, the filter's gated readings and lost-lock triggers, and a
+    warning when the estimate is worse than dead reckoning (with ground truth)."""
+    ekf = metrics.get("ekf", metrics)  # estimator=gtsam: the filter's own under "ekf"
+    errors = ", ".join(
         f"{k}={metrics[k]:.3f}"
         for k in ("pose_rmse_m", "landmark_rmse_m", "dead_reckoning_pose_rmse_m")
         if metrics.get(k) is not None
     )
-    log.info(
-        "replayed %d steps, %d readings, %d/%d landmarks seen in %.1f s: %s -> %s",
-        metrics["steps"],
-        metrics["measurements"],
-        metrics["landmarks_seen"],
-        metrics["landmarks_total"],
-        metrics["wall_time_s"],
-        summary or "no ground truth",
-        out_dir,
+    line = (
+        f"replayed {metrics['steps']} steps, {metrics['measurements']} readings, "
+        f"{metrics['landmarks_seen']}/{metrics['landmarks_total']} landmarks seen in "
+        f"{metrics['wall_time_s']:.1f} s: {errors or 'no ground truth'}; "
+        f"gated={ekf.get('measurements_gated', 0)}, lost_lock_recoveries={ekf.get('recovery_triggers', 0)}"
     )
+    pose, dead = metrics.get("pose_rmse_m"), metrics.get("dead_reckoning_pose_rmse_m")
+    if pose is not None and dead is not None and pose > dead:
+        line += f"; WARNING: pose RMSE {pose:.3f} m is worse than dead reckoning's {dead:.3f} m"
+    return f"{line} -> {out_dir}"
 
 
 if __name__ == "__main__":

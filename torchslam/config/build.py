@@ -39,7 +39,7 @@ from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge,
 from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings
 from ..refine import DecisionSettings, RefinedPolicy
-from ..replay import HeadingBias
+from ..replay import HeadingBias, Recovery
 from ..rollout import Simulator
 from ..runs import Checkpoint, RunError, RunExistsError, config_differences, discard_unused, flatten
 from ..sensor import RangeBearingSensor
@@ -202,6 +202,23 @@ def replay_filter(cfg: ReplayConfig) -> tuple[EKFSLAM, HeadingBias | None, float
     if not (math.isfinite(init_scale) and init_scale > 0):
         raise ConfigError(f"dataset.init_noise_scale: must be finite and > 0, got {init_scale}")
     return ekf, bias, init_scale
+
+
+def replay_recovery(cfg: ReplayConfig) -> Recovery | None:
+    """The replay's lost-lock rule from ``dataset.recovery`` (``None``: off, ``gated_run: null``); a bad
+    value, or the rule without the gate, is a :class:`ConfigError` naming its key."""
+    rc = cfg.dataset.recovery
+    if rc.gated_run is None:
+        return None
+    if cfg.gate_prob is None:
+        raise ConfigError(
+            f"dataset.recovery.gated_run: the lost-lock rule needs the gate (gate_prob), got {rc.gated_run} "
+            "with gate_prob=null (dataset.recovery.gated_run=null turns it off)"
+        )
+    try:
+        return Recovery(gated_run=rc.gated_run, position_std=rc.position_std, heading_std=rc.heading_std)
+    except ValueError as e:
+        raise ConfigError(f"dataset.{e}") from None
 
 
 def pose_cov(cfg: FilterConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:

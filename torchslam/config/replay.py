@@ -17,6 +17,7 @@ __all__ = [
     "DatasetConfig",
     "HeadingBiasConfig",
     "LogRef",
+    "RecoveryConfig",
     "MotionNoiseConfig",
     "MrclamDatasetConfig",
     "NpzDatasetConfig",
@@ -55,6 +56,15 @@ class HeadingBiasConfig:
 
 
 @dataclass
+class RecoveryConfig:
+    """``recovery``: the replay's lost-lock rule (:class:`torchslam.replay.Recovery`); needs the gate."""
+
+    gated_run: int | None = None  # gated readings in a row (none fused) that declare lost lock; null: off
+    position_std: float = 0.5  # [m] added to the pose's x and y std per trigger
+    heading_std: float = 0.2  # [rad] added to the heading std per trigger
+
+
+@dataclass
 class DatasetConfig:
     """A log to replay and the noise model that suits the robot that recorded it (with the filter's two
     options, chosen with the noise values for MRCLAM: docs/replay.md, amendment 3)."""
@@ -65,6 +75,7 @@ class DatasetConfig:
     sensor: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
     heading_bias: HeadingBiasConfig = field(default_factory=HeadingBiasConfig)
     init_noise_scale: float = 1.0  # factor on the reading noise std when a reading initialises a landmark
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     error: str = "additive"  # the filter's error: "additive" (standard EKF) or "invariant" (torchslam.ekf)
     retraction: str = (
         "additive"  # error=invariant: "additive" or "exponential" mean correction (torchslam.ekf)
