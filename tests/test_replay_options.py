@@ -3,6 +3,7 @@ noise of a landmark's initialising reading (``torchslam/replay.py``; docs/replay
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -237,3 +238,51 @@ def test_train_replay_gtsam_with_the_bias_state(tmp_path: Path) -> None:
         "error: smoother.heading_bias: the bias state needs smoother.optimizer=lm, got 'isam2' "
         "(smoother.heading_bias=false smooths without it)"
     ], proc.stderr
+
+
+def turn_scaled_log(seed: int, *, factor: float, T: int = 600, L: int = 12) -> SlamLog:
+    """Loops left and right among random landmarks; the robot turns ``factor`` times what its odometry
+    logs (a wrong turn scale, which a constant heading-rate bias cannot stand for: the turns change sign)."""
+    g = torch.Generator().manual_seed(seed)
+    motion, sensor = MotionModel(**MOTION), RangeBearingSensor(**SENSOR, max_range=4.0)
+    landmarks = (torch.rand(1, L, 2, generator=g, dtype=F64) - 0.5) * 12.0  # [m]
+    turn = 0.04 * torch.sign(torch.sin(torch.arange(T, dtype=F64) / 40.0) + 1e-9)
+    executed = torch.stack((torch.full((T,), 0.1, dtype=F64), turn), -1)
+    pose = torch.tensor([[0.0, -3.0, 0.0]], dtype=F64)
+    log = record_log(
+        motion, sensor, landmarks, executed, pose, g, dt=DT, initial_cov=1e-6, landmark_ids=np.arange(L)
+    )
+    logged = executed.numpy() / np.array([1.0, factor])
+    return dataclasses.replace(log, controls=logged)
+
+
+def test_turn_scale_state_recovers_a_wrong_turn_scale() -> None:
+    log = turn_scaled_log(0, factor=1.15)
+    with torch.inference_mode():
+        plain = replay_metrics(log, replay(log, ekf()))
+        hb = HeadingBias(initial_std=1e-3, walk=1e-6, turn_scale_std=0.3, turn_scale_walk=1e-4)
+        res = replay(log, ekf(), heading_bias=hb)
+        with_state = replay_metrics(log, res)
+    e, std = res.turn_scale[-1].tolist()
+    assert abs(e - 0.15) < max(3 * std, 0.02), (e, std)
+    assert std < 0.1  # it learnt something
+    assert with_state["pose_rmse_m"] < 0.7 * plain["pose_rmse_m"], (with_state, plain)
+    assert res.heading_bias.shape == (log.num_steps + 1, 2)
+
+
+def test_turn_scale_predict_is_the_dense_linear_map() -> None:
+    g = torch.Generator().manual_seed(1)
+    d, i, dt, walk, tw = 11, 7, 0.13, 0.02, 0.03
+    X = torch.randn(2, d, d, generator=g, dtype=F64)
+    cov = X @ X.mT + 0.1 * torch.eye(d, dtype=F64)
+    mean = torch.randn(2, d, generator=g, dtype=F64)
+    d_theta = torch.tensor([0.05, -0.2], dtype=F64)
+    out = _bias_predict(Belief(mean, cov, torch.ones(2, 4, dtype=torch.bool)), i, dt, walk, d_theta, tw)
+    for b in range(2):
+        A = torch.eye(d, dtype=F64)
+        A[2, i], A[2, i + 1] = dt, d_theta[b]
+        Q = torch.zeros(d, d, dtype=F64)
+        Q[i, i], Q[i + 1, i + 1] = walk**2 * dt, tw**2 * dt
+        torch.testing.assert_close(out.cov[b], A @ cov[b] @ A.mT + Q, rtol=0, atol=1e-12)
+        want = mean[b, 2] + dt * mean[b, i] + d_theta[b] * mean[b, i + 1]
+        torch.testing.assert_close(out.mean[b, 2], torch.atan2(want.sin(), want.cos()), rtol=0, atol=1e-12)

@@ -29,7 +29,10 @@ Two options of the replay, both off by default (exploratory; searched by docs/re
       Sigma' = A Sigma A^T + walk^2 dt_k e_b e_b^T,   A = I + dt_k e_theta e_b^T
 
   exact, since the translate-then-rotate model's ``x, y`` do not depend on the new heading. The prior is
-  ``b ~ N(0, initial_std^2)``, uncorrelated with everything.
+  ``b ~ N(0, initial_std^2)``, uncorrelated with everything. With ``turn_scale_std``, the slot's second
+  entry is a second odometry parameter estimated online, the relative error ``e`` of the logged turn:
+  ``theta' = theta + dt_k b + d_theta_k e``, ``e' = e + N(0, turn_scale_walk^2 dt_k)``, so
+  ``A = I + e_theta (dt_k e_b + d_theta_k e_e)^T`` (exact likewise; ``d_theta_k`` the control's turn).
 * ``init_noise_scale`` ``s``: a landmark's first reading is taken with its noise std times ``s`` when it
   initialises the landmark (``Smm = Gx Sxx Gx^T + s^2 Gz R Gz^T``), so the filter trusts a one-reading
   landmark less; later readings are fused with the plain ``R``. With ``s != 1`` each round initialises
@@ -114,10 +117,15 @@ class HeadingBias:
     Attributes:
         initial_std: prior std of the bias [rad/s], > 0.
         walk: random-walk std of the bias [rad/s per sqrt(s)], >= 0 (0: a constant bias).
+        turn_scale_std: with a value, a second odometry state: the relative error ``e`` of the turn the
+            odometry reports (``theta += e d_theta``), prior ``N(0, turn_scale_std^2)``; ``None``: off.
+        turn_scale_walk: its random-walk std [1 per sqrt(s)], >= 0.
     """
 
     initial_std: float
     walk: float = 0.0
+    turn_scale_std: float | None = None
+    turn_scale_walk: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.initial_std) and self.initial_std > 0):
@@ -126,6 +134,13 @@ class HeadingBias:
             )
         if not (math.isfinite(self.walk) and self.walk >= 0):
             raise ValueError(f"heading_bias.walk: must be finite and >= 0 [rad/s/sqrt(s)], got {self.walk}")
+        ts = self.turn_scale_std
+        if ts is not None and not (math.isfinite(ts) and ts > 0):
+            raise ValueError(f"heading_bias.turn_scale_std: must be finite and > 0 or null, got {ts}")
+        if not (math.isfinite(self.turn_scale_walk) and self.turn_scale_walk >= 0):
+            raise ValueError(
+                f"heading_bias.turn_scale_walk: must be finite and >= 0 [1/sqrt(s)], got {self.turn_scale_walk}"
+            )
 
 
 @dataclass(frozen=True)
@@ -170,6 +185,8 @@ class ReplayResult:
         landmark_ids: ``(L,)`` the log's landmark ids.
         heading_bias: with the ``heading_bias`` option, ``(T + 1, 2)`` the posterior bias mean and std
             [rad/s] after each step (``final`` holds the landmarks only); ``None`` without it.
+        turn_scale: with ``heading_bias.turn_scale_std``, ``(T + 1, 2)`` the turn-scale error's posterior
+            mean and std after each step; ``None`` without it.
         recoveries: ``(T + 1,)`` int64, the lost-lock triggers of the ``recovery`` rule at each step (all
             zero without it).
     """
@@ -183,6 +200,7 @@ class ReplayResult:
     landmark_ids: np.ndarray
     heading_bias: Tensor | None = None
     recoveries: Tensor | None = None
+    turn_scale: Tensor | None = None
 
     @property
     def pose_cov_trace(self) -> Tensor:
@@ -279,18 +297,37 @@ def _init_filter(ekf: EKFSLAM, scale: float | Tensor) -> EKFSLAM:
     return init
 
 
-def _bias_predict(belief: Belief, i: int, dt: float, walk: float | Tensor) -> Belief:
+def _bias_predict(
+    belief: Belief,
+    i: int,
+    dt: float,
+    walk: float | Tensor,
+    d_theta: Tensor | None = None,
+    turn_walk: float | Tensor = 0.0,
+) -> Belief:
     """The heading-bias part of the prediction (module docstring): ``theta += dt b`` with ``b`` at state
     index ``i`` (the heading untouched where ``b = 0``), ``Sigma = A Sigma A^T + walk^2 dt e_b e_b^T``,
-    ``A = I + dt e_theta e_b^T``; ``walk`` a float or ``(B,)``, one per filter."""
+    ``A = I + dt e_theta e_b^T``; ``walk`` a float or ``(B,)``, one per filter. With ``d_theta (B,)`` (the
+    controls' turns), also the turn-scale error ``e`` at index ``i + 1``: ``theta += d_theta e``,
+    ``A = I + e_theta (dt e_b + d_theta e_e)^T``, ``turn_walk^2 dt`` added to its variance."""
     mean, cov, init = belief
     mean, cov = mean.clone(), cov.clone()
     b = mean[:, i]
-    mean[:, 2] = torch.where(b == 0, mean[:, 2], wrap_angle(mean[:, 2] + dt * b))
-    r = dt * cov[:, i]  # (B, d): A adds dt * (row i) to row 2, and the same to column 2
-    cov[:, 2, :] += r
-    cov[:, :, 2] += r
-    cov[:, 2, 2] += dt * r[:, i]
+    if d_theta is None:
+        mean[:, 2] = torch.where(b == 0, mean[:, 2], wrap_angle(mean[:, 2] + dt * b))
+        r = dt * cov[:, i]  # (B, d): A adds dt * (row i) to row 2, and the same to column 2
+        cov[:, 2, :] += r
+        cov[:, :, 2] += r
+        cov[:, 2, 2] += dt * r[:, i]
+    else:
+        e = mean[:, i + 1]
+        step = dt * b + d_theta * e
+        mean[:, 2] = torch.where(step == 0, mean[:, 2], wrap_angle(mean[:, 2] + step))
+        r = dt * cov[:, i] + d_theta[:, None] * cov[:, i + 1]  # (B, d) Sigma a, a = dt e_b + d_theta e_e
+        cov[:, 2, :] += r
+        cov[:, :, 2] += r
+        cov[:, 2, 2] += dt * r[:, i] + d_theta * r[:, i + 1]
+        cov[:, i + 1, i + 1] += turn_walk**2 * dt
     cov[:, i, i] += walk**2 * dt
     return Belief(mean, cov, init)
 
@@ -373,6 +410,11 @@ def replay_batch(
         bias_std = torch.tensor([0.0 if h is None else h.initial_std for h in hbs], **kw)
         bias_walk = torch.tensor([0.0 if h is None else h.walk for h in hbs], **kw)
         cov[:, ib, ib] = bias_std**2
+        turn = any(h is not None and h.turn_scale_std is not None for h in hbs)
+        if turn:  # the turn-scale error in the slot's second entry
+            ts = [0.0 if h is None or h.turn_scale_std is None else h.turn_scale_std for h in hbs]
+            cov[:, ib + 1, ib + 1] = torch.tensor(ts, **kw) ** 2
+            turn_walk = torch.tensor([0.0 if h is None else h.turn_scale_walk for h in hbs], **kw)
         belief = Belief(mean, cov, init)
         step_dt = np.diff(log.step_times).tolist()
         pad_z = torch.zeros(1, 1, 2, **kw)
@@ -382,6 +424,7 @@ def replay_batch(
             for k, rs in rounds.items()
         }
         biases = [torch.stack((belief.mean[:, ib], belief.cov[:, ib, ib].sqrt()), -1)]
+        turns = [torch.stack((belief.mean[:, ib + 1], belief.cov[:, ib + 1, ib + 1].sqrt()), -1)]
     if scales[0] == 1.0:
         init_ekf = None
     elif len(set(scales)) == 1:
@@ -412,7 +455,9 @@ def replay_batch(
             if scale is not None:
                 u = u * scale
             belief = ekf.predict(belief, u)
-            if aug:
+            if aug and turn:
+                belief = _bias_predict(belief, ib, step_dt[k - 1], bias_walk, u[:, 1], turn_walk)
+            elif aug:
                 belief = _bias_predict(belief, ib, step_dt[k - 1], bias_walk)
             dead.append(ekf.motion(dead[-1], u))
         # 2. update with the readings taken at the end of step k, one reading per landmark and round
@@ -451,10 +496,12 @@ def replay_batch(
         covs.append(belief.cov[:, :POSE_DIM, :POSE_DIM].clone())
         if aug and k > 0:
             biases.append(torch.stack((belief.mean[:, ib], belief.cov[:, ib, ib].sqrt()), -1))
+            turns.append(torch.stack((belief.mean[:, ib + 1], belief.cov[:, ib + 1, ib + 1].sqrt()), -1))
     # gated readings carry NIS zero in UpdateInfo; report theirs as NaN too (it was not fused)
     nis = torch.where(status == GATED, math.nan, nis)
     poses_t, covs_t, dead_t = torch.stack(poses, 1), torch.stack(covs, 1), torch.stack(dead, 1)
     bias_t = torch.stack(biases, 1) if aug else None
+    turn_t = torch.stack(turns, 1) if aug and turn else None
     mean, cov, init = belief
     if aug:  # the landmarks only, as without the option
         mean, cov, init = mean[:, :ib], cov[:, :ib, :ib], init[:, :L]
@@ -469,6 +516,9 @@ def replay_batch(
             landmark_ids=log.landmark_ids.copy(),
             heading_bias=None if bias_t is None or hbs[b] is None else bias_t[b],
             recoveries=triggers[:, b],
+            turn_scale=None
+            if turn_t is None or hbs[b] is None or hbs[b].turn_scale_std is None
+            else turn_t[b],
         )
         for b in range(B)
     ]

@@ -132,6 +132,11 @@ def main(cfg: DictConfig) -> None:
                     "smoother.heading_bias: the bias state needs smoother.optimizer=lm, got "
                     f"{c.smoother.optimizer!r} (smoother.heading_bias=false smooths without it)"
                 )
+            if bias is not None and bias.turn_scale_std is not None and c.smoother.heading_bias:
+                raise build.ConfigError(
+                    "smoother.heading_bias: the smoother has no turn-scale state, got "
+                    f"dataset.heading_bias.turn_scale_std={bias.turn_scale_std} (smoother.heading_bias=false)"
+                )
             if not gtsam_available():
                 raise build.ConfigError("estimator=gtsam: GTSAM is not installed (pip install -e '.[gtsam]')")
         data = load_log(c)
@@ -152,6 +157,9 @@ def main(cfg: DictConfig) -> None:
     if result.heading_bias is not None:
         metrics["heading_bias_final"] = float(result.heading_bias[-1, 0])  # [rad/s]
         metrics["heading_bias_final_std"] = float(result.heading_bias[-1, 1])
+    if result.turn_scale is not None:
+        metrics["turn_scale_final"] = float(result.turn_scale[-1, 0])  # the logged turn's relative error
+        metrics["turn_scale_final_std"] = float(result.turn_scale[-1, 1])
     poses = result.poses.cpu().numpy()
     if c.estimator == "gtsam":
         seen = result.final.initialized[0].cpu().numpy()
@@ -247,6 +255,8 @@ def main(cfg: DictConfig) -> None:
     }
     if result.heading_bias is not None:
         arrays["heading_bias"] = result.heading_bias.cpu().numpy()  # (T + 1, 2) mean, std [rad/s]
+    if result.turn_scale is not None:
+        arrays["turn_scale"] = result.turn_scale.cpu().numpy()  # (T + 1, 2) mean, std
     if c.estimator == "gtsam":  # the smoother's trajectory and map; the filter's under ekf_
         arrays = {f"ekf_{k}": v for k, v in arrays.items() if k != "landmark_ids"}
         arrays.update(

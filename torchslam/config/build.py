@@ -196,7 +196,12 @@ def replay_filter(cfg: ReplayConfig) -> tuple[EKFSLAM, HeadingBias | None, float
     bias, hb, init_scale = None, cfg.dataset.heading_bias, cfg.dataset.init_noise_scale
     if hb.initial_std is not None:  # HeadingBias names the key (heading_bias.*) and value when refused
         try:
-            bias = HeadingBias(initial_std=hb.initial_std, walk=hb.walk)
+            bias = HeadingBias(
+                initial_std=hb.initial_std,
+                walk=hb.walk,
+                turn_scale_std=hb.turn_scale_std,
+                turn_scale_walk=hb.turn_scale_walk,
+            )
         except ValueError as e:
             raise ConfigError(f"dataset.{e}") from None
     if not (math.isfinite(init_scale) and init_scale > 0):

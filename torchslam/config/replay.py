@@ -53,6 +53,10 @@ class HeadingBiasConfig:
 
     initial_std: float | None = None  # [rad/s] prior std of the bias; null: no bias state (the default)
     walk: float = 0.0  # [rad/s per sqrt(s)] random-walk std of the bias
+    turn_scale_std: float | None = (
+        None  # prior std of a second state, the logged turn's relative error; null: off
+    )
+    turn_scale_walk: float = 0.0  # [1/sqrt(s)] its random-walk std
 
 
 @dataclass
