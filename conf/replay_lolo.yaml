@@ -21,6 +21,7 @@ initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.y
 unknown_barcode: skip
 fit_range: false  # true: each fold also fits the cameras' range distortion on its training logs (amendment 8)
 num_threads: 1
+protocol: search  # search (the noise search of docs/replay.md) or nested (structure and values chosen in each fold: docs/research/2026-12-21-nested-lolo.md)
 
 hydra:
   run:

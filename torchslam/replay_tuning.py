@@ -31,7 +31,7 @@ from torch import Tensor
 from .datasets.log import SlamLog
 from .ekf import EKFSLAM
 from .motion import MotionModel
-from .replay import HeadingBias, replay_batch, replay_metrics
+from .replay import HeadingBias, Recovery, replay_batch, replay_metrics
 from .sensor import RangeBearingSensor
 
 __all__ = [
@@ -108,7 +108,9 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[st
     kernels take one noise value) and the candidates' ``error`` (the same for all; ``"additive"`` where
     absent); the keywords give it control scales ``odometry_scale_trans``,
     ``odometry_scale_theta`` where the candidate has them (1 otherwise), its heading-bias state (where
-    ``heading_bias`` is true) and ``init_noise_scale`` (1 where absent). The loading settings
+    ``heading_bias`` is true; with ``heading_bias.turn_scale_std`` the turn-scale state too),
+    ``init_noise_scale`` (1 where absent) and, where a candidate has ``recovery`` true, the lost-lock rule
+    (``recovery.gated_run``, ``recovery.position_std``, ``recovery.heading_std``). The loading settings
     (:data:`LOADING`) must be the same for all, and ``init_noise_scale`` all 1 or none
     (:func:`score_candidates` groups them so).
 
@@ -139,11 +141,26 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[st
     )
     scale = torch.stack((col("odometry_scale_trans", 1.0), col("odometry_scale_theta", 1.0)), -1)
     bias = [
-        HeadingBias(c["heading_bias.initial_std"], c["heading_bias.walk"]) if c.get("heading_bias") else None
+        HeadingBias(
+            c["heading_bias.initial_std"],
+            c["heading_bias.walk"],
+            c.get("heading_bias.turn_scale_std"),
+            c.get("heading_bias.turn_scale_walk", 0.0),
+        )
+        if c.get("heading_bias")
+        else None
         for c in candidates
     ]
     init = [float(c.get("init_noise_scale", 1.0)) for c in candidates]
-    return ekf, {"control_scale": scale, "heading_bias": bias, "init_noise_scale": init}
+    kw = {"control_scale": scale, "heading_bias": bias, "init_noise_scale": init}
+    if any(c.get("recovery") for c in candidates):  # the lost-lock rule where a candidate has it on
+        kw["recovery"] = [
+            Recovery(c["recovery.gated_run"], c["recovery.position_std"], c["recovery.heading_std"])
+            if c.get("recovery")
+            else None
+            for c in candidates
+        ]
+    return ekf, kw
 
 
 def _draw(rng: np.random.Generator, kind: str, spec: Any) -> Any:

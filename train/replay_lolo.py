@@ -7,6 +7,7 @@
     python train/replay_lolo.py error=invariant fit_range=true    # the ranges corrected by each fold's fit too
     python train/replay_lolo.py merge=[<run>/results.json,<run>/results.json]   # choose among finished runs
     python train/replay_lolo.py rule=targets reuse=[<run>,<run>]  # stage 1 of finished runs, another rule
+    python train/replay_lolo.py protocol=nested                   # structure and values chosen in each fold
 
 Reads top to bottom: config -> the logs -> for every fold the odometry model fitted on its training logs
 (torchslam.datasets.mrclam_odometry; with ``fit_range=true`` the camera's range distortion too,
@@ -43,6 +44,7 @@ from torchslam.datasets import SlamLog, load_mrclam
 from torchslam.datasets.mrclam_odometry import OdometryFit, fit_odometry_model
 from torchslam.datasets.mrclam_sensor import RangeFit, fit_range_model
 from torchslam.ekf import ERRORS, RETRACTIONS
+from torchslam.replay_nested import Fit, nested_leave_one_log_out, nested_tables
 from torchslam.replay_tuning import (
     METRICS,
     RULES,
@@ -59,6 +61,7 @@ from torchslam.replay_tuning import (
 
 log = logging.getLogger(__name__)
 register()
+PROTOCOLS = ("search", "nested")
 # the keys of run()'s result that describe the defaults (a merge takes them from one run)
 DEFAULTS_KEYS = (
     "defaults",
@@ -405,6 +408,29 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
     }
 
 
+def run_nested(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
+    """The nested protocol (torchslam.replay_nested): each fold's fits on its training logs only."""
+    paths = [(str(Path(to_absolute_path(r.path)).resolve()), r.robot) for r in c.logs]
+    if len(paths) < 2:
+        raise build.ConfigError(f"logs: leave-one-log-out needs at least 2 logs, got {len(paths)}")
+
+    def fit(train: tuple[int, ...]) -> Fit:
+        logs = [paths[i] for i in train]
+        return Fit(fit_odometry_model(logs).load_kwargs(), fit_range_model(logs).load_kwargs())
+
+    def load(i: int, kwargs: dict[str, Any]) -> SlamLog:
+        return load_mrclam(
+            *paths[i],
+            max_period=SEARCH_SPACE["max_period"][1][0],
+            initial_pose_std=list(c.initial_pose_std),
+            unknown_barcode=c.unknown_barcode,
+            **kwargs,
+        )
+
+    res = nested_leave_one_log_out(len(paths), fit, load, progress=progress)
+    return {"protocol": "nested", "logs": [{"path": p, "robot": r} for p, r in paths], **res}
+
+
 @hydra.main(version_base="1.3", config_path="../conf", config_name="replay_lolo")
 def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
@@ -412,6 +438,17 @@ def main(cfg: DictConfig) -> None:
     with build.one_line_errors(out_dir):
         c: ReplayLoloConfig = OmegaConf.to_object(cfg)
         build.num_threads(c.num_threads)
+        if c.protocol not in PROTOCOLS:
+            raise build.ConfigError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {c.protocol!r}")
+        if c.protocol == "nested":
+            res = run_nested(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))
+            res["wall_time_s"] = time.perf_counter() - t0
+            (out_dir / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+            md = nested_tables(res, [log_name(r["path"], r["robot"]) for r in res["logs"]])
+            (out_dir / "nested.md").write_text(md)
+            print(md)
+            log.info("nested leave-one-log-out in %.0f s -> %s", res["wall_time_s"], out_dir)
+            return
         if c.merge:
             sources = [str(Path(to_absolute_path(p)).resolve()) for p in c.merge]
             runs = []

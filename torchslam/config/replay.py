@@ -173,6 +173,9 @@ class ReplayLoloConfig:
     rule: str = "worst"  # the selection rule: worst (the worst log) or targets (amendment 5)
     # earlier run directories whose stage 1 (candidates and stored scores) is this run's (amendment 5)
     reuse: list[str] = field(default_factory=list)
+    # "search": the noise search of docs/replay.md; "nested": structure and values chosen inside each fold
+    # (torchslam.replay_nested, docs/research/2026-12-21-nested-lolo.md)
+    protocol: str = "search"
 
 
 def register() -> None:
