@@ -15,6 +15,7 @@ from torchslam import MotionModel, RangeBearingSensor
 from torchslam.datasets import SlamLog
 from torchslam.replay_nested import (
     GROUPS,
+    VALUE_SETS,
     Fit,
     Structure,
     candidate_settings,
@@ -25,7 +26,10 @@ from torchslam.replay_nested import (
 )
 
 F64 = torch.float64
-FEW = (GROUPS[0], GROUPS[4])  # none/additive/logged and full/invariant/logged: two replays per log
+FEW = (
+    GROUPS[0],
+    GROUPS[2],
+)  # none/additive and full/invariant (logged and corrected ranges): two replays per log
 
 
 def sim_log(seed: int, turn: float, T: int = 120) -> SlamLog:
@@ -60,7 +64,7 @@ class Logs:
         true_turn = sum(np.diff(np.unwrap(self.logs[i].true_poses[:, 2])).sum() for i in train)
         logged = sum(self.logs[i].controls[:, 1].sum() for i in train)
         odometry = {"odometry_delay": 0.0, "odometry_scale": [1.0, float(true_turn / logged)]}
-        return Fit(odometry=odometry, range_model={"range_offset": 0.0, "range_bearing_sq": 0.0})
+        return Fit(odometry=odometry, range_model={"range_offset": 0.01, "range_bearing_sq": -0.1})
 
     def load(self, i: int, kwargs: dict) -> SlamLog:
         s = kwargs.get("odometry_scale", [1.0, 1.0])
@@ -92,7 +96,9 @@ def test_the_fold_chooses_structure_on_its_training_logs(clean_and_tampered) -> 
     clean, _, _ = clean_and_tampered
     for f in clean["folds"]:
         cands = clean["candidates"]
-        assert len(f["objectives"]) == len(cands) == 2 * 3 * 2 * 4  # groups x states x recovery x values
+        assert (
+            len(f["objectives"]) == len(cands) == 3 * 3 * 2 * 4
+        )  # (group, ranges) x states x recovery x values
         obj = np.array(f["objectives"])
         comp = np.array([Structure(**c["structure"]).complexity for c in cands])
         tied = obj <= obj.min() + max(0.01, 0.05 * obj.min())
@@ -116,9 +122,35 @@ def test_structure_and_candidate_settings() -> None:
     s = Structure("delay", "invariant", "corrected", "bias+turn", True)
     assert s.complexity == 1 + 1 + 1 + 2 + 1
     fit = Fit({"odometry_delay": 0.2, "odometry_scale": [1.04, 0.95]}, {"range_offset": 0.03})
-    assert load_kwargs(s, fit) == {"odometry_delay": 0.2, "range_offset": 0.03}
+    assert load_kwargs(s, fit) == {"odometry_delay": 0.2}
     assert load_kwargs(dataclasses.replace(s, execution="none", ranges="logged"), fit) == {}
-    c = candidate_settings(s, {"gate_prob": 0.999})
+    c = candidate_settings(s, {"gate_prob": 0.999}, fit)
     assert c["heading_bias"] and c["heading_bias.turn_scale_std"] > 0 and c["recovery"]
+    assert c["range_offset"] == 0.03
+    with pytest.raises(ValueError, match="fit"):
+        candidate_settings(s, {"gate_prob": 0.999})
     with pytest.raises(ValueError, match="execution"):
         Structure("most", "invariant", "logged", "off", False)
+
+
+def test_range_correction_per_filter_is_the_loaders() -> None:
+    """A filter that divides out the range distortion computes what the replay of the corrected log does."""
+    from torchslam.datasets.mrclam import corrected_ranges
+    from torchslam.replay import replay_batch, replay_metrics
+    from torchslam.replay_tuning import batch_filter
+
+    log = sim_log(3, 1.0)
+    a, b = 0.03, -0.45
+    fixed = dataclasses.replace(
+        log, meas_range=corrected_ranges(log.meas_range, log.meas_bearing, offset=a, bearing_sq=b)
+    )
+    base = candidate_settings(Structure("none", "additive", "logged", "off", False), dict(VALUE_SETS[0]))
+    ekf, kw = batch_filter([base, {**base, "range_offset": a, "range_bearing_sq": b}])
+    with torch.inference_mode():
+        plain, corr = replay_batch(log, ekf, 2, **kw)
+        ekf1, kw1 = batch_filter([base])
+        ref = replay_batch(fixed, ekf1, 1, **kw1)[0]
+        raw = replay_batch(log, ekf1, 1, **kw1)[0]
+    torch.testing.assert_close(corr.poses, ref.poses, rtol=0, atol=1e-9)
+    torch.testing.assert_close(plain.poses, raw.poses, rtol=0, atol=1e-9)
+    assert replay_metrics(log, corr)["pose_rmse_m"] != replay_metrics(log, plain)["pose_rmse_m"]

@@ -341,6 +341,7 @@ def replay_batch(
     heading_bias: HeadingBias | Sequence[HeadingBias | None] | None = None,
     init_noise_scale: float | Sequence[float] = 1.0,
     recovery: Recovery | Sequence[Recovery | None] | None = None,
+    range_correction: Tensor | None = None,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> list[ReplayResult]:
@@ -365,6 +366,10 @@ def replay_batch(
             sensor with ``(B,)`` noise values).
         recovery: optional lost-lock rule (module docstring): one for every filter, or ``B``, one
             :class:`Recovery` or ``None`` (off) per filter.
+        range_correction: optional ``(B, 3)`` ``(a, b, beta_max)`` per filter: filter ``b`` reads each
+            range divided by ``1 + a + b min(|beta|, beta_max)^2`` (the camera's range distortion of
+            :func:`torchslam.datasets.mrclam.corrected_ranges`, applied per filter; ``(0, 0, 1)``: the
+            logged ranges).
         dtype: computation dtype; device: computation device.
 
     Returns:
@@ -447,6 +452,9 @@ def replay_batch(
         )  # (B, 3, 3)
         run = torch.zeros(B, **kw)
     triggers = torch.zeros(T + 1, B, dtype=torch.int64, device=device)
+    if range_correction is not None:
+        rc = torch.as_tensor(range_correction, **kw).reshape(B, 3)
+        rc_a, rc_b, rc_max = (rc[:, j, None] for j in range(3))  # (B, 1) each
     poses, covs, dead = [], [], [pose0]
     for k in range(T + 1):
         # 1. predict with u_k
@@ -463,6 +471,9 @@ def replay_batch(
         # 2. update with the readings taken at the end of step k, one reading per landmark and round
         for z, visible, which in rounds.get(k, ()):
             z, visible = z.expand(B, Ls, 2), visible.expand(B, Ls)
+            if range_correction is not None:  # each filter's range distortion divided out
+                beta = torch.minimum(z[..., 1].abs(), rc_max)
+                z = torch.stack((z[..., 0] / (1.0 + rc_a + rc_b * beta**2), z[..., 1]), -1)
             if init_ekf is None:
                 belief, info = ekf.update(belief, z, visible, positions=positions)
                 initialized, gated = info.initialized, info.gated

@@ -52,14 +52,12 @@ EXECUTION = {"none": 0, "delay": 1, "full": 4}  # level -> complexity (parts of 
 ERRORS = {"additive": 0, "invariant": 1}
 RANGES = {"logged": 0, "corrected": 1}
 STATES = {"off": 0, "bias": 1, "bias+turn": 2}  # odometry states estimated online by the filter
-# the loading groups (execution, error, ranges): each is one batched replay per log
-GROUPS: tuple[tuple[str, str, str], ...] = (
-    ("none", "additive", "logged"),
-    ("none", "invariant", "logged"),
-    ("delay", "invariant", "logged"),
-    ("full", "additive", "logged"),
-    ("full", "invariant", "logged"),
-    ("full", "invariant", "corrected"),
+# the loading groups (execution, error, range levels): each is one batched replay per log; the range
+# correction is per filter inside a group (torchslam.replay.replay_batch range_correction)
+GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("none", "additive", ("logged",)),
+    ("none", "invariant", ("logged",)),
+    ("full", "invariant", ("logged", "corrected")),
 )
 BIAS = {"heading_bias.initial_std": 0.01, "heading_bias.walk": 0.0007}  # [rad/s], [rad/s per sqrt(s)]
 TURN_SCALE = {"heading_bias.turn_scale_std": 0.05, "heading_bias.turn_scale_walk": 0.001}  # [-], [1/sqrt(s)]
@@ -150,20 +148,26 @@ class Fit:
 
 
 def load_kwargs(structure: Structure, fit: Fit) -> dict[str, Any]:
-    """The loader keyword arguments of ``structure`` under ``fit`` (neutral values where a part is off)."""
+    """The loader keyword arguments of ``structure`` under ``fit`` (neutral values where a part is off; the
+    range correction is the filter's, :func:`candidate_settings`)."""
     kw: dict[str, Any] = {}
     if structure.execution == "delay":
         kw["odometry_delay"] = fit.odometry["odometry_delay"]
     elif structure.execution == "full":
         kw.update(fit.odometry)
-    if structure.ranges == "corrected":
-        kw.update(fit.range_model)
     return kw
 
 
-def candidate_settings(structure: Structure, values: dict[str, Any]) -> dict[str, Any]:
-    """The :func:`torchslam.replay_tuning.batch_filter` candidate of a structure and a value set."""
+def candidate_settings(
+    structure: Structure, values: dict[str, Any], fit: Fit | None = None
+) -> dict[str, Any]:
+    """The :func:`torchslam.replay_tuning.batch_filter` candidate of a structure and a value set (with
+    ``ranges="corrected"``, ``fit``'s range distortion, applied per filter)."""
     c = {**values, "error": structure.error, "heading_bias": structure.states != "off", **BIAS}
+    if structure.ranges == "corrected":
+        if fit is None:
+            raise ValueError("fit: corrected ranges need the fold's range model, got None")
+        c.update(fit.range_model)
     if structure.states == "bias+turn":
         c.update(TURN_SCALE)
     c["recovery"] = structure.recovery
@@ -225,11 +229,12 @@ def choose(
 def _candidates() -> list[tuple[int, Structure, int]]:
     """Every (group index, structure, value set index), in the registered order."""
     out = []
-    for g, (execution, error, ranges) in enumerate(GROUPS):
-        for states in STATES:
-            for rec in (False, True):
-                for v in range(len(VALUE_SETS)):
-                    out.append((g, Structure(execution, error, ranges, states, rec), v))
+    for g, (execution, error, range_levels) in enumerate(GROUPS):
+        for ranges in range_levels:
+            for states in STATES:
+                for rec in (False, True):
+                    for v in range(len(VALUE_SETS)):
+                        out.append((g, Structure(execution, error, ranges, states, rec), v))
     return out
 
 
@@ -239,7 +244,7 @@ def nested_leave_one_log_out(
     load: Callable[[int, dict[str, Any]], SlamLog],
     *,
     progress: Callable[[str], None] | None = None,
-    groups: Sequence[tuple[str, str, str]] = GROUPS,
+    groups: Sequence[tuple[str, str, tuple[str, ...]]] = GROUPS,
 ) -> dict[str, Any]:
     """The registered protocol for every fold (one log held out) and the fold "all" (trained on all).
 
@@ -262,17 +267,19 @@ def nested_leave_one_log_out(
         by_group.setdefault(g, []).append(n)
     memo: dict[tuple, list[dict[str, Any]]] = {}
 
-    def replay_group(i: int, g: int, kw: dict[str, Any], members: list[int]) -> list[dict[str, Any]]:
-        key = (i, _frozen(kw), tuple(members))
+    def replay_group(i: int, g: int, f: Fit, members: list[int]) -> list[dict[str, Any]]:
+        kw = load_kwargs(cands[members[0]][1], f)
+        corrected = any(cands[n][1].ranges == "corrected" for n in members)
+        key = (i, _frozen(kw), tuple(members), _frozen(f.range_model) if corrected else ())
         if key not in memo:
             log = load(i, kw)
-            settings = [candidate_settings(cands[n][1], VALUE_SETS[cands[n][2]]) for n in members]
+            settings = [candidate_settings(cands[n][1], VALUE_SETS[cands[n][2]], f) for n in members]
             ekf, bkw = batch_filter(settings)
             with torch.inference_mode():
                 results = replay_batch(log, ekf, len(members), **bkw)
             memo[key] = [{k: replay_metrics(log, r).get(k) for k in SCORE_KEYS} for r in results]
             if progress is not None:
-                progress(f"log {i}, group {'/'.join(GROUPS[g])}, {len(members)} filters")
+                progress(f"log {i}, group {GROUPS[g][0]}/{GROUPS[g][1]}, {len(members)} filters")
         return memo[key]
 
     folds = []
@@ -282,9 +289,8 @@ def nested_leave_one_log_out(
         per_log = np.full((len(cands), len(train)), math.inf)
         metrics: dict[int, list[dict[str, Any]]] = {n: [] for n in range(len(cands))}
         for g, members in by_group.items():
-            kw = load_kwargs(cands[members[0]][1], f)
             for col, i in enumerate(train):
-                rows = replay_group(i, g, kw, members)
+                rows = replay_group(i, g, f, members)
                 for n, m in zip(members, rows):
                     per_log[n, col] = _score(m)
                     metrics[n].append(m)
@@ -296,11 +302,12 @@ def nested_leave_one_log_out(
         held_metrics = None
         if held is not None:  # the held-out log: the chosen candidate alone, after the choice
             kw = load_kwargs(structure, f)
-            shared = (held, _frozen(kw), tuple(by_group[g]))
+            corrected = any(cands[m][1].ranges == "corrected" for m in by_group[g])
+            shared = (held, _frozen(kw), tuple(by_group[g]), _frozen(f.range_model) if corrected else ())
             if shared in memo:  # already replayed for another fold with the same loader arguments
                 held_metrics = memo[shared][by_group[g].index(n)]
             else:
-                held_metrics = replay_group(held, g, kw, [n])[0]
+                held_metrics = replay_group(held, g, f, [n])[0]
         best_by_structure: dict[str, float] = {}
         for m, (_, s, _) in enumerate(cands):
             best_by_structure[s.name] = min(best_by_structure.get(s.name, math.inf), float(objectives[m]))

@@ -110,7 +110,9 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[st
     ``odometry_scale_theta`` where the candidate has them (1 otherwise), its heading-bias state (where
     ``heading_bias`` is true; with ``heading_bias.turn_scale_std`` the turn-scale state too),
     ``init_noise_scale`` (1 where absent) and, where a candidate has ``recovery`` true, the lost-lock rule
-    (``recovery.gated_run``, ``recovery.position_std``, ``recovery.heading_std``). The loading settings
+    (``recovery.gated_run``, ``recovery.position_std``, ``recovery.heading_std``); where a candidate has
+    ``range_offset`` or ``range_bearing_sq``, the range correction per filter (``range_max_bearing`` 0.6
+    where absent). The loading settings
     (:data:`LOADING`) must be the same for all, and ``init_noise_scale`` all 1 or none
     (:func:`score_candidates` groups them so).
 
@@ -153,6 +155,10 @@ def batch_filter(candidates: Sequence[dict[str, Any]]) -> tuple[EKFSLAM, dict[st
     ]
     init = [float(c.get("init_noise_scale", 1.0)) for c in candidates]
     kw = {"control_scale": scale, "heading_bias": bias, "init_noise_scale": init}
+    if any(c.get("range_offset", 0.0) or c.get("range_bearing_sq", 0.0) for c in candidates):
+        kw["range_correction"] = torch.stack(  # per filter: each range / (1 + a + b min(|beta|, max)^2)
+            (col("range_offset", 0.0), col("range_bearing_sq", 0.0), col("range_max_bearing", 0.6)), -1
+        )
     if any(c.get("recovery") for c in candidates):  # the lost-lock rule where a candidate has it on
         kw["recovery"] = [
             Recovery(c["recovery.gated_run"], c["recovery.position_std"], c["recovery.heading_std"])
