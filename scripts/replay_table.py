@@ -1,11 +1,13 @@
 """The per-log table of docs/replay.md ("Per log: dead reckoning, the EKF and the smoother") from replay runs.
 
     .venv/bin/python scripts/replay_table.py logs/replay_table_run9/*_Robot*
+    .venv/bin/python scripts/replay_table.py --nested logs/replay_lolo/nested2/results.json   # held out
 
 Each argument is a ``train/replay.py`` run directory; its ``metrics.json`` is read as written. A run with
 ``estimator=gtsam`` fills every column (the EKF's under ``ekf``, the smoother's at the top level); a run
 with the EKF alone leaves the smoother's columns empty. Rows in the order given, then the medians of the
-pose and landmark RMSE.
+pose and landmark RMSE. With ``--nested``, the nested leave-one-log-out's held-out tables from its
+``results.json`` (``train/replay_lolo.py protocol=nested``; ``torchslam.replay_nested.nested_tables``).
 """
 
 from __future__ import annotations
@@ -64,8 +66,21 @@ def table(runs: list[Path]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("runs", type=Path, nargs="+", help="train/replay.py run directories")
+    ap.add_argument("runs", type=Path, nargs="*", help="train/replay.py run directories")
+    ap.add_argument("--nested", type=Path, help="a results.json of train/replay_lolo.py protocol=nested")
     a = ap.parse_args()
+    if a.nested is not None:
+        from torchslam.replay_nested import nested_tables
+
+        if not a.nested.is_file():
+            raise SystemExit(f"error: --nested: no such file {a.nested}")
+        res = json.loads(a.nested.read_text())
+        print(nested_tables(res, [f"{Path(r['path']).name} {r['robot']}" for r in res["logs"]]))
+        if not a.runs:
+            return
+        print()
+    if not a.runs:
+        raise SystemExit("error: runs: give train/replay.py run directories or --nested results.json")
     missing = [str(r) for r in a.runs if not (r / "metrics.json").is_file()]
     if missing:
         raise SystemExit(f"error: runs: no metrics.json in {missing[0]}")

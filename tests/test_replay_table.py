@@ -46,3 +46,28 @@ def test_replay_table(tmp_path: Path) -> None:
     assert (
         bad.returncode == 1 and bad.stderr.strip() == f"error: runs: no metrics.json in {tmp_path / 'none'}"
     )
+
+
+def test_replay_table_nested(tmp_path: Path) -> None:
+    """--nested: the held-out table of a nested leave-one-log-out's results.json."""
+    held = {"pose_rmse_m": 0.25, "landmark_rmse_m": 0.2, "landmark_rmse_aligned_m": 0.05, "pose_nees_mean": 3.1,
+            "dead_reckoning_pose_rmse_m": 1.0, "recovery_triggers": 2, "measurements_gated": 30}  # fmt: skip
+    fold = {"structure_name": "full/invariant/logged/bias/recovery", "values": 0, "train_objective": 0.3,
+            "best_by_structure": {"full/invariant/logged/bias/recovery": 0.3}, "fit": {}}  # fmt: skip
+    res = {
+        "logs": [{"path": "/d/dataset6", "robot": "Robot1"}, {"path": "/d/dataset7", "robot": "Robot3"}],
+        "value_sets": [{k: 0.1 for k in ("motion.sigma_trans", "motion.sigma_theta", "motion.floor_trans",
+                                          "motion.floor_theta", "sensor.sigma_range", "sensor.sigma_bearing")}],
+        "folds": [{**fold, "held_out": 0, "held_out_metrics": held},
+                  {**fold, "held_out": 1, "held_out_metrics": {**held, "pose_rmse_m": 0.35}},
+                  {**fold, "held_out": None, "held_out_metrics": None}],
+    }  # fmt: skip
+    (tmp_path / "results.json").write_text(json.dumps(res))
+    script = str(REPO / "scripts" / "replay_table.py")
+    proc = subprocess.run([sys.executable, script, "--nested", str(tmp_path / "results.json")],
+                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "| dataset6 Robot1 | 0.250 | 0.200 | 0.050 | 3.1 | 1.000 | 0.25 | 2 | 30 |" in proc.stdout
+    assert "pose RMSE median 0.300 m, worst 0.350 m" in proc.stdout
+    bad = subprocess.run([sys.executable, script], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1 and bad.stderr.startswith("error: runs:")
