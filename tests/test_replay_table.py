@@ -53,11 +53,17 @@ def test_replay_table_nested(tmp_path: Path) -> None:
     held = {"pose_rmse_m": 0.25, "landmark_rmse_m": 0.2, "landmark_rmse_aligned_m": 0.05, "pose_nees_mean": 3.1,
             "dead_reckoning_pose_rmse_m": 1.0, "recovery_triggers": 2, "measurements_gated": 30}  # fmt: skip
     fold = {"structure_name": "full/invariant/logged/bias/recovery", "values": 0, "train_objective": 0.3,
-            "best_by_structure": {"full/invariant/logged/bias/recovery": 0.3}, "fit": {}}  # fmt: skip
+            "best_by_structure": {"full/invariant/logged/bias/recovery": 0.3},
+            "structure": {"execution": "full", "error": "invariant", "ranges": "logged", "states": "bias",
+                          "recovery": True},
+            "fit": {"odometry": {"odometry_delay": 0.2, "odometry_scale": [1.04123, 0.95],
+                                 "odometry_turn_slowdown": 0.09, "odometry_drift": -0.04},
+                    "range_model": {"range_offset": 0.03, "range_bearing_sq": -0.4}}}  # fmt: skip
     res = {
         "logs": [{"path": "/d/dataset6", "robot": "Robot1"}, {"path": "/d/dataset7", "robot": "Robot3"}],
-        "value_sets": [{k: 0.1 for k in ("motion.sigma_trans", "motion.sigma_theta", "motion.floor_trans",
-                                          "motion.floor_theta", "sensor.sigma_range", "sensor.sigma_bearing")}],
+        "value_sets": [{**{k: 0.1 for k in ("motion.sigma_trans", "motion.sigma_theta", "motion.floor_trans",
+                                             "motion.floor_theta", "sensor.sigma_range", "sensor.sigma_bearing")},
+                        "gate_prob": 0.999, "init_noise_scale": 2.2}],
         "folds": [{**fold, "held_out": 0, "held_out_metrics": held},
                   {**fold, "held_out": 1, "held_out_metrics": {**held, "pose_rmse_m": 0.35}},
                   {**fold, "held_out": None, "held_out_metrics": None}],
@@ -69,5 +75,10 @@ def test_replay_table_nested(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "| dataset6 Robot1 | 0.250 | 0.200 | 0.050 | 3.1 | 1.000 | 0.25 | 2 | 30 |" in proc.stdout
     assert "pose RMSE median 0.300 m, worst 0.350 m" in proc.stdout
+    assert "dataset.odometry_scale=[1.04,0.95]" in proc.stdout and "dataset.range_offset=0 " in proc.stdout
+    assert (
+        "dataset.recovery.gated_run=10" in proc.stdout
+        and "dataset.heading_bias.turn_scale_std=null" in proc.stdout
+    )
     bad = subprocess.run([sys.executable, script], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1 and bad.stderr.startswith("error: runs:")

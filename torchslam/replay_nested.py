@@ -46,6 +46,7 @@ __all__ = [
     "load_kwargs",
     "nested_leave_one_log_out",
     "nested_tables",
+    "replay_overrides",
 ]
 
 EXECUTION = {"none": 0, "delay": 1, "full": 4}  # level -> complexity (parts of the execution model on)
@@ -337,6 +338,55 @@ def nested_leave_one_log_out(
     }
 
 
+def _sig(v: float, digits: int = 3) -> float:
+    return float(f"{v:.{digits}g}")
+
+
+def replay_overrides(
+    fold: dict[str, Any], value_sets: Sequence[dict[str, Any]] = VALUE_SETS
+) -> dict[str, Any]:
+    """A fold's choice as ``train/replay.py`` keys (``dataset.*`` of conf/dataset/mrclam.yaml and
+    ``gate_prob``): its structure, its value set, its fits rounded to 3 significant digits (neutral values
+    where a part is off)."""
+    s = Structure(**fold["structure"])
+    v = value_sets[fold["values"]]
+    odo = fold["fit"]["odometry"] if s.execution == "full" else {}
+    out: dict[str, Any] = {
+        "dataset.odometry_delay": _sig(odo.get("odometry_delay", 0.0)),
+        "dataset.odometry_scale": [_sig(x) for x in odo.get("odometry_scale", [1.0, 1.0])],
+        "dataset.odometry_turn_slowdown": _sig(odo.get("odometry_turn_slowdown", 0.0)),
+        "dataset.odometry_drift": _sig(odo.get("odometry_drift", 0.0)),
+    }
+    if s.execution == "delay":
+        out["dataset.odometry_delay"] = _sig(fold["fit"]["odometry"]["odometry_delay"])
+    rng = fold["fit"]["range_model"] if s.ranges == "corrected" else {}
+    out["dataset.range_offset"] = _sig(rng.get("range_offset", 0.0))
+    out["dataset.range_bearing_sq"] = _sig(rng.get("range_bearing_sq", 0.0))
+    out["dataset.error"] = s.error
+    for k in NOISE_KEYS:
+        out[f"dataset.{k}"] = _sig(v[k])
+    out["dataset.init_noise_scale"] = v["init_noise_scale"]
+    out["gate_prob"] = v["gate_prob"]
+    on = s.states != "off"
+    out["dataset.heading_bias.initial_std"] = BIAS["heading_bias.initial_std"] if on else None
+    out["dataset.heading_bias.walk"] = BIAS["heading_bias.walk"] if on else 0.0
+    turn = s.states == "bias+turn"
+    out["dataset.heading_bias.turn_scale_std"] = TURN_SCALE["heading_bias.turn_scale_std"] if turn else None
+    out["dataset.heading_bias.turn_scale_walk"] = TURN_SCALE["heading_bias.turn_scale_walk"] if turn else 0.0
+    out["dataset.recovery.gated_run"] = RECOVERY["recovery.gated_run"] if s.recovery else None
+    out["dataset.recovery.position_std"] = RECOVERY["recovery.position_std"]
+    out["dataset.recovery.heading_std"] = RECOVERY["recovery.heading_std"]
+    return out
+
+
+def _override(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, list):
+        return "[" + ",".join(f"{x:g}" for x in v) + "]"
+    return v if isinstance(v, str) else f"{v:g}"
+
+
 def _f(v: Any, digits: int = 3) -> str:
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
 
@@ -394,5 +444,12 @@ def nested_tables(res: dict[str, Any], names: Sequence[str]) -> str:
         "",
         f"The fold of all logs chooses **{last['structure_name']}** with values V{last['values']} "
         f"(objective {last['train_objective']:.3f} m); fitted on all logs: {last['fit']}.",
+    ]
+    over = replay_overrides(last, vs)
+    out += [
+        "",
+        "As `train/replay.py` overrides (the defaults of conf/dataset/mrclam.yaml and gate_prob):",
+        "",
+        "    " + " ".join(f"{k}={_override(x)}" for k, x in over.items()),
     ]
     return "\n".join(out) + "\n"

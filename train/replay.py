@@ -132,11 +132,6 @@ def main(cfg: DictConfig) -> None:
                     "smoother.heading_bias: the bias state needs smoother.optimizer=lm, got "
                     f"{c.smoother.optimizer!r} (smoother.heading_bias=false smooths without it)"
                 )
-            if bias is not None and bias.turn_scale_std is not None and c.smoother.heading_bias:
-                raise build.ConfigError(
-                    "smoother.heading_bias: the smoother has no turn-scale state, got "
-                    f"dataset.heading_bias.turn_scale_std={bias.turn_scale_std} (smoother.heading_bias=false)"
-                )
             if not gtsam_available():
                 raise build.ConfigError("estimator=gtsam: GTSAM is not installed (pip install -e '.[gtsam]')")
         data = load_log(c)
@@ -165,6 +160,9 @@ def main(cfg: DictConfig) -> None:
         seen = result.final.initialized[0].cpu().numpy()
         keep = None if c.smoother.readings == "all" else result.status.cpu().numpy() != GATED
         sm_bias = bias is not None and c.smoother.heading_bias  # the filter's bias state in the graph too
+        if sm_bias and bias.turn_scale_std is not None:  # the smoother's graph has no turn-scale state
+            log.info("smoother: the heading-rate bias state only (the graph has no turn-scale state)")
+            bias = dataclasses.replace(bias, turn_scale_std=None, turn_scale_walk=0.0)
         sm = smooth(
             data,
             MotionNoise(**dataclasses.asdict(c.dataset.motion)),
@@ -198,6 +196,7 @@ def main(cfg: DictConfig) -> None:
                 **dataclasses.asdict(c.smoother),
                 "readings_used": data.num_measurements if keep is None else int(keep.sum()),
                 "heading_bias_state": sm_bias,
+                "turn_scale_state": False,  # the filter's turn-scale state is not in the graph
                 "initial_error": sm.initial_error,
                 "final_error": sm.final_error,
                 "iterations": sm.iterations,
