@@ -415,8 +415,11 @@ def _replay_shared(root: Path, robot: str) -> dict:
     c: ReplayConfig = OmegaConf.to_object(cfg)
     log = load_log(c)
     ekf, bias, scale = build.replay_filter(c)  # what train/replay.py replays with
+    recovery = build.replay_recovery(c)
     with torch.inference_mode():
-        return replay_metrics(log, replay(log, ekf, heading_bias=bias, init_noise_scale=scale))
+        return replay_metrics(
+            log, replay(log, ekf, heading_bias=bias, init_noise_scale=scale, recovery=recovery)
+        )
 
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]

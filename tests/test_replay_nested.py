@@ -81,7 +81,7 @@ def clean_and_tampered() -> tuple[dict, dict, Logs]:
 
 def test_a_fold_never_sees_its_held_out_logs_truth(clean_and_tampered) -> None:
     clean, tampered, logs = clean_and_tampered
-    assert logs.fits == [(1, 2), (0, 2), (0, 1), (0, 1, 2)]  # fits only on the training logs
+    assert logs.fits == [(0, 1, 2), (1, 2), (0, 2), (0, 1)]  # fits only on the training logs
     a, b = clean["folds"][0], tampered["folds"][0]  # the fold holding out the tampered log
     assert a["held_out"] == b["held_out"] == 0
     assert a["fit"] == b["fit"] and a["choice"] == b["choice"] and a["objectives"] == b["objectives"]

@@ -246,6 +246,7 @@ def nested_leave_one_log_out(
     *,
     progress: Callable[[str], None] | None = None,
     groups: Sequence[tuple[str, str, tuple[str, ...]]] = GROUPS,
+    on_fold: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """The registered protocol for every fold (one log held out) and the fold "all" (trained on all).
 
@@ -255,12 +256,15 @@ def nested_leave_one_log_out(
         load: ``load(i, kwargs)`` -> log ``i`` converted with the loader keyword arguments ``kwargs``.
         progress: called with a line of text after each batched replay.
         groups: the loading groups (default :data:`GROUPS`; a test may pass fewer).
+        on_fold: called with the result so far after each fold (e.g. to save it).
+
+    The fold "all" runs first (it gives the defaults), then the folds holding out log 0, 1, ...
 
     Returns:
         ``{"candidates": [{"group", "structure", "values"}], "folds": [{"held_out", "train", "fit",
         "objectives" (N,), "choice", "structure", "values", "train_scores" {log: metrics},
         "held_out_metrics" or None, "best_by_structure" {name: objective}}]}``; the last fold is "all"
-        (``held_out`` None).
+        (``held_out`` None), whatever order they ran in.
     """
     cands = [c for c in _candidates() if GROUPS[c[0]] in groups]
     by_group: dict[int, list[int]] = {}
@@ -283,8 +287,12 @@ def nested_leave_one_log_out(
                 progress(f"log {i}, group {GROUPS[g][0]}/{GROUPS[g][1]}, {len(members)} filters")
         return memo[key]
 
-    folds = []
-    for held in [*range(num_logs), None]:
+    folds: list[dict[str, Any]] = []
+    head = {
+        "candidates": [{"group": g, "structure": asdict(s), "values": v} for g, s, v in cands],
+        "value_sets": [dict(v) for v in VALUE_SETS],
+    }
+    for held in [None, *range(num_logs)]:
         train = tuple(i for i in range(num_logs) if i != held)
         f = fit(train)
         per_log = np.full((len(cands), len(train)), math.inf)
@@ -331,11 +339,9 @@ def nested_leave_one_log_out(
         )
         if progress is not None:
             progress(f"fold held out {held}: {structure.name} values V{v}, objective {objectives[n]:.3f}")
-    return {
-        "candidates": [{"group": g, "structure": asdict(s), "values": v} for g, s, v in cands],
-        "value_sets": [dict(v) for v in VALUE_SETS],
-        "folds": folds,
-    }
+        if on_fold is not None:
+            on_fold({**head, "folds": [*folds[1:], folds[0]]})  # the fold "all" last
+    return {**head, "folds": [*folds[1:], folds[0]]}
 
 
 def _sig(v: float, digits: int = 3) -> float:

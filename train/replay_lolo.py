@@ -408,8 +408,9 @@ def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
     }
 
 
-def run_nested(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
-    """The nested protocol (torchslam.replay_nested): each fold's fits on its training logs only."""
+def run_nested(c: ReplayLoloConfig, progress=None, out_dir: Path | None = None) -> dict[str, Any]:
+    """The nested protocol (torchslam.replay_nested): each fold's fits on its training logs only; after
+    each fold the folds so far go to ``out_dir/results.partial.json``."""
     paths = [(str(Path(to_absolute_path(r.path)).resolve()), r.robot) for r in c.logs]
     if len(paths) < 2:
         raise build.ConfigError(f"logs: leave-one-log-out needs at least 2 logs, got {len(paths)}")
@@ -427,8 +428,14 @@ def run_nested(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
             **kwargs,
         )
 
-    res = nested_leave_one_log_out(len(paths), fit, load, progress=progress)
-    return {"protocol": "nested", "logs": [{"path": p, "robot": r} for p, r in paths], **res}
+    head = {"protocol": "nested", "logs": [{"path": p, "robot": r} for p, r in paths]}
+
+    def save(partial: dict[str, Any]) -> None:  # the folds so far, in case the run is stopped
+        if out_dir is not None:
+            (out_dir / "results.partial.json").write_text(json.dumps({**head, **partial}, indent=2) + "\n")
+
+    res = nested_leave_one_log_out(len(paths), fit, load, progress=progress, on_fold=save)
+    return {**head, **res}
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="replay_lolo")
@@ -441,7 +448,9 @@ def main(cfg: DictConfig) -> None:
         if c.protocol not in PROTOCOLS:
             raise build.ConfigError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {c.protocol!r}")
         if c.protocol == "nested":
-            res = run_nested(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))
+            res = run_nested(
+                c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg), out_dir=out_dir
+            )
             res["wall_time_s"] = time.perf_counter() - t0
             (out_dir / "results.json").write_text(json.dumps(res, indent=2) + "\n")
             md = nested_tables(res, [log_name(r["path"], r["robot"]) for r in res["logs"]])
