@@ -244,7 +244,7 @@ def test_train_replay_npz_end_to_end(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["recovery_triggers"] == 0 and m["recovery"]["gated_run"] == 10
-    assert "lost_lock_recoveries=0" in proc.stdout and "WARNING" not in proc.stdout, proc.stdout
+    assert "lost_lock=0, recoveries=0" in proc.stdout and "WARNING" not in proc.stdout, proc.stdout
     for key in (
         "pose_rmse_m",
         "landmark_rmse_m",

@@ -61,10 +61,10 @@ def test_wrong_odometry_loses_lock_and_the_rule_brings_it_back(seed: int) -> Non
     log = blind_log(seed, turn_error=0.002)
     lost, lost_err = run(log, None)
     # without the rule the gate keeps the filter lost: most readings after the gap rejected, metres off
-    assert lost["recovery_triggers"] == 0
+    assert lost["recovery_triggers"] == 0 and lost["lost_lock_detections"] >= 1  # detected, not recovered
     assert lost["measurements_gated"] > 500 and lost_err[-100:].max() > 1.0, lost
     back, err = run(log, Recovery())
-    assert back["recovery_triggers"] >= 1, back
+    assert back["recovery_triggers"] >= 1 and back["lost_lock_detections"] == back["recovery_triggers"], back
     assert any(k >= 300 for k in back["recovery_steps"])  # it fired after the gap
     assert back["measurements_gated"] < 0.2 * lost["measurements_gated"]
     assert err[-100:].max() < BACK, err[-100:].max()
@@ -78,6 +78,7 @@ def test_a_consistent_log_never_triggers_it(seed: int) -> None:
     plain, _ = run(log, None)
     with_rule, _ = run(log, Recovery())
     assert with_rule["recovery_triggers"] == 0 and with_rule["recovery_steps"] == []
+    assert plain["lost_lock_detections"] == with_rule["lost_lock_detections"] == 0
     assert with_rule["pose_rmse_m"] == plain["pose_rmse_m"]  # the rule changed nothing
 
 
@@ -113,11 +114,12 @@ def test_summary_line_counts_the_triggers_and_warns_below_dead_reckoning() -> No
 
     m = dict(steps=10, measurements=5, landmarks_seen=2, landmarks_total=3, wall_time_s=1.0,
              pose_rmse_m=1.2, landmark_rmse_m=0.2, dead_reckoning_pose_rmse_m=1.1,
-             measurements_gated=378, recovery_triggers=4)  # fmt: skip
+             measurements_gated=378, lost_lock_detections=6, recovery_triggers=4)  # fmt: skip
     line = summary_line(m, "out")
-    assert "gated=378, lost_lock_recoveries=4" in line
+    assert "gated=378, lost_lock=6, recoveries=4" in line
+    assert "WARNING: the filter lost lock 2 times without recovery" in line
     assert "WARNING: pose RMSE 1.200 m is worse than dead reckoning's 1.100 m" in line
-    assert "WARNING" not in summary_line({**m, "pose_rmse_m": 0.3}, "out")
+    assert "WARNING" not in summary_line({**m, "pose_rmse_m": 0.3, "lost_lock_detections": 4}, "out")
     # no truth: no warning, the counts still there
-    bare = {k: v for k, v in m.items() if not k.endswith("_m")}
+    bare = {k: v for k, v in m.items() if not k.endswith("_m") and k != "lost_lock_detections"}
     assert "no ground truth" in summary_line(bare, "out") and "WARNING" not in summary_line(bare, "out")

@@ -53,7 +53,9 @@ resets the count), and then **inflates the pose covariance**::
 the cross-covariances and the map are kept), after the round that completed the run. The count restarts,
 so while readings keep failing the gate the inflation is applied again every ``gated_run`` gated
 readings, until readings pass the gate again and pull the pose back (re-acquisition through the map the
-filter kept). Every trigger is counted (:attr:`ReplayResult.recoveries`). It needs the gate; without one
+filter kept). Every trigger is counted (:attr:`ReplayResult.recoveries`). Without the rule, lost lock is
+still **detected** (``lost_lock_run`` gated readings in a row, 10 by default) and counted
+(:attr:`ReplayResult.lost_lock`), the estimate left as it is. It needs the gate; without one
 nothing is ever rejected and nothing triggers. A filter without the bias in
 a batch where others have it carries the slot with zero prior and zero walk: its bias stays exactly 0 with
 zero variance and zero cross-covariances, and its heading is left as it is where ``b = 0`` (not wrapped
@@ -95,6 +97,7 @@ __all__ = [
     "FUSED",
     "GATED",
     "INITIALIZED",
+    "LOST_LOCK_RUN",
     "HeadingBias",
     "Recovery",
     "ReplayResult",
@@ -108,6 +111,7 @@ __all__ = [
 FUSED = 0  # fused into an initialised landmark
 INITIALIZED = 1  # initialised the landmark (first sighting)
 GATED = 2  # rejected by the chi-square innovation gate
+LOST_LOCK_RUN = 10  # gated readings in a row, none fused between, that count as lost lock (detection)
 
 
 @dataclass(frozen=True)
@@ -189,6 +193,8 @@ class ReplayResult:
             mean and std after each step; ``None`` without it.
         recoveries: ``(T + 1,)`` int64, the lost-lock triggers of the ``recovery`` rule at each step (all
             zero without it).
+        lost_lock: ``(T + 1,)`` int64, the lost-lock detections at each step, with or without the rule
+            (``lost_lock_run`` gated readings in a row; with the rule, its ``gated_run``).
     """
 
     poses: Tensor
@@ -201,6 +207,7 @@ class ReplayResult:
     heading_bias: Tensor | None = None
     recoveries: Tensor | None = None
     turn_scale: Tensor | None = None
+    lost_lock: Tensor | None = None
 
     @property
     def pose_cov_trace(self) -> Tensor:
@@ -243,6 +250,7 @@ def replay(
     heading_bias: HeadingBias | None = None,
     init_noise_scale: float = 1.0,
     recovery: Recovery | None = None,
+    lost_lock_run: int | None = LOST_LOCK_RUN,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> ReplayResult:
@@ -254,6 +262,8 @@ def replay(
         heading_bias: optional heading-rate bias state (module docstring; needs ``log.step_times``).
         init_noise_scale: factor on the reading noise std of a landmark's initialising reading (> 0).
         recovery: optional lost-lock rule (module docstring; needs the filter's gate).
+        lost_lock_run: gated readings in a row that count as lost lock without the rule (``None``: no
+            detection); the detections are in :attr:`ReplayResult.lost_lock` either way.
         dtype: computation dtype (float64 recommended for long logs).
         device: computation device.
 
@@ -267,6 +277,7 @@ def replay(
         heading_bias=heading_bias,
         init_noise_scale=init_noise_scale,
         recovery=recovery,
+        lost_lock_run=lost_lock_run,
         dtype=dtype,
         device=device,
     )[0]
@@ -342,6 +353,7 @@ def replay_batch(
     init_noise_scale: float | Sequence[float] = 1.0,
     recovery: Recovery | Sequence[Recovery | None] | None = None,
     range_correction: Tensor | None = None,
+    lost_lock_run: int | None = LOST_LOCK_RUN,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> list[ReplayResult]:
@@ -370,6 +382,7 @@ def replay_batch(
             range divided by ``1 + a + b min(|beta|, beta_max)^2`` (the camera's range distortion of
             :func:`torchslam.datasets.mrclam.corrected_ranges`, applied per filter; ``(0, 0, 1)``: the
             logged ranges).
+        lost_lock_run: the lost-lock detection of the filters without the rule (see :func:`replay`).
         dtype: computation dtype; device: computation device.
 
     Returns:
@@ -441,17 +454,22 @@ def replay_batch(
     positions = torch.arange(Ls, device=device) < L if aug else None
     nis = torch.full((M, B), math.nan, **kw)
     status = torch.full((M, B), -1, dtype=torch.int64, device=device)
+    detect = lost_lock_run is not None or any(r is not None for r in recs)
     rec_on = any(r is not None for r in recs)
-    if rec_on:  # per filter: the run length that triggers (inf: off) and the pose variance it adds
-        rec_run = torch.tensor([math.inf if r is None else float(r.gated_run) for r in recs], **kw)
+    if detect:  # per filter: the run of gated readings that declares lost lock (inf: never)
+        off = math.inf if lost_lock_run is None else float(lost_lock_run)
+        rec_run = torch.tensor([off if r is None else float(r.gated_run) for r in recs], **kw)
+        rec_mask = torch.tensor([r is not None for r in recs], device=device)
+        run = torch.zeros(B, **kw)
+    if rec_on:  # per filter: the pose variance the recovery adds
         rec_add = torch.diag_embed(
             torch.tensor(
                 [[0.0] * 3 if r is None else [r.position_std**2] * 2 + [r.heading_std**2] for r in recs],
                 **kw,
             )
         )  # (B, 3, 3)
-        run = torch.zeros(B, **kw)
     triggers = torch.zeros(T + 1, B, dtype=torch.int64, device=device)
+    lost = torch.zeros(T + 1, B, dtype=torch.int64, device=device)
     if range_correction is not None:
         rc = torch.as_tensor(range_correction, **kw).reshape(B, 3)
         rc_a, rc_b, rc_max = (rc[:, j, None] for j in range(3))  # (B, 1) each
@@ -490,17 +508,20 @@ def replay_batch(
             ).mT  # (readings, B)
             status[idx] = code
             nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[:, sl].mT)
-            if rec_on:  # lost lock: gated_run gated readings in a row, none fused between
+            if detect:  # lost lock: a run of gated readings, none fused between
                 fused_any = (code == FUSED).any(0)
                 run = torch.where(fused_any, 0.0, run + (code == GATED).sum(0))
                 fire = run >= rec_run
                 if bool(fire.any()):
-                    mean, cov, init = belief
-                    cov = cov.clone()
-                    cov[:, :POSE_DIM, :POSE_DIM] += fire[:, None, None] * rec_add
-                    belief = Belief(mean, cov, init)
+                    lost[k] += fire
                     run = torch.where(fire, 0.0, run)
-                    triggers[k] += fire
+                    fire = fire & rec_mask
+                    if bool(fire.any()):  # the recovery rule, where a filter has it
+                        mean, cov, init = belief
+                        cov = cov.clone()
+                        cov[:, :POSE_DIM, :POSE_DIM] += fire[:, None, None] * rec_add
+                        belief = Belief(mean, cov, init)
+                        triggers[k] += fire
         # 3. record the posterior pose
         # (copies: a view would keep each step's whole (B, d, d) covariance alive)
         poses.append(belief.mean[:, :POSE_DIM].clone())
@@ -527,6 +548,7 @@ def replay_batch(
             landmark_ids=log.landmark_ids.copy(),
             heading_bias=None if bias_t is None or hbs[b] is None else bias_t[b],
             recoveries=triggers[:, b],
+            lost_lock=lost[:, b],
             turn_scale=None
             if turn_t is None or hbs[b] is None or hbs[b].turn_scale_std is None
             else turn_t[b],
@@ -584,6 +606,9 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
     rec_steps = [] if rec is None else torch.nonzero(rec)[:, 0].tolist()
     out["recovery_triggers"] = 0 if rec is None else int(rec.sum())
     out["recovery_steps"] = rec_steps[:50]  # the first 50 steps at which the lost-lock rule fired
+    lost = result.lost_lock
+    out["lost_lock_detections"] = 0 if lost is None else int(lost.sum())
+    out["lost_lock_steps"] = [] if lost is None else torch.nonzero(lost)[:, 0].tolist()[:50]
     out.update(
         trajectory_metrics(
             log,

@@ -55,7 +55,7 @@ SMOOTHER_READINGS = ("kept", "all")  # smoother.readings: those the filter did n
 # the EKF's headline metrics, kept under "ekf" in metrics.json when the smoother is the estimator
 EKF_KEYS = ("pose_rmse_m", "landmark_rmse_m", "heading_rmse_rad", "pose_nees_mean", "mean_nis",
             "pose_max_error_m", "landmarks_seen", "measurements_gated", "map_rotation_rad",
-            "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m", "recovery_triggers",
+            "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m", "recovery_triggers", "lost_lock_detections",
             "worse_than_dead_reckoning")  # fmt: skip
 # smoother.optimizer=isam2: the pose errors of its online (causal) estimate, kept under "online"
 ONLINE_KEYS = ("pose_rmse_m", "heading_rmse_rad", "pose_max_error_m", "pose_rmse_time_weighted_m")
@@ -250,7 +250,8 @@ def main(cfg: DictConfig) -> None:
         "dead_reckoning": result.dead_reckoning.cpu().numpy(),
         "nis": result.nis.cpu().numpy(),
         "status": result.status.cpu().numpy(),
-        "recoveries": result.recoveries.cpu().numpy(),  # (T + 1,) lost-lock triggers per step
+        "recoveries": result.recoveries.cpu().numpy(),  # (T + 1,) lost-lock recoveries per step
+        "lost_lock": result.lost_lock.cpu().numpy(),  # (T + 1,) lost-lock detections per step
     }
     if result.heading_bias is not None:
         arrays["heading_bias"] = result.heading_bias.cpu().numpy()  # (T + 1, 2) mean, std [rad/s]
@@ -301,8 +302,15 @@ def summary_line(metrics: dict, out_dir: Path) -> str:
         f"replayed {metrics['steps']} steps, {metrics['measurements']} readings, "
         f"{metrics['landmarks_seen']}/{metrics['landmarks_total']} landmarks seen in "
         f"{metrics['wall_time_s']:.1f} s: {errors or 'no ground truth'}; "
-        f"gated={ekf.get('measurements_gated', 0)}, lost_lock_recoveries={ekf.get('recovery_triggers', 0)}"
+        f"gated={ekf.get('measurements_gated', 0)}, lost_lock={ekf.get('lost_lock_detections', 0)}, "
+        f"recoveries={ekf.get('recovery_triggers', 0)}"
     )
+    unrecovered = ekf.get("lost_lock_detections", 0) - ekf.get("recovery_triggers", 0)
+    if unrecovered > 0:
+        line += (
+            f"; WARNING: the filter lost lock {unrecovered} times without recovery "
+            "(dataset.recovery.gated_run=10 turns the recovery on)"
+        )
     pose, dead = metrics.get("pose_rmse_m"), metrics.get("dead_reckoning_pose_rmse_m")
     if pose is not None and dead is not None and pose > dead:
         line += f"; WARNING: pose RMSE {pose:.3f} m is worse than dead reckoning's {dead:.3f} m"
