@@ -73,7 +73,7 @@ def test_replay_table_nested(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, script, "--nested", str(tmp_path / "results.json")],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    assert "| dataset6 Robot1 | 0.250 | 0.200 | 0.050 | 3.1 | 1.000 | 0.25 | 2 | 30 |" in proc.stdout
+    assert "| dataset6 Robot1 | 0.250 | 0.200 | 0.050 | 3.1 | 1.000 | 0.25 | - | 2 | 30 |" in proc.stdout
     assert "pose RMSE median 0.300 m, worst 0.350 m" in proc.stdout
     assert "dataset.odometry_scale=[1.04,0.95]" in proc.stdout and "dataset.range_offset=0 " in proc.stdout
     assert (

@@ -186,6 +186,7 @@ SCORE_KEYS = (
     "pose_nees_mean",
     "dead_reckoning_pose_rmse_m",
     "recovery_triggers",
+    "lost_lock_detections",
     "measurements_gated",
     "landmark_rmse_aligned_m",
     "heading_rmse_rad",
@@ -404,8 +405,8 @@ def nested_tables(res: dict[str, Any], names: Sequence[str]) -> str:
         "Nested leave-one-log-out (structure and values chosen on the other logs, scored on the held-out one):",
         "",
         "| held-out log | pose RMSE [m] | landmark RMSE [m] | landmark aligned [m] | pose NEES | dead reckoning [m] "
-        "| pose / dead reckoning | lost-lock triggers | gated | structure chosen | values | objective on the training logs [m] |",
-        "| --- |" + " --- |" * 11,
+        "| pose / dead reckoning | lost lock | recoveries | gated | structure chosen | values | objective on the training logs [m] |",
+        "| --- |" + " --- |" * 12,
     ]
     held = [f for f in res["folds"] if f["held_out"] is not None]
     for f in held:
@@ -414,7 +415,8 @@ def nested_tables(res: dict[str, Any], names: Sequence[str]) -> str:
         out.append(
             f"| {names[f['held_out']]} | {_f(m['pose_rmse_m'])} | {_f(m['landmark_rmse_m'])} | "
             f"{_f(m.get('landmark_rmse_aligned_m'))} | {_f(m['pose_nees_mean'], 1)} | "
-            f"{_f(m['dead_reckoning_pose_rmse_m'])} | {_f(ratio, 2)} | {m['recovery_triggers']} | "
+            f"{_f(m['dead_reckoning_pose_rmse_m'])} | {_f(ratio, 2)} | {m.get('lost_lock_detections', '-')} | "
+            f"{m['recovery_triggers']} | "
             f"{m['measurements_gated']} | {f['structure_name']} | V{f['values']} | {f['train_objective']:.3f} |"
         )
     if held:
