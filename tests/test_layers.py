@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc", "alignment"),  # alignment: rigid fits of estimated maps
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
     ("ekf", "controller", "map_metrics"),
-    ("rollout", "mdp", "replay", "replay_tuning", "smoother"),  # smoother: the replay's GTSAM reference
+    ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "smoother"),  # smoother: GTSAM reference
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "actor_rollouts", "psdp", "bounds", "calibration"),
     ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator
