@@ -29,14 +29,34 @@ Two options of the replay, both off by default (exploratory; searched by docs/re
       Sigma' = A Sigma A^T + walk^2 dt_k e_b e_b^T,   A = I + dt_k e_theta e_b^T
 
   exact, since the translate-then-rotate model's ``x, y`` do not depend on the new heading. The prior is
-  ``b ~ N(0, initial_std^2)``, uncorrelated with everything.
+  ``b ~ N(0, initial_std^2)``, uncorrelated with everything. With ``turn_scale_std``, the slot's second
+  entry is a second odometry parameter estimated online, the relative error ``e`` of the logged turn:
+  ``theta' = theta + dt_k b + d_theta_k e``, ``e' = e + N(0, turn_scale_walk^2 dt_k)``, so
+  ``A = I + e_theta (dt_k e_b + d_theta_k e_e)^T`` (exact likewise; ``d_theta_k`` the control's turn).
 * ``init_noise_scale`` ``s``: a landmark's first reading is taken with its noise std times ``s`` when it
   initialises the landmark (``Smm = Gx Sxx Gx^T + s^2 Gz R Gz^T``), so the filter trusts a one-reading
   landmark less; later readings are fused with the plain ``R``. With ``s != 1`` each round initialises
   its new landmarks first, then fuses the others (``s = 1``: one update per round, in slot order).
 
 :func:`replay_batch` takes either option per filter (a :class:`HeadingBias` or ``None`` each, a scale each),
-so that a batch of candidates can differ in them (``torchslam.replay_tuning``). A filter without the bias in
+so that a batch of candidates can differ in them (``torchslam.replay_tuning``).
+
+Losing lock, and the recovery rule (``recovery``, a :class:`Recovery`; off by default). A filter whose
+pose has drifted away while its covariance stayed small rejects every reading at the gate, and the gate
+keeps it lost: nothing can pull it back. The replay declares **lost lock** when ``gated_run`` readings of
+initialised landmarks in a row are gated with none fused between them (a round that fuses any reading
+resets the count), and then **inflates the pose covariance**::
+
+    Sxx' = Sxx + diag(position_std^2, position_std^2, heading_std^2)
+
+(a positive semi-definite addition to the pose block: the joint covariance stays positive semi-definite,
+the cross-covariances and the map are kept), after the round that completed the run. The count restarts,
+so while readings keep failing the gate the inflation is applied again every ``gated_run`` gated
+readings, until readings pass the gate again and pull the pose back (re-acquisition through the map the
+filter kept). Every trigger is counted (:attr:`ReplayResult.recoveries`). Without the rule, lost lock is
+still **detected** (``lost_lock_run`` gated readings in a row, 10 by default) and counted
+(:attr:`ReplayResult.lost_lock`), the estimate left as it is. It needs the gate; without one
+nothing is ever rejected and nothing triggers. A filter without the bias in
 a batch where others have it carries the slot with zero prior and zero walk: its bias stays exactly 0 with
 zero variance and zero cross-covariances, and its heading is left as it is where ``b = 0`` (not wrapped
 again), so it computes what the replay without the option computes (``tests/test_replay_tuning.py``: to the
@@ -77,7 +97,9 @@ __all__ = [
     "FUSED",
     "GATED",
     "INITIALIZED",
+    "LOST_LOCK_RUN",
     "HeadingBias",
+    "Recovery",
     "ReplayResult",
     "replay",
     "replay_batch",
@@ -89,6 +111,7 @@ __all__ = [
 FUSED = 0  # fused into an initialised landmark
 INITIALIZED = 1  # initialised the landmark (first sighting)
 GATED = 2  # rejected by the chi-square innovation gate
+LOST_LOCK_RUN = 10  # gated readings in a row, none fused between, that count as lost lock (detection)
 
 
 @dataclass(frozen=True)
@@ -98,10 +121,15 @@ class HeadingBias:
     Attributes:
         initial_std: prior std of the bias [rad/s], > 0.
         walk: random-walk std of the bias [rad/s per sqrt(s)], >= 0 (0: a constant bias).
+        turn_scale_std: with a value, a second odometry state: the relative error ``e`` of the turn the
+            odometry reports (``theta += e d_theta``), prior ``N(0, turn_scale_std^2)``; ``None``: off.
+        turn_scale_walk: its random-walk std [1 per sqrt(s)], >= 0.
     """
 
     initial_std: float
     walk: float = 0.0
+    turn_scale_std: float | None = None
+    turn_scale_walk: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.initial_std) and self.initial_std > 0):
@@ -110,6 +138,40 @@ class HeadingBias:
             )
         if not (math.isfinite(self.walk) and self.walk >= 0):
             raise ValueError(f"heading_bias.walk: must be finite and >= 0 [rad/s/sqrt(s)], got {self.walk}")
+        ts = self.turn_scale_std
+        if ts is not None and not (math.isfinite(ts) and ts > 0):
+            raise ValueError(f"heading_bias.turn_scale_std: must be finite and > 0 or null, got {ts}")
+        if not (math.isfinite(self.turn_scale_walk) and self.turn_scale_walk >= 0):
+            raise ValueError(
+                f"heading_bias.turn_scale_walk: must be finite and >= 0 [1/sqrt(s)], got {self.turn_scale_walk}"
+            )
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """The lost-lock rule of the replay (module docstring, "Losing lock").
+
+    Attributes:
+        gated_run: gated readings of initialised landmarks in a row, none fused between, that declare lost
+            lock; an integer >= 1.
+        position_std: std added to the pose's x and y per trigger [m], >= 0.
+        heading_std: std added to the heading per trigger [rad], >= 0 (not both zero).
+    """
+
+    gated_run: int = 10
+    position_std: float = 0.5
+    heading_std: float = 0.2
+
+    def __post_init__(self) -> None:
+        g = self.gated_run
+        if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 1:
+            raise ValueError(f"recovery.gated_run: must be an integer >= 1 (readings), got {g!r}")
+        for name in ("position_std", "heading_std"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"recovery.{name}: must be finite and >= 0, got {v!r}")
+        if self.position_std == 0 and self.heading_std == 0:
+            raise ValueError("recovery.position_std: position_std and heading_std cannot both be 0, got 0")
 
 
 @dataclass(frozen=True)
@@ -127,6 +189,12 @@ class ReplayResult:
         landmark_ids: ``(L,)`` the log's landmark ids.
         heading_bias: with the ``heading_bias`` option, ``(T + 1, 2)`` the posterior bias mean and std
             [rad/s] after each step (``final`` holds the landmarks only); ``None`` without it.
+        turn_scale: with ``heading_bias.turn_scale_std``, ``(T + 1, 2)`` the turn-scale error's posterior
+            mean and std after each step; ``None`` without it.
+        recoveries: ``(T + 1,)`` int64, the lost-lock triggers of the ``recovery`` rule at each step (all
+            zero without it).
+        lost_lock: ``(T + 1,)`` int64, the lost-lock detections at each step, with or without the rule
+            (``lost_lock_run`` gated readings in a row; with the rule, its ``gated_run``).
     """
 
     poses: Tensor
@@ -137,6 +205,9 @@ class ReplayResult:
     status: Tensor
     landmark_ids: np.ndarray
     heading_bias: Tensor | None = None
+    recoveries: Tensor | None = None
+    turn_scale: Tensor | None = None
+    lost_lock: Tensor | None = None
 
     @property
     def pose_cov_trace(self) -> Tensor:
@@ -178,6 +249,8 @@ def replay(
     *,
     heading_bias: HeadingBias | None = None,
     init_noise_scale: float = 1.0,
+    recovery: Recovery | None = None,
+    lost_lock_run: int | None = LOST_LOCK_RUN,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> ReplayResult:
@@ -188,6 +261,9 @@ def replay(
         ekf: the filter (its motion and sensor noise are the replay's noise model; gating is its option).
         heading_bias: optional heading-rate bias state (module docstring; needs ``log.step_times``).
         init_noise_scale: factor on the reading noise std of a landmark's initialising reading (> 0).
+        recovery: optional lost-lock rule (module docstring; needs the filter's gate).
+        lost_lock_run: gated readings in a row that count as lost lock without the rule (``None``: no
+            detection); the detections are in :attr:`ReplayResult.lost_lock` either way.
         dtype: computation dtype (float64 recommended for long logs).
         device: computation device.
 
@@ -195,7 +271,15 @@ def replay(
         :class:`ReplayResult`.
     """
     return replay_batch(
-        log, ekf, 1, heading_bias=heading_bias, init_noise_scale=init_noise_scale, dtype=dtype, device=device
+        log,
+        ekf,
+        1,
+        heading_bias=heading_bias,
+        init_noise_scale=init_noise_scale,
+        recovery=recovery,
+        lost_lock_run=lost_lock_run,
+        dtype=dtype,
+        device=device,
     )[0]
 
 
@@ -224,18 +308,37 @@ def _init_filter(ekf: EKFSLAM, scale: float | Tensor) -> EKFSLAM:
     return init
 
 
-def _bias_predict(belief: Belief, i: int, dt: float, walk: float | Tensor) -> Belief:
+def _bias_predict(
+    belief: Belief,
+    i: int,
+    dt: float,
+    walk: float | Tensor,
+    d_theta: Tensor | None = None,
+    turn_walk: float | Tensor = 0.0,
+) -> Belief:
     """The heading-bias part of the prediction (module docstring): ``theta += dt b`` with ``b`` at state
     index ``i`` (the heading untouched where ``b = 0``), ``Sigma = A Sigma A^T + walk^2 dt e_b e_b^T``,
-    ``A = I + dt e_theta e_b^T``; ``walk`` a float or ``(B,)``, one per filter."""
+    ``A = I + dt e_theta e_b^T``; ``walk`` a float or ``(B,)``, one per filter. With ``d_theta (B,)`` (the
+    controls' turns), also the turn-scale error ``e`` at index ``i + 1``: ``theta += d_theta e``,
+    ``A = I + e_theta (dt e_b + d_theta e_e)^T``, ``turn_walk^2 dt`` added to its variance."""
     mean, cov, init = belief
     mean, cov = mean.clone(), cov.clone()
     b = mean[:, i]
-    mean[:, 2] = torch.where(b == 0, mean[:, 2], wrap_angle(mean[:, 2] + dt * b))
-    r = dt * cov[:, i]  # (B, d): A adds dt * (row i) to row 2, and the same to column 2
-    cov[:, 2, :] += r
-    cov[:, :, 2] += r
-    cov[:, 2, 2] += dt * r[:, i]
+    if d_theta is None:
+        mean[:, 2] = torch.where(b == 0, mean[:, 2], wrap_angle(mean[:, 2] + dt * b))
+        r = dt * cov[:, i]  # (B, d): A adds dt * (row i) to row 2, and the same to column 2
+        cov[:, 2, :] += r
+        cov[:, :, 2] += r
+        cov[:, 2, 2] += dt * r[:, i]
+    else:
+        e = mean[:, i + 1]
+        step = dt * b + d_theta * e
+        mean[:, 2] = torch.where(step == 0, mean[:, 2], wrap_angle(mean[:, 2] + step))
+        r = dt * cov[:, i] + d_theta[:, None] * cov[:, i + 1]  # (B, d) Sigma a, a = dt e_b + d_theta e_e
+        cov[:, 2, :] += r
+        cov[:, :, 2] += r
+        cov[:, 2, 2] += dt * r[:, i] + d_theta * r[:, i + 1]
+        cov[:, i + 1, i + 1] += turn_walk**2 * dt
     cov[:, i, i] += walk**2 * dt
     return Belief(mean, cov, init)
 
@@ -248,6 +351,9 @@ def replay_batch(
     control_scale: Tensor | None = None,
     heading_bias: HeadingBias | Sequence[HeadingBias | None] | None = None,
     init_noise_scale: float | Sequence[float] = 1.0,
+    recovery: Recovery | Sequence[Recovery | None] | None = None,
+    range_correction: Tensor | None = None,
+    lost_lock_run: int | None = LOST_LOCK_RUN,
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> list[ReplayResult]:
@@ -270,6 +376,13 @@ def replay_batch(
         init_noise_scale: factor on the noise std of a landmark's initialising reading (module
             docstring): one for every filter, or ``B`` values (all 1 or none 1; different values need a
             sensor with ``(B,)`` noise values).
+        recovery: optional lost-lock rule (module docstring): one for every filter, or ``B``, one
+            :class:`Recovery` or ``None`` (off) per filter.
+        range_correction: optional ``(B, 3)`` ``(a, b, beta_max)`` per filter: filter ``b`` reads each
+            range divided by ``1 + a + b min(|beta|, beta_max)^2`` (the camera's range distortion of
+            :func:`torchslam.datasets.mrclam.corrected_ranges`, applied per filter; ``(0, 0, 1)``: the
+            logged ranges).
+        lost_lock_run: the lost-lock detection of the filters without the rule (see :func:`replay`).
         dtype: computation dtype; device: computation device.
 
     Returns:
@@ -285,7 +398,8 @@ def replay_batch(
         if heading_bias is None or isinstance(heading_bias, HeadingBias)
         else list(heading_bias)
     )
-    for name, per in (("init_noise_scale", scales), ("heading_bias", hbs)):
+    recs = [recovery] * B if recovery is None or isinstance(recovery, Recovery) else list(recovery)
+    for name, per in (("init_noise_scale", scales), ("heading_bias", hbs), ("recovery", recs)):
         if len(per) != B:
             raise ValueError(f"{name}: one value or one per filter ({B}), got {len(per)}")
     for s in scales:
@@ -296,6 +410,8 @@ def replay_batch(
     heading_bias = None if all(h is None for h in hbs) else hbs
     if heading_bias is not None and log.step_times is None:
         raise ValueError("heading_bias: the log has no step_times (the bias is per second)")
+    if any(r is not None for r in recs) and not torch.isfinite(torch.as_tensor(ekf.gate_threshold)).any():
+        raise ValueError("recovery: the lost-lock rule needs the innovation gate (gate_prob), got no gate")
     controls = torch.as_tensor(log.controls, **kw)
     scale = None if control_scale is None else torch.as_tensor(control_scale, **kw).expand(B, 2)
     pose0 = torch.as_tensor(log.initial_pose, **kw)[None].expand(B, POSE_DIM).contiguous()
@@ -312,6 +428,11 @@ def replay_batch(
         bias_std = torch.tensor([0.0 if h is None else h.initial_std for h in hbs], **kw)
         bias_walk = torch.tensor([0.0 if h is None else h.walk for h in hbs], **kw)
         cov[:, ib, ib] = bias_std**2
+        turn = any(h is not None and h.turn_scale_std is not None for h in hbs)
+        if turn:  # the turn-scale error in the slot's second entry
+            ts = [0.0 if h is None or h.turn_scale_std is None else h.turn_scale_std for h in hbs]
+            cov[:, ib + 1, ib + 1] = torch.tensor(ts, **kw) ** 2
+            turn_walk = torch.tensor([0.0 if h is None else h.turn_scale_walk for h in hbs], **kw)
         belief = Belief(mean, cov, init)
         step_dt = np.diff(log.step_times).tolist()
         pad_z = torch.zeros(1, 1, 2, **kw)
@@ -321,6 +442,7 @@ def replay_batch(
             for k, rs in rounds.items()
         }
         biases = [torch.stack((belief.mean[:, ib], belief.cov[:, ib, ib].sqrt()), -1)]
+        turns = [torch.stack((belief.mean[:, ib + 1], belief.cov[:, ib + 1, ib + 1].sqrt()), -1)]
     if scales[0] == 1.0:
         init_ekf = None
     elif len(set(scales)) == 1:
@@ -332,6 +454,25 @@ def replay_batch(
     positions = torch.arange(Ls, device=device) < L if aug else None
     nis = torch.full((M, B), math.nan, **kw)
     status = torch.full((M, B), -1, dtype=torch.int64, device=device)
+    detect = lost_lock_run is not None or any(r is not None for r in recs)
+    rec_on = any(r is not None for r in recs)
+    if detect:  # per filter: the run of gated readings that declares lost lock (inf: never)
+        off = math.inf if lost_lock_run is None else float(lost_lock_run)
+        rec_run = torch.tensor([off if r is None else float(r.gated_run) for r in recs], **kw)
+        rec_mask = torch.tensor([r is not None for r in recs], device=device)
+        run = torch.zeros(B, **kw)
+    if rec_on:  # per filter: the pose variance the recovery adds
+        rec_add = torch.diag_embed(
+            torch.tensor(
+                [[0.0] * 3 if r is None else [r.position_std**2] * 2 + [r.heading_std**2] for r in recs],
+                **kw,
+            )
+        )  # (B, 3, 3)
+    triggers = torch.zeros(T + 1, B, dtype=torch.int64, device=device)
+    lost = torch.zeros(T + 1, B, dtype=torch.int64, device=device)
+    if range_correction is not None:
+        rc = torch.as_tensor(range_correction, **kw).reshape(B, 3)
+        rc_a, rc_b, rc_max = (rc[:, j, None] for j in range(3))  # (B, 1) each
     poses, covs, dead = [], [], [pose0]
     for k in range(T + 1):
         # 1. predict with u_k
@@ -340,12 +481,17 @@ def replay_batch(
             if scale is not None:
                 u = u * scale
             belief = ekf.predict(belief, u)
-            if aug:
+            if aug and turn:
+                belief = _bias_predict(belief, ib, step_dt[k - 1], bias_walk, u[:, 1], turn_walk)
+            elif aug:
                 belief = _bias_predict(belief, ib, step_dt[k - 1], bias_walk)
             dead.append(ekf.motion(dead[-1], u))
         # 2. update with the readings taken at the end of step k, one reading per landmark and round
         for z, visible, which in rounds.get(k, ()):
             z, visible = z.expand(B, Ls, 2), visible.expand(B, Ls)
+            if range_correction is not None:  # each filter's range distortion divided out
+                beta = torch.minimum(z[..., 1].abs(), rc_max)
+                z = torch.stack((z[..., 0] / (1.0 + rc_a + rc_b * beta**2), z[..., 1]), -1)
             if init_ekf is None:
                 belief, info = ekf.update(belief, z, visible, positions=positions)
                 initialized, gated = info.initialized, info.gated
@@ -362,16 +508,32 @@ def replay_batch(
             ).mT  # (readings, B)
             status[idx] = code
             nis[idx] = torch.where(code == INITIALIZED, math.nan, info.nis[:, sl].mT)
+            if detect:  # lost lock: a run of gated readings, none fused between
+                fused_any = (code == FUSED).any(0)
+                run = torch.where(fused_any, 0.0, run + (code == GATED).sum(0))
+                fire = run >= rec_run
+                if bool(fire.any()):
+                    lost[k] += fire
+                    run = torch.where(fire, 0.0, run)
+                    fire = fire & rec_mask
+                    if bool(fire.any()):  # the recovery rule, where a filter has it
+                        mean, cov, init = belief
+                        cov = cov.clone()
+                        cov[:, :POSE_DIM, :POSE_DIM] += fire[:, None, None] * rec_add
+                        belief = Belief(mean, cov, init)
+                        triggers[k] += fire
         # 3. record the posterior pose
         # (copies: a view would keep each step's whole (B, d, d) covariance alive)
         poses.append(belief.mean[:, :POSE_DIM].clone())
         covs.append(belief.cov[:, :POSE_DIM, :POSE_DIM].clone())
         if aug and k > 0:
             biases.append(torch.stack((belief.mean[:, ib], belief.cov[:, ib, ib].sqrt()), -1))
+            turns.append(torch.stack((belief.mean[:, ib + 1], belief.cov[:, ib + 1, ib + 1].sqrt()), -1))
     # gated readings carry NIS zero in UpdateInfo; report theirs as NaN too (it was not fused)
     nis = torch.where(status == GATED, math.nan, nis)
     poses_t, covs_t, dead_t = torch.stack(poses, 1), torch.stack(covs, 1), torch.stack(dead, 1)
     bias_t = torch.stack(biases, 1) if aug else None
+    turn_t = torch.stack(turns, 1) if aug and turn else None
     mean, cov, init = belief
     if aug:  # the landmarks only, as without the option
         mean, cov, init = mean[:, :ib], cov[:, :ib, :ib], init[:, :L]
@@ -385,6 +547,11 @@ def replay_batch(
             status=status[:, b],
             landmark_ids=log.landmark_ids.copy(),
             heading_bias=None if bias_t is None or hbs[b] is None else bias_t[b],
+            recoveries=triggers[:, b],
+            lost_lock=lost[:, b],
+            turn_scale=None
+            if turn_t is None or hbs[b] is None or hbs[b].turn_scale_std is None
+            else turn_t[b],
         )
         for b in range(B)
     ]
@@ -435,6 +602,13 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
         "landmarks_seen": int(init.sum()),
         "final_pose_cov_trace": float(result.pose_cov_trace[-1]),
     }
+    rec = result.recoveries
+    rec_steps = [] if rec is None else torch.nonzero(rec)[:, 0].tolist()
+    out["recovery_triggers"] = 0 if rec is None else int(rec.sum())
+    out["recovery_steps"] = rec_steps[:50]  # the first 50 steps at which the lost-lock rule fired
+    lost = result.lost_lock
+    out["lost_lock_detections"] = 0 if lost is None else int(lost.sum())
+    out["lost_lock_steps"] = [] if lost is None else torch.nonzero(lost)[:, 0].tolist()[:50]
     out.update(
         trajectory_metrics(
             log,
@@ -445,6 +619,8 @@ def replay_metrics(log: SlamLog, result: ReplayResult) -> dict[str, Any]:
             dead_reckoning=result.dead_reckoning.detach().cpu().numpy(),
         )
     )
+    if "pose_rmse_m" in out and "dead_reckoning_pose_rmse_m" in out:
+        out["worse_than_dead_reckoning"] = bool(out["pose_rmse_m"] > out["dead_reckoning_pose_rmse_m"])
     return out
 
 

@@ -55,7 +55,8 @@ SMOOTHER_READINGS = ("kept", "all")  # smoother.readings: those the filter did n
 # the EKF's headline metrics, kept under "ekf" in metrics.json when the smoother is the estimator
 EKF_KEYS = ("pose_rmse_m", "landmark_rmse_m", "heading_rmse_rad", "pose_nees_mean", "mean_nis",
             "pose_max_error_m", "landmarks_seen", "measurements_gated", "map_rotation_rad",
-            "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m")  # fmt: skip
+            "landmark_rmse_aligned_m", "pose_rmse_map_aligned_m", "recovery_triggers", "lost_lock_detections",
+            "worse_than_dead_reckoning")  # fmt: skip
 # smoother.optimizer=isam2: the pose errors of its online (causal) estimate, kept under "online"
 ONLINE_KEYS = ("pose_rmse_m", "heading_rmse_rad", "pose_max_error_m", "pose_rmse_time_weighted_m")
 
@@ -107,6 +108,7 @@ def main(cfg: DictConfig) -> None:
         dtype = build.dtype(c.dtype)
         build.num_threads(c.num_threads)
         ekf, bias, init_scale = build.replay_filter(c)
+        recovery = build.replay_recovery(c)
         hb = c.dataset.heading_bias
         if c.estimator not in ESTIMATORS:
             raise build.ConfigError(
@@ -142,17 +144,25 @@ def main(cfg: DictConfig) -> None:
 
     # 3. replay (the filter), then with estimator=gtsam the smoother from the filter's trajectory and map
     with torch.inference_mode():
-        result = replay(data, ekf, heading_bias=bias, init_noise_scale=init_scale, dtype=dtype)
+        result = replay(
+            data, ekf, heading_bias=bias, init_noise_scale=init_scale, recovery=recovery, dtype=dtype
+        )
     t_replayed = time.perf_counter()
     metrics = replay_metrics(data, result)
     if result.heading_bias is not None:
         metrics["heading_bias_final"] = float(result.heading_bias[-1, 0])  # [rad/s]
         metrics["heading_bias_final_std"] = float(result.heading_bias[-1, 1])
+    if result.turn_scale is not None:
+        metrics["turn_scale_final"] = float(result.turn_scale[-1, 0])  # the logged turn's relative error
+        metrics["turn_scale_final_std"] = float(result.turn_scale[-1, 1])
     poses = result.poses.cpu().numpy()
     if c.estimator == "gtsam":
         seen = result.final.initialized[0].cpu().numpy()
         keep = None if c.smoother.readings == "all" else result.status.cpu().numpy() != GATED
         sm_bias = bias is not None and c.smoother.heading_bias  # the filter's bias state in the graph too
+        if sm_bias and bias.turn_scale_std is not None:  # the smoother's graph has no turn-scale state
+            log.info("smoother: the heading-rate bias state only (the graph has no turn-scale state)")
+            bias = dataclasses.replace(bias, turn_scale_std=None, turn_scale_walk=0.0)
         sm = smooth(
             data,
             MotionNoise(**dataclasses.asdict(c.dataset.motion)),
@@ -186,6 +196,7 @@ def main(cfg: DictConfig) -> None:
                 **dataclasses.asdict(c.smoother),
                 "readings_used": data.num_measurements if keep is None else int(keep.sum()),
                 "heading_bias_state": sm_bias,
+                "turn_scale_state": False,  # the filter's turn-scale state is not in the graph
                 "initial_error": sm.initial_error,
                 "final_error": sm.final_error,
                 "iterations": sm.iterations,
@@ -209,6 +220,7 @@ def main(cfg: DictConfig) -> None:
         },
         gate_prob=c.gate_prob,
         heading_bias=dataclasses.asdict(c.dataset.heading_bias),
+        recovery=dataclasses.asdict(c.dataset.recovery),
         init_noise_scale=c.dataset.init_noise_scale,
         error=c.dataset.error,
         retraction=c.dataset.retraction,
@@ -238,9 +250,13 @@ def main(cfg: DictConfig) -> None:
         "dead_reckoning": result.dead_reckoning.cpu().numpy(),
         "nis": result.nis.cpu().numpy(),
         "status": result.status.cpu().numpy(),
+        "recoveries": result.recoveries.cpu().numpy(),  # (T + 1,) lost-lock recoveries per step
+        "lost_lock": result.lost_lock.cpu().numpy(),  # (T + 1,) lost-lock detections per step
     }
     if result.heading_bias is not None:
         arrays["heading_bias"] = result.heading_bias.cpu().numpy()  # (T + 1, 2) mean, std [rad/s]
+    if result.turn_scale is not None:
+        arrays["turn_scale"] = result.turn_scale.cpu().numpy()  # (T + 1, 2) mean, std
     if c.estimator == "gtsam":  # the smoother's trajectory and map; the filter's under ekf_
         arrays = {f"ekf_{k}": v for k, v in arrays.items() if k != "landmark_ids"}
         arrays.update(
@@ -270,21 +286,35 @@ def main(cfg: DictConfig) -> None:
     metrics["wall_time_s"] = time.perf_counter() - t_start
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
 
-    summary = ", ".join(
+    log.info(summary_line(metrics, out_dir))
+
+
+def summary_line(metrics: dict, out_dir: Path) -> str:
+    """The run's one-line summary: errors, the filter's gated readings and lost-lock triggers, and a
+    warning when the estimate is worse than dead reckoning (with ground truth)."""
+    ekf = metrics.get("ekf", metrics)  # estimator=gtsam: the filter's own under "ekf"
+    errors = ", ".join(
         f"{k}={metrics[k]:.3f}"
         for k in ("pose_rmse_m", "landmark_rmse_m", "dead_reckoning_pose_rmse_m")
         if metrics.get(k) is not None
     )
-    log.info(
-        "replayed %d steps, %d readings, %d/%d landmarks seen in %.1f s: %s -> %s",
-        metrics["steps"],
-        metrics["measurements"],
-        metrics["landmarks_seen"],
-        metrics["landmarks_total"],
-        metrics["wall_time_s"],
-        summary or "no ground truth",
-        out_dir,
+    line = (
+        f"replayed {metrics['steps']} steps, {metrics['measurements']} readings, "
+        f"{metrics['landmarks_seen']}/{metrics['landmarks_total']} landmarks seen in "
+        f"{metrics['wall_time_s']:.1f} s: {errors or 'no ground truth'}; "
+        f"gated={ekf.get('measurements_gated', 0)}, lost_lock={ekf.get('lost_lock_detections', 0)}, "
+        f"recoveries={ekf.get('recovery_triggers', 0)}"
     )
+    unrecovered = ekf.get("lost_lock_detections", 0) - ekf.get("recovery_triggers", 0)
+    if unrecovered > 0:
+        line += (
+            f"; WARNING: the filter lost lock {unrecovered} times without recovery "
+            "(dataset.recovery.gated_run=10 turns the recovery on)"
+        )
+    pose, dead = metrics.get("pose_rmse_m"), metrics.get("dead_reckoning_pose_rmse_m")
+    if pose is not None and dead is not None and pose > dead:
+        line += f"; WARNING: pose RMSE {pose:.3f} m is worse than dead reckoning's {dead:.3f} m"
+    return f"{line} -> {out_dir}"
 
 
 if __name__ == "__main__":

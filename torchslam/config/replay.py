@@ -17,6 +17,7 @@ __all__ = [
     "DatasetConfig",
     "HeadingBiasConfig",
     "LogRef",
+    "RecoveryConfig",
     "MotionNoiseConfig",
     "MrclamDatasetConfig",
     "NpzDatasetConfig",
@@ -52,6 +53,19 @@ class HeadingBiasConfig:
 
     initial_std: float | None = None  # [rad/s] prior std of the bias; null: no bias state (the default)
     walk: float = 0.0  # [rad/s per sqrt(s)] random-walk std of the bias
+    turn_scale_std: float | None = (
+        None  # prior std of a second state, the logged turn's relative error; null: off
+    )
+    turn_scale_walk: float = 0.0  # [1/sqrt(s)] its random-walk std
+
+
+@dataclass
+class RecoveryConfig:
+    """``recovery``: the replay's lost-lock rule (:class:`torchslam.replay.Recovery`); needs the gate."""
+
+    gated_run: int | None = None  # gated readings in a row (none fused) that declare lost lock; null: off
+    position_std: float = 0.5  # [m] added to the pose's x and y std per trigger
+    heading_std: float = 0.2  # [rad] added to the heading std per trigger
 
 
 @dataclass
@@ -65,6 +79,7 @@ class DatasetConfig:
     sensor: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
     heading_bias: HeadingBiasConfig = field(default_factory=HeadingBiasConfig)
     init_noise_scale: float = 1.0  # factor on the reading noise std when a reading initialises a landmark
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     error: str = "additive"  # the filter's error: "additive" (standard EKF) or "invariant" (torchslam.ekf)
     retraction: str = (
         "additive"  # error=invariant: "additive" or "exponential" mean correction (torchslam.ekf)
@@ -158,6 +173,9 @@ class ReplayLoloConfig:
     rule: str = "worst"  # the selection rule: worst (the worst log) or targets (amendment 5)
     # earlier run directories whose stage 1 (candidates and stored scores) is this run's (amendment 5)
     reuse: list[str] = field(default_factory=list)
+    # "search": the noise search of docs/replay.md; "nested": structure and values chosen inside each fold
+    # (torchslam.replay_nested, docs/research/2026-12-21-nested-lolo.md)
+    protocol: str = "search"
 
 
 def register() -> None:
