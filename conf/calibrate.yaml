@@ -1,10 +1,11 @@
-# The pre-registered calibration of the paper-silent world (docs/calibration.md, torchslam/calibration.py).
+# The pre-registered calibration of the paper-silent world (docs/calibration.md, torchslam/calibration.py;
+# the registration: docs/research/2026-12-17-calibration.md).
 # Schema: torchslam/config/psdp.py (CalibrateRunConfig: the bounds' config plus `calibrate`).
 #   python train/calibrate.py                                    # stage 1: 64 design worlds + 2 anchors
 #   python train/calibrate.py calibrate.stage=confirm calibrate.screen_dir=logs/calibrate/<stage-1 run>
 #   python train/calibrate.py calibrate.stage=landmarks calibrate.confirm_dir=logs/calibrate/<stage-2 run>
 # Every candidate world is the config below with the family's values replaced: the pre-calibration world
-# (the short_range groups: docs/calibration.md's "today"), whatever the defaults are now.
+# (the short_range groups), whatever the defaults are now.
 defaults:
   - calibrate_schema
   - _self_
@@ -28,7 +29,7 @@ calibrate:
   jobs: 2
   screen: {seed: 2, one_step_states: 96, one_step_draws: 8, multi_step_states: 48, multi_step_draws: 8}
   confirm: {seed: 3, one_step_states: 400, one_step_draws: 16, multi_step_states: 200, multi_step_draws: 8}
-  landmarks:         # stage 3 (Amendment 2): one paper-scale one-step run per level, scored on 10 landmarks
+  landmarks:         # stage 3: one paper-scale one-step run per level, all scored on the same 10-landmark states
     levels: [5, 10, 20]
     default: 10
     score_landmarks: 10

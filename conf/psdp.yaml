@@ -23,7 +23,7 @@ example_episodes: 4
 log_every_s: 10.0
 psdp:
   m1: 500              # x m2 = the paper's 1,000 (state, rollout) pairs per step (paper: m1 = 1000, m2 = 1)
-  m2: 2                # rollouts per (state, action) on common random numbers (issue 28's selection)
+  m2: 2                # rollouts per (state, action) on common random numbers (the registered selection: docs/research/2026-12-21-psdp-procedure.md)
   num_actions: 160
   chunk_size: 20000
   cv_folds: 3
@@ -32,10 +32,10 @@ psdp:
   save_data: true      # write policy/data_<t>.npz (features, action values, hand values, labels) per step
   warmup: none         # start states of step t: none (paper: a fresh belief) or hand (after t - 1 hand legs)
   warmup_extra: 0      # hand legs added before every step's start states
-  features: remaining  # the state of pi_t: remaining (waypoints t..T, the paper's) or all (the next T, before issue 28)
+  features: remaining  # the state of pi_t: remaining (waypoints t..T, the paper's) or all (the next T, the paper-exact presets')
   constant_fallback: true  # a step whose cv policy value is below the best constant action's plays that action
   search_folds: 3      # k of the per-step search over policy.search (scored by cv policy value) and of the fallback
-  waypoint_stream: keyed  # new waypoints from their own keyed stream (leg: the leg's generator, before issue 28)
+  waypoint_stream: keyed  # new waypoints from their own keyed stream (leg: the leg's generator, the paper-exact presets')
 reward:
   metric: trace
   corridor_width: null    # [m] Sec. IV-D's corridor (off): a leg farther than width/2 from its start-goal line

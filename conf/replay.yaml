@@ -17,7 +17,7 @@ smoother:  # estimator=gtsam only
   marginals: true  # pose covariances, for pose_nees_mean
   readings: kept  # kept (the readings the filter did not gate: the same data as the filter) or all
   heading_bias: true  # the filter's heading-rate bias state (dataset.heading_bias) in the graph too; LM only (isam2: false)
-gate_prob: 0.999  # chi-square innovation gate probability (chosen by leave-one-log-out on MRCLAM: docs/replay.md); null disables gating
+gate_prob: 0.999  # chi-square innovation gate probability (MRCLAM: docs/replay.md, "MRCLAM defaults"); null disables gating
 # the filter's two options (heading_bias, init_noise_scale) are dataset keys: conf/dataset/mrclam.yaml
 dtype: float64
 num_threads: 1

@@ -1,5 +1,6 @@
-# Leave-one-log-out choice of the MRCLAM replay settings (train/replay_lolo.py; protocol: docs/replay.md).
-# Each fold fits the odometry model on its training logs (amendment 2) and searches the noise values.
+# Leave-one-log-out choice of the MRCLAM replay settings (train/replay_lolo.py; docs/replay.md, "MRCLAM defaults").
+# protocol=search: each fold fits the odometry model on its training logs and searches the noise values
+# (the record: docs/research/2026-12-17-replay-lolo.md); protocol=nested: docs/research/2026-12-21-nested-lolo.md.
 #   python train/replay_lolo.py
 defaults:
   - replay_lolo_schema
@@ -11,17 +12,17 @@ logs:  # the five shared logs; relative paths against the launch directory (the 
   - {path: ../shared/data/mrclam/dataset6, robot: Robot4}
   - {path: ../shared/data/mrclam/dataset7, robot: Robot1}
   - {path: ../shared/data/mrclam/dataset7, robot: Robot3}
-stage1: 256      # (512 registered, 256 by amendment 1, 128 by amendment 2, 256 by amendment 3 of docs/replay.md) random candidates from torchslam.replay_tuning.SEARCH_SPACE; every fold scores them on every log
-neighbours: 32   # (64 registered, 32 by amendments 1, 2) stage 2: perturbations around each fold's stage-1 winner
+stage1: 256      # random candidates from torchslam.replay_tuning.SEARCH_SPACE; every fold scores them on every log (the size the search ran at: docs/research/2026-12-17-replay-lolo.md)
+neighbours: 32   # stage 2: perturbations around each fold's stage-1 winner
 seed: 0
 chunk: 256       # filters per batched replay (one batch per log and fold: the cost is mostly per step, not per filter; 256 take 1.4 x the time of 128)
 workers: 1       # processes sharing the batched replays (the results do not depend on chunk or workers)
-check: 16        # (32 registered, 16 by amendments 1, 2) perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
+check: 16        # perturbations of the chosen defaults (x/÷ up to 1.2) scored on every log
 initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.yaml
 unknown_barcode: skip
-fit_range: false  # true: each fold also fits the cameras' range distortion on its training logs (amendment 8)
+fit_range: false  # true: each fold also fits the cameras' range distortion on its training logs
 num_threads: 1
-protocol: search  # search (the noise search of docs/replay.md) or nested (structure and values chosen in each fold: docs/research/2026-12-21-nested-lolo.md)
+protocol: search  # search (the noise search of docs/research/2026-12-17-replay-lolo.md) or nested (structure and values chosen in each fold: docs/research/2026-12-21-nested-lolo.md)
 
 hydra:
   run:

@@ -1,5 +1,5 @@
 # How often can any one-step policy beat the hand controller, and can look-ahead at leg 1 beat the
-# iterated one-step policy? (torchslam/bounds.py, docs/studies.md)
+# iterated one-step policy? (torchslam/bounds.py; docs/training.md, docs/studies.md)
 # Schema: torchslam/config/psdp.py (BoundsRunConfig: the training config of conf/psdp.yaml plus `bounds`).
 #   python train/win_bounds.py bounds.states=1000 bounds.draws=16 experiment=paper_one_step world.num_landmarks=0
 #   python train/win_bounds.py bounds.horizon=4 bounds.states=200 bounds.draws=8 psdp.num_actions=160

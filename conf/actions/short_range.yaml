@@ -1,4 +1,4 @@
-# Today's (pre-calibration) world, restored exactly: the values of docs/model.md before issue 16's calibration (docs/calibration.md).
+# The pre-calibration world, restored exactly: the values before the calibration (docs/calibration.md).
 defaults:
   - /schema/actions/actions@_here_
 start_scale: [0.05, 1.5]      # s_0 / D

@@ -1,9 +1,9 @@
 # P-D look-ahead tracker and hand controller (paper: not specified). docs/model.md.
-# Calibrated world (docs/calibration.md, world w52); the pre-calibration values are controller=short_range.
+# Calibrated default world (docs/calibration.md); the pre-calibration values are controller=short_range.
 defaults:
   - /schema/controller/controller@_here_
 speed: 0.5          # [m/s]
-dt: 1.0  # [s] control and sensing period (calibrated, w52; pre-calibration 0.5)
+dt: 1.0  # [s] control and sensing period (calibrated; pre-calibration 0.5)
 max_turn_rate: 1.0  # [rad/s]
 lookahead: 1.0      # [m] d
 kp: 1.5             # [1/s]

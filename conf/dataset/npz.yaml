@@ -1,4 +1,4 @@
-# Generic .npz log (format: docs/replay.md, torchslam/datasets/npzlog.py). Pass the file:
+# Generic .npz log (format: docs/datasets.md, torchslam/datasets/npzlog.py). Pass the file:
 #   python train/replay.py dataset=npz dataset.path=my_robot.npz dataset.motion.sigma_trans=0.1 ...
 # The noise values below are generic starting points: set them for your robot and control period.
 defaults:

@@ -1,8 +1,8 @@
 # @package _global_
 # A sensitivity variant, not a paper setting: the paper's true four-step scale in a world where every landmark
 # is measured at every step (the paper's z_t lists all n landmarks), with a noisy sensor and a rotation
-# noise of 2x the translation noise. Chosen on training-state win-rate bounds (docs/studies.md,
-# "What the missing wins depend on"). Every other value is the pre-calibration world's (the short_range
+# noise of 2x the translation noise. Chosen on training-state win-rate bounds (docs/research/
+# 2026-12-14-pre-calibration-studies.md, "What the missing wins depend on"). Every other value is the pre-calibration world's (the short_range
 # groups), so the variant stays what it was measured as when the defaults change (docs/calibration.md).
 defaults:
   - paper_four_step

@@ -1,8 +1,8 @@
 # @package _global_
-# The paper's numbers, not its procedure (issue 28): the four-step policy of Sec. V-B/C with the SVM's
+# The paper's numbers, not its procedure (docs/research/2026-12-21-psdp-procedure.md): the four-step policy of Sec. V-B/C with the SVM's
 # C = 5, gamma = 0.2 on raw features (no per-step search), every step seeing the next 4 waypoints, no
 # constant-action fallback; m1 = 1000, m2 = 1, 160 actions. With psdp.waypoint_stream=leg it writes the
-# step files of the code before issue 28 bit for bit (tests/test_psdp_procedure.py).
+# step files of the code before the procedure (2026-12-21) bit for bit (tests/test_psdp_procedure.py).
 defaults:
   - override /policy: svm
 horizon: 4

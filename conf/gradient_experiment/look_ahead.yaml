@@ -1,5 +1,5 @@
 # @package _global_
-# The four-step actor that beats its iterated one-step version (docs/differentiable.md, amendment 1):
+# The four-step actor that beats its iterated one-step version (docs/differentiable.md; its run: docs/research/2026-12-17-gradient-runs.md):
 # warm-started from a one-step gradient run (required), legs 1-3 retrained by the sign-shaped
 # zeroth-order estimator in the unmodified simulator; 1.37 M legs with its validations (PSDP at paper
 # scale: 1.61 M), about 4 min on one core.

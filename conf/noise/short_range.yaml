@@ -1,4 +1,4 @@
-# Today's (pre-calibration) world, restored exactly: the values of docs/model.md before issue 16's calibration (docs/calibration.md).
+# The pre-calibration world, restored exactly: the values before the calibration (docs/calibration.md).
 defaults:
   - /schema/noise/noise@_here_
 sigma_trans: 0.05   # [m/m]

@@ -1,5 +1,5 @@
 # Multi-class RBF SVM (paper: Gaussian kernel; its C = 5, gamma = 0.2 were the output of a parameter search,
-# which this config repeats per step: issue 28, docs/research/2026-12-21-psdp-procedure.md).
+# which this config repeats per step: docs/research/2026-12-21-psdp-procedure.md).
 # The paper's numbers: experiment=paper_exact_one_step / paper_exact_four_step.
 defaults:
   - /schema/policy/svm@_here_

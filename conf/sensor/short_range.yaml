@@ -1,4 +1,4 @@
-# Today's (pre-calibration) world, restored exactly: the values of docs/model.md before issue 16's calibration (docs/calibration.md).
+# The pre-calibration world, restored exactly: the values before the calibration (docs/calibration.md).
 defaults:
   - /schema/sensor/sensor@_here_
 sigma_range: 0.1    # [m]
