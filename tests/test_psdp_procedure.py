@@ -157,18 +157,29 @@ def _tiny_paper_exact(compose_config, extra):
     )
 
 
-@pytest.mark.skipif(not REFERENCE.is_dir(), reason="tests/data/paper_exact_reference is missing")
+def _reference_for_this_cpu():
+    """The reference files written on this CPU's ATen capability, or a skip that names it: ATen's float32
+    kernels differ in the last bits between its AVX2 and AVX512 paths, so bit for bit holds only on the
+    capability a file was written with (tests/data/paper_exact_reference/README.md)."""
+    capability = torch.backends.cpu.get_cpu_capability().lower()
+    ref = REFERENCE / capability
+    if not ref.is_dir():
+        pytest.skip(f"no paper-exact reference files for ATen capability {capability!r} in {REFERENCE}")
+    return ref
+
+
 def test_paper_exact_preset_reproduces_the_step_files_of_the_code_before(tmp_path, compose_config):
     from train.psdp import train
 
+    ref = _reference_for_this_cpu()
     names = ("step_1.npz", "step_2.npz", "data_1.npz", "data_2.npz")
     train(_tiny_paper_exact(compose_config, ["psdp.waypoint_stream=leg"]), tmp_path / "legacy")
     for name in names:
-        assert (tmp_path / "legacy" / "policy" / name).read_bytes() == (REFERENCE / name).read_bytes(), name
+        assert (tmp_path / "legacy" / "policy" / name).read_bytes() == (ref / name).read_bytes(), name
     # with today's keyed waypoint stream only step 1 (the one followed by a new waypoint) may differ
     train(_tiny_paper_exact(compose_config, []), tmp_path / "keyed")
     for name in ("step_2.npz", "data_2.npz"):
-        assert (tmp_path / "keyed" / "policy" / name).read_bytes() == (REFERENCE / name).read_bytes(), name
+        assert (tmp_path / "keyed" / "policy" / name).read_bytes() == (ref / name).read_bytes(), name
 
 
 def test_procedure_run_records_the_search_in_manifest_and_log(tmp_path, compose_config, caplog):
