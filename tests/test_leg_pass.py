@@ -237,8 +237,9 @@ def test_unsupported_falls_back_to_torch(case, monkeypatch):
 def test_tiny_psdp_run_same_labels_and_step_files(dtype, tmp_path, compose_config):
     """train/psdp.py with the pass (the default) and with the torch loop (``filter.whole_leg=false``):
     the same labels and, to rounding, the same step files (features, action values, hand values).
-    float32 (PSDP's default dtype): values agree to ~1e-3 of their scale; labels are equal on this seed
-    (two actions whose values lie within that could swap)."""
+    float32 (PSDP's default dtype): values agree to ~1e-3 of their scale but for the rare rollout a 1-ulp
+    flip of a discrete event sends elsewhere; labels are equal on this seed (two actions whose values lie
+    within that could swap)."""
     import json
 
     import numpy as np
@@ -266,4 +267,13 @@ def test_tiny_psdp_run_same_labels_and_step_files(dtype, tmp_path, compose_confi
                 # float32: a value is a difference of traces after two legs, whose 1-ulp differences the
                 # float32 filter grows to ~1e-4 of the traces: absolute tolerance on the values' scale
                 atol = tol["atol"] * (1.0 if dtype == "float64" else 10.0 * float(np.abs(b[key]).max()))
-                np.testing.assert_allclose(a[key], b[key], rtol=tol["rtol"], atol=atol, err_msg=key)
+                if dtype == "float64":
+                    np.testing.assert_allclose(a[key], b[key], rtol=tol["rtol"], atol=atol, err_msg=key)
+                    continue
+                # float32 only: a 1-ulp difference can flip a discrete event of a leg (a reading at the gate,
+                # the arrival test), after which that rollout takes other steps and its value moves by
+                # units (observed: 1 of 96 values, -2.54 vs -4.03, with the defaults of 2026-12-22 on an
+                # AVX512 and an AVX2 ATen path). The float64 case above checks the algorithms are the same;
+                # here the labels must agree and at most 1 in 32 values may leave the round-off band.
+                close = np.isclose(a[key], b[key], rtol=tol["rtol"], atol=atol)
+                assert close.mean() >= 1 - 1 / 32, (key, int((~close).sum()), close.size)

@@ -184,7 +184,16 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
     proc = _run(*args, *opts, f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
-    assert m["heading_bias"] == {"initial_std": 0.02, "walk": 0.0001} and m["init_noise_scale"] == 1.5
+    assert (
+        m["heading_bias"]
+        == {
+            "initial_std": 0.02,
+            "walk": 0.0001,
+            "turn_scale_std": None,  # the turn-scale state (dataset.heading_bias.turn_scale_std) stays off
+            "turn_scale_walk": 0.0,
+        }
+        and m["init_noise_scale"] == 1.5
+    )
     assert m["error"] == "invariant"
     with torch.inference_mode():
         ref = replay(log, ekf("invariant"), heading_bias=HeadingBias(0.02, 1e-4), init_noise_scale=1.5)
