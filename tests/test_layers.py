@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc", "alignment"),  # alignment: rigid fits of estimated maps
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
     ("ekf", "controller", "map_metrics", "leg_pass"),  # leg_pass: the compiled leg of rollout
-    ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "smoother"),  # smoother: GTSAM reference
+    ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "replay_lolo", "smoother"),  # smoother: GTSAM
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "actor_rollouts", "psdp", "bounds", "calibration"),
     ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator

@@ -1,3 +1,4 @@
+#!/usr/bin/env python
 """Choose the MRCLAM replay settings by leave-one-log-out over several logs (protocol: docs/replay.md).
 
     python train/replay_lolo.py                                   # the five shared logs (conf/replay_lolo.yaml)
@@ -9,433 +10,42 @@
     python train/replay_lolo.py rule=targets reuse=[<run>,<run>]  # stage 1 of finished runs, another rule
     python train/replay_lolo.py protocol=nested                   # structure and values chosen in each fold
 
-Reads top to bottom: config -> the logs -> for every fold the odometry model fitted on its training logs
-(torchslam.datasets.mrclam_odometry; with ``fit_range=true`` the camera's range distortion too,
-torchslam.datasets.mrclam_sensor) and stage 1 and 2 of the noise search (torchslam.replay_tuning) ->
-the defaults (the fold trained on all logs, rounded) and their neighbourhood -> files. With ``merge``
-it replays nothing: each fold takes the choice of the run whose choice did best on that fold's training
-logs (:func:`merge_runs`), so that runs over different parts of a search space are one search. Writes to the Hydra
-run directory (``logs/replay_lolo/<date>_<time>``): ``results.json`` (every fold's odometry model, choice
-and scores, the defaults), ``scores.npz`` (every candidate on every log, per fold: ``(folds, N, K, M)``)
-and ``lolo.md`` (the tables of docs/replay.md, and the defaults as ``train/replay.py`` overrides: the
-``dataset.*`` keys of conf/dataset/mrclam.yaml and ``gate_prob`` of conf/replay.yaml).
+Reads top to bottom: config -> paths resolved against the launch directory -> the protocol
+(:func:`torchslam.replay_lolo.protocol`: for every fold the odometry model fitted on its training logs and
+the noise search; with ``merge`` no replays, each fold takes the choice of the run that did best on its
+training logs) -> its tables printed. Writes to the Hydra run directory
+(``logs/replay_lolo/<date>_<time>``): ``results.json``, ``scores.npz`` and ``lolo.md`` (``nested.md``
+with ``protocol=nested``), described in :mod:`torchslam.replay_lolo`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
 import sys
 import time
-from functools import cache
 from pathlib import Path
-from typing import Any
 
 import hydra
-import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
+from torchslam import replay_lolo
 from torchslam.config import build
 from torchslam.config.replay import ReplayLoloConfig, register
-from torchslam.datasets import SlamLog, load_mrclam
-from torchslam.datasets.mrclam_odometry import OdometryFit, fit_odometry_model
-from torchslam.datasets.mrclam_sensor import RangeFit, fit_range_model
-from torchslam.ekf import ERRORS, RETRACTIONS
-from torchslam.replay_nested import Fit, nested_leave_one_log_out, nested_tables
-from torchslam.replay_tuning import (
-    METRICS,
-    RULES,
-    SEARCH_SPACE,
-    leave_one_log_out,
-    objective,
-    perturb,
-    rank_keys,
-    round_candidate,
-    sample_candidates,
-    score_candidates,
-    select,
-)
 
 log = logging.getLogger(__name__)
 register()
-PROTOCOLS = ("search", "nested")
-# the keys of run()'s result that describe the defaults (a merge takes them from one run)
-DEFAULTS_KEYS = (
-    "defaults",
-    "defaults_odometry",
-    "defaults_range_model",
-    "defaults_config",
-    "defaults_digits",
-    "defaults_scores",
-    "check_scores",
-)
 
 
-def log_name(path: str, robot: str) -> str:
-    return f"{Path(path).name} {robot}"
-
-
-def _row(name: str, s: np.ndarray) -> str:
-    return f"| {name} | " + " | ".join(f"{v:.3f}" for v in (s[0], s[1], max(s[0], s[1]), s[2])) + " |"
-
-
-ODOMETRY_ROWS = (  # (label, key of OdometryFit.load_kwargs(), index or None)
-    ("odometry_delay [s]", "odometry_delay", None),
-    ("odometry_scale (v)", "odometry_scale", 0),
-    ("odometry_scale (omega)", "odometry_scale", 1),
-    ("odometry_turn_slowdown [m/rad]", "odometry_turn_slowdown", None),
-    ("odometry_drift [rad/m]", "odometry_drift", None),
-)
-RANGE_ROWS = (("range_offset", "range_offset"), ("range_bearing_sq [1/rad^2]", "range_bearing_sq"))
-# the logged ranges (runs before amendment 8, or fit_range=false): train/replay.py's keys spelled out
-RANGE_OFF = {"range_offset": 0.0, "range_bearing_sq": 0.0}
-
-
-def tables(res: dict[str, Any], names: list[str]) -> str:
-    """The Markdown tables of docs/replay.md from :func:`run`'s result."""
-    out = ["Leave-one-log-out (settings chosen on the other logs, scored on the held-out one):", ""]
-    targets = res.get("rule", "worst") == "targets"
-    extra = " training logs >= 0.3 m | median on the training logs [m] |" if targets else ""
-    out.append(
-        "| held-out log | pose RMSE [m] | landmark RMSE [m] | max [m] | pose NEES | "
-        "objective on the training logs [m] |" + extra
-    )
-    out.append("| --- | --- | --- | --- | --- | --- |" + " --- | --- |" * targets)
-    for f in res["folds"][:-1]:
-        s = np.asarray(f["held_out_scores"])
-        row = _row(names[f["held_out"]], s) + f" {f['train_objective']:.3f} |"
-        if targets:
-            row += f" {f['train_keys'][0]:.0f} | {f['train_keys'][1]:.3f} |"
-        out.append(row)
-    out += [
-        "",
-        "Settings chosen by each fold (the held-out log in the column head; the odometry model, and with",
-        "fit_range the range distortion, fitted on the fold's training logs, the noise searched):",
-        "",
-    ]
-    heads = [names[f["held_out"]] for f in res["folds"][:-1]] + ["all logs", "defaults (rounded)"]
-    out.append("| setting | " + " | ".join(heads) + " |")
-    out.append("| --- |" + " --- |" * len(heads))
-    odo = [f["odometry"] for f in res["folds"]] + [res["defaults_odometry"]]
-    for label, key, idx in ODOMETRY_ROWS:
-        vals = [o[key] if idx is None else o[key][idx] for o in odo]
-        out.append(f"| `{label}` | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
-    rng = [f.get("range_model") for f in res["folds"]] + [res.get("defaults_range_model")]
-    for label, key in RANGE_ROWS:
-        out.append(f"| `{label}` | " + " | ".join("-" if r is None else f"{r[key]:.3g}" for r in rng) + " |")
-    chosen = [f["candidate"] for f in res["folds"]] + [res["defaults"]]
-    out.append("| `error` | " + " | ".join(c.get("error", "additive") for c in chosen) + " |")
-    out.append("| `retraction` | " + " | ".join(c.get("retraction", "additive") for c in chosen) + " |")
-    for key in SEARCH_SPACE:
-        out.append(f"| `{key}` | " + " | ".join(_fmt(_shown(c, key)) for c in chosen) + " |")
-    out += ["", "The defaults on every log:", ""]
-    out.append("| log | pose RMSE [m] | landmark RMSE [m] | max [m] | pose NEES |")
-    out.append("| --- | --- | --- | --- | --- |")
-    for i, name in enumerate(names):
-        out.append(_row(name, np.asarray(res["defaults_scores"][i])))
-    chk = np.asarray(res["check_scores"])
-    out += [
-        "",
-        f"Neighbourhood of the defaults ({chk.shape[0]} perturbations of the searched values, x/÷ up to "
-        "1.2, the choices kept): the largest max(pose, landmark) RMSE over the logs ranges "
-        f"{objective(chk, range(len(names))).min():.3f}-{objective(chk, range(len(names))).max():.3f} m "
-        f"(median {np.median(objective(chk, range(len(names)))):.3f}).",
-        "",
-        "The defaults as `train/replay.py` overrides (conf/dataset/mrclam.yaml; gate_prob: conf/replay.yaml):",
-        "",
-        "    " + " ".join(f"{k}={_override(v)}" for k, v in res["defaults_config"].items()),
-    ]
-    return "\n".join(out) + "\n"
-
-
-def _shown(c: dict[str, Any], key: str) -> Any:
-    """The value of ``key`` as the tables show it: the bias's two values only where it is on."""
-    if key.startswith("heading_bias.") and not c.get("heading_bias"):
-        return "-"
-    return c[key]
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, str):
-        return v
-    if isinstance(v, bool):
-        return "on" if v else "off"
-    return "off" if v is None else f"{v:g}" if v > 0.99 else f"{v:.3g}"  # gate 0.99999 is not "1"
-
-
-def _override(v: Any) -> str:
-    return (
-        "null"
-        if v is None
-        else v
-        if isinstance(v, str)
-        else "[" + ",".join(f"{x:g}" for x in v) + "]"
-        if isinstance(v, list)
-        else f"{v:g}"
-    )
-
-
-def replay_config(
-    candidate: dict[str, Any], odometry: dict[str, Any], range_model: dict[str, Any] | None = None
-) -> dict[str, Any]:
-    """A candidate, an odometry model and a range distortion (``None``: the logged ranges) as the keys of
-    ``train/replay.py``'s config: ``dataset.*`` (conf/dataset/mrclam.yaml; ``dataset.heading_bias.initial_std``
-    null: no bias state) and the top-level ``gate_prob`` (conf/replay.yaml)."""
-    cfg = {f"dataset.{k}": v for k, v in {**odometry, **(range_model or RANGE_OFF)}.items()}
-    for key in SEARCH_SPACE:
-        if key.startswith(("motion.", "sensor.")) or key == "max_period":
-            cfg[f"dataset.{key}"] = candidate[key]
-    on = bool(candidate.get("heading_bias"))
-    cfg["dataset.heading_bias.initial_std"] = candidate["heading_bias.initial_std"] if on else None
-    cfg["dataset.heading_bias.walk"] = candidate["heading_bias.walk"] if on else 0.0
-    cfg["dataset.init_noise_scale"] = candidate.get("init_noise_scale", 1.0)
-    cfg["dataset.error"] = candidate.get("error", "additive")
-    cfg["dataset.retraction"] = candidate.get("retraction", "additive")
-    cfg["gate_prob"] = candidate["gate_prob"]
-    return cfg
-
-
-def merge_runs(runs: list[dict[str, Any]], sources: list[str]) -> dict[str, Any]:
-    """One search from several finished ones over disjoint parts of a space (amendment 4: the additive and
-    the invariant error), by the selection rule applied to the runs' choices: for each fold the choice
-    with the smallest objective on that fold's training logs, ties broken by the smaller mean score over
-    them and then by the earlier run; the defaults and their checks are those of the run chosen for the
-    fold "all". ``runs``: :func:`run`'s results (``results.json``), same logs and folds; ``sources``:
-    their names, recorded as ``source`` in each fold."""
-    logs = [(r["path"], r["robot"]) for r in runs[0]["logs"]]
-    for name, r in zip(sources, runs):
-        if [(x["path"], x["robot"]) for x in r["logs"]] != logs:
-            raise ValueError(f"merge: {name} was run on other logs than {sources[0]}")
-        if [f["held_out"] for f in r["folds"]] != [f["held_out"] for f in runs[0]["folds"]]:
-            raise ValueError(f"merge: {name} has other folds than {sources[0]}")
-    folds, picks = [], []
-    for f, held in enumerate(f["held_out"] for f in runs[0]["folds"]):
-        train = [i for i in range(len(logs)) if i != held]
-        n = select(np.array([r["folds"][f]["scores"] for r in runs], dtype=float), train)
-        picks.append(n)
-        folds.append({**runs[n]["folds"][f], "source": sources[n]})
-    best = runs[picks[-1]]
-    defaults = {k: best.get(k) for k in DEFAULTS_KEYS}  # (runs before amendment 8: no range model)
-    defaults["defaults_config"] = dict(best["defaults_config"])
-    for k, v in RANGE_OFF.items():
-        defaults["defaults_config"].setdefault(f"dataset.{k}", v)
-    return {
-        "logs": runs[0]["logs"],
-        "metrics": runs[0]["metrics"],
-        "merged_from": list(sources),
-        "folds": folds,
-        **defaults,
-        "num_candidates": sum(r["num_candidates"] for r in runs),
-    }
-
-
-def rounding_costs_little(scores: np.ndarray, keys: list[float], rule: str) -> bool:
-    """Whether the rounded defaults' ``scores (K, M)`` on every log are within what rounding may cost
-    against the unrounded choice's :func:`rank_keys` ``keys``: rule ``"worst"``, the worst log no more
-    than 0.01 m higher; ``"targets"`` (amendment 5), no more logs missing the target and the median no
-    more than 0.01 m higher."""
-    got = [float(k[0]) for k in rank_keys(scores[None], range(scores.shape[0]), rule)]
-    if rule == "worst":
-        return got[0] <= keys[0] + 0.01
-    return got[0] <= keys[0] and got[1] <= keys[1] + 0.01
-
-
-def reused_stage1(
-    runs: list[str], paths: list[tuple[str, str]], fit_range: bool = False
-) -> tuple[list[dict[str, Any]], list[np.ndarray], dict[tuple[int, ...], dict[str, Any]]]:
-    """Stage 1 of earlier runs of this script (their directories), in order: their candidates (from each
-    run's own ``stage1``, ``seed`` and ``error``, ``.hydra/config.yaml``), their stored stage-1 scores per
-    fold (``scores.npz``) and, per fold's training logs, each run's odometry model and range distortion
-    (``results.json``), which this run's fits must equal. A run on other logs, or with another
-    ``fit_range``, is refused."""
-    candidates, scores, odometry = [], [], {}
-    for run_dir in runs:
-        d = Path(to_absolute_path(run_dir)).resolve()
-        files = [d / ".hydra" / "config.yaml", d / "results.json", d / "scores.npz"]
-        for file in files:
-            if not file.is_file():
-                raise build.ConfigError(f"reuse: no {file.relative_to(d)} in {d}")
-        cfg = OmegaConf.load(files[0])
-        res = json.loads(files[1].read_text())
-        if [(r["path"], r["robot"]) for r in res["logs"]] != paths:
-            raise build.ConfigError(f"reuse: {d} was run on other logs")
-        n = int(cfg.stage1)
-        if bool(cfg.get("fit_range", False)) != fit_range:  # (runs before amendment 8: the logged ranges)
-            raise build.ConfigError(
-                f"reuse: {d} was run with fit_range={bool(cfg.get('fit_range', False))}, this run has "
-                f"fit_range={fit_range}: its scores are of other readings"
-            )
-        error = str(cfg.get("error", "additive"))  # (runs before amendment 4: the additive EKF)
-        retraction = str(cfg.get("retraction", "additive"))  # (runs before it: additive)
-        filt = {"error": error, "retraction": retraction}
-        candidates += [{**x, **filt} for x in sample_candidates(n, int(cfg.seed))]
-        scores.append(np.load(files[2])["scores"][:, :n])
-        for f in res["folds"]:
-            train = tuple(i for i in range(len(paths)) if i != f["held_out"])
-            odometry.setdefault(train, {})[str(d)] = {**f["odometry"], **(f.get("range_model") or {})}
-    return candidates, list(np.concatenate(scores, axis=1)), odometry
-
-
-def _rounded(fit: OdometryFit | RangeFit, digits: int = 3) -> dict[str, Any]:
-    """The fit's ``load_mrclam`` keyword arguments, each value rounded to ``digits`` significant digits."""
-    r = lambda v: float(f"{v:.{digits}g}")  # noqa: E731
-    kw = fit.load_kwargs()
-    return {k: [r(x) for x in v] if isinstance(v, list) else r(v) for k, v in kw.items()}
-
-
-def run(c: ReplayLoloConfig, progress=None) -> dict[str, Any]:
-    """The protocol; returns the result dict written to ``results.json``."""
-    paths = [(str(Path(to_absolute_path(r.path)).resolve()), r.robot) for r in c.logs]
-    if len(paths) < 2:
-        raise build.ConfigError(f"logs: leave-one-log-out needs at least 2 logs, got {len(paths)}")
-
-    @cache
-    def load(i: int, max_period: float, odometry: tuple) -> SlamLog:
-        return load_mrclam(
-            paths[i][0],
-            paths[i][1],
-            max_period=max_period,
-            initial_pose_std=list(c.initial_pose_std),
-            unknown_barcode=c.unknown_barcode,
-            **dict((k, list(v) if isinstance(v, tuple) else v) for k, v in odometry),
-        )
-
-    def frozen(kw: dict[str, Any]) -> tuple:
-        return tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in kw.items())
-
-    fits: dict[tuple[int, ...], OdometryFit] = {}
-    range_fits: dict[tuple[int, ...], RangeFit] = {}
-    load_kwargs: dict[tuple[int, ...], dict[str, Any]] = {}  # per fold: the fits as load_mrclam's kwargs
-
-    def loader(train: tuple[int, ...]):
-        """Amendment 2: the odometry model fitted on the fold's training logs only; amendment 8 (with
-        ``fit_range``): the range distortion too."""
-        fits[train] = fit_odometry_model([paths[i] for i in train])
-        kwargs = load_kwargs[train] = fits[train].load_kwargs()
-        if c.fit_range:
-            range_fits[train] = fit_range_model([paths[i] for i in train])
-            kwargs.update(range_fits[train].load_kwargs())
-        if progress is not None:
-            progress(f"odometry (and range) model fitted on logs {list(train)}: {kwargs}")
-        odometry = frozen(kwargs)
-        return lambda i, max_period: load(i, max_period, odometry)
-
-    K = len(paths)
-    for i in range(K):  # refuse a malformed log before the search starts
-        load(i, SEARCH_SPACE["max_period"][1][0], ())
-    if c.reuse:  # amendment 5: stage 1 is the earlier runs' stage 1, their scores reused
-        stage1, stage1_scores, odometry_of = reused_stage1(c.reuse, paths, c.fit_range)
-
-        def checked(train: tuple[int, ...]):
-            fold_loader = loader(train)
-            for name, odo in odometry_of[train].items():
-                if odo != load_kwargs[train]:
-                    raise build.ConfigError(
-                        f"reuse: {name} fitted another odometry or range model on logs {list(train)}"
-                    )
-            return fold_loader
-
-    else:
-        filt = {"error": c.error, "retraction": c.retraction}
-        stage1 = [{**cand, **filt} for cand in sample_candidates(c.stage1, c.seed)]
-        stage1_scores, checked = None, loader
-    lolo = leave_one_log_out(
-        stage1,
-        checked,
-        K,
-        neighbours=c.neighbours,
-        seed=c.seed + 1,
-        chunk=c.chunk,
-        workers=c.workers,
-        progress=progress,
-        rule=c.rule,
-        stage1_scores=stage1_scores,
-    )
-    folds = []
-    for f in lolo["folds"]:
-        n, scores, train = f["choice"], f["scores"], f["train"]
-        folds.append(
-            {
-                "held_out": f["held_out"],
-                "odometry": fits[tuple(train)].load_kwargs(),
-                "odometry_fit": dataclasses.asdict(fits[tuple(train)]),
-                "range_model": range_fits[tuple(train)].load_kwargs() if c.fit_range else None,
-                "range_fit": dataclasses.asdict(range_fits[tuple(train)]) if c.fit_range else None,
-                "candidate": f["candidates"][n],
-                "index": n,
-                "stage1_index": f["stage1"],
-                "train_objective": float(objective(scores[n : n + 1], train)[0]),
-                "train_keys": [float(k[0]) for k in rank_keys(scores[n : n + 1], train, c.rule)],
-                "held_out_scores": None if f["held_out"] is None else scores[n, f["held_out"]].tolist(),
-                "scores": scores[n].tolist(),
-            }
-        )
-    # the defaults: the fold "all", noise rounded to 2 significant digits (3 where 2 cost more than
-    # 0.01 m), the odometry model (and the range distortion, amendment 8) to 3 (amendment 2)
-    everything = range(K)
-    odometry = _rounded(fits[tuple(everything)])
-    range_model = _rounded(range_fits[tuple(everything)]) if c.fit_range else None
-    load_kw = frozen({**odometry, **(range_model or {})})
-    load_defaults = lambda i, max_period: load(i, max_period, load_kw)  # noqa: E731
-    for digits in (2, 3):
-        defaults = round_candidate(folds[-1]["candidate"], digits)
-        d_scores = score_candidates([defaults], load_defaults, K)[0]
-        if rounding_costs_little(d_scores, folds[-1]["train_keys"], c.rule):
-            break
-    check = perturb(defaults, c.check, c.seed + 1000, factor=1.2, shift=0.01)
-    check_scores = score_candidates(
-        check, load_defaults, K, chunk=c.chunk, workers=c.workers, progress=progress
-    )
-    return {
-        "logs": [{"path": p, "robot": r} for p, r in paths],
-        "metrics": list(METRICS),
-        "rule": c.rule,
-        "reused": list(c.reuse),
-        "search_space": {k: [kind, list(spec)] for k, (kind, spec) in SEARCH_SPACE.items()},
-        "folds": folds,
-        "defaults": defaults,
-        "defaults_odometry": odometry,
-        "defaults_range_model": range_model,
-        "defaults_config": replay_config(defaults, odometry, range_model),
-        "defaults_digits": digits,
-        "defaults_scores": d_scores.tolist(),
-        "check_scores": check_scores.tolist(),
-        "num_candidates": sum(len(f["candidates"]) for f in lolo["folds"]),
-        "scores": np.stack([f["scores"] for f in lolo["folds"]]),
-    }
-
-
-def run_nested(c: ReplayLoloConfig, progress=None, out_dir: Path | None = None) -> dict[str, Any]:
-    """The nested protocol (torchslam.replay_nested): each fold's fits on its training logs only; after
-    each fold the folds so far go to ``out_dir/results.partial.json``."""
-    paths = [(str(Path(to_absolute_path(r.path)).resolve()), r.robot) for r in c.logs]
-    if len(paths) < 2:
-        raise build.ConfigError(f"logs: leave-one-log-out needs at least 2 logs, got {len(paths)}")
-
-    def fit(train: tuple[int, ...]) -> Fit:
-        logs = [paths[i] for i in train]
-        return Fit(fit_odometry_model(logs).load_kwargs(), fit_range_model(logs).load_kwargs())
-
-    def load(i: int, kwargs: dict[str, Any]) -> SlamLog:
-        return load_mrclam(
-            *paths[i],
-            max_period=SEARCH_SPACE["max_period"][1][0],
-            initial_pose_std=list(c.initial_pose_std),
-            unknown_barcode=c.unknown_barcode,
-            **kwargs,
-        )
-
-    head = {"protocol": "nested", "logs": [{"path": p, "robot": r} for p, r in paths]}
-
-    def save(partial: dict[str, Any]) -> None:  # the folds so far, in case the run is stopped
-        if out_dir is not None:
-            (out_dir / "results.partial.json").write_text(json.dumps({**head, **partial}, indent=2) + "\n")
-
-    res = nested_leave_one_log_out(len(paths), fit, load, progress=progress, on_fold=save)
-    return {**head, **res}
+def resolved(c: ReplayLoloConfig) -> ReplayLoloConfig:
+    """``c`` with its log and merge paths absolute (relative ones against the launch directory); the
+    ``reuse`` directories stay as given (``results.json`` records them so)."""
+    absolute = lambda p: str(Path(to_absolute_path(p)).resolve())  # noqa: E731
+    for r in c.logs:
+        r.path = absolute(r.path)
+    c.merge = [absolute(p) for p in c.merge]
+    return c
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="replay_lolo")
@@ -443,50 +53,15 @@ def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     with build.one_line_errors(out_dir):
-        c: ReplayLoloConfig = OmegaConf.to_object(cfg)
+        c = resolved(OmegaConf.to_object(cfg))
         build.num_threads(c.num_threads)
-        if c.protocol not in PROTOCOLS:
-            raise build.ConfigError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {c.protocol!r}")
-        if c.protocol == "nested":
-            res = run_nested(
-                c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg), out_dir=out_dir
-            )
-            res["wall_time_s"] = time.perf_counter() - t0
-            (out_dir / "results.json").write_text(json.dumps(res, indent=2) + "\n")
-            md = nested_tables(res, [log_name(r["path"], r["robot"]) for r in res["logs"]])
-            (out_dir / "nested.md").write_text(md)
-            print(md)
-            log.info("nested leave-one-log-out in %.0f s -> %s", res["wall_time_s"], out_dir)
-            return
-        if c.merge:
-            sources = [str(Path(to_absolute_path(p)).resolve()) for p in c.merge]
-            runs = []
-            for p in sources:
-                if not Path(p).is_file():
-                    raise build.ConfigError(f"merge: no such results.json: {p}")
-                runs.append(json.loads(Path(p).read_text()))
-            with build.keys("", {"merge": "merge"}):
-                res = merge_runs(runs, sources)
-        else:
-            if c.error not in ERRORS:
-                raise build.ConfigError(f"error: expected one of {', '.join(ERRORS)}, got {c.error!r}")
-            if c.retraction not in RETRACTIONS or (c.retraction != "additive" and c.error != "invariant"):
-                raise build.ConfigError(
-                    f"retraction: expected one of {', '.join(RETRACTIONS)} (exponential with error=invariant), "
-                    f"got {c.retraction!r}"
-                )
-            if c.rule not in RULES:
-                raise build.ConfigError(f"rule: expected one of {', '.join(RULES)}, got {c.rule!r}")
-            res = run(c, progress=lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg))
-    names = [log_name(r["path"], r["robot"]) for r in res["logs"]]
-    if "scores" in res:
-        np.savez(out_dir / "scores.npz", scores=res.pop("scores"), metrics=np.array(METRICS))
-    res["wall_time_s"] = time.perf_counter() - t0
-    (out_dir / "results.json").write_text(json.dumps(res, indent=2) + "\n")
-    md = tables(res, names)
-    (out_dir / "lolo.md").write_text(md)
+        progress = lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg)  # noqa: E731
+        res, md = replay_lolo.protocol(c, out_dir, progress=progress)
     print(md)
-    log.info("%d candidates in %.0f s -> %s", res["num_candidates"], res["wall_time_s"], out_dir)
+    if c.protocol == "nested":
+        log.info("nested leave-one-log-out in %.0f s -> %s", res["wall_time_s"], out_dir)
+    else:
+        log.info("%d candidates in %.0f s -> %s", res["num_candidates"], res["wall_time_s"], out_dir)
 
 
 if __name__ == "__main__":

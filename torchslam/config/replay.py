@@ -71,7 +71,7 @@ class RecoveryConfig:
 @dataclass
 class DatasetConfig:
     """A log to replay and the noise model that suits the robot that recorded it (with the filter's two
-    options, chosen with the noise values for MRCLAM: docs/replay.md, amendment 3)."""
+    options, chosen with the noise values for MRCLAM by leave-one-log-out: docs/replay.md)."""
 
     name: str = MISSING
     path: str = MISSING  # relative paths are resolved against the directory the script was started in
@@ -162,16 +162,16 @@ class ReplayLoloConfig:
     initial_pose_std: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01])  # [m, m, rad]
     unknown_barcode: str = "skip"
     num_threads: int = 1
-    error: str = "additive"  # the filter's error for every candidate (amendment 4): additive or invariant
+    error: str = "additive"  # the filter's error for every candidate: additive or invariant
     retraction: str = (
         "additive"  # error=invariant: every candidate's mean correction, additive or exponential
     )
-    # amendment 8: each fold's range distortion fitted on its training logs too (else the logged ranges)
+    # each fold's range distortion fitted on its training logs too (false: the logged ranges)
     fit_range: bool = False
     # earlier runs' results.json: choose among them, no replays
     merge: list[str] = field(default_factory=list)
-    rule: str = "worst"  # the selection rule: worst (the worst log) or targets (amendment 5)
-    # earlier run directories whose stage 1 (candidates and stored scores) is this run's (amendment 5)
+    rule: str = "worst"  # the selection rule of torchslam.replay_tuning.rank_keys: worst or targets
+    # earlier run directories whose stage 1 (candidates and stored scores) is this run's
     reuse: list[str] = field(default_factory=list)
     # "search": the noise search of docs/replay.md; "nested": structure and values chosen inside each fold
     # (torchslam.replay_nested, docs/research/2026-12-21-nested-lolo.md)
