@@ -42,7 +42,7 @@ def test_design_is_a_balanced_seeded_latin_hypercube():
 
 def test_overrides_compose_into_a_config_that_builds(compose_config):
     cfg = compose_config("calibrate", [])
-    from train.calibrate import world_config
+    from torchslam.calibration_stages import world_config
 
     for world in (*cal.ANCHORS.values(), *cal.design(6, seed=0)):
         c = OmegaConf.to_object(world_config(cfg, world))
@@ -104,7 +104,7 @@ def test_select_breaks_ties_by_least_change():
 
 
 def test_script_screens_resumes_and_confirms(compose_config, tmp_path):
-    from train.calibrate import calibrate, frontier
+    from torchslam.calibration_stages import calibrate, frontier
 
     cfg = compose_config("calibrate", TINY)
     run = tmp_path / "screen"
@@ -146,7 +146,7 @@ def test_script_screens_resumes_and_confirms(compose_config, tmp_path):
     ],
 )
 def test_bad_input_names_the_key(overrides, message, compose_config, tmp_path):
-    from train.calibrate import calibrate
+    from torchslam.calibration_stages import calibrate
 
     with pytest.raises(build.ConfigError, match="^" + message.replace("(", r"\(").replace(")", r"\)")):
         calibrate(compose_config("calibrate", [*TINY, *overrides]), tmp_path)
@@ -199,7 +199,7 @@ def test_select_level_prefers_the_default_among_tied_levels():
     ],
 )
 def test_landmarks_stage_bad_input_names_the_key(overrides, message, compose_config, tmp_path):
-    from train.calibrate import calibrate
+    from torchslam.calibration_stages import calibrate
 
     with pytest.raises(build.ConfigError, match="^" + message):
         calibrate(compose_config("calibrate", [*TINY, *overrides]), tmp_path)
@@ -208,7 +208,7 @@ def test_landmarks_stage_bad_input_names_the_key(overrides, message, compose_con
 @pytest.mark.slow
 def test_landmarks_stage_trains_scores_and_resumes(compose_config, tmp_path):
     """Stage 3 on a tiny budget: one training run and one score per level, then a rerun reads them back."""
-    from train.calibrate import calibrate, frontier
+    from torchslam.calibration_stages import calibrate, frontier
 
     confirm = tmp_path / "confirm"
     confirm.mkdir()

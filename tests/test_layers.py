@@ -21,14 +21,17 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc", "alignment"),  # alignment: rigid fits of estimated maps
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
     ("ekf", "controller", "map_metrics", "leg_pass"),  # leg_pass: the compiled leg of rollout
-    ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "replay_lolo", "smoother"),  # smoother: GTSAM
+    # the replay of recorded logs: engine, the noise search, the nested and leave-one-log-out protocols,
+    # the GTSAM reference smoother
+    ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "replay_lolo", "smoother"),
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "actor_rollouts", "psdp", "bounds", "calibration"),
     ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator
     ("evaluation", "claims"),  # claims: the claims table from evaluation metrics (no I/O)
     ("runs",),  # listed before it exists: an absent entry is simply unused
     ("config",),
-    ("rl", "tuning"),  # the Gymnasium env, SB3 adapter, export; the tuner on training seeds
+    # the Gymnasium env, SB3 adapter, export; the tuner on training seeds; the calibration's stages
+    ("rl", "tuning", "calibration_stages"),
     ("plotting",),
 )
 EXEMPT = {"torchslam/__init__.py"}
