@@ -8,7 +8,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-from torchslam.config import build, sim
+from torchslam.config import build, cli, sim
 from torchslam.config import evaluate as eval_schema
 from torchslam.config.psdp import MLPPolicyConfig, SVMPolicyConfig
 from torchslam.motion import MotionModel
@@ -260,7 +260,7 @@ def test_bad_trial_count_names_the_eval_key(compose_config, key, value):
 
 
 def test_given_keys_and_the_resumed_config(compose_config):
-    assert build.given_keys(
+    assert cli.given_keys(
         ["psdp.m1=41", "policy=mlp", "+x.y=1", "~z", "hydra.run.dir=/a", "resume=true"]
     ) == [
         "psdp.m1",
@@ -300,10 +300,10 @@ def test_a_mistyped_choice_is_one_line_naming_the_options(compose_config):
         (["eval_experiment=fig33"], "eval_experiment: no option 'fig33' (options: c3, c6, fig3, "),
     ):
         with pytest.raises(build.ConfigError) as e:
-            build.check_choices(argv, conf)
+            cli.check_choices(argv, conf)
         assert str(e.value).startswith(needle), str(e.value)
     # real choices, values, Hydra's own groups and stored options pass
-    build.check_choices(
+    cli.check_choices(
         ["experiment=smoke", "world=from_checkpoint", "policy.C=3", "hydra/launcher=parallel"], conf
     )
 

@@ -22,7 +22,7 @@ import hydra
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.config import build, tools
+from torchslam.config import build, cli, tools
 from torchslam.policy.io import atomic_write_bytes
 from torchslam.runs import EVAL_METRICS, sweep_rows, sweep_table, to_csv
 
@@ -60,7 +60,7 @@ def aggregate(cfg: DictConfig) -> dict[str, Any]:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="aggregate")
 def main(cfg: DictConfig) -> None:
-    with build.one_line_errors():
+    with cli.one_line_errors():
         out = aggregate(cfg)
     dest = Path(to_absolute_path(cfg.out)) if cfg.out else Path(out["sweep"])
     atomic_write_bytes(dest / "aggregate.csv", to_csv(out["rows"]).encode())
@@ -73,5 +73,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -28,7 +28,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from torchslam.calibration_stages import calibrate, frontier
-from torchslam.config import build
+from torchslam.config import cli
 from torchslam.config import psdp as schema
 from torchslam.policy.io import atomic_write_json
 
@@ -39,7 +39,7 @@ schema.register()
 @hydra.main(version_base="1.3", config_path="../conf", config_name="calibrate")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    with build.one_line_errors(run_dir):
+    with cli.one_line_errors(run_dir):
         result = calibrate(cfg, run_dir)
     result["overrides"] = list(HydraConfig.get().overrides.task)
     atomic_write_json(run_dir / f"{result['stage']}.json", result)
@@ -55,5 +55,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -30,7 +30,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import torchslam
-from torchslam.config import build
+from torchslam.config import build, cli
 from torchslam.config import evaluate as schema
 from torchslam.evaluation import eval_seeds, evaluate, sample_trials, trial_arrays, verdict
 from torchslam.policy.io import atomic_write_bytes, atomic_write_json, npz_bytes
@@ -176,5 +176,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -33,7 +33,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.config import build
+from torchslam.config import build, cli
 from torchslam.config import gradient as schema
 from torchslam.evaluation import example_episodes
 from torchslam.gradient import TrainerState, state_arrays, state_from_arrays
@@ -194,10 +194,10 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     interrupted = f"interrupted: continue from the last checkpoint with resume=true hydra.run.dir={run_dir}"
-    with build.training_errors(run_dir, interrupted):
-        train(cfg, run_dir, given=build.given_keys(HydraConfig.get().overrides.task))
+    with cli.training_errors(run_dir, interrupted):
+        train(cfg, run_dir, given=cli.given_keys(HydraConfig.get().overrides.task))
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

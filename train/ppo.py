@@ -31,7 +31,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.config import build
+from torchslam.config import build, cli
 from torchslam.config import ppo as schema
 from torchslam.evaluation import example_episodes
 from torchslam.noise import derive_seed
@@ -180,10 +180,10 @@ def train(
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     interrupted = f"interrupted: continue from the last checkpoint with resume=true hydra.run.dir={run_dir}"
-    with build.training_errors(run_dir, interrupted):
-        train(cfg, run_dir, given=build.given_keys(HydraConfig.get().overrides.task))
+    with cli.training_errors(run_dir, interrupted):
+        train(cfg, run_dir, given=cli.given_keys(HydraConfig.get().overrides.task))
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

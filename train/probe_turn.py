@@ -27,7 +27,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from torchslam import initial_belief
-from torchslam.config import build, tools
+from torchslam.config import build, cli, tools
 from torchslam.config.sim import GROUPS
 from torchslam.consistency import nees, pose_errors
 from torchslam.ekf import POSE_DIM
@@ -117,12 +117,12 @@ def table(rows: list[dict[str, float]]) -> str:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="probe_turn")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    with build.one_line_errors(run_dir):
+    with cli.one_line_errors(run_dir):
         rows = probe_all(cfg)
     atomic_write_json(run_dir / "probe_turn.json", rows)
     print(table(rows))
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

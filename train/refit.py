@@ -27,7 +27,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.config import build, tools
+from torchslam.config import build, cli, tools
 from torchslam.labels import BANDWIDTH_GRID, make_labels, smoothed_values
 from torchslam.policy import MLPClassifier, SVMClassifier
 from torchslam.policy.io import PolicyFileError, atomic_write_json
@@ -165,7 +165,7 @@ def table(out: dict) -> str:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="refit")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    with build.one_line_errors(run_dir):
+    with cli.one_line_errors(run_dir):
         out = refit(cfg)
     atomic_write_json(run_dir / "refit.json", out)
     print(table(out))
@@ -173,5 +173,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -41,7 +41,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.config import build
+from torchslam.config import build, cli
 from torchslam.config.replay import MrclamDatasetConfig, ReplayConfig, register
 from torchslam.datasets import LogFormatError, SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
@@ -99,7 +99,7 @@ def main(cfg: DictConfig) -> None:
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     # 1. the config (converted once), the log and the filter with the dataset's noise model; a bad value
     # or a malformed log is one line on stderr (file and line), exit status 2
-    with build.one_line_errors(out_dir):  # a LogFormatError is a ValueError: one line, exit 2
+    with cli.one_line_errors(out_dir):  # a LogFormatError is a ValueError: one line, exit 2
         if OmegaConf.is_missing(cfg.dataset, "path"):
             raise build.ConfigError(
                 f"dataset.path: required for dataset={cfg.dataset.name} (a directory or file), got ???"
@@ -318,5 +318,5 @@ def summary_line(metrics: dict, out_dir: Path) -> str:
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -31,7 +31,7 @@ from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
 from torchslam import replay_lolo
-from torchslam.config import build
+from torchslam.config import build, cli
 from torchslam.config.replay import ReplayLoloConfig, register
 
 log = logging.getLogger(__name__)
@@ -52,7 +52,7 @@ def resolved(c: ReplayLoloConfig) -> ReplayLoloConfig:
 def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    with build.one_line_errors(out_dir):
+    with cli.one_line_errors(out_dir):
         c = resolved(OmegaConf.to_object(cfg))
         build.num_threads(c.num_threads)
         progress = lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg)  # noqa: E731
@@ -65,5 +65,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -30,7 +30,7 @@ import hydra
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam.config import build, tools
+from torchslam.config import build, cli, tools
 from torchslam.config.tools import SweepC3Config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,10 +153,10 @@ def sweep(cfg: DictConfig) -> None:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="sweep_c3")
 def main(cfg: DictConfig) -> None:
-    with build.one_line_errors():
+    with cli.one_line_errors():
         sweep(cfg)
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

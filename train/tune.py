@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # the scripts are imported as train.<script>
     sys.path.insert(0, str(ROOT))
 
-from torchslam.config import build  # noqa: E402
+from torchslam.config import build, cli  # noqa: E402
 from torchslam.config import tune as schema  # noqa: E402
 from torchslam.policy.io import atomic_write_json  # noqa: E402
 from torchslam.runs import read_manifest  # noqa: E402
@@ -218,10 +218,10 @@ def tune(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="tune")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    with build.training_errors(run_dir, f"interrupted: continue with resume=true hydra.run.dir={run_dir}"):
+    with cli.training_errors(run_dir, f"interrupted: continue with resume=true hydra.run.dir={run_dir}"):
         tune(cfg, run_dir)
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], ROOT / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], ROOT / "conf")
     main()

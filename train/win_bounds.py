@@ -42,7 +42,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from torchslam.bounds import measure
-from torchslam.config import build
+from torchslam.config import build, cli
 from torchslam.config import psdp as schema
 from torchslam.policy.io import atomic_write_json
 
@@ -150,7 +150,7 @@ def multistep_table(out: dict[str, Any]) -> str:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="win_bounds")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    with build.one_line_errors(run_dir):
+    with cli.one_line_errors(run_dir):
         out = bounds(cfg)
     out["overrides"] = list(HydraConfig.get().overrides.task)
     atomic_write_json(run_dir / "bounds.json", out)
@@ -164,5 +164,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    build.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     main()

@@ -19,7 +19,6 @@ import inspect
 import json
 import math
 import re
-import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -41,7 +40,7 @@ from ..psdp import PSDP, PSDPSettings, param_grid
 from ..refine import DecisionSettings, RefinedPolicy
 from ..replay import HeadingBias, Recovery
 from ..rollout import Simulator
-from ..runs import Checkpoint, RunError, RunExistsError, config_differences, discard_unused, flatten
+from ..runs import Checkpoint, config_differences, flatten
 from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
@@ -359,95 +358,6 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"log_every_s: must be >= 0, got {cfg.log_every_s}")
     if not (isinstance(cfg.example_episodes, int) and cfg.example_episodes >= 0):
         raise ConfigError(f"example_episodes: must be an integer >= 0, got {cfg.example_episodes}")
-
-
-def check_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
-    """A mistyped group choice on the command line (``experiment=smok``, ``policy=forest``) as one line
-    naming the group and its options, before Hydra composes (whose own error spans a dozen lines).
-
-    A choice is valid if ``conf_dir/<group>/<choice>.yaml`` exists or the ConfigStore holds it (schemas
-    register theirs before this runs); keys with a ``.`` (values) or a ``/`` (Hydra's own groups such as
-    ``hydra/launcher``) are left to Hydra. A sweep ``group=a,b`` checks each choice.
-
-    Raises:
-        ConfigError: ``<group>: no option 'smok' (options: ...)``.
-    """
-    from hydra.core.config_store import ConfigStore
-
-    conf = Path(conf_dir)
-    cs = ConfigStore.instance()
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        key = key.lstrip("+~")
-        if not sep or "." in key or "/" in key or key.startswith("-") or not (conf / key).is_dir():
-            continue
-        try:
-            stored = {n.removesuffix(".yaml") for n in cs.list(key)}
-        except OSError:
-            stored = set()
-        options = sorted({p.stem for p in (conf / key).glob("*.yaml")} | stored)
-        for choice in value.split(","):
-            if choice and choice != "null" and choice not in options:
-                raise ConfigError(f"{key}: no option {choice!r} (options: {', '.join(options)})")
-
-
-@contextmanager
-def one_line_errors(run_dir: str | Path | None = None) -> Iterator[None]:
-    """A script's refusal: a ``ValueError`` (a :class:`ConfigError` naming its key, a malformed file)
-    becomes one line on stderr, ``error: ...``, and exit status 2; a ``run_dir`` holding nothing but
-    Hydra's launch record is removed (:func:`torchslam.runs.discard_unused`)."""
-    try:
-        yield
-    except ValueError as e:
-        print("error: " + " ".join(str(e).split()), file=sys.stderr)
-        if run_dir is not None:
-            discard_unused(run_dir)
-        raise SystemExit(2) from None
-
-
-def _fail(message: str, status: int = 2) -> None:
-    """One line on stderr (``error: ...``, or the message alone for an interrupt), exit ``status``."""
-    prefix = "" if message.startswith("interrupted") else "error: "
-    print(prefix + " ".join(message.split()), file=sys.stderr)
-    sys.exit(status)
-
-
-@contextmanager
-def training_errors(run_dir: str | Path, interrupted: str) -> Iterator[None]:
-    """A training script's refusals (``train/psdp.py``, ``train/gradient.py``), each one line on stderr:
-    an existing run without ``resume=true``, a resume that does not match (exit 2), a bad value or a
-    malformed policy file (2), a non-finite value in a batch (3), Ctrl-C (130, with ``interrupted``, the
-    line naming how to continue). A run directory left holding only Hydra's launch record is removed."""
-    try:
-        yield
-    except RunExistsError as e:
-        _fail(f"hydra.run.dir: {e}; add resume=true to continue it or choose a new hydra.run.dir")
-    except RunError as e:
-        _fail(f"resume: {e}")
-    except (ValueError, PolicyFileError) as e:  # ConfigError: a bad value, named with its key
-        _fail(str(e))
-    except FloatingPointError as e:  # a NaN in a batch: reported, never trained on
-        _fail(str(e), status=3)
-    except KeyboardInterrupt:
-        _fail(interrupted, 130)
-    finally:
-        discard_unused(run_dir)  # a launch refused before any work leaves no empty run directory
-
-
-def refuse_bad_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
-    """:func:`check_choices` for a script's ``__main__``: a bad choice is one line on stderr, exit 2."""
-    try:
-        check_choices(argv, conf_dir)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
-
-
-def given_keys(overrides: Sequence[str]) -> list[str]:
-    """The config keys a list of command-line overrides sets (``psdp.m1=41`` -> ``psdp.m1``, a group
-    choice ``policy=mlp`` -> ``policy``; ``+``, ``++`` and ``~`` prefixes dropped; ``hydra.*`` left out)."""
-    keys_ = [o.split("=", 1)[0].lstrip("+~") for o in overrides]
-    return [k for k in keys_ if k and k != "hydra" and not k.startswith("hydra.")]
 
 
 def resume_config(cfg: DictConfig, saved: Mapping[str, Any], given: Sequence[str]) -> DictConfig:
