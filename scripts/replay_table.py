@@ -7,7 +7,7 @@ Each argument is a ``train/replay.py`` run directory; its ``metrics.json`` is re
 ``estimator=gtsam`` fills every column (the EKF's under ``ekf``, the smoother's at the top level); a run
 with the EKF alone leaves the smoother's columns empty. Rows in the order given, then the medians of the
 pose and landmark RMSE. With ``--nested``, the nested leave-one-log-out's held-out tables from its
-``results.json`` (``train/replay_lolo.py protocol=nested``; ``torchslam.replay_nested.nested_tables``).
+``results.json`` (``train/replay_lolo.py protocol=nested``; ``torchslam.replay.nested.nested_tables``).
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def main() -> None:
     ap.add_argument("--nested", type=Path, help="a results.json of train/replay_lolo.py protocol=nested")
     a = ap.parse_args()
     if a.nested is not None:
-        from torchslam.replay_nested import nested_tables
+        from torchslam.replay.nested import nested_tables
 
         if not a.nested.is_file():
             raise SystemExit(f"error: --nested: no such file {a.nested}")

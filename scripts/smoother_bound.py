@@ -9,7 +9,7 @@ meet issue 14's targets (pose and landmark RMSE < 0.3 m) on a log? Per log:
 
 1. the EKF with the replay's settings (``conf/replay.yaml`` and the dataset's defaults, plus any
    ``key=value`` overrides, exactly as ``train/replay.py`` takes them), once;
-2. the smoother (:func:`torchslam.smoother.smooth`, Levenberg-Marquardt) with the filter's noise values,
+2. the smoother (:func:`torchslam.replay.smoother.smooth`, Levenberg-Marquardt) with the filter's noise values,
    from the EKF's trajectory and map: what ``train/replay.py estimator=gtsam`` computes;
 3. a coordinate search of the smoother's settings (:data:`CONTINUOUS` in log space, then :data:`CHOICES`),
    every solve again from the EKF's solution, minimising ``max(pose_rmse_m, landmark_rmse_m)`` against
@@ -55,7 +55,7 @@ from torchslam.config import build  # noqa: E402
 from torchslam.config.replay import ReplayConfig, register  # noqa: E402
 from torchslam.datasets import SlamLog  # noqa: E402
 from torchslam.replay import GATED, ReplayResult, replay, replay_metrics, trajectory_metrics  # noqa: E402
-from torchslam.smoother import MotionNoise, SensorNoise, smooth  # noqa: E402
+from torchslam.replay.smoother import MotionNoise, SensorNoise, smooth  # noqa: E402
 from train.replay import load_log  # noqa: E402
 
 CONTINUOUS = ("sigma_trans", "sigma_theta", "floor_trans", "floor_theta", "sigma_range", "sigma_bearing",

@@ -21,9 +21,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc", "alignment"),  # alignment: rigid fits of estimated maps
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
     ("ekf", "controller", "map_metrics", "leg_pass"),  # leg_pass: the compiled leg of rollout
-    # the replay of recorded logs: engine, the noise search, the nested and leave-one-log-out protocols,
-    # the GTSAM reference smoother
-    ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "replay_lolo", "smoother"),
+    # replay: the subpackage (engine, metrics, the settings' search and protocols, the GTSAM smoother);
+    # replay_tuning, replay_nested, smoother: its modules' former paths
+    ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "smoother"),
     ("policy", "labels"),  # the subpackage: classifiers, the runtime Policy, policy files
     ("episodes", "actor_rollouts", "psdp", "bounds", "calibration"),
     ("gradient", "refine"),  # decisions trained or simulated through the differentiable simulator

@@ -1,4 +1,4 @@
-"""torchslam.replay_lolo in-process: the key checks, the tables, the overrides, a merge written to files.
+"""torchslam.replay.lolo in-process: the key checks, the tables, the overrides, a merge written to files.
 
 The protocol end to end (odometry fits and replays on synthetic logs, through the script) is
 ``test_replay_tuning.py::test_train_replay_lolo_end_to_end``."""
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from torchslam.config.replay import LogRef, ReplayLoloConfig
-from torchslam.replay_lolo import (
+from torchslam.replay.lolo import (
     check,
     merge_runs,
     protocol,
@@ -22,7 +22,7 @@ from torchslam.replay_lolo import (
     run,
     tables,
 )
-from torchslam.replay_tuning import SEARCH_SPACE, sample_candidates
+from torchslam.replay.tuning import SEARCH_SPACE, sample_candidates
 
 ODOMETRY = {"odometry_delay": 0.12, "odometry_scale": [1.01, 0.97], "odometry_turn_slowdown": 0.02,
             "odometry_drift": 0.001}  # fmt: skip

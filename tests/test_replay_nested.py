@@ -1,4 +1,4 @@
-"""The nested leave-one-log-out (``torchslam.replay_nested``): structure and values are chosen inside each
+"""The nested leave-one-log-out (``torchslam.replay.nested``): structure and values are chosen inside each
 fold on its training logs only; a tampered held-out log changes that fold's held-out score and nothing it
 chose (the registration: docs/research/2026-12-21-nested-lolo.md)."""
 
@@ -13,7 +13,7 @@ import torch
 from tests.simlog import record_log
 from torchslam import MotionModel, RangeBearingSensor
 from torchslam.datasets import SlamLog
-from torchslam.replay_nested import (
+from torchslam.replay.nested import (
     GROUPS,
     VALUE_SETS,
     Fit,
@@ -137,7 +137,7 @@ def test_range_correction_per_filter_is_the_loaders() -> None:
     """A filter that divides out the range distortion computes what the replay of the corrected log does."""
     from torchslam.datasets.mrclam import corrected_ranges
     from torchslam.replay import replay_batch, replay_metrics
-    from torchslam.replay_tuning import batch_filter
+    from torchslam.replay.tuning import batch_filter
 
     log = sim_log(3, 1.0)
     a, b = 0.03, -0.45

@@ -18,7 +18,8 @@ import torch
 from tests.simlog import record_log
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor, initial_belief
 from torchslam.datasets import SlamLog, save_npz_log
-from torchslam.replay import HeadingBias, _bias_predict, replay, replay_metrics
+from torchslam.replay import HeadingBias, replay, replay_metrics
+from torchslam.replay.engine import _bias_predict
 from torchslam.types import Belief
 
 REPO = Path(__file__).resolve().parents[1]

@@ -19,7 +19,7 @@ from test_replay_options import biased_log
 
 from torchslam import EKFSLAM, MotionModel, RangeBearingSensor
 from torchslam.replay import HeadingBias, replay, replay_batch, replay_metrics
-from torchslam.replay_tuning import (
+from torchslam.replay.tuning import (
     METRICS,
     OPTIONS,
     SEARCH_SPACE,
@@ -164,7 +164,7 @@ def _result(choices: list[list[list[float]]], tag: str) -> dict:
         {"held_out": h, "candidate": {"error": tag, "n": f}, "scores": [[*s, 3.0, 0.1] for s in sc]}
         for f, (h, sc) in enumerate(zip((0, 1, None), choices))
     ]
-    from torchslam.replay_lolo import DEFAULTS_KEYS
+    from torchslam.replay.lolo import DEFAULTS_KEYS
 
     return {
         "logs": logs,
@@ -177,7 +177,7 @@ def _result(choices: list[list[list[float]]], tag: str) -> dict:
 
 
 def test_merge_takes_each_fold_from_the_run_that_did_best_on_its_training_logs() -> None:
-    from torchslam.replay_lolo import merge_runs
+    from torchslam.replay.lolo import merge_runs
 
     a = _result([[[0.9, 0.1], [0.3, 0.3]], [[0.2, 0.2], [0.1, 0.1]], [[0.4, 0.2], [0.3, 0.3]]], "additive")
     b = _result([[[0.1, 0.1], [0.4, 0.2]], [[0.3, 0.3], [0.9, 0.9]], [[0.3, 0.3], [0.3, 0.3]]], "invariant")
@@ -437,7 +437,7 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
         f"error: reuse: {tampered} fitted another odometry or range model on logs [1]"
     )
     # ... and not into a run that reads the logged ranges
-    from torchslam.replay_lolo import reused_stage1
+    from torchslam.replay.lolo import reused_stage1
 
     paths = [(str(tmp_path / f"m{n}"), "Robot1") for n in (0, 1)]
     with pytest.raises(

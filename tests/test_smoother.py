@@ -14,7 +14,7 @@ from torchslam.replay import replay, replay_metrics, trajectory_metrics
 
 gtsam = pytest.importorskip("gtsam", reason="the gtsam extra is not installed (pip install -e '.[gtsam]')")
 
-from torchslam.smoother import MotionNoise, SensorNoise, _odometry_cov, smooth  # noqa: E402
+from torchslam.replay.smoother import MotionNoise, SensorNoise, _odometry_cov, smooth  # noqa: E402
 
 MOTION, SENSOR = MotionNoise(**SIM_MOTION), SensorNoise(**SIM_SENSOR)
 
@@ -171,7 +171,7 @@ def test_isam2_online_estimate_is_causal() -> None:
 def test_biased_odometry_factor_jacobians_match_finite_differences() -> None:
     """The bias's odometry factor: GTSAM's linearisation of the custom factor equals central differences
     of its error in each variable's own retraction (poses: Pose2.retract, the bias: +-)."""
-    from torchslam.smoother import _biased_odometry_error
+    from torchslam.replay.smoother import _biased_odometry_error
 
     factor = gtsam.CustomFactor(
         gtsam.noiseModel.Unit.Create(3), [1, 2, 3], _biased_odometry_error(0.12, 0.3, 0.1)

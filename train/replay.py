@@ -16,7 +16,7 @@ the Hydra run directory (``logs/replay/<date>_<time>`` unless ``hydra.run.dir=..
 - ``replay.png`` (``estimator=ekf``): true, estimated and dead-reckoning trajectories with the map.
 
 With ``estimator=gtsam`` the EKF runs first (its trajectory and map start the smoother, its metrics go to
-``metrics.json`` under ``ekf``), then :func:`torchslam.smoother.smooth` with the same noise values; the
+``metrics.json`` under ``ekf``), then :func:`torchslam.replay.smoother.smooth` with the same noise values; the
 top-level metrics, ``estimate.txt`` and ``estimate.npz`` are then the smoother's. With
 ``smoother.optimizer=isam2`` the smoother's online estimate (each pose from the data up to it: what a
 causal estimator with the same model could report) is scored too, under ``online`` in ``metrics.json``,
@@ -46,7 +46,7 @@ from torchslam.config.replay import MrclamDatasetConfig, ReplayConfig, register
 from torchslam.datasets import LogFormatError, SlamLog, load_mrclam, load_npz_log
 from torchslam.datasets.tum import write_tum
 from torchslam.replay import GATED, replay, replay_metrics, trajectory_metrics
-from torchslam.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
+from torchslam.replay.smoother import OPTIMIZERS, MotionNoise, SensorNoise, gtsam_available, smooth
 
 log = logging.getLogger(__name__)
 register()
@@ -203,7 +203,7 @@ def main(cfg: DictConfig) -> None:
                 "time_s": time.perf_counter() - t_replayed,
             },
         }
-        if sm.online_poses is not None:  # iSAM2: the causal estimate at each step (torchslam.smoother)
+        if sm.online_poses is not None:  # iSAM2: the causal estimate at each step (torchslam.replay.smoother)
             online = trajectory_metrics(
                 data, poses=sm.online_poses, pose_covs=None, landmarks=sm.landmarks, seen=sm.seen
             )

@@ -11,11 +11,11 @@
     python train/replay_lolo.py protocol=nested                   # structure and values chosen in each fold
 
 Reads top to bottom: config -> paths resolved against the launch directory -> the protocol
-(:func:`torchslam.replay_lolo.protocol`: for every fold the odometry model fitted on its training logs and
+(:func:`torchslam.replay.lolo.protocol`: for every fold the odometry model fitted on its training logs and
 the noise search; with ``merge`` no replays, each fold takes the choice of the run that did best on its
 training logs) -> its tables printed. Writes to the Hydra run directory
 (``logs/replay_lolo/<date>_<time>``): ``results.json``, ``scores.npz`` and ``lolo.md`` (``nested.md``
-with ``protocol=nested``), described in :mod:`torchslam.replay_lolo`.
+with ``protocol=nested``), described in :mod:`torchslam.replay.lolo`.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
-from torchslam import replay_lolo
 from torchslam.config import build, cli
 from torchslam.config.replay import ReplayLoloConfig, register
+from torchslam.replay import lolo
 
 log = logging.getLogger(__name__)
 register()
@@ -56,7 +56,7 @@ def main(cfg: DictConfig) -> None:
         c = resolved(OmegaConf.to_object(cfg))
         build.num_threads(c.num_threads)
         progress = lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg)  # noqa: E731
-        res, md = replay_lolo.protocol(c, out_dir, progress=progress)
+        res, md = lolo.protocol(c, out_dir, progress=progress)
     print(md)
     if c.protocol == "nested":
         log.info("nested leave-one-log-out in %.0f s -> %s", res["wall_time_s"], out_dir)

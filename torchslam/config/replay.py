@@ -115,7 +115,7 @@ class NpzDatasetConfig(DatasetConfig):
 
 @dataclass
 class SmootherConfig:
-    """``estimator=gtsam``: the batch smoother of :mod:`torchslam.smoother` (GTSAM, optional extra)."""
+    """``estimator=gtsam``: the batch smoother of :mod:`torchslam.replay.smoother` (GTSAM, optional extra)."""
 
     optimizer: str = "lm"  # "lm" (Levenberg-Marquardt) or "isam2"
     lateral_std: float = 0.001  # [m] per step: sideways slip, which the odometry model has none of
@@ -170,11 +170,11 @@ class ReplayLoloConfig:
     fit_range: bool = False
     # earlier runs' results.json: choose among them, no replays
     merge: list[str] = field(default_factory=list)
-    rule: str = "worst"  # the selection rule of torchslam.replay_tuning.rank_keys: worst or targets
+    rule: str = "worst"  # the selection rule of torchslam.replay.tuning.rank_keys: worst or targets
     # earlier run directories whose stage 1 (candidates and stored scores) is this run's
     reuse: list[str] = field(default_factory=list)
     # "search": the noise search of docs/replay.md; "nested": structure and values chosen inside each fold
-    # (torchslam.replay_nested, docs/research/2026-12-21-nested-lolo.md)
+    # (torchslam.replay.nested, docs/research/2026-12-21-nested-lolo.md)
     protocol: str = "search"
 
 

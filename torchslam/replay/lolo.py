@@ -3,17 +3,17 @@
 The library side of ``train/replay_lolo.py`` (protocol and results: ``docs/replay.md``). For every fold
 the odometry model is fitted on the fold's training logs (:mod:`torchslam.datasets.mrclam_odometry`; with
 ``fit_range`` the camera's range distortion too, :mod:`torchslam.datasets.mrclam_sensor`) and stage 1 and
-2 of the noise search run (:mod:`torchslam.replay_tuning`); then the defaults (the fold trained on all
+2 of the noise search run (:mod:`torchslam.replay.tuning`); then the defaults (the fold trained on all
 logs, rounded) and their neighbourhood are scored (:func:`run`). :func:`merge_runs` chooses among
 finished runs without replaying; :func:`reused_stage1` takes stage 1 of finished runs; :func:`run_nested`
-is the nested protocol of :mod:`torchslam.replay_nested`. :func:`protocol` runs the one a config asks for
+is the nested protocol of :mod:`torchslam.replay.nested`. :func:`protocol` runs the one a config asks for
 and writes its files:
 
     results.json    every fold's odometry model, choice and scores, the defaults
     scores.npz      every candidate on every log, per fold: ``scores (folds, N, K, M)``, ``metrics``
     lolo.md         the tables of docs/replay.md (:func:`tables`) and the defaults as ``train/replay.py``
                     overrides (the ``dataset.*`` keys of conf/dataset/mrclam.yaml, ``gate_prob``)
-    nested.md       ``protocol="nested"``: :func:`torchslam.replay_nested.nested_tables` (no scores.npz)
+    nested.md       ``protocol="nested"``: :func:`torchslam.replay.nested.nested_tables` (no scores.npz)
 
 Settings come as one object ``c`` with the attributes of ``conf/replay_lolo.yaml``
 (:class:`torchslam.config.replay.ReplayLoloConfig`); paths in it are resolved against the working
@@ -39,12 +39,12 @@ from typing import Any
 
 import numpy as np
 
-from .datasets import SlamLog, load_mrclam
-from .datasets.mrclam_odometry import OdometryFit, fit_odometry_model
-from .datasets.mrclam_sensor import RangeFit, fit_range_model
-from .ekf import ERRORS, RETRACTIONS
-from .replay_nested import Fit, nested_leave_one_log_out, nested_tables
-from .replay_tuning import (
+from ..datasets import SlamLog, load_mrclam
+from ..datasets.mrclam_odometry import OdometryFit, fit_odometry_model
+from ..datasets.mrclam_sensor import RangeFit, fit_range_model
+from ..ekf import ERRORS, RETRACTIONS
+from .nested import Fit, nested_leave_one_log_out, nested_tables
+from .tuning import (
     METRICS,
     RULES,
     SEARCH_SPACE,
@@ -449,7 +449,7 @@ def run(c: Any, progress: Callable[[str], None] | None = None) -> dict[str, Any]
 def run_nested(
     c: Any, progress: Callable[[str], None] | None = None, out_dir: Path | None = None
 ) -> dict[str, Any]:
-    """The nested protocol (torchslam.replay_nested): each fold's fits on its training logs only; after
+    """The nested protocol (torchslam.replay.nested): each fold's fits on its training logs only; after
     each fold the folds so far go to ``out_dir/results.partial.json``."""
     paths = _paths(c)
 

@@ -1,0 +1,464 @@
+"""Nested leave-one-log-out: the replay's model structure and values chosen inside each fold.
+
+The numerical core of ``train/replay_lolo.py protocol=nested`` (protocol, registered before it ran:
+``docs/research/2026-12-21-nested-lolo.md``). A *candidate* is a :class:`Structure` (execution model,
+filter error, range correction, odometry states, lost-lock rule) and a value set (noise values). For each
+fold, ``fit(train)`` fits what the structure fits (the execution model, the range distortion) on the
+fold's training logs only; every candidate is replayed on those logs; the fold's choice is the best by
+the worst training log, the simpler structure among those within noise (:func:`choose`); the choice is
+then replayed on the held-out log, whose truth nothing before that step reads.
+
+Nothing here reads files: the caller passes ``fit(train) -> Fit`` and ``load(i, load_kwargs) -> SlamLog``
+(log ``i`` converted with those loader keyword arguments). Replays are memoised by (log, loader
+arguments, filter error), so loading groups that fit nothing (``execution="none"``) are replayed once for
+every fold.
+
+Example:
+    >>> s = Structure("full", "invariant", "logged", "bias", True)
+    >>> s.complexity, s.name
+    (7, 'full/invariant/logged/bias/recovery')
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..datasets.log import SlamLog
+from .engine import replay_batch
+from .metrics import replay_metrics
+from .tuning import batch_filter
+
+__all__ = [
+    "BIAS",
+    "GROUPS",
+    "RECOVERY",
+    "TURN_SCALE",
+    "VALUE_SETS",
+    "Fit",
+    "Structure",
+    "candidate_settings",
+    "choose",
+    "load_kwargs",
+    "nested_leave_one_log_out",
+    "nested_tables",
+    "replay_overrides",
+]
+
+EXECUTION = {"none": 0, "delay": 1, "full": 4}  # level -> complexity (parts of the execution model on)
+ERRORS = {"additive": 0, "invariant": 1}
+RANGES = {"logged": 0, "corrected": 1}
+STATES = {"off": 0, "bias": 1, "bias+turn": 2}  # odometry states estimated online by the filter
+# the loading groups (execution, error, range levels): each is one batched replay per log; the range
+# correction is per filter inside a group (torchslam.replay.replay_batch range_correction)
+GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("none", "additive", ("logged",)),
+    ("none", "invariant", ("logged",)),
+    ("full", "invariant", ("logged", "corrected")),
+)
+BIAS = {"heading_bias.initial_std": 0.01, "heading_bias.walk": 0.0007}  # [rad/s], [rad/s per sqrt(s)]
+TURN_SCALE = {"heading_bias.turn_scale_std": 0.05, "heading_bias.turn_scale_walk": 0.001}  # [-], [1/sqrt(s)]
+RECOVERY = {"recovery.gated_run": 10, "recovery.position_std": 0.5, "recovery.heading_std": 0.2}
+NOISE_KEYS = (
+    "motion.sigma_trans",  # [m/m]
+    "motion.sigma_theta",  # [rad/rad]
+    "motion.floor_trans",  # [m] per step
+    "motion.floor_theta",  # [rad] per step
+    "sensor.sigma_range",  # [m]
+    "sensor.sigma_bearing",  # [rad]
+)
+_V0 = dict(zip(NOISE_KEYS, (0.57, 0.24, 0.0058, 0.0023, 0.24, 0.056)))  # the defaults before issue 31
+_V1 = dict(zip(NOISE_KEYS, (0.1, 0.06, 0.0005, 0.007, 0.4, 0.05)))  # the single-log values before issue 14
+
+
+def _jittered(base: dict[str, float], seed: int, factor: float = 2.0) -> dict[str, float]:
+    rng = np.random.default_rng(seed)
+    return {
+        k: float(base[k] * math.exp(rng.uniform(-math.log(factor), math.log(factor)))) for k in NOISE_KEYS
+    }
+
+
+# the value sets: noise values, the gate and the initialising reading's noise scale (one for all)
+VALUE_SETS: tuple[dict[str, Any], ...] = tuple(
+    {**v, "gate_prob": 0.999, "init_noise_scale": 2.2, "max_period": 0.1}
+    for v in (_V0, _V1, _jittered(_V0, 31), _jittered(_V0, 32))
+)
+
+
+@dataclass(frozen=True)
+class Structure:
+    """One model structure of the replay (the registration's axes).
+
+    Attributes:
+        execution: ``"none"``, ``"delay"`` or ``"full"``: which parts of the fitted execution model.
+        error: ``"additive"`` or ``"invariant"``.
+        ranges: ``"logged"`` or ``"corrected"`` (the fitted range distortion divided out).
+        states: ``"off"``, ``"bias"`` or ``"bias+turn"``: odometry parameters estimated online.
+        recovery: the lost-lock rule on.
+    """
+
+    execution: str
+    error: str
+    ranges: str
+    states: str
+    recovery: bool
+
+    def __post_init__(self) -> None:
+        for name, levels in (
+            ("execution", EXECUTION),
+            ("error", ERRORS),
+            ("ranges", RANGES),
+            ("states", STATES),
+        ):
+            if getattr(self, name) not in levels:
+                raise ValueError(f"{name}: must be one of {', '.join(levels)}, got {getattr(self, name)!r}")
+
+    @property
+    def complexity(self) -> int:
+        """The number of structural parts switched on (the tie-break: fewer is simpler)."""
+        return (
+            EXECUTION[self.execution]
+            + ERRORS[self.error]
+            + RANGES[self.ranges]
+            + STATES[self.states]
+            + int(self.recovery)
+        )
+
+    @property
+    def name(self) -> str:
+        rec = "recovery" if self.recovery else "no-recovery"
+        return f"{self.execution}/{self.error}/{self.ranges}/{self.states}/{rec}"
+
+
+@dataclass(frozen=True)
+class Fit:
+    """What a fold fitted on its training logs, as loader keyword arguments.
+
+    Attributes:
+        odometry: the execution model's (``odometry_delay``, ``odometry_scale``, ``odometry_turn_slowdown``,
+            ``odometry_drift``).
+        range_model: the range distortion's (``range_offset``, ``range_bearing_sq``).
+    """
+
+    odometry: dict[str, Any]
+    range_model: dict[str, Any]
+
+
+def load_kwargs(structure: Structure, fit: Fit) -> dict[str, Any]:
+    """The loader keyword arguments of ``structure`` under ``fit`` (neutral values where a part is off; the
+    range correction is the filter's, :func:`candidate_settings`)."""
+    kw: dict[str, Any] = {}
+    if structure.execution == "delay":
+        kw["odometry_delay"] = fit.odometry["odometry_delay"]
+    elif structure.execution == "full":
+        kw.update(fit.odometry)
+    return kw
+
+
+def candidate_settings(
+    structure: Structure, values: dict[str, Any], fit: Fit | None = None
+) -> dict[str, Any]:
+    """The :func:`torchslam.replay.tuning.batch_filter` candidate of a structure and a value set (with
+    ``ranges="corrected"``, ``fit``'s range distortion, applied per filter)."""
+    c = {**values, "error": structure.error, "heading_bias": structure.states != "off", **BIAS}
+    if structure.ranges == "corrected":
+        if fit is None:
+            raise ValueError("fit: corrected ranges need the fold's range model, got None")
+        c.update(fit.range_model)
+    if structure.states == "bias+turn":
+        c.update(TURN_SCALE)
+    c["recovery"] = structure.recovery
+    c.update(RECOVERY)
+    return c
+
+
+def _frozen(kw: dict[str, Any]) -> tuple:
+    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in kw.items()))
+
+
+SCORE_KEYS = (
+    "pose_rmse_m",
+    "landmark_rmse_m",
+    "pose_nees_mean",
+    "dead_reckoning_pose_rmse_m",
+    "recovery_triggers",
+    "lost_lock_detections",
+    "measurements_gated",
+    "landmark_rmse_aligned_m",
+    "heading_rmse_rad",
+)
+
+
+def _score(m: dict[str, Any]) -> float:
+    """A replay's score on one log: ``max(pose, landmark)`` RMSE, infinite where undefined."""
+    vals = [m.get(k) for k in ("pose_rmse_m", "landmark_rmse_m")]
+    if any(v is None or not math.isfinite(v) for v in vals):
+        return math.inf
+    return float(max(vals))
+
+
+def choose(
+    objectives: np.ndarray,
+    means: np.ndarray,
+    complexity: np.ndarray,
+    *,
+    abs_tol: float = 0.01,
+    rel_tol: float = 0.05,
+) -> int:
+    """The registration's rule: among the candidates whose objective (worst training log) is within
+    ``max(abs_tol, rel_tol * best)`` of the best, the smallest ``complexity``, then the smaller objective,
+    then the smaller ``means``, then the earlier index. All arrays ``(N,)``; infinite objectives never tie.
+
+    Example:
+        >>> choose(np.array([0.40, 0.41, 0.30]), np.zeros(3), np.array([0, 1, 5]))  # 0.40 is > 5 % off
+        2
+        >>> choose(np.array([0.31, 0.41, 0.30]), np.zeros(3), np.array([0, 1, 5]))  # 0.31 ties: simpler
+        0
+    """
+    best = float(np.min(objectives))
+    if not math.isfinite(best):
+        return int(np.lexsort((np.arange(len(means)), means, objectives))[0])
+    tied = objectives <= best + max(abs_tol, rel_tol * best)
+    idx = np.flatnonzero(tied)
+    order = np.lexsort((idx, means[idx], objectives[idx], complexity[idx]))
+    return int(idx[order[0]])
+
+
+def _candidates() -> list[tuple[int, Structure, int]]:
+    """Every (group index, structure, value set index), in the registered order."""
+    out = []
+    for g, (execution, error, range_levels) in enumerate(GROUPS):
+        for ranges in range_levels:
+            for states in STATES:
+                for rec in (False, True):
+                    for v in range(len(VALUE_SETS)):
+                        out.append((g, Structure(execution, error, ranges, states, rec), v))
+    return out
+
+
+def nested_leave_one_log_out(
+    num_logs: int,
+    fit: Callable[[tuple[int, ...]], Fit],
+    load: Callable[[int, dict[str, Any]], SlamLog],
+    *,
+    progress: Callable[[str], None] | None = None,
+    groups: Sequence[tuple[str, str, tuple[str, ...]]] = GROUPS,
+    on_fold: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """The registered protocol for every fold (one log held out) and the fold "all" (trained on all).
+
+    Args:
+        num_logs: ``K``.
+        fit: ``fit(train)`` -> :class:`Fit` on the training logs ``train`` only.
+        load: ``load(i, kwargs)`` -> log ``i`` converted with the loader keyword arguments ``kwargs``.
+        progress: called with a line of text after each batched replay.
+        groups: the loading groups (default :data:`GROUPS`; a test may pass fewer).
+        on_fold: called with the result so far after each fold (e.g. to save it).
+
+    The fold "all" runs first (it gives the defaults), then the folds holding out log 0, 1, ...
+
+    Returns:
+        ``{"candidates": [{"group", "structure", "values"}], "folds": [{"held_out", "train", "fit",
+        "objectives" (N,), "choice", "structure", "values", "train_scores" {log: metrics},
+        "held_out_metrics" or None, "best_by_structure" {name: objective}}]}``; the last fold is "all"
+        (``held_out`` None), whatever order they ran in.
+    """
+    cands = [c for c in _candidates() if GROUPS[c[0]] in groups]
+    by_group: dict[int, list[int]] = {}
+    for n, (g, _, _) in enumerate(cands):
+        by_group.setdefault(g, []).append(n)
+    memo: dict[tuple, list[dict[str, Any]]] = {}
+
+    def replay_group(i: int, g: int, f: Fit, members: list[int]) -> list[dict[str, Any]]:
+        kw = load_kwargs(cands[members[0]][1], f)
+        corrected = any(cands[n][1].ranges == "corrected" for n in members)
+        key = (i, _frozen(kw), tuple(members), _frozen(f.range_model) if corrected else ())
+        if key not in memo:
+            log = load(i, kw)
+            settings = [candidate_settings(cands[n][1], VALUE_SETS[cands[n][2]], f) for n in members]
+            ekf, bkw = batch_filter(settings)
+            with torch.inference_mode():
+                results = replay_batch(log, ekf, len(members), **bkw)
+            memo[key] = [{k: replay_metrics(log, r).get(k) for k in SCORE_KEYS} for r in results]
+            if progress is not None:
+                progress(f"log {i}, group {GROUPS[g][0]}/{GROUPS[g][1]}, {len(members)} filters")
+        return memo[key]
+
+    folds: list[dict[str, Any]] = []
+    head = {
+        "candidates": [{"group": g, "structure": asdict(s), "values": v} for g, s, v in cands],
+        "value_sets": [dict(v) for v in VALUE_SETS],
+    }
+    for held in [None, *range(num_logs)]:
+        train = tuple(i for i in range(num_logs) if i != held)
+        f = fit(train)
+        per_log = np.full((len(cands), len(train)), math.inf)
+        metrics: dict[int, list[dict[str, Any]]] = {n: [] for n in range(len(cands))}
+        for g, members in by_group.items():
+            for col, i in enumerate(train):
+                rows = replay_group(i, g, f, members)
+                for n, m in zip(members, rows):
+                    per_log[n, col] = _score(m)
+                    metrics[n].append(m)
+        objectives = per_log.max(axis=1)
+        means = np.where(np.isfinite(per_log), per_log, 1e9).mean(axis=1)
+        complexity = np.array([c[1].complexity for c in cands])
+        n = choose(objectives, means, complexity)
+        g, structure, v = cands[n]
+        held_metrics = None
+        if held is not None:  # the held-out log: the chosen candidate alone, after the choice
+            kw = load_kwargs(structure, f)
+            corrected = any(cands[m][1].ranges == "corrected" for m in by_group[g])
+            shared = (held, _frozen(kw), tuple(by_group[g]), _frozen(f.range_model) if corrected else ())
+            if shared in memo:  # already replayed for another fold with the same loader arguments
+                held_metrics = memo[shared][by_group[g].index(n)]
+            else:
+                held_metrics = replay_group(held, g, f, [n])[0]
+        best_by_structure: dict[str, float] = {}
+        for m, (_, s, _) in enumerate(cands):
+            best_by_structure[s.name] = min(best_by_structure.get(s.name, math.inf), float(objectives[m]))
+        folds.append(
+            {
+                "held_out": held,
+                "train": list(train),
+                "fit": asdict(f),
+                "objectives": objectives.tolist(),
+                "choice": n,
+                "structure": asdict(structure),
+                "structure_name": structure.name,
+                "complexity": structure.complexity,
+                "values": v,
+                "train_objective": float(objectives[n]),
+                "train_scores": dict(zip(map(str, train), metrics[n])),
+                "held_out_metrics": held_metrics,
+                "best_by_structure": best_by_structure,
+            }
+        )
+        if progress is not None:
+            progress(f"fold held out {held}: {structure.name} values V{v}, objective {objectives[n]:.3f}")
+        if on_fold is not None:
+            on_fold({**head, "folds": [*folds[1:], folds[0]]})  # the fold "all" last
+    return {**head, "folds": [*folds[1:], folds[0]]}
+
+
+def _sig(v: float, digits: int = 3) -> float:
+    return float(f"{v:.{digits}g}")
+
+
+def replay_overrides(
+    fold: dict[str, Any], value_sets: Sequence[dict[str, Any]] = VALUE_SETS
+) -> dict[str, Any]:
+    """A fold's choice as ``train/replay.py`` keys (``dataset.*`` of conf/dataset/mrclam.yaml and
+    ``gate_prob``): its structure, its value set, its fits rounded to 3 significant digits (neutral values
+    where a part is off)."""
+    s = Structure(**fold["structure"])
+    v = value_sets[fold["values"]]
+    odo = fold["fit"]["odometry"] if s.execution == "full" else {}
+    out: dict[str, Any] = {
+        "dataset.odometry_delay": _sig(odo.get("odometry_delay", 0.0)),
+        "dataset.odometry_scale": [_sig(x) for x in odo.get("odometry_scale", [1.0, 1.0])],
+        "dataset.odometry_turn_slowdown": _sig(odo.get("odometry_turn_slowdown", 0.0)),
+        "dataset.odometry_drift": _sig(odo.get("odometry_drift", 0.0)),
+    }
+    if s.execution == "delay":
+        out["dataset.odometry_delay"] = _sig(fold["fit"]["odometry"]["odometry_delay"])
+    rng = fold["fit"]["range_model"] if s.ranges == "corrected" else {}
+    out["dataset.range_offset"] = _sig(rng.get("range_offset", 0.0))
+    out["dataset.range_bearing_sq"] = _sig(rng.get("range_bearing_sq", 0.0))
+    out["dataset.error"] = s.error
+    for k in NOISE_KEYS:
+        out[f"dataset.{k}"] = _sig(v[k])
+    out["dataset.init_noise_scale"] = v["init_noise_scale"]
+    out["gate_prob"] = v["gate_prob"]
+    on = s.states != "off"
+    out["dataset.heading_bias.initial_std"] = BIAS["heading_bias.initial_std"] if on else None
+    out["dataset.heading_bias.walk"] = BIAS["heading_bias.walk"] if on else 0.0
+    turn = s.states == "bias+turn"
+    out["dataset.heading_bias.turn_scale_std"] = TURN_SCALE["heading_bias.turn_scale_std"] if turn else None
+    out["dataset.heading_bias.turn_scale_walk"] = TURN_SCALE["heading_bias.turn_scale_walk"] if turn else 0.0
+    out["dataset.recovery.gated_run"] = RECOVERY["recovery.gated_run"] if s.recovery else None
+    out["dataset.recovery.position_std"] = RECOVERY["recovery.position_std"]
+    out["dataset.recovery.heading_std"] = RECOVERY["recovery.heading_std"]
+    return out
+
+
+def _override(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, list):
+        return "[" + ",".join(f"{x:g}" for x in v) + "]"
+    return v if isinstance(v, str) else f"{v:g}"
+
+
+def _f(v: Any, digits: int = 3) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
+
+
+def nested_tables(res: dict[str, Any], names: Sequence[str]) -> str:
+    """The Markdown tables of the registration's report from :func:`nested_leave_one_log_out`'s result."""
+    vs = res["value_sets"]
+    out = [
+        "Nested leave-one-log-out (structure and values chosen on the other logs, scored on the held-out one):",
+        "",
+        "| held-out log | pose RMSE [m] | landmark RMSE [m] | landmark aligned [m] | pose NEES | dead reckoning [m] "
+        "| pose / dead reckoning | lost lock | recoveries | gated | structure chosen | values | objective on the training logs [m] |",
+        "| --- |" + " --- |" * 12,
+    ]
+    held = [f for f in res["folds"] if f["held_out"] is not None]
+    for f in held:
+        m = f["held_out_metrics"]
+        ratio = m["pose_rmse_m"] / m["dead_reckoning_pose_rmse_m"] if m.get("pose_rmse_m") else None
+        out.append(
+            f"| {names[f['held_out']]} | {_f(m['pose_rmse_m'])} | {_f(m['landmark_rmse_m'])} | "
+            f"{_f(m.get('landmark_rmse_aligned_m'))} | {_f(m['pose_nees_mean'], 1)} | "
+            f"{_f(m['dead_reckoning_pose_rmse_m'])} | {_f(ratio, 2)} | {m.get('lost_lock_detections', '-')} | "
+            f"{m['recovery_triggers']} | "
+            f"{m['measurements_gated']} | {f['structure_name']} | V{f['values']} | {f['train_objective']:.3f} |"
+        )
+    if held:
+        pose = [f["held_out_metrics"]["pose_rmse_m"] for f in held]
+        lm = [f["held_out_metrics"]["landmark_rmse_m"] for f in held]
+        out += [
+            "",
+            f"Held out: pose RMSE median {np.median(pose):.3f} m, worst {max(pose):.3f} m; landmark RMSE median "
+            f"{np.median(lm):.3f} m, worst {max(lm):.3f} m.",
+        ]
+    out += [
+        "",
+        "Best objective (worst training log, max(pose, landmark) RMSE [m]) of each structure, per fold "
+        "(the column head is the held-out log):",
+        "",
+    ]
+    heads = [names[f["held_out"]] if f["held_out"] is not None else "all logs" for f in res["folds"]]
+    out.append("| structure | " + " | ".join(heads) + " |")
+    out.append("| --- |" + " --- |" * len(heads))
+    for s in res["folds"][0]["best_by_structure"]:
+        out.append(f"| {s} | " + " | ".join(_f(f["best_by_structure"][s]) for f in res["folds"]) + " |")
+    out += [
+        "",
+        "Value sets:",
+        "",
+        "| set | " + " | ".join(NOISE_KEYS) + " |",
+        "| --- |" + " --- |" * len(NOISE_KEYS),
+    ]
+    for n, v in enumerate(vs):
+        out.append(f"| V{n} | " + " | ".join(f"{v[k]:.3g}" for k in NOISE_KEYS) + " |")
+    last = res["folds"][-1]
+    out += [
+        "",
+        f"The fold of all logs chooses **{last['structure_name']}** with values V{last['values']} "
+        f"(objective {last['train_objective']:.3f} m); fitted on all logs: {last['fit']}.",
+    ]
+    over = replay_overrides(last, vs)
+    out += [
+        "",
+        "As `train/replay.py` overrides (the defaults of conf/dataset/mrclam.yaml and gate_prob):",
+        "",
+        "    " + " ".join(f"{k}={_override(x)}" for k, x in over.items()),
+    ]
+    return "\n".join(out) + "\n"
