@@ -72,8 +72,9 @@ NOISE_KEYS = (
     "sensor.sigma_range",  # [m]
     "sensor.sigma_bearing",  # [rad]
 )
-_V0 = dict(zip(NOISE_KEYS, (0.57, 0.24, 0.0058, 0.0023, 0.24, 0.056)))  # the defaults before issue 31
-_V1 = dict(zip(NOISE_KEYS, (0.1, 0.06, 0.0005, 0.007, 0.4, 0.05)))  # the single-log values before issue 14
+# the registered value sets V0 (the search's defaults) and V1 (the single-log values): the protocol's table
+_V0 = dict(zip(NOISE_KEYS, (0.57, 0.24, 0.0058, 0.0023, 0.24, 0.056)))
+_V1 = dict(zip(NOISE_KEYS, (0.1, 0.06, 0.0005, 0.007, 0.4, 0.05)))
 
 
 def _jittered(base: dict[str, float], seed: int, factor: float = 2.0) -> dict[str, float]:

@@ -6,7 +6,7 @@ candidates at once on each log (one batched filter per log and loading group, :f
 returns their errors; :func:`objective` and :func:`select` implement the selection rule, and
 :func:`leave_one_log_out` the protocol. Nothing here reads files: the caller passes, per fold, a loader
 ``load(log_index, max_period) -> SlamLog`` (the logs converted with what that fold fitted on its training
-logs: the odometry model of :mod:`torchslam.datasets.mrclam_odometry`, amendment 2 of docs/replay.md).
+logs: the odometry model of :mod:`torchslam.datasets.mrclam_odometry`).
 
 Example:
     >>> import numpy as np
@@ -60,24 +60,24 @@ SEARCH_SPACE: dict[str, tuple[str, Any]] = {
     "motion.floor_theta": ("log", (1e-3, 5e-2)),  # [rad] per control step
     "sensor.sigma_range": ("log", (0.05, 1.0)),  # [m]
     "sensor.sigma_bearing": ("log", (0.005, 0.2)),  # [rad]
-    "max_period": ("choice", (0.1,)),  # [s] (0.1 or 0.2 until amendment 2; every fold of run 3 chose 0.1)
+    "max_period": ("choice", (0.1,)),  # [s] control period (0.2 was searched once: no fold chose it)
     "gate_prob": ("choice", (None, 0.999, 0.99999)),  # chi-square(2) gate; None: off
-    # amendment 3: the replay's two filter options (torchslam.replay); initial_std and walk are drawn for
+    # the replay's two filter options (torchslam.replay.engine); initial_std and walk are drawn for
     # every candidate and used only where heading_bias is on
     "heading_bias": ("choice", (False, True)),
     "heading_bias.initial_std": ("log", (3e-4, 1e-2)),  # [rad/s] prior std of the bias
     "heading_bias.walk": ("log", (1e-6, 1e-3)),  # [rad/s per sqrt(s)] random walk of the bias
     "init_noise_scale": ("log", (1.0, 4.0)),  # factor on the std of a landmark's initialising reading
 }
-# the settings added by amendment 3: drawn (and perturbed) with a numpy generator of their own,
-# default_rng([seed, 3]), so that every other setting of candidate n is what it was before (run 4's)
+# the filter options: drawn (and perturbed) with a numpy generator of their own, default_rng([seed, 3]),
+# so that adding them left every other setting of candidate n as it was (earlier runs stay comparable)
 OPTIONS = ("heading_bias", "heading_bias.initial_std", "heading_bias.walk", "init_noise_scale")
 OPTIONS_STREAM = 3
 LOADING = ("max_period",)  # the settings that change the log itself
-# (amendment 2: the odometry scale and delay left the search; each fold fits the odometry model instead)
+# the odometry scale and delay are not searched: each fold fits the odometry model (docs/replay.md)
 METRICS = ("pose_rmse_m", "landmark_rmse_m", "pose_nees_mean", "heading_rmse_rad")
 RULES = ("worst", "targets")  # the selection rules of rank_keys
-TARGET = 0.3  # [m] issue 14's per-log target for pose and landmark RMSE
+TARGET = 0.3  # [m] the per-log target for pose and landmark RMSE (docs/replay.md)
 
 
 class BatchMotionModel(MotionModel):
@@ -181,8 +181,8 @@ def _draw(rng: np.random.Generator, kind: str, spec: Any) -> Any:
 
 def sample_candidates(n: int, seed: int) -> list[dict[str, Any]]:
     """``n`` candidates drawn independently from :data:`SEARCH_SPACE`: the settings not in
-    :data:`OPTIONS` from numpy's ``default_rng(seed)``, in the table's order, candidate after candidate (as
-    before amendment 3: the same values); those in :data:`OPTIONS` from ``default_rng([seed, 3])``, the
+    :data:`OPTIONS` from numpy's ``default_rng(seed)``, in the table's order, candidate after candidate (the
+    same values as before the options were added); those in :data:`OPTIONS` from ``default_rng([seed, 3])``, the
     same way (the bias's two values drawn whether it is on or not)."""
     rng, rng_options = np.random.default_rng(seed), np.random.default_rng([seed, OPTIONS_STREAM])
     out = []
@@ -267,7 +267,7 @@ def score_candidates(
     groups: dict[tuple, list[int]] = {}
     for n, c in enumerate(candidates):
         # one batch per loading settings, update order (init_noise_scale 1 or not: torchslam.replay) and
-        # filter error (amendment 4) and retraction
+        # filter error and retraction
         key = (
             *(c[k] for k in LOADING),
             float(c.get("init_noise_scale", 1.0)) == 1.0,
@@ -321,7 +321,7 @@ def rank_keys(scores: np.ndarray, logs: Sequence[int], rule: str = "worst") -> l
     with ``s`` the per-log ``max(pose, landmark)`` RMSE:
 
     * ``"worst"``: the largest ``s`` (:func:`objective`), then the mean ``s``;
-    * ``"targets"`` (amendment 5): the number of logs with ``s >= TARGET`` (issue 14's per-log target),
+    * ``"targets"``: the number of logs with ``s >= TARGET`` (the per-log target),
       then the median ``s`` (its median target), then the largest, then the mean.
     """
     per_log = _per_log(scores, logs)
