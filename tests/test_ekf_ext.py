@@ -205,7 +205,7 @@ def test_torch_backend_and_environment_force_the_reference(ext, monkeypatch):
 def test_auto_falls_back_with_one_warning(monkeypatch):
     monkeypatch.setattr(csrc, "ekf_extension", lambda: None)
     monkeypatch.setattr(csrc, "ekf_extension_error", lambda: "RuntimeError: no compiler")
-    import torchslam.ekf as ekf_module
+    import torchslam.ekf.compiled as ekf_module
 
     monkeypatch.setattr(ekf_module, "_fallback_warned", False)
     motion, sensor, P0 = models()

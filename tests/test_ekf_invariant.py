@@ -1,4 +1,4 @@
-"""Tests of ``EKFSLAM(error="invariant")``: the covariance of the right-invariant error (torchslam/ekf.py).
+"""Tests of ``EKFSLAM(error="invariant")``: the covariance of the right-invariant error (torchslam/ekf/invariant.py).
 
 References: the change of error coordinates ``xi = T(mu) e`` written out densely; the defining property
 (the information about a global rotation of the whole state never grows, while the additive EKF's does:
@@ -16,6 +16,7 @@ import torch
 from test_ekf_joint import _belief, _measure
 
 from torchslam import EKFSLAM, Belief, MotionModel, RangeBearingSensor, initial_belief
+from torchslam.ekf.invariant import exponential
 
 F64 = torch.float64
 
@@ -203,7 +204,6 @@ def test_exponential_retraction_applies_a_rotation_of_the_map_as_one() -> None:
     additive one is off by ``|q| phi^2 / 2`` (to leading order). A small correction gives the additive
     result to second order; slots not initialised or not positions are corrected additively."""
     g = torch.Generator().manual_seed(3)
-    ekf = EKFSLAM(MotionModel(), RangeBearingSensor(), error="invariant", retraction="exponential")
     mean = torch.randn(2, 3 + 2 * 4, generator=g, dtype=F64) * 3.0
     q = _positions(mean)
     phi = torch.tensor([0.4, -0.25], dtype=F64)
@@ -212,7 +212,7 @@ def test_exponential_retraction_applies_a_rotation_of_the_map_as_one() -> None:
         (phi[:, None] * Jq[:, 0], phi[:, None], (phi[:, None, None] * Jq[:, 1:]).reshape(2, -1)), 1
     )
     init = torch.ones(2, 4, dtype=torch.bool)
-    out = ekf._exponential(mean, delta, init, None)
+    out = exponential(mean, delta, init, None)
     c, s = torch.cos(phi)[:, None], torch.sin(phi)[:, None]
     rotated = torch.stack((c * q[..., 0] - s * q[..., 1], s * q[..., 0] + c * q[..., 1]), -1)
     torch.testing.assert_close(_positions(out), rotated, rtol=0, atol=1e-12)
@@ -221,12 +221,12 @@ def test_exponential_retraction_applies_a_rotation_of_the_map_as_one() -> None:
     torch.testing.assert_close(additive_err, q.norm(dim=-1) * phi[:, None] ** 2 / 2, rtol=0.1, atol=0.0)
     # second order: halving a generic correction quarters the difference from the additive one
     d = torch.randn(2, 11, generator=g, dtype=F64) * 0.05
-    gap = [(ekf._exponential(mean, a * d, init, None) - (mean + a * d)).abs().max() for a in (1.0, 0.5)]
+    gap = [(exponential(mean, a * d, init, None) - (mean + a * d)).abs().max() for a in (1.0, 0.5)]
     assert 3.5 < float(gap[0] / gap[1]) < 4.5, gap
     # not initialised (slot 1) or not a position (slot 3): additive
     init[:, 1] = False
     positions = torch.tensor([True, True, True, False])
-    out = ekf._exponential(mean, delta, init, positions)
+    out = exponential(mean, delta, init, positions)
     for j in (1, 3):
         torch.testing.assert_close(out[:, 3 + 2 * j : 5 + 2 * j], (mean + delta)[:, 3 + 2 * j : 5 + 2 * j])
     torch.testing.assert_close(_positions(out)[:, [0, 1, 3]], rotated[:, [0, 1, 3]], rtol=0, atol=1e-12)

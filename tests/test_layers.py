@@ -20,7 +20,12 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torchslam"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "geometry", "noise", "csrc", "alignment"),  # alignment: rigid fits of estimated maps
     ("motion", "sensor", "spline", "world", "datasets", "consistency"),
-    ("ekf", "controller", "map_metrics", "leg_pass"),  # leg_pass: the compiled leg of rollout
+    (
+        "ekf",
+        "controller",
+        "map_metrics",
+        "leg_pass",
+    ),  # ekf: the subpackage; leg_pass: the compiled leg of rollout
     # replay: the subpackage (engine, metrics, the settings' search and protocols, the GTSAM smoother);
     # replay_tuning, replay_nested, smoother: its modules' former paths
     ("rollout", "mdp", "replay", "replay_tuning", "replay_nested", "smoother"),

@@ -30,9 +30,9 @@ from torchslam import initial_belief
 from torchslam.config import build, cli, tools
 from torchslam.config.sim import GROUPS
 from torchslam.consistency import nees, pose_errors
-from torchslam.ekf import POSE_DIM
 from torchslam.noise import GroupedNoise
 from torchslam.policy.io import atomic_write_json
+from torchslam.types import POSE_DIM
 
 F64 = torch.float64
 SIM = ("noise", "sensor", "controller", "filter")  # the simulator groups of the probe
