@@ -7,6 +7,7 @@ Layout of a PSDP run directory (the Hydra run directory of ``train/psdp.py``)::
                                    (file name, SHA-256, classifier metadata, statistics), ``complete``
     <run>/policy/step_<t>.npz      pi_t (:mod:`torchslam.policy.io`: plain arrays, nothing unpickled)
     <run>/policy/data_<t>.npz      step t's features, values, hand values and labels (optional)
+    <run>/policy/trainer_state.npz a gradient or PPO run's trainer state at its last checkpoint
     <run>/tb/                      TensorBoard events, one file per launch
 
 Every file is written atomically (:func:`torchslam.policy.io.atomic_write_bytes`) and the manifest is
@@ -33,14 +34,17 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from . import __version__
+from .gradient import TrainerState
 from .policy import Classifier, Policy
 from .policy.io import (
     PolicyFileError,
     atomic_write_bytes,
     atomic_write_json,
     load_classifier,
+    npz_arrays,
     npz_bytes,
     save_step,
     sha256,
@@ -144,8 +148,7 @@ def step_data(run_dir: str | Path) -> dict[int, dict[str, np.ndarray]]:
         blob = path.read_bytes()
         if sha256(blob) != entry["data"]["sha256"]:
             raise PolicyFileError(f"{path}: checksum mismatch (truncated or modified since it was written)")
-        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-            out[int(t)] = {k: z[k] for k in z.files}
+        out[int(t)] = npz_arrays(blob)
     return out
 
 
@@ -383,6 +386,30 @@ class TrainingRun:
         atomic_write_json(self.policy_dir / MANIFEST, self.manifest)
         return entry
 
+    def trainer_state(self) -> bytes | None:
+        """The trainer state of a resumed run as written by :meth:`record_trainer_state` (checksum
+        verified), or ``None`` for a new run or one that has none yet.
+
+        Raises:
+            PolicyFileError: the file is missing or was modified since it was written.
+        """
+        entry = self.manifest.get("trainer_state")
+        if not self.resumed or entry is None:
+            return None
+        path = self.policy_dir / entry["file"]
+        blob = path.read_bytes() if path.is_file() else b""
+        if sha256(blob) != entry["sha256"]:
+            raise PolicyFileError(f"{path}: trainer state missing or modified since it was written")
+        return blob
+
+    def record_trainer_state(self, file: str, blob: bytes, *, simulated_legs: int, **entry: Any) -> None:
+        """Write a trainer state ``blob`` to ``policy/<file>``, then the manifest with its entry
+        (``file``, ``sha256``, ``entry``) and the run's ``simulated_legs`` so far."""
+        atomic_write_bytes(self.policy_dir / file, blob)
+        self.manifest["trainer_state"] = {"file": file, "sha256": sha256(blob), **entry}
+        self.manifest["simulated_legs"] = int(simulated_legs)
+        atomic_write_json(self.policy_dir / MANIFEST, self.manifest)
+
     def finish(self, wall_seconds: float) -> None:
         """Mark the run complete, adding this launch's wall time and the peak resident memory."""
         m = self.manifest
@@ -392,6 +419,51 @@ class TrainingRun:
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         m["peak_rss_mib"] = max(m.get("peak_rss_mib", 0.0), rss)
         atomic_write_json(self.policy_dir / MANIFEST, m)
+
+
+# the gradient learner's trainer state as plain arrays ------------------------------------------------
+def state_arrays(state: TrainerState) -> dict[str, np.ndarray]:
+    """A gradient run's :class:`~torchslam.gradient.TrainerState` as plain named arrays (for
+    ``policy/trainer_state.npz``; nothing pickled)."""
+    out: dict[str, np.ndarray] = {
+        "iteration": np.array([state.iteration]),
+        "best_value": np.array([state.best_value]),
+    }
+    for t, sd in enumerate(state.actors):
+        out.update({f"actor{t}.{k}": v.detach().double().cpu().numpy() for k, v in sd.items()})
+    for t, sd in enumerate(state.best_actors or []):
+        out.update({f"best{t}.{k}": v.detach().double().cpu().numpy() for k, v in sd.items()})
+    for i, st in state.optimizer["state"].items():
+        out.update({f"adam{i}.{k}": torch.as_tensor(v).double().cpu().numpy() for k, v in st.items()})
+    return out
+
+
+def state_from_arrays(arrays: dict[str, np.ndarray], horizon: int) -> TrainerState:
+    """The inverse of :func:`state_arrays` (the optimizer's ``param_groups`` are rebuilt by the trainer)."""
+
+    def group(prefix: str) -> list[dict[str, Tensor]]:
+        return [
+            {
+                k[len(f"{prefix}{t}.") :]: torch.as_tensor(v)
+                for k, v in arrays.items()
+                if k.startswith(f"{prefix}{t}.")
+            }
+            for t in range(horizon)
+        ]
+
+    adam: dict[int, dict[str, Tensor]] = {}
+    for k, v in arrays.items():
+        if k.startswith("adam"):
+            i, name = k[4:].split(".", 1)
+            adam.setdefault(int(i), {})[name] = torch.as_tensor(v)
+    best = group("best")
+    return TrainerState(
+        int(arrays["iteration"][0]),
+        group("actor"),
+        {"state": adam},
+        float(arrays["best_value"][0]),
+        best if best and all(best) else None,
+    )
 
 
 # sweeps: the job directories of a multirun ------------------------------------------------------------

@@ -19,7 +19,6 @@ example trajectories. The run directory loads with ``torchslam.load_policy`` and
 
 from __future__ import annotations
 
-import io
 import logging
 import os
 import random
@@ -36,14 +35,16 @@ from omegaconf import DictConfig, OmegaConf
 from torchslam.config import build, cli
 from torchslam.config import gradient as schema
 from torchslam.evaluation import example_episodes
-from torchslam.gradient import TrainerState, state_arrays, state_from_arrays
-from torchslam.policy.io import PolicyFileError, atomic_write_bytes, atomic_write_json, npz_bytes, sha256
+from torchslam.gradient import TrainerState
+from torchslam.policy.io import npz_arrays, npz_bytes
 from torchslam.runs import (
     MANIFEST,
     TrainingRun,
     hparams,
     policy_header,
     read_manifest,
+    state_arrays,
+    state_from_arrays,
 )
 
 log = logging.getLogger("gradient")
@@ -52,19 +53,6 @@ OmegaConf.register_new_resolver(
     "launch_id", lambda: time.strftime("%Y-%m-%d_%H-%M-%S") + f"_{os.getpid()}", use_cache=True, replace=True
 )
 STATE = "trainer_state.npz"
-
-
-def load_state(run: TrainingRun) -> TrainerState | None:
-    """The trainer state of a resumed run (checksum-verified), or ``None`` for a new one."""
-    entry = run.manifest.get("trainer_state")
-    if not run.resumed or entry is None:
-        return None
-    path = run.policy_dir / entry["file"]
-    blob = path.read_bytes() if path.is_file() else b""
-    if sha256(blob) != entry["sha256"]:
-        raise PolicyFileError(f"{path}: trainer state missing or modified since it was written")
-    with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-        return state_from_arrays({k: z[k] for k in z.files}, run.horizon)
 
 
 def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> TrainingRun:
@@ -91,7 +79,8 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     if run.complete:
         log.info("%s: the run is already complete; nothing to do", run_dir)
         return run
-    resume = load_state(run)
+    blob = run.trainer_state()  # a resumed run continues from its last checkpoint
+    resume = None if blob is None else state_from_arrays(npz_arrays(blob), run.horizon)
     done = 0 if resume is None else resume.iteration
     log.info(
         "gradient policy horizon=%d: %d iterations x %d states x %d legs (%d simulated legs with validation)%s -> %s",
@@ -138,11 +127,9 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         for t, actor in enumerate(actors, start=1):
             stats = {"iteration": state.iteration, "best_validation": state.best_value}
             run.record_step(t, actor, stats)
+        legs = s.simulated_legs(state.iteration)
         blob = npz_bytes(state_arrays(state))
-        atomic_write_bytes(run.policy_dir / STATE, blob)
-        run.manifest["trainer_state"] = {"file": STATE, "sha256": sha256(blob), "iteration": state.iteration}
-        run.manifest["simulated_legs"] = s.simulated_legs(state.iteration)
-        atomic_write_json(run.policy_dir / MANIFEST, run.manifest)
+        run.record_trainer_state(STATE, blob, iteration=state.iteration, simulated_legs=legs)
         writer.flush()
 
     if init_record is not None:

@@ -103,6 +103,12 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
+def npz_arrays(data: bytes) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` held in memory (the inverse of :func:`npz_bytes`; nothing unpickled)."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
 def save_step(policy_dir: Path, t: int, clf: Classifier) -> dict[str, Any]:
     """Write ``step_<t>.npz``; returns the manifest entry (file name, checksum, classifier metadata)."""
     arrays, meta = clf.to_arrays()
@@ -123,8 +129,7 @@ def load_classifier(policy_dir: Path, entry: dict[str, Any], device: str = "cpu"
     if sha256(data) != entry["sha256"]:
         raise PolicyFileError(f"{path}: checksum mismatch (truncated or modified since it was written)")
     try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
+        arrays = npz_arrays(data)
     except Exception as e:  # a valid checksum makes this unlikely, but never trust a parser blindly
         raise PolicyFileError(f"{path}: not a readable npz file ({e})") from None
     meta = entry["classifier"]

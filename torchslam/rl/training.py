@@ -28,8 +28,7 @@ import torch
 from ..config import build
 from ..config.ppo import PSDP_PAPER_LEGS, PPORunConfig
 from ..policy import Policy
-from ..policy.io import PolicyFileError, atomic_write_bytes, atomic_write_json, sha256
-from ..runs import MANIFEST, TrainingRun
+from ..runs import TrainingRun
 from .env import ExplorationVectorEnv
 from .export import policy_steps
 from .factory import env_kwargs
@@ -156,28 +155,13 @@ class PPOTraining:
 
 def load_state(run: TrainingRun) -> bytes | None:
     """The saved SB3 model of a resumed run (checksum-verified), or ``None`` for a new one."""
-    entry = run.manifest.get("trainer_state")
-    if not run.resumed or entry is None:
-        return None
-    path = run.policy_dir / entry["file"]
-    blob = path.read_bytes() if path.is_file() else b""
-    if sha256(blob) != entry["sha256"]:
-        raise PolicyFileError(f"{path}: trainer state missing or modified since it was written")
-    return blob
+    return run.trainer_state()
 
 
 def save_checkpoint(run: TrainingRun, model, policy: Policy, legs: int) -> None:
     """Write the model, the exported steps and the manifest (``simulated_legs`` = ``legs``)."""
     buf = io.BytesIO()
     model.save(buf)
-    blob = buf.getvalue()
-    atomic_write_bytes(run.policy_dir / STATE, blob)
     for t, step in enumerate(policy.classifiers, start=1):
         run.record_step(t, step, {"legs": int(legs)})
-    run.manifest["trainer_state"] = {
-        "file": STATE,
-        "sha256": sha256(blob),
-        "timesteps": int(model.num_timesteps),
-    }
-    run.manifest["simulated_legs"] = int(legs)
-    atomic_write_json(run.policy_dir / MANIFEST, run.manifest)
+    run.record_trainer_state(STATE, buf.getvalue(), timesteps=int(model.num_timesteps), simulated_legs=legs)

@@ -1,0 +1,201 @@
+"""The two gradient estimators of :mod:`torchslam.gradient.learner` (its docstring has the equations).
+
+* pathwise: :func:`episode_return`, the ``T``-leg return as a differentiable function of the actors'
+  parameters, driven in the *training simulator* (:func:`training_simulator`: the turn-rate saturation
+  smoothed); backpropagating it is the gradient;
+* zeroth order: :func:`zeroth_order_gradient`, the antithetic randomised-smoothing estimate of the
+  return's gradient with respect to one leg's action, in the unmodified simulator (:class:`ZerothOrder`).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import torch
+from torch import Tensor
+
+from ..actor_rollouts import advance, continuation_returns
+from ..mdp import (
+    StartStates,
+    corridor_penalty,
+    shift_waypoints,
+    uncertainty,
+    waypoint_features,
+)
+from ..noise import GroupedNoise, derive_seed
+from ..rollout import Simulator
+from ..types import Belief
+from ..world import WorldSettings
+from .settings import SHAPINGS
+
+__all__ = ["ZerothOrder", "episode_return", "training_simulator", "zeroth_order_gradient"]
+
+
+def training_simulator(sim: Simulator, smooth_saturation: bool) -> Simulator:
+    """The simulator of the training pass: ``sim`` itself, or a shallow copy whose spline tracker
+    saturates the turn rate with ``tanh`` (the filter, models and step cap are shared)."""
+    if not smooth_saturation:
+        return sim
+    out = copy.copy(sim)
+    out.tracker = type(sim.tracker)(sim.params, smooth_saturation=True)
+    return out
+
+
+def episode_return(
+    sim: Simulator,
+    actors: Sequence[Callable[[Tensor], Tensor]],
+    states: StartStates,
+    *,
+    noise_seed: int,
+    world: WorldSettings,
+    metric: str = "trace",
+    truncate: int = 0,
+    corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
+) -> tuple[Tensor, dict[str, Any]]:
+    """The ``T = len(actors)``-leg return of every state, differentiable in the actors' outputs.
+
+    Args:
+        sim: the simulator (the training one, or the unmodified one for scoring).
+        actors: ``T`` callables ``(B, 2T) features -> (B, 3) actions``; leg ``k`` uses ``actors[k]``.
+        states: ``B`` start states with ``T`` waypoints (after every leg the list shifts and a new
+            waypoint is drawn, as in PSDP).
+        noise_seed: leg ``k`` draws its noise from ``GroupedNoise.independent(B, (noise_seed, "leg", k))``
+            and its new waypoint from ``(noise_seed, "waypoints", k)``: fixed for given states and seed.
+        truncate: detach pose and belief every ``truncate`` legs (0: never).
+        corridor: ``(width, penalty, softness)`` of :func:`torchslam.mdp.corridor_penalty` (``softness``
+            ``None``: the exact step, as PSDP values it).
+
+    Returns:
+        ``((B,) return, info)``; ``info`` holds ``capped_legs`` (legs stopped by the step cap),
+        ``actions`` (``(T, B, 3)``, detached) and ``penalty`` (``(B,)``, detached).
+    """
+    B, T = states.true_pose.shape[0], len(actors)
+    if states.waypoints.shape[1] != T:
+        raise ValueError(
+            f"states: need {T} waypoints per state for {T} actors, got {states.waypoints.shape[1]}"
+        )
+    groups = torch.arange(B, device=states.true_pose.device)
+    true_pose, belief, wps = states.true_pose, states.belief, states.waypoints
+    total = true_pose.new_zeros(B)
+    penalty = true_pose.new_zeros(B)
+    capped, acts = 0, []
+    width, P, tau = corridor
+    for k in range(T):
+        if truncate and k > 0 and k % truncate == 0:
+            true_pose = true_pose.detach()
+            belief = Belief(belief.mean.detach(), belief.cov.detach(), belief.initialized)
+        u0 = uncertainty(belief, metric)
+        action = actors[k](waypoint_features(belief.pose, wps))
+        acts.append(action.detach())
+        gen = torch.Generator().manual_seed(derive_seed(noise_seed, "waypoints", k))
+        res = sim.leg(
+            true_pose=true_pose,
+            belief=belief,
+            landmarks=states.landmarks,
+            goal=wps[:, 0],
+            action=action,
+            noise=GroupedNoise.independent(B, derive_seed(noise_seed, "leg", k), device=true_pose.device),
+        )
+        c = corridor_penalty(res.max_line_distance, width, P, tau)
+        total = total + (u0 - uncertainty(res.belief, metric)) - c
+        penalty = penalty + c.detach()
+        capped += int((~res.reached).sum())
+        true_pose, belief = res.true_pose, res.belief
+        if k < T - 1:
+            wps = shift_waypoints(
+                wps,
+                groups,
+                groups,
+                min_travel=world.min_travel,
+                max_travel=world.max_travel,
+                size=world.size,
+                generator=gen,
+            )
+    return total, {"capped_legs": capped, "actions": torch.stack(acts), "penalty": penalty}
+
+
+class ZerothOrder(NamedTuple):
+    """One zeroth-order gradient estimate (:func:`zeroth_order_gradient`).
+
+    Attributes:
+        features: ``(B, 2T)`` features of the states at the trained leg (the actor's input).
+        gradient: ``(B, 3)`` estimated gradient of the return of legs ``k..T`` with respect to the
+            action in box widths, ``u = (a - low) / (high - low)``.
+        returns: ``(B, P, 2)`` returns of the ``+`` and ``-`` copies of every pair.
+        capped_legs: legs stopped by the step cap, over all copies.
+        penalty: ``(B,)`` mean corridor penalty over the copies.
+    """
+
+    features: Tensor
+    gradient: Tensor
+    returns: Tensor
+    capped_legs: int
+    penalty: Tensor
+
+
+def zeroth_order_gradient(
+    sim: Simulator,
+    actors: Sequence[Callable[[Tensor], Tensor]],
+    states: StartStates,
+    leg: int,
+    *,
+    sigma: float,
+    pairs: int,
+    noise_seed: int,
+    world: WorldSettings,
+    low: Tensor,
+    high: Tensor,
+    shaping: str = "difference",
+    metric: str = "trace",
+    corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
+) -> ZerothOrder:
+    """The antithetic zeroth-order estimate of d(return of legs ``leg..T``)/d(leg ``leg``'s action).
+
+    Legs ``1..leg-1`` are driven by ``actors`` (each state its own noise, as :func:`episode_return`
+    draws it for the same ``noise_seed``); at leg ``leg`` the action ``a = actors[leg - 1](x)`` becomes
+    ``2 pairs`` copies ``clip(a +- sigma (high - low) eps_p)``; the copies of one state share every noise
+    draw and every new waypoint of legs ``leg..T`` (common random numbers), so a pair's difference is
+    the effect of its perturbation alone. Nothing here carries a graph.
+
+    Args:
+        sim: the simulator (the unmodified one: the estimate sees its jumps).
+        actors: ``T`` callables ``(B, 2T) -> (B, 3)``.
+        states: ``B`` start states with ``T`` waypoints.
+        leg: the 1-based leg whose action is perturbed.
+        sigma: smoothing scale in box widths; pairs: ``P``.
+        noise_seed: the streams: legs before ``leg`` ``(noise_seed, "leg", j)`` (and ``"waypoints"``),
+            the copies' legs ``(noise_seed, "zo-leg", j)`` and ``(noise_seed, "zo-waypoints", j)``, the
+            perturbations ``(noise_seed, "zo-eps")``.
+        low, high: ``(3,)`` the action box.
+        shaping: ``"difference"`` (the estimator of the module docstring) or ``"sign"``.
+
+    Returns:
+        :class:`ZerothOrder`.
+    """
+    B, T = states.true_pose.shape[0], len(actors)
+    if not 1 <= leg <= T:
+        raise ValueError(f"leg: must be in 1..{T}, got {leg}")
+    if shaping not in SHAPINGS:
+        raise ValueError(f"shaping: must be one of {list(SHAPINGS)}, got {shaping!r}")
+    dev, dt = states.true_pose.device, states.true_pose.dtype
+    low, high = low.to(device=dev, dtype=dt), high.to(device=dev, dtype=dt)
+    width, P = high - low, pairs
+    with torch.no_grad():
+        at = advance(sim, actors, states, leg - 1, noise_seed=noise_seed, world=world)
+        feats = waypoint_features(at.belief.pose, at.waypoints)
+        base = actors[leg - 1](feats)
+        g = torch.Generator().manual_seed(derive_seed(noise_seed, "zo-eps"))
+        eps = torch.randn(B, P, 3, generator=g, dtype=torch.float64).to(device=dev, dtype=dt)
+        u = torch.stack((eps, -eps), 2) * sigma  # (B, P, 2, 3): copy (p, s) of state i -> column 2 p + s
+        first = (base[:, None, None] + u * width).clamp(low, high).reshape(B, 2 * P, 3)
+        ret, penalty, capped = continuation_returns(
+            sim, actors, at, leg, first, noise_seed=noise_seed, world=world, metric=metric, corridor=corridor
+        )
+        R = ret.reshape(B, P, 2)
+        d = R[..., 0] - R[..., 1]
+        if shaping == "sign":
+            d = torch.sign(d)
+        grad = (d[..., None] * eps).mean(1) / (2 * sigma)
+    return ZerothOrder(feats, grad, R, capped, penalty.mean(1))

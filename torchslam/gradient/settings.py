@@ -1,0 +1,148 @@
+"""The settings of the gradient-trained policy (:class:`GradientSettings`): every value checked, and the
+schedule and cost they imply (the learning rate of an iteration, the legs it simulates). The algorithm:
+:mod:`torchslam.gradient.learner`; the reasons for the defaults: ``docs/differentiable.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from ..mdp import (
+    METRICS,
+)
+from ..world import WorldSettings
+
+__all__ = ["ESTIMATORS", "SHAPINGS", "GradientSettings"]
+
+ESTIMATORS = ("pathwise", "zeroth_order")
+SHAPINGS = ("difference", "sign")
+
+
+@dataclass(frozen=True)
+class GradientSettings:
+    """Everything the gradient learner needs besides the simulator (plain values)."""
+
+    horizon: int = 1  # [-] T, legs of the return (and actors pi_1..pi_T)
+    iterations: int = 300  # [-] Adam steps
+    batch: int = 256  # [-] start states per iteration
+    lr: float = 3e-3  # peak learning rate
+    lr_final: float = 0.1  # [-] learning rate at the end, as a fraction of lr (cosine decay)
+    warmup_iterations: int = 10  # [-] linear warm-up of the learning rate
+    grad_clip: float = 1.0  # largest global gradient norm; 0 disables clipping
+    truncate: int = 0  # [legs] backpropagation window; 0: the whole T-leg return
+    smooth_saturation: bool = True  # tanh turn-rate saturation in the training pass (docs/differentiable.md)
+    hidden: tuple[int, ...] = (64, 64)  # actor hidden layers
+    validation_states: int = 128  # [-] fixed states of the training seed, scored in the unmodified simulator
+    validate_every: int = 10  # [iterations]; 0 disables validation (and keep_best)
+    keep_best: bool = True  # the saved actors are the best validated ones
+    metric: str = "trace"
+    corridor_width: float | None = None  # [m] corridor around the start-goal line; None: off
+    corridor_penalty: float = 100.0  # [reward units] P of leaving the corridor
+    corridor_softness: float = 0.02  # [m] tau of the smooth penalty used by the gradient
+    estimator: str = "pathwise"  # "pathwise" (backpropagation) or "zeroth_order" (module docstring)
+    zo_sigma: float = 0.1  # [box widths] smoothing scale of the zeroth-order estimator
+    zo_pairs: int = 4  # [-] antithetic perturbation pairs per state
+    zo_shaping: str = "difference"  # "difference" or "sign" of each pair's returns
+    train_legs: tuple[int, ...] | None = None  # 1-based legs whose actors are trained; None: all
+    world: WorldSettings = WorldSettings()
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "iterations", "batch"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+        for name in ("warmup_iterations", "truncate", "validate_every", "validation_states"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"{name}: must be an integer >= 0, got {v!r}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr: must be finite and > 0, got {self.lr}")
+        if not 0.0 <= self.lr_final <= 1.0:
+            raise ValueError(f"lr_final: must be in [0, 1], got {self.lr_final}")
+        if not (math.isfinite(self.grad_clip) and self.grad_clip >= 0):
+            raise ValueError(f"grad_clip: must be finite and >= 0, got {self.grad_clip}")
+        if self.metric not in METRICS:
+            raise ValueError(f"metric: must be 'trace' or 'det', got {self.metric!r}")
+        if self.corridor_width is not None and not self.corridor_width > 0:
+            raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {self.corridor_width}")
+        if not (math.isfinite(self.corridor_penalty) and self.corridor_penalty >= 0):
+            raise ValueError(f"corridor_penalty: must be finite and >= 0, got {self.corridor_penalty}")
+        if not (math.isfinite(self.corridor_softness) and self.corridor_softness > 0):
+            raise ValueError(f"corridor_softness: must be finite and > 0, got {self.corridor_softness}")
+        if self.validate_every > 0 and self.validation_states < 1:
+            raise ValueError("validation_states: must be >= 1 when validate_every > 0, got 0")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ValueError(f"hidden: need at least one layer width >= 1, got {list(self.hidden)}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator: must be one of {list(ESTIMATORS)}, got {self.estimator!r}")
+        if not (math.isfinite(self.zo_sigma) and 0 < self.zo_sigma <= 1):
+            raise ValueError(f"zo_sigma: must be in (0, 1] box widths, got {self.zo_sigma}")
+        if not (
+            isinstance(self.zo_pairs, int) and not isinstance(self.zo_pairs, bool) and self.zo_pairs >= 1
+        ):
+            raise ValueError(f"zo_pairs: must be an integer >= 1, got {self.zo_pairs!r}")
+        if self.zo_shaping not in SHAPINGS:
+            raise ValueError(f"zo_shaping: must be one of {list(SHAPINGS)}, got {self.zo_shaping!r}")
+        if self.estimator == "pathwise":
+            for f in dataclasses.fields(self):
+                if f.name.startswith("zo_") and getattr(self, f.name) != f.default:
+                    raise ValueError(
+                        f"{f.name}: applies to estimator=zeroth_order only (the estimator is pathwise), "
+                        f"got {getattr(self, f.name)!r}"
+                    )
+        if self.estimator == "zeroth_order" and self.truncate:
+            raise ValueError(
+                f"truncate: applies to the pathwise estimator only (no gradient flows through the "
+                f"simulator with estimator=zeroth_order), got {self.truncate}"
+            )
+        if self.train_legs is not None:
+            legs = list(self.train_legs)
+            if (
+                not legs
+                or len(set(legs)) != len(legs)
+                or not all(
+                    isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= self.horizon for k in legs
+                )
+            ):
+                raise ValueError(
+                    f"train_legs: must be distinct legs in 1..{self.horizon} (horizon), got {legs}"
+                )
+
+    @property
+    def trained_legs(self) -> tuple[int, ...]:
+        """The 1-based legs whose actors are trained, in the order the zeroth-order estimator cycles."""
+        return tuple(range(1, self.horizon + 1)) if self.train_legs is None else tuple(self.train_legs)
+
+    def zo_leg(self, i: int) -> int:
+        """The (1-based) leg trained at iteration ``i`` by the zeroth-order estimator."""
+        legs = self.trained_legs
+        return legs[i % len(legs)]
+
+    def learning_rate(self, i: int) -> float:
+        """The learning rate of (0-based) iteration ``i``: linear warm-up, then cosine to ``lr * lr_final``."""
+        if i < self.warmup_iterations:
+            return self.lr * (i + 1) / self.warmup_iterations
+        span = max(1, self.iterations - self.warmup_iterations - 1)
+        frac = min(1.0, (i - self.warmup_iterations) / span)
+        return self.lr * (self.lr_final + (1 - self.lr_final) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+    def legs_of_iteration(self, i: int) -> int:
+        """Legs simulated by iteration ``i`` (its validation not counted)."""
+        if self.estimator == "pathwise":
+            return self.batch * self.horizon
+        k = self.zo_leg(i)
+        return self.batch * (k - 1 + 2 * self.zo_pairs * (self.horizon - k + 1))
+
+    def simulated_legs(self, iterations: int | None = None) -> int:
+        """Legs simulated by ``iterations`` (default all) iterations and their validations."""
+        n = self.iterations if iterations is None else iterations
+        ve = self.validate_every  # the initial actors, every ve-th iteration and the last one
+        validations = 0 if ve == 0 else 1 + n // ve + int(n == self.iterations and n % ve != 0)
+        if self.estimator == "pathwise":
+            train = n * self.batch * self.horizon
+        else:
+            train = sum(self.legs_of_iteration(i) for i in range(n))
+        return train + validations * self.validation_states * self.horizon
