@@ -173,7 +173,7 @@ def test_hand_warmup_starts_where_the_hand_controller_arrives():
 
 def test_progress_eta_counts_the_inference_of_later_steps(monkeypatch):
     """A state of step t costs (T - t + 1) a + (T - t) b; the ETA fits a and b to the steps seen."""
-    import torchslam.psdp as psdp_mod
+    import torchslam.psdp.progress as psdp_mod
     from torchslam.psdp import Progress
 
     clock = [0.0]

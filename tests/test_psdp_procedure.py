@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-import torchslam.psdp as psdp_mod
+import torchslam.psdp.algorithm as psdp_mod
 from torchslam import MotionModel, RangeBearingSensor
 from torchslam.policy import Policy
 from torchslam.policy.base import ConstantClassifier

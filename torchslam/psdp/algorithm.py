@@ -22,7 +22,6 @@ stream as its actions. The cost is ``sum_t (T - t + 1) * A * m1 * m2 = T(T+1)/2 
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -33,9 +32,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .labels import LABEL_MODES, make_labels
-from .map_metrics import map_trace
-from .mdp import (
+from ..labels import LABEL_MODES, make_labels
+from ..map_metrics import map_trace
+from ..mdp import (
     METRICS,
     StartStates,
     corridor_penalty,
@@ -44,11 +43,23 @@ from .mdp import (
     uncertainty,
     waypoint_features,
 )
-from .noise import GroupedNoise, derive_seed
-from .policy import Policy
-from .policy.base import BestConstantClassifier, Classifier, ConstantClassifier, step_features
-from .rollout import LegResult, Simulator
-from .world import WorldSettings
+from ..noise import GroupedNoise, derive_seed
+from ..policy import Policy
+from ..policy.base import Classifier, ConstantClassifier, step_features
+from ..rollout import LegResult, Simulator
+from ..world import WorldSettings
+from .selection import bound_factory, fit_classifier, select_step
+
+__all__ = [
+    "FEATURE_MODES",
+    "WARMUP_MODES",
+    "WAYPOINT_STREAMS",
+    "PSDP",
+    "Draws",
+    "PSDPSettings",
+    "Rollout",
+    "StepData",
+]
 
 WARMUP_MODES = ("none", "hand")
 FEATURE_MODES = ("all", "remaining")  # every step sees the T waypoints (today's) / only those still to come
@@ -78,7 +89,7 @@ class PSDPSettings:
     constant_fallback: bool = False  # a step whose cv value is below the best constant action's plays it
     search_folds: int = 3  # k of the per-step parameter search (and of the fallback's comparison)
     # "keyed": new waypoints drawn from a stream of their own (the hand and the actions of a state share
-    # them); "leg": from the leg's generator after the leg (before issue 28; reproduces older runs)
+    # them); "leg": from the leg's generator after the leg (the former draw; reproduces older runs)
     waypoint_stream: str = "keyed"
 
     def __post_init__(self) -> None:
@@ -171,310 +182,6 @@ class StepData(NamedTuple):
     selection: dict[str, Any] | None = None  # the step's parameter search and fallback (:func:`select_step`)
 
 
-def fit_classifier(
-    make: Callable[[int], Classifier],
-    t: int,
-    X: np.ndarray,
-    values: np.ndarray,
-    *,
-    labels: str = "argmax",
-    bandwidth: float = 0.0,
-) -> Classifier:
-    """``make(t)`` fitted on the features ``X (n, f)`` and the labels :func:`torchslam.labels.make_labels`
-    derives from ``values (n, A)`` (so cross-validation relabels from its training folds only), or a
-    constant classifier when every state has the same label. Every classifier also gets ``values``: a
-    value regressor (:mod:`torchslam.policy.value`) fits them and ignores the labels."""
-    y, _ = make_labels(X, values, labels, bandwidth)
-    clf = ConstantClassifier() if len(np.unique(y)) < 2 else make(t)
-    return clf.fit(X, y, values=values)
-
-
-def cross_validate(
-    make: Callable[[int], Classifier],
-    t: int,
-    X: np.ndarray,
-    values: np.ndarray,
-    hand_values: np.ndarray,
-    *,
-    folds: int,
-    seed: int,
-    labels: str = "argmax",
-    bandwidth: float = 0.0,
-    target: np.ndarray | None = None,
-) -> dict[str, float] | None:
-    """K-fold cross-validation of step ``t``'s classifier on its own training states ``X (n, f)``, labels
-    derived from the training folds only (:func:`fit_classifier`).
-
-    Returns the held-out agreement with ``target (n,)`` (default: the labels of all ``n`` states), mean
-    raw value ``V(s, pi(s))``, fraction of states where ``pi`` beats ``hand_values (n,)`` and number of
-    distinct predictions; ``None`` when ``folds`` is 0 or exceeds ``n``.
-    """
-    n = len(X)
-    if folds == 0 or n < folds:
-        return None
-    if target is None:
-        target = make_labels(X, values, labels, bandwidth)[0]
-    perm = np.random.default_rng(seed).permutation(n)
-    pred = np.zeros(n, dtype=np.int64)
-    for f in range(folds):
-        test = perm[f::folds]
-        train = np.setdiff1d(perm, test)
-        clf = fit_classifier(make, t, X[train], values[train], labels=labels, bandwidth=bandwidth)
-        pred[test] = clf.predict(X[test])
-    v = values[np.arange(n), pred]
-    return {
-        "accuracy": float((pred == target).mean()),
-        "value_policy_mean": float(v.mean()),
-        "policy_beats_hand_fraction": float((v > hand_values).mean()),
-        "distinct_predictions": int(len(np.unique(pred))),
-    }
-
-
-def param_grid(search: dict[str, Sequence[float]]) -> list[dict[str, float]]:
-    """The points of a search grid ``{name: values}`` in the given key order (the first key varies slowest);
-    a key with no values is not searched. ``[]`` when nothing is searched."""
-    keys = [k for k, v in search.items() if len(v) > 0]
-    if not keys:
-        return []
-    return [dict(zip(keys, p, strict=True)) for p in itertools.product(*(search[k] for k in keys))]
-
-
-def constant_cv_value(values: np.ndarray, folds: int, seed: int) -> tuple[float, int]:
-    """Cross-validated value of the best *constant* action: per fold the action with the best mean value on
-    the training folds, scored on the held-out states; returns ``(mean held-out value, the best action on
-    all n states)``. ``values``: ``(n, A)``; the folds are those of :func:`select_step` (same ``seed``)."""
-    n = len(values)
-    perm = np.random.default_rng(seed).permutation(n)
-    got = np.zeros(n)
-    for f in range(folds):
-        test = perm[f::folds]
-        train = np.setdiff1d(perm, test)
-        got[test] = values[test, int(values[train].mean(0).argmax())]
-    return float(got.mean()), int(values.mean(0).argmax())
-
-
-def select_step(
-    make: Callable[..., Classifier],
-    t: int,
-    X: np.ndarray,
-    values: np.ndarray,
-    *,
-    grid: Sequence[dict[str, float]],
-    folds: int,
-    seed: int,
-    fallback: bool,
-    labels: str = "argmax",
-    bandwidth: float = 0.0,
-) -> dict[str, Any]:
-    """The per-step parameter search (issue 28, item 1) and the constant-action fallback (item 3).
-
-    Every grid point ``p`` (``make(t, **p)``; the configured classifier when ``grid`` is empty) is scored
-    by the ``folds``-fold cross-validated *policy value* ``mean_i V(s_i, pi_p(s_i))`` on the step's own
-    states ``X (n, f)``, labels derived from the training folds only (:func:`fit_classifier`): the
-    quantity PSDP maximises (Bagnell et al. 2003, Sec. 3), not the label accuracy. The best point wins
-    (ties: the first in grid order). With ``fallback`` the step plays the best constant action instead
-    when that action's cross-validated value (:func:`constant_cv_value`, the same folds) is higher.
-
-    Returns ``{"params", "cv_value", "grid": [{"params", "cv_value"}], "constant_action",
-    "constant_cv_value", "fallback", "seconds"}`` (``params`` ``None`` when nothing was searched).
-    """
-    t0 = time.perf_counter()
-    n = len(X)
-    perm = np.random.default_rng(seed).permutation(n)
-    rows = []
-    for p in list(grid) or [{}]:
-        pred = np.zeros(n, dtype=np.int64)
-        for f in range(folds):
-            test = perm[f::folds]
-            train = np.setdiff1d(perm, test)
-            clf = fit_classifier(
-                lambda k, p=p: make(k, **p), t, X[train], values[train], labels=labels, bandwidth=bandwidth
-            )
-            pred[test] = clf.predict(X[test])
-        rows.append(
-            {"params": dict(p) if grid else None, "cv_value": float(values[np.arange(n), pred].mean())}
-        )
-    best = max(range(len(rows)), key=lambda i: (rows[i]["cv_value"], -i))
-    const_v, const_a = constant_cv_value(values, folds, seed)
-    fell = bool(fallback and const_v > rows[best]["cv_value"])
-    return {
-        "params": rows[best]["params"],
-        "cv_value": rows[best]["cv_value"],
-        "grid": rows if grid else [],
-        "constant_action": const_a,
-        "constant_cv_value": const_v,
-        "fallback": fell,
-        "seconds": time.perf_counter() - t0,
-    }
-
-
-def bound_factory(
-    make: Callable[..., Classifier], selection: dict[str, Any] | None
-) -> Callable[[int], Classifier]:
-    """``t -> Classifier`` of a step's selection: ``make`` with the chosen parameters, or the best constant
-    action when the fallback fired (for the step's cross-validated statistics)."""
-    if selection is None:
-        return make
-    if selection["fallback"]:
-        return lambda t: BestConstantClassifier()
-    params = selection["params"] or {}
-    return lambda t: make(t, **params)
-
-
-def step_statistics(
-    data: StepData,
-    clf: Classifier,
-    make: Callable[[int], Classifier],
-    folds: int,
-    settings: PSDPSettings,
-    fit_seconds: float,
-) -> tuple[dict[str, Any], dict[str, Any] | None, str]:
-    """What a run records of step ``data.t`` (its manifest entry): the labels, the classifier on its own
-    training states (``train_accuracy``: agreement with the labels it was fitted on, 1.0 for a classifier
-    that memorises) and cross-validated (``cv_*``: :func:`cross_validate`, labels from the training
-    folds), the mean values of the labels, the policy, every action and the hand controller, and the time
-    spent; returns ``(stats, cv, summary)``: the raw :func:`cross_validate` result (``None`` without
-    folds) and a one-line account."""
-    t, n, A = data.t, len(data.labels), data.values.shape[1]
-    t0 = time.perf_counter()
-    make = bound_factory(make, data.selection)
-    cv = cross_validate(
-        make,
-        t,
-        data.features,
-        data.values,
-        data.hand_values,
-        folds=folds,
-        seed=derive_seed(settings.seed, "cv", t),
-        labels=settings.labels,
-        bandwidth=settings.label_bandwidth,
-        target=data.labels,
-    )
-    cv_s = time.perf_counter() - t0
-    pred = clf.predict(data.features)
-    hist = np.bincount(data.labels, minlength=A)
-    v_pol = data.values[np.arange(n), pred]
-    stats: dict[str, Any] = {
-        "label_histogram": hist.tolist(),
-        "distinct_labels": int((hist > 0).sum()),
-        "train_accuracy": float((pred == data.labels).mean()),
-        "cv_accuracy": None if cv is None else cv["accuracy"],
-        "cv_value_policy_mean": None if cv is None else cv["value_policy_mean"],
-        "cv_policy_beats_hand_fraction": None if cv is None else cv["policy_beats_hand_fraction"],
-        "labels": settings.labels,
-        "label_bandwidth": data.label_bandwidth,
-        "value_best_mean": float(data.values.max(1).mean()),
-        "value_label_mean": float(data.values[np.arange(n), data.labels].mean()),
-        "value_policy_mean": float(v_pol.mean()),
-        "value_all_actions_mean": float(data.values.mean()),
-        "value_hand_mean": float(data.hand_values.mean()),
-        "value_std": float(data.values.std()),
-        "policy_beats_hand_fraction": float((v_pol > data.hand_values).mean()),
-        "feature_width": int(data.features.shape[1]),
-        "selection": data.selection,
-        "capped_legs": data.capped_legs,
-        "seconds": {
-            "simulation": data.sim_seconds,
-            "inference": data.inference_seconds,
-            "fit": fit_seconds,
-            "cross_validation": cv_s,
-        },
-    }
-    cv_txt = "-" if cv is None else f"{cv['accuracy']:.3f}, cv value {cv['value_policy_mean']:.4f}"
-    summary = (
-        f"{stats['distinct_labels']} distinct labels, train acc {stats['train_accuracy']:.3f}, cv acc {cv_txt}, "
-        f"value policy {stats['value_policy_mean']:.4f} vs hand {stats['value_hand_mean']:.4f}, "
-        f"sim {data.sim_seconds:.1f} s, fit {fit_seconds:.2f} s"
-    )
-    sel = data.selection
-    if sel is not None:
-        chosen = (
-            "" if sel["params"] is None else " ".join(f"{k}={v:g}" for k, v in sel["params"].items()) + ", "
-        )
-        summary += (
-            f"; search: {chosen}search cv value {sel['cv_value']:.4f} vs constant action "
-            f"{sel['constant_action']} {sel['constant_cv_value']:.4f}"
-        )
-        if sel["fallback"]:
-            summary += f" -> plays constant action {sel['constant_action']} (its cv value is higher)"
-    if cv is not None and stats["train_accuracy"] - cv["accuracy"] > 0.5:
-        summary += " (the classifier memorises its labels: train acc far above cv acc)"
-    if data.capped_legs:
-        summary += (
-            f", {data.capped_legs} legs stopped by the step cap (controller.max_steps) before their goal"
-        )
-    return stats, cv, summary
-
-
-class Progress:
-    """A ``progress(t, done, total)`` callback for :class:`PSDP` that reports the elapsed time and an ETA.
-
-    A state of step ``t`` costs ``tau_t = (T - t + 1) a + (T - t) b``: its rollouts simulate ``T - t + 1``
-    legs (``a`` per leg) and run the learned ``pi_{t+1..T}`` on ``T - t`` of them (``b`` per leg, the
-    classifiers' inference inside the rollouts). ``a`` and ``b`` are fitted to the time per state of the
-    steps seen so far (least squares over the steps, each step's own mean); the ETA is the remaining states
-    of every step times their ``tau_t``. Until a step with ``t < T`` has been seen, ``b`` is unknown and
-    taken as 0, and the ETA says it is a lower bound. Fitting and cross-validation between steps are not
-    counted. ``report(message, *args)`` is called at most every ``every_s`` seconds and at the end of
-    every step.
-
-    Args:
-        horizon: ``T``; first: the first step trained (``T`` for a new run, less for a resumed one);
-        m1: states per step; every_s: [s] report period; report: e.g. ``logging.Logger.info``.
-    """
-
-    def __init__(
-        self, horizon: int, first: int, m1: int, every_s: float, report: Callable[..., None]
-    ) -> None:
-        self.T, self.m1, self.every_s, self.report = horizon, m1, every_s, report
-        self.t_start, self.last, self.current = time.perf_counter(), -math.inf, first
-        self.step_start = self.t_start
-        self.seen: dict[int, tuple[float, int]] = {}  # t -> (seconds, states) of the step so far
-
-    def rates(self) -> tuple[float, float, bool]:
-        """``(a, b, b_known)`` fitted to the steps seen (class docstring)."""
-        rows = [((self.T - t + 1), (self.T - t), sec / n) for t, (sec, n) in self.seen.items() if n > 0]
-        if not rows:
-            return 0.0, 0.0, False
-        if len({r[1] for r in rows}) < 2:  # one kind of step: no way to tell a from b
-            k1, _, tau = rows[0]
-            return tau / k1, 0.0, False
-        A = torch.tensor([[r[0], r[1]] for r in rows], dtype=torch.float64)
-        y = torch.tensor([r[2] for r in rows], dtype=torch.float64)
-        a, b = torch.linalg.lstsq(A, y[:, None]).solution[:, 0].tolist()
-        return max(a, 0.0), max(b, 0.0), True
-
-    def eta(self, t: int, done: int, total: int) -> tuple[float, bool]:
-        """Seconds still to go (simulation and inference) and whether that is only a lower bound."""
-        a, b, known = self.rates()
-        left = (total - done) * ((self.T - t + 1) * a + (self.T - t) * b)
-        left += sum(self.m1 * ((self.T - k + 1) * a + (self.T - k) * b) for k in range(1, t))
-        later_inference = any(self.T - k > 0 for k in range(1, t + 1))
-        return left, later_inference and not known
-
-    def __call__(self, t: int, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if t != self.current:  # a new step: the previous one is finished
-            self.current, self.step_start = t, now
-        self.seen[t] = (now - self.step_start, done)
-        if now - self.last >= self.every_s or done == total:
-            if not any(n > 0 for _, n in self.seen.values()):  # nothing timed yet: no rate to extrapolate
-                fmt, eta_args = "ETA %s", ("after the first states",)
-            else:
-                eta, lower = self.eta(t, done, total)
-                fmt, eta_args = "ETA %s%.0f s", ("at least " if lower else "", eta)
-            self.report(
-                "  step t=%d/%d: %d/%d states valued, elapsed %.0f s, " + fmt,
-                t,
-                self.T,
-                done,
-                total,
-                now - self.t_start,
-                *eta_args,
-            )
-            self.last = now
-
-
 class PSDP:
     """The learner of Fig. 2.
 
@@ -546,8 +253,9 @@ class PSDP:
     def _waypoint_generator(self, gen: torch.Generator, key: tuple, leg: int) -> torch.Generator:
         """The generator of the new waypoints after leg ``leg``: a stream of its own keyed by
         ``(*key, "waypoints", leg)``, so every batch of the same key draws the same new waypoints whatever
-        its legs consumed; with ``waypoint_stream="leg"`` the leg's own ``gen`` (before issue 28: the
-        hand controller's batch, whose longest leg is shorter, drew other waypoints than its actions)."""
+        its legs consumed; with ``waypoint_stream="leg"`` the leg's own ``gen`` (the former draw, kept for
+        older runs: there the hand controller's batch, whose longest leg is shorter, drew other waypoints
+        than its actions)."""
         if self.settings.waypoint_stream == "leg":
             return gen
         return torch.Generator().manual_seed(derive_seed(*key, "waypoints", leg))
