@@ -5,8 +5,11 @@ Every tensor is built with an explicit dtype; the global default dtype is never 
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Callable
+import runpy
+import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -17,6 +20,10 @@ from omegaconf import DictConfig
 from torch import Tensor
 
 from torchslam import MotionModel, RangeBearingSensor
+
+# small tensors gain nothing from intra-op threads, and `-n auto` already runs one worker per core; a
+# test that measures threads sets its own (tests/test_ekf_ext.py, tests/test_benchmarks.py)
+torch.set_num_threads(1)
 
 
 class Drive(NamedTuple):
@@ -114,3 +121,43 @@ def _compose(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> D
 def compose_config() -> Callable[..., DictConfig]:
     """Compose a script's config in-process: ``compose_config("psdp", ["horizon=2"])``."""
     return _compose
+
+
+ROOT = CONF.parent
+
+
+def _run_script(path: str | Path, argv: Sequence[str] = ()) -> int:
+    """Run the script ``path`` (relative to the repository root) in this process as its command line
+    would, ``python <path> <argv...>``: its ``if __name__ == "__main__":`` block with ``sys.argv`` set, so
+    a Hydra script refuses a bad choice, composes, runs and exits as launched. Returns the exit status;
+    its stdout and stderr go to the test's ``capsys``. Hydra's global state and the logging handlers
+    its job installs are reset afterwards, so the next test composes and logs as before."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    root, handlers, level = logging.getLogger(), logging.getLogger().handlers[:], logging.getLogger().level
+    argv_before = sys.argv
+    sys.argv = [str(ROOT / path), *argv]
+    try:
+        runpy.run_path(str(ROOT / path), run_name="__main__")
+        status = 0
+    except SystemExit as e:
+        status = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+        if isinstance(e.code, str):  # SystemExit("error: ...") prints its message, as the interpreter does
+            print(e.code, file=sys.stderr)
+    finally:
+        sys.argv = argv_before
+        GlobalHydra.instance().clear()
+        for h in root.handlers:
+            if h not in handlers:
+                h.close()
+        root.handlers[:] = handlers
+        root.setLevel(level)
+    return status
+
+
+@pytest.fixture
+def run_script() -> Callable[..., int]:
+    """Run a script in-process: ``run_script("train/psdp.py", ["psdp.m1=-5"])`` -> its exit status, with
+    stdout and stderr in ``capsys``. For refusals and small runs; one subprocess run per script stays in
+    its test file (the interpreter, the working directory and the exit status as a user sees them)."""
+    return _run_script

@@ -214,11 +214,12 @@ def test_an_existing_evaluation_is_never_overwritten_without_overwrite_true(tmp_
     assert m["seeds"]["eval"] == 7 and (tmp_path / "metrics.json").read_bytes() != before
 
 
-def test_script_bad_input_is_one_line_with_status_2(tmp_path):
+def test_script_bad_input_is_one_line_with_status_2(tmp_path, run_script, capsys):
     out = tmp_path / "run"
-    r = _script("evaluate.py", ["checkpoint=hand", "eval.trials=0", f"hydra.run.dir={out}"])
-    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
-    assert r.stderr.strip() == "error: eval.trials: must be an integer >= 1, got 0", r.stderr
+    status = run_script("train/evaluate.py", ["checkpoint=hand", "eval.trials=0", f"hydra.run.dir={out}"])
+    err = capsys.readouterr().err
+    assert status == 2, (status, err[-2000:])
+    assert err.strip() == "error: eval.trials: must be an integer >= 1, got 0", err
     assert not out.exists(), "a refused launch leaves no (empty) run directory behind"
 
 

@@ -471,22 +471,12 @@ def test_script_end_to_end(tmp_path):
     assert "torchslam.load_policy" in r.stdout + r.stderr
     with np.load(tmp_path / "policy" / "step_1.npz", allow_pickle=False) as z:
         assert z["low"].shape == (3,)
-    bad = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "train" / "gradient.py"),
-            "gradient.batch=0",
-            f"hydra.run.dir={tmp_path / 'bad'}",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=env,
-    )
-    assert (
-        bad.returncode == 2 and bad.stderr.strip() == "error: gradient.batch: must be an integer >= 1, got 0"
-    )
+
+
+def test_script_bad_value_is_one_line(tmp_path, run_script, capsys):
+    """The script's refusal, in-process: exit status 2, one line naming the key, no run directory."""
+    assert run_script("train/gradient.py", ["gradient.batch=0", f"hydra.run.dir={tmp_path / 'bad'}"]) == 2
+    assert capsys.readouterr().err.strip() == "error: gradient.batch: must be an integer >= 1, got 0"
     assert not (tmp_path / "bad").exists()
 
 

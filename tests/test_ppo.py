@@ -194,7 +194,7 @@ def test_psdp_budget_is_the_default_leg_count(compose_config):
 
 
 def test_script_end_to_end(tmp_path):
-    """The one subprocess run of train/ppo.py, and a refused value."""
+    """The one subprocess run of train/ppo.py."""
     env = dict(os.environ, HYDRA_FULL_ERROR="0")
     r = subprocess.run(
         [
@@ -212,13 +212,10 @@ def test_script_end_to_end(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "torchslam.load_policy" in r.stdout + r.stderr
-    bad = subprocess.run(
-        [sys.executable, str(ROOT / "train" / "ppo.py"), "ppo.n_envs=0", f"hydra.run.dir={tmp_path / 'bad'}"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=env,
-    )
-    assert bad.returncode == 2 and bad.stderr.strip() == "error: ppo.n_envs: must be an integer >= 1, got 0"
+
+
+def test_script_bad_value_is_one_line(tmp_path, run_script, capsys):
+    """The script's refusal, in-process: exit status 2, one line naming the key, no run directory."""
+    assert run_script("train/ppo.py", ["ppo.n_envs=0", f"hydra.run.dir={tmp_path / 'bad'}"]) == 2
+    assert capsys.readouterr().err.strip() == "error: ppo.n_envs: must be an integer >= 1, got 0"
     assert not (tmp_path / "bad").exists()

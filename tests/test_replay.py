@@ -218,7 +218,8 @@ def test_configs_compose(conf) -> None:
 # the entry point, end to end
 
 
-def run_script(*overrides: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+def run_subprocess(*overrides: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    """``train/replay.py`` as a user runs it (the npz smoke below; the other runs go in-process)."""
     env = {**os.environ, "PYTHONHASHSEED": "0"}
     env.pop("HYDRA_FULL_ERROR", None)
     return subprocess.run(
@@ -238,7 +239,7 @@ def test_train_replay_npz_end_to_end(tmp_path: Path) -> None:
     noise = [f"dataset.motion.{k}={v}" for k, v in SIM_MOTION.items()]
     noise += [f"dataset.sensor.{k}={v}" for k, v in SIM_SENSOR.items()]
     rule = ["gate_prob=0.999", "dataset.recovery.gated_run=10"]  # the lost-lock rule on: never fires here
-    proc = run_script(
+    proc = run_subprocess(
         "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", f"hydra.run.dir={out}", *noise, *rule
     )
     assert proc.returncode == 0, proc.stderr
@@ -279,22 +280,17 @@ def test_train_replay_npz_end_to_end(tmp_path: Path) -> None:
     assert m["estimator"] == "ekf"
 
 
-def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
-    """estimator=gtsam: the smoother's metrics and trajectory, the filter's under "ekf"."""
+def test_train_replay_gtsam_end_to_end(tmp_path: Path, run_script, capsys) -> None:
+    """estimator=gtsam: the smoother's metrics and trajectory, the filter's under "ekf" (in-process)."""
     pytest.importorskip("gtsam", reason="the gtsam extra is not installed (pip install -e '.[gtsam]')")
     log = simulate_log(5, T=200)
     save_npz_log(log, tmp_path / "sim.npz")
     out = tmp_path / "run"
     noise = [f"dataset.motion.{k}={v}" for k, v in SIM_MOTION.items()]
     noise += [f"dataset.sensor.{k}={v}" for k, v in SIM_SENSOR.items()]
-    proc = run_script(
-        "dataset=npz",
-        f"dataset.path={tmp_path / 'sim.npz'}",
-        f"hydra.run.dir={out}",
-        "estimator=gtsam",
-        *noise,
-    )
-    assert proc.returncode == 0, proc.stderr
+    args = ["dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "estimator=gtsam", *noise]
+    status = run_script("train/replay.py", [*args, f"hydra.run.dir={out}"])
+    assert status == 0, capsys.readouterr().err
     m = json.loads((out / "metrics.json").read_text())
     assert m["estimator"] == "gtsam" and m["smoother"]["optimizer"] == "lm"
     assert m["pose_rmse_m"] < m["ekf"]["pose_rmse_m"] < m["dead_reckoning_pose_rmse_m"], m
@@ -310,16 +306,9 @@ def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
     assert not (out / "replay.png").exists() and "online" not in m and "online_poses" not in est
     # iSAM2: its online (causal) estimate is scored too, and worse than its smoothed one here
     inc = tmp_path / "isam2"
-    proc = run_script(
-        "dataset=npz",
-        f"dataset.path={tmp_path / 'sim.npz'}",
-        f"hydra.run.dir={inc}",
-        "estimator=gtsam",
-        "smoother.optimizer=isam2",
-        "smoother.marginals=false",
-        *noise,
-    )
-    assert proc.returncode == 0, proc.stderr
+    isam2 = ["smoother.optimizer=isam2", "smoother.marginals=false"]
+    status = run_script("train/replay.py", [*args, *isam2, f"hydra.run.dir={inc}"])
+    assert status == 0, capsys.readouterr().err
     m = json.loads((inc / "metrics.json").read_text())
     keys = {"pose_rmse_m", "heading_rmse_rad", "pose_max_error_m", "pose_rmse_time_weighted_m"}
     assert set(m["online"]) == keys, m["online"]
@@ -329,18 +318,16 @@ def test_train_replay_gtsam_end_to_end(tmp_path: Path) -> None:
         log, poses=est["online_poses"], pose_covs=None, landmarks=est["landmarks"], seen=est["initialized"]
     )
     assert online["pose_rmse_m"] == m["online"]["pose_rmse_m"]
-    bad = run_script(
-        "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "estimator=gtsam", "smoother.optimizer=gn"
-    )
-    assert bad.returncode == 2 and "smoother.optimizer: expected one of lm, isam2, got 'gn'" in bad.stderr
-    bad = run_script(
-        "dataset=npz", f"dataset.path={tmp_path / 'sim.npz'}", "estimator=gtsam", "smoother.readings=some"
-    )
-    assert bad.returncode == 2 and "smoother.readings: expected one of kept, all, got 'some'" in bad.stderr
+    capsys.readouterr()
+    bad = [*args, f"hydra.run.dir={tmp_path / 'bad'}"]
+    assert run_script("train/replay.py", [*bad, "smoother.optimizer=gn"]) == 2
+    assert "smoother.optimizer: expected one of lm, isam2, got 'gn'" in capsys.readouterr().err
+    assert run_script("train/replay.py", [*bad, "smoother.readings=some"]) == 2
+    assert "smoother.readings: expected one of kept, all, got 'some'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("kind", ["npz", "mrclam", "no_path"])
-def test_train_replay_malformed_log_is_one_line(tmp_path: Path, kind: str) -> None:
+def test_train_replay_malformed_log_is_one_line(tmp_path: Path, kind: str, run_script, capsys) -> None:
     if kind == "no_path":
         args = ["dataset=npz"]
         words = "dataset.path: required for dataset=npz"
@@ -352,27 +339,23 @@ def test_train_replay_malformed_log_is_one_line(tmp_path: Path, kind: str) -> No
         (tmp_path / "ds").mkdir()
         args = ["dataset=mrclam", f"dataset.path={tmp_path / 'ds'}"]
         words = "Barcodes.dat: file not found"
-    proc = run_script(*args, f"hydra.run.dir={tmp_path / 'run'}")
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], proc.stderr
-    assert "Traceback" not in proc.stderr
+    status = run_script("train/replay.py", [*args, f"hydra.run.dir={tmp_path / 'run'}"])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], err
+    assert "Traceback" not in err and not (tmp_path / "run").exists()
 
 
-def test_train_replay_mrclam_dataset6(tmp_path: Path) -> None:
-    """The script with the shipped defaults on MRCLAM dataset 6, Robot1 (docs/replay.md)."""
+def test_train_replay_mrclam_dataset6(tmp_path: Path, run_script, capsys) -> None:
+    """The script with the shipped defaults on MRCLAM dataset 6, Robot1 (docs/replay.md), in-process."""
     if not DATASET6.is_dir():
         pytest.skip(f"MRCLAM dataset 6 not found at {DATASET6}")
     out = tmp_path / "run"
     # plot=false: the figure (matplotlib, over a second on this log) is checked on the npz log above
-    proc = run_script(
-        "dataset=mrclam",
-        f"dataset.path={DATASET6}",
-        "dataset.robot=Robot1",
-        f"hydra.run.dir={out}",
-        "plot=false",
-    )
-    assert proc.returncode == 0, proc.stderr
+    args = ["dataset=mrclam", f"dataset.path={DATASET6}", "dataset.robot=Robot1", "plot=false"]
+    status = run_script("train/replay.py", [*args, f"hydra.run.dir={out}"])
+    assert status == 0, capsys.readouterr().err
     m = json.loads((out / "metrics.json").read_text())
     assert m["landmarks_seen"] == 15 and m["log"]["skipped"]["other_robot"] == 407
     assert m["log"]["files"]["Robot1_Measurement.dat"]["same_time_rows"] == 708  # counted in metrics.json

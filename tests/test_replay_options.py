@@ -6,9 +6,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -161,14 +158,8 @@ def test_bad_option_values_are_refused_naming_the_key() -> None:
         replay(no_times, ekf(), heading_bias=HeadingBias(0.01))
 
 
-def _run(*overrides: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONHASHSEED": "0"}
-    env.pop("HYDRA_FULL_ERROR", None)
-    cmd = [sys.executable, str(REPO / "train" / "replay.py"), *overrides]
-    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
-
-
-def test_train_replay_with_the_options(tmp_path: Path) -> None:
+def test_train_replay_with_the_options(tmp_path: Path, run_script, capsys) -> None:
+    """train/replay.py with the filter's options, in-process (its subprocess run: tests/test_replay.py)."""
     log = biased_log(2, bias=0.01, T=150)
     save_npz_log(log, tmp_path / "sim.npz")
     noise = [f"dataset.motion.{k}={v}" for k, v in MOTION.items()]
@@ -181,10 +172,10 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
         "dataset.init_noise_scale=1.5",
         "dataset.error=invariant",
     ]
-    proc = _run(*args, *opts, f"hydra.run.dir={out}")
-    assert proc.returncode == 0, proc.stderr
+    assert run_script("train/replay.py", [*args, *opts, f"hydra.run.dir={out}"]) == 0, capsys.readouterr().err
     m = json.loads((out / "metrics.json").read_text())
-    assert m["heading_bias"] == {"initial_std": 0.02, "walk": 0.0001} and m["init_noise_scale"] == 1.5
+    off = {"turn_scale_std": None, "turn_scale_walk": 0.0}  # the turn-scale state (8fb66bf) left off
+    assert m["heading_bias"] == {"initial_std": 0.02, "walk": 0.0001, **off} and m["init_noise_scale"] == 1.5
     assert m["error"] == "invariant"
     with torch.inference_mode():
         ref = replay(log, ekf("invariant"), heading_bias=HeadingBias(0.02, 1e-4), init_noise_scale=1.5)
@@ -193,20 +184,28 @@ def test_train_replay_with_the_options(tmp_path: Path) -> None:
     est = np.load(out / "estimate.npz")
     assert est["heading_bias"].shape == (log.num_steps + 1, 2)
     # a bad value: one line naming the key and the value, exit status 2
-    proc = _run(*args, "dataset.heading_bias.initial_std=-0.5", f"hydra.run.dir={tmp_path / 'bad'}")
-    lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    capsys.readouterr()
+    status = run_script(
+        "train/replay.py",
+        [*args, "dataset.heading_bias.initial_std=-0.5", f"hydra.run.dir={tmp_path / 'bad'}"],
+    )
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert status == 2 and len(lines) == 1, err
     assert (
         lines[0].startswith("error: dataset.heading_bias.initial_std: must be finite and > 0")
         and "-0.5" in lines[0]
     )
-    proc = _run(*args, "dataset.error=lie", f"hydra.run.dir={tmp_path / 'bad_error'}")
-    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+    status = run_script(
+        "train/replay.py", [*args, "dataset.error=lie", f"hydra.run.dir={tmp_path / 'bad_error'}"]
+    )
+    err = capsys.readouterr().err
+    assert status == 2 and err.strip().splitlines() == [
         "error: dataset.error: must be one of 'additive', 'invariant', got 'lie'"
-    ], proc.stderr
+    ], err
 
 
-def test_train_replay_gtsam_with_the_bias_state(tmp_path: Path) -> None:
+def test_train_replay_gtsam_with_the_bias_state(tmp_path: Path, run_script, capsys) -> None:
     """estimator=gtsam with the filter's bias state: the smoother takes it too (smoother.heading_bias,
     on by default), and does better than without it; iSAM2 with it is refused in one line."""
     pytest.importorskip("gtsam", reason="the gtsam extra is not installed (pip install -e '.[gtsam]')")
@@ -223,8 +222,7 @@ def test_train_replay_gtsam_with_the_bias_state(tmp_path: Path) -> None:
     ]
     args += ["dataset.heading_bias.initial_std=0.02", "dataset.heading_bias.walk=0.0001"]
     out = tmp_path / "run"
-    proc = _run(*args, f"hydra.run.dir={out}")
-    assert proc.returncode == 0, proc.stderr
+    assert run_script("train/replay.py", [*args, f"hydra.run.dir={out}"]) == 0, capsys.readouterr().err
     m = json.loads((out / "metrics.json").read_text())
     assert m["smoother"]["heading_bias"] is True and m["smoother"]["heading_bias_state"] is True
     est = np.load(out / "estimate.npz")
@@ -233,11 +231,15 @@ def test_train_replay_gtsam_with_the_bias_state(tmp_path: Path) -> None:
         2,
     )
     assert m["pose_rmse_m"] < m["ekf"]["pose_rmse_m"], m
-    proc = _run(*args, "smoother.optimizer=isam2", f"hydra.run.dir={tmp_path / 'bad'}")
-    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+    capsys.readouterr()
+    status = run_script(
+        "train/replay.py", [*args, "smoother.optimizer=isam2", f"hydra.run.dir={tmp_path / 'bad'}"]
+    )
+    err = capsys.readouterr().err
+    assert status == 2 and err.strip().splitlines() == [
         "error: smoother.heading_bias: the bias state needs smoother.optimizer=lm, got 'isam2' "
         "(smoother.heading_bias=false smooths without it)"
-    ], proc.stderr
+    ], err
 
 
 def turn_scaled_log(seed: int, *, factor: float, T: int = 600, L: int = 12) -> SlamLog:

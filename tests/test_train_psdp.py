@@ -83,15 +83,16 @@ def test_script_end_to_end_writes_a_loadable_policy(tmp_path):
     assert (tmp_path / "psdp.log").read_text().strip(), "the log file records what the console showed"
 
 
-def test_script_bad_value_is_one_line_and_starts_no_run(tmp_path):
-    r = _run(["psdp.m1=-5", f"hydra.run.dir={tmp_path}"], timeout=120)
-    assert r.returncode == 2
-    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
-    assert lines == ["error: psdp.m1: must be an integer >= 1, got -5"], r.stderr
+def test_script_bad_value_is_one_line_and_starts_no_run(tmp_path, run_script, capsys):
+    """The script's refusals, in-process: its ``__main__`` block with the command line's arguments."""
+    assert run_script("train/psdp.py", ["psdp.m1=-5", f"hydra.run.dir={tmp_path}"]) == 2
+    lines = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln.strip()]
+    assert lines == ["error: psdp.m1: must be an integer >= 1, got -5"], lines
     assert not tmp_path.exists(), "a refused launch leaves no (empty) run directory behind"
-    r = _run(["experiment=smok", f"hydra.run.dir={tmp_path}"], timeout=120)  # a mistyped preset
-    assert r.returncode == 2 and r.stderr.strip().startswith("error: experiment: no option 'smok' (options: ")
-    assert len(r.stderr.strip().splitlines()) == 1 and not tmp_path.exists()
+    assert run_script("train/psdp.py", ["experiment=smok", f"hydra.run.dir={tmp_path}"]) == 2  # a typo
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: experiment: no option 'smok' (options: ")
+    assert len(err.splitlines()) == 1 and not tmp_path.exists()
 
 
 def test_training_in_process_mlp(tmp_path, compose_config):

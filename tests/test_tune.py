@@ -139,7 +139,7 @@ def test_three_trials_then_the_study_resumes(compose_config, tmp_path, monkeypat
 
 
 def test_script_end_to_end(tmp_path):
-    """The one subprocess run of train/tune.py (one PPO trial), and a refused space."""
+    """The one subprocess run of train/tune.py (one PPO trial)."""
     pytest.importorskip("optuna", reason="the [tune] extra is not installed")
     pytest.importorskip("stable_baselines3", reason="the [rl] extra is not installed")
     env = dict(os.environ, HYDRA_FULL_ERROR="0")
@@ -155,13 +155,13 @@ def test_script_end_to_end(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads((tmp_path / "s" / "study.json").read_text())["trials"][0]["state"] == "COMPLETE"
-    bad = subprocess.run(
-        [*base, "+space.world.size={type: float, low: 20, high: 40}", f"hydra.run.dir={tmp_path / 'bad'}"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=env,
-    )
-    assert bad.returncode == 2 and bad.stderr.strip().startswith("error: space.world.size: world defines")
+
+
+def test_script_refused_space_is_one_line(tmp_path, run_script, capsys):
+    """The script's refusal, in-process: exit status 2, one line naming the key, no run directory."""
+    pytest.importorskip("optuna", reason="the [tune] extra is not installed")
+    pytest.importorskip("stable_baselines3", reason="the [rl] extra is not installed")
+    args = ["trials=1", "validation_states=4", "+space.world.size={type: float, low: 20, high: 40}"]
+    assert run_script("train/tune.py", [*args, f"hydra.run.dir={tmp_path / 'bad'}"]) == 2
+    assert capsys.readouterr().err.strip().startswith("error: space.world.size: world defines")
     assert not (tmp_path / "bad").exists()
