@@ -38,10 +38,6 @@ def _cmd(args):
     return [sys.executable, str(SCRIPT), *args]
 
 
-def _run(args, timeout=300):
-    return subprocess.run(_cmd(args), cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
 def _train(compose_config, run_dir, overrides=()):
     from train.psdp import train
 
@@ -68,7 +64,7 @@ def test_same_command_twice_gives_the_same_policy(reference_run, tmp_path, compo
 
 
 @pytest.mark.slow
-def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp_path):
+def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp_path, run_script, capsys):
     proc = subprocess.Popen(
         _cmd([*RUN, f"hydra.run.dir={tmp_path}"]),
         cwd=ROOT,
@@ -92,9 +88,11 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp
     m, _ = _checksums(tmp_path)
     assert not m["complete"], "the run was not interrupted; make the later steps longer"
     assert not list((tmp_path / "policy").glob("*.tmp")), "no half-written file is left behind"
-    r = _run(["resume=true", f"hydra.run.dir={tmp_path}"])  # the saved config: no override retyped
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "resuming" in r.stdout
+    # the resume in-process (the kill needed the process): the saved config, no override retyped
+    status = run_script("train/psdp.py", ["resume=true", f"hydra.run.dir={tmp_path}"])
+    r = capsys.readouterr()
+    assert status == 0, r.err[-2000:]
+    assert "resuming" in r.out
     m, sums = _checksums(tmp_path)
     assert m["complete"] and m["resumed"]
     assert sums == _checksums(reference_run)[1]
@@ -133,12 +131,12 @@ def test_ctrl_c_is_one_line_naming_the_resume_command(tmp_path):
     )
 
 
-def test_existing_run_is_never_overwritten(reference_run):
+def test_existing_run_is_never_overwritten(reference_run, run_script, capsys):
     before = {p: p.read_bytes() for p in (reference_run / "policy").iterdir()}
-    r = _run([*RUN, "seed=7", f"hydra.run.dir={reference_run}"])
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "already holds a PSDP run" in lines[0] and "resume=true" in lines[0], r.stderr
+    assert run_script("train/psdp.py", [*RUN, "seed=7", f"hydra.run.dir={reference_run}"]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "already holds a PSDP run" in lines[0] and "resume=true" in lines[0], err
     assert {p: p.read_bytes() for p in (reference_run / "policy").iterdir()} == before
 
 

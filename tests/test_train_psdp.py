@@ -104,28 +104,20 @@ def test_training_in_process_mlp(tmp_path, compose_config):
     _check_run(tmp_path, "mlp")
 
 
-@pytest.mark.slow
-def test_multirun_sweep(tmp_path):
-    r = _run(
-        [
-            "-m",
-            "noise.sigma_theta=0.05,0.5",
-            "horizon=1",
-            "psdp.m1=12",
-            "psdp.num_actions=4",
-            "psdp.cv_folds=0",
-            "example_episodes=0",
-            "num_threads=1",
-            f"hydra.sweep.dir={tmp_path}",
-        ]
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
+def test_multirun_sweep(tmp_path, run_script, capsys):
+    """A two-job sweep with Hydra's basic launcher, in-process (the launchers that start processes:
+    tests/test_sweeps.py)."""
+    tiny = ["horizon=1", "psdp.m1=12", "psdp.num_actions=4", "psdp.cv_folds=0", "example_episodes=0"]
+    args = ["-m", "noise.sigma_theta=0.05,0.5", *tiny, "num_threads=1", f"hydra.sweep.dir={tmp_path}"]
+    status = run_script("train/psdp.py", args)
+    r = capsys.readouterr()
+    assert status == 0, r.err[-3000:]
     manifests = sorted(tmp_path.glob("*/policy/manifest.json"))
     assert len(manifests) == 2
     sig = sorted(json.loads(m.read_text())["config"]["noise"]["sigma_theta"] for m in manifests)
     assert sig == [0.05, 0.5]
     # the summary across the jobs at the end of the sweep
-    assert "sweep of 2 jobs" in r.stdout and "| job | noise.sigma_theta |" in r.stdout
+    assert "sweep of 2 jobs" in r.out and "| job | noise.sigma_theta |" in r.out
     assert (tmp_path / "aggregate.csv").read_text().startswith("job,noise.sigma_theta,")
 
 
