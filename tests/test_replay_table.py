@@ -23,7 +23,8 @@ def _run(root: Path, name: str, robot: str, metrics: dict) -> Path:
     return d
 
 
-def test_replay_table(tmp_path: Path) -> None:
+def test_replay_table(tmp_path: Path, run_script, capsys) -> None:
+    """The one subprocess run of scripts/replay_table.py; the refusal and --nested run in-process."""
     smoothed = _run(tmp_path, "dataset6", "Robot1", {"estimator": "gtsam", "ekf": EKF, **EKF, "pose_rmse_m": 0.1,
                                                       "smoother": {"time_s": 3.4}})  # fmt: skip
     alone = _run(tmp_path, "dataset7", "Robot3", {"estimator": "ekf", **EKF, "landmark_rmse_m": 0.5})
@@ -41,14 +42,11 @@ def test_replay_table(tmp_path: Path) -> None:
     assert (
         lines[4] == "| median | | 0.200 | 0.400 | | | | |  |  | | | | |"
     )  # smoother medians only of all rows
-    bad = subprocess.run([sys.executable, str(REPO / "scripts" / "replay_table.py"), str(tmp_path / "none")],
-                         capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert (
-        bad.returncode == 1 and bad.stderr.strip() == f"error: runs: no metrics.json in {tmp_path / 'none'}"
-    )
+    assert run_script("scripts/replay_table.py", [str(tmp_path / "none")]) == 1
+    assert capsys.readouterr().err.strip() == f"error: runs: no metrics.json in {tmp_path / 'none'}"
 
 
-def test_replay_table_nested(tmp_path: Path) -> None:
+def test_replay_table_nested(tmp_path: Path, run_script, capsys) -> None:
     """--nested: the held-out table of a nested leave-one-log-out's results.json."""
     held = {"pose_rmse_m": 0.25, "landmark_rmse_m": 0.2, "landmark_rmse_aligned_m": 0.05, "pose_nees_mean": 3.1,
             "dead_reckoning_pose_rmse_m": 1.0, "recovery_triggers": 2, "measurements_gated": 30}  # fmt: skip
@@ -69,16 +67,14 @@ def test_replay_table_nested(tmp_path: Path) -> None:
                   {**fold, "held_out": None, "held_out_metrics": None}],
     }  # fmt: skip
     (tmp_path / "results.json").write_text(json.dumps(res))
-    script = str(REPO / "scripts" / "replay_table.py")
-    proc = subprocess.run([sys.executable, script, "--nested", str(tmp_path / "results.json")],
-                          capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    assert "| dataset6 Robot1 | 0.250 | 0.200 | 0.050 | 3.1 | 1.000 | 0.25 | - | 2 | 30 |" in proc.stdout
-    assert "pose RMSE median 0.300 m, worst 0.350 m" in proc.stdout
-    assert "dataset.odometry_scale=[1.04,0.95]" in proc.stdout and "dataset.range_offset=0 " in proc.stdout
+    status = run_script("scripts/replay_table.py", ["--nested", str(tmp_path / "results.json")])
+    proc = capsys.readouterr()
+    assert status == 0, proc.err
+    assert "| dataset6 Robot1 | 0.250 | 0.200 | 0.050 | 3.1 | 1.000 | 0.25 | - | 2 | 30 |" in proc.out
+    assert "pose RMSE median 0.300 m, worst 0.350 m" in proc.out
+    assert "dataset.odometry_scale=[1.04,0.95]" in proc.out and "dataset.range_offset=0 " in proc.out
     assert (
-        "dataset.recovery.gated_run=10" in proc.stdout
-        and "dataset.heading_bias.turn_scale_std=null" in proc.stdout
+        "dataset.recovery.gated_run=10" in proc.out and "dataset.heading_bias.turn_scale_std=null" in proc.out
     )
-    bad = subprocess.run([sys.executable, script], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 1 and bad.stderr.startswith("error: runs:")
+    assert run_script("scripts/replay_table.py", []) == 1
+    assert capsys.readouterr().err.startswith("error: runs:")
