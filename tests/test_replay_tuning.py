@@ -344,10 +344,11 @@ def test_leave_one_log_out_protocol() -> None:
             assert cands[n]["max_period"] == cands[f["stage1"]]["max_period"]
 
 
-@pytest.mark.slow  # ~30 s: six odometry fits and a dozen replays in a subprocess
-def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
+@pytest.mark.slow  # six odometry fits and a dozen replays; one subprocess run, three in-process
+def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config, run_script, capsys) -> None:
     """train/replay_lolo.py on two tiny synthetic MRCLAM logs: every fold fits its odometry model on its
-    training log, and the files and tables come out."""
+    training log, and the files and tables come out. The first run is the script's subprocess run; merge,
+    reuse and the refused reuse run in-process."""
     for n in (0, 1):
         write_robot(tmp_path / f"d{n}", seed=n, duration=30.0)
         files = write_mrclam(tmp_path / f"m{n}", duration=30.0)
@@ -399,22 +400,17 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     assert cfg.dataset.retraction == "exponential" and "| `retraction` | exponential | exponential |" in md
     # merge: a run merged with itself is that run (every tie goes to the first), without replaying
     merged = tmp_path / "merged"
-    proc = subprocess.run(
-        [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"merge=[{out}/results.json,{out}/results.json]",
-         f"hydra.run.dir={merged}"],
-        cwd=REPO, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    status = run_script(
+        "train/replay_lolo.py", [f"merge=[{out}/results.json,{out}/results.json]", f"hydra.run.dir={merged}"]
+    )
+    assert status == 0, capsys.readouterr().err[-2000:]
     assert (merged / "lolo.md").read_text() == md and not (merged / "scores.npz").exists()
     assert json.loads((merged / "results.json").read_text())["merged_from"] == [str(out / "results.json")] * 2
     # reuse: stage 1 of the finished run (its two candidates, scores not replayed), the targets rule
     again = tmp_path / "again"
-    proc = subprocess.run(
-        [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "neighbours=1", "check=1",
-         "workers=1", "rule=targets", "fit_range=true", f"reuse=[{out}]", f"hydra.run.dir={again}"],
-        cwd=REPO, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    status = run_script("train/replay_lolo.py", [f"logs=[{logs}]", "neighbours=1", "check=1", "workers=1",
+                        "rule=targets", "fit_range=true", f"reuse=[{out}]", f"hydra.run.dir={again}"])  # fmt: skip
+    assert status == 0, capsys.readouterr().err[-2000:]
     res2 = json.loads((again / "results.json").read_text())
     assert res2["rule"] == "targets" and res2["reused"] == [str(out)]
     assert "| training logs >= 0.3 m | median on the training logs [m] |" in (again / "lolo.md").read_text()
@@ -427,13 +423,11 @@ def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config) -> None:
     res_t = json.loads((tampered / "results.json").read_text())
     res_t["folds"][0]["range_model"]["range_offset"] += 0.01
     (tampered / "results.json").write_text(json.dumps(res_t))
-    proc = subprocess.run(
-        [sys.executable, str(REPO / "train" / "replay_lolo.py"), f"logs=[{logs}]", "neighbours=1", "check=1",
-         "workers=1", "fit_range=true", f"reuse=[{tampered}]", f"hydra.run.dir={tmp_path / 'refused'}"],
-        cwd=REPO, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1] == (
+    capsys.readouterr()
+    status = run_script("train/replay_lolo.py", [f"logs=[{logs}]", "neighbours=1", "check=1", "workers=1",
+                        "fit_range=true", f"reuse=[{tampered}]", f"hydra.run.dir={tmp_path / 'refused'}"])  # fmt: skip
+    assert status == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
         f"error: reuse: {tampered} fitted another odometry or range model on logs [1]"
     )
     # ... and not into a run that reads the logged ranges
