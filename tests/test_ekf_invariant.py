@@ -2,7 +2,7 @@
 
 References: the change of error coordinates ``xi = T(mu) e`` written out densely; the defining property
 (the information about a global rotation of the whole state never grows, while the additive EKF's does:
-Huang et al. 2008's inconsistency); seeded Monte Carlo NEES/NIS (the rules of tests/test_consistency.py);
+Huang et al. 2008's inconsistency); seeded Monte Carlo NEES/NIS (the rules of tests/test_ekf_consistency.py);
 per-sample loops; autograd.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import pytest
-import test_consistency as mc  # the Monte Carlo harness and its rules
+import test_ekf_consistency as mc  # the Monte Carlo harness and its rules
 import torch
 from test_ekf_joint import _belief, _measure
 
@@ -98,7 +98,7 @@ HARD_MOTION = dict(sigma_trans=0.05, sigma_theta=0.3, floor_trans=0.005, floor_t
 
 
 def test_consistent_where_the_additive_filter_is_not(simulate, monkeypatch) -> None:
-    """The Monte Carlo of tests/test_consistency.py with a heading noise six times its (0.3 rad/rad,
+    """The Monte Carlo of tests/test_ekf_consistency.py with a heading noise six times its (0.3 rad/rad,
     0.03 rad per step) and 120 steps: the heading is uncertain enough for the additive EKF's spurious
     information to show (seeds 2006, 1, 2: mean pose NEES 6.4 / 7.1 / 5.6, inside its 95 % bounds at
     5-9 % of the steps); the invariant error on the same runs: 3.2 / 3.4 / 3.0, inside at 85 / 49 / 93 %
@@ -118,7 +118,7 @@ def test_consistent_where_the_additive_filter_is_not(simulate, monkeypatch) -> N
 
 @pytest.mark.parametrize("update", ["sequential", "joint"])
 def test_consistent_on_the_standard_monte_carlo(simulate, update: str) -> None:
-    """tests/test_consistency.py's own run, which the additive filter passes: so does this one."""
+    """tests/test_ekf_consistency.py's own run, which the additive filter passes: so does this one."""
     motion = MotionModel(**mc.MOTION)
     sensor = RangeBearingSensor(sigma_range=0.05, sigma_bearing=0.01, max_range=4.0)
     mc._assert_consistent(

@@ -1,4 +1,4 @@
-"""Differentiability of the simulator: with the realised noise held fixed, the final pose-covariance
+"""Differentiability of the simulator (torchslam.rollout.Simulator): with the realised noise held fixed, the final pose-covariance
 trace is a differentiable function of the spline action and of the noise parameters."""
 
 import pytest
