@@ -1,5 +1,6 @@
-"""Differentiability of the simulator (torchslam.rollout.Simulator): with the realised noise held fixed, the final pose-covariance
-trace is a differentiable function of the spline action and of the noise parameters."""
+"""Differentiability of the simulator (torchslam.rollout.Simulator): with the realised noise held fixed,
+the final pose-covariance trace is a differentiable function of the spline action and of the noise
+parameters."""
 
 import pytest
 import torch
