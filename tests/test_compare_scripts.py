@@ -26,22 +26,37 @@ GRAD_TINY = [
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory, compose_config):
+def base_runs(tmp_path_factory, compose_config):
+    """The runs the fast test (the look-ahead bound) reads: svm1, grad1, grad4."""
     from train.gradient import train as train_gradient
     from train.psdp import train as train_psdp
 
+    root = tmp_path_factory.mktemp("base_runs")
+    train_psdp(compose_config("psdp", ["policy=svm", "horizon=1", *PSDP_TINY]), root / "svm1")
+    out = {"svm1": root / "svm1"}
+    for h in (1, 4):
+        train_gradient(compose_config("gradient", [f"horizon={h}", *GRAD_TINY]), root / f"grad{h}")
+        out[f"grad{h}"] = root / f"grad{h}"
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(base_runs, tmp_path_factory, compose_config):
+    """Every run the comparison reads: base_runs plus svm4, mlp1, mlp4, the corridor run and PPO's."""
+    from train.psdp import train as train_psdp
+
     root = tmp_path_factory.mktemp("runs")
-    out = {}
+    out = dict(base_runs)
     for h in (1, 4):
         for name in ("svm", "mlp"):
+            if f"{name}{h}" in out:
+                continue
             extra = ["policy.epochs=2"] if name == "mlp" else []
             train_psdp(
                 compose_config("psdp", [f"policy={name}", f"horizon={h}", *PSDP_TINY, *extra]),
                 root / f"{name}{h}",
             )
             out[f"{name}{h}"] = root / f"{name}{h}"
-        train_gradient(compose_config("gradient", [f"horizon={h}", *GRAD_TINY]), root / f"grad{h}")
-        out[f"grad{h}"] = root / f"grad{h}"
     train_psdp(
         compose_config("psdp", ["horizon=1", *PSDP_TINY, "reward.corridor_width=0.5"]), root / "corridor"
     )
@@ -145,7 +160,8 @@ def test_refine_methods_writes_its_table(runs, tmp_path):
         _main("refine_methods", [f"--checkpoint={runs['svm1']}", "--states=2", f"--out={bare}"])
 
 
-def test_lookahead_bound_writes_its_table(runs, tmp_path):
+def test_lookahead_bound_writes_its_table(base_runs, tmp_path):
+    runs = base_runs
     doc = tmp_path / "d.md"
     doc.write_text("head\n<!-- lookahead_bound:start -->\nold\n<!-- lookahead_bound:end -->\ntail\n")
     args = [f"--grad1={runs['grad1']}", "--grad4", str(runs["grad4"]), "--states=3", "--draws=2"]
