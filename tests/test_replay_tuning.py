@@ -344,7 +344,6 @@ def test_leave_one_log_out_protocol() -> None:
             assert cands[n]["max_period"] == cands[f["stage1"]]["max_period"]
 
 
-@pytest.mark.slow  # six odometry fits and a dozen replays; one subprocess run, three in-process
 def test_train_replay_lolo_end_to_end(tmp_path: Path, compose_config, run_script, capsys) -> None:
     """train/replay_lolo.py on two tiny synthetic MRCLAM logs: every fold fits its odometry model on its
     training log, and the files and tables come out. The first run is the script's subprocess run; merge,
