@@ -63,7 +63,6 @@ def test_same_command_twice_gives_the_same_policy(reference_run, tmp_path, compo
         assert (tmp_path / "policy" / name).read_bytes() == (reference_run / "policy" / name).read_bytes()
 
 
-@pytest.mark.slow
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp_path, run_script, capsys):
     proc = subprocess.Popen(
         _cmd([*RUN, f"hydra.run.dir={tmp_path}"]),
@@ -102,7 +101,6 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp
     assert len(list((tmp_path / ".hydra").glob("*/config.yaml"))) == 2
 
 
-@pytest.mark.slow
 def test_ctrl_c_is_one_line_naming_the_resume_command(tmp_path):
     proc = subprocess.Popen(
         _cmd([*RUN, f"hydra.run.dir={tmp_path}"]),
