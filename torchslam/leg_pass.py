@@ -34,6 +34,7 @@ from .geometry import sqrt_bound
 from .motion import MotionModel
 from .noise import FixedNoise, GroupedNoise
 from .sensor import _EPS_SQ, RangeBearingSensor
+from .spline import spline_coefficients
 from .types import Belief
 
 _DTYPES = (torch.float32, torch.float64)
@@ -195,13 +196,16 @@ def run(
     goal: Tensor,
     action: Tensor | None,
     noise: GroupedNoise | FixedNoise,
-) -> tuple[Tensor, Belief, object, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
+) -> tuple[Tensor, Belief, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
     """The leg loop of :meth:`Simulator.leg` in the compiled pass (call only where :func:`applies`).
 
+    The spline tracker's path is not sampled here: the kernel evaluates the leg's spline (its
+    coefficients, ``spline_coefficients``) at the tracker's sample parameters where the carrot search
+    reads a sample, with the operations of ``spline_eval``.
+
     Returns:
-        true pose ``(B, 3)``, belief, the controller state at the end (its ``goal`` and, for the hand
-        controller, ``turning``: what ``done`` reads), and ``(B,)`` path length, max and total turn,
-        steps (long), max line distance, reached (bool).
+        true pose ``(B, 3)``, belief, and ``(B,)`` path length, max and total turn, steps (long), max line
+        distance, reached (bool).
     """
     ext = csrc.leg_extension()
     B, L = belief.initialized.shape
@@ -209,52 +213,56 @@ def run(
     hand = action is None
     ctrl = sim.hand if hand else sim.tracker
     pose = true_pose.clone().contiguous()
-    mean, cov = belief.mean.clone().contiguous(), belief.cov.clone().contiguous()
+    # the output belief; the kernel's first block copies the caller's into it filter by filter (one pass
+    # over the covariances instead of a clone and then the pass)
+    mean_src, cov_src = belief.mean.contiguous(), belief.cov.contiguous()
+    mean, cov = torch.empty_like(mean_src), torch.empty_like(cov_src)
     init = belief.initialized.clone().contiguous()
-    est = mean[:, :3]
-    state = ctrl.start(est, goal, action)
-    active = (~ctrl.done(state, est)).contiguous()
+    est = mean_src[:, :3]
     zeros = pose.new_zeros(B)
+    ti, prev = torch.zeros(B, dtype=torch.long), zeros.clone()
+    if hand:
+        state = ctrl.start(est, goal, action)
+        coef, ts = pose.new_zeros(0), pose.new_zeros(0)
+        turning = state.turning.clone().contiguous()
+    else:
+        # SplineTracker.start without its (B, N, 2) samples (the kernel evaluates the spline where it
+        # reads a sample): carrot index 0, no previous error, first step
+        coef = spline_coefficients(start=est[:, :2], heading=est[:, 2], goal=goal, action=action).contiguous()
+        ts = torch.linspace(0.0, 1.0, ctrl.params.path_samples, dtype=dtype)
+        state = TrackerState(coef.new_zeros(B, 0, 2), ti, prev, torch.ones(B, dtype=torch.bool), goal)
+        turning = torch.zeros(B, dtype=torch.bool)
+    active = (~ctrl.done(state, est)).contiguous()
+    first = active.clone() if hand else state.first
     path_len, max_turn, total_turn, max_line = (zeros.clone() for _ in range(4))
     steps = torch.zeros(B, dtype=torch.long)
     goal_c = goal.contiguous()
     line_start = pose[:, :2].clone()
-    if hand:
-        path, ti, prev, first = (
-            pose.new_zeros(0),
-            torch.zeros(B, dtype=torch.long),
-            zeros.clone(),
-            active.clone(),
-        )
-        turning = state.turning.clone().contiguous()
-    else:
-        assert isinstance(state, TrackerState)
-        path = state.path.contiguous()
-        ti, prev = state.target_index.clone().contiguous(), state.prev_error.clone().contiguous()
-        first = state.first.clone().contiguous()
-        turning = torch.zeros(B, dtype=torch.bool)
     lms = landmarks.contiguous()
-    R = sim.sensor.unit_cov(mean)
+    R = sim.sensor.unit_cov(mean_src)
     params, flags = _params(sim, ctrl.params, dtype)
     draws = _Draws(noise, B, L, dtype)
     iters = 0
     with torch.no_grad():
+        src = (mean_src, cov_src)
+        if not (iters < sim.max_steps and bool(active.any())):
+            mean.copy_(mean_src)  # no block runs: the leg leaves the belief as it is
+            cov.copy_(cov_src)
         while iters < sim.max_steps and bool(active.any()):
             eps = draws.block(sim.max_steps - iters)
             if eps is None:
                 raise RuntimeError(f"FixedNoise: exhausted after {draws.k0 + draws.taken} steps")
             ext.leg_run(
                 params, flags["window"], hand, flags["proportional"], flags["full_fov"],
-                flags["none_visible"], flags["skip_lo"], pose, mean, cov, init, lms, goal_c, line_start,
-                path, ti, prev, first, turning, active, path_len, max_turn, total_turn, steps, max_line,
+                flags["none_visible"], flags["skip_lo"], pose, mean, cov, *src, init, lms, goal_c, line_start,
+                coef, ts, ti, prev, first, turning, active, path_len, max_turn, total_turn, steps, max_line,
                 eps, draws.groups, R,
             )  # fmt: skip
             iters += eps.shape[0]
+            src = (mean, cov)
     draws.rewind(int(steps.max()) if B else 0)
     out = Belief(mean, cov, init)
     if hand:
         state = state._replace(turning=turning)
-    else:
-        state = state._replace(target_index=ti, prev_error=prev, first=first)
     reached = ctrl.done(state, out.pose)
-    return pose, out, state, path_len, max_turn, total_turn, steps, max_line, reached
+    return pose, out, path_len, max_turn, total_turn, steps, max_line, reached

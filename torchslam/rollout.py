@@ -193,7 +193,7 @@ class Simulator(nn.Module):
         """
         tensors = (true_pose, belief.mean, belief.cov, landmarks, goal)
         if leg_pass.applies(self, tensors if action is None else (*tensors, action), noise, action, record):
-            pose, bel, _, path, max_turn, total_turn, steps, max_line, reached = leg_pass.run(
+            pose, bel, path, max_turn, total_turn, steps, max_line, reached = leg_pass.run(
                 self, true_pose=true_pose, belief=belief, landmarks=landmarks, goal=goal, action=action,
                 noise=noise,
             )  # fmt: skip

@@ -43,10 +43,35 @@ namespace {
 
 constexpr double kEpsSq = 1e-12;  // [m^2] the range clamp of torchslam.sensor (_EPS_SQ)
 
+#ifndef TORCHSLAM_EKF_RANGE_WRAP
+// torch's wrap_angle, atan2(sin a, cos a), in (-pi, pi]
 template <typename T>
 inline T wrap(T a) {
   return std::atan2(std::sin(a), std::cos(a));
 }
+#else
+// The same wrap by range reduction (leg_pass.cpp defines TORCHSLAM_EKF_RANGE_WRAP): an angle in
+// [-pi, pi] (pi rounded to T) is returned as it is, any other one less the nearest multiple of 2 pi
+// (float: reduced in double; double: 2 pi in two parts). It agrees with atan2(sin a, cos a) to an ulp of
+// the result, but for an angle within an ulp of +-pi, where either may return the other end (the
+// torch loop's SLEEF and the C library's atan2 differ there as well); it costs a compare instead of
+// sin, cos and atan2.
+inline float wrap(float a) {
+  constexpr float kPi = 3.14159265358979323846f;
+  if (a >= -kPi && a <= kPi) return a;
+  constexpr double kTwoPi = 6.28318530717958647692, kInvTwoPi = 0.15915494309189533577;
+  const double x = static_cast<double>(a);
+  return static_cast<float>(x - kTwoPi * std::nearbyint(x * kInvTwoPi));
+}
+inline double wrap(double a) {
+  constexpr double kPi = 3.14159265358979323846;
+  if (a >= -kPi && a <= kPi) return a;
+  constexpr double kTwoPiHi = 6.28318530717958623200, kTwoPiLo = 2.44929359829470635445e-16;
+  constexpr double kInvTwoPi = 0.15915494309189533577;
+  const double k = std::nearbyint(a * kInvTwoPi);
+  return (a - k * kTwoPiHi) - k * kTwoPiLo;
+}
+#endif
 
 // Asks for the rows of one filter's covariance (d x d) that its step touches, the pose rows and those
 // of initialised slots, to be brought into cache ahead of their use (a hint; the next filter's, while
@@ -152,18 +177,55 @@ inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& 
   filter_predict_cov(P, d, g02, g12, S, idx, n);
 }
 
+// P <- sym(P + K W^T - U K^T) for the active rows idx[0..n) of P (d x d), every column below span; the
+// columns U0, U1 (U = P H^T), K0, K1 (K = U S^-1) and W0, W1 (W = K S - U) are zero at the indices that
+// are not active. Entry (k, l) is 0.5 (fwd + bwd) with fwd = (P_kl + (K_k . W_l)) - (U_k . K_l) and
+// bwd = (P_kl + (K_l . W_k)) - (U_l . K_k) (the transpose, which reads P_kl for P_lk: P is symmetric).
+// Entry (l, k) swaps fwd and bwd and reads the same P_lk = P_kl, and + and * commute exactly, so it
+// equals entry (k, l) bit for bit: each row is computed on its own (it reads and writes only itself),
+// both triangles, contiguous and vectorisable; P stays exactly symmetric; inactive rows and columns stay
+// zero (every product is with a zero there). The result is that of computing each pair once.
+template <typename T>
+inline void sym_update_rows(T* __restrict P, int64_t d, const T* __restrict U0, const T* __restrict U1,
+                            const T* __restrict K0, const T* __restrict K1, const T* __restrict W0,
+                            const T* __restrict W1, const int64_t* idx, int64_t n, int64_t span) {
+  for (int64_t t = 0; t < n; ++t) {
+    const int64_t k = idx[t];
+    T* __restrict row = P + k * d;
+    const T ka = K0[k], kb = K1[k], wa = W0[k], wb = W1[k], ua = U0[k], ub = U1[k];
+    for (int64_t l = 0; l < span; ++l) {
+      const T p = row[l];
+      const T fwd = (p + (ka * W0[l] + kb * W1[l])) - (ua * K0[l] + ub * K1[l]);
+      const T bwd = (p + (K0[l] * wa + K1[l] * wb)) - (U0[l] * ka + U1[l] * kb);
+      row[l] = T(0.5) * (fwd + bwd);
+    }
+  }
+}
+
 // The sequential update of one filter (EKFSLAM._update_sequential), in place on mu (d), P (d x d) and
 // init (L); writes the diagnostics of the visible slots into innov (L, 2), nis, updated, initialized,
 // gated (L), which the caller zero-filled. Prop: R is scaled to the range (proportional noise model; a
-// template parameter, so that the constant model's loop is the one without it). scratch: 6 d values;
-// idx (d) holds the n active indices (active_indices) and gains those of the slots initialised here.
-// Loops run over the active indices only: the entries they skip are those of U, K, W that are zero, so
-// the result is the full update's.
-template <typename T, bool Prop>
+// template parameter, so that the constant model's loop is the one without it). scratch: 6 stride
+// values; idx holds the n active indices (active_indices) and gains those of the slots initialised here.
+// Loops run over the active indices, or over every index below the last active one where the entries of
+// the others are exactly zero (the columns of U, K, W of inactive indices), so the result is the full
+// update's.
+//
+// Layout. Full (Compact false, the Belief's): mu (d), P (d x d) with stride = d, slot j at 3 + 2j.
+// Compact (the leg pass's working copy, leg_pass.cpp): the pose, then the initialised slots in the order
+// they were initialised, at pos[j] (pos[j] < 0: not initialised; a slot initialised here takes the next
+// two places, n and n + 1), P (stride x stride, stride >= d) zero outside its leading n x n block,
+// idx = 0, 1, 2, ...; the loops over all indices run to n rounded up to kLanes (zeros past n). Every entry
+// is computed by the same operations in both layouts: the results are equal bit for bit.
+constexpr int64_t kLanes = 4;  // [-] compact loops run to a multiple of this (zeros past the active block)
+
+inline int64_t round_lanes(int64_t n) { return (n + kLanes - 1) / kLanes * kLanes; }
+
+template <typename T, bool Prop, bool Compact = false>
 inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
                           T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch,
-                          int64_t* idx, int64_t n) {
-  const int64_t d = 3 + 2 * L;
+                          int64_t* idx, int64_t n, int64_t stride = 0, int64_t* pos = nullptr) {
+  const int64_t d = Compact ? stride : 3 + 2 * L;  // P's row stride
   T* U0 = scratch;  // columns of U = P H^T
   T* U1 = U0 + d;
   T* K0 = U1 + d;  // columns of K = U S^-1
@@ -171,9 +233,12 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
   T* W0 = K1 + d;  // columns of W = K S - U
   T* W1 = W0 + d;
   const T eps = static_cast<T>(kEpsSq);
+  // the active indices lie below span (full layout: idx is increasing up to here)
+  int64_t span = Compact ? round_lanes(n) : idx[n - 1] + 1;
   for (int64_t j = 0; j < L; ++j) {
     if (!vis[j]) continue;
-    const int64_t i = 3 + 2 * j;
+    if (Compact && !init[j]) pos[j] = n;  // a first sighting takes the next two places
+    const int64_t i = Compact ? pos[j] : 3 + 2 * j;
     const T* Pp0 = P;          // pose rows of P (= pose columns, P symmetric)
     const T* Pp1 = P + d;
     const T* Pp2 = P + 2 * d;
@@ -193,11 +258,11 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
         rb = R[1] * r;
         rc = R[2] * r;
       }
-      // 2. U = P H^T from the rows 0, 1, 2, i, i+1 of P
+      // 2. U = P H^T from the rows 0, 1, 2, i, i+1 of P, over every index below `span` (the entries of
+      //    inactive indices are those of zero columns of P: exactly zero)
       const T* Pm0 = P + i * d;
       const T* Pm1 = Pm0 + d;
-      for (int64_t t = 0; t < n; ++t) {
-        const int64_t k = idx[t];
+      for (int64_t k = 0; k < span; ++k) {
         U0[k] = (Pp0[k] * hx00 + Pp1[k] * hx01) + (Pm0[k] * hm00 + Pm1[k] * hm01);
         U1[k] = (Pp0[k] * hx10 + Pp1[k] * hx11 - Pp2[k]) + (Pm0[k] * hm10 + Pm1[k] * hm11);
       }
@@ -222,8 +287,7 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       nis[j] = g;
       updated[j] = true;
       // 5. K = U S^-1, mu += K nu, W = K S - U
-      for (int64_t t = 0; t < n; ++t) {
-        const int64_t k = idx[t];
+      for (int64_t k = 0; k < span; ++k) {
         const T k0 = U0[k] * i00 + U1[k] * i10;
         const T k1 = U0[k] * i01 + U1[k] * i11;
         K0[k] = k0;
@@ -232,24 +296,8 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
         W1[k] = (k0 * b + k1 * e) - U1[k];
       }
       for (int64_t t = 0; t < n; ++t) mu[idx[t]] += K0[idx[t]] * nu0 + K1[idx[t]] * nu1;
-      // 6. P <- sym(P + K W^T - U K^T); with P symmetric, entry (k, l) of the transpose reads P[k, l].
-      //    Entry (l, k) would swap fwd and bwd, and + and * commute exactly, so it equals entry (k, l)
-      //    bit for bit: each pair of active indices is computed once, from P[k, l], and written to both
-      //    entries (every pair reads and writes only its own two entries).
-      for (int64_t t = 0; t < n; ++t) {
-        const int64_t k = idx[t];
-        T* row = P + k * d;
-        const T ka = K0[k], kb = K1[k], wa = W0[k], wb = W1[k], ua = U0[k], ub = U1[k];
-        for (int64_t t2 = t; t2 < n; ++t2) {
-          const int64_t l = idx[t2];
-          const T p = row[l];
-          const T fwd = (p + (ka * W0[l] + kb * W1[l])) - (ua * K0[l] + ub * K1[l]);
-          const T bwd = (p + (K0[l] * wa + K1[l] * wb)) - (U0[l] * ka + U1[l] * kb);
-          const T v = T(0.5) * (fwd + bwd);
-          row[l] = v;
-          P[l * d + k] = v;
-        }
-      }
+      // 6. P <- sym(P + K W^T - U K^T): sym_update_rows
+      sym_update_rows(P, d, U0, U1, K0, K1, W0, W1, idx, n, span);
     } else {
       // 7. first sighting: inverse sensor model (RangeBearingSensor.inverse / inverse_jacobians)
       const T r = z[2 * j], br = z[2 * j + 1];
@@ -286,6 +334,7 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       T* r1 = r0 + d;
       idx[n++] = i;  // the slot joins the active indices (its other entries stay zero)
       idx[n++] = i + 1;
+      span = Compact ? round_lanes(n) : std::max(span, i + 2);
       for (int64_t t = 0; t < n; ++t) {
         const int64_t k = idx[t];
         r0[k] = W0[k];

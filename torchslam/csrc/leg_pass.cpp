@@ -26,7 +26,10 @@
 // A finished leg is held (nothing of it changes). The caller runs `leg_run` on blocks of K steps (the
 // noise of those steps, drawn as the torch loop draws them) until every leg has ended or the cap is hit;
 // the end-of-leg metrics (traces, determinant, SSE) are the torch functions of the returned belief.
+// wrap by range reduction, not atan2(sin a, cos a) (ekf_update.cpp; it was half of the pass's libm
+// time): the same angle to an ulp, as the pass's atan2 and sin/cos differ from torch's by an ulp already
 #define TORCHSLAM_EKF_NO_MODULE
+#define TORCHSLAM_EKF_RANGE_WRAP
 #include "ekf_update.cpp"
 
 namespace {
@@ -75,26 +78,107 @@ inline T clamp(T x, T lo, T hi) {
   return std::min(std::max(x, lo), hi);
 }
 
-// One leg of one filter for up to K steps; see the file comment. Pointers are this filter's rows.
+// A thread's work space for leg_filter: the filter's compact working copy (ekf_update.cpp, filter_update,
+// "Compact"): mean mc (D) and covariance Pc (D x D, D = d rounded up to kLanes), the compact place of
+// each slot and the scratch of the update.
+template <typename T>
+struct Work {
+  int64_t L, d, D;
+  std::vector<T> mc, Pc, scratch, z, diag;
+  std::vector<int64_t> idx, pos, full;
+  std::unique_ptr<bool[]> flags;
+  explicit Work(int64_t L_)
+      : L(L_),
+        d(3 + 2 * L_),
+        D(round_lanes(3 + 2 * L_)),
+        mc(D),
+        Pc(D * D),
+        scratch(6 * D),
+        z(2 * L_ + 1),
+        diag(3 * L_ + 1),
+        idx(D),
+        pos(L_ + 1),
+        full(D),
+        flags(new bool[4 * std::max<int64_t>(L_, 1)]()) {
+    for (int64_t a = 0; a < D; ++a) idx[a] = a;
+  }
+  // the filter's belief (mu (d), P (d x d), init (L)) into the compact copy; returns n
+  int64_t gather(const T* mu, const T* P, const bool* init) {
+    int64_t n = 3;
+    full[0] = 0;
+    full[1] = 1;
+    full[2] = 2;
+    for (int64_t j = 0; j < L; ++j) {
+      pos[j] = -1;
+      if (init[j]) {
+        pos[j] = n;
+        full[n++] = 3 + 2 * j;
+        full[n++] = 4 + 2 * j;
+      }
+    }
+    std::fill(Pc.begin(), Pc.end(), T(0));
+    std::fill(mc.begin(), mc.end(), T(0));
+    for (int64_t a = 0; a < n; ++a) {
+      mc[a] = mu[full[a]];
+      const T* row = P + full[a] * d;
+      T* out = Pc.data() + a * D;
+      for (int64_t b = 0; b < n; ++b) out[b] = row[full[b]];
+    }
+    return n;
+  }
+  // the compact copy back into the filter's belief (entries of slots never initialised stay zero)
+  void scatter(T* mu, T* P) {
+    int64_t n = 3;
+    for (int64_t j = 0; j < L; ++j) {
+      if (pos[j] >= 0) {
+        full[pos[j]] = 3 + 2 * j;
+        full[pos[j] + 1] = 4 + 2 * j;
+        n += 2;
+      }
+    }
+    for (int64_t a = 0; a < n; ++a) {
+      mu[full[a]] = mc[a];
+      T* row = P + full[a] * d;
+      const T* in = Pc.data() + a * D;
+      for (int64_t b = 0; b < n; ++b) row[full[b]] = in[b];
+    }
+  }
+};
+
+// Sample s of the leg's spline, ((a t + b) t + c) t + d at t = ts[s] (torchslam/spline.py, spline_eval:
+// the same operations, so the same point bit for bit as the torch path's samples); coef (4, 2): a, b, c, d.
+template <typename T>
+inline void spline_point(const T* coef, const T* ts, int64_t s, T& x, T& y) {
+  const T t = ts[s];
+  x = ((coef[0] * t + coef[2]) * t + coef[4]) * t + coef[6];
+  y = ((coef[1] * t + coef[3]) * t + coef[5]) * t + coef[7];
+}
+
+// One leg of one filter for up to K steps; see the file comment. Pointers are this filter's rows. The
+// filter runs on the compact copy of w (gathered here, scattered back when the leg ends or the block is
+// over): the same arithmetic as on the full belief, over the active block only.
 template <typename T, bool Prop>
-void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t G, int64_t group, T* pose, T* mu,
-                T* P, bool* init, const T* lms, const T* goal, const T* line_start, const T* path, int64_t* ti,
-                T* prev_error, bool* first, bool* turning, bool* active, T* path_len, T* max_turn, T* total_turn,
-                int64_t* steps, T* max_line, const T* eps, const std::array<T, 4>& R, T* work, int64_t* idx,
-                bool* flags) {
-  const int64_t d = 3 + 2 * L, E = 2 + 2 * L;
-  T* scratch = work;           // 6 d: filter_update
-  T* z = scratch + 6 * d;      // 2 L readings
-  T* innov = z + 2 * L;        // 2 L diagnostics (unused)
+void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t G, int64_t group, T* pose,
+                T* mu_full, T* P_full, bool* init, const T* lms, const T* goal, const T* line_start, const T* coef,
+                const T* ts, int64_t* ti, T* prev_error, bool* first, bool* turning, bool* active, T* path_len,
+                T* max_turn, T* total_turn, int64_t* steps, T* max_line, const T* eps, const std::array<T, 4>& R,
+                Work<T>& w) {
+  const int64_t E = 2 + 2 * L, D = w.D;
+  T* mu = w.mc.data();
+  T* P = w.Pc.data();
+  T* scratch = w.scratch.data();
+  T* z = w.z.data();           // 2 L readings
+  T* innov = w.diag.data();    // 2 L diagnostics (unused)
   T* nis = innov + 2 * L;      // L
-  bool* vis = flags;           // L
+  bool* vis = w.flags.get();   // L
   bool* updated = vis + L;     // L (unused)
   bool* initialized = updated + L;
   bool* gated = initialized + L;
   const T eps12 = static_cast<T>(kEpsSq);
   const T one = T(1), zero = T(0);
+  int64_t n = w.gather(mu_full, P_full, init);
   for (int64_t k = 0; k < K; ++k) {
-    if (!*active) return;
+    if (!*active) break;
     // 1. command from the estimate
     T u0, u1;
     const T mx = mu[0], my = mu[1], mth = mu[2];
@@ -102,15 +186,19 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
       const int64_t W = std::min(N, p.window);
       const int64_t start = std::min(*ti, N - W);
       int64_t hi = start + W - 1;  // the window's last sample is "far" by definition
-      for (int64_t w = std::max<int64_t>(*ti - start, 0); w < W - 1; ++w) {
-        const T dx = path[2 * (start + w)] - mx, dy = path[2 * (start + w) + 1] - my;
+      for (int64_t s = std::max<int64_t>(*ti - start, 0); s < W - 1; ++s) {
+        T px, py;
+        spline_point(coef, ts, start + s, px, py);
+        const T dx = px - mx, dy = py - my;
         if (std::max(dx * dx + dy * dy, p.eps18) >= p.carrot_bound) {
-          hi = start + w;
+          hi = start + s;
           break;
         }
       }
       const int64_t lo = std::max<int64_t>(hi - 1, 0);
-      const T hx = path[2 * hi], hy = path[2 * hi + 1], lx = path[2 * lo], ly = path[2 * lo + 1];
+      T hx, hy, lx, ly;
+      spline_point(coef, ts, hi, hx, hy);
+      spline_point(coef, ts, lo, lx, ly);
       const T ehx = hx - mx, ehy = hy - my, elx = lx - mx, ely = ly - my;
       const T d_hi = std::sqrt(std::max(ehx * ehx + ehy * ehy, p.eps18));
       const T d_lo = std::sqrt(std::max(elx * elx + ely * ely, p.eps18));
@@ -172,14 +260,15 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
       z[2 * j] = r;
       z[2 * j + 1] = wrap(b + p.sigma_bearing * e[3 + 2 * j]);
     }
-    // 4. the filter: prediction, then the sequential update (ekf_update.cpp)
-    const int64_t n = active_indices(init, L, idx);
+    // 4. the filter on the compact copy: prediction, then the sequential update (ekf_update.cpp)
     const T uc[2] = {u0, u1};
-    filter_predict<T>(mu, P, d, uc, p.motion, idx, n);
+    filter_predict<T>(mu, P, D, uc, p.motion, w.idx.data(), n);
     std::fill_n(innov, 3 * L, zero);
     std::fill_n(updated, 3 * L, false);
-    filter_update<T, Prop>(mu, P, init, z, vis, R.data(), p.gate, L, innov, nis, updated, initialized, gated, scratch,
-                           idx, n);
+    filter_update<T, Prop, true>(mu, P, init, z, vis, R.data(), p.gate, L, innov, nis, updated, initialized, gated,
+                                 scratch, w.idx.data(), n, D, w.pos.data());
+    n = 3;
+    for (int64_t j = 0; j < L; ++j) n += init[j] ? 2 : 0;
     // 5. metrics
     *path_len = *path_len + std::abs(r0);
     *max_turn = std::max(*max_turn, std::abs(u1));
@@ -201,18 +290,20 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
     }
     *active = !done;
   }
+  w.scatter(mu_full, P_full);
 }
 
 template <typename T>
 void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool proportional, bool full_fov,
              bool none_visible, bool skip_lo, torch::Tensor& true_pose, torch::Tensor& mean, torch::Tensor& cov,
-             torch::Tensor& init, const torch::Tensor& landmarks, const torch::Tensor& goal,
-             const torch::Tensor& line_start, const torch::Tensor& path, torch::Tensor& target_index,
+             const torch::Tensor& mean_src, const torch::Tensor& cov_src, torch::Tensor& init, const torch::Tensor& landmarks, const torch::Tensor& goal,
+             const torch::Tensor& line_start, const torch::Tensor& coef, const torch::Tensor& ts,
+             torch::Tensor& target_index,
              torch::Tensor& prev_error, torch::Tensor& first, torch::Tensor& turning, torch::Tensor& active,
              torch::Tensor& path_len, torch::Tensor& max_turn, torch::Tensor& total_turn, torch::Tensor& steps,
              torch::Tensor& max_line, const torch::Tensor& eps, const torch::Tensor& groups, const torch::Tensor& R) {
   const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
-  const int64_t K = eps.size(0), G = eps.size(1), N = hand ? 0 : path.size(1);
+  const int64_t K = eps.size(0), G = eps.size(1), N = hand ? 0 : ts.size(0);
   const auto c = [&](Param i) { return static_cast<T>(params[i]); };
   LegParams<T> p{c(kSpeed),      c(kDt),          c(kMaxTurnRate), c(kLookahead), c(kKp),
                  c(kKd),         c(kGoalTolSq),   c(kMinSpeedFraction), c(kCarrotBound), c(kEps18),
@@ -225,11 +316,15 @@ void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool 
   T* pose = true_pose.data_ptr<T>();
   T* mu = mean.data_ptr<T>();
   T* P = cov.data_ptr<T>();
+  const T* mu_src = mean_src.data_ptr<T>();
+  const T* P_src = cov_src.data_ptr<T>();
+  const bool copy = P_src != P;
   bool* in = init.data_ptr<bool>();
   const T* lm = landmarks.data_ptr<T>();
   const T* gl = goal.data_ptr<T>();
   const T* ls = line_start.data_ptr<T>();
-  const T* pa = hand ? nullptr : path.data_ptr<T>();
+  const T* co = hand ? nullptr : coef.data_ptr<T>();
+  const T* tv = hand ? nullptr : ts.data_ptr<T>();
   int64_t* ti = target_index.data_ptr<int64_t>();
   T* pe = prev_error.data_ptr<T>();
   bool* fi = first.data_ptr<bool>();
@@ -244,37 +339,43 @@ void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool 
   const int64_t* gr = groups.data_ptr<int64_t>();
   // a small grain: legs differ in length, so the work of a block of filters is uneven
   at::parallel_for(0, B, 16, [&](int64_t lo, int64_t hi) {
-    std::vector<T> work(6 * d + 5 * L + 1);
-    std::vector<int64_t> idx(d);
-    const std::unique_ptr<bool[]> flags(new bool[4 * std::max<int64_t>(L, 1)]());
+    Work<T> work(L);
     for (int64_t b = lo; b < hi; ++b) {
+      if (copy) {  // the first block: the caller's belief into the output, filter by filter (cache-hot)
+        std::copy_n(mu_src + b * d, d, mu + b * d);
+        std::copy_n(P_src + b * d * d, d * d, P + b * d * d);
+      }
       if (!ac[b]) continue;
-      const T* pb = hand ? nullptr : pa + b * N * 2;
+      const T* cb = hand ? nullptr : co + b * 8;
       if (proportional) {
         leg_filter<T, true>(p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
-                            gl + 2 * b, ls + 2 * b, pb, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
-                            tt + b, st + b, ml + b, ep, Rv, work.data(), idx.data(), flags.get());
+                            gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
+                            tt + b, st + b, ml + b, ep, Rv, work);
       } else {
         leg_filter<T, false>(p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
-                             gl + 2 * b, ls + 2 * b, pb, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
-                             tt + b, st + b, ml + b, ep, Rv, work.data(), idx.data(), flags.get());
+                             gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
+                             tt + b, st + b, ml + b, ep, Rv, work);
       }
     }
   });
 }
 
 // Up to K = eps.size(0) control steps of every running leg, in place. Shapes (B filters, L slots,
-// d = 3 + 2L, N path samples, G noise groups): true_pose (B, 3), mean (B, d), cov (B, d, d), init (B, L)
-// bool, landmarks (B, L, 2), goal and line_start (B, 2), path (B, N, 2) (spline tracker; ignored for the
-// hand controller), target_index (B,) int64, prev_error (B,), first and turning (B,) bool, active (B,)
+// d = 3 + 2L, N path samples, G noise groups): true_pose (B, 3), mean (B, d), cov (B, d, d) (the output
+// belief; mean_src, cov_src: where it is read from: the caller's belief on the first block, copied into
+// mean, cov filter by filter, else mean, cov themselves), init (B, L)
+// bool, landmarks (B, L, 2), goal and line_start (B, 2), coef (B, 4, 2) the leg splines' coefficients
+// and ts (N,) the path's sample parameters (spline tracker: sample s of leg b is spline_point(coef[b],
+// ts, s); both ignored for the hand controller), target_index (B,) int64, prev_error (B,), first and turning (B,) bool, active (B,)
 // bool, path_len / max_turn / total_turn / max_line (B,), steps (B,) int64, eps (K, G, 2 + 2L) the
 // standard normals of each step and group (motion, then range and bearing per slot), groups (B,) int64 in
 // [0, G), R (2, 2) the sensor's unit_cov. params: the Param values in order. One floating dtype (float32
 // or float64), CPU, contiguous.
 void leg_run(std::vector<double> params, int64_t window, bool hand, bool proportional, bool full_fov,
              bool none_visible, bool skip_lo, torch::Tensor true_pose, torch::Tensor mean, torch::Tensor cov,
-             torch::Tensor init, torch::Tensor landmarks, torch::Tensor goal, torch::Tensor line_start,
-             torch::Tensor path, torch::Tensor target_index, torch::Tensor prev_error, torch::Tensor first,
+             torch::Tensor mean_src, torch::Tensor cov_src, torch::Tensor init, torch::Tensor landmarks, torch::Tensor goal, torch::Tensor line_start,
+             torch::Tensor coef, torch::Tensor ts, torch::Tensor target_index, torch::Tensor prev_error,
+             torch::Tensor first,
              torch::Tensor turning, torch::Tensor active, torch::Tensor path_len, torch::Tensor max_turn,
              torch::Tensor total_turn, torch::Tensor steps, torch::Tensor max_line, torch::Tensor eps,
              torch::Tensor groups, torch::Tensor R) {
@@ -284,27 +385,33 @@ void leg_run(std::vector<double> params, int64_t window, bool hand, bool proport
   const auto shape = [](const torch::Tensor& t, std::initializer_list<int64_t> s) {
     return t.sizes() == torch::IntArrayRef(s);
   };
-  TORCH_CHECK(shape(true_pose, {B, 3}) && shape(mean, {B, d}) && shape(cov, {B, d, d}) &&
+  TORCH_CHECK(shape(true_pose, {B, 3}) && shape(mean, {B, d}) && shape(cov, {B, d, d}) && shape(mean_src, {B, d}) &&
+                  shape(cov_src, {B, d, d}) &&
                   shape(landmarks, {B, L, 2}) && shape(goal, {B, 2}) && shape(line_start, {B, 2}),
               "leg_run: need true_pose (B, 3), mean (B, d), cov (B, d, d), landmarks (B, L, 2), goal, line_start (B, 2)");
-  TORCH_CHECK(hand || (path.dim() == 3 && path.size(0) == B && path.size(2) == 2 && path.size(1) >= 2),
-              "leg_run: need path (B, N, 2)");
+  TORCH_CHECK(hand || (shape(coef, {B, 4, 2}) && ts.dim() == 1 && ts.size(0) >= 2),
+              "leg_run: need coef (B, 4, 2) and ts (N,), N >= 2");
   TORCH_CHECK(eps.dim() == 3 && eps.size(2) == 2 + 2 * L, "leg_run: need eps (K, G, 2 + 2L)");
   for (const auto* t : {&target_index, &prev_error, &first, &turning, &active, &path_len, &max_turn, &total_turn,
                         &steps, &max_line, &groups}) {
     TORCH_CHECK(shape(*t, {B}), "leg_run: need the per-leg tensors (B,)");
   }
   const auto dt = mean.scalar_type();
-  for (const auto* t : {&true_pose, &mean, &cov, &landmarks, &goal, &line_start, &prev_error, &path_len, &max_turn,
-                        &total_turn, &max_line, &eps, &init, &first, &turning, &active, &target_index, &steps,
+  for (const auto* t : {&true_pose, &mean, &cov, &mean_src, &cov_src, &landmarks, &goal, &line_start, &prev_error,
+                        &path_len, &max_turn, &total_turn, &max_line, &eps, &init, &first, &turning, &active, &target_index, &steps,
                         &groups}) {
     TORCH_CHECK(t->device().is_cpu() && t->is_contiguous(), "leg_run: CPU contiguous tensors only");
   }
-  for (const auto* t : {&true_pose, &cov, &landmarks, &goal, &line_start, &prev_error, &path_len, &max_turn,
-                        &total_turn, &max_line, &eps}) {
+  for (const auto* t : {&true_pose, &cov, &mean_src, &cov_src, &landmarks, &goal, &line_start, &prev_error,
+                        &path_len, &max_turn, &total_turn, &max_line, &eps}) {
     TORCH_CHECK(t->scalar_type() == dt, "leg_run: one floating dtype");
   }
-  if (!hand) TORCH_CHECK(path.is_contiguous() && path.scalar_type() == dt, "leg_run: path of the dtype, contiguous");
+  if (!hand) {
+    for (const auto* t : {&coef, &ts}) {
+      TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == dt,
+                  "leg_run: coef and ts CPU, contiguous, of the dtype");
+    }
+  }
   for (const auto* t : {&init, &first, &turning, &active}) {
     TORCH_CHECK(t->scalar_type() == torch::kBool, "leg_run: bool masks");
   }
@@ -316,12 +423,14 @@ void leg_run(std::vector<double> params, int64_t window, bool hand, bool proport
     TORCH_CHECK(gmin >= 0 && gmax < eps.size(1), "leg_run: groups must lie in [0, G)");
   }
   if (dt == torch::kFloat64) {
-    leg_all<double>(params, window, hand, proportional, full_fov, none_visible, skip_lo, true_pose, mean, cov, init,
-                    landmarks, goal, line_start, path, target_index, prev_error, first, turning, active, path_len,
+    leg_all<double>(params, window, hand, proportional, full_fov, none_visible, skip_lo, true_pose, mean, cov,
+                    mean_src, cov_src, init,
+                    landmarks, goal, line_start, coef, ts, target_index, prev_error, first, turning, active, path_len,
                     max_turn, total_turn, steps, max_line, eps, groups, R);
   } else if (dt == torch::kFloat32) {
-    leg_all<float>(params, window, hand, proportional, full_fov, none_visible, skip_lo, true_pose, mean, cov, init,
-                   landmarks, goal, line_start, path, target_index, prev_error, first, turning, active, path_len,
+    leg_all<float>(params, window, hand, proportional, full_fov, none_visible, skip_lo, true_pose, mean, cov,
+                    mean_src, cov_src, init,
+                   landmarks, goal, line_start, coef, ts, target_index, prev_error, first, turning, active, path_len,
                    max_turn, total_turn, steps, max_line, eps, groups, R);
   } else {
     TORCH_CHECK(false, "leg_run: float32 or float64 only");
