@@ -39,6 +39,14 @@
 #include <optional>
 #include <vector>
 
+// the filter helpers are inlined into their callers, so that a caller compiled for another instruction
+// set (leg_pass.cpp's AVX2 clone) compiles them for it too
+#if defined(__GNUC__) || defined(__clang__)
+#define TORCHSLAM_INLINE inline __attribute__((always_inline))
+#else
+#define TORCHSLAM_INLINE inline
+#endif
+
 namespace {
 
 constexpr double kEpsSq = 1e-12;  // [m^2] the range clamp of torchslam.sensor (_EPS_SQ)
@@ -49,7 +57,42 @@ template <typename T>
 inline T wrap(T a) {
   return std::atan2(std::sin(a), std::cos(a));
 }
+// the bearing atan2(y, x)
+template <typename T>
+inline T bearing(T y, T x) {
+  return std::atan2(y, x);
+}
 #else
+// atan2(y, x) of floats, evaluated in double and rounded once (leg_pass.cpp, TORCHSLAM_EKF_RANGE_WRAP):
+// r = min / max of |x|, |y| in [0, 1]; above tan(pi/12), atan r = pi/6 + atan((sqrt3 r - 1) / (r +
+// sqrt3)), so that the series runs on |u| <= tan(pi/12) = 0.268, to u^21 (remainder < 1e-13 relative);
+// then the octant. The result is the float nearest the true angle but within ~1e-12 relative of a
+// rounding tie, as close as the C library's atanf and SLEEF's (1 ulp). Zeros, infinities and NaN go to
+// std::atan2. Doubles keep std::atan2.
+TORCHSLAM_INLINE float bearing(float yf, float xf) {
+  const double x = xf, y = yf, ax = std::fabs(x), ay = std::fabs(y);
+  if (!(ax > 0.0 && ay > 0.0 && ax <= 3.4e38 && ay <= 3.4e38)) return std::atan2(yf, xf);
+  constexpr double kSqrt3 = 1.73205080756887729353, kTan15 = 0.26794919243112270647;
+  constexpr double kPi = 3.14159265358979323846, kPi2 = 1.57079632679489661923, kPi6 = 0.52359877559829887308;
+  const bool steep = ay > ax;
+  const double r = steep ? ax / ay : ay / ax;
+  const bool far = r > kTan15;
+  const double u = far ? (kSqrt3 * r - 1.0) / (r + kSqrt3) : r;
+  // the series' terms past u: u^3 (-1/3 + z/5 - z^2/7 + ... + z^9/21), z = u^2, in Estrin's order
+  // (pairs, then powers of z^2: a short dependency chain)
+  const double z = u * u, z2 = z * z, z4 = z2 * z2, z8 = z4 * z4;
+  const double q0 = -1.0 / 3.0 + z * (1.0 / 5.0), q1 = -1.0 / 7.0 + z * (1.0 / 9.0);
+  const double q2 = -1.0 / 11.0 + z * (1.0 / 13.0), q3 = -1.0 / 15.0 + z * (1.0 / 17.0);
+  const double q4 = -1.0 / 19.0 + z * (1.0 / 21.0);
+  const double p = (q0 + z2 * q1) + z4 * (q2 + z2 * q3) + z8 * q4;
+  double a = u + u * (z * p);
+  if (far) a += kPi6;
+  if (steep) a = kPi2 - a;
+  if (x < 0.0) a = kPi - a;
+  return static_cast<float>(y < 0.0 ? -a : a);
+}
+inline double bearing(double y, double x) { return std::atan2(y, x); }
+
 // The same wrap by range reduction (leg_pass.cpp defines TORCHSLAM_EKF_RANGE_WRAP): an angle in
 // [-pi, pi] (pi rounded to T) is returned as it is, any other one less the nearest multiple of 2 pi
 // (float: reduced in double; double: 2 pi in two parts). It agrees with atan2(sin a, cos a) to an ulp of
@@ -124,7 +167,7 @@ struct Motion {
 // and the pose block becomes S (3 x 3, row-major). g02, g12 are G[0, 2], G[1, 2]. Only the map indices
 // idx[3..n) are visited (active_indices; elsewhere h is zero and nothing changes).
 template <typename T>
-inline void filter_predict_cov(T* P, int64_t d, T g02, T g12, const T* S, const int64_t* idx, int64_t n) {
+TORCHSLAM_INLINE void filter_predict_cov(T* P, int64_t d, T g02, T g12, const T* S, const int64_t* idx, int64_t n) {
   T* r0 = P;
   T* r1 = P + d;
   const T* r2 = P + 2 * d;
@@ -142,7 +185,7 @@ inline void filter_predict_cov(T* P, int64_t d, T g02, T g12, const T* S, const 
 // EKFSLAM.predict for one active filter, in place on mu (d) and P (d x d); u = (dt, dth).
 // The same products as the torch code: Q = (V M) V^T, G Pxx G^T = (G Pxx) G^T, Sxx = (A + A^T) / 2.
 template <typename T>
-inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& m, const int64_t* idx,
+TORCHSLAM_INLINE void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& m, const int64_t* idx,
                            int64_t n) {
   const T th = mu[2], dt = u[0], dth = u[1];
   const T c = std::cos(th), s = std::sin(th);
@@ -186,7 +229,7 @@ inline void filter_predict(T* mu, T* P, int64_t d, const T* u, const Motion<T>& 
 // both triangles, contiguous and vectorisable; P stays exactly symmetric; inactive rows and columns stay
 // zero (every product is with a zero there). The result is that of computing each pair once.
 template <typename T>
-inline void sym_update_rows(T* __restrict P, int64_t d, const T* __restrict U0, const T* __restrict U1,
+TORCHSLAM_INLINE void sym_update_rows(T* __restrict P, int64_t d, const T* __restrict U0, const T* __restrict U1,
                             const T* __restrict K0, const T* __restrict K1, const T* __restrict W0,
                             const T* __restrict W1, const int64_t* idx, int64_t n, int64_t span) {
   for (int64_t t = 0; t < n; ++t) {
@@ -222,7 +265,7 @@ constexpr int64_t kLanes = 4;  // [-] compact loops run to a multiple of this (z
 inline int64_t round_lanes(int64_t n) { return (n + kLanes - 1) / kLanes * kLanes; }
 
 template <typename T, bool Prop, bool Compact = false>
-inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
+TORCHSLAM_INLINE void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, const T* R, T gate, int64_t L,
                           T* innov, T* nis, bool* updated, bool* initialized, bool* gated, T* scratch,
                           int64_t* idx, int64_t n, int64_t stride = 0, int64_t* pos = nullptr) {
   const int64_t d = Compact ? stride : 3 + 2 * L;  // P's row stride
@@ -247,7 +290,7 @@ inline void filter_update(T* mu, T* P, bool* init, const T* z, const bool* vis, 
       const T dx = mu[i] - mu[0], dy = mu[i + 1] - mu[1];
       const T q = std::max(dx * dx + dy * dy, eps);
       const T r = std::sqrt(q);
-      const T zr = r, zb = wrap(std::atan2(dy, dx) - mu[2]);
+      const T zr = r, zb = wrap(bearing(dy, dx) - mu[2]);
       const T hx00 = -dx / r, hx01 = -dy / r;              // Hx row 0: (-dx/r, -dy/r, 0)
       const T hx10 = dy / q, hx11 = -dx / q;               // Hx row 1: (dy/q, -dx/q, -1)
       const T hm00 = -hx00, hm01 = -hx01, hm10 = -hx10, hm11 = -hx11;  // Hm = -Hx[:, :2]

@@ -32,6 +32,8 @@
 #define TORCHSLAM_EKF_RANGE_WRAP
 #include "ekf_update.cpp"
 
+#include <utility>
+
 namespace {
 
 // Parameters of the pass, in the order of the `params` vector of leg_run (all rounded to the dtype).
@@ -158,7 +160,7 @@ inline void spline_point(const T* coef, const T* ts, int64_t s, T& x, T& y) {
 // filter runs on the compact copy of w (gathered here, scattered back when the leg ends or the block is
 // over): the same arithmetic as on the full belief, over the active block only.
 template <typename T, bool Prop>
-void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t G, int64_t group, T* pose,
+TORCHSLAM_INLINE void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t G, int64_t group, T* pose,
                 T* mu_full, T* P_full, bool* init, const T* lms, const T* goal, const T* line_start, const T* coef,
                 const T* ts, int64_t* ti, T* prev_error, bool* first, bool* turning, bool* active, T* path_len,
                 T* max_turn, T* total_turn, int64_t* steps, T* max_line, const T* eps, const std::array<T, 4>& R,
@@ -205,7 +207,7 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
       T wt = clamp((p.lookahead - d_lo) / std::max(d_hi - d_lo, static_cast<T>(1e-12)), zero, one);
       if (!(hi > lo)) wt = one;
       const T tx = lx + wt * (hx - lx), ty = ly + wt * (hy - ly);
-      const T err = wrap(std::atan2(ty - my, tx - mx) - mth);
+      const T err = wrap(bearing(ty - my, tx - mx) - mth);
       const T prev = *first ? err : *prev_error;
       T omega = p.kp * err + p.kd * wrap(err - prev) / p.dt;
       omega = clamp(omega, -p.max_turn_rate, p.max_turn_rate);
@@ -217,7 +219,7 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
       *first = false;
     } else {
       const T dx = goal[0] - mx, dy = goal[1] - my;
-      const T err = wrap(std::atan2(dy, dx) - mth);
+      const T err = wrap(bearing(dy, dx) - mth);
       const T along = dx * std::cos(mth) + dy * std::sin(mth);
       const T turn = clamp(err, -p.hand_turn_step, p.hand_turn_step);
       const T drive = std::min(std::max(along, zero), p.step_length);
@@ -246,7 +248,7 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
       vis[j] = v;
       if (p.full_fov && !v) continue;  // a slot not seen: its reading is never read (nor drawn apart)
       T r = std::sqrt(std::max(q, eps12));
-      const T b = wrap(std::atan2(dy, dx) - pose[2]);
+      const T b = wrap(bearing(dy, dx) - pose[2]);
       if (!p.full_fov) {
         v = r <= p.max_range && r >= p.min_range && std::abs(b) <= p.half_fov;
         vis[j] = v;
@@ -293,6 +295,39 @@ void leg_filter(const LegParams<T>& p, int64_t L, int64_t N, int64_t K, int64_t 
   w.scatter(mu_full, P_full);
 }
 
+// leg_filter compiled for the baseline instruction set and for AVX2 (chosen at run time): the same
+// operations lane by lane (no FMA contraction: the AVX2 target does not include FMA), so the same bits;
+// the wider vectors speed up the covariance update's loops.
+template <typename T, bool Prop, typename... A>
+void leg_filter_base(A&&... a) {
+  leg_filter<T, Prop>(std::forward<A>(a)...);
+}
+#if (defined(__GNUC__) || defined(__clang__)) && (defined(__x86_64__) || defined(__i386__))
+template <typename T, bool Prop, typename... A>
+__attribute__((target("avx2"))) void leg_filter_avx2(A&&... a) {
+  leg_filter<T, Prop>(std::forward<A>(a)...);
+}
+inline bool use_avx2() {
+  static const bool has = __builtin_cpu_supports("avx2");
+  return has;
+}
+#else
+template <typename T, bool Prop, typename... A>
+void leg_filter_avx2(A&&... a) {
+  leg_filter<T, Prop>(std::forward<A>(a)...);
+}
+inline bool use_avx2() { return false; }
+#endif
+
+template <typename T, bool Prop, typename... A>
+inline void leg_filter_any(bool avx2, A&&... a) {
+  if (avx2) {
+    leg_filter_avx2<T, Prop>(std::forward<A>(a)...);
+  } else {
+    leg_filter_base<T, Prop>(std::forward<A>(a)...);
+  }
+}
+
 template <typename T>
 void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool proportional, bool full_fov,
              bool none_visible, bool skip_lo, torch::Tensor& true_pose, torch::Tensor& mean, torch::Tensor& cov,
@@ -337,6 +372,7 @@ void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool 
   T* ml = max_line.data_ptr<T>();
   const T* ep = eps.data_ptr<T>();
   const int64_t* gr = groups.data_ptr<int64_t>();
+  const bool avx2 = use_avx2();
   // a small grain: legs differ in length, so the work of a block of filters is uneven
   at::parallel_for(0, B, 16, [&](int64_t lo, int64_t hi) {
     Work<T> work(L);
@@ -348,11 +384,11 @@ void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool 
       if (!ac[b]) continue;
       const T* cb = hand ? nullptr : co + b * 8;
       if (proportional) {
-        leg_filter<T, true>(p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
+        leg_filter_any<T, true>(avx2, p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
                             gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
                             tt + b, st + b, ml + b, ep, Rv, work);
       } else {
-        leg_filter<T, false>(p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
+        leg_filter_any<T, false>(avx2, p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
                              gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
                              tt + b, st + b, ml + b, ep, Rv, work);
       }
