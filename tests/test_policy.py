@@ -148,7 +148,8 @@ def test_pickled_arrays_are_never_loaded(tmp_path):
         load_policy(tmp_path)
 
 
-@pytest.mark.parametrize("k", [2, 3, 12])
+# k = 40: many pairs per block of rows (svm_predict.cpp, predict_block); 3000 rows: a partial last block
+@pytest.mark.parametrize("k", [2, 3, 12, 40])
 def test_compiled_svm_inference_equals_sklearn(k):
     from torchslam import csrc
 
