@@ -4,9 +4,12 @@ One C++ loop per filter over the control steps of its leg (``torchslam/csrc/leg_
 parallel: the controller's command from the estimate, the noisy true motion, the readings and their
 visibility, the filter's prediction and sequential update (the kernels of ``ekf_update.cpp``) and the
 per-step metrics, in the arithmetic order of the torch loop, so that both give the same leg on the same
-draws to rounding (``atan2``/``sin``/``cos`` of the C library against torch's vectorised ones: float64
-agrees to ~1e-12, float32 to ~1e-4 relative; tested in ``tests/test_leg_pass.py``). The torch loop stays
-the differentiable reference and the fallback.
+draws to rounding (the C library's ``sin``/``cos``, angles wrapped by range reduction and float
+bearings by a correctly rounded series, against torch's vectorised ``atan2(sin, cos)`` and ``atan2``,
+each within an ulp: float64 agrees to ~1e-12, float32 to ~1e-4 relative; tested in
+``tests/test_leg_pass.py``). The filter runs on a compact working copy of each filter's active block
+(``ekf_update.cpp``, ``filter_update``, compact layout: the same operations, the same bits). The torch
+loop stays the differentiable reference and the fallback.
 
 Noise: the pass takes the draws of ``K`` steps at a time, drawn exactly as the torch loop draws them (one
 ``draw`` per step for the whole batch: :class:`~torchslam.noise.GroupedNoise` one ``randn`` of
