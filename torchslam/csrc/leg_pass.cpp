@@ -32,6 +32,7 @@
 #define TORCHSLAM_EKF_RANGE_WRAP
 #include "ekf_update.cpp"
 
+#include <atomic>
 #include <utility>
 
 namespace {
@@ -373,24 +374,32 @@ void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool 
   const T* ep = eps.data_ptr<T>();
   const int64_t* gr = groups.data_ptr<int64_t>();
   const bool avx2 = use_avx2();
-  // a small grain: legs differ in length, so the work of a block of filters is uneven
-  at::parallel_for(0, B, 16, [&](int64_t lo, int64_t hi) {
+  // Legs differ in length, so the work of a block of filters is uneven and a static split (ATen's
+  // parallel_for gives each thread one contiguous range) leaves a thread idle: each thread takes the next
+  // block of kBlock filters from a shared counter instead (results do not depend on who runs a filter).
+  constexpr int64_t kBlock = 4;
+  const int64_t blocks = (B + kBlock - 1) / kBlock;
+  std::atomic<int64_t> next{0};
+  at::parallel_for(0, std::min<int64_t>(at::get_num_threads(), blocks), 1, [&](int64_t, int64_t) {
     Work<T> work(L);
-    for (int64_t b = lo; b < hi; ++b) {
-      if (copy) {  // the first block: the caller's belief into the output, filter by filter (cache-hot)
-        std::copy_n(mu_src + b * d, d, mu + b * d);
-        std::copy_n(P_src + b * d * d, d * d, P + b * d * d);
-      }
-      if (!ac[b]) continue;
-      const T* cb = hand ? nullptr : co + b * 8;
-      if (proportional) {
-        leg_filter_any<T, true>(avx2, p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
-                            gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
-                            tt + b, st + b, ml + b, ep, Rv, work);
-      } else {
-        leg_filter_any<T, false>(avx2, p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
-                             gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
-                             tt + b, st + b, ml + b, ep, Rv, work);
+    for (int64_t k = next.fetch_add(1); k < blocks; k = next.fetch_add(1)) {
+      const int64_t lo = k * kBlock, hi = std::min(B, lo + kBlock);
+      for (int64_t b = lo; b < hi; ++b) {
+        if (copy) {  // the first block: the caller's belief into the output, filter by filter (cache-hot)
+          std::copy_n(mu_src + b * d, d, mu + b * d);
+          std::copy_n(P_src + b * d * d, d * d, P + b * d * d);
+        }
+        if (!ac[b]) continue;
+        const T* cb = hand ? nullptr : co + b * 8;
+        if (proportional) {
+          leg_filter_any<T, true>(avx2, p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
+                              gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
+                              tt + b, st + b, ml + b, ep, Rv, work);
+        } else {
+          leg_filter_any<T, false>(avx2, p, L, N, K, G, gr[b], pose + 3 * b, mu + b * d, P + b * d * d, in + b * L, lm + b * 2 * L,
+                               gl + 2 * b, ls + 2 * b, cb, tv, ti + b, pe + b, fi + b, tu + b, ac + b, pl + b, mt + b,
+                               tt + b, st + b, ml + b, ep, Rv, work);
+        }
       }
     }
   });
