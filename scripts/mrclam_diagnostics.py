@@ -3,7 +3,8 @@
     .venv/bin/python scripts/mrclam_diagnostics.py                        # the five shared logs
     .venv/bin/python scripts/mrclam_diagnostics.py --estimates logs/replay_table/*/   # + map rotation of runs
 
-Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute their commands"):
+Prints the Markdown tables of docs/datasets.md ("How the MRCLAM robots execute their commands") and
+the measurements of docs/research/2026-12-17-mrclam-execution-model.md:
 
 1. the execution model (:mod:`torchslam.datasets.mrclam_odometry`) fitted on each log alone and on all;
 2. commanded -> executed velocity for the commands held longest (constant-command stretches of at least
@@ -18,7 +19,7 @@ Prints the Markdown tables of docs/replay.md ("How the MRCLAM robots execute the
    with ``estimator=gtsam``), the rigid transform that best aligns the map to the true one (its rotation
    angle), and the landmark and pose RMSE before and after applying it.
 
-``--probes`` prints instead the table of docs/replay.md "Probes of what is left": run 4's replay defaults
+``--probes`` prints instead the table "Probes of what is left" of docs/research/2026-12-17-replay-lolo.md: run 4's replay defaults
 (:data:`RUN4`, the noise values and gate the probes were made around; the odometry model from ``conf/``)
 on each log, with the motion floor per second (a probe, not an option of the replay), with the
 replay's ``init_noise_scale`` and ``heading_bias`` options, and with both (about 5 min on one core).
@@ -231,7 +232,7 @@ class _FloorPerSecond(MotionModel):
         return control.abs() * control.new_tensor(sigma) + control.new_tensor(floor)
 
 
-# the replay defaults of run 4 (docs/replay.md), around which the probes were made (run 5 changed them)
+# the replay defaults the probes were made around (run 4 of docs/research/2026-12-17-replay-lolo.md; run 5 changed them)
 RUN4 = {
     "motion": {"sigma_trans": 0.045, "sigma_theta": 0.381, "floor_trans": 0.0017, "floor_theta": 0.00116},
     "sensor": {"sigma_range": 0.218, "sigma_bearing": 0.00504},  # [m], [rad]

@@ -423,7 +423,7 @@ def test_mrclam_dataset6_parse() -> None:
 
 
 # the five shared logs: (dataset, robot) -> odometry (duplicates dropped, same-time rows), measurement rows
-# at an already logged time, unknown barcodes (docs/replay.md)
+# at an already logged time, unknown barcodes (docs/datasets.md)
 SHARED_COUNTS = {
     ("dataset6", "Robot1"): (0, 0, 708, 1),
     ("dataset6", "Robot2"): (1, 0, 1678, 0),

@@ -1,5 +1,5 @@
 """scripts/mrclam_diagnostics.py end to end on the shared MRCLAM logs (skipped without ../shared): the tables
-of docs/replay.md "How the MRCLAM robots execute their commands" come out, one row per log."""
+of docs/datasets.md "How the MRCLAM robots execute their commands" come out, one row per log."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def test_mrclam_diagnostics_prints_its_tables() -> None:
             name
         )  # in the fits, the readings, the ranges, the first sightings
     fit_all = next(line for line in out.splitlines() if line.startswith("| all five |"))
-    assert fit_all.split(" | ")[1] == "0.20"  # the delay of the execution model (docs/replay.md)
+    assert fit_all.split(" | ")[1] == "0.20"  # the delay of the execution model (docs/datasets.md)
     ranges = next(line for line in out.splitlines() if line.startswith("| all five (the fit) |"))
     assert [c.strip() for c in ranges.split("|")][
         3

@@ -89,7 +89,7 @@ def test_fit_refuses_bad_arguments(tmp_path: Path) -> None:
 
 
 def test_fit_on_the_shared_logs() -> None:
-    """On the five shared logs (docs/replay.md): the robots follow 0.2 s late, an arc loses ~0.09 m/s per
+    """On the five shared logs (docs/datasets.md): the robots follow 0.2 s late, an arc loses ~0.09 m/s per
     rad/s of turn, and they drift clockwise."""
     logs = [("dataset6", r) for r in ("Robot1", "Robot2", "Robot4")] + [
         ("dataset7", "Robot1"),

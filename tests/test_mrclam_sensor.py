@@ -128,7 +128,7 @@ def test_robust_std() -> None:
 
 @pytest.mark.parametrize("held_out", range(len(SHARED_LOGS)), ids=[" ".join(k) for k in SHARED_LOGS])
 def test_shared_logs_range_fit_holds_on_a_log_it_was_not_fitted_on(held_out: int) -> None:
-    """docs/replay.md, "The readings": fitted on four shared logs, the correction shrinks the fifth's range
+    """docs/datasets.md, "How the MRCLAM robots execute their commands": fitted on four shared logs, the correction shrinks the fifth's range
     residual (robust std 0.07-0.18 m -> 0.02-0.04 m)."""
     roots = [SHARED / "data" / "mrclam" / d for d, _ in SHARED_LOGS]
     if not all(r.is_dir() for r in roots):

@@ -14,7 +14,7 @@ odometry_delay: 0.2  # [s] the robots follow their commands 0.2 s late (step res
 odometry_scale: [1.04, 0.948]  # (s_v, s_w)
 odometry_turn_slowdown: 0.0927  # k [m/rad]: an arc commanded at (0.086 m/s, 0.40 rad/s) is driven at ~0.050 m/s
 odometry_drift: -0.0454  # c [rad/m]: commanded straight, the robots turn slowly clockwise
-# the camera's range distortion, each range / (1 + a + b min(|bearing|, range_max_bearing)^2) (docs/replay.md,
+# the camera's range distortion, each range / (1 + a + b min(|bearing|, range_max_bearing)^2) (docs/datasets.md,
 # "How the MRCLAM robots execute their commands"); a = b = 0: the logged ranges (the corrected ones did worse on the worst training log)
 range_offset: 0.0  # a
 range_bearing_sq: 0.0  # b [1/rad^2]
