@@ -216,7 +216,7 @@ def select(rows: dict[str, dict[str, Any]]) -> tuple[str, list[str]]:
 
 
 def select_level(wins: dict[int, float], pairs: int, default: int = 10) -> tuple[int, list[int]]:
-    """Stage 3's rule (Amendment 2): ``(chosen level, tied levels)`` from each level's win fraction.
+    """Stage 3's rule (docs/research/2026-12-17-calibration.md): ``(chosen level, tied levels)`` by win fraction.
 
     Levels within two standard errors of the best (binomial, ``pairs`` scored pairs each, the standard
     error of the difference) are tied; ``default`` wins among them, else the tied level of highest fraction.

@@ -3,7 +3,7 @@
 Reads nothing from disk: the caller (``train/figures.py figure=claims``) loads the ``metrics.json`` and
 ``manifest.json`` files that ``scripts/claims.sh`` writes into one directory per world and passes them in
 as :class:`WorldRuns`. Every cell is one line; the verdict compares the measured numbers with the
-targets of issue 16 (``TARGETS``), which make the paper's words checkable:
+targets below (``TARGETS``; docs/results.md, "Claims"), which make the paper's words checkable:
 
 | claim | the paper (``../shared/PAPER.md``) | target here |
 | --- | --- | --- |

@@ -20,7 +20,8 @@ of the trial unless per leg):
 * ``map_sse``: sum of squared errors of all ``n`` landmark estimates, an unseen one estimated at the world
   centre [m^2] (:func:`torchslam.map_metrics.map_sse`);
 * ``map_trace_mapped``, ``map_sse_mapped``: the same over the mapped (initialised) landmarks only, the
-  definitions before issue 16 (:class:`~torchslam.rollout.LegResult`'s fields);
+  earlier definitions, kept so older numbers reproduce (:class:`~torchslam.rollout.LegResult`'s fields;
+  docs/evaluation.md);
 * ``path_length_ratio``: true path length / the sum of straight-line leg lengths from the start through
   the waypoints [-];
 * ``max_abs_turn_rad``: largest commanded heading change of one control step over the trial [rad];
@@ -65,7 +66,7 @@ from .rollout import LegResult, Simulator
 from .world import WorldSettings, sample_waypoints
 
 PAPER_METRICS = ("pose_trace", "map_trace", "map_sse", "path_length_ratio", "max_abs_turn_rad", "turn_per_m")
-MAPPED_METRICS = ("map_trace_mapped", "map_sse_mapped")  # over the mapped landmarks only (before issue 16)
+MAPPED_METRICS = ("map_trace_mapped", "map_sse_mapped")  # mapped landmarks only: the earlier definitions
 CONSISTENCY_METRICS = ("pose_sq_error", "pose_nees")  # is the pose covariance believable?
 CORRIDOR_METRICS = ("max_line_distance",)  # Sec. IV-D
 METRICS = PAPER_METRICS + MAPPED_METRICS + CONSISTENCY_METRICS + CORRIDOR_METRICS

@@ -18,7 +18,7 @@ initialised, ``Sigma_jj`` its ``2 x 2`` marginal covariance, ``m_j`` its estimat
     \\mathrm{map\\_trace\\_mapped} = \\sum_{j} I_j \\, \\mathrm{tr}\\,\\Sigma_{jj}, \\qquad
     \\mathrm{map\\_sse\\_mapped} = \\sum_{j} I_j \\, \\lVert m_j - l_j \\rVert^2 .
 
-The ``*_mapped`` variants (an empty slot adds zero) were the project's only definitions before issue 16;
+The ``*_mapped`` variants (an empty slot adds zero) are the project's earlier definitions (docs/evaluation.md);
 they stay so that earlier numbers remain reproducible. All four are ``(B,)`` [m^2], differentiable, in the
 belief's dtype and device. Numerical core only: the world size is a plain argument.
 """

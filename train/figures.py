@@ -13,7 +13,7 @@
 
 ``fig3``, ``summary`` and ``c6`` only read ``metrics.json`` files and print the numbers they plot as a
 Markdown table. ``map_trace`` / ``map_sse`` are over all n landmarks (an unseen one at the world's prior),
-``*_mapped`` over the mapped ones (docs/evaluation.md); a ``metrics.json`` written before issue 16 holds
+``*_mapped`` over the mapped ones (docs/evaluation.md); an older ``metrics.json`` (before commit 57beae6) holds
 only the mapped ones under the plain names, and is read with them moved to ``*_mapped`` (all-n: NaN).
 ``fig4`` simulates: it evaluates the checkpoint (with its training config) on the trials
 of ``train/evaluate.py ... seed=<seed> eval.trials=<trials> eval.waypoints=4`` (same trials, same noise)
@@ -69,11 +69,11 @@ def _from_mapped_only(d: Any) -> None:
 
 
 def read_metrics(path: Path) -> dict[str, Any]:
-    """One ``metrics.json``; one written before issue 16 (no ``win_rate.map_trace_mapped``) is converted
+    """One ``metrics.json``; an older one (no ``win_rate.map_trace_mapped``) is converted
     by :func:`_from_mapped_only`, with a note on stderr."""
     m = json.loads(path.read_text())
     if "map_trace" in m.get("win_rate", {}) and "map_trace_mapped" not in m["win_rate"]:
-        print(f"note: {path}: map metrics over mapped landmarks only (before issue 16)", file=sys.stderr)
+        print(f"note: {path}: map metrics over mapped landmarks only (an older file)", file=sys.stderr)
         _from_mapped_only(m)
     return m
 
@@ -95,7 +95,7 @@ def sweep_metrics(runs: Path) -> list[dict[str, Any]]:
 
 def side_row(m: dict[str, Any], side: str) -> str:
     s = m[side]
-    # "-": a key an older evaluation did not write (turn_per_m before issue 16)
+    # "-": a key an older evaluation did not write (e.g. turn_per_m in the oldest files)
     cells = [f"{s[k]:.4g} +- {s['sem'][k]:.2g}" if k in s else "-" for k in METRIC_COLUMNS]
     return f"| {side} | " + " | ".join(cells) + f" | {s['capped_legs']} |"
 

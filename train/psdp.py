@@ -104,7 +104,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         if data.label_bandwidth is not None:
             writer.add_scalar("train/label_bandwidth", data.label_bandwidth, step)
         sel = data.selection
-        if sel is not None:  # the per-step search's choice and the fallback (issue 28)
+        if sel is not None:  # the per-step search's choice and the fallback (docs/training.md)
             for k, v in (sel["params"] or {}).items():
                 writer.add_scalar(f"search/{k}", v, step)
             writer.add_scalar("search/cv_value", sel["cv_value"], step)

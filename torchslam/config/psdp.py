@@ -31,15 +31,15 @@ class PSDPConfig:
     save_data: bool = True  # also write each step's features, action values and labels (policy/data_t.npz)
     warmup: str = "none"  # start states of step t: "none" (paper: fresh) or "hand" (after t - 1 hand legs)
     warmup_extra: int = 0  # hand legs added before every step's start states (e.g. for iterated use)
-    # the state pi_t sees: "all" (every step the next T waypoints, before issue 28) or "remaining" (the
-    # T - t + 1 waypoints still to come: the paper's "sequence of destinations")
+    # the state pi_t sees: "all" (every step the next T waypoints: the paper-exact presets, older runs) or
+    # "remaining" (the T - t + 1 waypoints still to come: the paper's "sequence of destinations"; docs/model.md)
     features: str = "all"
     constant_fallback: bool = (
         False  # a step whose cv policy value is below the best constant action's plays it
     )
     search_folds: int = 3  # k of the per-step search over policy.search (and of the fallback's comparison)
     # new waypoints: "keyed" (a stream of their own; the hand baseline and the actions share them) or "leg"
-    # (the leg's generator, as before issue 28: reproduces older runs bit for bit)
+    # (the leg's generator: reproduces runs of the code before 2026-12-21 bit for bit; docs/training.md)
     waypoint_stream: str = "keyed"
 
 
@@ -59,7 +59,7 @@ class SVMPolicyConfig:
     C: float = 5.0  # paper
     gamma: float = 0.2  # paper
     standardize: bool = False  # features as given: range [m], bearing [rad]
-    # per-step search grid {parameter: values} (issue 28): every point cross-validated by policy value on
+    # per-step search grid {parameter: values} (docs/training.md): every point cross-validated by policy value on
     # the step's states (torchslam.psdp.select_step); a parameter with no values keeps its value above
     search: Dict[str, List[float]] = field(default_factory=lambda: {"C": [], "gamma": []})  # noqa: UP006
 
@@ -150,7 +150,7 @@ class FidelityConfig:
 
 @dataclass
 class LandmarksStageConfig:
-    """Stage 3 of the calibration: the training landmark count (docs/calibration.md, Amendment 2)."""
+    """Stage 3 of the calibration: the training landmark count, by win fraction (docs/calibration.md)."""
 
     levels: list[int] = field(default_factory=lambda: [5, 10, 20])  # training world.num_landmarks levels
     default: int = 10  # [-] the level tied levels fall back to (today's value)

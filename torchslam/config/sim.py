@@ -3,7 +3,7 @@
 Every number the paper leaves open lives here with its unit; ``docs/model.md`` gives the reasons. The
 YAML groups ``conf/{world,noise,sensor,controller,actions,filter}/default.yaml`` extend these schemas, so
 scripts reach the values as ``world.size``, ``noise.sigma_theta``, ``sensor.max_range``, ...
-The defaults are the calibrated world (``docs/calibration.md``, world ``w52``: 10 m sensor with
+The defaults are the calibrated world (``docs/calibration.md``: 10 m sensor with
 range-proportional noise, ``sigma_trans`` 0.02, 1 s control step, the wider spline box); the
 ``short_range`` YAML options restore the pre-calibration values. The library constructors
 (``RangeBearingSensor``, ``ControllerParams``, ...) keep their own, pre-calibration, defaults.

@@ -47,7 +47,7 @@ METRIC_LABELS = {
     "pose_sq_error": "position squared error [m$^2$]",
     "pose_nees": "pose NEES (3: consistent) [-]",
 }
-UNITS = METRIC_LABELS  # the name before issue 13
+UNITS = METRIC_LABELS  # the older name, kept for callers that import it
 SHORT_NAMES = {  # tick labels of the win-rate panels
     "pose_trace": "pose\ntrace",
     "map_trace": "map\ntrace",
@@ -171,7 +171,7 @@ def plot_summary(
         top = max(1.0, float(reach.max()) if reach.size else 1.0) + 0.16
         for i, (v, s) in enumerate(zip(w, e)):  # above the error bar's cap, never on it
             if not np.isfinite(v):
-                continue  # a metrics.json from before issue 16 has no all-n map win rates
+                continue  # an older metrics.json (mapped-only map metrics) has no all-n map win rates
             ax.annotate(
                 f"{v:.2f}",
                 (i, v + s),

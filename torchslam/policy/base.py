@@ -84,7 +84,8 @@ class ConstantClassifier:
 
 class BestConstantClassifier(ConstantClassifier):
     """The constant action with the best mean value ``argmax_a mean_i values[i, a]`` (the labels are not
-    used): the fallback of a PSDP step (issue 28, item 3); saved as a plain ``constant`` classifier."""
+    used): the fallback of a PSDP step (``psdp.constant_fallback``, docs/training.md); saved as a plain
+    ``constant`` classifier."""
 
     def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> BestConstantClassifier:
         if values is None:
