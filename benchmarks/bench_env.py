@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Legs per second of the Gymnasium environment against the raw leg pass it wraps (issue 30's target:
+"""Legs per second of the Gymnasium environment against the raw leg pass it wraps (docs/rl.md's target:
 the environment steps >= 1/2 of the raw ``Simulator.leg`` legs/s).
 
     .venv/bin/python benchmarks/bench_env.py [--batch 256 1024] [--horizon 4] [--world default] [--quick]

@@ -85,7 +85,7 @@ def psdp_run(whole: bool, quick: bool, threads: int, device: str) -> dict:
 
 
 def target_rows(results: dict, runs: dict | None, world: str) -> list[list[str]]:
-    """The targets-table rows of issue 27 this run measured (``TARGETS_HEADER`` columns)."""
+    """The rows of the targets table (docs/performance.md) this run measured (``TARGETS_HEADER`` columns)."""
     rate = {k: r["legs"] / r["seconds"] for k, r in results.items()}
     rows = []
     if ("torch", 1) in rate and ("pass", 1) in rate:

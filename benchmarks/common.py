@@ -1,4 +1,4 @@
-"""Shared helpers of the benchmark scripts (issue 5): options, the simulated world, machine description,
+"""Shared helpers of the benchmark scripts (docs/performance.md): options, the simulated world, machine description,
 tables, timing, peak memory in a child process, and the named sections of ``docs/performance.md``.
 
 Every script prints its table(s) and rewrites only its own section of the performance page, the text
@@ -37,7 +37,7 @@ CHILD_TAG = "BENCH_CHILD_RESULT "  # prefix of the JSON line a child process pri
 
 PAGE_HEADER = """# Performance
 
-Measured by the scripts in `benchmarks/` (issue 5). Each script rewrites only its own section of this
+Measured by the scripts in `benchmarks/`. Each script rewrites only its own section of this
 page (between `<!-- name:start -->` / `<!-- name:end -->` markers) and its rows of the targets table,
 and records the machine, torch version, thread count, command and date it ran with. The development
 machine is a shared 2-core VM: absolute timings are noisy (other jobs load the CPU), so compare the
@@ -54,7 +54,7 @@ WORLD_GROUPS = ("noise", "sensor", "controller", "actions")
 WORLD_NAMES = {  # as the pages in docs/ say it (the link is relative to docs/)
     "short_range": "the pre-calibration world (`short_range` groups: 6 m sensor, constant range noise, "
     "0.5 s control step; [calibration.md](calibration.md))",
-    "default": "the calibrated default world (`conf/*/default.yaml`, w52: 10 m sensor, range-proportional "
+    "default": "the calibrated default world (`conf/*/default.yaml`: 10 m sensor, range-proportional "
     "noise, 1 s control step; [calibration.md](calibration.md))",
 }
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""A narrow corridor pulls learned paths towards the start-goal line (Kollar & Roy Sec. IV-D; issue 15).
+"""A narrow corridor pulls learned paths towards the start-goal line (Kollar & Roy Sec. IV-D; docs/differentiable.md).
 
     .venv/bin/python benchmarks/corridor_figure.py --free <run> --corridor <run trained with
         reward.corridor_width=w> [--world short_range] [--trials 200] [--seed 1] [--out docs/figures/corridor.png]

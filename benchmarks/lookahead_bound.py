@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""How much can look-ahead at leg 1 buy over the iterated one-step gradient actor? (issue 15)
+"""How much can look-ahead at leg 1 buy over the iterated one-step gradient actor? (docs/differentiable.md)
 
     .venv/bin/python benchmarks/lookahead_bound.py --grad1 <one-step gradient run> [--grad4 <four-step run> ...]
         [--world default] [--states 400] [--draws 16] [--seed 2] [--no-write]

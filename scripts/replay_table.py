@@ -1,4 +1,4 @@
-"""The per-log table of docs/replay.md ("Per log: dead reckoning, the EKF and the smoother") from replay runs.
+"""The per-log tables of docs/replay.md ("MRCLAM defaults": in sample and held out) from replay runs.
 
     .venv/bin/python scripts/replay_table.py logs/replay_table_run9/*_Robot*
     .venv/bin/python scripts/replay_table.py --nested logs/replay_lolo/nested4/results.json   # held out

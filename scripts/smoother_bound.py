@@ -4,8 +4,8 @@
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python scripts/smoother_bound.py --logs "dataset7 Robot1" --quick
     .venv/bin/python scripts/smoother_bound.py --npz my_log.npz dataset.motion.sigma_trans=0.1   # any npz log
 
-The question it answers (docs/replay.md, "The smoother's own best case"): can any setting of the model
-meet issue 14's targets (pose and landmark RMSE < 0.3 m) on a log? Per log:
+The question it answers (docs/research/2026-12-17-smoother-studies.md, "The smoother's own best case"): can
+any setting of the model reach pose and landmark RMSE < 0.3 m on a log? Per log:
 
 1. the EKF with the replay's settings (``conf/replay.yaml`` and the dataset's defaults, plus any
    ``key=value`` overrides, exactly as ``train/replay.py`` takes them), once;
@@ -197,7 +197,7 @@ def _pair(m: dict[str, Any], a: str, b: str) -> str:
 
 
 def tables(rows: list[dict[str, Any]]) -> str:
-    """The two Markdown tables of docs/replay.md from :func:`main`'s rows."""
+    """The two Markdown tables of docs/research/2026-12-17-smoother-studies.md from :func:`main`'s rows."""
     head = ["| log | estimator | pose / landmark RMSE [m] | aligned: pose / landmark [m] | map rotation [rad] | solves |",
             "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for r in rows:
