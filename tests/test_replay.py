@@ -407,7 +407,7 @@ def _replay_shared(root: Path, robot: str) -> dict:
 
 SHARED_PARAMS = [pytest.param(*k, marks=() if k == SHARED_LOGS[0] else pytest.mark.slow) for k in SHARED_LOGS]
 SHARED_IDS = [" ".join(k) for k in SHARED_LOGS]
-# docs/replay.md, "The defaults on every log" (run 6): (pose RMSE, landmark RMSE) [m] with the defaults
+# docs/replay.md, "MRCLAM defaults", the in-sample table: (pose RMSE, landmark RMSE) [m] with the defaults
 DOCUMENTED = {
     ("dataset6", "Robot1"): (0.221, 0.234),
     ("dataset6", "Robot2"): (0.333, 0.253),
@@ -422,8 +422,9 @@ DOCUMENTED_NEES = {  # the same table's pose NEES
     ("dataset7", "Robot1"): 4.64,
     ("dataset7", "Robot3"): 3.93,
 }
-# the logs on which the defaults miss issue 14's targets (< 0.3 m each): strict xfails, so that a fix shows
-MISSED = "issue 14's target (pose and landmark RMSE < 0.3 m) is not met on this log (docs/replay.md)"
+# the logs on which the defaults miss the first search's per-log target (< 0.3 m each): strict xfails, so
+# that a fix shows
+MISSED = "the per-log target (pose and landmark RMSE < 0.3 m) is not met on this log (docs/replay.md)"
 TARGET_PARAMS = [
     pytest.param(
         *k,
@@ -437,7 +438,7 @@ TARGET_PARAMS = [
 @pytest.mark.parametrize(("dataset", "robot"), SHARED_PARAMS, ids=SHARED_IDS)
 def test_shared_log_replays_as_documented(dataset: str, robot: str) -> None:
     """The shipped defaults on each shared log: all landmarks seen, pose and landmark RMSE as documented
-    (docs/replay.md, run 6 of the leave-one-log-out search), pose NEES as documented, and well below
+    (docs/replay.md, the in-sample table), pose NEES as documented, and well below
     dead reckoning."""
     m = replay_shared(dataset, robot)
     assert m["landmarks_seen"] == 15  # the gate (0.999) rejects 0-3 readings per log
@@ -451,7 +452,8 @@ def test_shared_log_replays_as_documented(dataset: str, robot: str) -> None:
 
 @pytest.mark.parametrize(("dataset", "robot"), TARGET_PARAMS, ids=SHARED_IDS)
 def test_shared_log_meets_the_targets(dataset: str, robot: str) -> None:
-    """Issue 14's targets with the defaults: pose and landmark RMSE < 0.3 m on every shared log."""
+    """The first search's per-log target with the defaults (docs/research/2026-12-17-replay-lolo.md): pose and
+    landmark RMSE < 0.3 m on every shared log."""
     m = replay_shared(dataset, robot)
     assert m["pose_rmse_m"] < 0.3 and m["landmark_rmse_m"] < 0.3, m
 
@@ -462,7 +464,7 @@ MEDIANS_MET = all(np.median([v[i] for v in DOCUMENTED.values()]) < 0.25 for i in
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    not MEDIANS_MET, strict=True, reason="issue 14's median target is not met (docs/replay.md)"
+    not MEDIANS_MET, strict=True, reason="the median target (< 0.25 m) is not met (docs/replay.md)"
 )
 def test_shared_logs_median_meets_the_target() -> None:
     """...and their median below 0.25 m (pose and landmark RMSE each)."""
