@@ -162,8 +162,9 @@ def test_defaults_use_no_more_legs_than_psdp_at_paper_scale(compose_config):
 
 
 def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
-    """gradient_experiment=look_ahead is the run of docs/differentiable.md's amendment 1; with the default
-    one-step run it starts from, it simulates fewer legs than four-step PSDP at paper scale."""
+    """gradient_experiment=look_ahead is the confirmatory run of docs/research/2026-12-17-gradient-runs.md
+    (its amendment 1); with the default one-step run it starts from, it simulates fewer legs than four-step
+    PSDP at paper scale."""
     from omegaconf import OmegaConf
 
     from torchslam.config import build

@@ -1,5 +1,6 @@
 """The replay's exploratory filter options (off by default): the heading-rate bias state and the inflated
-noise of a landmark's initialising reading (``torchslam/replay.py``; docs/replay.md, proposed amendment 3)."""
+noise of a landmark's initialising reading (``torchslam/replay/engine.py``; docs/replay.md, "Order of operations";
+why they were added: docs/research/2026-12-17-replay-lolo.md)."""
 
 from __future__ import annotations
 
