@@ -122,9 +122,10 @@ def test_load_gets_keyed_name_and_directory(monkeypatch, tmp_path):
         calls.append(kwargs)
         if kwargs["name"].startswith("torchslam_svm"):
             raise RuntimeError("no\ncompiler")
-        return fake
 
     monkeypatch.setattr(torch.utils.cpp_extension, "load", fake_load)
+    # the operators are looked up after the load (here: the fake's, as if it had registered them)
+    monkeypatch.setattr(csrc, "_operators", lambda kind: fake)
     assert csrc.ekf_extension() is fake and csrc.ekf_extension() is fake
     assert csrc.ekf_extension_error() is None
     assert len(calls) == 1  # at most once per process
@@ -133,6 +134,7 @@ def test_load_gets_keyed_name_and_directory(monkeypatch, tmp_path):
     assert kw["build_directory"] == str(tmp_path / csrc.cache_key("ekf") / "torchslam_ekf_update")
     assert (tmp_path / csrc.cache_key("ekf") / "torchslam_ekf_update").is_dir()
     assert kw["sources"] == [str(csrc.source_path("ekf"))]
+    assert kw["is_python_module"] is False  # a library of torch operators, not a pybind11 module
 
     assert csrc.svm_extension() is None and csrc.svm_extension() is None
     assert csrc.svm_extension_error() == "RuntimeError: no compiler"

@@ -481,3 +481,16 @@ def test_proportional_noise_changes_the_compiled_filter(ext):
                 b, _ = EKFSLAM(motion, sensor, backend="cpp").step(b, u, z, vis)
             out[name] = b
     assert float((out["prop"].cov - out["const"].cov).abs().max()) > 1e-4
+
+
+@pytest.mark.parametrize("kind", ("ekf", "svm", "leg"))
+def test_built_library_registers_its_operators_under_its_keyed_name(kind):
+    """Each kernel is a library of torch operators in the namespace of its keyed build name, so that two
+    builds (another source, another environment) loaded into one process never share an operator."""
+    module = getattr(csrc, f"{kind}_extension")()
+    if module is None:
+        pytest.skip(f"{kind} kernel unavailable: {getattr(csrc, f'{kind}_extension_error')()}")
+    namespace = getattr(torch.ops, csrc.module_name(kind))
+    for op in csrc._OPS[kind]:
+        assert getattr(module, op) is getattr(namespace, op).default
+        assert getattr(namespace, op).default.name() == f"{csrc.module_name(kind)}::{op}"

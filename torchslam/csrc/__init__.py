@@ -37,6 +37,12 @@ _SOURCES = {
     "svm": ("torchslam_svm_predict", "svm_predict.cpp"),
     "leg": ("torchslam_leg_pass", "leg_pass.cpp"),
 }
+# the torch operators each library registers (TORCH_LIBRARY in its source)
+_OPS = {
+    "ekf": ("sequential_update", "predict_cov", "step"),
+    "svm": ("svm_predict",),
+    "leg": ("leg_run",),
+}
 # sources a kernel's source #includes (hashed into its cache key with it)
 _INCLUDES = {"leg": ("ekf_update.cpp",)}
 # -fopenmp: at::parallel_for (OpenMP in torch's CPU builds) splits the batch over
@@ -129,18 +135,32 @@ def _extension(kind: str) -> ModuleType | None:
                 os.environ["PATH"] = bin_dir + os.pathsep + os.environ.get("PATH", "")
             directory = build_dir(kind)
             directory.mkdir(parents=True, exist_ok=True)
-            state["module"] = load(
+            load(
                 name=module_name(kind),
                 sources=[str(source)],
                 extra_cflags=list(_CFLAGS),
                 extra_ldflags=list(_LDFLAGS),
                 build_directory=str(directory),
                 verbose=False,
+                is_python_module=False,  # a library of torch operators, loaded into the process
             )
+            state["module"] = _operators(kind)
         except Exception as exc:  # no compiler, no ninja, read-only cache, ...: the caller falls back
             msg = " ".join(str(exc).split())
             state["error"] = f"{type(exc).__name__}: {msg[:300]}"
     return state.get("module")  # type: ignore[return-value]
+
+
+def _operators(kind: str) -> ModuleType:
+    """The operators the loaded library of ``kind`` registered (``torch.ops.<module_name>``), as attributes
+    of a module object (each an ``OpOverload``: called directly, without the overload resolution)."""
+    import torch
+
+    namespace = getattr(torch.ops, module_name(kind))
+    module = ModuleType(module_name(kind))
+    for op in _OPS[kind]:
+        setattr(module, op, getattr(namespace, op).default)
+    return module
 
 
 def _error(kind: str) -> str | None:

@@ -28,7 +28,10 @@
 //
 // Entry points: sequential_update (EKFSLAM.update), predict_cov (the covariance writes of
 // EKFSLAM.predict) and step (EKFSLAM.step: prediction and update of each filter in one pass).
-#include <torch/extension.h>
+// ATen's tensor and the operator registry only, not <torch/extension.h> (the whole C++ API and pybind11:
+// three to six times the compile time); the module is a library of torch operators (torch.ops.<name>)
+#include <ATen/core/Tensor.h>
+#include <torch/library.h>
 
 #include <ATen/Parallel.h>
 
@@ -394,9 +397,9 @@ TORCHSLAM_INLINE void filter_update(T* mu, T* P, bool* init, const T* z, const b
 
 // R (2, 2) of the filter's dtype, row-major.
 template <typename T>
-inline std::array<T, 4> matrix2(const torch::Tensor& R) {
-  TORCH_CHECK(R.sizes() == torch::IntArrayRef({2, 2}), "need R (2, 2)");
-  const torch::Tensor Rc = R.to(torch::kCPU, c10::CppTypeToScalarType<T>::value).contiguous();
+inline std::array<T, 4> matrix2(const at::Tensor& R) {
+  TORCH_CHECK(R.sizes() == at::IntArrayRef({2, 2}), "need R (2, 2)");
+  const at::Tensor Rc = R.to(at::kCPU, c10::CppTypeToScalarType<T>::value).contiguous();
   const T* r = Rc.data_ptr<T>();
   return {r[0], r[1], r[2], r[3]};
 }
@@ -406,10 +409,10 @@ inline std::array<T, 4> matrix2(const torch::Tensor& R) {
 // an inactive one keeps its belief and updates no slot (its visible slots are masked out), only its
 // heading is re-wrapped as the update does. control == nullptr: no prediction (sequential_update).
 template <typename T>
-void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, const torch::Tensor* control,
-              const torch::Tensor& z, const torch::Tensor& visible, const bool* act, const torch::Tensor& R,
-              bool prop, const Motion<T>& motion, double gate, torch::Tensor& innovation, torch::Tensor& nis,
-              torch::Tensor& updated, torch::Tensor& initialized, torch::Tensor& gated) {
+void step_all(at::Tensor& mean, at::Tensor& cov, at::Tensor& init, const at::Tensor* control,
+              const at::Tensor& z, const at::Tensor& visible, const bool* act, const at::Tensor& R,
+              bool prop, const Motion<T>& motion, double gate, at::Tensor& innovation, at::Tensor& nis,
+              at::Tensor& updated, at::Tensor& initialized, at::Tensor& gated) {
   const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
   T* mu = mean.data_ptr<T>();
   T* P = cov.data_ptr<T>();
@@ -453,15 +456,15 @@ void step_all(torch::Tensor& mean, torch::Tensor& cov, torch::Tensor& init, cons
 }
 
 // The shapes, devices and dtypes sequential_update and step need (see there); `name` prefixes the errors.
-void check_update_args(const char* name, const torch::Tensor& mean, const torch::Tensor& cov,
-                       const torch::Tensor& init, const torch::Tensor& z, const torch::Tensor& visible,
-                       const torch::Tensor& innovation, const torch::Tensor& nis, const torch::Tensor& updated,
-                       const torch::Tensor& initialized, const torch::Tensor& gated) {
+void check_update_args(const char* name, const at::Tensor& mean, const at::Tensor& cov,
+                       const at::Tensor& init, const at::Tensor& z, const at::Tensor& visible,
+                       const at::Tensor& innovation, const at::Tensor& nis, const at::Tensor& updated,
+                       const at::Tensor& initialized, const at::Tensor& gated) {
   TORCH_CHECK(init.dim() == 2, name, ": need init (B, L)");
   const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
-  TORCH_CHECK(mean.sizes() == torch::IntArrayRef({B, d}) && cov.sizes() == torch::IntArrayRef({B, d, d}), name,
+  TORCH_CHECK(mean.sizes() == at::IntArrayRef({B, d}) && cov.sizes() == at::IntArrayRef({B, d, d}), name,
               ": need mean (B, 3 + 2L) and cov (B, d, d)");
-  TORCH_CHECK(z.sizes() == torch::IntArrayRef({B, L, 2}) && visible.sizes() == init.sizes(), name,
+  TORCH_CHECK(z.sizes() == at::IntArrayRef({B, L, 2}) && visible.sizes() == init.sizes(), name,
               ": need z (B, L, 2) and visible (B, L)");
   TORCH_CHECK(innovation.sizes() == z.sizes() && nis.sizes() == init.sizes() && updated.sizes() == init.sizes() &&
                   initialized.sizes() == init.sizes() && gated.sizes() == init.sizes(),
@@ -470,7 +473,7 @@ void check_update_args(const char* name, const torch::Tensor& mean, const torch:
     TORCH_CHECK(t->device().is_cpu() && t->is_contiguous(), name, ": CPU contiguous tensors only");
   }
   for (const auto* t : {&init, &visible, &updated, &initialized, &gated}) {
-    TORCH_CHECK(t->scalar_type() == torch::kBool, name, ": bool masks");
+    TORCH_CHECK(t->scalar_type() == at::kBool, name, ": bool masks");
   }
   TORCH_CHECK(cov.scalar_type() == mean.scalar_type() && z.scalar_type() == mean.scalar_type() &&
                   nis.scalar_type() == mean.scalar_type() && innovation.scalar_type() == mean.scalar_type(),
@@ -482,15 +485,15 @@ void check_update_args(const char* name, const torch::Tensor& mean, const torch:
 // z (B, L, 2), visible (B, L), R (2, 2) (the sensor's unit_cov), proportional: R scaled to each range
 // (the proportional noise model; see filter_update). All CPU, contiguous, one floating dtype (float32 or
 // float64); masks bool.
-void sequential_update(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor z,
-                       torch::Tensor visible, torch::Tensor R, bool proportional, double gate,
-                       torch::Tensor innovation, torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized,
-                       torch::Tensor gated) {
+void sequential_update(at::Tensor mean, at::Tensor cov, at::Tensor init, at::Tensor z,
+                       at::Tensor visible, at::Tensor R, bool proportional, double gate,
+                       at::Tensor innovation, at::Tensor nis, at::Tensor updated, at::Tensor initialized,
+                       at::Tensor gated) {
   check_update_args("sequential_update", mean, cov, init, z, visible, innovation, nis, updated, initialized, gated);
-  if (mean.scalar_type() == torch::kFloat64) {
+  if (mean.scalar_type() == at::kDouble) {
     step_all<double>(mean, cov, init, nullptr, z, visible, nullptr, R, proportional, Motion<double>{}, gate,
                      innovation, nis, updated, initialized, gated);
-  } else if (mean.scalar_type() == torch::kFloat32) {
+  } else if (mean.scalar_type() == at::kFloat) {
     step_all<float>(mean, cov, init, nullptr, z, visible, nullptr, R, proportional, Motion<float>{}, gate,
                     innovation, nis, updated, initialized, gated);
   } else {
@@ -502,7 +505,7 @@ void sequential_update(torch::Tensor mean, torch::Tensor cov, torch::Tensor init
 // (read first), P[0, 3:] += g02 h, P[1, 3:] += g12 h, the pose columns mirror the pose rows, and the
 // pose block becomes Sxx (B, 3, 3). g02, g12 (B,) are G[0, 2], G[1, 2] (zero for inactive filters).
 template <typename T>
-void predict_all(torch::Tensor& cov, const torch::Tensor& g02, const torch::Tensor& g12, const torch::Tensor& Sxx) {
+void predict_all(at::Tensor& cov, const at::Tensor& g02, const at::Tensor& g12, const at::Tensor& Sxx) {
   const int64_t B = cov.size(0), d = cov.size(1);
   T* P = cov.data_ptr<T>();
   const T* a = g02.data_ptr<T>();
@@ -515,7 +518,7 @@ void predict_all(torch::Tensor& cov, const torch::Tensor& g02, const torch::Tens
   });
 }
 
-void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch::Tensor Sxx) {
+void predict_cov(at::Tensor cov, at::Tensor g02, at::Tensor g12, at::Tensor Sxx) {
   const int64_t B = cov.size(0), d = cov.size(1);
   TORCH_CHECK(cov.dim() == 3 && cov.size(2) == d && d >= 3, "predict_cov: need cov (B, d, d)");
   TORCH_CHECK(g02.numel() == B && g12.numel() == B && Sxx.numel() == 9 * B, "predict_cov: need (B,) and (B, 3, 3)");
@@ -523,9 +526,9 @@ void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch:
     TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == cov.scalar_type(),
                 "predict_cov: CPU contiguous tensors of one dtype only");
   }
-  if (cov.scalar_type() == torch::kFloat64) {
+  if (cov.scalar_type() == at::kDouble) {
     predict_all<double>(cov, g02, g12, Sxx);
-  } else if (cov.scalar_type() == torch::kFloat32) {
+  } else if (cov.scalar_type() == at::kFloat) {
     predict_all<float>(cov, g02, g12, Sxx);
   } else {
     TORCH_CHECK(false, "predict_cov: float32 or float64 only");
@@ -536,28 +539,28 @@ void predict_cov(torch::Tensor cov, torch::Tensor g02, torch::Tensor g12, torch:
 // active (B,) bool or None (all active), proportional (after R) as in sequential_update, and the motion
 // model's sigma_trans, sigma_theta, floor_trans, floor_theta (eqs. (5)-(6), rounded to the dtype as
 // MotionModel.noise_std rounds them).
-void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tensor control, torch::Tensor z,
-          torch::Tensor visible, std::optional<torch::Tensor> active, torch::Tensor R, bool proportional,
+void step(at::Tensor mean, at::Tensor cov, at::Tensor init, at::Tensor control, at::Tensor z,
+          at::Tensor visible, std::optional<at::Tensor> active, at::Tensor R, bool proportional,
           double sigma_trans, double sigma_theta, double floor_trans, double floor_theta, double gate,
-          torch::Tensor innovation, torch::Tensor nis, torch::Tensor updated, torch::Tensor initialized,
-          torch::Tensor gated) {
+          at::Tensor innovation, at::Tensor nis, at::Tensor updated, at::Tensor initialized,
+          at::Tensor gated) {
   check_update_args("step", mean, cov, init, z, visible, innovation, nis, updated, initialized, gated);
   const int64_t B = init.size(0);
-  TORCH_CHECK(control.sizes() == torch::IntArrayRef({B, 2}) && control.device().is_cpu() &&
+  TORCH_CHECK(control.sizes() == at::IntArrayRef({B, 2}) && control.device().is_cpu() &&
                   control.is_contiguous() && control.scalar_type() == mean.scalar_type(),
               "step: need control (B, 2), CPU, contiguous, of the mean's dtype");
   const bool* act = nullptr;
   if (active.has_value()) {
-    TORCH_CHECK(active->sizes() == torch::IntArrayRef({B}) && active->device().is_cpu() && active->is_contiguous() &&
-                    active->scalar_type() == torch::kBool,
+    TORCH_CHECK(active->sizes() == at::IntArrayRef({B}) && active->device().is_cpu() && active->is_contiguous() &&
+                    active->scalar_type() == at::kBool,
                 "step: need active (B,) bool, CPU, contiguous");
     act = active->data_ptr<bool>();
   }
-  if (mean.scalar_type() == torch::kFloat64) {
+  if (mean.scalar_type() == at::kDouble) {
     const Motion<double> m{sigma_trans, sigma_theta, floor_trans, floor_theta};
     step_all<double>(mean, cov, init, &control, z, visible, act, R, proportional, m, gate, innovation, nis, updated,
                      initialized, gated);
-  } else if (mean.scalar_type() == torch::kFloat32) {
+  } else if (mean.scalar_type() == at::kFloat) {
     const Motion<float> m{static_cast<float>(sigma_trans), static_cast<float>(sigma_theta),
                           static_cast<float>(floor_trans), static_cast<float>(floor_theta)};
     step_all<float>(mean, cov, init, &control, z, visible, act, R, proportional, m, gate, innovation, nis, updated,
@@ -571,9 +574,12 @@ void step(torch::Tensor mean, torch::Tensor cov, torch::Tensor init, torch::Tens
 
 // leg_pass.cpp includes this file for the filter functions above and defines its own module.
 #ifndef TORCHSLAM_EKF_NO_MODULE
-PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.def("sequential_update", &sequential_update, "Fused sequential EKF-SLAM update (in place)");
-  m.def("predict_cov", &predict_cov, "Covariance part of the EKF-SLAM prediction (in place)");
-  m.def("step", &step, "Fused EKF-SLAM prediction and sequential update, one pass per filter (in place)");
+// registered as operators of the namespace TORCH_EXTENSION_NAME (the build's keyed name, so that two builds
+// never share one); the extra macro level expands the name before TORCH_LIBRARY pastes it
+#define TORCHSLAM_LIBRARY(ns, m) TORCH_LIBRARY(ns, m)
+TORCHSLAM_LIBRARY(TORCH_EXTENSION_NAME, m) {
+  m.def("sequential_update", &sequential_update);  // fused sequential EKF-SLAM update (in place)
+  m.def("predict_cov", &predict_cov);  // covariance part of the EKF-SLAM prediction (in place)
+  m.def("step", &step);  // fused prediction and sequential update, one pass per filter (in place)
 }
 #endif  // TORCHSLAM_EKF_NO_MODULE

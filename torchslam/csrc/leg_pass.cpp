@@ -331,13 +331,13 @@ inline void leg_filter_any(bool avx2, A&&... a) {
 
 template <typename T>
 void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool proportional, bool full_fov,
-             bool none_visible, bool skip_lo, torch::Tensor& true_pose, torch::Tensor& mean, torch::Tensor& cov,
-             const torch::Tensor& mean_src, const torch::Tensor& cov_src, torch::Tensor& init, const torch::Tensor& landmarks, const torch::Tensor& goal,
-             const torch::Tensor& line_start, const torch::Tensor& coef, const torch::Tensor& ts,
-             torch::Tensor& target_index,
-             torch::Tensor& prev_error, torch::Tensor& first, torch::Tensor& turning, torch::Tensor& active,
-             torch::Tensor& path_len, torch::Tensor& max_turn, torch::Tensor& total_turn, torch::Tensor& steps,
-             torch::Tensor& max_line, const torch::Tensor& eps, const torch::Tensor& groups, const torch::Tensor& R) {
+             bool none_visible, bool skip_lo, at::Tensor& true_pose, at::Tensor& mean, at::Tensor& cov,
+             const at::Tensor& mean_src, const at::Tensor& cov_src, at::Tensor& init, const at::Tensor& landmarks, const at::Tensor& goal,
+             const at::Tensor& line_start, const at::Tensor& coef, const at::Tensor& ts,
+             at::Tensor& target_index,
+             at::Tensor& prev_error, at::Tensor& first, at::Tensor& turning, at::Tensor& active,
+             at::Tensor& path_len, at::Tensor& max_turn, at::Tensor& total_turn, at::Tensor& steps,
+             at::Tensor& max_line, const at::Tensor& eps, const at::Tensor& groups, const at::Tensor& R) {
   const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
   const int64_t K = eps.size(0), G = eps.size(1), N = hand ? 0 : ts.size(0);
   const auto c = [&](Param i) { return static_cast<T>(params[i]); };
@@ -417,18 +417,18 @@ void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool 
 // [0, G), R (2, 2) the sensor's unit_cov. params: the Param values in order. One floating dtype (float32
 // or float64), CPU, contiguous.
 void leg_run(std::vector<double> params, int64_t window, bool hand, bool proportional, bool full_fov,
-             bool none_visible, bool skip_lo, torch::Tensor true_pose, torch::Tensor mean, torch::Tensor cov,
-             torch::Tensor mean_src, torch::Tensor cov_src, torch::Tensor init, torch::Tensor landmarks, torch::Tensor goal, torch::Tensor line_start,
-             torch::Tensor coef, torch::Tensor ts, torch::Tensor target_index, torch::Tensor prev_error,
-             torch::Tensor first,
-             torch::Tensor turning, torch::Tensor active, torch::Tensor path_len, torch::Tensor max_turn,
-             torch::Tensor total_turn, torch::Tensor steps, torch::Tensor max_line, torch::Tensor eps,
-             torch::Tensor groups, torch::Tensor R) {
+             bool none_visible, bool skip_lo, at::Tensor true_pose, at::Tensor mean, at::Tensor cov,
+             at::Tensor mean_src, at::Tensor cov_src, at::Tensor init, at::Tensor landmarks, at::Tensor goal, at::Tensor line_start,
+             at::Tensor coef, at::Tensor ts, at::Tensor target_index, at::Tensor prev_error,
+             at::Tensor first,
+             at::Tensor turning, at::Tensor active, at::Tensor path_len, at::Tensor max_turn,
+             at::Tensor total_turn, at::Tensor steps, at::Tensor max_line, at::Tensor eps,
+             at::Tensor groups, at::Tensor R) {
   TORCH_CHECK(static_cast<int64_t>(params.size()) == kNumParams, "leg_run: need ", kNumParams, " params");
   TORCH_CHECK(init.dim() == 2, "leg_run: need init (B, L)");
   const int64_t B = init.size(0), L = init.size(1), d = 3 + 2 * L;
-  const auto shape = [](const torch::Tensor& t, std::initializer_list<int64_t> s) {
-    return t.sizes() == torch::IntArrayRef(s);
+  const auto shape = [](const at::Tensor& t, std::initializer_list<int64_t> s) {
+    return t.sizes() == at::IntArrayRef(s);
   };
   TORCH_CHECK(shape(true_pose, {B, 3}) && shape(mean, {B, d}) && shape(cov, {B, d, d}) && shape(mean_src, {B, d}) &&
                   shape(cov_src, {B, d, d}) &&
@@ -458,21 +458,21 @@ void leg_run(std::vector<double> params, int64_t window, bool hand, bool proport
     }
   }
   for (const auto* t : {&init, &first, &turning, &active}) {
-    TORCH_CHECK(t->scalar_type() == torch::kBool, "leg_run: bool masks");
+    TORCH_CHECK(t->scalar_type() == at::kBool, "leg_run: bool masks");
   }
   for (const auto* t : {&target_index, &steps, &groups}) {
-    TORCH_CHECK(t->scalar_type() == torch::kLong, "leg_run: int64 indices");
+    TORCH_CHECK(t->scalar_type() == at::kLong, "leg_run: int64 indices");
   }
   if (groups.numel() > 0) {
     const int64_t gmin = groups.min().item<int64_t>(), gmax = groups.max().item<int64_t>();
     TORCH_CHECK(gmin >= 0 && gmax < eps.size(1), "leg_run: groups must lie in [0, G)");
   }
-  if (dt == torch::kFloat64) {
+  if (dt == at::kDouble) {
     leg_all<double>(params, window, hand, proportional, full_fov, none_visible, skip_lo, true_pose, mean, cov,
                     mean_src, cov_src, init,
                     landmarks, goal, line_start, coef, ts, target_index, prev_error, first, turning, active, path_len,
                     max_turn, total_turn, steps, max_line, eps, groups, R);
-  } else if (dt == torch::kFloat32) {
+  } else if (dt == at::kFloat) {
     leg_all<float>(params, window, hand, proportional, full_fov, none_visible, skip_lo, true_pose, mean, cov,
                     mean_src, cov_src, init,
                    landmarks, goal, line_start, coef, ts, target_index, prev_error, first, turning, active, path_len,
@@ -484,6 +484,8 @@ void leg_run(std::vector<double> params, int64_t window, bool hand, bool proport
 
 }  // namespace
 
-PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.def("leg_run", &leg_run, "Whole-leg forward pass: up to K control steps of every running leg (in place)");
+// operators of the namespace TORCH_EXTENSION_NAME, as in ekf_update.cpp
+#define TORCHSLAM_LIBRARY(ns, m) TORCH_LIBRARY(ns, m)
+TORCHSLAM_LIBRARY(TORCH_EXTENSION_NAME, m) {
+  m.def("leg_run", &leg_run);  // whole-leg forward pass: up to K control steps of every running leg (in place)
 }

@@ -8,7 +8,11 @@
 // Per row the work is nSV * (f + k) + k(k-1)/2; rows are taken in blocks of kRows (predict_block), so
 // that the coefficients are read once per block, where one row at a time streamed all of C (nSV x k)
 // from memory for every row, and the batched torch path streams (rows, k, k) tensors several times.
-#include <torch/extension.h>
+// ATen's tensor and the operator registry only, not <torch/extension.h> (the whole C++ API and pybind11:
+// three to six times the compile time); the module is a library of torch operators (torch.ops.<name>)
+#include <ATen/core/Tensor.h>
+#include <ATen/ops/empty.h>
+#include <torch/library.h>
 
 #include <ATen/Parallel.h>
 
@@ -119,12 +123,12 @@ bool use_avx2() { return false; }
 
 // X (n, f) standardised features, sv (nSV, f), C (nSV, k), B (k, k), cls (nSV,) class index of each
 // support vector (all double / int64, contiguous, CPU) -> (n,) int64 class indices.
-torch::Tensor svm_predict(torch::Tensor X, torch::Tensor sv, torch::Tensor C, torch::Tensor B,
-                          torch::Tensor cls, double gamma) {
-  TORCH_CHECK(X.dtype() == torch::kFloat64 && sv.dtype() == torch::kFloat64 && C.dtype() == torch::kFloat64 &&
-                  B.dtype() == torch::kFloat64,
+at::Tensor svm_predict(at::Tensor X, at::Tensor sv, at::Tensor C, at::Tensor B,
+                          at::Tensor cls, double gamma) {
+  TORCH_CHECK(X.dtype() == at::kDouble && sv.dtype() == at::kDouble && C.dtype() == at::kDouble &&
+                  B.dtype() == at::kDouble,
               "svm_predict: X, sv, C, B must be float64");
-  TORCH_CHECK(cls.dtype() == torch::kInt64, "svm_predict: cls must be int64");
+  TORCH_CHECK(cls.dtype() == at::kLong, "svm_predict: cls must be int64");
   X = X.contiguous();
   sv = sv.contiguous();
   C = C.contiguous();
@@ -134,7 +138,7 @@ torch::Tensor svm_predict(torch::Tensor X, torch::Tensor sv, torch::Tensor C, to
   TORCH_CHECK(sv.size(1) == f && C.size(0) == nsv && B.size(0) == k && B.size(1) == k && cls.size(0) == nsv,
               "svm_predict: inconsistent shapes");
   auto sv_sq = sv.square().sum(1).contiguous();
-  auto out = torch::empty({n}, torch::kInt64);
+  auto out = at::empty({n}, at::kLong);
   const double* Xp = X.data_ptr<double>();
   const double* svp = sv.data_ptr<double>();
   const double* sqp = sv_sq.data_ptr<double>();
@@ -166,6 +170,8 @@ torch::Tensor svm_predict(torch::Tensor X, torch::Tensor sv, torch::Tensor C, to
 
 }  // namespace
 
-PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.def("svm_predict", &svm_predict, "One-vs-one RBF-SVM labels (class indices), libsvm's vote");
+// operators of the namespace TORCH_EXTENSION_NAME, as in ekf_update.cpp
+#define TORCHSLAM_LIBRARY(ns, m) TORCH_LIBRARY(ns, m)
+TORCHSLAM_LIBRARY(TORCH_EXTENSION_NAME, m) {
+  m.def("svm_predict", &svm_predict);  // one-vs-one RBF-SVM labels (class indices), libsvm's vote
 }
