@@ -61,6 +61,16 @@ def test_search_recovers_the_known_best_point():
     assert not sel["fallback"] and sel["cv_value"] > sel["constant_cv_value"] + 0.2
 
 
+def test_search_in_threads_equals_one_thread():
+    """The (grid point, fold) fits run in ``workers`` threads with the same scores and choice as in one."""
+    X, values = _ring(300, 4)
+    grid = param_grid({"C": [1e-3, 1.0], "gamma": [1e-4, 1.0, 1e4]})
+    one = select_step(_make, 1, X, values, grid=grid, folds=3, seed=0, fallback=True)
+    two = select_step(_make, 1, X, values, grid=grid, folds=3, seed=0, fallback=True, workers=2)
+    one.pop("seconds"), two.pop("seconds")
+    assert two == one
+
+
 def test_fallback_triggers_on_pure_noise_labels_not_on_learnable_ones():
     rng = np.random.default_rng(1)
     X = rng.standard_normal((240, 4))

@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from sklearn.svm import SVC
 from torch import Tensor
 
 from .. import csrc
@@ -83,6 +82,8 @@ class SVMClassifier:
             self.mean, self.scale = feature_scaling(X)
         else:
             self.mean, self.scale = np.zeros(X.shape[1]), np.ones(X.shape[1])
+        from sklearn.svm import SVC  # imported here: scikit-learn (with scipy.stats) is slow to import
+
         svc = SVC(C=self.C, kernel="rbf", gamma=self.gamma, cache_size=self.cache_size)
         with warnings.catch_warnings():
             # PSDP's labels are action indices, often more distinct ones than half the states (140 of 160

@@ -424,6 +424,7 @@ class PSDP:
             fallback=s.constant_fallback,
             labels=s.labels,
             bandwidth=self._bandwidth(data),
+            workers=torch.get_num_threads(),  # the run's num_threads
         )
 
     def fit(self, t: int, data: StepData) -> Classifier:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -126,6 +127,7 @@ def select_step(
     fallback: bool,
     labels: str = "argmax",
     bandwidth: float = 0.0,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """The per-step parameter search and the constant-action fallback.
 
@@ -136,22 +138,37 @@ def select_step(
     (ties: the first in grid order). With ``fallback`` the step plays the best constant action instead
     when that action's cross-validated value (:func:`constant_cv_value`, the same folds) is higher.
 
+    The (grid point, fold) fits are independent: ``workers > 1`` runs them in that many threads (libsvm
+    and torch release the GIL), with the same result as one thread.
+
     Returns ``{"params", "cv_value", "grid": [{"params", "cv_value"}], "constant_action",
     "constant_cv_value", "fallback", "seconds"}`` (``params`` ``None`` when nothing was searched).
     """
     t0 = time.perf_counter()
     n = len(X)
     perm = np.random.default_rng(seed).permutation(n)
+    points = list(grid) or [{}]
+    tests = [perm[f::folds] for f in range(folds)]
+
+    def fold_prediction(job: tuple[int, int]) -> np.ndarray:
+        p, test = points[job[0]], tests[job[1]]
+        train = np.setdiff1d(perm, test)
+        clf = fit_classifier(
+            lambda k: make(k, **p), t, X[train], values[train], labels=labels, bandwidth=bandwidth
+        )
+        return clf.predict(X[test])
+
+    jobs = [(i, f) for i in range(len(points)) for f in range(folds)]
+    if workers > 1 and len(jobs) > 1:
+        with ThreadPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+            fold_preds = list(pool.map(fold_prediction, jobs))
+    else:
+        fold_preds = [fold_prediction(job) for job in jobs]
     rows = []
-    for p in list(grid) or [{}]:
+    for i, p in enumerate(points):
         pred = np.zeros(n, dtype=np.int64)
         for f in range(folds):
-            test = perm[f::folds]
-            train = np.setdiff1d(perm, test)
-            clf = fit_classifier(
-                lambda k, p=p: make(k, **p), t, X[train], values[train], labels=labels, bandwidth=bandwidth
-            )
-            pred[test] = clf.predict(X[test])
+            pred[tests[f]] = fold_preds[i * folds + f]
         rows.append(
             {"params": dict(p) if grid else None, "cv_value": float(values[np.arange(n), pred].mean())}
         )
