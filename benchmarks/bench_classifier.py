@@ -19,9 +19,8 @@ The MLP is the default ``[128, 128]`` network (trained briefly: its inference co
 training). Inference runs in float32, the simulation dtype. Each large-batch measurement runs in a
 child process (its own ``ru_maxrss``); the SVM is evaluated ``--rows-per-call`` rows at a time, as
 PSDP's rollouts call it on one chunk of legs (``psdp.chunk_size`` = 20,000). The action set and the
-spline tracker of the decision are those of ``--world`` (default ``short_range``, the pre-calibration
-world the table in ``docs/performance.md`` was measured in; ``default``: the calibrated
-``conf/*/default.yaml``; docs/calibration.md).
+spline tracker of the decision are those of ``--world`` (default ``default``: the calibrated ``conf/*/default.yaml``; ``short_range``: the pre-calibration
+world of the older tables; docs/calibration.md).
 """
 
 from __future__ import annotations

@@ -6,9 +6,8 @@ classifier fit and classifier inference.
     .venv/bin/python benchmarks/bench_psdp.py --m1 125 --horizons 1 4  # medium, extrapolated to it
     .venv/bin/python benchmarks/bench_psdp.py --quick                  # m1=16, 8 actions, T=1 and 2 (seconds)
 
-Each horizon runs in its own child process (its own ``ru_maxrss``): the simulator of ``--world`` (default
-``short_range``, the pre-calibration world the tables in ``docs/performance.md`` were measured in;
-``default``: the calibrated ``conf/*/default.yaml``; docs/calibration.md; 10 landmarks, 35 x 35 m in
+Each horizon runs in its own child process (its own ``ru_maxrss``): the simulator of ``--world`` (default ``default``: the calibrated ``conf/*/default.yaml``; ``short_range``: the pre-calibration
+world of the older tables; docs/calibration.md; 10 landmarks, 35 x 35 m in
 both), the default SVM (RBF, C = 5, gamma = 0.2),
 float32 simulation, ``m2 = 1``, ``psdp.chunk_size = 20,000`` legs. The phases are PSDP's own
 accounting: ``StepData.sim_seconds`` and ``StepData.inference_seconds`` per step, and the fit seconds
@@ -67,7 +66,7 @@ def make_factory(policy: str, A: int):
 def run_psdp(cfg: dict) -> dict:
     """PSDP.train for one configuration (``cfg["world"]``: :data:`common.WORLDS`); per-step phase
     seconds, peak RSS is the caller's."""
-    flt, w = FilterConfig(), common.world(cfg.get("world", "short_range"))
+    flt, w = FilterConfig(), common.world(cfg.get("world", "default"))
     sim = common.simulator(w, flt)
     A = cfg["actions"]
     settings = PSDPSettings(

@@ -7,8 +7,8 @@ noisy motion and sensing, EKF-SLAM), and where its time goes.
 
 The workload is PSDP's: ``S`` sampled start states (``torchslam.mdp.sample_start_states``, 10
 landmarks, the 35 x 35 m world) times every action of the 160-action set, one leg each, in the world of
-``--world`` (default ``short_range``, the pre-calibration world the table in ``docs/performance.md`` was
-measured in; ``default``: the calibrated ``conf/*/default.yaml``; docs/calibration.md), with
+``--world`` (default ``default``: the calibrated ``conf/*/default.yaml``; ``short_range``: the pre-calibration
+world of the older tables; docs/calibration.md), with
 common random numbers within a state, simulated ``chunk`` legs per ``Simulator.leg`` call
 (``psdp.chunk_size``, default 20,000). Every configuration runs in its own child process, so its
 ``ru_maxrss`` is its own; the table gives the RSS after set-up (imports, states) and the peak.
@@ -49,7 +49,7 @@ def setup(
     device: str,
     seed: int = 0,
     compact_below: float | None = None,
-    world: str = "short_range",
+    world: str = "default",
 ):
     """The simulator of ``world`` (:data:`common.WORLDS`), its action set and ``num_states`` start states
     (PSDP's proposal). ``compact_below`` overrides the simulator's active-set compaction threshold
@@ -155,7 +155,7 @@ def where_the_time_goes(
     device: str,
     top: int,
     compact_below: float | None = None,
-    world: str = "short_range",
+    world: str = "default",
 ):
     """Profile one chunk; returns (phase rows, op rows, seconds, legs)."""
     sim, actions, st = setup(num_states, A, dtype, device, compact_below=compact_below, world=world)

@@ -12,8 +12,8 @@ is one base chunk (``m1 * a`` legs of the base), so every configuration runs ful
 should follow the leg count; the fitted exponent of simulation time against predicted legs along each axis is then
 about 1. The landmark count is not in the formula: it sets the cost per leg (the state has ``3 + 2L``
 entries, the covariance ``(3 + 2L)^2``), shown as seconds per leg. The simulator is that of ``--world``
-(default ``short_range``, the pre-calibration world the table in ``docs/performance.md`` was measured in;
-``default``: the calibrated ``conf/*/default.yaml``; docs/calibration.md).
+(default ``default``: the calibrated ``conf/*/default.yaml``; ``short_range``: the pre-calibration
+world of the older tables; docs/calibration.md).
 """
 
 from __future__ import annotations

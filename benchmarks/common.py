@@ -47,8 +47,8 @@ ratios that were measured side by side in the same run.
 TARGETS_HEADER = ["target", "goal", "measured", "status", "source"]
 
 # The worlds a script can simulate: the option name of the Hydra groups conf/<group>/<name>.yaml. The
-# tables in docs/ were measured before the calibrated world became the default (docs/calibration.md), so
-# the scripts default to the pre-calibration world, "short_range", and say which world they ran.
+# scripts default to the calibrated default world (docs/calibration.md), the one training runs in, and say
+# which world they ran; "short_range" (the pre-calibration world) reproduces the older tables.
 WORLDS = ("short_range", "default")
 WORLD_GROUPS = ("noise", "sensor", "controller", "actions")
 WORLD_NAMES = {  # as the pages in docs/ say it (the link is relative to docs/)
@@ -72,13 +72,13 @@ def parser(description: str) -> argparse.ArgumentParser:
 
 
 def add_world_option(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """``--world {short_range,default}`` (default ``short_range``, the world the docs' tables were measured in)."""
+    """``--world {short_range,default}`` (default ``default``, the calibrated world training runs in)."""
     p.add_argument(
         "--world",
         choices=WORLDS,
-        default="short_range",
+        default="default",
         help="simulated world: the Hydra groups noise/sensor/controller/actions=<world> "
-        "(default short_range, the pre-calibration world of the docs' tables; docs/calibration.md)",
+        "(default: the calibrated default world; short_range: the pre-calibration one; docs/calibration.md)",
     )
     return p
 
