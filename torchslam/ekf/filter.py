@@ -69,7 +69,7 @@ from ..geometry import wrap_angle
 from ..motion import MotionModel
 from ..sensor import RangeBearingSensor
 from ..types import LANDMARK_DIM, POSE_DIM, Belief, Control, Measurement, landmark_index
-from . import compiled
+from . import compiled, fused_grad
 from .belief import UpdateInfo, inv2x2, symmetrize
 from .invariant import exponential, transport
 from .joint import update_joint
@@ -161,6 +161,9 @@ class EKFSLAM(nn.Module):
         self.gate_prob = gate_prob
         # chi-square(2) quantile in closed form: CDF(x) = 1 - exp(-x / 2)
         self.gate_threshold = math.inf if gate_prob is None else -2.0 * math.log(1.0 - gate_prob)
+        # under autograd the sequential update is one node with a hand-written backward
+        # (torchslam.ekf.fused_grad); False records the reference's operations instead
+        self.fused_grad = True
 
     # 1. predict ---------------------------------------------------------------------------------------
     def predict(
@@ -257,6 +260,8 @@ class EKFSLAM(nn.Module):
         ext = self._extension(mean, cov, z, R)
         if ext is not None:
             return compiled.update_compiled(self, ext, belief, z, visible, R, overwrite)
+        if fused_grad.applies(self, mean, cov, z, R):  # under autograd: one node, hand-written backward
+            return fused_grad.update(self, belief, z, visible, R)
         zeros_f, zeros_b = mean.new_zeros(B), torch.zeros(B, dtype=torch.bool, device=mean.device)
         innovations, nises, updated, gated = [], [], [], []
         new_init = init.clone()
