@@ -37,6 +37,7 @@ SECTIONS = {  # script -> the section of the performance page its --quick mode w
     "bench_classifier": "bench_classifier",
     "bench_scaling": "bench_scaling",
     "bench_leg_pass": "bench_leg_pass",
+    "bench_gradient": "bench_gradient",
 }
 SUBPROCESS = "bench_filter"
 QUICK = ["--quick", "--threads", "1"]
