@@ -1,7 +1,7 @@
 # A neural spline policy trained by gradients through the simulator (torchslam/gradient.py).
 # Schema: torchslam/config/gradient.py; choices and pitfalls: docs/differentiable.md.
 #   python train/gradient.py horizon=1
-#   python train/gradient.py horizon=4 gradient.iterations=100
+#   python train/gradient.py horizon=4 gradient.iterations=100 gradient.batch=256
 #   python train/gradient.py horizon=4 gradient.init_from=<one-step run>   # start from the iterated one-step actor
 #   python train/gradient.py gradient_experiment=look_ahead gradient.init_from=<one-step run>   # zeroth-order, sign-shaped
 #   python train/gradient.py horizon=1 reward.corridor_width=1.0
@@ -25,17 +25,18 @@ resume: false        # true: continue the run in hydra.run.dir from its last che
 example_episodes: 4
 log_every_s: 10.0
 gradient:
-  iterations: 300    # x batch x horizon legs: 76,800 legs at T = 1 (PSDP at paper scale: 160,000)
-  batch: 256
-  lr: 0.003
+  # 30 x 2048 at lr 0.012: the one-step defaults' validation value in a fraction of their time (docs/research/2026-12-25-gradient-speed.md)
+  iterations: 30     # x batch x horizon legs: 61,440 legs at T = 1 (PSDP at paper scale: 160,000)
+  batch: 2048
+  lr: 0.012
   lr_final: 0.1
-  warmup_iterations: 10
+  warmup_iterations: 2
   grad_clip: 1.0
   truncate: 0        # legs per backpropagation window; 0: the whole T-leg return
   smooth_saturation: true
   hidden: [64, 64]
   validation_states: 128
-  validate_every: 10
+  validate_every: 2   # a validation (128 states, forward only) costs milliseconds
   keep_best: true
   checkpoint_every: 25
   init_from: null    # a gradient run of the same world: its actors start this run's (e.g. a one-step run for horizon=4)

@@ -10,6 +10,9 @@ gradient:
   zo_shaping: sign
   train_legs: [1, 2, 3]
   iterations: 200
+  batch: 256            # this run's own values, not the one-step defaults
   lr: 0.001
+  warmup_iterations: 10
+  validate_every: 10
   validation_states: 1024
   # gradient.init_from=<one-step gradient run of the same world> is required: leg 4's actor is not trained

@@ -19,17 +19,17 @@ from .psdp import RewardConfig
 class GradientConfig:
     """The learner (:class:`torchslam.gradient.GradientSettings`; reasons in docs/differentiable.md)."""
 
-    iterations: int = 300  # [-] Adam steps (iterations x batch x T legs: below PSDP's paper scale)
-    batch: int = 256  # [-] start states per iteration; noise fixed within a batch, fresh every iteration
-    lr: float = 3e-3  # peak learning rate
+    iterations: int = 30  # [-] Adam steps (iterations x batch x T legs: below PSDP's paper scale)
+    batch: int = 2048  # [-] start states per iteration; noise fixed within a batch, fresh every iteration
+    lr: float = 0.012  # peak learning rate
     lr_final: float = 0.1  # [-] final learning rate / lr (cosine decay)
-    warmup_iterations: int = 10  # [-] linear learning-rate warm-up
+    warmup_iterations: int = 2  # [-] linear learning-rate warm-up
     grad_clip: float = 1.0  # global gradient-norm clip; 0 disables
     truncate: int = 0  # [legs] backpropagation window (SHAC-style truncation); 0: the whole return
     smooth_saturation: bool = True  # tanh turn-rate saturation in the training pass only
     hidden: list[int] = field(default_factory=lambda: [64, 64])  # actor hidden layers (tanh)
     validation_states: int = 128  # [-] fixed training-seed states scored in the unmodified simulator
-    validate_every: int = 10  # [iterations]; 0 disables validation and keep_best
+    validate_every: int = 2  # [iterations]; 0 disables validation and keep_best
     keep_best: bool = True  # save the best validated actors, not the last
     checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
     init_from: str | None = None  # a gradient run directory: its actors start this run's (warm start)

@@ -25,17 +25,17 @@ class GradientSettings:
     """Everything the gradient learner needs besides the simulator (plain values)."""
 
     horizon: int = 1  # [-] T, legs of the return (and actors pi_1..pi_T)
-    iterations: int = 300  # [-] Adam steps
-    batch: int = 256  # [-] start states per iteration
-    lr: float = 3e-3  # peak learning rate
+    iterations: int = 30  # [-] Adam steps
+    batch: int = 2048  # [-] start states per iteration
+    lr: float = 0.012  # peak learning rate
     lr_final: float = 0.1  # [-] learning rate at the end, as a fraction of lr (cosine decay)
-    warmup_iterations: int = 10  # [-] linear warm-up of the learning rate
+    warmup_iterations: int = 2  # [-] linear warm-up of the learning rate
     grad_clip: float = 1.0  # largest global gradient norm; 0 disables clipping
     truncate: int = 0  # [legs] backpropagation window; 0: the whole T-leg return
     smooth_saturation: bool = True  # tanh turn-rate saturation in the training pass (docs/differentiable.md)
     hidden: tuple[int, ...] = (64, 64)  # actor hidden layers
     validation_states: int = 128  # [-] fixed states of the training seed, scored in the unmodified simulator
-    validate_every: int = 10  # [iterations]; 0 disables validation (and keep_best)
+    validate_every: int = 2  # [iterations]; 0 disables validation (and keep_best)
     keep_best: bool = True  # the saved actors are the best validated ones
     metric: str = "trace"
     corridor_width: float | None = None  # [m] corridor around the start-goal line; None: off
