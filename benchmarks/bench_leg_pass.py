@@ -84,7 +84,7 @@ def psdp_run(whole: bool, quick: bool, threads: int, device: str) -> dict:
     )
 
 
-def target_rows(results: dict, runs: dict | None, world: str) -> list[list[str]]:
+def target_rows(results: dict, runs: dict | None, world: str, base_threads: int = 1) -> list[list[str]]:
     """The rows of the targets table (docs/performance.md) this run measured (``TARGETS_HEADER`` columns)."""
     rate = {k: r["legs"] / r["seconds"] for k, r in results.items()}
     rows = []
@@ -124,6 +124,18 @@ def target_rows(results: dict, runs: dict | None, world: str) -> list[list[str]]
                 "bench_leg_pass",
             ]
         )
+        if ("pass", 2) in runs and base_threads == 1:
+            x = r["wall"] / runs[("pass", 2)]["wall"]
+            xp = r["process"] / runs[("pass", 2)]["process"]
+            rows.append(
+                [
+                    "four-step PSDP, 2 threads vs 1 (training wall)",
+                    ">= 1.8x",
+                    f"{x:.2f}x ({r['wall']:.0f} vs {runs[('pass', 2)]['wall']:.0f} s; process wall {xp:.2f}x)",
+                    common.status(x, 1.8, higher_is_better=True),
+                    "bench_leg_pass",
+                ]
+            )
         share = r["inference"] / r["wall"]
         rows.append(
             [
@@ -214,39 +226,55 @@ def main() -> None:
             runs[path] = psdp_run(path == "pass", args.quick, args.threads, args.device)
             r = runs[path]
             print(f"  PSDP, {PATHS[path]}: {r['wall']:.1f} s wall", flush=True)
+        more = [n for n in threads if n != args.threads]
+        if "pass" in runs and more and not args.quick:  # the pass's run on the other thread counts
+            for n in more:
+                runs[("pass", n)] = psdp_run(True, args.quick, n, args.device)
+                print(
+                    f"  PSDP, {PATHS['pass']}, {n} threads: {runs[('pass', n)]['wall']:.1f} s wall",
+                    flush=True,
+                )
         prow = []
-        for path, r in runs.items():
+        for key, r in runs.items():
+            path, n = key if isinstance(key, tuple) else (key, args.threads)
             prow.append(
                 [
                     PATHS[path],
+                    n,
                     r["wall"],
+                    r["process"],
                     r["simulation"],
                     f"{100 * r['simulation'] / r['wall']:.0f} %",
                     r["inference"],
                     f"{100 * r['inference'] / r['wall']:.0f} %",
                     r["peak_rss_mib"],
                     f"{runs['torch']['wall'] / r['wall']:.2f}x" if "torch" in runs else "-",
+                    f"{runs[path]['wall'] / r['wall']:.2f}x" if path in runs else "-",
                 ]
             )
         pm = common.print_table(
             f"train/psdp.py {runs[paths[0]]['args']}",
             [
                 "path",
-                "wall [s]",
+                "threads",
+                "training wall [s]",
+                "process wall [s]",
                 "simulation [s]",
                 "share",
                 "SVM inference [s]",
                 "share",
                 "peak RSS [MiB]",
-                "speed-up",
+                "vs torch loop",
+                f"vs {args.threads} thread(s), same path",
             ],
             prow,
         )
         psdp_md = (
             "\n\n### The four-step PSDP run on both paths\n\n"
-            f"`python train/psdp.py {runs[paths[0]]['args']} filter.whole_leg=true|false` (wall, simulation "
-            "and inference seconds from its `policy/manifest.json`, summed over the steps), the two runs one "
-            "after the other in this run:\n\n" + pm
+            f"`python train/psdp.py {runs[paths[0]]['args']} filter.whole_leg=true|false` (training wall, "
+            "simulation and inference seconds from its `policy/manifest.json`, summed over the steps; process "
+            "wall: the command's, with start-up and files), the runs one after the other in this run (the pass "
+            "also at `num_threads` = the other thread counts):\n\n" + pm
         )
     if not args.no_write:
         body = (
@@ -261,7 +289,9 @@ def main() -> None:
         )
         common.write_section(args.out, "bench_leg_pass", body)
         if not args.quick and args.device == "cpu":
-            common.update_targets(args.out, target_rows(results, runs if args.psdp else None, args.world))
+            common.update_targets(
+                args.out, target_rows(results, runs if args.psdp else None, args.world, args.threads)
+            )
 
 
 if __name__ == "__main__":
