@@ -22,7 +22,7 @@ fi
 .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 .venv/bin/python -c "import torch, torchslam; print('torchslam', torchslam.__version__, 'torch', torch.__version__)"
 # Build the optional compiled kernels (torchslam/csrc) now, so that the first training run does not pay
-# for it (~30 s per kernel; they build in parallel); they land in a cache directory keyed by this
+# for it (about 22 s for the three, built in parallel on 2 cores); they land in a cache directory keyed by this
 # environment (see torchslam/csrc/__init__.py). Without a compiler or ninja the library falls back to
 # torch: reported here, never fatal.
 for kind in ekf svm leg; do

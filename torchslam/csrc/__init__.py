@@ -19,8 +19,11 @@ is a 16-digit hash of the torch version, torch's git version and CUDA / ROCm ver
 and ``sys.prefix`` (the environment), the compiler (``$CXX``) and flags, and the source file's content (with
 the sources it includes) and path. The module is
 loaded as ``<name>_<key>``, so two environments, two torch builds or two versions of a source never
-reuse or overwrite each other's ``.so``; each builds once (about 35 s) and later processes load it in
-about a second. Directories of old keys are not removed; deleting them is always safe.
+reuse or overwrite each other's ``.so``; each builds once (the three in parallel: about 22 s on 2 cores) and
+later processes load it in about a second. Each source is a library of torch operators (``TORCH_LIBRARY``
+under its keyed name, ``torch.ops.<name>_<key>``; the module objects returned here hold those operators),
+which needs ATen and the operator registry only, not the C++ API and pybind11 of ``<torch/extension.h>``. Directories of old keys are not removed;
+deleting them is always safe.
 """
 
 from __future__ import annotations
