@@ -132,6 +132,39 @@ def test_truncation_keeps_the_value_and_cuts_the_gradient():
     assert not torch.allclose(out[0][1], out[1][1])
 
 
+@pytest.mark.parametrize("T", [1, 2])
+def test_log_ratio_objective_is_the_log_of_the_uncertainty_ratio(T):
+    """``objective="log_ratio"`` sums ``log u_k - log u_{k+1}`` over the legs: ``log(u_1 / u_{T+1})`` per
+    state, with ``u_{T+1}`` the one the return objective implies (``u_1 - return``) on the same draws;
+    its gradient matches central differences in float64 as the return's does."""
+    actors, _ = _fd_setup(T)
+    world = WorldSettings()
+    g = torch.Generator().manual_seed(11)
+    states = sample_start_states(2, num_waypoints=T, world=world, pose_cov=P0, generator=g)
+    sim = training_simulator(_sim(), smooth_saturation=True)
+    ret, _ = episode_return(sim, actors, states, noise_seed=5, world=world)
+    log, _ = episode_return(sim, actors, states, noise_seed=5, world=world, objective="log_ratio")
+    u1 = states.belief.cov[:, :3, :3].diagonal(dim1=-2, dim2=-1).sum(-1)
+    torch.testing.assert_close(log, torch.log(u1) - torch.log(u1 - ret), rtol=1e-10, atol=1e-12)
+    params = [p for a in actors for p in a.parameters()]
+    (grad,) = torch.autograd.grad(log.mean(), [params[-1]])
+    eps, v = 1e-6, torch.randn(params[-1].shape, generator=g, dtype=F64)
+    vals = []
+    for sign in (1, -1):
+        with torch.no_grad():
+            params[-1].add_(sign * eps * v)
+            vals.append(
+                episode_return(sim, actors, states, noise_seed=5, world=world, objective="log_ratio")[
+                    0
+                ].mean()
+            )
+            params[-1].sub_(sign * eps * v)
+    numeric, analytic = (vals[0] - vals[1]) / (2 * eps), (grad * v).sum()
+    assert abs(float(analytic - numeric)) <= 1e-4 * abs(float(numeric)) + 1e-8, (analytic, numeric)
+    with pytest.raises(ValueError, match="objective: must be one of"):
+        episode_return(sim, actors, states, noise_seed=5, world=world, objective="log")
+
+
 @pytest.mark.slow
 def test_tiny_budget_training_lowers_the_objective_on_held_out_states():
     """12 iterations of 24 states: the trained actor's mean one-leg return on 48 held-out seeded states
@@ -193,6 +226,11 @@ def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
             "gradient.zo_sigma: must be in (0, 1] box widths, got 0",
         ),
         ("gradient.zo_shaping=rank", "gradient.zo_shaping: must be one of ['difference', 'sign']"),
+        ("gradient.objective=log", "gradient.objective: must be one of ['return', 'log_ratio']"),
+        (
+            "gradient.objective=log_ratio gradient.estimator=zeroth_order",
+            "gradient.objective: 'log_ratio' needs estimator 'pathwise'",
+        ),
         ("gradient.zo_shaping=sign", "gradient.zo_shaping: applies to gradient.estimator=zeroth_order only"),
         ("gradient.train_legs=[3]", "gradient.train_legs: must be distinct legs in 1..1 (horizon), got [3]"),
         (

@@ -28,7 +28,7 @@ from ..noise import GroupedNoise, derive_seed
 from ..rollout import Simulator
 from ..types import Belief
 from ..world import WorldSettings
-from .settings import SHAPINGS
+from .settings import OBJECTIVES, SHAPINGS
 
 __all__ = ["ZerothOrder", "episode_return", "training_simulator", "zeroth_order_gradient"]
 
@@ -53,6 +53,7 @@ def episode_return(
     metric: str = "trace",
     truncate: int = 0,
     corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
+    objective: str = "return",
 ) -> tuple[Tensor, dict[str, Any]]:
     """The ``T = len(actors)``-leg return of every state, differentiable in the actors' outputs.
 
@@ -66,12 +67,18 @@ def episode_return(
         truncate: detach pose and belief every ``truncate`` legs (0: never).
         corridor: ``(width, penalty, softness)`` of :func:`torchslam.mdp.corridor_penalty` (``softness``
             ``None``: the exact step, as PSDP values it).
+        objective: ``"return"``: leg ``k`` earns ``u_k - u_{k+1}`` (the paper's reward, the drop in the
+            uncertainty); ``"log_ratio"``: ``log u_k - log u_{k+1}`` (the relative drop: the sum over the
+            legs is ``log(u_1 / u_{T+1})``, so a trial with a large uncertainty does not outweigh the
+            others). The corridor penalty is subtracted in both.
 
     Returns:
         ``((B,) return, info)``; ``info`` holds ``capped_legs`` (legs stopped by the step cap),
         ``actions`` (``(T, B, 3)``, detached) and ``penalty`` (``(B,)``, detached).
     """
     B, T = states.true_pose.shape[0], len(actors)
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective: must be one of {list(OBJECTIVES)}, got {objective!r}")
     if states.waypoints.shape[1] != T:
         raise ValueError(
             f"states: need {T} waypoints per state for {T} actors, got {states.waypoints.shape[1]}"
@@ -99,7 +106,9 @@ def episode_return(
             noise=GroupedNoise.independent(B, derive_seed(noise_seed, "leg", k), device=true_pose.device),
         )
         c = corridor_penalty(res.max_line_distance, width, P, tau)
-        total = total + (u0 - uncertainty(res.belief, metric)) - c
+        u1 = uncertainty(res.belief, metric)
+        gain = u0 - u1 if objective == "return" else torch.log(u0) - torch.log(u1)
+        total = total + gain - c
         penalty = penalty + c.detach()
         capped += int((~res.reached).sum())
         true_pose, belief = res.true_pose, res.belief

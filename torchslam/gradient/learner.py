@@ -199,6 +199,7 @@ class GradientLearner:
             metric=s.metric,
             truncate=s.truncate,
             corridor=self.corridor_train,
+            objective=s.objective,
         )
 
     def zeroth_order(self, actors: Sequence[SplineActor], iteration: int) -> tuple[int, ZerothOrder]:
@@ -236,6 +237,7 @@ class GradientLearner:
                 world=s.world,
                 metric=s.metric,
                 corridor=self.corridor_exact,
+                objective=s.objective,
             )
         return float(ret.mean())
 

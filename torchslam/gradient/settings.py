@@ -14,10 +14,11 @@ from ..mdp import (
 )
 from ..world import WorldSettings
 
-__all__ = ["ESTIMATORS", "SHAPINGS", "GradientSettings"]
+__all__ = ["ESTIMATORS", "OBJECTIVES", "SHAPINGS", "GradientSettings"]
 
 ESTIMATORS = ("pathwise", "zeroth_order")
 SHAPINGS = ("difference", "sign")
+OBJECTIVES = ("return", "log_ratio")  # what a leg earns (estimators.episode_return)
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class GradientSettings:
     validate_every: int = 2  # [iterations]; 0 disables validation (and keep_best)
     keep_best: bool = True  # the saved actors are the best validated ones
     metric: str = "trace"
+    objective: str = "return"  # "return" (the drop in the metric) or "log_ratio" (its relative drop)
     corridor_width: float | None = None  # [m] corridor around the start-goal line; None: off
     corridor_penalty: float = 100.0  # [reward units] P of leaving the corridor
     corridor_softness: float = 0.02  # [m] tau of the smooth penalty used by the gradient
@@ -76,6 +78,10 @@ class GradientSettings:
             raise ValueError("validation_states: must be >= 1 when validate_every > 0, got 0")
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             raise ValueError(f"hidden: need at least one layer width >= 1, got {list(self.hidden)}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective: must be one of {list(OBJECTIVES)}, got {self.objective!r}")
+        if self.objective != "return" and self.estimator != "pathwise":
+            raise ValueError(f"objective: {self.objective!r} needs estimator 'pathwise', got {self.estimator!r}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator: must be one of {list(ESTIMATORS)}, got {self.estimator!r}")
         if not (math.isfinite(self.zo_sigma) and 0 < self.zo_sigma <= 1):
