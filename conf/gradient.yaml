@@ -40,7 +40,8 @@ gradient:
   keep_best: true
   checkpoint_every: 25
   init_from: null    # a gradient run of the same world: its actors start this run's (e.g. a one-step run for horizon=4)
-  objective: return   # what a leg earns: return (the drop in reward.metric, the paper's) or log_ratio (its relative drop)
+  # what a leg earns: log_ratio (the relative drop of reward.metric; docs/research/2026-12-25-gradient-objective.md) or return (the drop)
+  objective: log_ratio
   estimator: pathwise  # or zeroth_order: antithetic perturbations of one leg's action, scored in the unmodified simulator
   zo_sigma: 0.1      # [box widths] zeroth-order smoothing scale
   zo_pairs: 4        # antithetic pairs per state (zeroth_order)

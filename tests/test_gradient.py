@@ -229,7 +229,7 @@ def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
         ("gradient.objective=log", "gradient.objective: must be one of ['return', 'log_ratio']"),
         (
             "gradient.objective=log_ratio gradient.estimator=zeroth_order",
-            "gradient.objective: 'log_ratio' needs estimator 'pathwise'",
+            "gradient.objective: 'log_ratio' applies to the pathwise estimator only",
         ),
         ("gradient.zo_shaping=sign", "gradient.zo_shaping: applies to gradient.estimator=zeroth_order only"),
         ("gradient.train_legs=[3]", "gradient.train_legs: must be distinct legs in 1..1 (horizon), got [3]"),
@@ -419,6 +419,7 @@ def test_zeroth_order_run_resumes_byte_identically(compose_config, tmp_path, mon
 
     extra = [
         "gradient.estimator=zeroth_order",
+        "gradient.objective=return",
         "gradient.zo_pairs=2",
         "example_episodes=0",
     ]

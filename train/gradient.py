@@ -4,7 +4,7 @@
     python train/gradient.py horizon=1
     python train/gradient.py horizon=4 gradient.iterations=100 gradient.batch=128
     python train/gradient.py horizon=1 reward.corridor_width=1.0
-    python train/gradient.py horizon=4 gradient.init_from=<one-step run> gradient.estimator=zeroth_order \
+    python train/gradient.py horizon=4 gradient.init_from=<one-step run> gradient.estimator=zeroth_order gradient.objective=return \
         gradient.train_legs=[1,2,3] gradient.iterations=200 gradient.lr=0.001
     python train/gradient.py resume=true hydra.run.dir=<run>
 

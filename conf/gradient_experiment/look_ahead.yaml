@@ -7,6 +7,7 @@
 horizon: 4
 gradient:
   estimator: zeroth_order
+  objective: return   # the zeroth-order estimator scores returns
   zo_shaping: sign
   train_legs: [1, 2, 3]
   iterations: 200

@@ -33,7 +33,7 @@ class GradientConfig:
     keep_best: bool = True  # save the best validated actors, not the last
     checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
     init_from: str | None = None  # a gradient run directory: its actors start this run's (warm start)
-    objective: str = "return"  # "return": the drop in the metric per leg; "log_ratio": its relative drop
+    objective: str = "log_ratio"  # "log_ratio": the relative drop of the metric per leg; "return": the drop
     estimator: str = "pathwise"  # "pathwise" (backpropagation) or "zeroth_order" (antithetic smoothing)
     zo_sigma: float = 0.1  # [box widths] zeroth-order smoothing scale
     zo_pairs: int = 4  # [-] zeroth-order antithetic pairs per state

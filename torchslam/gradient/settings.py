@@ -80,8 +80,6 @@ class GradientSettings:
             raise ValueError(f"hidden: need at least one layer width >= 1, got {list(self.hidden)}")
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective: must be one of {list(OBJECTIVES)}, got {self.objective!r}")
-        if self.objective != "return" and self.estimator != "pathwise":
-            raise ValueError(f"objective: {self.objective!r} needs estimator 'pathwise', got {self.estimator!r}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator: must be one of {list(ESTIMATORS)}, got {self.estimator!r}")
         if not (math.isfinite(self.zo_sigma) and 0 < self.zo_sigma <= 1):
@@ -103,6 +101,11 @@ class GradientSettings:
             raise ValueError(
                 f"truncate: applies to the pathwise estimator only (no gradient flows through the "
                 f"simulator with estimator=zeroth_order), got {self.truncate}"
+            )
+        if self.objective != "return" and self.estimator != "pathwise":
+            raise ValueError(
+                f"objective: {self.objective!r} applies to the pathwise estimator only (the zeroth-order "
+                f"estimator scores returns: set objective to 'return' with it), got estimator {self.estimator!r}"
             )
         if self.train_legs is not None:
             legs = list(self.train_legs)
