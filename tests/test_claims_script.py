@@ -42,8 +42,9 @@ def test_bad_arguments_fail_with_one_line(args, message):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.slow
 def test_every_claim_on_a_tiny_budget_and_a_rerun_skips(tmp_path):
+    """The whole pipeline at a smoke budget (about 90 s on one core: the 12-odd Python processes it starts
+    cost more than their work); in the default set since the suite's budget allows it (2026-12-25)."""
     tiny = ["psdp.m1=6", "psdp.num_actions=4", "psdp.cv_folds=0", "example_episodes=0"]
     r = _run(["short_range", str(tmp_path), *tiny], env={"EVAL_ARGS": "eval.trials=3"}, timeout=1800)
     assert r.returncode == 0, r.stderr[-3000:]
