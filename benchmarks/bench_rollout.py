@@ -300,10 +300,10 @@ def main() -> None:
             thr_line = (
                 f"1 vs 2 threads (last three rows, one chunk of {a['legs']} legs, load average at start "
                 f"{info['load average at start']}): {args.threads} thread(s) ran "
-                f"{rate['a'] / rate['b']:.1f}x the "
+                f"{rate['a'] / rate['b']:.2f}x the "
                 f"legs/s of {other}; with `OMP_WAIT_POLICY=PASSIVE`, {other} threads ran "
-                f"{rate['c'] / rate['b']:.1f}x faster than without it and {rate['c'] / rate['a']:.2f}x the "
-                f"speed of {args.threads}."
+                f"{rate['c'] / rate['b']:.2f}x the legs/s they ran without it and {rate['c'] / rate['a']:.2f}x "
+                f"those of {args.threads}."
             )
     print(thr_line)
     compact_line = ""
