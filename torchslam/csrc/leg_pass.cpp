@@ -377,7 +377,10 @@ void leg_all(const std::vector<double>& params, int64_t window, bool hand, bool 
   // Legs differ in length, so the work of a block of filters is uneven and a static split (ATen's
   // parallel_for gives each thread one contiguous range) leaves a thread idle: each thread takes the next
   // block of kBlock filters from a shared counter instead (results do not depend on who runs a filter).
-  constexpr int64_t kBlock = 4;
+  // 16 filters per block: each control step writes a filter's outputs (steps, path length, ...: 8 or 4
+  // bytes), so blocks of 4 put two threads on one cache line (false sharing: 1.66x at 2 threads in a
+  // four-step PSDP run's kernel time against 1.82x with 16, and 1.77x against 1.85x on bench_leg_pass).
+  constexpr int64_t kBlock = 16;
   const int64_t blocks = (B + kBlock - 1) / kBlock;
   std::atomic<int64_t> next{0};
   at::parallel_for(0, std::min<int64_t>(at::get_num_threads(), blocks), 1, [&](int64_t, int64_t) {
