@@ -36,7 +36,12 @@ def run_row(root: Path, cid: str, seed: int) -> dict | None:
         for _, step in sorted(manifest["steps"].items(), key=lambda kv: -int(kv[0])):  # t = T .. 1
             sel = step.get("selection") or {}
             p = sel.get("params")
-            cells.append("const" if sel.get("fallback") or p is None else f"({p['C']}, {p['gamma']})")
+            if sel.get("fallback"):
+                cells.append("const")
+            elif p is None:  # no search: the configured classifier
+                cells.append("fixed")
+            else:
+                cells.append("(" + ", ".join(f"{v}" for v in p.values()) + ")")
         return " ".join(cells)
 
     pose, mp = c["win_rate"]["pose_trace"], c["win_rate"]["map_trace"]
@@ -70,7 +75,7 @@ def main() -> None:
     args = p.parse_args()
     rows = {(i, s): run_row(args.root, i, s) for i in args.ids for s in args.seeds}
     print(
-        "| id | seed | 4-step vs iterated: pose win (p) | map win (p) | score | chosen (C, gamma) t=4..1 | one-step | train s (one, four) |"
+        "| id | seed | 4-step vs iterated: pose win (p) | map win (p) | score | chosen (params; const: the fallback) t=4..1 | one-step | train s (one, four) |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for i in args.ids:
