@@ -23,6 +23,7 @@ Start states (PSDP's proposal distribution, "sampled uniformly over the size of 
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
@@ -144,6 +145,15 @@ def uncertainty(belief: Belief, metric: str) -> Tensor:
     if metric == "det":
         return torch.linalg.det(P)
     raise ValueError(f"metric: must be one of {METRICS}, got {metric!r}")
+
+
+def check_corridor(width: float | None, penalty: float) -> None:
+    """Refuse a corridor ``width`` that is not ``> 0`` (``None``: no corridor) or a ``penalty`` that is not
+    finite and ``>= 0``, in one line naming the setting (the checks of every learner's settings)."""
+    if width is not None and not width > 0:
+        raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {width}")
+    if not (math.isfinite(penalty) and penalty >= 0):
+        raise ValueError(f"corridor_penalty: must be finite and >= 0, got {penalty}")
 
 
 def corridor_penalty(

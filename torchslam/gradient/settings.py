@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from ..mdp import (
     METRICS,
+    check_corridor,
 )
 from ..world import WorldSettings
 
@@ -68,10 +69,7 @@ class GradientSettings:
             raise ValueError(f"grad_clip: must be finite and >= 0, got {self.grad_clip}")
         if self.metric not in METRICS:
             raise ValueError(f"metric: must be 'trace' or 'det', got {self.metric!r}")
-        if self.corridor_width is not None and not self.corridor_width > 0:
-            raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {self.corridor_width}")
-        if not (math.isfinite(self.corridor_penalty) and self.corridor_penalty >= 0):
-            raise ValueError(f"corridor_penalty: must be finite and >= 0, got {self.corridor_penalty}")
+        check_corridor(self.corridor_width, self.corridor_penalty)
         if not (math.isfinite(self.corridor_softness) and self.corridor_softness > 0):
             raise ValueError(f"corridor_softness: must be finite and > 0, got {self.corridor_softness}")
         if self.validate_every > 0 and self.validation_states < 1:

@@ -22,7 +22,6 @@ stream as its actions. The cost is ``sum_t (T - t + 1) * A * m1 * m2 = T(T+1)/2 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from ..map_metrics import map_trace
 from ..mdp import (
     METRICS,
     StartStates,
+    check_corridor,
     corridor_penalty,
     sample_start_states,
     shift_waypoints,
@@ -107,10 +107,7 @@ class PSDPSettings:
             raise ValueError(f"warmup: must be one of {WARMUP_MODES}, got {self.warmup!r}")
         if not (isinstance(self.warmup_extra, int) and self.warmup_extra >= 0):
             raise ValueError(f"warmup_extra: must be an integer >= 0, got {self.warmup_extra!r}")
-        if self.corridor_width is not None and not self.corridor_width > 0:
-            raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {self.corridor_width}")
-        if not (math.isfinite(self.corridor_penalty) and self.corridor_penalty >= 0):
-            raise ValueError(f"corridor_penalty: must be finite and >= 0, got {self.corridor_penalty}")
+        check_corridor(self.corridor_width, self.corridor_penalty)
         if self.features not in FEATURE_MODES:
             raise ValueError(f"features: must be one of {FEATURE_MODES}, got {self.features!r}")
         if self.waypoint_stream not in WAYPOINT_STREAMS:

@@ -57,6 +57,7 @@ from torch import Tensor
 from ..mdp import (
     METRICS,
     StartStates,
+    check_corridor,
     corridor_penalty,
     sample_start_states,
     uncertainty,
@@ -121,10 +122,7 @@ class EnvSettings:
             raise ValueError(f"action: must be one of {list(ACTIONS)}, got {self.action!r}")
         if self.metric not in METRICS:
             raise ValueError(f"metric: must be one of {list(METRICS)}, got {self.metric!r}")
-        if self.corridor_width is not None and not self.corridor_width > 0:
-            raise ValueError(f"corridor_width: must be > 0 (or null: no corridor), got {self.corridor_width}")
-        if not (math.isfinite(self.corridor_penalty) and self.corridor_penalty >= 0):
-            raise ValueError(f"corridor_penalty: must be finite and >= 0, got {self.corridor_penalty}")
+        check_corridor(self.corridor_width, self.corridor_penalty)
 
     @property
     def K(self) -> int:
