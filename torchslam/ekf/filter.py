@@ -329,6 +329,36 @@ class EKFSLAM(nn.Module):
         sigma_bearing^2)`` for the proportional one."""
         return self.sensor.noise_cov(R, ranges) if self.sensor.proportional else R
 
+    def _gain(
+        self, mean: Tensor, cov: Tensor, i: int, zj: Tensor, R: Tensor
+    ) -> tuple[
+        Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor
+    ]:
+        """The terms of fusing ``zj (b, 2)`` into the landmark at state index ``i`` (:meth:`_fuse`; also the
+        forward of :mod:`torchslam.ekf.fused_grad`, which must compute them operation for operation alike).
+
+        Returns:
+            ``zhat (b, 2)``, ``R`` at the predicted range (``(2, 2)`` or ``(b, 2, 2)``), ``Hx (b, 2, 3)``,
+            ``Hm (b, 2, 2)``, ``U = P H^T (b, d, 2)``, ``S (b, 2, 2)``, the wrapped innovation ``nu (b, 2)``,
+            ``S^-1``, ``nis (b,)``, ``gated (b,)``, ``w = ~gated`` as the dtype and the gain ``K (b, d, 2)``
+            (zero where gated).
+        """
+        pose = mean[:, :POSE_DIM]
+        m = mean[:, i : i + LANDMARK_DIM]
+        zhat = self.sensor(pose, m[:, None])[:, 0]
+        R = self._noise_at(R, zhat[:, 0])  # (2, 2), or (b, 2, 2) at the predicted range
+        Hx, Hm = (J[:, 0] for J in self.sensor.jacobians(pose, m[:, None]))
+        U = cov[:, :, :POSE_DIM] @ Hx.mT + cov[:, :, i : i + LANDMARK_DIM] @ Hm.mT  # (b, d, 2)
+        S = symmetrize(Hx @ U[:, :POSE_DIM] + Hm @ U[:, i : i + LANDMARK_DIM] + R)  # (b, 2, 2)
+        nu = zj - zhat
+        nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
+        S_inv = inv2x2(S)
+        nis = (nu[:, None, :] @ S_inv @ nu[..., None])[:, 0, 0]
+        g = nis > self.gate_threshold
+        w = (~g).to(mean.dtype)
+        K = (U @ S_inv) * w[:, None, None]  # (b, d, 2), zero where gated
+        return zhat, R, Hx, Hm, U, S, nu, S_inv, nis, g, w, K
+
     def _fuse(
         self,
         mean: Tensor,
@@ -351,20 +381,7 @@ class EKFSLAM(nn.Module):
             gated ``(b,)``.
         """
         b = mean.shape[0]
-        pose = mean[:, :POSE_DIM]
-        m = mean[:, i : i + LANDMARK_DIM]
-        zhat = self.sensor(pose, m[:, None])[:, 0]
-        R = self._noise_at(R, zhat[:, 0])  # (2, 2), or (b, 2, 2) at the predicted range
-        Hx, Hm = (J[:, 0] for J in self.sensor.jacobians(pose, m[:, None]))
-        U = cov[:, :, :POSE_DIM] @ Hx.mT + cov[:, :, i : i + LANDMARK_DIM] @ Hm.mT  # (b, d, 2)
-        S = symmetrize(Hx @ U[:, :POSE_DIM] + Hm @ U[:, i : i + LANDMARK_DIM] + R)  # (b, 2, 2)
-        nu = zj - zhat
-        nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
-        S_inv = inv2x2(S)
-        nis = (nu[:, None, :] @ S_inv @ nu[..., None])[:, 0, 0]
-        g = nis > self.gate_threshold
-        w = (~g).to(mean.dtype)
-        K = (U @ S_inv) * w[:, None, None]  # (b, d, 2), zero where gated
+        _, R, Hx, Hm, U, S, nu, _, nis, g, w, K = self._gain(mean, cov, i, zj, R)
         delta = (K @ nu[..., None])[..., 0]
         if self.retraction == "additive":
             mean = mean + delta

@@ -47,7 +47,7 @@ from torch import Tensor
 from ..geometry import wrap_angle
 from ..sensor import RangeBearingSensor
 from ..types import LANDMARK_DIM, POSE_DIM, Belief, Measurement, landmark_index
-from .belief import UpdateInfo, inv2x2, symmetrize
+from .belief import UpdateInfo, symmetrize
 
 if TYPE_CHECKING:
     from .filter import EKFSLAM
@@ -131,19 +131,8 @@ class SequentialUpdate(torch.autograd.Function):
                 # fusion, operation for operation as EKFSLAM._fuse
                 m_all, c_all, zj = mean[upd_idx], cov[upd_idx], z[upd_idx, j]
                 pose, m = m_all[:, :POSE_DIM], m_all[:, i : i + LANDMARK_DIM]
-                zhat = ekf.sensor(pose, m[:, None])[:, 0]
-                Rj = ekf._noise_at(R, zhat[:, 0])
-                Hx, Hm = (Jac[:, 0] for Jac in ekf.sensor.jacobians(pose, m[:, None]))
+                zhat, _, Hx, Hm, U, S, nu, S_inv, nis, g, w, K = ekf._gain(m_all, c_all, i, zj, R)
                 C3, Ci = c_all[:, :, :POSE_DIM], c_all[:, :, i : i + LANDMARK_DIM]
-                U = C3 @ Hx.mT + Ci @ Hm.mT
-                S = symmetrize(Hx @ U[:, :POSE_DIM] + Hm @ U[:, i : i + LANDMARK_DIM] + Rj)
-                nu = zj - zhat
-                nu = torch.stack((nu[:, 0], wrap_angle(nu[:, 1])), dim=-1)
-                S_inv = inv2x2(S)
-                nis = (nu[:, None, :] @ S_inv @ nu[..., None])[:, 0, 0]
-                g = nis > ekf.gate_threshold
-                w = (~g).to(mean.dtype)
-                K = (U @ S_inv) * w[:, None, None]
                 m_all = m_all + (K @ nu[..., None])[..., 0]
                 c_new = torch.baddbmm(c_all, K, (K @ S - U).mT)
                 c_new = symmetrize(torch.baddbmm(c_new, U, K.mT, alpha=-1.0))
