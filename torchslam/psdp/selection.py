@@ -149,10 +149,10 @@ def select_step(
     perm = np.random.default_rng(seed).permutation(n)
     points = list(grid) or [{}]
     tests = [perm[f::folds] for f in range(folds)]
+    trains = [np.setdiff1d(perm, test) for test in tests]
 
     def fold_prediction(job: tuple[int, int]) -> np.ndarray:
-        p, test = points[job[0]], tests[job[1]]
-        train = np.setdiff1d(perm, test)
+        p, test, train = points[job[0]], tests[job[1]], trains[job[1]]
         clf = fit_classifier(
             lambda k: make(k, **p), t, X[train], values[train], labels=labels, bandwidth=bandwidth
         )
