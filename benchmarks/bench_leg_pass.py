@@ -110,28 +110,28 @@ def target_rows(results: dict, runs: dict | None, world: str, base_threads: int 
                 "bench_leg_pass",
             ]
         )
-    if runs and "pass" in runs:
-        r = runs["pass"]
+    r, torch_run = (runs or {}).get(("pass", base_threads)), (runs or {}).get(("torch", base_threads))
+    if r is not None:
         rows.append(
             [
                 f"four-step PSDP (`policy=svm horizon=4`) wall time, {world} world, 1 thread",
                 "<= 60 s",
                 f"{r['wall']:.0f} s (simulation {r['simulation']:.0f} s, SVM inference {r['inference']:.0f} s;"
-                f" torch loop {runs['torch']['wall']:.0f} s in the same run)"
-                if "torch" in runs
+                f" torch loop {torch_run['wall']:.0f} s in the same run)"
+                if torch_run is not None
                 else f"{r['wall']:.0f} s",
                 common.status(r["wall"], 60.0, higher_is_better=False),
                 "bench_leg_pass",
             ]
         )
-        if ("pass", 2) in runs and base_threads == 1:
-            x = r["wall"] / runs[("pass", 2)]["wall"]
-            xp = r["process"] / runs[("pass", 2)]["process"]
+        two = runs.get(("pass", 2))
+        if two is not None and base_threads == 1:
+            x, xp = r["wall"] / two["wall"], r["process"] / two["process"]
             rows.append(
                 [
                     "four-step PSDP, 2 threads vs 1 (training wall)",
                     ">= 1.8x",
-                    f"{x:.2f}x ({r['wall']:.0f} vs {runs[('pass', 2)]['wall']:.0f} s; process wall {xp:.2f}x)",
+                    f"{x:.2f}x ({r['wall']:.0f} vs {two['wall']:.0f} s; process wall {xp:.2f}x)",
                     common.status(x, 1.8, higher_is_better=True),
                     "bench_leg_pass",
                 ]
@@ -222,21 +222,17 @@ def main() -> None:
     md = common.print_table(f"Simulator.leg, {A} actions, float32, {args.world} world", headers, rows)
     psdp_md, runs = "", {}
     if args.psdp:
-        for path in paths:
-            runs[path] = psdp_run(path == "pass", args.quick, args.threads, args.device)
-            r = runs[path]
-            print(f"  PSDP, {PATHS[path]}: {r['wall']:.1f} s wall", flush=True)
-        more = [n for n in threads if n != args.threads]
-        if "pass" in runs and more and not args.quick:  # the pass's run on the other thread counts
-            for n in more:
-                runs[("pass", n)] = psdp_run(True, args.quick, n, args.device)
-                print(
-                    f"  PSDP, {PATHS['pass']}, {n} threads: {runs[('pass', n)]['wall']:.1f} s wall",
-                    flush=True,
-                )
+        # every path at --threads, then the pass at the other thread counts (keyed by (path, threads))
+        jobs = [(path, args.threads) for path in paths]
+        if "pass" in paths and not args.quick:
+            jobs += [("pass", n) for n in threads if n != args.threads]
+        for path, n in jobs:
+            runs[(path, n)] = r = psdp_run(path == "pass", args.quick, n, args.device)
+            print(f"  PSDP, {PATHS[path]}, {n} thread(s): {r['wall']:.1f} s wall", flush=True)
+        base_torch = runs.get(("torch", args.threads))
         prow = []
-        for key, r in runs.items():
-            path, n = key if isinstance(key, tuple) else (key, args.threads)
+        for (path, n), r in runs.items():
+            base = runs[(path, args.threads)]
             prow.append(
                 [
                     PATHS[path],
@@ -248,12 +244,12 @@ def main() -> None:
                     r["inference"],
                     f"{100 * r['inference'] / r['wall']:.0f} %",
                     r["peak_rss_mib"],
-                    f"{runs['torch']['wall'] / r['wall']:.2f}x" if "torch" in runs else "-",
-                    f"{runs[path]['wall'] / r['wall']:.2f}x" if path in runs else "-",
+                    f"{base_torch['wall'] / r['wall']:.2f}x" if base_torch is not None else "-",
+                    f"{base['wall'] / r['wall']:.2f}x",
                 ]
             )
         pm = common.print_table(
-            f"train/psdp.py {runs[paths[0]]['args']}",
+            f"train/psdp.py {runs[(paths[0], args.threads)]['args']}",
             [
                 "path",
                 "threads",
@@ -271,7 +267,7 @@ def main() -> None:
         )
         psdp_md = (
             "\n\n### The four-step PSDP run on both paths\n\n"
-            f"`python train/psdp.py {runs[paths[0]]['args']} filter.whole_leg=true|false` (training wall, "
+            f"`python train/psdp.py {runs[(paths[0], args.threads)]['args']} filter.whole_leg=true|false` (training wall, "
             "simulation and inference seconds from its `policy/manifest.json`, summed over the steps; process "
             "wall: the command's, with start-up and files), the runs one after the other in this run (the pass "
             "also at `num_threads` = the other thread counts):\n\n" + pm
