@@ -1,27 +1,25 @@
 #!/usr/bin/env python
-"""One comparison of every decision rule on the same held-out trials (docs/comparison.md).
+"""One comparison of the learners over training seeds, on the same held-out trials (docs/comparison.md).
 
-    .venv/bin/python benchmarks/compare_policies.py --svm1 <run> --mlp1 <run> --grad1 <run> \\
-        --svm4 <run> --mlp4 <run> --grad4 <run> [--world short_range] [--trials 300] [--out docs/comparison.md]
+    .venv/bin/python benchmarks/compare_policies.py \\
+        --side1 svm <run> <run> <run> --side1 gradient <run> <run> <run> --side1 "ppo (box)" <run> ... \\
+        --side4 svm <run> ... --side4 gradient <run> ... [--world default] [--trials 300] [--seed 1]
 
-Sides, in the world of ``--world`` (the Hydra groups ``noise``, ``sensor``, ``controller``, ``actions`` =
-``short_range``, the pre-calibration world ``docs/comparison.md`` was measured in and the default, or
-``default``, the calibrated ``conf/*/default.yaml``; docs/calibration.md; a run trained in another world
-is refused), one leg and four legs on the trials of eval seed 1
-(``torchslam.evaluation.sample_trials``; nothing here was tuned on them):
+Every ``--side1 NAME RUN [RUN ...]`` (one leg) and ``--side4 NAME RUN [RUN ...]`` (four legs) is one learner;
+its runs are its training seeds (the same number for every side of a block; seed ``i`` of every learner is
+paired with seed ``i`` of ``svm``, the reference, which every block must have). Run directories of
+``train/psdp.py``, ``train/gradient.py`` and ``train/ppo.py``, all trained in the world of ``--world``
+(``default``, the calibrated ``conf/*/default.yaml``, or ``short_range``; a run trained elsewhere is
+refused). ``hand`` (the distance-optimal hand controller) is always a side. Four legs also run
+``gradient (1-step, iterated)`` when both blocks have a ``gradient`` side: seed ``i`` of the one-leg actor
+at every leg, against seed ``i`` of the four-leg one.
 
-* ``hand``: the distance-optimal hand controller;
-* ``svm``, ``mlp``: PSDP with the paper's SVM / with the MLP classifier (horizon 1 for one leg, 4 for
-  four legs);
-* ``gradient``: the gradient-trained actor (``train/gradient.py``);
-* ``svm+refine``: the SVM's action refined at decision time (``torchslam.refine``);
-* ``oracle``: the best of the 160 actions simulated at decision time in belief worlds;
-* ``ppo (box)``, ``ppo (discrete)``: PPO runs (``train/ppo.py``, optional ``--ppo-box1`` ... ``--ppo-discrete4``),
-  each also compared with ``svm`` (paired win rate and sign test).
-
-Four legs also run ``gradient (1-step, iterated)``: the one-leg actor applied at every leg, for the sign
-test of the four-step actor against it. The table goes to ``--out`` (a Markdown page that this script
-owns entirely) with the command that produced it; ``--json`` also writes every number.
+Per side: the mean over its training seeds of the per-seed means over the trials, with the standard error
+over the seeds (over the trials when a side has one run); the win rates against the hand, and the paired
+win rate, paired difference and sign test against ``svm`` (per seed pair; the table gives their mean, and
+the largest p of the seed pairs); decision time; training wall time and simulated legs (from the runs'
+manifests). The page goes to ``--out`` (this script owns it entirely) with the command that produced it;
+``--json`` also writes every number, and keeps a block measured before from the same arguments and runs.
 """
 
 from __future__ import annotations
@@ -29,10 +27,12 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import shlex
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import common
 import torch
@@ -40,15 +40,14 @@ import torch
 from torchslam.config import build
 from torchslam.config.sim import FilterConfig, WorldConfig
 from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
-from torchslam.noise import derive_seed
 from torchslam.policy import Policy
-from torchslam.refine import DecisionSettings, OraclePolicy, RefinedPolicy
 from torchslam.runs import Checkpoint, flatten
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM_GROUPS = ("world", "noise", "sensor", "controller")  # a run's training config must match these
-PPO_SIDES = {"ppo (box)": "ppo_box", "ppo (discrete)": "ppo_discrete"}  # side -> run option (less legs)
-PPO_RUNS = tuple(f"{k}{legs}" for legs in (1, 4) for k in PPO_SIDES.values())
+REFERENCE = "svm"  # every learner is paired with this side, seed by seed
+ITERATED = "gradient (1-step, iterated)"
+METRIC_NAMES = {"pose_trace": "pose", "map_trace": "map", "map_sse": "SSE"}
 
 
 def command_args() -> list[str]:
@@ -94,12 +93,12 @@ def open_run(path: str, world: dict, name: str) -> Checkpoint:
     return c
 
 
-def training_cost(c: Checkpoint) -> tuple[float, int]:
+def training_cost(c: Checkpoint) -> tuple[float | None, int]:
     """``(wall seconds, simulated legs)`` of a run: PSDP values ``A`` actions and the hand controller on
-    ``m1 m2`` states per step, each for ``T - t + 1`` legs; a gradient run counts its own, plus its warm
-    start's (``init_from``)."""
+    ``m1 m2`` states per step, each for ``T - t + 1`` legs; a gradient or PPO run counts its own
+    (``simulated_legs``), plus its warm start's (``init_from``)."""
     m = c.manifest
-    if "simulated_legs" in m:  # a gradient run; one stopped early has no wall time
+    if "simulated_legs" in m:  # a gradient or PPO run; one stopped early has no wall time
         wall, legs = m.get("wall_seconds"), int(m["simulated_legs"])
         src = m.get("init_from")  # a warm start: the source run's cost counts too
         if src is not None:
@@ -113,66 +112,91 @@ def training_cost(c: Checkpoint) -> tuple[float, int]:
 
 def fingerprint(c: Checkpoint) -> str:
     """A run's policy files as they are now (their checksums): a kept block must be of the same policies."""
-    return hashlib.sha256(json.dumps(c.manifest.get("steps"), sort_keys=True).encode()).hexdigest()
+    steps = {t: v.get("sha256") for t, v in (c.manifest.get("steps") or {}).items()}
+    return hashlib.sha256(json.dumps(steps, sort_keys=True).encode()).hexdigest()
 
 
-def refit_mlp(svm: Checkpoint) -> Policy:
-    """PSDP-MLP from a PSDP-SVM run's saved data: every step's MLP classifier (the ``policy=mlp`` defaults)
-    fitted on the step's features and action values. The values of step ``t < T`` were simulated with the
-    SVM's ``pi_{t+1..T}``, so this is PSDP's data with the MLP as the classifier, not a separate PSDP run."""
-    from torchslam.config.psdp import MLPPolicyConfig
-    from torchslam.policy import MLPClassifier
-    from torchslam.psdp import fit_classifier
-    from torchslam.runs import step_data
+def mean_se(values: list[float], trial_se: float | None = None) -> tuple[float, float]:
+    """The mean of per-seed values and its standard error over the seeds (``trial_se`` for one seed)."""
+    n = len(values)
+    mean = sum(values) / n
+    if n == 1:
+        return mean, float("nan") if trial_se is None else trial_se
+    var = sum((v - mean) ** 2 for v in values) / (n - 1)
+    return mean, math.sqrt(var / n)
 
-    p = MLPPolicyConfig()
-    A = int(svm.policy.actions.shape[0])
 
-    def make(t: int) -> MLPClassifier:
-        kw = dict(hidden=tuple(p.hidden), epochs=p.epochs, lr=p.lr, batch_size=p.batch_size)
-        return MLPClassifier(A, **kw, weight_decay=p.weight_decay, seed=derive_seed(0, "mlp", t))
+def aggregate(summary: dict[str, Any], sides: dict[str, int], trials: int) -> dict[str, Any]:
+    """Per side, over its seeds: ``{metric: [mean, se]}``, ``vs_hand`` / ``vs_svm`` win rates
+    ``[mean, se]``, ``difference`` (side - svm) ``[mean, se]``, ``sign_test_p`` (the largest over the seed
+    pairs), ``wins_all`` (seed pairs with win > 0.5 and p < 0.01), decision time."""
+    out: dict[str, Any] = {}
+    comp = summary["comparisons"]
+    for side, n in sides.items():
+        names = [f"{side}#{i}" for i in range(n)]
+        row: dict[str, Any] = {"seeds": n}
+        for m in METRIC_NAMES:
+            row[m] = mean_se([summary[k][m] for k in names], summary[names[0]]["sem"][m])
+        if side != "hand":
+            vs = [comp[f"{k}_vs_hand#0"] for k in names]
+            row["vs_hand"] = {
+                m: mean_se([c["win_rate"][m] for c in vs], vs[0]["win_rate_sem"][m]) for m in METRIC_NAMES
+            }
+        ref = ITERATED if side == "gradient" and f"gradient#0_vs_{ITERATED}#0" in comp else None
+        paired = [] if side in (REFERENCE, ITERATED, "hand") else [("vs_svm", REFERENCE)]
+        for label, other in paired + ([("vs_iterated", ref)] if ref is not None else []):
+            cs = [comp[f"{side}#{i}_vs_{other}#{i}"] for i in range(n)]
+            row[label] = {
+                "win_rate": mean_se(
+                    [c["win_rate"]["pose_trace"] for c in cs], cs[0]["win_rate_sem"]["pose_trace"]
+                ),
+                "per_seed_win_rate": [c["win_rate"]["pose_trace"] for c in cs],
+                "difference": mean_se(
+                    [c["difference_mean"]["pose_trace"] for c in cs], cs[0]["difference_sem"]["pose_trace"]
+                ),
+                "sign_test_p": max(c["sign_test_p"]["pose_trace"] for c in cs),
+                "per_seed_p": [c["sign_test_p"]["pose_trace"] for c in cs],
+                "seed_pairs_won": sum(
+                    c["win_rate"]["pose_trace"] > 0.5 and c["sign_test_p"]["pose_trace"] < 0.01 for c in cs
+                ),
+            }
+        row["decision_ms_per_leg"] = sum(summary[k]["decision_ms_per_leg"] for k in names) / n
+        out[side] = row
+    return out
 
-    data = step_data(svm.path)
-    clfs = [fit_classifier(make, t, d["features"], d["values"]) for t, d in sorted(data.items())]
-    return Policy(clfs, svm.policy.actions)
+
+def _pm(v: list[float], fmt: str) -> str:
+    mean, se = v
+    return f"{mean:{fmt}}" + ("" if math.isnan(se) else f" ± {se:{fmt.lstrip('+')}}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4"):
+    for legs in (1, 4):
         ap.add_argument(
-            f"--{k}",
-            required=k != "mlp4",
-            help="run directory"
-            + (
-                "; without it, MLP classifiers re-fitted on the --svm4 run's saved PSDP data"
-                if k == "mlp4"
-                else ""
-            ),
+            f"--side{legs}",
+            action="append",
+            nargs="+",
+            default=[],
+            metavar=("NAME", "RUN"),
+            help=f"a learner of the {legs}-leg block and its run directories (one per training seed)",
         )
     ap.add_argument(
         "--world",
         choices=common.WORLDS,
-        default="short_range",
-        help="the world of the trials and of the runs: the Hydra groups noise/sensor/controller/actions=<world> "
-        "(default short_range, the pre-calibration world docs/comparison.md was measured in)",
+        default="default",
+        help="the world of the trials and of the runs: the Hydra groups noise/sensor/controller/actions=<world>",
     )
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--seed", type=int, default=1, help="eval seed (trials and noise derive from it)")
-    ap.add_argument("--refine-steps", type=int, default=5)
-    ap.add_argument("--refine-lr", type=float, default=0.05)
-    ap.add_argument("--refine-draws", type=int, default=4)
-    ap.add_argument("--refine-method", choices=("linesearch", "adam"), default="linesearch")
-    ap.add_argument("--refine-backtrack", type=int, default=7)
-    ap.add_argument("--oracle-draws", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "comparison.md")
     ap.add_argument(
         "--json",
         type=Path,
         default=None,
-        help="write every number here; a block (1 or 4 legs) it already holds from the same arguments is kept, "
-        "not measured again",
+        help="write every number here; a block (1 or 4 legs) it already holds from the same arguments and "
+        "runs is kept, not measured again",
     )
     ap.add_argument(
         "--legs",
@@ -183,245 +207,194 @@ def main() -> None:
         help="the blocks to measure (default both); with no value, nothing is measured and the page is "
         "rewritten from the blocks --json holds for the same arguments",
     )
-    for k in PPO_RUNS:
-        ap.add_argument(
-            f"--{k.replace('_', '-')}", dest=k, help="a train/ppo.py run directory (optional side)"
-        )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    given = [
-        k
-        for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4", *PPO_RUNS)
-        if getattr(args, k) is not None
-    ]
+    given: dict[int, dict[str, list[str]]] = {1: {}, 4: {}}
+    for legs in (1, 4):
+        for spec in getattr(args, f"side{legs}"):
+            name, paths = spec[0], spec[1:]
+            if not paths:
+                raise SystemExit(f"error: --side{legs} {name}: no run directory given")
+            if name in given[legs] or name in ("hand", ITERATED):
+                raise SystemExit(f"error: --side{legs} {name}: a side of that name is already in the block")
+            given[legs][name] = paths
+        if given[legs]:
+            if REFERENCE not in given[legs]:
+                raise SystemExit(f"error: --side{legs}: the block needs a side {REFERENCE!r} (the reference)")
+            counts = {k: len(v) for k, v in given[legs].items()}
+            if len(set(counts.values())) > 1:
+                raise SystemExit(
+                    f"error: --side{legs}: every side needs the same number of runs, got {counts}"
+                )
     w = dict(common.world(args.world), world=WorldConfig())
-    runs = {k: open_run(getattr(args, k), w, args.world) for k in given}
-    refit = None
-    if "mlp4" not in runs and 4 in args.legs:
-        t0 = time.perf_counter()
-        refit = refit_mlp(runs["svm4"])
-        refit_seconds = time.perf_counter() - t0
+    runs = {p: open_run(p, w, args.world) for b in given.values() for ps in b.values() for p in ps}
     sim = common.simulator(w)
     world = build.world_settings(w["world"])
     pose_cov = build.pose_cov(FilterConfig())
-    box = build.action_box(w["actions"])
-    actions = build.actions(w["actions"], 160)
-    refine = DecisionSettings(
-        steps=args.refine_steps,
-        lr=args.refine_lr,
-        draws=args.refine_draws,
-        method=args.refine_method,
-        backtrack=args.refine_backtrack,
-        world_size=world.size,
-        seed=derive_seed(args.seed, "refine"),
-    )
-    oracle = DecisionSettings(
-        draws=args.oracle_draws, world_size=world.size, seed=derive_seed(args.seed, "oracle")
-    )
-    blocks, report = {}, {}
 
-    def block_runs(legs: int) -> list[str]:
-        """The runs a block's numbers depend on."""
-        ppo = [k for k in PPO_RUNS if k.endswith(str(legs)) and k in runs]
-        return (
-            ["svm1", "mlp1", "grad1", *ppo]
-            if legs == 1
-            else ["svm1", "grad1", "svm4", "grad4", *(["mlp4"] if "mlp4" in runs else []), *ppo]
-        )
+    def block_runs(legs: int) -> dict[str, list[str]]:
+        """The runs a block's numbers depend on, by side."""
+        out = dict(given[legs])
+        if legs == 4 and "gradient" in given[1] and "gradient" in given[4]:
+            out[ITERATED] = given[1]["gradient"][: len(given[4]["gradient"])]  # seed i against seed i
+        return out
 
-    def side_cost(k: str, legs: int) -> tuple[float | None, int | None]:
-        """``(training wall seconds, simulated legs)`` of side ``k`` of the block of ``legs``."""
-        run_key = {"svm": "svm", "mlp": "mlp", "gradient": "grad", "svm+refine": "svm", **PPO_SIDES}.get(k)
-        if k == "gradient (1-step, iterated)":
-            return training_cost(runs["grad1"])
-        if k == "mlp" and legs == 4 and refit is not None:  # the SVM run's simulation, then the fits
-            wall, n = training_cost(runs["svm4"])
-            return wall + refit_seconds, n
-        if run_key is not None:
-            return training_cost(runs[run_key + str(legs)])
-        return (0.0, 0) if k == "oracle" else (None, None)
-
-    # what the numbers depend on: every argument but the blocks chosen and where the outputs go
-    meta = {
+    meta = {  # what the numbers depend on: every argument but the blocks chosen and where the outputs go
         k: (str(v) if isinstance(v, Path) else v)
         for k, v in vars(args).items()
         if k not in ("legs", "out", "json")
     }
+    blocks: dict[int, dict[str, Any]] = {}
     if args.json is not None and args.json.is_file():
         old = json.loads(args.json.read_text())
         if old.get("arguments") == meta:
             for legs in (1, 4):
                 kept = old.get(str(legs), {})
-                same = kept.get("runs") == {k: fingerprint(runs[k]) for k in block_runs(legs)}
+                same = kept.get("runs") == {
+                    k: [fingerprint(runs[p]) for p in ps] for k, ps in block_runs(legs).items()
+                }
                 if kept and same and legs not in args.legs:
-                    blocks[legs] = (old[str(legs)]["sides"], old[str(legs)])
-                    report[legs] = old[str(legs)]
+                    blocks[legs] = kept
 
     def write_page() -> None:
         """The page for the blocks measured so far (rewritten after every block)."""
+        cmd = [".venv/bin/python", "benchmarks/compare_policies.py", *command_args()]
         lines = [
-            "# Comparison of the decision rules",
+            "# Comparison of the learners",
             "",
             "Generated by (re-run it to regenerate this page):",
             "",
-            "    "
-            + " ".join(
-                shlex.quote(a)
-                for a in [".venv/bin/python", "benchmarks/compare_policies.py", *command_args()]
-            ),
+            "    " + " ".join(shlex.quote(a) for a in cmd),
             "",
             f"World `{args.world}`: {common.WORLD_NAMES[args.world]}; written on {time.strftime('%Y-%m-%d')}"
             + (
                 " (rewritten from the numbers its `--json` file holds, measured by this command)"
                 if not args.legs
-                else " (its blocks were measured by separate runs of it with `--legs 1` and `--legs 4`, the same numbers)"
-                if len(blocks) > 1 and set(args.legs) != {1, 4}
                 else ""
             )
-            + ". "
-            f"{args.trials} held-out trials of eval seed {args.seed} "
-            "(start states, landmarks, waypoints and noise derived from it; no choice of any learner was made on "
-            "them), every side on the same trials and noise. Means with one standard error; win rates: fraction "
-            "of trials with a strictly lower final value than the hand controller. Decision time: wall time of "
-            "choosing the actions of one leg, per trial (batched over the trials, one thread). Training cost: "
-            "the run's wall time on the shared 2-core machine and its simulated legs (PSDP: every action and the "
-            "hand baseline on every training state, for every remaining leg).",
+            + f". {args.trials} held-out trials of eval seed {args.seed} (start states, landmarks, waypoints and "
+            "noise derived from it; no choice of any learner was made on them), every side and every training "
+            "seed on the same trials and noise. Each learner was trained at every training seed given; a cell is "
+            "the mean over those seeds of the per-seed mean over the trials, ± its standard error over the seeds "
+            "(over the trials when a side has one run). *Win vs hand*: fraction of trials with a strictly lower "
+            "final value than the hand controller. *Vs svm*: seed i of a learner against seed i of PSDP-SVM on the "
+            "same trials: the paired win rate of the final pose trace (the mean over the seed pairs, and each "
+            "pair's), the paired difference (learner - svm; below 0 is a lower mean), and the two-sided sign test "
+            "(the largest p of the seed pairs; `won` counts the pairs with win > 0.5 and p < 0.01). Decision time: "
+            "wall time of choosing the actions of one leg, per trial (batched over the trials, one thread). "
+            "Training: the run's wall time on the shared 2-core machine and its simulated legs (PSDP: every action "
+            "and the hand baseline on every training state, for every remaining leg; the others: the legs their "
+            "runs count, validations included).",
             "",
         ]
-        for legs, (sides, s) in sorted(blocks.items()):
+        for legs, s in sorted(blocks.items()):
+            agg = s["aggregate"]
             lines += [f"## {legs} leg{'s' if legs > 1 else ''}", ""]
             lines += [
-                "| side | pose trace | map trace | map SSE | win pose | win map | win SSE | decision [ms/leg] | training [s] | simulated legs |",
-                "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+                "| side | seeds | pose trace | map trace | map SSE | win vs hand (pose / map / SSE) | "
+                "win vs svm (pose; per seed) | - svm (pose) | sign test p (won) | decision [ms/leg] | "
+                "training [s] | simulated legs |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
             ]
-            for k in sides:
-                m, e = s[k], s[k]["sem"]
-                w = s["comparisons"].get(f"{k}_vs_hand", {}).get("win_rate", {})
-                wall, n = s[k]["training_seconds"], s[k]["simulated_legs"]
+            for side in s["sides"]:
+                r = agg[side]
+                vh = r.get("vs_hand")
+                vs = r.get("vs_svm")
+                cost = s["cost"].get(side)
                 cells = [
-                    k,
-                    f"{m['pose_trace']:.4f} ± {e['pose_trace']:.4f}",
-                    f"{m['map_trace']:.2f} ± {e['map_trace']:.2f}",
-                    f"{m['map_sse']:.2f} ± {e['map_sse']:.2f}",
-                    *(f"{w[x]:.3f}" if w else "-" for x in ("pose_trace", "map_trace", "map_sse")),
-                    f"{m['decision_ms_per_leg']:.3f}",
-                    "-" if wall is None else f"{wall:.0f}",
-                    "-" if n is None else f"{n:,}",
+                    side,
+                    str(r["seeds"]),
+                    _pm(r["pose_trace"], ".4f"),
+                    _pm(r["map_trace"], ".2f"),
+                    _pm(r["map_sse"], ".2f"),
+                    "-" if vh is None else " / ".join(f"{vh[m][0]:.3f}" for m in METRIC_NAMES),
+                    "-"
+                    if vs is None
+                    else f"{_pm(vs['win_rate'], '.3f')} ({', '.join(f'{x:.2f}' for x in vs['per_seed_win_rate'])})",
+                    "-" if vs is None else _pm(vs["difference"], "+.4f"),
+                    "-" if vs is None else f"{vs['sign_test_p']:.2g} ({vs['seed_pairs_won']}/{r['seeds']})",
+                    f"{r['decision_ms_per_leg']:.3f}",
+                    "-" if cost is None or cost[0] is None else f"{cost[0]:.0f}",
+                    "-" if cost is None else f"{cost[1]:,.0f}",
                 ]
                 lines.append("| " + " | ".join(cells) + " |")
-            c = s["comparisons"]["gradient_vs_svm"]
-            lines += [
-                "",
-                f"* gradient - svm, pose trace: {c['difference_mean']['pose_trace']:+.4f} ± "
-                f"{c['difference_sem']['pose_trace']:.4f} (win rate {c['win_rate']['pose_trace']:.3f}, sign test "
-                f"p = {c['sign_test_p']['pose_trace']:.3g}).",
-                f"* svm+refine: refinement lowered its starting action's objective (on its own belief-world draws) "
-                f"for {100 * s['refinement_improved_fraction']:.1f} % of the decisions (mean gain "
-                f"{s['refinement_mean_gain']:.4f}; {args.refine_method}, {args.refine_steps} steps, lr "
-                f"{args.refine_lr}, {args.refine_draws} draws"
-                + (f", {args.refine_backtrack} trial steps" if args.refine_method == "linesearch" else "")
-                + ").",
-            ]
-            for side in PPO_SIDES:
-                if f"{side}_vs_svm" in s["comparisons"]:
-                    c = s["comparisons"][f"{side}_vs_svm"]
-                    lines.append(
-                        f"* {side} - svm, pose trace: {c['difference_mean']['pose_trace']:+.4f} ± "
-                        f"{c['difference_sem']['pose_trace']:.4f} (win rate {c['win_rate']['pose_trace']:.3f}, "
-                        f"sign test p = {c['sign_test_p']['pose_trace']:.3g})."
-                    )
-            if legs == 4:
-                c = s["comparisons"]["gradient_vs_gradient (1-step, iterated)"]
-                lines.append(
-                    f"* four-step gradient actor vs the iterated one-step one, pose trace: win rate "
-                    f"{c['win_rate']['pose_trace']:.3f}, difference {c['difference_mean']['pose_trace']:+.4f} ± "
-                    f"{c['difference_sem']['pose_trace']:.4f}, sign test p = {c['sign_test_p']['pose_trace']:.3g}."
-                )
+            it = agg.get("gradient", {}).get("vs_iterated")
+            if it is not None:
+                lines += [
+                    "",
+                    f"Four-step gradient actor against the iterated one-step one (seed by seed), pose trace: win rate "
+                    f"{_pm(it['win_rate'], '.3f')}, difference {_pm(it['difference'], '+.4f')}, sign test p "
+                    f"{', '.join(f'{p:.2g}' for p in it['per_seed_p'])}.",
+                ]
             lines.append("")
-
-        def describe(k: str) -> str:
-            m = runs[k].manifest
-            if m.get("complete"):
-                return f"* `{k}`: `{getattr(args, k)}`"
-            it = (m.get("trainer_state") or {}).get("iteration")
-            return (
-                f"* `{k}`: `{getattr(args, k)}` (stopped at its checkpoint of iteration {it} of "
-                f"{m['config'].get('gradient', {}).get('iterations')}: not complete, no wall time recorded)"
-            )
-
-        lines += ["Runs:", ""] + [describe(k) for k in runs]
-        if "mlp4" not in runs:
-            lines.append(
-                "* `mlp`, 4 legs: MLP classifiers (the `policy=mlp` defaults) re-fitted on the saved PSDP data of "
-                "the `svm4` run (its values of step t < 4 were simulated with the SVM's later steps); training "
-                "cost: that run's plus the fits"
-            )
+        lines += ["Runs (one per training seed, in the order paired):", ""]
+        for legs in (1, 4):
+            for side, ps in block_runs(legs).items():
+                if legs in blocks or given[legs]:
+                    lines.append(
+                        f"* {legs} leg{'s' if legs > 1 else ''}, `{side}`: " + ", ".join(f"`{p}`" for p in ps)
+                    )
         lines.append("")
         for legs in (1, 4):
-            if legs not in blocks:
+            if given[legs] and legs not in blocks:
                 lines += [f"(The {legs}-leg block had not been measured when this page was written.)", ""]
         args.out.write_text("\n".join(lines))
         print("\n".join(lines))
 
-    for legs, h in ((1, "1"), (4, "4")):
-        if legs not in args.legs:
+    for legs in (1, 4):
+        if legs not in args.legs or not given[legs]:
             continue
-        pol = {k: runs[k + h].policy for k in ("svm", "mlp", "grad") if k + h in runs}
-        if "mlp" not in pol:
-            pol["mlp"] = refit
-        sides = {
-            "hand": None,
-            "svm": Timed(pol["svm"]),
-            "mlp": Timed(pol["mlp"]),
-            "gradient": Timed(pol["grad"]),
-            "svm+refine": Timed(RefinedPolicy(pol["svm"], sim, refine, box)),
-            "oracle": Timed(OraclePolicy(runs["svm1"].policy, sim, oracle, actions)),
-        }
-        if legs == 4:
-            sides["gradient (1-step, iterated)"] = Timed(runs["grad1"].policy)
-        for side, key in PPO_SIDES.items():
-            if key + h in runs:
-                sides[side] = Timed(runs[key + h].policy)
+        by_side = block_runs(legs)
+        sides: dict[str, Policy | None] = {"hand#0": None}
+        for side, ps in by_side.items():
+            for i, p in enumerate(ps):
+                sides[f"{side}#{i}"] = Timed(runs[p].policy)
         window = max(p.horizon for p in sides.values() if p is not None)
         trials = sample_trials(
             TrialSettings(args.trials, legs, window, world), pose_cov=pose_cov, seed=args.seed
         )
-        pairs = tuple((k, "hand") for k in sides if k != "hand")
-        if legs == 4:
-            pairs += (("gradient", "gradient (1-step, iterated)"), ("gradient", "svm"))
-        else:
-            pairs += (("gradient", "svm"),)
-        pairs += tuple((k, "svm") for k in PPO_SIDES if k in sides)
+        pairs = [(k, "hand#0") for k in sides if k != "hand#0"]
+        for side, ps in by_side.items():
+            if side not in (REFERENCE, ITERATED):
+                pairs += [(f"{side}#{i}", f"{REFERENCE}#{i}") for i in range(len(ps))]
+        if ITERATED in by_side:
+            pairs += [(f"gradient#{i}", f"{ITERATED}#{i}") for i in range(len(by_side[ITERATED]))]
         t0 = time.perf_counter()
-        results, summary = evaluate(
+        _, summary = evaluate(
             sim,
             sides,
             trials,
             num_legs=legs,
             noise_seed=eval_seeds(args.seed)["noise"],
             world_size=world.size,
-            pairs=pairs,
+            pairs=tuple(pairs),
         )
         print(f"{legs} leg(s): {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-        ref = sides["svm+refine"].inner
-        improved = torch.cat([(r.best_objective < r.start_objective) for r in ref.history]).double()
-        summary["refinement_improved_fraction"] = float(improved.mean())
-        summary["refinement_mean_gain"] = float(
-            torch.cat([r.start_objective - r.best_objective for r in ref.history]).mean()
-        )
         for k, p in sides.items():
             summary[k]["decision_ms_per_leg"] = (
                 0.0 if p is None else 1e3 * p.seconds / max(1, p.calls * args.trials)
             )
-        summary["sides"] = list(sides)
-        for k in sides:
-            summary[k]["training_seconds"], summary[k]["simulated_legs"] = side_cost(k, legs)
-        summary["runs"] = {k: fingerprint(runs[k]) for k in block_runs(legs)}
-        blocks[legs] = (list(sides), summary)
-        report[legs] = summary
+        counts = {"hand": 1, **{side: len(ps) for side, ps in by_side.items()}}
+        cost = {}
+        for side, ps in by_side.items():
+            c = [training_cost(runs[p]) for p in ps]
+            walls = [x[0] for x in c]
+            cost[side] = (None if None in walls else sum(walls) / len(walls), sum(x[1] for x in c) / len(c))
+        blocks[legs] = {
+            "sides": list(counts),
+            "aggregate": aggregate(summary, counts, args.trials),
+            "cost": cost,
+            "per_seed": {k: v for k, v in summary.items() if "#" in k},
+            "comparisons": summary["comparisons"],
+            "runs": {k: [fingerprint(runs[p]) for p in ps] for k, ps in by_side.items()},
+        }
         write_page()
         if args.json is not None:
-            args.json.write_text(json.dumps({"arguments": meta, **report}, indent=1, default=float))
+            args.json.write_text(
+                json.dumps(
+                    {"arguments": meta, **{str(k): v for k, v in blocks.items()}}, indent=1, default=float
+                )
+            )
     if not args.legs:
         if not blocks:
             raise SystemExit(

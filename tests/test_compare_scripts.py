@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import json
 import sys
 from pathlib import Path
 from unittest import mock
@@ -78,49 +79,74 @@ def _main(module: str, argv: list[str]) -> None:
         mod.main()
 
 
-@pytest.mark.slow
-def test_compare_policies_writes_its_table_with_its_command(runs, tmp_path):
-    out = tmp_path / "comparison.md"
-    args = [f"--{k}={runs[k]}" for k in ("svm1", "mlp1", "grad1", "svm4", "mlp4", "grad4")]
-    args.append("--world=default")  # the tiny runs are trained in the default world
-    ppo = [k for k in ("ppo_box1", "ppo_discrete4") if k in runs]
-    args += [f"--{k.replace('_', '-')}={runs[k]}" for k in ppo]
-    args += ["--trials=3", "--refine-steps=1", "--refine-draws=1", "--oracle-draws=1", f"--out={out}"]
-    js = tmp_path / "comparison.json"
-    # one block per run, as a long comparison is measured: the second run keeps the first's block
-    _main("compare_policies", [*args, f"--json={js}", "--legs", "1"])
+@pytest.fixture(scope="module")
+def seed_runs(base_runs, tmp_path_factory, compose_config):
+    """Two training seeds of PSDP-SVM at one leg, one at four legs, beside base_runs (and PPO's box at one
+    leg where the [rl] extra is installed)."""
+    from train.psdp import train as train_psdp
+
+    root = tmp_path_factory.mktemp("seed_runs")
+    out = dict(base_runs)
+    for key, h, seed in (("svm1_s1", 1, 1), ("svm4", 4, 0)):
+        cfg = compose_config("psdp", ["policy=svm", f"horizon={h}", f"seed={seed}", *PSDP_TINY])
+        train_psdp(cfg, root / key)
+        out[key] = root / key
+    if importlib.util.find_spec("stable_baselines3") is not None:
+        from train.ppo import train as train_ppo
+
+        ppo = ["ppo.total_legs=64", "ppo.n_envs=8", "ppo.batch_size=32", "ppo.n_epochs=1", "ppo.net_arch=[4]"]
+        train_ppo(compose_config("ppo", [*ppo, "example_episodes=0", "horizon=1"]), root / "ppo_box1")
+        out["ppo_box1"] = root / "ppo_box1"
+    return out
+
+
+def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
+    r = {k: str(v) for k, v in seed_runs.items()}
+    out, js = tmp_path / "comparison.md", tmp_path / "comparison.json"
+    # one leg: two seeds of svm; the gradient side's two "seeds" are one run twice (identical per-seed numbers)
+    args = ["--side1", "svm", r["svm1"], r["svm1_s1"], "--side1", "gradient", r["grad1"], r["grad1"]]
+    if "ppo_box1" in r:
+        args += ["--side1", "ppo (box)", r["ppo_box1"], r["ppo_box1"]]
+    args += ["--side4", "svm", r["svm4"], "--side4", "gradient", r["grad4"]]
+    args += ["--world=default", "--trials=3", f"--out={out}", f"--json={js}"]
+    _main("compare_policies", [*args, "--legs", "1"])  # one block per run, as a long comparison is measured
     first = out.read_text()
     assert "## 1 leg" in first and "(The 4-leg block had not been measured" in first
-    one_leg = first[first.index("## 1 leg") : first.index("Runs:")]
-    _main("compare_policies", [*args, f"--json={js}", "--legs", "4"])
+    one_leg = first[first.index("## 1 leg") : first.index("Runs")]
+    _main("compare_policies", [*args, "--legs", "4"])
     text = out.read_text()
     command = next(line for line in text.splitlines() if "benchmarks/compare_policies.py" in line)
     assert one_leg in text and "had not been measured" not in text and "--legs" not in command
-    assert "benchmarks/compare_policies.py" in text and "--trials=3" in text
+    assert "--trials=3" in command and "iterated" in text and "## 4 legs" in text
+    data = json.loads(js.read_text())
+    b1 = data["1"]
+    agg, per = b1["aggregate"], b1["per_seed"]
+    # a cell is the mean over the seeds of the per-seed means, with the standard error over the seeds
+    pose = [per[f"svm#{i}"]["pose_trace"] for i in range(2)]
+    assert agg["svm"]["pose_trace"][0] == pytest.approx(sum(pose) / 2)
+    assert agg["svm"]["pose_trace"][1] == pytest.approx(abs(pose[0] - pose[1]) / 2)
+    g = agg["gradient"]
+    assert g["pose_trace"][1] == 0.0 and g["seeds"] == 2
+    # seed i is paired with svm's seed i: the pairs' win rates are those of the per-seed comparisons
+    wins = [b1["comparisons"][f"gradient#{i}_vs_svm#{i}"]["win_rate"]["pose_trace"] for i in range(2)]
+    assert g["vs_svm"]["per_seed_win_rate"] == wins and g["vs_svm"]["win_rate"][0] == pytest.approx(
+        sum(wins) / 2
+    )
+    assert data["4"]["aggregate"]["gradient"]["vs_iterated"]["seed_pairs_won"] in (0, 1)
+    assert "| gradient (1-step, iterated) | 1 |" in text and "| hand | 1 |" in text
     # `--legs` with no value measures nothing: the page is rewritten from the file, the same numbers
     out.write_text("stale")
-    _main("compare_policies", [*args, f"--json={js}", "--legs"])
+    _main("compare_policies", [*args, "--legs"])
     again = out.read_text()
     assert again[again.index("## 1 leg") :] == text[text.index("## 1 leg") :] and "rewritten from" in again
     with pytest.raises(SystemExit, match="nothing to measure"):
-        _main("compare_policies", [*args, f"--json={tmp_path / 'none.json'}", "--legs"])
-    # a block of other arguments is measured again, not kept
-    _main("compare_policies", [*args[:-1], "--trials=2", f"--out={out}", f"--json={js}", "--legs", "4"])
-    assert "(The 1-leg block had not been measured" in out.read_text()
-    for side in (
-        "| hand |",
-        "| svm |",
-        "| mlp |",
-        "| gradient |",
-        "| svm+refine |",
-        "| oracle |",
-        "iterated",
-    ):
-        assert side in text, side
-    assert "sign test p" in text and "## 4 legs" in text
-    if ppo:
-        assert "| ppo (box) |" in one_leg and "| ppo (discrete) |" in text[text.index("## 4 legs") :]
-        assert "* ppo (box) - svm, pose trace:" in one_leg and "* ppo (discrete) - svm" in text
+        _main("compare_policies", [*args[:-1], f"--json={tmp_path / 'none.json'}", "--legs"])
+    with pytest.raises(SystemExit, match="same number of runs"):
+        _main(
+            "compare_policies", ["--side1", "svm", r["svm1"], "--side1", "gradient", r["grad1"], r["grad1"]]
+        )
+    with pytest.raises(SystemExit, match="needs a side 'svm'"):
+        _main("compare_policies", ["--side1", "gradient", r["grad1"]])
 
 
 @pytest.mark.slow
