@@ -6,8 +6,8 @@
         --side4 svm <run> ... --side4 gradient <run> ... [--world default] [--trials 300] [--seed 1]
 
 Every ``--side1 NAME RUN [RUN ...]`` (one leg) and ``--side4 NAME RUN [RUN ...]`` (four legs) is one learner;
-its runs are its training seeds (the same number for every side of a block; seed ``i`` of every learner is
-paired with seed ``i`` of ``svm``, the reference, which every block must have). Run directories of
+its runs are its training seeds (seed ``i`` of every learner is paired with seed ``i`` of ``svm``, the
+reference, which every block must have and which needs at least as many runs as any other side). Run directories of
 ``train/psdp.py``, ``train/gradient.py`` and ``train/ppo.py``, all trained in the world of ``--world``
 (``default``, the calibrated ``conf/*/default.yaml``, or ``short_range``; a run trained elsewhere is
 refused). ``hand`` (the distance-optimal hand controller) is always a side. Four legs also run
@@ -222,9 +222,11 @@ def main() -> None:
             if REFERENCE not in given[legs]:
                 raise SystemExit(f"error: --side{legs}: the block needs a side {REFERENCE!r} (the reference)")
             counts = {k: len(v) for k, v in given[legs].items()}
-            if len(set(counts.values())) > 1:
+            more = {k: n for k, n in counts.items() if n > counts[REFERENCE]}
+            if more:
                 raise SystemExit(
-                    f"error: --side{legs}: every side needs the same number of runs, got {counts}"
+                    f"error: --side{legs}: a side has more runs than {REFERENCE!r} ({counts[REFERENCE]}), which "
+                    f"pairs seed i with its seed i: {more}"
                 )
     w = dict(common.world(args.world), world=WorldConfig())
     runs = {p: open_run(p, w, args.world) for b in given.values() for ps in b.values() for p in ps}

@@ -106,7 +106,7 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     # one leg: two seeds of svm; the gradient side's two "seeds" are one run twice (identical per-seed numbers)
     args = ["--side1", "svm", r["svm1"], r["svm1_s1"], "--side1", "gradient", r["grad1"], r["grad1"]]
     if "ppo_box1" in r:
-        args += ["--side1", "ppo (box)", r["ppo_box1"], r["ppo_box1"]]
+        args += ["--side1", "ppo (box)", r["ppo_box1"]]  # fewer seeds than svm: paired with svm's first
     args += ["--side4", "svm", r["svm4"], "--side4", "gradient", r["grad4"]]
     args += ["--world=default", "--trials=3", f"--out={out}", f"--json={js}"]
     _main("compare_policies", [*args, "--legs", "1"])  # one block per run, as a long comparison is measured
@@ -132,6 +132,10 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     assert g["vs_svm"]["per_seed_win_rate"] == wins and g["vs_svm"]["win_rate"][0] == pytest.approx(
         sum(wins) / 2
     )
+    if "ppo_box1" in r:
+        ppo = agg["ppo (box)"]
+        assert ppo["seeds"] == 1 and len(ppo["vs_svm"]["per_seed_win_rate"]) == 1
+        assert "ppo (box)#0_vs_svm#0" in b1["comparisons"] and "ppo (box)#1" not in per
     assert data["4"]["aggregate"]["gradient"]["vs_iterated"]["seed_pairs_won"] in (0, 1)
     assert "| gradient (1-step, iterated) | 1 |" in text and "| hand | 1 |" in text
     # `--legs` with no value measures nothing: the page is rewritten from the file, the same numbers
@@ -141,7 +145,7 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     assert again[again.index("## 1 leg") :] == text[text.index("## 1 leg") :] and "rewritten from" in again
     with pytest.raises(SystemExit, match="nothing to measure"):
         _main("compare_policies", [*args[:-1], f"--json={tmp_path / 'none.json'}", "--legs"])
-    with pytest.raises(SystemExit, match="same number of runs"):
+    with pytest.raises(SystemExit, match="more runs than 'svm'"):
         _main(
             "compare_policies", ["--side1", "svm", r["svm1"], "--side1", "gradient", r["grad1"], r["grad1"]]
         )
