@@ -244,7 +244,7 @@ def main() -> None:
     meta = {  # what the numbers depend on: every argument but the blocks chosen and where the outputs go
         k: (str(v) if isinstance(v, Path) else v)
         for k, v in vars(args).items()
-        if k not in ("legs", "out", "json")
+        if k not in ("legs", "out", "json", "side1", "side4")  # a block keeps its own sides and runs
     }
     blocks: dict[int, dict[str, Any]] = {}
     if args.json is not None and args.json.is_file():

@@ -107,8 +107,9 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     args = ["--side1", "svm", r["svm1"], r["svm1_s1"], "--side1", "gradient", r["grad1"], r["grad1"]]
     if "ppo_box1" in r:
         args += ["--side1", "ppo (box)", r["ppo_box1"]]  # fewer seeds than svm: paired with svm's first
-    args += ["--side4", "svm", r["svm4"], "--side4", "gradient", r["grad4"]]
-    args += ["--world=default", "--trials=3", f"--out={out}", f"--json={js}"]
+    tail = ["--world=default", "--trials=3", f"--out={out}", f"--json={js}"]
+    no_gradient4 = [*args, "--side4", "svm", r["svm4"], *tail]
+    args += ["--side4", "svm", r["svm4"], "--side4", "gradient", r["grad4"], *tail]
     _main("compare_policies", [*args, "--legs", "1"])  # one block per run, as a long comparison is measured
     first = out.read_text()
     assert "## 1 leg" in first and "(The 4-leg block had not been measured" in first
@@ -143,6 +144,10 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     _main("compare_policies", [*args, "--legs"])
     again = out.read_text()
     assert again[again.index("## 1 leg") :] == text[text.index("## 1 leg") :] and "rewritten from" in again
+    # a block keeps its own sides and runs: other four-leg sides leave the one-leg block as it was
+    _main("compare_policies", [*no_gradient4, "--legs"])
+    part = out.read_text()
+    assert one_leg in part and "(The 4-leg block had not been measured" in part
     with pytest.raises(SystemExit, match="nothing to measure"):
         _main("compare_policies", [*args[:-1], f"--json={tmp_path / 'none.json'}", "--legs"])
     with pytest.raises(SystemExit, match="more runs than 'svm'"):
