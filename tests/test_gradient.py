@@ -165,6 +165,61 @@ def test_log_ratio_objective_is_the_log_of_the_uncertainty_ratio(T):
         episode_return(sim, actors, states, noise_seed=5, world=world, objective="log")
 
 
+@pytest.mark.parametrize("T", [1, 2])
+def test_power_objective_lies_between_the_return_and_the_log_ratio(T):
+    """``objective="power"`` earns ``(u_k^p - u_{k+1}^p) / p`` per leg: summed, ``(u_1^p - u_{T+1}^p) / p``
+    with ``u_{T+1}`` the one the return implies; ``p = 1`` is the return bit for bit, ``p = 1e-7`` the log
+    ratio to 1e-6; its gradient is finite and matches central differences in float64."""
+    actors, _ = _fd_setup(T)
+    world = WorldSettings()
+    g = torch.Generator().manual_seed(11)
+    states = sample_start_states(2, num_waypoints=T, world=world, pose_cov=P0, generator=g)
+    sim = training_simulator(_sim(), smooth_saturation=True)
+
+    def J(objective="power", p=0.5):
+        return episode_return(
+            sim, actors, states, noise_seed=5, world=world, objective=objective, objective_power=p
+        )[0]
+
+    ret, log = J("return"), J("log_ratio")
+    assert torch.equal(J(p=1.0), ret)
+    torch.testing.assert_close(J(p=1e-7), log, rtol=1e-6, atol=1e-9)
+    u1 = states.belief.cov[:, :3, :3].diagonal(dim1=-2, dim2=-1).sum(-1)
+    for p in (0.25, 0.5, 0.75):
+        torch.testing.assert_close(J(p=p), (u1**p - (u1 - ret) ** p) / p, rtol=1e-10, atol=1e-12)
+    params = [q for a in actors for q in a.parameters()]
+    (grad,) = torch.autograd.grad(J().mean(), [params[-1]])
+    assert torch.isfinite(grad).all() and float(grad.abs().max()) > 0
+    eps, v = 1e-6, torch.randn(params[-1].shape, generator=g, dtype=F64)
+    vals = []
+    for sign in (1, -1):
+        with torch.no_grad():
+            params[-1].add_(sign * eps * v)
+            vals.append(J().mean())
+            params[-1].sub_(sign * eps * v)
+    numeric, analytic = (vals[0] - vals[1]) / (2 * eps), (grad * v).sum()
+    assert abs(float(analytic - numeric)) <= 1e-4 * abs(float(numeric)) + 1e-8, (analytic, numeric)
+    for p in (0.0, 1.5):
+        with pytest.raises(ValueError, match=f"objective_power: must be in \\(0, 1\\], got {p}"):
+            J(p=p)
+
+
+def test_power_objective_in_float32_tends_to_the_log_ratio():
+    """In float32 (the training dtype) a small power is the log ratio to rounding: the difference of the
+    two powers is not formed (no cancellation), and the leg gain is positive where the metric drops."""
+    from torchslam.gradient.estimators import leg_gain
+
+    u0 = torch.tensor([2.0, 0.5, 1e-3, 40.0])
+    u1 = torch.tensor([0.5, 0.45, 9e-4, 41.0])
+    log = leg_gain(u0, u1, "log_ratio")
+    torch.testing.assert_close(leg_gain(u0, u1, "power", 1e-6), log, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(leg_gain(u0, u1, "power", 1.0), u0 - u1, rtol=0, atol=0)
+    for p in (0.25, 0.5):
+        gain = leg_gain(u0, u1, "power", p)
+        torch.testing.assert_close(gain, (u0.double() ** p - u1.double() ** p).float() / p)
+        assert torch.equal(torch.sign(gain), torch.sign(u0 - u1))
+
+
 @pytest.mark.slow
 def test_tiny_budget_training_lowers_the_objective_on_held_out_states():
     """12 iterations of 24 states: the trained actor's mean one-leg return on 48 held-out seeded states
@@ -226,10 +281,26 @@ def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
             "gradient.zo_sigma: must be in (0, 1] box widths, got 0",
         ),
         ("gradient.zo_shaping=rank", "gradient.zo_shaping: must be one of ['difference', 'sign']"),
-        ("gradient.objective=log", "gradient.objective: must be one of ['return', 'log_ratio']"),
+        ("gradient.objective=log", "gradient.objective: must be one of ['return', 'log_ratio', 'power']"),
         (
             "gradient.objective=log_ratio gradient.estimator=zeroth_order",
             "gradient.objective: 'log_ratio' applies to the pathwise estimator only",
+        ),
+        (
+            "gradient.objective=power gradient.estimator=zeroth_order",
+            "gradient.objective: 'power' applies to the pathwise estimator only",
+        ),
+        (
+            "gradient.objective=power gradient.objective_power=0",
+            "gradient.objective_power: must be in (0, 1], got 0.0",
+        ),
+        (
+            "gradient.objective=power gradient.objective_power=1.5",
+            "gradient.objective_power: must be in (0, 1], got 1.5",
+        ),
+        (
+            "gradient.objective_power=0.25",
+            "gradient.objective_power: applies to gradient.objective=power only (the objective is 'log_ratio'), got 0.25",
         ),
         ("gradient.zo_shaping=sign", "gradient.zo_shaping: applies to gradient.estimator=zeroth_order only"),
         ("gradient.train_legs=[3]", "gradient.train_legs: must be distinct legs in 1..1 (horizon), got [3]"),
@@ -429,6 +500,23 @@ def test_zeroth_order_run_resumes_byte_identically(compose_config, tmp_path, mon
     # legs 1, 2, 1, 2: 6 states x (2 pairs x 2 copies x 2 legs), then 6 x (1 + 2 x 2 x 1); 3 validations
     assert m["complete"] and m["simulated_legs"] == 2 * 6 * 8 + 2 * 6 * 5 + 3 * 6 * 2
     _interrupt_resume_and_compare(compose_config, part, full, monkeypatch, extra)
+
+
+def test_power_objective_run_trains_and_records_its_power(compose_config, tmp_path):
+    """A tiny ``gradient.objective=power`` run completes; its config keeps the power, and its objective
+    (the validation) is the power objective of its actors, not the return's."""
+    from omegaconf import OmegaConf
+
+    from torchslam.config import build
+
+    extra = ["gradient.objective=power", "gradient.objective_power=0.25", "example_episodes=0"]
+    s = build.GradientTraining(OmegaConf.to_object(compose_config("gradient", [*TINY, *extra]))).settings
+    assert (s.objective, s.objective_power) == ("power", 0.25)
+    run = tmp_path / "power"
+    _train(compose_config, run, extra)
+    m = json.loads((run / "policy" / "manifest.json").read_text())
+    assert m["complete"] and m["config"]["gradient"]["objective_power"] == 0.25
+    assert m["trainer_state"]["iteration"] == 4
 
 
 def test_widened_actor_computes_the_narrow_one_from_the_first_features():

@@ -30,7 +30,32 @@ from ..types import Belief
 from ..world import WorldSettings
 from .settings import OBJECTIVES, SHAPINGS
 
-__all__ = ["ZerothOrder", "episode_return", "training_simulator", "zeroth_order_gradient"]
+__all__ = ["ZerothOrder", "episode_return", "leg_gain", "training_simulator", "zeroth_order_gradient"]
+
+
+def leg_gain(u0: Tensor, u1: Tensor, objective: str = "return", power: float = 0.5) -> Tensor:
+    """What a leg from uncertainty ``u0`` to ``u1`` (both ``(B,)``, > 0) earns under ``objective``.
+
+    * ``"return"``: ``u0 - u1``, the paper's reward (the drop in the uncertainty);
+    * ``"log_ratio"``: ``log u0 - log u1``, the relative drop;
+    * ``"power"``: ``(u0^p - u1^p) / p`` with ``p = power`` in (0, 1], the difference of the Box-Cox
+      transforms ``(u^p - 1) / p`` of the two (Box & Cox, JRSS-B 1964): the gradient weighs a trial by
+      ``u^(p - 1)``, between the return's 1 and the log ratio's ``1 / u``. ``p = 1`` is ``"return"``
+      (the same expression, bit for bit); ``p -> 0`` tends to ``"log_ratio"``. Computed as
+      ``-u0^p expm1(p (log u1 - log u0)) / p``, exact to rounding even where ``p`` is small.
+
+    A sum of leg gains over legs telescopes: ``(u_1^p - u_{T+1}^p) / p`` (``log(u_1 / u_{T+1})``) per
+    episode, as the return's ``u_1 - u_{T+1}``.
+    """
+    if objective == "return" or (objective == "power" and power == 1):
+        return u0 - u1
+    if objective == "log_ratio":
+        return torch.log(u0) - torch.log(u1)
+    if objective == "power":
+        if not 0 < power <= 1:
+            raise ValueError(f"objective_power: must be in (0, 1], got {power!r}")
+        return -(u0**power) * torch.expm1(power * (torch.log(u1) - torch.log(u0))) / power
+    raise ValueError(f"objective: must be one of {list(OBJECTIVES)}, got {objective!r}")
 
 
 def training_simulator(sim: Simulator, smooth_saturation: bool) -> Simulator:
@@ -54,6 +79,7 @@ def episode_return(
     truncate: int = 0,
     corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
     objective: str = "return",
+    objective_power: float = 0.5,
 ) -> tuple[Tensor, dict[str, Any]]:
     """The ``T = len(actors)``-leg return of every state, differentiable in the actors' outputs.
 
@@ -70,7 +96,10 @@ def episode_return(
         objective: ``"return"``: leg ``k`` earns ``u_k - u_{k+1}`` (the paper's reward, the drop in the
             uncertainty); ``"log_ratio"``: ``log u_k - log u_{k+1}`` (the relative drop: the sum over the
             legs is ``log(u_1 / u_{T+1})``, so a trial with a large uncertainty does not outweigh the
-            others). The corridor penalty is subtracted in both.
+            others); ``"power"``: ``(u_k^p - u_{k+1}^p) / p`` with ``p = objective_power``, between the
+            two (:func:`leg_gain`; its sum over the legs is ``(u_1^p - u_{T+1}^p) / p``). The corridor
+            penalty is subtracted in all three.
+        objective_power: ``p`` in (0, 1] of ``objective="power"``.
 
     Returns:
         ``((B,) return, info)``; ``info`` holds ``capped_legs`` (legs stopped by the step cap),
@@ -79,6 +108,8 @@ def episode_return(
     B, T = states.true_pose.shape[0], len(actors)
     if objective not in OBJECTIVES:
         raise ValueError(f"objective: must be one of {list(OBJECTIVES)}, got {objective!r}")
+    if objective == "power" and not 0 < objective_power <= 1:
+        raise ValueError(f"objective_power: must be in (0, 1], got {objective_power!r}")
     if states.waypoints.shape[1] != T:
         raise ValueError(
             f"states: need {T} waypoints per state for {T} actors, got {states.waypoints.shape[1]}"
@@ -107,8 +138,7 @@ def episode_return(
         )
         c = corridor_penalty(res.max_line_distance, width, P, tau)
         u1 = uncertainty(res.belief, metric)
-        gain = u0 - u1 if objective == "return" else torch.log(u0) - torch.log(u1)
-        total = total + gain - c
+        total = total + leg_gain(u0, u1, objective, objective_power) - c
         penalty = penalty + c.detach()
         capped += int((~res.reached).sum())
         true_pose, belief = res.true_pose, res.belief

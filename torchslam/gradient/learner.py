@@ -200,6 +200,7 @@ class GradientLearner:
             truncate=s.truncate,
             corridor=self.corridor_train,
             objective=s.objective,
+            objective_power=s.objective_power,
         )
 
     def zeroth_order(self, actors: Sequence[SplineActor], iteration: int) -> tuple[int, ZerothOrder]:
@@ -238,6 +239,7 @@ class GradientLearner:
                 metric=s.metric,
                 corridor=self.corridor_exact,
                 objective=s.objective,
+                objective_power=s.objective_power,
             )
         return float(ret.mean())
 

@@ -19,7 +19,7 @@ __all__ = ["ESTIMATORS", "OBJECTIVES", "SHAPINGS", "GradientSettings"]
 
 ESTIMATORS = ("pathwise", "zeroth_order")
 SHAPINGS = ("difference", "sign")
-OBJECTIVES = ("return", "log_ratio")  # what a leg earns (estimators.episode_return)
+OBJECTIVES = ("return", "log_ratio", "power")  # what a leg earns (estimators.leg_gain)
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,8 @@ class GradientSettings:
     validate_every: int = 2  # [iterations]; 0 disables validation (and keep_best)
     keep_best: bool = True  # the saved actors are the best validated ones
     metric: str = "trace"
-    objective: str = "return"  # "return" (the drop in the metric) or "log_ratio" (its relative drop)
+    objective: str = "return"  # "return" (the drop in the metric), "log_ratio" (its relative drop) or "power"
+    objective_power: float = 0.5  # [-] p in (0, 1] of objective="power": a leg earns (u_k^p - u_{k+1}^p) / p
     corridor_width: float | None = None  # [m] corridor around the start-goal line; None: off
     corridor_penalty: float = 100.0  # [reward units] P of leaving the corridor
     corridor_softness: float = 0.02  # [m] tau of the smooth penalty used by the gradient
@@ -78,6 +79,13 @@ class GradientSettings:
             raise ValueError(f"hidden: need at least one layer width >= 1, got {list(self.hidden)}")
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective: must be one of {list(OBJECTIVES)}, got {self.objective!r}")
+        p = self.objective_power
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not (math.isfinite(p) and 0 < p <= 1):
+            raise ValueError(f"objective_power: must be in (0, 1], got {p!r}")
+        if self.objective != "power" and p != 0.5:
+            raise ValueError(
+                f"objective_power: applies to objective=power only (the objective is {self.objective!r}), got {p!r}"
+            )
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator: must be one of {list(ESTIMATORS)}, got {self.estimator!r}")
         if not (math.isfinite(self.zo_sigma) and 0 < self.zo_sigma <= 1):
