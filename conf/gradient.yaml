@@ -40,10 +40,11 @@ gradient:
   keep_best: true
   checkpoint_every: 25
   init_from: null    # a gradient run of the same world: its actors start this run's (e.g. a one-step run for horizon=4)
-  # what a leg earns: log_ratio (the relative drop of reward.metric; docs/research/2026-12-25-gradient-objective.md), return (the drop)
-  # or power: (u_k^p - u_{k+1}^p) / p with p = objective_power in (0, 1], between the two (p = 1: return; p -> 0: log_ratio)
-  objective: log_ratio
-  objective_power: 0.5  # p of objective=power (refused with any other objective unless 0.5)
+  # what a leg earns: power: (u_k^p - u_{k+1}^p) / p of u = reward.metric, p = objective_power in (0, 1]
+  # (docs/research/2026-12-25-gradient-power-objective.md), between return (the drop, p = 1) and
+  # log_ratio (the relative drop, p -> 0; docs/research/2026-12-25-gradient-objective.md)
+  objective: power
+  objective_power: 0.25  # p of objective=power (refused with any other objective unless 0.25)
   estimator: pathwise  # or zeroth_order: antithetic perturbations of one leg's action, scored in the unmodified simulator
   zo_sigma: 0.1      # [box widths] zeroth-order smoothing scale
   zo_pairs: 4        # antithetic pairs per state (zeroth_order)

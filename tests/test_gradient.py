@@ -299,8 +299,8 @@ def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
             "gradient.objective_power: must be in (0, 1], got 1.5",
         ),
         (
-            "gradient.objective_power=0.25",
-            "gradient.objective_power: applies to gradient.objective=power only (the objective is 'log_ratio'), got 0.25",
+            "gradient.objective=log_ratio gradient.objective_power=0.5",
+            "gradient.objective_power: applies to gradient.objective=power only (the objective is 'log_ratio'), got 0.5",
         ),
         ("gradient.zo_shaping=sign", "gradient.zo_shaping: applies to gradient.estimator=zeroth_order only"),
         ("gradient.train_legs=[3]", "gradient.train_legs: must be distinct legs in 1..1 (horizon), got [3]"),
@@ -509,13 +509,20 @@ def test_power_objective_run_trains_and_records_its_power(compose_config, tmp_pa
 
     from torchslam.config import build
 
-    extra = ["gradient.objective=power", "gradient.objective_power=0.25", "example_episodes=0"]
-    s = build.GradientTraining(OmegaConf.to_object(compose_config("gradient", [*TINY, *extra]))).settings
-    assert (s.objective, s.objective_power) == ("power", 0.25)
+    def settings(overrides):
+        return build.GradientTraining(OmegaConf.to_object(compose_config("gradient", overrides))).settings
+
+    d = settings([])  # the default of train/gradient.py; the other objectives keep the default power
+    assert (d.objective, d.objective_power) == ("power", 0.25)
+    assert settings(["gradient.objective=return"]).objective == "return"
+    assert settings(["gradient.objective=log_ratio"]).objective == "log_ratio"
+    extra = ["gradient.objective=power", "gradient.objective_power=0.5", "example_episodes=0"]
+    s = settings([*TINY, *extra])
+    assert (s.objective, s.objective_power) == ("power", 0.5)
     run = tmp_path / "power"
     _train(compose_config, run, extra)
     m = json.loads((run / "policy" / "manifest.json").read_text())
-    assert m["complete"] and m["config"]["gradient"]["objective_power"] == 0.25
+    assert m["complete"] and m["config"]["gradient"]["objective_power"] == 0.5
     assert m["trainer_state"]["iteration"] == 4
 
 

@@ -33,9 +33,10 @@ class GradientConfig:
     keep_best: bool = True  # save the best validated actors, not the last
     checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
     init_from: str | None = None  # a gradient run directory: its actors start this run's (warm start)
-    objective: str = "log_ratio"  # "log_ratio": the relative drop of the metric per leg; "return": the drop;
-    # "power": (u_k^p - u_{k+1}^p) / p, between the two (p = 1: return; p -> 0: log_ratio)
-    objective_power: float = 0.5  # [-] p in (0, 1] of objective=power
+    # what a leg earns: "power": (u_k^p - u_{k+1}^p) / p of the metric u, between "return" (the drop, p = 1)
+    # and "log_ratio" (the relative drop, p -> 0); docs/research/2026-12-25-gradient-power-objective.md
+    objective: str = "power"
+    objective_power: float = 0.25  # [-] p in (0, 1] of objective=power
     estimator: str = "pathwise"  # "pathwise" (backpropagation) or "zeroth_order" (antithetic smoothing)
     zo_sigma: float = 0.1  # [box widths] zeroth-order smoothing scale
     zo_pairs: int = 4  # [-] zeroth-order antithetic pairs per state

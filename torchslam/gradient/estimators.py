@@ -33,7 +33,7 @@ from .settings import OBJECTIVES, SHAPINGS
 __all__ = ["ZerothOrder", "episode_return", "leg_gain", "training_simulator", "zeroth_order_gradient"]
 
 
-def leg_gain(u0: Tensor, u1: Tensor, objective: str = "return", power: float = 0.5) -> Tensor:
+def leg_gain(u0: Tensor, u1: Tensor, objective: str = "return", power: float = 0.25) -> Tensor:
     """What a leg from uncertainty ``u0`` to ``u1`` (both ``(B,)``, > 0) earns under ``objective``.
 
     * ``"return"``: ``u0 - u1``, the paper's reward (the drop in the uncertainty);
@@ -79,7 +79,7 @@ def episode_return(
     truncate: int = 0,
     corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
     objective: str = "return",
-    objective_power: float = 0.5,
+    objective_power: float = 0.25,
 ) -> tuple[Tensor, dict[str, Any]]:
     """The ``T = len(actors)``-leg return of every state, differentiable in the actors' outputs.
 
