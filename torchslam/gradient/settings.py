@@ -20,6 +20,7 @@ __all__ = ["ESTIMATORS", "OBJECTIVES", "SHAPINGS", "GradientSettings"]
 ESTIMATORS = ("pathwise", "zeroth_order")
 SHAPINGS = ("difference", "sign")
 OBJECTIVES = ("return", "log_ratio", "power")  # what a leg earns (estimators.leg_gain)
+DEFAULT_POWER = 0.25  # p of objective="power" (docs/research/2026-12-25-gradient-power-objective.md)
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,7 @@ class GradientSettings:
     keep_best: bool = True  # the saved actors are the best validated ones
     metric: str = "trace"
     objective: str = "return"  # "return" (the drop in the metric), "log_ratio" (its relative drop) or "power"
-    objective_power: float = 0.25  # [-] p in (0, 1] of objective="power": a leg earns (u_k^p - u_{k+1}^p) / p
+    objective_power: float = DEFAULT_POWER  # [-] p in (0, 1] of "power": a leg earns (u_k^p - u_{k+1}^p) / p
     corridor_width: float | None = None  # [m] corridor around the start-goal line; None: off
     corridor_penalty: float = 100.0  # [reward units] P of leaving the corridor
     corridor_softness: float = 0.02  # [m] tau of the smooth penalty used by the gradient
@@ -82,7 +83,7 @@ class GradientSettings:
         p = self.objective_power
         if isinstance(p, bool) or not isinstance(p, (int, float)) or not (math.isfinite(p) and 0 < p <= 1):
             raise ValueError(f"objective_power: must be in (0, 1], got {p!r}")
-        if self.objective != "power" and p != 0.25:
+        if self.objective != "power" and p != DEFAULT_POWER:
             raise ValueError(
                 f"objective_power: applies to objective=power only (the objective is {self.objective!r}), got {p!r}"
             )
