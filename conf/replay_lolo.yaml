@@ -1,6 +1,7 @@
 # Leave-one-log-out choice of the MRCLAM replay settings (train/replay_lolo.py; docs/replay.md, "MRCLAM defaults").
 # protocol=search: each fold fits the odometry model on its training logs and searches the noise values
-# (the record: docs/research/2026-12-17-replay-lolo.md); protocol=nested: docs/research/2026-12-21-nested-lolo.md.
+# (the record: docs/research/2026-12-17-replay-lolo.md); protocol=nested: docs/research/2026-12-21-nested-lolo.md;
+# protocol=nested_inner: docs/research/2026-12-25-nested-lolo-inner.md.
 #   python train/replay_lolo.py
 defaults:
   - replay_lolo_schema
@@ -22,7 +23,7 @@ initial_pose_std: [0.01, 0.01, 0.01]  # [m, m, rad], as in conf/dataset/mrclam.y
 unknown_barcode: skip
 fit_range: false  # true: each fold also fits the cameras' range distortion on its training logs
 num_threads: 1
-protocol: search  # search (the noise search of docs/research/2026-12-17-replay-lolo.md) or nested (structure and values chosen in each fold: docs/research/2026-12-21-nested-lolo.md)
+protocol: search  # search (the noise search of docs/research/2026-12-17-replay-lolo.md), nested (structure and values chosen in each fold: docs/research/2026-12-21-nested-lolo.md) or nested_inner (each fold's objective by an inner leave-one-log-out: docs/research/2026-12-25-nested-lolo-inner.md)
 
 hydra:
   run:

@@ -56,7 +56,7 @@ def _result(worst: float, error: str) -> dict:
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        ({"protocol": "grid"}, "protocol: expected one of search, nested, got 'grid'"),
+        ({"protocol": "grid"}, "protocol: expected one of search, nested, nested_inner, got 'grid'"),
         ({"error": "lie"}, "error: expected one of additive, invariant, got 'lie'"),
         ({"retraction": "exponential"}, "retraction: expected one of additive, exponential (exponential "
          "with error=invariant), got 'exponential'"),

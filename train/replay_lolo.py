@@ -9,13 +9,14 @@
     python train/replay_lolo.py merge=[<run>/results.json,<run>/results.json]   # choose among finished runs
     python train/replay_lolo.py rule=targets reuse=[<run>,<run>]  # stage 1 of finished runs, another rule
     python train/replay_lolo.py protocol=nested                   # structure and values chosen in each fold
+    python train/replay_lolo.py protocol=nested_inner             # ... by an inner leave-one-log-out in each
 
 Reads top to bottom: config -> paths resolved against the launch directory -> the protocol
 (:func:`torchslam.replay.lolo.protocol`: for every fold the odometry model fitted on its training logs and
 the noise search; with ``merge`` no replays, each fold takes the choice of the run that did best on its
 training logs) -> its tables printed. Writes to the Hydra run directory
 (``logs/replay_lolo/<date>_<time>``): ``results.json``, ``scores.npz`` and ``lolo.md`` (``nested.md``
-with ``protocol=nested``), described in :mod:`torchslam.replay.lolo`.
+with ``protocol=nested`` or ``nested_inner``), described in :mod:`torchslam.replay.lolo`.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def main(cfg: DictConfig) -> None:
         progress = lambda msg: log.info("%.0f s: %s", time.perf_counter() - t0, msg)  # noqa: E731
         res, md = lolo.protocol(c, out_dir, progress=progress)
     print(md)
-    if c.protocol == "nested":
+    if c.protocol != "search":
         log.info("nested leave-one-log-out in %.0f s -> %s", res["wall_time_s"], out_dir)
     else:
         log.info("%d candidates in %.0f s -> %s", res["num_candidates"], res["wall_time_s"], out_dir)

@@ -174,7 +174,8 @@ class ReplayLoloConfig:
     # earlier run directories whose stage 1 (candidates and stored scores) is this run's
     reuse: list[str] = field(default_factory=list)
     # "search": the noise search of docs/replay.md; "nested": structure and values chosen inside each fold
-    # (torchslam.replay.nested, docs/research/2026-12-21-nested-lolo.md)
+    # (torchslam.replay.nested, docs/research/2026-12-21-nested-lolo.md); "nested_inner": the same with each
+    # fold's objective by an inner leave-one-log-out (docs/research/2026-12-25-nested-lolo-inner.md)
     protocol: str = "search"
 
 

@@ -345,6 +345,7 @@ def replay_batch(
     batch_size: int,
     *,
     control_scale: Tensor | None = None,
+    controls: Tensor | np.ndarray | None = None,
     heading_bias: HeadingBias | Sequence[HeadingBias | None] | None = None,
     init_noise_scale: float | Sequence[float] = 1.0,
     recovery: Recovery | Sequence[Recovery | None] | None = None,
@@ -367,6 +368,9 @@ def replay_batch(
         batch_size: ``B``.
         control_scale: optional ``(B, 2)`` factors on the controls ``(d_trans, d_theta)`` of each filter
             (dead reckoning too): an odometry calibration.
+        controls: optional ``(B, T, 2)`` controls of each filter in place of ``log.controls`` (dead
+            reckoning too): e.g. the same log converted with several execution models that share its
+            step times (:mod:`torchslam.replay.nested`).
         heading_bias: optional heading-rate bias state (module docstring): one for every filter, or a
             sequence of ``B``, one :class:`HeadingBias` or ``None`` (no bias) per filter.
         init_noise_scale: factor on the noise std of a landmark's initialising reading (module
@@ -408,7 +412,13 @@ def replay_batch(
         raise ValueError("heading_bias: the log has no step_times (the bias is per second)")
     if any(r is not None for r in recs) and not torch.isfinite(torch.as_tensor(ekf.gate_threshold)).any():
         raise ValueError("recovery: the lost-lock rule needs the innovation gate (gate_prob), got no gate")
-    controls = torch.as_tensor(log.controls, **kw)
+    if controls is None:
+        controls = torch.as_tensor(log.controls, **kw)[:, None].expand(T, B, 2)  # (T, B, 2)
+    else:
+        controls = torch.as_tensor(controls, **kw)
+        if controls.shape != (B, T, 2):
+            raise ValueError(f"controls: expected ({B}, {T}, 2) (B, T, 2), got {tuple(controls.shape)}")
+        controls = controls.transpose(0, 1)  # (T, B, 2)
     scale = None if control_scale is None else torch.as_tensor(control_scale, **kw).expand(B, 2)
     pose0 = torch.as_tensor(log.initial_pose, **kw)[None].expand(B, POSE_DIM).contiguous()
     aug = heading_bias is not None  # the bias in slot L (state index ib), marked initialised, never seen
@@ -473,7 +483,7 @@ def replay_batch(
     for k in range(T + 1):
         # 1. predict with u_k
         if k > 0:
-            u = controls[k - 1 : k].expand(B, 2)
+            u = controls[k - 1]
             if scale is not None:
                 u = u * scale
             belief = ekf.predict(belief, u)

@@ -6,14 +6,15 @@ the odometry model is fitted on the fold's training logs (:mod:`torchslam.datase
 2 of the noise search run (:mod:`torchslam.replay.tuning`); then the defaults (the fold trained on all
 logs, rounded) and their neighbourhood are scored (:func:`run`). :func:`merge_runs` chooses among
 finished runs without replaying; :func:`reused_stage1` takes stage 1 of finished runs; :func:`run_nested`
-is the nested protocol of :mod:`torchslam.replay.nested`. :func:`protocol` runs the one a config asks for
+is the nested protocol of :mod:`torchslam.replay.nested` (with or without its inner leave-one-log-out). :func:`protocol` runs the one a config asks for
 and writes its files:
 
     results.json    every fold's odometry model, choice and scores, the defaults
     scores.npz      every candidate on every log, per fold: ``scores (folds, N, K, M)``, ``metrics``
     lolo.md         the tables of docs/replay.md (:func:`tables`) and the defaults as ``train/replay.py``
                     overrides (the ``dataset.*`` keys of conf/dataset/mrclam.yaml, ``gate_prob``)
-    nested.md       ``protocol="nested"``: :func:`torchslam.replay.nested.nested_tables` (no scores.npz)
+    nested.md       ``protocol="nested"`` or ``"nested_inner"``: :func:`torchslam.replay.nested.nested_tables`
+                    (no scores.npz)
 
 Settings come as one object ``c`` with the attributes of ``conf/replay_lolo.yaml``
 (:class:`torchslam.config.replay.ReplayLoloConfig`); paths in it are resolved against the working
@@ -43,7 +44,7 @@ from ..datasets import SlamLog, load_mrclam
 from ..datasets.mrclam_odometry import OdometryFit, fit_odometry_model
 from ..datasets.mrclam_sensor import RangeFit, fit_range_model
 from ..ekf import ERRORS, RETRACTIONS
-from .nested import Fit, nested_leave_one_log_out, nested_tables
+from .nested import Fit, nested_inner_leave_one_log_out, nested_leave_one_log_out, nested_tables
 from .tuning import (
     METRICS,
     RULES,
@@ -73,7 +74,7 @@ __all__ = [
     "tables",
 ]
 
-PROTOCOLS = ("search", "nested")
+PROTOCOLS = ("search", "nested", "nested_inner")
 # the keys of run()'s result that describe the defaults (a merge takes them from one run)
 DEFAULTS_KEYS = (
     "defaults",
@@ -313,7 +314,7 @@ def check(c: Any) -> None:
     ``error``, ``retraction``, ``rule``."""
     if c.protocol not in PROTOCOLS:
         raise ValueError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {c.protocol!r}")
-    if c.protocol == "nested" or c.merge:
+    if c.protocol != "search" or c.merge:
         return
     if c.error not in ERRORS:
         raise ValueError(f"error: expected one of {', '.join(ERRORS)}, got {c.error!r}")
@@ -449,8 +450,9 @@ def run(c: Any, progress: Callable[[str], None] | None = None) -> dict[str, Any]
 def run_nested(
     c: Any, progress: Callable[[str], None] | None = None, out_dir: Path | None = None
 ) -> dict[str, Any]:
-    """The nested protocol (torchslam.replay.nested): each fold's fits on its training logs only; after
-    each fold the folds so far go to ``out_dir/results.partial.json``."""
+    """The nested protocol (torchslam.replay.nested; ``c.protocol == "nested_inner"``: with the inner
+    leave-one-log-out): each fold's fits on its training logs only; after each fold the folds so far go to
+    ``out_dir/results.partial.json``."""
     paths = _paths(c)
 
     def fit(train: tuple[int, ...]) -> Fit:
@@ -466,13 +468,14 @@ def run_nested(
             **kwargs,
         )
 
-    head = {"protocol": "nested", "logs": [{"path": p, "robot": r} for p, r in paths]}
+    head = {"protocol": c.protocol, "logs": [{"path": p, "robot": r} for p, r in paths]}
 
     def save(partial: dict[str, Any]) -> None:  # the folds so far, in case the run is stopped
         if out_dir is not None:
             (out_dir / "results.partial.json").write_text(json.dumps({**head, **partial}, indent=2) + "\n")
 
-    res = nested_leave_one_log_out(len(paths), fit, load, progress=progress, on_fold=save)
+    search = nested_inner_leave_one_log_out if c.protocol == "nested_inner" else nested_leave_one_log_out
+    res = search(len(paths), fit, load, progress=progress, on_fold=save)
     return {**head, **res}
 
 
@@ -484,7 +487,7 @@ def protocol(
     written to ``results.json`` and the Markdown of ``lolo.md`` (``nested.md``)."""
     t0 = time.perf_counter()
     check(c)
-    if c.protocol == "nested":
+    if c.protocol in ("nested", "nested_inner"):
         res = run_nested(c, progress=progress, out_dir=out_dir)
         res["wall_time_s"] = time.perf_counter() - t0
         (out_dir / "results.json").write_text(json.dumps(res, indent=2) + "\n")

@@ -8,9 +8,14 @@ fold's training logs only; every candidate is replayed on those logs; the fold's
 the worst training log, the simpler structure among those within noise (:func:`choose`); the choice is
 then replayed on the held-out log, whose truth nothing before that step reads.
 
+With an inner leave-one-log-out (:func:`nested_inner_leave_one_log_out`, ``protocol=nested_inner``;
+registered in ``docs/research/2026-12-25-nested-lolo-inner.md``) a candidate is scored on each training log
+``j`` with the fits made on the other training logs, so a structure with more fitted parts is not scored
+on the logs it was fitted on.
+
 Nothing here reads files: the caller passes ``fit(train) -> Fit`` and ``load(i, load_kwargs) -> SlamLog``
 (log ``i`` converted with those loader keyword arguments). Replays are memoised by (log, loader
-arguments, filter error), so loading groups that fit nothing (``execution="none"``) are replayed once for
+arguments, candidates, range model), so loading groups that fit nothing (``execution="none"``) are replayed once for
 every fold.
 
 Example:
@@ -37,6 +42,8 @@ from .tuning import batch_filter
 __all__ = [
     "BIAS",
     "GROUPS",
+    "INNER_GROUPS",
+    "NEUTRAL",
     "RECOVERY",
     "TURN_SCALE",
     "VALUE_SETS",
@@ -45,21 +52,43 @@ __all__ = [
     "candidate_settings",
     "choose",
     "load_kwargs",
+    "nested_inner_leave_one_log_out",
     "nested_leave_one_log_out",
     "nested_tables",
     "replay_overrides",
 ]
 
-EXECUTION = {"none": 0, "delay": 1, "full": 4}  # level -> complexity (parts of the execution model on)
+# level -> complexity (parts of the execution model on); "full-no-X": the full fit with part X neutral
+EXECUTION = {"none": 0, "delay": 1, "full": 4, "full-no-scale": 3, "full-no-slowdown": 3, "full-no-drift": 3}
+# the neutral value of each part of the execution model (torchslam.datasets.mrclam.executed_velocities)
+NEUTRAL = {
+    "scale": {"odometry_scale": [1.0, 1.0]},
+    "slowdown": {"odometry_turn_slowdown": 0.0},
+    "drift": {"odometry_drift": 0.0},
+}
 ERRORS = {"additive": 0, "invariant": 1}
 RANGES = {"logged": 0, "corrected": 1}
 STATES = {"off": 0, "bias": 1, "bias+turn": 2}  # odometry states estimated online by the filter
-# the loading groups (execution, error, range levels): each is one batched replay per log; the range
-# correction is per filter inside a group (torchslam.replay.replay_batch range_correction)
-GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+# the loading groups (execution level or levels, error, range levels): each is one batched replay per
+# log; the range correction is per filter inside a group (torchslam.replay.replay_batch range_correction),
+# and so are the execution levels of a group that names several (they share the log's step times: the
+# same delay; replay_batch controls)
+Group = tuple[str | tuple[str, ...], str, tuple[str, ...]]
+GROUPS: tuple[Group, ...] = (
     ("none", "additive", ("logged",)),
     ("none", "invariant", ("logged",)),
     ("full", "invariant", ("logged", "corrected")),
+)
+# the inner protocol's groups (docs/research/2026-12-25-nested-lolo-inner.md): the execution model as a
+# whole, without each of its parts, and its delay alone, in one batch
+INNER_GROUPS: tuple[Group, ...] = (
+    ("none", "additive", ("logged",)),
+    ("none", "invariant", ("logged",)),
+    (
+        ("full", "full-no-scale", "full-no-slowdown", "full-no-drift", "delay"),
+        "invariant",
+        ("logged", "corrected"),
+    ),
 )
 BIAS = {"heading_bias.initial_std": 0.01, "heading_bias.walk": 0.0007}  # [rad/s], [rad/s per sqrt(s)]
 TURN_SCALE = {"heading_bias.turn_scale_std": 0.05, "heading_bias.turn_scale_walk": 0.001}  # [-], [1/sqrt(s)]
@@ -96,7 +125,8 @@ class Structure:
     """One model structure of the replay (the registration's axes).
 
     Attributes:
-        execution: ``"none"``, ``"delay"`` or ``"full"``: which parts of the fitted execution model.
+        execution: ``"none"``, ``"delay"``, ``"full"`` or ``"full-no-scale"``, ``"full-no-slowdown"``,
+            ``"full-no-drift"``: which parts of the fitted execution model (:data:`NEUTRAL` for the others).
         error: ``"additive"`` or ``"invariant"``.
         ranges: ``"logged"`` or ``"corrected"`` (the fitted range distortion divided out).
         states: ``"off"``, ``"bias"`` or ``"bias+turn"``: odometry parameters estimated online.
@@ -156,8 +186,10 @@ def load_kwargs(structure: Structure, fit: Fit) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if structure.execution == "delay":
         kw["odometry_delay"] = fit.odometry["odometry_delay"]
-    elif structure.execution == "full":
+    elif structure.execution.startswith("full"):
         kw.update(fit.odometry)
+        if structure.execution != "full":
+            kw.update(NEUTRAL[structure.execution.removeprefix("full-no-")])
     return kw
 
 
@@ -230,16 +262,108 @@ def choose(
     return int(idx[order[0]])
 
 
-def _candidates() -> list[tuple[int, Structure, int]]:
-    """Every (group index, structure, value set index), in the registered order."""
+def _executions(group: Group) -> tuple[str, ...]:
+    """The execution levels of a loading group (one, or several sharing the log's step times)."""
+    return (group[0],) if isinstance(group[0], str) else tuple(group[0])
+
+
+def _candidates(groups: Sequence[Group] = GROUPS) -> list[tuple[int, Structure, int]]:
+    """Every (group index, structure, value set index), in the registered order (group, execution level,
+    ranges, odometry states, lost-lock rule, value set)."""
     out = []
-    for g, (execution, error, range_levels) in enumerate(GROUPS):
-        for ranges in range_levels:
-            for states in STATES:
-                for rec in (False, True):
-                    for v in range(len(VALUE_SETS)):
-                        out.append((g, Structure(execution, error, ranges, states, rec), v))
+    for g, group in enumerate(groups):
+        _, error, range_levels = group
+        for execution in _executions(group):
+            for ranges in range_levels:
+                for states in STATES:
+                    for rec in (False, True):
+                        for v in range(len(VALUE_SETS)):
+                            out.append((g, Structure(execution, error, ranges, states, rec), v))
     return out
+
+
+def _same_steps(a: SlamLog, b: SlamLog) -> bool:
+    """Whether two conversions of one log differ in their controls at most (same steps and readings)."""
+
+    def same(x: np.ndarray | None, y: np.ndarray | None) -> bool:
+        if x is None or y is None:
+            return x is None and y is None
+        return np.array_equal(x, y, equal_nan=True)
+
+    fields = ("step_times", "meas_step", "meas_landmark", "meas_range", "meas_bearing", "true_poses")
+    return a.num_steps == b.num_steps and all(same(getattr(a, k), getattr(b, k)) for k in fields)
+
+
+class _Replays:
+    """Batched replays of candidates on one log each, memoised by what a replay reads: the log, each
+    filter's loader arguments, the candidates and (where one has corrected ranges) the range model. So a
+    replay whose fit two folds share (the same training logs, or a group that fits nothing) runs once.
+
+    ``replays(i, fit, members)`` -> the :data:`SCORE_KEYS` metrics of the candidates ``members`` on log
+    ``i`` under ``fit``. Execution levels of one group that load different controls are replayed as one
+    batch with per-filter controls (:func:`torchslam.replay.replay_batch` ``controls``); they must share
+    the log's step times and readings (the same delay), else a ``ValueError``.
+    """
+
+    def __init__(
+        self,
+        cands: list[tuple[int, Structure, int]],
+        load: Callable[[int, dict[str, Any]], SlamLog],
+        progress: Callable[[str], None] | None = None,
+        memo: bool = True,
+    ) -> None:
+        self.cands, self.load, self.progress, self.memo = cands, load, progress, memo
+        self.done: dict[tuple, list[dict[str, Any]]] = {}
+        self.count = 0  # batched replays run
+
+    def key(self, i: int, f: Fit, members: Sequence[int]) -> tuple:
+        kws = tuple(dict.fromkeys(_frozen(load_kwargs(self.cands[n][1], f)) for n in members))
+        corrected = any(self.cands[n][1].ranges == "corrected" for n in members)
+        return (i, kws, tuple(members), _frozen(f.range_model) if corrected else ())
+
+    def cached(self, i: int, f: Fit, members: Sequence[int]) -> list[dict[str, Any]] | None:
+        return self.done.get(self.key(i, f, members)) if self.memo else None
+
+    def __call__(self, i: int, f: Fit, members: Sequence[int]) -> list[dict[str, Any]]:
+        key = self.key(i, f, members)
+        if self.memo and key in self.done:
+            return self.done[key]
+        kws = [load_kwargs(self.cands[n][1], f) for n in members]
+        distinct: dict[tuple, SlamLog] = {}
+        for kw in kws:
+            if _frozen(kw) not in distinct:
+                distinct[_frozen(kw)] = self.load(i, kw)
+        logs = [distinct[_frozen(kw)] for kw in kws]
+        controls = None
+        if len(distinct) > 1:
+            for other in distinct.values():
+                if not _same_steps(logs[0], other):
+                    levels = sorted({self.cands[n][1].execution for n in members})
+                    raise ValueError(
+                        f"groups: the execution levels {levels} give log {i} different steps or readings "
+                        "(another delay): give each its own group"
+                    )
+            controls = np.stack([lg.controls for lg in logs])  # (B, T, 2)
+        settings = [candidate_settings(self.cands[n][1], VALUE_SETS[self.cands[n][2]], f) for n in members]
+        ekf, bkw = batch_filter(settings)
+        with torch.inference_mode():
+            results = replay_batch(logs[0], ekf, len(members), controls=controls, **bkw)
+        rows = [{k: replay_metrics(lg, r).get(k) for k in SCORE_KEYS} for lg, r in zip(logs, results)]
+        self.count += 1
+        if self.memo:
+            self.done[key] = rows
+        if self.progress is not None:
+            levels = "+".join(dict.fromkeys(self.cands[n][1].execution for n in members))
+            error = self.cands[members[0]][1].error
+            self.progress(f"log {i}, group {levels}/{error}, {len(members)} filters")
+        return rows
+
+
+def _best_by_structure(cands: list[tuple[int, Structure, int]], objectives: np.ndarray) -> dict[str, float]:
+    best: dict[str, float] = {}
+    for m, (_, s, _) in enumerate(cands):
+        best[s.name] = min(best.get(s.name, math.inf), float(objectives[m]))
+    return best
 
 
 def nested_leave_one_log_out(
@@ -248,10 +372,14 @@ def nested_leave_one_log_out(
     load: Callable[[int, dict[str, Any]], SlamLog],
     *,
     progress: Callable[[str], None] | None = None,
-    groups: Sequence[tuple[str, str, tuple[str, ...]]] = GROUPS,
+    groups: Sequence[Group] = GROUPS,
     on_fold: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """The registered protocol for every fold (one log held out) and the fold "all" (trained on all).
+
+    A candidate's objective is its worst score on the fold's training logs, replayed with the fits made
+    on those same logs (in sample; :func:`nested_inner_leave_one_log_out` scores each training log held
+    out from the fits instead).
 
     Args:
         num_logs: ``K``.
@@ -269,26 +397,12 @@ def nested_leave_one_log_out(
         "held_out_metrics" or None, "best_by_structure" {name: objective}}]}``; the last fold is "all"
         (``held_out`` None), whatever order they ran in.
     """
-    cands = [c for c in _candidates() if GROUPS[c[0]] in groups]
+    cands = _candidates(groups)
     by_group: dict[int, list[int]] = {}
     for n, (g, _, _) in enumerate(cands):
         by_group.setdefault(g, []).append(n)
-    memo: dict[tuple, list[dict[str, Any]]] = {}
-
-    def replay_group(i: int, g: int, f: Fit, members: list[int]) -> list[dict[str, Any]]:
-        kw = load_kwargs(cands[members[0]][1], f)
-        corrected = any(cands[n][1].ranges == "corrected" for n in members)
-        key = (i, _frozen(kw), tuple(members), _frozen(f.range_model) if corrected else ())
-        if key not in memo:
-            log = load(i, kw)
-            settings = [candidate_settings(cands[n][1], VALUE_SETS[cands[n][2]], f) for n in members]
-            ekf, bkw = batch_filter(settings)
-            with torch.inference_mode():
-                results = replay_batch(log, ekf, len(members), **bkw)
-            memo[key] = [{k: replay_metrics(log, r).get(k) for k in SCORE_KEYS} for r in results]
-            if progress is not None:
-                progress(f"log {i}, group {GROUPS[g][0]}/{GROUPS[g][1]}, {len(members)} filters")
-        return memo[key]
+    replays = _Replays(cands, load, progress)
+    complexity = np.array([c[1].complexity for c in cands])
 
     folds: list[dict[str, Any]] = []
     head = {
@@ -300,29 +414,20 @@ def nested_leave_one_log_out(
         f = fit(train)
         per_log = np.full((len(cands), len(train)), math.inf)
         metrics: dict[int, list[dict[str, Any]]] = {n: [] for n in range(len(cands))}
-        for g, members in by_group.items():
+        for members in by_group.values():
             for col, i in enumerate(train):
-                rows = replay_group(i, g, f, members)
+                rows = replays(i, f, members)
                 for n, m in zip(members, rows):
                     per_log[n, col] = _score(m)
                     metrics[n].append(m)
         objectives = per_log.max(axis=1)
         means = np.where(np.isfinite(per_log), per_log, 1e9).mean(axis=1)
-        complexity = np.array([c[1].complexity for c in cands])
         n = choose(objectives, means, complexity)
         g, structure, v = cands[n]
         held_metrics = None
         if held is not None:  # the held-out log: the chosen candidate alone, after the choice
-            kw = load_kwargs(structure, f)
-            corrected = any(cands[m][1].ranges == "corrected" for m in by_group[g])
-            shared = (held, _frozen(kw), tuple(by_group[g]), _frozen(f.range_model) if corrected else ())
-            if shared in memo:  # already replayed for another fold with the same loader arguments
-                held_metrics = memo[shared][by_group[g].index(n)]
-            else:
-                held_metrics = replay_group(held, g, f, [n])[0]
-        best_by_structure: dict[str, float] = {}
-        for m, (_, s, _) in enumerate(cands):
-            best_by_structure[s.name] = min(best_by_structure.get(s.name, math.inf), float(objectives[m]))
+            shared = replays.cached(held, f, by_group[g])  # replayed for another fold with the same fit
+            held_metrics = shared[by_group[g].index(n)] if shared is not None else replays(held, f, [n])[0]
         folds.append(
             {
                 "held_out": held,
@@ -337,7 +442,7 @@ def nested_leave_one_log_out(
                 "train_objective": float(objectives[n]),
                 "train_scores": dict(zip(map(str, train), metrics[n])),
                 "held_out_metrics": held_metrics,
-                "best_by_structure": best_by_structure,
+                "best_by_structure": _best_by_structure(cands, objectives),
             }
         )
         if progress is not None:
@@ -345,6 +450,106 @@ def nested_leave_one_log_out(
         if on_fold is not None:
             on_fold({**head, "folds": [*folds[1:], folds[0]]})  # the fold "all" last
     return {**head, "folds": [*folds[1:], folds[0]]}
+
+
+def nested_inner_leave_one_log_out(
+    num_logs: int,
+    fit: Callable[[tuple[int, ...]], Fit],
+    load: Callable[[int, dict[str, Any]], SlamLog],
+    *,
+    progress: Callable[[str], None] | None = None,
+    groups: Sequence[Group] = INNER_GROUPS,
+    on_fold: Callable[[dict[str, Any]], None] | None = None,
+    memo: bool = True,
+) -> dict[str, Any]:
+    """The nested protocol with an inner leave-one-log-out in each fold (the registration:
+    docs/research/2026-12-25-nested-lolo-inner.md).
+
+    For the fold with training logs ``L`` (held out ``h``; the fold "all": ``L`` every log), a candidate's
+    objective is its worst score over the inner folds ``j`` in ``L``: fitted (:class:`Fit`) on
+    ``L \\ {j}``, replayed and scored on ``j``. The choice (:func:`choose`; the mean over the inner folds
+    breaks ties as the mean training score did) is then replayed on ``h`` with the fit on ``L``. No
+    replay is scored on a log its fit saw; nothing of ``h`` is read before its held-out replay.
+
+    Replays are memoised (:class:`_Replays`): the fold "all"'s inner folds (fits on ``K - 1`` logs) are the
+    other folds' held-out replays, and a group that fits nothing is replayed once per log. ``memo=False``
+    replays everything (and refits every training set) anew, for the tests.
+
+    Args:
+        as :func:`nested_leave_one_log_out`; ``groups`` default :data:`INNER_GROUPS`.
+
+    Returns:
+        As :func:`nested_leave_one_log_out` with ``"objective": "inner"`` and ``"batched_replays"``; each
+        fold has ``"inner_folds"`` ``[{"held_out" j, "train", "fit"}]``, ``"inner_scores"`` {j: the
+        choice's metrics on j} (in place of ``"train_scores"``) and ``"fit"`` the fit on ``L`` (the fold
+        "all": the defaults' fit on every log).
+    """
+    cands = _candidates(groups)
+    by_group: dict[int, list[int]] = {}
+    for n, (g, _, _) in enumerate(cands):
+        by_group.setdefault(g, []).append(n)
+    replays = _Replays(cands, load, progress, memo=memo)
+    complexity = np.array([c[1].complexity for c in cands])
+    fits: dict[tuple[int, ...], Fit] = {}
+
+    def fitted(train: tuple[int, ...]) -> Fit:
+        if not memo or train not in fits:
+            fits[train] = fit(train)
+        return fits[train]
+
+    folds: list[dict[str, Any]] = []
+    head: dict[str, Any] = {
+        "objective": "inner",
+        "candidates": [{"group": g, "structure": asdict(s), "values": v} for g, s, v in cands],
+        "value_sets": [dict(v) for v in VALUE_SETS],
+    }
+    for held in [None, *range(num_logs)]:
+        train = tuple(i for i in range(num_logs) if i != held)
+        per_fold = np.full((len(cands), len(train)), math.inf)
+        metrics: dict[int, list[dict[str, Any]]] = {n: [] for n in range(len(cands))}
+        inner = []
+        for col, j in enumerate(train):  # inner fold j: fitted on train \ {j}, scored on j
+            sub = tuple(i for i in train if i != j)
+            f = fitted(sub)
+            inner.append({"held_out": j, "train": list(sub), "fit": asdict(f)})
+            for members in by_group.values():
+                for n, m in zip(members, replays(j, f, members)):
+                    per_fold[n, col] = _score(m)
+                    metrics[n].append(m)
+        objectives = per_fold.max(axis=1)
+        means = np.where(np.isfinite(per_fold), per_fold, 1e9).mean(axis=1)
+        n = choose(objectives, means, complexity)
+        g, structure, v = cands[n]
+        f = fitted(train)
+        held_metrics = None
+        if held is not None:  # after the choice: the fold "all"'s inner fold j = held, memoised
+            held_metrics = replays(held, f, by_group[g])[by_group[g].index(n)]
+        folds.append(
+            {
+                "held_out": held,
+                "train": list(train),
+                "fit": asdict(f),
+                "inner_folds": inner,
+                "objectives": objectives.tolist(),
+                "choice": n,
+                "structure": asdict(structure),
+                "structure_name": structure.name,
+                "complexity": structure.complexity,
+                "values": v,
+                "train_objective": float(objectives[n]),
+                "inner_scores": dict(zip(map(str, train), metrics[n])),
+                "held_out_metrics": held_metrics,
+                "best_by_structure": _best_by_structure(cands, objectives),
+            }
+        )
+        if progress is not None:
+            progress(
+                f"fold held out {held}: {structure.name} values V{v}, inner objective {objectives[n]:.3f} "
+                f"({replays.count} batched replays so far)"
+            )
+        if on_fold is not None:
+            on_fold({**head, "batched_replays": replays.count, "folds": [*folds[1:], folds[0]]})
+    return {**head, "batched_replays": replays.count, "folds": [*folds[1:], folds[0]]}
 
 
 def _sig(v: float, digits: int = 3) -> float:
@@ -359,7 +564,7 @@ def replay_overrides(
     where a part is off)."""
     s = Structure(**fold["structure"])
     v = value_sets[fold["values"]]
-    odo = fold["fit"]["odometry"] if s.execution == "full" else {}
+    odo = load_kwargs(s, Fit(**fold["fit"])) if s.execution.startswith("full") else {}
     out: dict[str, Any] = {
         "dataset.odometry_delay": _sig(odo.get("odometry_delay", 0.0)),
         "dataset.odometry_scale": [_sig(x) for x in odo.get("odometry_scale", [1.0, 1.0])],
@@ -403,11 +608,18 @@ def _f(v: Any, digits: int = 3) -> str:
 def nested_tables(res: dict[str, Any], names: Sequence[str]) -> str:
     """The Markdown tables of the registration's report from :func:`nested_leave_one_log_out`'s result."""
     vs = res["value_sets"]
+    inner = res.get("objective") == "inner"
+    what = "inner held-out objective [m]" if inner else "objective on the training logs [m]"
     out = [
-        "Nested leave-one-log-out (structure and values chosen on the other logs, scored on the held-out one):",
+        "Nested leave-one-log-out (structure and values chosen on the other logs, scored on the held-out one"
+        + (
+            "; each fold's objective by an inner leave-one-log-out over its training logs):"
+            if inner
+            else "):"
+        ),
         "",
         "| held-out log | pose RMSE [m] | landmark RMSE [m] | landmark aligned [m] | pose NEES | dead reckoning [m] "
-        "| pose / dead reckoning | lost lock | recoveries | gated | structure chosen | values | objective on the training logs [m] |",
+        f"| pose / dead reckoning | lost lock | recoveries | gated | structure chosen | values | {what} |",
         "| --- |" + " --- |" * 12,
     ]
     held = [f for f in res["folds"] if f["held_out"] is not None]
@@ -429,9 +641,10 @@ def nested_tables(res: dict[str, Any], names: Sequence[str]) -> str:
             f"Held out: pose RMSE median {np.median(pose):.3f} m, worst {max(pose):.3f} m; landmark RMSE median "
             f"{np.median(lm):.3f} m, worst {max(lm):.3f} m.",
         ]
+    worst = "worst inner held-out log" if inner else "worst training log"
     out += [
         "",
-        "Best objective (worst training log, max(pose, landmark) RMSE [m]) of each structure, per fold "
+        f"Best objective ({worst}, max(pose, landmark) RMSE [m]) of each structure, per fold "
         "(the column head is the held-out log):",
         "",
     ]
