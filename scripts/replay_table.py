@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/replay_table.py logs/replay_table_run9/*_Robot*
     .venv/bin/python scripts/replay_table.py --nested logs/replay_lolo/nested4/results.json   # held out
+    .venv/bin/python scripts/replay_table.py --nested logs/replay_lolo/inner1/results.json    # ... protocol=nested_inner
 
 Each argument is a ``train/replay.py`` run directory; its ``metrics.json`` is read as written. A run with
 ``estimator=gtsam`` fills every column (the EKF's under ``ekf``, the smoother's at the top level); a run

@@ -71,6 +71,7 @@ def test_check_names_the_key(change: dict, message: str) -> None:
 
 def test_check_leaves_the_search_keys_to_a_search() -> None:
     check(ReplayLoloConfig(protocol="nested", error="lie"))  # nested: the structures carry the error
+    check(ReplayLoloConfig(protocol="nested_inner", error="lie"))
     check(ReplayLoloConfig(merge=["a.json"], rule="best"))  # a merge replays nothing
     with pytest.raises(ValueError, match=r"^logs: leave-one-log-out needs at least 2 logs, got 1$"):
         run(ReplayLoloConfig(logs=[LogRef(path="/d6", robot="Robot1")]))

@@ -22,15 +22,18 @@ from torchslam.replay.nested import (
     VALUE_SETS,
     Fit,
     Structure,
+    _candidates,
     candidate_settings,
     load_kwargs,
     nested_inner_leave_one_log_out,
+    nested_leave_one_log_out,
     nested_tables,
     replay_overrides,
 )
 from torchslam.replay.tuning import batch_filter
 
-FEW = (GROUPS[0], INNER_GROUPS[2])  # none/additive and the five execution levels in one batch
+# none/additive; three execution levels in one batch (per-filter controls), both range levels
+FEW = (GROUPS[0], (("full", "full-no-scale", "delay"), "invariant", ("logged", "corrected")))
 
 
 class Logs:
@@ -119,7 +122,7 @@ def test_no_replay_is_scored_on_a_log_its_fit_saw(runs) -> None:
             assert j["train"] == [i for i in f["train"] if i != j["held_out"]]
             assert j["fit"]["odometry"]["odometry_delay"] in logs.fitted_on
             assert logs.fitted_on[j["fit"]["odometry"]["odometry_delay"]] == tuple(j["train"])
-    # the five execution levels of the fitted group came from one batch per (fit, log)
+    # the three execution levels of the fitted group came from one batch per (fit, log)
     assert clean["batched_replays"] == 3 + 3 * 2 + 3  # none: per log; fitted: 6 one-log fits, 3 two-log fits
 
 
@@ -136,7 +139,7 @@ def test_memoised_replays_equal_fresh_ones(runs) -> None:
 def test_the_choice_follows_the_rule_and_tables(runs) -> None:
     clean, _, _, _ = runs
     cands = clean["candidates"]
-    assert len(cands) == 24 + 5 * 2 * 24  # none/additive, five execution levels x two range levels
+    assert len(cands) == 24 + 3 * 2 * 24  # none/additive, three execution levels x two range levels
     comp = np.array([Structure(**c["structure"]).complexity for c in cands])
     for f in clean["folds"]:
         obj = np.array(f["objectives"])
@@ -144,7 +147,48 @@ def test_the_choice_follows_the_rule_and_tables(runs) -> None:
         assert tied[f["choice"]] and f["complexity"] == comp[tied].min()
     text = nested_tables(clean, ["a", "b", "c"])
     assert "inner held-out objective" in text and text.count("\n| a |") == 1
-    assert "| full-no-drift/invariant/corrected/bias/recovery |" in text
+    assert "| full-no-scale/invariant/corrected/bias/recovery |" in text
+
+
+def test_inner_and_in_sample_objectives_choose_differently() -> None:
+    """A fit that memorises each training log's own turn scale (and takes their mean for another log):
+    in sample the fitted execution model looks exact and wins every fold; held out from the fits it is
+    worse than the logged commands, and the inner objective chooses those."""
+    turns = (0.7, 1.0, 1.3)
+    logs = [sim_log(s, t, T=80) for s, t in zip((0, 1, 2), turns)]
+
+    def fit(train: tuple[int, ...]) -> Fit:
+        scale = [1.0, float(np.mean([turns[i] for i in train]))]
+        odometry = {
+            "odometry_delay": 0.0,
+            "odometry_scale": scale,
+            "per_log": tuple((i, turns[i]) for i in train),
+        }
+        return Fit(odometry, {"range_offset": 0.0, "range_bearing_sq": 0.0})
+
+    def load(i: int, kwargs: dict) -> SlamLog:
+        own = dict(kwargs.get("per_log", ()))
+        s = [1.0, own[i]] if i in own else kwargs.get("odometry_scale", [1.0, 1.0])
+        return dataclasses.replace(logs[i], controls=logs[i].controls * np.asarray(s))
+
+    groups = (("none", "invariant", ("logged",)), ("full", "invariant", ("logged",)))
+    in_sample = nested_leave_one_log_out(3, fit, load, groups=groups)
+    inner = nested_inner_leave_one_log_out(3, fit, load, groups=groups)
+    for a, b in zip(in_sample["folds"], inner["folds"]):
+        assert a["held_out"] == b["held_out"]
+        assert a["structure"]["execution"] == "full" and b["structure"]["execution"] == "none"
+        name = "full/invariant/logged/off/no-recovery"
+        assert b["best_by_structure"][name] > a["best_by_structure"][name] + 0.1
+
+
+def test_the_registered_candidates() -> None:
+    """docs/research/2026-12-25-nested-lolo-inner.md: 288 candidates, every execution level."""
+    cands = _candidates(INNER_GROUPS)
+    assert len(cands) == 24 + 24 + 5 * 2 * 24
+    assert {s.execution for _, s, _ in cands} == {
+        "none", "delay", "full", "full-no-scale", "full-no-slowdown", "full-no-drift"
+    }  # fmt: skip
+    assert {(s.execution, s.error) for _, s, _ in cands if s.error == "additive"} == {("none", "additive")}
 
 
 def test_the_parts_of_the_execution_model() -> None:
