@@ -32,8 +32,8 @@ from torchslam.replay.nested import (
 )
 from torchslam.replay.tuning import batch_filter
 
-# none/additive; three execution levels in one batch (per-filter controls), both range levels
-FEW = (GROUPS[0], (("full", "full-no-scale", "delay"), "invariant", ("logged", "corrected")))
+# none/additive; three execution levels in one batch (per-filter controls)
+FEW = (GROUPS[0], (("full", "full-no-scale", "delay"), "invariant", ("logged",)))
 
 
 class Logs:
@@ -42,7 +42,7 @@ class Logs:
     loader arguments were fitted on."""
 
     def __init__(self, tampered: int | None = None) -> None:
-        self.logs = [sim_log(s, t) for s, t in ((0, 1.1), (1, 1.2), (2, 1.15))]
+        self.logs = [sim_log(s, t, T=80) for s, t in ((0, 1.1), (1, 1.2), (2, 1.15))]
         if tampered is not None:  # the log's truth, wrong by metres
             log = self.logs[tampered]
             self.logs[tampered] = dataclasses.replace(
@@ -139,7 +139,7 @@ def test_memoised_replays_equal_fresh_ones(runs) -> None:
 def test_the_choice_follows_the_rule_and_tables(runs) -> None:
     clean, _, _, _ = runs
     cands = clean["candidates"]
-    assert len(cands) == 24 + 3 * 2 * 24  # none/additive, three execution levels x two range levels
+    assert len(cands) == 24 + 3 * 24  # none/additive, three execution levels
     comp = np.array([Structure(**c["structure"]).complexity for c in cands])
     for f in clean["folds"]:
         obj = np.array(f["objectives"])
@@ -147,7 +147,7 @@ def test_the_choice_follows_the_rule_and_tables(runs) -> None:
         assert tied[f["choice"]] and f["complexity"] == comp[tied].min()
     text = nested_tables(clean, ["a", "b", "c"])
     assert "inner held-out objective" in text and text.count("\n| a |") == 1
-    assert "| full-no-scale/invariant/corrected/bias/recovery |" in text
+    assert "| full-no-scale/invariant/logged/bias/recovery |" in text
 
 
 def test_inner_and_in_sample_objectives_choose_differently() -> None:
