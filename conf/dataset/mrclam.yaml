@@ -1,6 +1,6 @@
 # UTIAS MRCLAM dataset (Leung et al., IJRR 2011), one robot. One set of settings for every log, structure and
-# values chosen by the nested leave-one-log-out over the five shared logs (train/replay_lolo.py
-# protocol=nested; the reason for each value: docs/replay.md, "MRCLAM defaults").
+# values chosen by the nested leave-one-log-out over the five shared logs, each fold scored by an inner one
+# (train/replay_lolo.py protocol=nested_inner; the reason for each value: docs/replay.md, "MRCLAM defaults").
 #   python train/replay.py dataset=mrclam dataset.path=<dir> dataset.robot=Robot1
 defaults:
   - /schema/dataset/mrclam@_here_
@@ -15,7 +15,7 @@ odometry_scale: [1.04, 0.948]  # (s_v, s_w)
 odometry_turn_slowdown: 0.0927  # k [m/rad]: an arc commanded at (0.086 m/s, 0.40 rad/s) is driven at ~0.050 m/s
 odometry_drift: -0.0454  # c [rad/m]: commanded straight, the robots turn slowly clockwise
 # the camera's range distortion, each range / (1 + a + b min(|bearing|, range_max_bearing)^2) (docs/datasets.md,
-# "How the MRCLAM robots execute their commands"); a = b = 0: the logged ranges (the corrected ones did worse on the worst training log)
+# "How the MRCLAM robots execute their commands"); a = b = 0: the logged ranges (the corrected ones did worse on the worst held-out log)
 range_offset: 0.0  # a
 range_bearing_sq: 0.0  # b [1/rad^2]
 range_max_bearing: 0.6  # [rad] the edge of the cameras' field of view (every logged bearing is within 0.58)
@@ -33,7 +33,7 @@ sensor:  # chosen by leave-one-log-out; range ~1.3-3.6x the robust residual std 
 heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random walk
   initial_std: 0.01  # [rad/s] prior std; null: no bias state
   walk: 0.0007  # [rad/s per sqrt(s)]
-  turn_scale_std: null  # the logged turn's relative error as a second state; null: off (worse on the training logs)
+  turn_scale_std: null  # the logged turn's relative error as a second state; null: off (worse on the worst held-out log)
   turn_scale_walk: 0.0  # [1/sqrt(s)]
 recovery:  # the lost-lock rule; lost lock is detected and counted either way (docs/replay.md, "Losing lock")
   gated_run: null  # null: off (it never fired on the training logs: the simpler structure); 10 turns it on
