@@ -56,7 +56,7 @@ def _result(worst: float, error: str) -> dict:
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        ({"protocol": "grid"}, "protocol: expected one of search, nested, got 'grid'"),
+        ({"protocol": "grid"}, "protocol: expected one of search, nested, nested_inner, got 'grid'"),
         ({"error": "lie"}, "error: expected one of additive, invariant, got 'lie'"),
         ({"retraction": "exponential"}, "retraction: expected one of additive, exponential (exponential "
          "with error=invariant), got 'exponential'"),
@@ -71,6 +71,7 @@ def test_check_names_the_key(change: dict, message: str) -> None:
 
 def test_check_leaves_the_search_keys_to_a_search() -> None:
     check(ReplayLoloConfig(protocol="nested", error="lie"))  # nested: the structures carry the error
+    check(ReplayLoloConfig(protocol="nested_inner", error="lie"))
     check(ReplayLoloConfig(merge=["a.json"], rule="best"))  # a merge replays nothing
     with pytest.raises(ValueError, match=r"^logs: leave-one-log-out needs at least 2 logs, got 1$"):
         run(ReplayLoloConfig(logs=[LogRef(path="/d6", robot="Robot1")]))
