@@ -126,10 +126,16 @@ def mean_se(values: list[float], trial_se: float | None = None) -> tuple[float, 
     return mean, math.sqrt(var / n)
 
 
+def won(c: dict[str, Any]) -> bool:
+    """A paired comparison won on the pose trace: win rate above 0.5 and sign test p below 0.01."""
+    return c["win_rate"]["pose_trace"] > 0.5 and c["sign_test_p"]["pose_trace"] < 0.01
+
+
 def aggregate(summary: dict[str, Any], sides: dict[str, int], trials: int) -> dict[str, Any]:
     """Per side, over its seeds: ``{metric: [mean, se]}``, ``vs_hand`` / ``vs_svm`` win rates
     ``[mean, se]``, ``difference`` (side - svm) ``[mean, se]``, ``sign_test_p`` (the largest over the seed
-    pairs), ``wins_all`` (seed pairs with win > 0.5 and p < 0.01), decision time."""
+    pairs), ``seed_pairs_won`` (pairs with win > 0.5 and p < 0.01: :func:`won`), ``seed_pairs_both`` (won
+    with a negative paired difference as well), decision time."""
     out: dict[str, Any] = {}
     comp = summary["comparisons"]
     for side, n in sides.items():
@@ -156,9 +162,9 @@ def aggregate(summary: dict[str, Any], sides: dict[str, int], trials: int) -> di
                 ),
                 "sign_test_p": max(c["sign_test_p"]["pose_trace"] for c in cs),
                 "per_seed_p": [c["sign_test_p"]["pose_trace"] for c in cs],
-                "seed_pairs_won": sum(
-                    c["win_rate"]["pose_trace"] > 0.5 and c["sign_test_p"]["pose_trace"] < 0.01 for c in cs
-                ),
+                "per_seed_difference": [c["difference_mean"]["pose_trace"] for c in cs],
+                "seed_pairs_won": sum(won(c) for c in cs),
+                "seed_pairs_both": sum(won(c) and c["difference_mean"]["pose_trace"] < 0 for c in cs),
             }
         row["decision_ms_per_leg"] = sum(summary[k]["decision_ms_per_leg"] for k in names) / n
         out[side] = row
@@ -282,7 +288,8 @@ def main() -> None:
             "final value than the hand controller. *Vs svm*: seed i of a learner against seed i of PSDP-SVM on the "
             "same trials: the paired win rate of the final pose trace (the mean over the seed pairs, and each "
             "pair's), the paired difference (learner - svm; below 0 is a lower mean), and the two-sided sign test "
-            "(the largest p of the seed pairs; `won` counts the pairs with win > 0.5 and p < 0.01). Decision time: "
+            "(the largest p of the seed pairs; `won` counts the pairs with win > 0.5 and p < 0.01, `both` those "
+            "won with a paired difference below 0, a lower mean as well). Decision time: "
             "wall time of choosing the actions of one leg, per trial (batched over the trials, one thread). "
             "Training: the run's wall time on the shared 2-core machine and its simulated legs (PSDP: every action "
             "and the hand baseline on every training state, for every remaining leg; the others: the legs their "
@@ -294,7 +301,7 @@ def main() -> None:
             lines += [f"## {legs} leg{'s' if legs > 1 else ''}", ""]
             lines += [
                 "| side | seeds | pose trace | map trace | map SSE | win vs hand (pose / map / SSE) | "
-                "win vs svm (pose; per seed) | - svm (pose) | sign test p (won) | decision [ms/leg] | "
+                "win vs svm (pose; per seed) | - svm (pose; per seed) | sign test p (won / both) | decision [ms/leg] | "
                 "training [s] | simulated legs |",
                 "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
             ]
@@ -313,8 +320,12 @@ def main() -> None:
                     "-"
                     if vs is None
                     else f"{_pm(vs['win_rate'], '.3f')} ({', '.join(f'{x:.2f}' for x in vs['per_seed_win_rate'])})",
-                    "-" if vs is None else _pm(vs["difference"], "+.4f"),
-                    "-" if vs is None else f"{vs['sign_test_p']:.2g} ({vs['seed_pairs_won']}/{r['seeds']})",
+                    "-"
+                    if vs is None
+                    else f"{_pm(vs['difference'], '+.4f')} ({', '.join(f'{x:+.2f}' for x in vs['per_seed_difference'])})",
+                    "-"
+                    if vs is None
+                    else f"{vs['sign_test_p']:.2g} ({vs['seed_pairs_won']} / {vs['seed_pairs_both']} of {r['seeds']})",
                     f"{r['decision_ms_per_leg']:.3f}",
                     "-" if cost is None or cost[0] is None else f"{cost[0]:.0f}",
                     "-" if cost is None else f"{cost[1]:,.0f}",
