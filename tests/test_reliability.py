@@ -187,6 +187,25 @@ def test_resume_refuses_a_given_key_that_differs(reference_run, tmp_path, compos
     assert json.loads((tmp_path / "policy" / "manifest.json").read_text()) == m  # untouched
 
 
+def test_resume_of_a_run_that_predates_a_key_needs_the_key_given(reference_run, tmp_path, compose_config):
+    """A key added to the schema after a run was saved: its default need not be what that run did, so a
+    resume is refused, naming the key, until the command line states it; then the run finishes as before."""
+    from train.psdp import train
+
+    m = _partial_copy(reference_run, tmp_path)
+    del m["config"]["psdp"]["m2"]  # as if saved before psdp.m2 existed
+    (tmp_path / "policy" / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(RunError) as e:
+        train(compose_config("psdp", ["resume=true"]), tmp_path, given=["resume"])
+    assert "psdp.m2 (absent from the saved run, which predates it" in str(e.value)
+    assert json.loads((tmp_path / "policy" / "manifest.json").read_text()) == m  # untouched
+    m2 = compose_config("psdp", RUN).psdp.m2
+    run = train(
+        compose_config("psdp", ["resume=true", f"psdp.m2={m2}"]), tmp_path, given=["resume", "psdp.m2"]
+    )
+    assert run.complete and _checksums(tmp_path)[1] == _checksums(reference_run)[1]
+
+
 def test_resume_with_a_different_config_is_refused_naming_the_keys(reference_run, compose_config):
     before = {p: p.read_bytes() for p in (reference_run / "policy").iterdir()}
     with pytest.raises(RunError) as e:

@@ -293,6 +293,7 @@ class TrainingRun:
         resume: bool,
         config_text: str | None = None,
         device: str = "cpu",
+        given: Iterable[str] = (),
     ) -> TrainingRun:
         """A new run in ``root``, or the run already there when ``resume`` is true.
 
@@ -303,6 +304,9 @@ class TrainingRun:
             resume: continue a run found in ``root`` from its last finished step.
             config_text: written to ``config.yaml`` for a new run (e.g. the YAML of the config).
             device: where the finished steps' classifiers are loaded.
+            given: the keys set on the command line (dotted; a group name covers its keys). A key the saved
+                run predates (absent from its config, added to the schema since) is accepted on resume only
+                when given: the command line says what that run did, since a new key's default need not.
 
         Raises:
             RunExistsError: ``root`` holds a run and ``resume`` is false (nothing is touched).
@@ -329,10 +333,21 @@ class TrainingRun:
         if not resume:
             raise RunExistsError(f"{root} already holds a PSDP run (nothing was overwritten)")
         _, manifest = read_manifest(root)
-        diff = config_differences(manifest["config"], config)
+        a, b = flatten(manifest["config"]), flatten(config)
+        stated = tuple(given)
+        diff = [
+            k
+            for k in config_differences(manifest["config"], config)
+            if k in a or not any(k == g or k.startswith(g + ".") for g in stated)
+        ]
         if diff:
-            a, b = flatten(manifest["config"]), flatten(config)
-            shown = ", ".join(f"{k} (saved {a.get(k)!r}, now {b.get(k)!r})" for k in diff[:6])
+            shown = ", ".join(
+                f"{k} (saved {a[k]!r}, now {b.get(k)!r})"
+                if k in a
+                else f"{k} (absent from the saved run, which predates it; now {b.get(k)!r}: set {k}= on the "
+                "command line to say what that run did)"
+                for k in diff[:6]
+            )
             raise RunError(f"config differs from the saved run in {len(diff)} key(s): {shown}")
         done, learned = [], []
         for t in range(int(manifest["horizon"]), 0, -1):  # finished steps run from T downwards

@@ -74,7 +74,13 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     yaml = OmegaConf.to_yaml(cfg, resolve=True)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     run = TrainingRun.open(
-        run_dir, config=resolved, header=header, resume=c.resume, config_text=yaml, device=str(job.device)
+        run_dir,
+        config=resolved,
+        header=header,
+        resume=c.resume,
+        config_text=yaml,
+        device=str(job.device),
+        given=given or (),
     )
     if run.complete:
         log.info("%s: the run is already complete; nothing to do", run_dir)
