@@ -198,6 +198,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "comparison.md")
     ap.add_argument(
+        "--note", default="", help="a sentence for the page, after its description (e.g. the protocol's link)"
+    )
+    ap.add_argument(
         "--json",
         type=Path,
         default=None,
@@ -250,7 +253,7 @@ def main() -> None:
     meta = {  # what the numbers depend on: every argument but the blocks chosen and where the outputs go
         k: (str(v) if isinstance(v, Path) else v)
         for k, v in vars(args).items()
-        if k not in ("legs", "out", "json", "side1", "side4")  # a block keeps its own sides and runs
+        if k not in ("legs", "out", "json", "note", "side1", "side4")  # a block keeps its own sides and runs
     }
     blocks: dict[int, dict[str, Any]] = {}
     if args.json is not None and args.json.is_file():
@@ -294,6 +297,7 @@ def main() -> None:
             "Training: the run's wall time on the shared 2-core machine and its simulated legs (PSDP: every action "
             "and the hand baseline on every training state, for every remaining leg; the others: the legs their "
             "runs count, validations included).",
+            *(["", args.note] if args.note else []),
             "",
         ]
         for legs, s in sorted(blocks.items()):

@@ -107,7 +107,13 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     args = ["--side1", "svm", r["svm1"], r["svm1_s1"], "--side1", "gradient", r["grad1"], r["grad1"]]
     if "ppo_box1" in r:
         args += ["--side1", "ppo (box)", r["ppo_box1"]]  # fewer seeds than svm: paired with svm's first
-    tail = ["--world=default", "--trials=3", f"--out={out}", f"--json={js}"]
+    tail = [
+        "--world=default",
+        "--trials=3",
+        "--note=How the runs were trained: here.",
+        f"--out={out}",
+        f"--json={js}",
+    ]
     no_gradient4 = [*args, "--side4", "svm", r["svm4"], *tail]
     args += ["--side4", "svm", r["svm4"], "--side4", "gradient", r["grad4"], *tail]
     _main("compare_policies", [*args, "--legs", "1"])  # one block per run, as a long comparison is measured
@@ -119,6 +125,7 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     command = next(line for line in text.splitlines() if "benchmarks/compare_policies.py" in line)
     assert one_leg in text and "had not been measured" not in text and "--legs" not in command
     assert "--trials=3" in command and "iterated" in text and "## 4 legs" in text
+    assert "\n\nHow the runs were trained: here.\n\n" in text
     data = json.loads(js.read_text())
     b1 = data["1"]
     agg, per = b1["aggregate"], b1["per_seed"]
