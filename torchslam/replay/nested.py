@@ -366,6 +366,63 @@ def _best_by_structure(cands: list[tuple[int, Structure, int]], objectives: np.n
     return best
 
 
+def _search_space(
+    groups: Sequence[Group],
+) -> tuple[list[tuple[int, Structure, int]], dict[int, list[int]], np.ndarray, dict[str, Any]]:
+    """``(candidates, {group: its candidates' indices}, (N,) complexity, the result's head)`` of a search
+    over ``groups``."""
+    cands = _candidates(groups)
+    by_group: dict[int, list[int]] = {}
+    for n, (g, _, _) in enumerate(cands):
+        by_group.setdefault(g, []).append(n)
+    complexity = np.array([c[1].complexity for c in cands])
+    head = {
+        "candidates": [{"group": g, "structure": asdict(s), "values": v} for g, s, v in cands],
+        "value_sets": [dict(v) for v in VALUE_SETS],
+    }
+    return cands, by_group, complexity, head
+
+
+def _choose_fold(per_log: np.ndarray, complexity: np.ndarray) -> tuple[np.ndarray, int]:
+    """``(objectives (N,), choice)`` of a fold from its ``(N, logs)`` scores: the worst log is the
+    objective, the mean (a diverged replay counted as 1e9) breaks ties (:func:`choose`)."""
+    objectives = per_log.max(axis=1)
+    means = np.where(np.isfinite(per_log), per_log, 1e9).mean(axis=1)
+    return objectives, choose(objectives, means, complexity)
+
+
+def _fold_record(
+    cands: list[tuple[int, Structure, int]],
+    held: int | None,
+    train: tuple[int, ...],
+    f: Fit,
+    objectives: np.ndarray,
+    n: int,
+    scores: tuple[str, list[dict[str, Any]]],
+    held_metrics: dict[str, Any] | None,
+    inner: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """One fold's entry of the result: the choice ``n`` and what it scored (``scores``: the key and the
+    choice's metrics per training log; ``inner``: the inner folds, where there are)."""
+    _, structure, v = cands[n]
+    return {
+        "held_out": held,
+        "train": list(train),
+        "fit": asdict(f),
+        **({} if inner is None else {"inner_folds": inner}),
+        "objectives": objectives.tolist(),
+        "choice": n,
+        "structure": asdict(structure),
+        "structure_name": structure.name,
+        "complexity": structure.complexity,
+        "values": v,
+        "train_objective": float(objectives[n]),
+        scores[0]: dict(zip(map(str, train), scores[1])),
+        "held_out_metrics": held_metrics,
+        "best_by_structure": _best_by_structure(cands, objectives),
+    }
+
+
 def nested_leave_one_log_out(
     num_logs: int,
     fit: Callable[[tuple[int, ...]], Fit],
@@ -397,18 +454,9 @@ def nested_leave_one_log_out(
         "held_out_metrics" or None, "best_by_structure" {name: objective}}]}``; the last fold is "all"
         (``held_out`` None), whatever order they ran in.
     """
-    cands = _candidates(groups)
-    by_group: dict[int, list[int]] = {}
-    for n, (g, _, _) in enumerate(cands):
-        by_group.setdefault(g, []).append(n)
+    cands, by_group, complexity, head = _search_space(groups)
     replays = _Replays(cands, load, progress)
-    complexity = np.array([c[1].complexity for c in cands])
-
     folds: list[dict[str, Any]] = []
-    head = {
-        "candidates": [{"group": g, "structure": asdict(s), "values": v} for g, s, v in cands],
-        "value_sets": [dict(v) for v in VALUE_SETS],
-    }
     for held in [None, *range(num_logs)]:
         train = tuple(i for i in range(num_logs) if i != held)
         f = fit(train)
@@ -420,30 +468,14 @@ def nested_leave_one_log_out(
                 for n, m in zip(members, rows):
                     per_log[n, col] = _score(m)
                     metrics[n].append(m)
-        objectives = per_log.max(axis=1)
-        means = np.where(np.isfinite(per_log), per_log, 1e9).mean(axis=1)
-        n = choose(objectives, means, complexity)
+        objectives, n = _choose_fold(per_log, complexity)
         g, structure, v = cands[n]
         held_metrics = None
         if held is not None:  # the held-out log: the chosen candidate alone, after the choice
             shared = replays.cached(held, f, by_group[g])  # replayed for another fold with the same fit
             held_metrics = shared[by_group[g].index(n)] if shared is not None else replays(held, f, [n])[0]
         folds.append(
-            {
-                "held_out": held,
-                "train": list(train),
-                "fit": asdict(f),
-                "objectives": objectives.tolist(),
-                "choice": n,
-                "structure": asdict(structure),
-                "structure_name": structure.name,
-                "complexity": structure.complexity,
-                "values": v,
-                "train_objective": float(objectives[n]),
-                "train_scores": dict(zip(map(str, train), metrics[n])),
-                "held_out_metrics": held_metrics,
-                "best_by_structure": _best_by_structure(cands, objectives),
-            }
+            _fold_record(cands, held, train, f, objectives, n, ("train_scores", metrics[n]), held_metrics)
         )
         if progress is not None:
             progress(f"fold held out {held}: {structure.name} values V{v}, objective {objectives[n]:.3f}")
@@ -484,12 +516,8 @@ def nested_inner_leave_one_log_out(
         choice's metrics on j} (in place of ``"train_scores"``) and ``"fit"`` the fit on ``L`` (the fold
         "all": the defaults' fit on every log).
     """
-    cands = _candidates(groups)
-    by_group: dict[int, list[int]] = {}
-    for n, (g, _, _) in enumerate(cands):
-        by_group.setdefault(g, []).append(n)
+    cands, by_group, complexity, space = _search_space(groups)
     replays = _Replays(cands, load, progress, memo=memo)
-    complexity = np.array([c[1].complexity for c in cands])
     fits: dict[tuple[int, ...], Fit] = {}
 
     def fitted(train: tuple[int, ...]) -> Fit:
@@ -498,11 +526,7 @@ def nested_inner_leave_one_log_out(
         return fits[train]
 
     folds: list[dict[str, Any]] = []
-    head: dict[str, Any] = {
-        "objective": "inner",
-        "candidates": [{"group": g, "structure": asdict(s), "values": v} for g, s, v in cands],
-        "value_sets": [dict(v) for v in VALUE_SETS],
-    }
+    head: dict[str, Any] = {"objective": "inner", **space}
     for held in [None, *range(num_logs)]:
         train = tuple(i for i in range(num_logs) if i != held)
         per_fold = np.full((len(cands), len(train)), math.inf)
@@ -516,32 +540,14 @@ def nested_inner_leave_one_log_out(
                 for n, m in zip(members, replays(j, f, members)):
                     per_fold[n, col] = _score(m)
                     metrics[n].append(m)
-        objectives = per_fold.max(axis=1)
-        means = np.where(np.isfinite(per_fold), per_fold, 1e9).mean(axis=1)
-        n = choose(objectives, means, complexity)
+        objectives, n = _choose_fold(per_fold, complexity)
         g, structure, v = cands[n]
         f = fitted(train)
         held_metrics = None
         if held is not None:  # after the choice: the fold "all"'s inner fold j = held, memoised
             held_metrics = replays(held, f, by_group[g])[by_group[g].index(n)]
-        folds.append(
-            {
-                "held_out": held,
-                "train": list(train),
-                "fit": asdict(f),
-                "inner_folds": inner,
-                "objectives": objectives.tolist(),
-                "choice": n,
-                "structure": asdict(structure),
-                "structure_name": structure.name,
-                "complexity": structure.complexity,
-                "values": v,
-                "train_objective": float(objectives[n]),
-                "inner_scores": dict(zip(map(str, train), metrics[n])),
-                "held_out_metrics": held_metrics,
-                "best_by_structure": _best_by_structure(cands, objectives),
-            }
-        )
+        scores = ("inner_scores", metrics[n])
+        folds.append(_fold_record(cands, held, train, f, objectives, n, scores, held_metrics, inner))
         if progress is not None:
             progress(
                 f"fold held out {held}: {structure.name} values V{v}, inner objective {objectives[n]:.3f} "
