@@ -131,7 +131,7 @@ def won(c: dict[str, Any]) -> bool:
     return c["win_rate"]["pose_trace"] > 0.5 and c["sign_test_p"]["pose_trace"] < 0.01
 
 
-def aggregate(summary: dict[str, Any], sides: dict[str, int], trials: int) -> dict[str, Any]:
+def aggregate(summary: dict[str, Any], sides: dict[str, int]) -> dict[str, Any]:
     """Per side, over its seeds: ``{metric: [mean, se]}``, ``vs_hand`` / ``vs_svm`` win rates
     ``[mean, se]``, ``difference`` (side - svm) ``[mean, se]``, ``sign_test_p`` (the largest over the seed
     pairs), ``seed_pairs_won`` (pairs with win > 0.5 and p < 0.01: :func:`won`), ``seed_pairs_both`` (won
@@ -148,23 +148,23 @@ def aggregate(summary: dict[str, Any], sides: dict[str, int], trials: int) -> di
             row["vs_hand"] = {
                 m: mean_se([c["win_rate"][m] for c in vs], vs[0]["win_rate_sem"][m]) for m in METRIC_NAMES
             }
-        ref = ITERATED if side == "gradient" and f"gradient#0_vs_{ITERATED}#0" in comp else None
         paired = [] if side in (REFERENCE, ITERATED, "hand") else [("vs_svm", REFERENCE)]
-        for label, other in paired + ([("vs_iterated", ref)] if ref is not None else []):
+        if side == "gradient" and f"gradient#0_vs_{ITERATED}#0" in comp:
+            paired.append(("vs_iterated", ITERATED))
+        for label, other in paired:
             cs = [comp[f"{side}#{i}_vs_{other}#{i}"] for i in range(n)]
+            w = [c["win_rate"]["pose_trace"] for c in cs]
+            d = [c["difference_mean"]["pose_trace"] for c in cs]
+            p = [c["sign_test_p"]["pose_trace"] for c in cs]
             row[label] = {
-                "win_rate": mean_se(
-                    [c["win_rate"]["pose_trace"] for c in cs], cs[0]["win_rate_sem"]["pose_trace"]
-                ),
-                "per_seed_win_rate": [c["win_rate"]["pose_trace"] for c in cs],
-                "difference": mean_se(
-                    [c["difference_mean"]["pose_trace"] for c in cs], cs[0]["difference_sem"]["pose_trace"]
-                ),
-                "sign_test_p": max(c["sign_test_p"]["pose_trace"] for c in cs),
-                "per_seed_p": [c["sign_test_p"]["pose_trace"] for c in cs],
-                "per_seed_difference": [c["difference_mean"]["pose_trace"] for c in cs],
+                "win_rate": mean_se(w, cs[0]["win_rate_sem"]["pose_trace"]),
+                "per_seed_win_rate": w,
+                "difference": mean_se(d, cs[0]["difference_sem"]["pose_trace"]),
+                "sign_test_p": max(p),
+                "per_seed_p": p,
+                "per_seed_difference": d,
                 "seed_pairs_won": sum(won(c) for c in cs),
-                "seed_pairs_both": sum(won(c) and c["difference_mean"]["pose_trace"] < 0 for c in cs),
+                "seed_pairs_both": sum(won(c) and x < 0 for c, x in zip(cs, d)),
             }
         row["decision_ms_per_leg"] = sum(summary[k]["decision_ms_per_leg"] for k in names) / n
         out[side] = row
@@ -399,7 +399,7 @@ def main() -> None:
             cost[side] = (None if None in walls else sum(walls) / len(walls), sum(x[1] for x in c) / len(c))
         blocks[legs] = {
             "sides": list(counts),
-            "aggregate": aggregate(summary, counts, args.trials),
+            "aggregate": aggregate(summary, counts),
             "cost": cost,
             "per_seed": {k: v for k, v in summary.items() if "#" in k},
             "comparisons": summary["comparisons"],
