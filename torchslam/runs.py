@@ -90,6 +90,16 @@ def hparams(config: dict[str, Any]) -> dict[str, bool | int | float | str]:
     return {k: v if isinstance(v, (bool, int, float, str)) else str(v) for k, v in flatten(config).items()}
 
 
+def is_given(key: str, given: Iterable[str]) -> bool:
+    """Whether the dotted ``key`` is set by one of the command line's keys ``given`` (the key itself or a
+    group above it).
+
+    >>> is_given("psdp.m1", ["psdp"]), is_given("psdp.m1", ["psdp.m2"]), is_given("psdp.m10", ["psdp.m1"])
+    (True, False, False)
+    """
+    return any(key == g or key.startswith(g + ".") for g in given)
+
+
 def config_differences(
     saved: dict[str, Any], current: dict[str, Any], ignore: Iterable[str] = RESUME_FREE_KEYS
 ) -> list[str]:
@@ -336,9 +346,7 @@ class TrainingRun:
         a, b = flatten(manifest["config"]), flatten(config)
         stated = tuple(given)
         diff = [
-            k
-            for k in config_differences(manifest["config"], config)
-            if k in a or not any(k == g or k.startswith(g + ".") for g in stated)
+            k for k in config_differences(manifest["config"], config) if k in a or not is_given(k, stated)
         ]
         if diff:
             shown = ", ".join(

@@ -367,14 +367,14 @@ def resume_config(cfg: DictConfig, saved: Mapping[str, Any], given: Sequence[str
     refuses it (:meth:`torchslam.runs.TrainingRun.open`). A preset (``experiment=...``) may set any key,
     so with one on the command line every key counts as given.
     """
-    from ..runs import config_differences, flatten
+    from ..runs import config_differences, flatten, is_given
 
     if "experiment" in given:
         return cfg
     flat = flatten(dict(saved))
     out = cfg.copy()
     for k in config_differences(dict(saved), OmegaConf.to_container(cfg, resolve=True)):
-        if k in flat and not any(k == g or k.startswith(g + ".") for g in given):
+        if k in flat and not is_given(k, given):
             OmegaConf.update(out, k, flat[k], merge=False)
     return out
 
