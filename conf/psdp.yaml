@@ -29,6 +29,8 @@ psdp:
   cv_folds: 3
   labels: argmax       # argmax: the paper's best-action labels; smoothed: kernel-smoothed values (docs/training.md)
   label_bandwidth: 0.0 # smoothed labels only: kernel width in feature std units; 0 = leave-one-out choice per step
+  bagging: 0           # M > 0: each step's classifier is M copies on bootstrap resamples, by plurality vote
+  label_top_k: 0       # k > 0: labels among the k actions of the best mean value over the step's states (0: all 160)
   save_data: true      # write policy/data_<t>.npz (features, action values, hand values, labels) per step
   warmup: none         # start states of step t: none (paper: a fresh belief) or hand (after t - 1 hand legs)
   warmup_extra: 0      # hand legs added before every step's start states

@@ -82,3 +82,51 @@ def test_fit_classifier_labels_from_the_rows_it_is_given():
     y, _ = make_labels(X[:200], values[:200], "smoothed")
     ref = SVMClassifier(standardize=True).fit(X[:200], y)
     assert (clf.predict(X[200:]) == ref.predict(X[200:])).all()
+
+
+def test_top_k_labels_lie_among_the_best_mean_actions():
+    X, _, values, _ = _noisy_problem()
+    k = 3
+    top = np.argsort(-values.mean(0), kind="stable")[:k]
+    y, h = make_labels(X, values, "argmax", top_k=k)
+    assert h is None and set(np.unique(y)) <= set(top.tolist())
+    # each state's label is its best action among the k, not among all
+    assert (values[np.arange(len(y)), y] == values[:, top].max(1)).all()
+    assert (make_labels(X, values, "argmax", top_k=0)[0] == values.argmax(1)).all()
+    assert (make_labels(X, values, "argmax", top_k=values.shape[1])[0] == values.argmax(1)).all()
+    ys, hs = make_labels(X, values, "smoothed", top_k=k)  # composes with the smoothing
+    assert hs is not None and set(np.unique(ys)) <= set(top.tolist())
+    with pytest.raises(ValueError, match="top_k: must be an integer >= 0"):
+        make_labels(X, values, "argmax", top_k=-1)
+    with pytest.raises(ValueError, match="label_top_k: must be an integer >= 0"):
+        PSDPSettings(label_top_k=1.5)
+
+
+def test_top_k_in_cross_validation_comes_from_the_training_folds():
+    """The k actions are the training folds' best: a held-out state's own values never choose them."""
+    from torchslam.psdp import select_step
+
+    rng = np.random.default_rng(3)
+    n, A = 90, 10
+    X = rng.uniform(0, 1, (n, 2))
+    values = rng.normal(0, 0.01, (n, A))
+    values[:, 7] += 0.5  # the best action of every state
+    values[:, 2] += 0.4  # the second best on average
+    values[11, 3] = 1000.0  # one state makes action 3 the best on average wherever it is a training state
+    assert set(np.unique(make_labels(X, values, top_k=2)[0])) == {3, 7}
+    seen = []
+
+    class Recorder:
+        kind = "recorder"
+
+        def fit(self, X, y, values=None):
+            seen.append(set(np.unique(y).tolist()))
+            return self
+
+        def predict(self, X):
+            return np.full(len(X), 7)
+
+    select_step(lambda t: Recorder(), 1, X, values, grid=[], folds=3, seed=0, fallback=False, top_k=2)
+    # the two folds that train on state 11 label it 3; the fold holding it out has the top two {7, 2}, in
+    # which every state's label is 7: one class, a constant classifier, the recorder not fitted
+    assert seen == [{3, 7}, {3, 7}]

@@ -20,6 +20,11 @@ at no simulation cost; ``h -> 0`` gives back the argmax labels. The bandwidth ``
 chosen per step by leave-one-out on the step's own data: the ``h`` of the grid whose leave-one-out labels
 (``w_ii = 0``) have the highest mean *raw* value ``mean_i V(s_i, y_i)``. Only training data enters the
 choice; the classifier is then fitted on ``y`` as in the paper.
+
+With ``top_k = k > 0`` the labels are restricted to the ``k`` actions of the highest mean value over the
+given states, ``K = top_k(mean_i V(s_i, .))`` and ``y_i = argmax_{a in K} V(s_i, a)`` (argmax or smoothed
+values): a classifier over ``k`` good actions instead of the 160 a noisy argmax scatters its labels over.
+The set is computed from the states passed in (in cross-validation: the training folds only).
 """
 
 from __future__ import annotations
@@ -72,8 +77,17 @@ def choose_bandwidth(
     return best, scores
 
 
+def top_actions(values: np.ndarray, k: int) -> np.ndarray:
+    """``(k,)`` indices of the ``k`` actions of the highest mean value over the states of ``values
+    (n, A)``, best first (ties: the lower index); all ``A`` in index order when ``k`` is 0 or >= ``A``."""
+    A = values.shape[1]
+    if k == 0 or k >= A:
+        return np.arange(A)
+    return np.argsort(-values.mean(0), kind="stable")[:k]
+
+
 def make_labels(
-    X: np.ndarray, values: np.ndarray, mode: str = "argmax", bandwidth: float = 0.0
+    X: np.ndarray, values: np.ndarray, mode: str = "argmax", bandwidth: float = 0.0, top_k: int = 0
 ) -> tuple[np.ndarray, float | None]:
     """Labels ``(n,)`` of one PSDP step and the bandwidth used.
 
@@ -81,11 +95,19 @@ def make_labels(
         X: ``(n, f)`` features; values: ``(n, A)`` action values.
         mode: ``"argmax"`` (paper) or ``"smoothed"``.
         bandwidth: for ``"smoothed"``: ``h > 0``, or ``0`` to choose ``h`` by leave-one-out.
+        top_k: ``k > 0``: labels among the ``k`` actions of the best mean value (:func:`top_actions`);
+            0: all actions (the paper's).
 
     Returns:
-        labels, and the bandwidth (``None`` for ``"argmax"``).
+        labels (indices into all ``A`` actions), and the bandwidth (``None`` for ``"argmax"``).
     """
     values = np.asarray(values, dtype=np.float64)
+    if not (isinstance(top_k, (int, np.integer)) and top_k >= 0):
+        raise ValueError(f"top_k: must be an integer >= 0 (0 = all actions), got {top_k!r}")
+    if top_k:
+        keep = top_actions(values, int(top_k))
+        y, h = make_labels(X, values[:, keep], mode, bandwidth)
+        return keep[y], h
     if mode == "argmax":
         return values.argmax(1), None
     if mode != "smoothed":

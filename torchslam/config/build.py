@@ -35,6 +35,7 @@ from ..gradient import GradientLearner, GradientSettings
 from ..motion import MotionModel
 from ..noise import derive_seed
 from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge, ValueMLP
+from ..policy.bagging import BaggedClassifier
 from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings, param_grid
 from ..refine import DecisionSettings, RefinedPolicy
@@ -257,6 +258,7 @@ _PSDP_KEYS = {
             "chunk_size",
             "labels",
             "label_bandwidth",
+            "label_top_k",
             "warmup",
             "warmup_extra",
             "features",
@@ -283,6 +285,7 @@ def psdp_settings(cfg: TrainConfig) -> PSDPSettings:
             seed=cfg.seed,
             labels=p.labels,
             label_bandwidth=p.label_bandwidth,
+            label_top_k=p.label_top_k,
             warmup=p.warmup,
             warmup_extra=p.warmup_extra,
             corridor_width=cfg.reward.corridor_width,
@@ -306,7 +309,9 @@ CLASSIFIERS: dict[type, tuple[type, bool]] = {
 def classifier_factory(cfg: TrainConfig, num_actions: int) -> Callable[[int], Classifier]:
     """``t -> Classifier`` for step ``t`` of the policy group: the classifier of its schema
     (:data:`CLASSIFIERS`) built from the group's fields of the same names as its parameters, seeded per
-    step (``(seed, name, t)``); one instance is built now, as a check."""
+    step (``(seed, name, t)``), or with ``psdp.bagging = M > 0`` a bagged ensemble of ``M`` of them
+    (:class:`~torchslam.policy.bagging.BaggedClassifier`, resamples seeded by ``(seed, "bagging", t)``);
+    one instance is built now, as a check."""
     p = cfg.policy
     if type(p) not in CLASSIFIERS:
         names = ", ".join(s.name for s in CLASSIFIERS)
@@ -316,11 +321,21 @@ def classifier_factory(cfg: TrainConfig, num_actions: int) -> Callable[[int], Cl
     kwargs = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if f.name in params}
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
 
-    def make(t: int, **override: float) -> Classifier:
+    def single(t: int, **override: float) -> Classifier:
         kw = {**kwargs, **override}
         if not sized:
             return cls(**kw)
         return cls(num_actions, **kw, seed=derive_seed(cfg.seed, p.name, t), device=str(cfg.device))
+
+    bags = cfg.psdp.bagging
+    if not (isinstance(bags, int) and bags >= 0):
+        raise ConfigError(f"psdp.bagging: must be an integer >= 0 (0 = one classifier), got {bags!r}")
+
+    def make(t: int, **override: float) -> Classifier:
+        if bags == 0:
+            return single(t, **override)
+        seed = derive_seed(cfg.seed, "bagging", t)
+        return BaggedClassifier(lambda: single(t, **override), members=bags, seed=seed)
 
     with keys("policy"):
         make(1)

@@ -28,6 +28,10 @@ class PSDPConfig:
     # state) or "smoothed" (torchslam.labels); a value policy (policy=value_mlp/value_krr) fits the values
     labels: str = "argmax"
     label_bandwidth: float = 0.0  # smoothed labels: kernel width h > 0 [std units], 0 = leave-one-out choice
+    bagging: int = 0  # M > 0: each step's classifier is a bagged ensemble of M (torchslam.policy.bagging)
+    label_top_k: int = (
+        0  # k > 0: labels among the k actions of the best mean value over the step's states; 0: all
+    )
     save_data: bool = True  # also write each step's features, action values and labels (policy/data_t.npz)
     warmup: str = "none"  # start states of step t: "none" (paper: fresh) or "hand" (after t - 1 hand legs)
     warmup_extra: int = 0  # hand legs added before every step's start states (e.g. for iterated use)

@@ -1,7 +1,8 @@
 """Per-step policy classifiers (SVM, MLP), value regressors acting by their argmax, continuous MLP
-actors trained through the simulator, trained networks' deterministic actions (reinforcement learning), the non-stationary policy, and safe policy files."""
+actors trained through the simulator, trained networks' deterministic actions (reinforcement learning), the non-stationary policy, bagged ensembles of any of them, and safe policy files."""
 
 from .actor import SplineActor
+from .bagging import BaggedClassifier
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
 from .network import NetworkStep
@@ -10,6 +11,7 @@ from .svm import SVMClassifier
 from .value import ValueKernelRidge, ValueMLP
 
 __all__ = [
+    "BaggedClassifier",
     "Classifier",
     "ConstantClassifier",
     "MLPClassifier",

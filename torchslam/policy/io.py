@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .actor import SplineActor
+from .bagging import BaggedClassifier
 from .base import Classifier, ConstantClassifier
 from .mlp import MLPClassifier
 from .network import NetworkStep
@@ -109,6 +110,29 @@ def npz_arrays(data: bytes) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
+def classifier_from_arrays(arrays: dict[str, np.ndarray], meta: dict[str, Any], device: str = "cpu"):
+    """The classifier of a step file's ``arrays`` and metadata (``meta["kind"]`` in :data:`KINDS`, or a
+    bagged ensemble, whose members' arrays are prefixed ``m<i>.``); ``KeyError`` / ``ValueError`` when
+    they are missing or inconsistent."""
+    kind = meta["kind"]
+    if kind == BaggedClassifier.kind:
+        members = []
+        for i, m in enumerate(meta["members"]):
+            if m.get("kind") not in KINDS:
+                raise ValueError(f"member {i}: unknown classifier kind {m.get('kind')!r}")
+            pre = f"m{i}."
+            own = {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)}
+            members.append(classifier_from_arrays(own, m, device))
+        if not members:
+            raise ValueError("a bagged ensemble without members")
+        return BaggedClassifier.from_members(members, seed=int(meta["seed"]))
+    if kind not in KINDS:
+        raise ValueError(f"unknown classifier kind {kind!r}")
+    if kind in ON_DEVICE:
+        return KINDS[kind].from_arrays(arrays, meta, device=device)
+    return KINDS[kind].from_arrays(arrays, meta)
+
+
 def save_step(policy_dir: Path, t: int, clf: Classifier) -> dict[str, Any]:
     """Write ``step_<t>.npz``; returns the manifest entry (file name, checksum, classifier metadata)."""
     arrays, meta = clf.to_arrays()
@@ -134,16 +158,13 @@ def load_classifier(policy_dir: Path, entry: dict[str, Any], device: str = "cpu"
         raise PolicyFileError(f"{path}: not a readable npz file ({e})") from None
     meta = entry["classifier"]
     kind = meta.get("kind")
-    if kind not in KINDS:
+    if kind not in KINDS and kind != BaggedClassifier.kind:
         raise PolicyFileError(f"{path}: unknown classifier kind {kind!r}")
     width = meta.get("input_width")
     if width is not None and not (isinstance(width, int) and width >= 2 and width % 2 == 0):
         raise PolicyFileError(f"{path}: input_width must be an even integer >= 2, got {width!r}")
     try:
-        if kind in ON_DEVICE:
-            clf = KINDS[kind].from_arrays(arrays, meta, device=device)
-        else:
-            clf = KINDS[kind].from_arrays(arrays, meta)
+        clf = classifier_from_arrays(arrays, meta, device)
     except (KeyError, ValueError) as e:  # arrays or metadata missing or inconsistent
         raise PolicyFileError(f"{path}: not a valid {kind} policy file ({e})") from None
     if width is not None:

@@ -79,6 +79,7 @@ class PSDPSettings:
     seed: int = 0
     labels: str = "argmax"  # "argmax" (paper) or "smoothed" (torchslam.labels)
     label_bandwidth: float = 0.0  # smoothed labels: h > 0, or 0 = leave-one-out choice per step
+    label_top_k: int = 0  # k > 0: labels among the k actions of the best mean value (torchslam.labels)
     warmup: str = "none"  # "none" (paper: a fresh belief at every step) or "hand" (t - 1 hand legs first)
     warmup_extra: int = 0  # hand legs added before the start states of every step
     corridor_width: float | None = None  # [m] Sec. IV-D's corridor around each start-goal line; None: off
@@ -101,6 +102,10 @@ class PSDPSettings:
             raise ValueError(f"labels: must be one of {LABEL_MODES}, got {self.labels!r}")
         if not self.label_bandwidth >= 0:
             raise ValueError(f"label_bandwidth: must be >= 0, got {self.label_bandwidth}")
+        if not (isinstance(self.label_top_k, int) and self.label_top_k >= 0):
+            raise ValueError(
+                f"label_top_k: must be an integer >= 0 (0 = all actions), got {self.label_top_k!r}"
+            )
         if self.metric not in METRICS:
             raise ValueError(f"metric: must be 'trace' or 'det', got {self.metric!r}")
         if self.warmup not in WARMUP_MODES:
@@ -397,7 +402,7 @@ class PSDP:
         hand = d.hand.mean(1).double().cpu().numpy()
         feats = waypoint_features(states.belief.pose, states.waypoints[:, : s.feature_width(t) // 2])
         feats = feats.double().cpu().numpy()
-        labels, h = make_labels(feats, values, s.labels, s.label_bandwidth)
+        labels, h = make_labels(feats, values, s.labels, s.label_bandwidth, s.label_top_k)
         return StepData(t, feats, values, hand, labels, d.capped_legs, d.sim_seconds, d.infer_seconds, h)
 
     def _bandwidth(self, data: StepData) -> float:
@@ -422,6 +427,7 @@ class PSDP:
             labels=s.labels,
             bandwidth=self._bandwidth(data),
             workers=torch.get_num_threads(),  # the run's num_threads
+            top_k=s.label_top_k,
         )
 
     def fit(self, t: int, data: StepData) -> Classifier:
@@ -435,7 +441,13 @@ class PSDP:
         else:
             make = bound_factory(self.make_classifier, sel)
             clf = fit_classifier(
-                make, t, data.features, data.values, labels=s.labels, bandwidth=self._bandwidth(data)
+                make,
+                t,
+                data.features,
+                data.values,
+                labels=s.labels,
+                bandwidth=self._bandwidth(data),
+                top_k=s.label_top_k,
             )
         if s.features == "remaining":
             clf.input_width = s.feature_width(t)

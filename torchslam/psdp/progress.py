@@ -48,6 +48,7 @@ def step_statistics(
         labels=settings.labels,
         bandwidth=settings.label_bandwidth,
         target=data.labels,
+        top_k=settings.label_top_k,
     )
     cv_s = time.perf_counter() - t0
     pred = clf.predict(data.features)
@@ -62,6 +63,7 @@ def step_statistics(
         "cv_policy_beats_hand_fraction": None if cv is None else cv["policy_beats_hand_fraction"],
         "labels": settings.labels,
         "label_bandwidth": data.label_bandwidth,
+        "label_top_k": settings.label_top_k,
         "value_best_mean": float(data.values.max(1).mean()),
         "value_label_mean": float(data.values[np.arange(n), data.labels].mean()),
         "value_policy_mean": float(v_pol.mean()),

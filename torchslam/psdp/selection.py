@@ -41,12 +41,13 @@ def fit_classifier(
     *,
     labels: str = "argmax",
     bandwidth: float = 0.0,
+    top_k: int = 0,
 ) -> Classifier:
     """``make(t)`` fitted on the features ``X (n, f)`` and the labels :func:`torchslam.labels.make_labels`
     derives from ``values (n, A)`` (so cross-validation relabels from its training folds only), or a
     constant classifier when every state has the same label. Every classifier also gets ``values``: a
     value regressor (:mod:`torchslam.policy.value`) fits them and ignores the labels."""
-    y, _ = make_labels(X, values, labels, bandwidth)
+    y, _ = make_labels(X, values, labels, bandwidth, top_k)
     clf = ConstantClassifier() if len(np.unique(y)) < 2 else make(t)
     return clf.fit(X, y, values=values)
 
@@ -63,6 +64,7 @@ def cross_validate(
     labels: str = "argmax",
     bandwidth: float = 0.0,
     target: np.ndarray | None = None,
+    top_k: int = 0,
 ) -> dict[str, float] | None:
     """K-fold cross-validation of step ``t``'s classifier on its own training states ``X (n, f)``, labels
     derived from the training folds only (:func:`fit_classifier`).
@@ -75,13 +77,15 @@ def cross_validate(
     if folds == 0 or n < folds:
         return None
     if target is None:
-        target = make_labels(X, values, labels, bandwidth)[0]
+        target = make_labels(X, values, labels, bandwidth, top_k)[0]
     perm = np.random.default_rng(seed).permutation(n)
     pred = np.zeros(n, dtype=np.int64)
     for f in range(folds):
         test = perm[f::folds]
         train = np.setdiff1d(perm, test)
-        clf = fit_classifier(make, t, X[train], values[train], labels=labels, bandwidth=bandwidth)
+        clf = fit_classifier(
+            make, t, X[train], values[train], labels=labels, bandwidth=bandwidth, top_k=top_k
+        )
         pred[test] = clf.predict(X[test])
     v = values[np.arange(n), pred]
     return {
@@ -128,6 +132,7 @@ def select_step(
     labels: str = "argmax",
     bandwidth: float = 0.0,
     workers: int = 1,
+    top_k: int = 0,
 ) -> dict[str, Any]:
     """The per-step parameter search and the constant-action fallback.
 
@@ -154,7 +159,13 @@ def select_step(
     def fold_prediction(job: tuple[int, int]) -> np.ndarray:
         p, test, train = points[job[0]], tests[job[1]], trains[job[1]]
         clf = fit_classifier(
-            lambda k: make(k, **p), t, X[train], values[train], labels=labels, bandwidth=bandwidth
+            lambda k: make(k, **p),
+            t,
+            X[train],
+            values[train],
+            labels=labels,
+            bandwidth=bandwidth,
+            top_k=top_k,
         )
         return clf.predict(X[test])
 
