@@ -38,11 +38,9 @@ from torchslam.evaluation import example_episodes
 from torchslam.gradient import TrainerState
 from torchslam.policy.io import npz_arrays, npz_bytes
 from torchslam.runs import (
-    MANIFEST,
     TrainingRun,
     hparams,
     policy_header,
-    read_manifest,
     state_arrays,
     state_from_arrays,
 )
@@ -62,8 +60,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     ``RunError`` or ``PolicyFileError`` before any work starts.
     """
     # 1. build and check everything, then open (or resume) the run directory
-    if cfg.resume and given is not None and (run_dir / "policy" / MANIFEST).is_file():
-        cfg = build.resume_config(cfg, read_manifest(run_dir)[1].get("config", {}), given)
+    cfg = build.run_config(cfg, run_dir, given)
     job = build.GradientTraining(OmegaConf.to_object(cfg))
     c, s = job.cfg, job.settings
     learner = job.learner()
@@ -71,17 +68,8 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     T = s.horizon
     header = policy_header("actor_mlp", T, torch.zeros(0, 3))
     header["features"] = header["features"] + "; continuous actions in the box " + str(job.box)
+    run = build.open_run(cfg, run_dir, header=header, device=str(job.device), given=given)
     yaml = OmegaConf.to_yaml(cfg, resolve=True)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    run = TrainingRun.open(
-        run_dir,
-        config=resolved,
-        header=header,
-        resume=c.resume,
-        config_text=yaml,
-        device=str(job.device),
-        given=given or (),
-    )
     if run.complete:
         log.info("%s: the run is already complete; nothing to do", run_dir)
         return run
@@ -155,7 +143,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         "hparams/wall_seconds": run.manifest["wall_seconds"],
         "hparams/simulated_legs": float(run.manifest["simulated_legs"]),
     }
-    writer.add_hparams(hparams(resolved), metrics, run_name=".")
+    writer.add_hparams(hparams(OmegaConf.to_container(cfg, resolve=True)), metrics, run_name=".")
 
     # 4. example trajectories, learned vs hand on the same trials
     if c.example_episodes > 0:

@@ -36,7 +36,7 @@ from torchslam.config import ppo as schema
 from torchslam.evaluation import example_episodes
 from torchslam.noise import derive_seed
 from torchslam.policy import Policy
-from torchslam.runs import MANIFEST, TrainingRun, hparams, policy_header, read_manifest
+from torchslam.runs import TrainingRun, hparams, policy_header
 
 log = logging.getLogger("ppo")
 schema.register()
@@ -63,23 +63,13 @@ def train(
     from torchslam.rl.training import PPOTraining, load_state, save_checkpoint
 
     # 1. build and check everything, then open (or resume) the run directory
-    if cfg.resume and given is not None and (run_dir / "policy" / MANIFEST).is_file():
-        cfg = build.resume_config(cfg, read_manifest(run_dir)[1].get("config", {}), given)
+    cfg = build.run_config(cfg, run_dir, given)
     job = PPOTraining(OmegaConf.to_object(cfg))
     c, T = job.cfg, job.cfg.horizon
     header = policy_header(f"ppo_{c.env.action}", T, job.action_set)
     header["features"] += "; observed with the leg index by an SB3 PPO actor (docs/rl.md)"
+    run = build.open_run(cfg, run_dir, header=header, device=c.device, given=given)
     yaml = OmegaConf.to_yaml(cfg, resolve=True)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    run = TrainingRun.open(
-        run_dir,
-        config=resolved,
-        header=header,
-        resume=c.resume,
-        config_text=yaml,
-        device=c.device,
-        given=given or (),
-    )
     if run.complete:
         log.info("%s: the run is already complete; nothing to do", run_dir)
         return run
@@ -152,7 +142,7 @@ def train(
 
     writer = SummaryWriter(str(run_dir / "tb"))
     metrics = {"hparams/wall_seconds": run.manifest["wall_seconds"], "hparams/simulated_legs": float(legs)}
-    writer.add_hparams(hparams(resolved), metrics, run_name=".")
+    writer.add_hparams(hparams(OmegaConf.to_container(cfg, resolve=True)), metrics, run_name=".")
 
     # 4. example trajectories, learned vs hand on the same trials
     if c.example_episodes > 0:

@@ -33,11 +33,9 @@ from torchslam.config import psdp as schema
 from torchslam.evaluation import example_episodes
 from torchslam.psdp import Progress, StepData, step_statistics
 from torchslam.runs import (
-    MANIFEST,
     TrainingRun,
     hparams,
     policy_header,
-    read_manifest,
 )
 
 log = logging.getLogger("psdp")
@@ -62,22 +60,12 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     Raises ``ConfigError``, ``RunError`` or ``PolicyFileError`` before any work starts.
     """
     # 1. build and check everything, then open (or resume) the run directory
-    if cfg.resume and given is not None and (run_dir / "policy" / MANIFEST).is_file():
-        cfg = build.resume_config(cfg, read_manifest(run_dir)[1].get("config", {}), given)
+    cfg = build.run_config(cfg, run_dir, given)
     job = build.Training(OmegaConf.to_object(cfg))
     c, T = job.cfg, job.settings.horizon
     header = policy_header(c.policy.name, T, job.actions)
+    run = build.open_run(cfg, run_dir, header=header, device=str(job.device), given=given)
     yaml = OmegaConf.to_yaml(cfg, resolve=True)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    run = TrainingRun.open(
-        run_dir,
-        config=resolved,
-        header=header,
-        resume=c.resume,
-        config_text=yaml,
-        device=str(job.device),
-        given=given or (),
-    )
     log.info(run.describe())
     if run.complete:
         return run
@@ -129,7 +117,9 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     first = run.manifest["steps"]["1"]
     final = {f"hparams/{k}": first[k] for k in FINAL if isinstance(first.get(k), (int, float))}
     writer.add_hparams(
-        hparams(resolved), {**final, "hparams/wall_seconds": run.manifest["wall_seconds"]}, run_name="."
+        hparams(OmegaConf.to_container(cfg, resolve=True)),
+        {**final, "hparams/wall_seconds": run.manifest["wall_seconds"]},
+        run_name=".",
     )
 
     # 4. example trajectories, learned vs hand on the same trials

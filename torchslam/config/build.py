@@ -41,7 +41,7 @@ from ..psdp import PSDP, PSDPSettings, param_grid
 from ..refine import DecisionSettings, RefinedPolicy
 from ..replay import HeadingBias, Recovery
 from ..rollout import Simulator
-from ..runs import Checkpoint, config_differences, flatten
+from ..runs import Checkpoint, TrainingRun, config_differences, flatten
 from ..sensor import RangeBearingSensor
 from ..spline import ActionRanges, sample_action_set
 from ..world import WorldSettings
@@ -392,6 +392,34 @@ def resume_config(cfg: DictConfig, saved: Mapping[str, Any], given: Sequence[str
         if k in flat and not is_given(k, given):
             OmegaConf.update(out, k, flat[k], merge=False)
     return out
+
+
+def run_config(cfg: DictConfig, run_dir: Path, given: Sequence[str] | None) -> DictConfig:
+    """The config a training script runs with: with ``resume=true`` and a saved run in ``run_dir``,
+    :func:`resume_config` on the saved run's config (``given``: the keys set on the command line; ``None``:
+    the config as it is, every key then compared with the saved run's); else ``cfg``."""
+    from ..runs import MANIFEST, read_manifest
+
+    if cfg.resume and given is not None and (Path(run_dir) / "policy" / MANIFEST).is_file():
+        return resume_config(cfg, read_manifest(run_dir)[1].get("config", {}), given)
+    return cfg
+
+
+def open_run(
+    cfg: DictConfig, run_dir: Path, *, header: dict[str, Any], device: str, given: Sequence[str] | None
+) -> TrainingRun:
+    """:meth:`torchslam.runs.TrainingRun.open` of a training script's run directory with its resolved
+    config, the config's YAML (the run's ``config.yaml``), ``cfg.resume`` and the keys ``given`` on the
+    command line; refuses a mismatching run there (``RunError``) before any work starts."""
+    return TrainingRun.open(
+        run_dir,
+        config=OmegaConf.to_container(cfg, resolve=True),
+        header=header,
+        resume=bool(cfg.resume),
+        config_text=OmegaConf.to_yaml(cfg, resolve=True),
+        device=device,
+        given=given or (),
+    )
 
 
 class Training:
