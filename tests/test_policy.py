@@ -232,3 +232,28 @@ def test_atomic_writes_honour_the_umask(tmp_path, umask):
     for f in (tmp_path / "a.json", tmp_path / "policy" / "step_1.npz", tmp_path / "plain.txt"):
         assert stat.S_IMODE(f.stat().st_mode) == want, f
     assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_regret_weighted_svm_follows_the_states_where_the_choice_matters():
+    """60 states prefer action 1 by a hair, 40 prefer action 0 by a lot, all in one region: the paper's
+    unweighted SVM votes with the majority (1), the regret-weighted one with the value (0)."""
+    from torchslam.policy.svm import regret_weights
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(0, 0.05, (100, 2))
+    values = np.zeros((100, 3))
+    values[:60, 1], values[:60, 2] = 0.01, -0.01  # small regret
+    values[60:, 0], values[60:, 2] = 1.0, -1.0  # large regret
+    y = values.argmax(1)
+    assert regret_weights(values).mean() == pytest.approx(1.0)
+    Xt = rng.normal(0, 0.05, (50, 2))
+    plain = SVMClassifier(C=1.0, gamma=0.5).fit(X, y, values=values)
+    weighted = SVMClassifier(C=1.0, gamma=0.5, weights="regret").fit(X, y, values=values)
+    assert (plain.predict(Xt) == 1).all() and (weighted.predict(Xt) == 0).all()
+    arrays, meta = weighted.to_arrays()
+    assert meta["weights"] == "regret" and "weights" not in plain.to_arrays()[1]  # old files unchanged
+    assert (SVMClassifier.from_arrays(arrays, meta).predict_torch(torch.as_tensor(Xt)).numpy() == 0).all()
+    with pytest.raises(ValueError, match="needs the action values"):
+        SVMClassifier(weights="regret").fit(X, y)
+    with pytest.raises(ValueError, match=r"weights: must be one of \('none', 'regret'\), got 'x'"):
+        SVMClassifier(weights="x")

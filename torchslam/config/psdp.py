@@ -63,6 +63,9 @@ class SVMPolicyConfig:
     C: float = 5.0  # paper
     gamma: float = 0.2  # paper
     standardize: bool = False  # features as given: range [m], bearing [rad]
+    weights: str = (
+        "none"  # per-state fit weights: "none" (paper) or "regret" (max_a V - mean_a V; torchslam.policy.svm)
+    )
     # per-step search grid {parameter: values} (docs/training.md): every point cross-validated by policy value on
     # the step's states (torchslam.psdp.select_step); a parameter with no values keeps its value above
     search: Dict[str, List[float]] = field(default_factory=lambda: {"C": [], "gamma": []})  # noqa: UP006

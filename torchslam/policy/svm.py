@@ -31,6 +31,25 @@ from torch import Tensor
 from .. import csrc
 from .base import feature_scaling
 
+WEIGHTS = ("none", "regret")  # the per-state weights of the fit: none (the paper's) or regret_weights
+
+
+def regret_weights(values: np.ndarray) -> np.ndarray:
+    """``(n,)`` per-state weights of cost-sensitive classification (Bagnell et al. 2003, Sec. 3: PSDP's
+    step maximises ``sum_i V(s_i, pi(s_i))``, not the label accuracy): the value a random action forgoes
+    at state ``i``, ``w_i = max_a V(s_i, a) - mean_a V(s_i, a)`` from ``values (n, A)``, scaled to mean 1
+    (so ``C`` keeps its meaning); all ones when every ``w_i`` is 0. A state where the choice matters
+    weighs more than one where every action is about as good.
+
+    Example:
+        >>> regret_weights(np.array([[0.0, 1.0], [0.0, 3.0]])).tolist()
+        [0.5, 1.5]
+    """
+    v = np.asarray(values, dtype=np.float64)
+    w = v.max(1) - v.mean(1)
+    m = w.mean()
+    return w / m if m > 0 else np.ones(len(v))
+
 
 class SVMClassifier:
     """RBF-kernel multi-class SVM with a batched torch decision function.
@@ -40,6 +59,7 @@ class SVMClassifier:
         gamma: RBF width ``exp(-gamma |x - x'|^2)``.
         standardize: scale features to zero mean, unit std before the kernel.
         cache_size: libsvm kernel cache [MB].
+        weights: ``"none"`` (every state weighs 1, the paper's) or ``"regret"`` (:func:`regret_weights`).
     """
 
     kind = "svm"
@@ -47,18 +67,26 @@ class SVMClassifier:
     small_batch = 32  # rows up to which the pair sums use one scatter-add (see _pair_sums)
 
     def __init__(
-        self, C: float = 5.0, gamma: float = 0.2, standardize: bool = False, cache_size: float = 500.0
+        self,
+        C: float = 5.0,
+        gamma: float = 0.2,
+        standardize: bool = False,
+        cache_size: float = 500.0,
+        weights: str = "none",
     ):
         if not C > 0:
             raise ValueError(f"C: must be > 0, got {C}")
         if not gamma > 0:
             raise ValueError(f"gamma: must be > 0, got {gamma}")
+        if weights not in WEIGHTS:
+            raise ValueError(f"weights: must be one of {WEIGHTS}, got {weights!r}")
         self.C, self.gamma, self.standardize, self.cache_size = (
             float(C),
             float(gamma),
             bool(standardize),
             cache_size,
         )
+        self.weights = weights
         self._set_empty()
 
     def _set_empty(self) -> None:
@@ -73,9 +101,15 @@ class SVMClassifier:
 
     # fitting -------------------------------------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray, values: np.ndarray | None = None) -> SVMClassifier:
-        """Fit on features ``(n, f)`` and labels ``(n,)``; ``values`` is not used (hard labels)."""
+        """Fit on features ``(n, f)`` and labels ``(n,)``; ``values (n, A)`` only with ``weights="regret"``
+        (:func:`regret_weights`), else not used (hard labels)."""
         X = np.asarray(X, dtype=np.float64)
         y = np.asarray(y, dtype=np.int64)
+        w = None
+        if self.weights == "regret":
+            if values is None:
+                raise ValueError("SVMClassifier.fit: weights='regret' needs the action values (n, A)")
+            w = regret_weights(values)
         if len(np.unique(y)) < 2:
             raise ValueError("SVMClassifier.fit: need at least two classes (use ConstantClassifier)")
         if self.standardize:
@@ -90,7 +124,7 @@ class SVMClassifier:
             # actions on 1,000 states): a classification problem all the same, not the regression
             # scikit-learn suspects
             warnings.filterwarnings("ignore", message="The number of unique classes is greater than 50%")
-            svc.fit((X - self.mean) / self.scale, y)
+            svc.fit((X - self.mean) / self.scale, y, sample_weight=w)
         self._svc = svc
         self.classes = svc.classes_.astype(np.int64)
         self.support_vectors = svc.support_vectors_.astype(np.float64)
@@ -245,11 +279,18 @@ class SVMClassifier:
             "scale": self.scale,
         }
         meta = {"kind": self.kind, "C": self.C, "gamma": self.gamma, "standardize": self.standardize}
+        if self.weights != "none":  # how it was fitted (inference does not depend on it)
+            meta["weights"] = self.weights
         return arrays, meta
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> SVMClassifier:
-        obj = cls(C=meta["C"], gamma=meta["gamma"], standardize=meta["standardize"])
+        obj = cls(
+            C=meta["C"],
+            gamma=meta["gamma"],
+            standardize=meta["standardize"],
+            weights=meta.get("weights", "none"),
+        )
         obj.classes = arrays["classes"].astype(np.int64)
         obj.support_vectors = arrays["support_vectors"].astype(np.float64)
         obj.dual_coef = arrays["dual_coef"].astype(np.float64)
