@@ -96,11 +96,11 @@ def open_run(path: str, world: dict, name: str) -> Checkpoint:
 def training_cost(c: Checkpoint) -> tuple[float | None, int]:
     """``(wall seconds, simulated legs)`` of a run: PSDP values ``A`` actions and the hand controller on
     ``m1 m2`` states per step, each for ``T - t + 1`` legs; a gradient or PPO run counts its own
-    (``simulated_legs``), plus its warm start's (``init_from``)."""
+    (``simulated_legs``), plus its warm start's (``init_from``, or the PSDP run ``init_policy``)."""
     m = c.manifest
     if "simulated_legs" in m:  # a gradient or PPO run; one stopped early has no wall time
         wall, legs = m.get("wall_seconds"), int(m["simulated_legs"])
-        src = m.get("init_from")  # a warm start: the source run's cost counts too
+        src = m.get("init_from") or m.get("init_policy")  # a warm start: the source run's cost counts too
         if src is not None:
             wall = None if wall is None or src.get("wall_seconds") is None else wall + src["wall_seconds"]
             legs += int(src["simulated_legs"] or 0)

@@ -3,6 +3,7 @@
 #   python train/gradient.py horizon=1
 #   python train/gradient.py horizon=4 gradient.iterations=100 gradient.batch=256
 #   python train/gradient.py horizon=4 gradient.init_from=<one-step run>   # start from the iterated one-step actor
+#   python train/gradient.py horizon=1 gradient.init_policy=<PSDP run>     # start from PSDP's decisions (distilled)
 #   python train/gradient.py gradient_experiment=look_ahead gradient.init_from=<one-step run>   # zeroth-order, sign-shaped
 #   python train/gradient.py horizon=1 reward.corridor_width=1.0
 defaults:
@@ -40,6 +41,12 @@ gradient:
   keep_best: true
   checkpoint_every: 25
   init_from: null    # a gradient run of the same world: its actors start this run's (e.g. a one-step run for horizon=4)
+  # a PSDP run of the same world and horizon: before the iterations the actors are fitted to its decisions
+  # (zero simulated legs; torchslam/gradient/distill.py, docs/research/2026-12-25-gradient-warm-start.md)
+  init_policy: null
+  distill_states: 8192  # training-seed start states of the fit (init_policy only)
+  distill_steps: 1000   # full-batch Adam steps per actor
+  distill_lr: 0.01      # peak learning rate of the fit (cosine to a tenth)
   # what a leg earns: power: (u_k^p - u_{k+1}^p) / p of u = reward.metric, p = objective_power in (0, 1]
   # (docs/research/2026-12-25-gradient-power-objective.md), between return (the drop, p = 1) and
   # log_ratio (the relative drop, p -> 0; docs/research/2026-12-25-gradient-objective.md)

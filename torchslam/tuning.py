@@ -108,11 +108,11 @@ def override(key: str, value: Any) -> str:
 
 def run_legs(manifest: Mapping[str, Any]) -> int:
     """Legs simulated by a finished training run: a gradient or PPO run's own count
-    (``simulated_legs``, a warm start's included), or PSDP's ``sum_t m1 (m2 (A + 1) (T - t + 1) + w_t)``
+    (``simulated_legs``, a warm start's included: ``init_from`` or ``init_policy``), or PSDP's ``sum_t m1 (m2 (A + 1) (T - t + 1) + w_t)``
     (``A`` actions and the hand controller valued from ``m1`` states, ``m2`` draws, for ``T - t + 1``
     legs; ``w_t`` the hand warm-up legs of step ``t``)."""
     if "simulated_legs" in manifest:
-        src = manifest.get("init_from") or {}
+        src = manifest.get("init_from") or manifest.get("init_policy") or {}
         return int(manifest["simulated_legs"]) + int(src.get("simulated_legs") or 0)
     p, T = manifest["config"]["psdp"], int(manifest["horizon"])
     warm = {"none": 0, "hand": 1}[p.get("warmup", "none")]

@@ -4,6 +4,7 @@
     python train/gradient.py horizon=1
     python train/gradient.py horizon=4 gradient.iterations=100 gradient.batch=128
     python train/gradient.py horizon=1 reward.corridor_width=1.0
+    python train/gradient.py horizon=1 gradient.init_policy=<PSDP run of the same world and horizon>
     python train/gradient.py horizon=4 gradient.init_from=<one-step run> gradient.estimator=zeroth_order gradient.objective=return \
         gradient.train_legs=[1,2,3] gradient.iterations=200 gradient.lr=0.001
     python train/gradient.py resume=true hydra.run.dir=<run>
@@ -67,7 +68,8 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     job = build.GradientTraining(OmegaConf.to_object(cfg))
     c, s = job.cfg, job.settings
     learner = job.learner()
-    init_actors, init_record = job.initial_actors(learner)
+    # a warm start's source is checked here, before any work; a distilled one is fitted below (new runs only)
+    init_actors, init_record = job.initial_actors(learner, fit=False)
     T = s.horizon
     header = policy_header("actor_mlp", T, torch.zeros(0, 3))
     header["features"] = header["features"] + "; continuous actions in the box " + str(job.box)
@@ -88,6 +90,25 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     blob = run.trainer_state()  # a resumed run continues from its last checkpoint
     resume = None if blob is None else state_from_arrays(npz_arrays(blob), run.horizon)
     done = 0 if resume is None else resume.iteration
+    fit_seconds = 0.0  # the distillation's, part of this launch's wall time
+    if resume is None and c.gradient.init_policy is not None:  # a resumed run continues from its state
+        init_actors, init_record = job.initial_actors(learner)
+        fit = init_record["distill"]
+        for t, e in fit["action_rms_box_widths"].items():
+            log.info(
+                "pi_%s distilled from %s: RMS action error [box widths] on %d held-out training-seed states "
+                "%.4f -> %.4f (on its %d fitting states %.4f), %d Adam steps, 0 simulated legs",
+                t,
+                c.gradient.init_policy,
+                fit["holdout_states"],
+                e["holdout_before"],
+                e["holdout_after"],
+                fit["states"],
+                e["train_after"],
+                fit["steps"],
+            )
+        fit_seconds = fit["seconds"]
+        log.info("distillation: %.1f s", fit_seconds)
     log.info(
         "gradient policy horizon=%d: %d iterations x %d states x %d legs (%d simulated legs with validation)%s -> %s",
         T,
@@ -139,7 +160,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         writer.flush()
 
     if init_record is not None:
-        run.manifest["init_from"] = init_record
+        run.manifest[job.warm_start_key] = init_record
     policy, final = learner.train(
         actors=init_actors,
         resume=resume,
@@ -149,7 +170,7 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     )
     if final.iteration == done:  # nothing was left to train (a resumed run at its last iteration)
         on_checkpoint(final, policy.classifiers)
-    run.finish(time.perf_counter() - t_start)
+    run.finish(time.perf_counter() - t_start + fit_seconds)
     metrics = {
         "hparams/best_validation": final.best_value,
         "hparams/wall_seconds": run.manifest["wall_seconds"],

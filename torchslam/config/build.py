@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..controller import ControllerParams
 from ..ekf import EKFSLAM
 from ..evaluation import TrialSettings
-from ..gradient import GradientLearner, GradientSettings
+from ..gradient import DistillSettings, GradientLearner, GradientSettings, distill_policy
 from ..motion import MotionModel
 from ..noise import derive_seed
 from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge, ValueMLP
@@ -415,7 +415,9 @@ class Training:
 
 
 # gradient training -------------------------------------------------------------------------------------
-_RUN_KEYS = ("checkpoint_every", "init_from")  # gradient.* keys of the run, not of the learner
+# gradient.* keys of the run (its warm start, its files), not of the learner
+_RUN_KEYS = ("checkpoint_every", "init_from", "init_policy", "distill_states", "distill_steps", "distill_lr")
+_DISTILL_KEYS = {"distill_states": "states", "distill_steps": "steps", "distill_lr": "lr"}
 _GRADIENT_KEYS = {
     "horizon": "horizon",
     "seed": "seed",
@@ -472,28 +474,41 @@ class GradientTraining:
         g.train_legs = None if g.train_legs is None else tuple(g.train_legs)
         self.settings = gradient_settings(cfg)
         frozen = sorted(set(range(1, cfg.horizon + 1)) - set(self.settings.trained_legs))
-        if frozen and g.init_from is None:
+        if frozen and g.init_from is None and g.init_policy is None:
             raise ConfigError(
                 f"gradient.train_legs: legs {frozen} are not trained and would stay at the box centre; "
-                "start them from a trained run with gradient.init_from=<run>"
+                "start them from a trained run with gradient.init_from=<run> (or gradient.init_policy=<PSDP run>)"
             )
+        if g.init_policy is not None and g.init_from is not None:
+            raise ConfigError(
+                f"gradient.init_policy: cannot be combined with gradient.init_from ({g.init_from}; one warm "
+                f"start per run), got {g.init_policy}"
+            )
+        with keys("gradient"):
+            self.distill = DistillSettings(**{v: getattr(g, k) for k, v in _DISTILL_KEYS.items()})
+        if g.init_policy is None:
+            for k, v in _DISTILL_KEYS.items():
+                if getattr(self.distill, v) != getattr(DistillSettings(), v):
+                    raise ConfigError(
+                        f"gradient.{k}: applies to gradient.init_policy only (none is set), got {getattr(g, k)!r}"
+                    )
         self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
         self.pose_cov = pose_cov(cfg.filter)
         self.box = action_box(cfg.actions)
 
-    def initial_actors(self, learner: GradientLearner) -> tuple[list | None, dict[str, Any] | None]:
-        """The warm start of ``gradient.init_from``: ``(actors, record)`` (``record``: the source run's
-        path, simulated legs and wall time, for the manifest), or ``(None, None)`` without one.
+    @property
+    def warm_start_key(self) -> str | None:
+        """The manifest key of this run's warm start: ``"init_from"``, ``"init_policy"`` or ``None``."""
+        g = self.cfg.gradient
+        return (
+            "init_policy" if g.init_policy is not None else "init_from" if g.init_from is not None else None
+        )
 
-        The source must be a gradient run of the same world (every simulator group equal) and action box.
-        """
-        spec = self.cfg.gradient.init_from
-        if spec is None:
-            return None, None
-        key = "gradient.init_from"
+    def _source(self, key: str, spec: str, what: str) -> Checkpoint:
+        """The run ``spec`` of config key ``key``, checked to be of this run's world (every simulator group)."""
         ck = checkpoint(key, spec, torch.float64, torch.device("cpu"))
         if ck is None:
-            raise ConfigError(f"{key}: must be a gradient run directory, got {spec}")
+            raise ConfigError(f"{key}: must be {what}, got {spec}")
         groups = ("world", "noise", "sensor", "controller", "actions", "filter")
         mine = json.loads(json.dumps({g: dataclasses.asdict(getattr(self.cfg, g)) for g in groups}))
         theirs = {g: (ck.config or {}).get(g, {}) for g in groups}
@@ -504,6 +519,32 @@ class GradientTraining:
                 f"{key}: {spec} was trained in another world ({k}: {flatten(theirs).get(k)} there, "
                 f"{flatten(mine).get(k)} here)"
             )
+        return ck
+
+    def initial_actors(
+        self, learner: GradientLearner, *, fit: bool = True
+    ) -> tuple[list | None, dict[str, Any] | None]:
+        """The warm start: ``(actors, record)`` for the manifest (under :attr:`warm_start_key`), or
+        ``(None, None)`` without one.
+
+        * ``gradient.init_from``: a gradient run of the same world (every simulator group equal) and action
+          box; its actors start this run's (:meth:`GradientLearner.make_actors`).
+        * ``gradient.init_policy``: a finished run of a policy over an action set (PSDP's) of the same world
+          and horizon; fresh actors fitted to its decisions (:func:`torchslam.gradient.distill_policy`).
+          With ``fit=False`` only the source is checked and ``(None, None)`` returned: a resumed run
+          continues from its trainer state, and a refused one must fail before any work.
+
+        ``record``: the source run's path, simulated legs and wall time (with ``init_policy`` also the
+        fit, ``distill``).
+        """
+        g = self.cfg.gradient
+        if g.init_policy is not None:
+            return self._distilled(learner, fit)
+        spec = g.init_from
+        if spec is None:
+            return None, None
+        key = "gradient.init_from"
+        ck = self._source(key, spec, "a gradient run directory")
         try:
             actors = learner.make_actors(list(ck.policy.classifiers))
         except ValueError as e:
@@ -513,6 +554,36 @@ class GradientTraining:
             "path": str(spec),
             "simulated_legs": None if legs is None else int(legs),
             "wall_seconds": wall,
+        }
+
+    def _distilled(self, learner: GradientLearner, fit: bool) -> tuple[list | None, dict[str, Any] | None]:
+        """``gradient.init_policy`` (:meth:`initial_actors`)."""
+        from ..tuning import run_legs
+
+        key, spec = "gradient.init_policy", self.cfg.gradient.init_policy
+        ck = self._source(key, spec, "a PSDP run directory")
+        pol = ck.policy
+        if any(getattr(c, "continuous", False) for c in pol.classifiers):
+            raise ConfigError(
+                f"{key}: {spec} is a gradient run (continuous steps); start from it with gradient.init_from"
+            )
+        if pol.horizon != self.cfg.horizon:
+            raise ConfigError(
+                f"{key}: {spec} has horizon {pol.horizon}, this run {self.cfg.horizon} (distil a run of the same horizon)"
+            )
+        if not fit:
+            return None, None
+        pol = (
+            ck.policy
+            if self.device.type == "cpu"
+            else Checkpoint.open(ck.path, device=str(self.device)).policy
+        )
+        actors, fitted = distill_policy(learner, pol, self.distill)
+        return actors, {
+            "path": str(spec),
+            "simulated_legs": run_legs(ck.manifest),
+            "wall_seconds": ck.manifest.get("wall_seconds"),
+            "distill": fitted,
         }
 
     def learner(self) -> GradientLearner:

@@ -33,6 +33,12 @@ class GradientConfig:
     keep_best: bool = True  # save the best validated actors, not the last
     checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
     init_from: str | None = None  # a gradient run directory: its actors start this run's (warm start)
+    # a PSDP run directory of the same world and horizon: the actors are first fitted to its decisions
+    # (torchslam.gradient.distill; docs/research/2026-12-25-gradient-warm-start.md)
+    init_policy: str | None = None
+    distill_states: int = 8192  # [-] training-seed start states the actors are fitted on (init_policy)
+    distill_steps: int = 1000  # [-] full-batch Adam steps per actor (init_policy)
+    distill_lr: float = 0.01  # peak learning rate of the fit, cosine to a tenth (init_policy)
     # what a leg earns: "power": (u_k^p - u_{k+1}^p) / p of the metric u, between "return" (the drop, p = 1)
     # and "log_ratio" (the relative drop, p -> 0); docs/research/2026-12-25-gradient-power-objective.md
     objective: str = "power"

@@ -6,23 +6,29 @@
 :mod:`.estimators`      the two gradient estimators: pathwise (:func:`episode_return` in the training
                         simulator) and zeroth order (:func:`zeroth_order_gradient`)
 :mod:`.settings`        :class:`GradientSettings`: every value checked, the schedule and the cost
+:mod:`.distill`         :func:`distill_policy`: the warm start fitted to a PSDP policy's decisions
 ======================  ===================================================================================
 
 The trainer state's files (``policy/trainer_state.npz``) are the run directory's:
 :func:`torchslam.runs.state_arrays`, :meth:`torchslam.runs.TrainingRun.record_trainer_state`.
 """
 
+from .distill import HOLDOUT_STATES, DistillSettings, action_error, distill_policy
 from .estimators import ZerothOrder, episode_return, training_simulator, zeroth_order_gradient
 from .learner import GradientLearner, TrainerState
 from .settings import ESTIMATORS, SHAPINGS, GradientSettings
 
 __all__ = [
     "ESTIMATORS",
+    "HOLDOUT_STATES",
     "SHAPINGS",
+    "DistillSettings",
     "GradientLearner",
     "GradientSettings",
     "TrainerState",
     "ZerothOrder",
+    "action_error",
+    "distill_policy",
     "episode_return",
     "training_simulator",
     "zeroth_order_gradient",
