@@ -31,13 +31,16 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
 
 from ..mdp import waypoint_features
 from ..policy import Policy, SplineActor
+
+if TYPE_CHECKING:
+    from .learner import GradientLearner
 
 __all__ = ["HOLDOUT_STATES", "DistillSettings", "action_error", "distill_policy"]
 
@@ -77,11 +80,11 @@ def action_error(actor: SplineActor, features: Tensor, target: Tensor) -> float:
 
 
 def distill_policy(
-    learner: Any, policy: Policy, settings: DistillSettings = DistillSettings()
+    learner: GradientLearner, policy: Policy, settings: DistillSettings = DistillSettings()
 ) -> tuple[list[SplineActor], dict[str, Any]]:
-    """Fresh actors of ``learner`` (a :class:`~torchslam.gradient.GradientLearner`) fitted to the steps
-    of ``policy`` (``T`` classifier steps over an action set, ``T`` the learner's horizon; module
-    docstring).
+    """Fresh actors of ``learner`` (:meth:`~torchslam.gradient.GradientLearner.make_actors`) fitted to
+    the steps of ``policy`` (``T`` classifier steps over an action set, ``T`` the learner's horizon;
+    module docstring).
 
     Returns:
         ``(actors, record)``: ``record`` holds the settings, ``holdout_states``, ``simulated_legs`` (0),
