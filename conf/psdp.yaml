@@ -37,6 +37,8 @@ psdp:
   features: remaining  # the state of pi_t: remaining (waypoints t..T, the paper's) or all (the next T, the paper-exact presets')
   constant_fallback: true  # a step whose cv policy value is below the best constant action's plays that action
   search_folds: 3      # k of the per-step search over policy.search (scored by cv policy value) and of the fallback
+  search_repeats: 1    # r > 1: the search's values averaged over r independent splits into folds (repeated cross-validation)
+  fallback_margin_se: 0.0  # > 0: a classifier replaces the constant action only if its cv value is higher by more than this many SE
   waypoint_stream: keyed  # new waypoints from their own keyed stream (leg: the leg's generator, the paper-exact presets')
 reward:
   metric: trace

@@ -86,6 +86,37 @@ def test_fallback_triggers_on_pure_noise_labels_not_on_learnable_ones():
     assert off["params"] is None and not off["fallback"]  # without the fallback the classifier stays
 
 
+def test_repeated_splits_and_the_fallback_margin():
+    """r splits average the held-out values (the first split is the one-split search's); a classifier
+    whose lead over the constant is within the margin's standard errors gives way to the constant."""
+    X, values = _ring(240, 5)
+    grid = param_grid({"C": [1.0], "gamma": [1.0]})
+    one = select_step(_make, 1, X, values, grid=grid, folds=3, seed=0, fallback=True)
+    assert "repeats" not in one  # the record of a plain search is unchanged
+    rep = select_step(_make, 1, X, values, grid=grid, folds=3, seed=0, fallback=True, repeats=4)
+    assert rep["repeats"] == 4 and rep["cv_value"] != pytest.approx(one["cv_value"], abs=1e-12)
+    assert abs(rep["cv_value"] - one["cv_value"]) < 0.05  # another estimate of the same value
+    # a weak, learnable state dependence: the classifier leads by a little, not by many standard errors
+    rng = np.random.default_rng(6)
+    Xw = rng.uniform(-1, 1, (300, 2))
+    weak = rng.standard_normal((300, 2))
+    weak[:, 1] += 0.25 * (Xw[:, 0] > 0)
+    weak[:, 0] += 0.25 * (Xw[:, 0] <= 0)
+    sel0 = select_step(_make, 1, Xw, weak, grid=grid, folds=3, seed=0, fallback=True)
+    lead = sel0["cv_value"] - sel0["constant_cv_value"]
+    assert lead > 0 and not sel0["fallback"]
+    sel = select_step(_make, 1, Xw, weak, grid=grid, folds=3, seed=0, fallback=True, margin_se=50.0)
+    assert sel["fallback"] and sel["difference_se"] > 0 and lead <= 50.0 * sel["difference_se"]
+    assert (
+        select_step(_make, 1, X, values, grid=grid, folds=3, seed=0, fallback=True, margin_se=1.0)["fallback"]
+        is False
+    )  # the ring's classifier leads by far more than one SE
+    with pytest.raises(ValueError, match="repeats: must be an integer >= 1, got 0"):
+        select_step(_make, 1, X, values, grid=grid, folds=3, seed=0, fallback=True, repeats=0)
+    with pytest.raises(ValueError, match="fallback_margin_se: must be >= 0, got -1"):
+        PSDPSettings(fallback_margin_se=-1)
+
+
 def test_scaler_round_trips_and_torch_equals_scikit_learn_on_held_out_rows(tmp_path):
     X, values = _ring(200, 3)
     clf = SVMClassifier(C=2.0, gamma=0.5, standardize=True).fit(X[:150], values[:150].argmax(1))

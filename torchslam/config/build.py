@@ -264,6 +264,8 @@ _PSDP_KEYS = {
             "features",
             "constant_fallback",
             "search_folds",
+            "search_repeats",
+            "fallback_margin_se",
             "waypoint_stream",
         )
     },
@@ -293,6 +295,8 @@ def psdp_settings(cfg: TrainConfig) -> PSDPSettings:
             features=p.features,
             constant_fallback=p.constant_fallback,
             search_folds=p.search_folds,
+            search_repeats=p.search_repeats,
+            fallback_margin_se=p.fallback_margin_se,
             waypoint_stream=p.waypoint_stream,
         )
 

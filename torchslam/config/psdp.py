@@ -42,6 +42,10 @@ class PSDPConfig:
         False  # a step whose cv policy value is below the best constant action's plays it
     )
     search_folds: int = 3  # k of the per-step search over policy.search (and of the fallback's comparison)
+    search_repeats: int = 1  # r > 1: the search's cross-validated values averaged over r splits (repeated CV)
+    fallback_margin_se: float = (
+        0.0  # a classifier replaces the constant action only if better by > this many SE
+    )
     # new waypoints: "keyed" (a stream of their own; the hand baseline and the actions share them) or "leg"
     # (the leg's generator: reproduces runs of the code before 2026-12-21 bit for bit; docs/training.md)
     waypoint_stream: str = "keyed"

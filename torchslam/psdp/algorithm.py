@@ -89,6 +89,8 @@ class PSDPSettings:
     )
     constant_fallback: bool = False  # a step whose cv value is below the best constant action's plays it
     search_folds: int = 3  # k of the per-step parameter search (and of the fallback's comparison)
+    search_repeats: int = 1  # r > 1: the search's values averaged over r splits into folds (repeated CV)
+    fallback_margin_se: float = 0.0  # a classifier replaces the constant only if better by this many SE
     # "keyed": new waypoints drawn from a stream of their own (the hand and the actions of a state share
     # them); "leg": from the leg's generator after the leg (the former draw; reproduces older runs)
     waypoint_stream: str = "keyed"
@@ -121,6 +123,10 @@ class PSDPSettings:
             )
         if not (isinstance(self.search_folds, int) and self.search_folds >= 2):
             raise ValueError(f"search_folds: must be an integer >= 2, got {self.search_folds!r}")
+        if not (isinstance(self.search_repeats, int) and self.search_repeats >= 1):
+            raise ValueError(f"search_repeats: must be an integer >= 1, got {self.search_repeats!r}")
+        if not (isinstance(self.fallback_margin_se, (int, float)) and self.fallback_margin_se >= 0):
+            raise ValueError(f"fallback_margin_se: must be >= 0, got {self.fallback_margin_se!r}")
 
     def warmup_legs(self, t: int) -> int:
         """Hand-controller legs run before the start states of step ``t`` are valued."""
@@ -428,6 +434,8 @@ class PSDP:
             bandwidth=self._bandwidth(data),
             workers=torch.get_num_threads(),  # the run's num_threads
             top_k=s.label_top_k,
+            repeats=s.search_repeats,
+            margin_se=s.fallback_margin_se,
         )
 
     def fit(self, t: int, data: StepData) -> Classifier:

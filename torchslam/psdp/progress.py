@@ -96,8 +96,18 @@ def step_statistics(
             f"; search: {chosen}search cv value {sel['cv_value']:.4f} vs constant action "
             f"{sel['constant_action']} {sel['constant_cv_value']:.4f}"
         )
+        if "repeats" in sel:
+            summary += (
+                f" ({sel['repeats']} splits; difference SE {sel['difference_se']:.4f}, "
+                f"margin {sel['margin_se']:g} SE)"
+            )
         if sel["fallback"]:
-            summary += f" -> plays constant action {sel['constant_action']} (its cv value is higher)"
+            why = (
+                "its cv value is higher"
+                if not sel.get("margin_se")
+                else "the classifier's lead is within the margin"
+            )
+            summary += f" -> plays constant action {sel['constant_action']} ({why})"
     if cv is not None and stats["train_accuracy"] - cv["accuracy"] > 0.5:
         summary += " (the classifier memorises its labels: train acc far above cv acc)"
     if data.capped_legs:

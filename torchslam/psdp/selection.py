@@ -105,17 +105,27 @@ def param_grid(search: dict[str, Sequence[float]]) -> list[dict[str, float]]:
     return [dict(zip(keys, p, strict=True)) for p in itertools.product(*(search[k] for k in keys))]
 
 
-def constant_cv_value(values: np.ndarray, folds: int, seed: int) -> tuple[float, int]:
-    """Cross-validated value of the best *constant* action: per fold the action with the best mean value on
-    the training folds, scored on the held-out states; returns ``(mean held-out value, the best action on
-    all n states)``. ``values``: ``(n, A)``; the folds are those of :func:`select_step` (same ``seed``)."""
-    n = len(values)
-    perm = np.random.default_rng(seed).permutation(n)
-    got = np.zeros(n)
+def _constant_held_out(values: np.ndarray, folds: int, perm: np.ndarray) -> np.ndarray:
+    """``(n,)`` held-out value of the best constant action of the other folds (the folds ``perm[f::folds]``)."""
+    got = np.zeros(len(values))
     for f in range(folds):
         test = perm[f::folds]
         train = np.setdiff1d(perm, test)
         got[test] = values[test, int(values[train].mean(0).argmax())]
+    return got
+
+
+def _split(seed: int, repeat: int, n: int) -> np.ndarray:
+    """The permutation of repeat ``repeat`` of the folds: ``default_rng(seed)`` for the first (the folds of
+    one split, as before repeats existed), ``default_rng([seed, repeat])`` for the others."""
+    return np.random.default_rng(seed if repeat == 0 else [seed, repeat]).permutation(n)
+
+
+def constant_cv_value(values: np.ndarray, folds: int, seed: int) -> tuple[float, int]:
+    """Cross-validated value of the best *constant* action: per fold the action with the best mean value on
+    the training folds, scored on the held-out states; returns ``(mean held-out value, the best action on
+    all n states)``. ``values``: ``(n, A)``; the folds are those of :func:`select_step` (same ``seed``)."""
+    got = _constant_held_out(values, folds, _split(seed, 0, len(values)))
     return float(got.mean()), int(values.mean(0).argmax())
 
 
@@ -133,31 +143,45 @@ def select_step(
     bandwidth: float = 0.0,
     workers: int = 1,
     top_k: int = 0,
+    repeats: int = 1,
+    margin_se: float = 0.0,
 ) -> dict[str, Any]:
     """The per-step parameter search and the constant-action fallback.
 
     Every grid point ``p`` (``make(t, **p)``; the configured classifier when ``grid`` is empty) is scored
     by the ``folds``-fold cross-validated *policy value* ``mean_i V(s_i, pi_p(s_i))`` on the step's own
     states ``X (n, f)``, labels derived from the training folds only (:func:`fit_classifier`): the
-    quantity PSDP maximises (Bagnell et al. 2003, Sec. 3), not the label accuracy. The best point wins
-    (ties: the first in grid order). With ``fallback`` the step plays the best constant action instead
-    when that action's cross-validated value (:func:`constant_cv_value`, the same folds) is higher.
+    quantity PSDP maximises (Bagnell et al. 2003, Sec. 3), not the label accuracy. With ``repeats = r >
+    1`` the value is averaged over ``r`` independent splits into folds (repeated cross-validation; the
+    first split is that of ``r = 1``). The best point wins (ties: the first in grid order).
 
-    The (grid point, fold) fits are independent: ``workers > 1`` runs them in that many threads (libsvm
-    and torch release the GIL), with the same result as one thread.
+    With ``fallback`` the step plays the best constant action instead (:func:`constant_cv_value`, scored
+    on the same splits) unless the best point's value exceeds the constant's by more than ``margin_se``
+    standard errors of their mean per-state difference ``d_i = v_p(s_i) - v_c(s_i)`` (each state's held-out
+    values averaged over the repeats; ``SE = sd(d) / sqrt(n)``); ``margin_se = 0``: unless it is at least
+    as high (the fallback of one split fires only when the constant is strictly better, as before).
+
+    The (repeat, grid point, fold) fits are independent: ``workers > 1`` runs them in that many threads
+    (libsvm and torch release the GIL), with the same result as one thread.
 
     Returns ``{"params", "cv_value", "grid": [{"params", "cv_value"}], "constant_action",
-    "constant_cv_value", "fallback", "seconds"}`` (``params`` ``None`` when nothing was searched).
+    "constant_cv_value", "fallback", "seconds"}`` (``params`` ``None`` when nothing was searched), with
+    ``"repeats"``, ``"margin_se"`` and ``"difference_se"`` when either option is on.
     """
+    if not (isinstance(repeats, int) and repeats >= 1):
+        raise ValueError(f"repeats: must be an integer >= 1, got {repeats!r}")
+    if not margin_se >= 0:
+        raise ValueError(f"margin_se: must be >= 0, got {margin_se}")
     t0 = time.perf_counter()
     n = len(X)
-    perm = np.random.default_rng(seed).permutation(n)
     points = list(grid) or [{}]
-    tests = [perm[f::folds] for f in range(folds)]
-    trains = [np.setdiff1d(perm, test) for test in tests]
+    perms = [_split(seed, r, n) for r in range(repeats)]
+    tests = [[perm[f::folds] for f in range(folds)] for perm in perms]
+    trains = [[np.setdiff1d(perm, test) for test in ts] for perm, ts in zip(perms, tests, strict=True)]
 
-    def fold_prediction(job: tuple[int, int]) -> np.ndarray:
-        p, test, train = points[job[0]], tests[job[1]], trains[job[1]]
+    def fold_prediction(job: tuple[int, int, int]) -> np.ndarray:
+        r, i, f = job
+        p, test, train = points[i], tests[r][f], trains[r][f]
         clf = fit_classifier(
             lambda k: make(k, **p),
             t,
@@ -169,24 +193,30 @@ def select_step(
         )
         return clf.predict(X[test])
 
-    jobs = [(i, f) for i in range(len(points)) for f in range(folds)]
+    jobs = [(r, i, f) for r in range(repeats) for i in range(len(points)) for f in range(folds)]
     if workers > 1 and len(jobs) > 1:
         with ThreadPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
             fold_preds = list(pool.map(fold_prediction, jobs))
     else:
         fold_preds = [fold_prediction(job) for job in jobs]
-    rows = []
-    for i, p in enumerate(points):
-        pred = np.zeros(n, dtype=np.int64)
-        for f in range(folds):
-            pred[tests[f]] = fold_preds[i * folds + f]
-        rows.append(
-            {"params": dict(p) if grid else None, "cv_value": float(values[np.arange(n), pred].mean())}
-        )
+    held_out = np.zeros((len(points), n))  # per point and state: its held-out value, mean over repeats
+    for (r, i, f), pred in zip(jobs, fold_preds, strict=True):
+        test = tests[r][f]
+        held_out[i, test] += values[test, pred] / repeats
+    rows = [
+        {"params": dict(p) if grid else None, "cv_value": float(held_out[i].mean())}
+        for i, p in enumerate(points)
+    ]
     best = max(range(len(rows)), key=lambda i: (rows[i]["cv_value"], -i))
-    const_v, const_a = constant_cv_value(values, folds, seed)
-    fell = bool(fallback and const_v > rows[best]["cv_value"])
-    return {
+    const = np.mean([_constant_held_out(values, folds, perm) for perm in perms], axis=0)
+    const_v, const_a = float(const.mean()), int(values.mean(0).argmax())
+    d = held_out[best] - const
+    d_se = float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0
+    if margin_se == 0:
+        fell = bool(fallback and const_v > rows[best]["cv_value"])
+    else:
+        fell = bool(fallback and rows[best]["cv_value"] - const_v <= margin_se * d_se)
+    out = {
         "params": rows[best]["params"],
         "cv_value": rows[best]["cv_value"],
         "grid": rows if grid else [],
@@ -195,6 +225,9 @@ def select_step(
         "fallback": fell,
         "seconds": time.perf_counter() - t0,
     }
+    if repeats > 1 or margin_se > 0:
+        out.update(repeats=repeats, margin_se=float(margin_se), difference_se=d_se)
+    return out
 
 
 def bound_factory(
