@@ -7,7 +7,7 @@ The study directory holds ``<id>/s<seed>/{one,four,val_c6}`` per candidate and t
 drivers of docs/research/2026-12-25-psdp-budget-seeds.md and 2026-12-25-psdp-b0-b4-confirmation.md):
 ``val_c6/metrics.json`` is ``train/evaluate.py eval_experiment=c6`` of the four-step run against the
 iterated one-step run of the same candidate and seed. Score of a run: the mean of its pose-trace and
-map-trace win rates (``comparisons.rl_vs_baseline.win_rate``, ties half). The rule, over the seeds
+map-trace win rates (``comparisons.rl_vs_baseline.win_rate``: strict, a tie is no win). The rule, over the seeds
 every candidate finished: the paired difference of each candidate to the first (``--ids``' first, the
 default) per seed, its mean and standard error ``sd / sqrt(n)``, and whether mean > 2 SE, with the
 candidate's mean pose and map win rates. Prints markdown; reads only, writes nothing.
