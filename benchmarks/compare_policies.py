@@ -166,6 +166,9 @@ def aggregate(summary: dict[str, Any], sides: dict[str, int]) -> dict[str, Any]:
                 "seed_pairs_won": sum(won(c) for c in cs),
                 "seed_pairs_both": sum(won(c) and x < 0 for c, x in zip(cs, d)),
             }
+            if all("decided_win_rate" in c for c in cs):  # wins by more than NEAR_TIE_RTOL
+                row[label]["decided_win_rate"] = mean_se([c["decided_win_rate"]["pose_trace"] for c in cs])
+                row[label]["near_tie_rate"] = mean_se([c["near_tie_rate"]["pose_trace"] for c in cs])
         row["decision_ms_per_leg"] = sum(summary[k]["decision_ms_per_leg"] for k in names) / n
         out[side] = row
     return out
@@ -292,7 +295,11 @@ def main() -> None:
             "same trials: the paired win rate of the final pose trace (the mean over the seed pairs, and each "
             "pair's), the paired difference (learner - svm; below 0 is a lower mean), and the two-sided sign test "
             "(the largest p of the seed pairs; `won` counts the pairs with win > 0.5 and p < 0.01, `both` those "
-            "won with a paired difference below 0, a lower mean as well). Decision time: "
+            "won with a paired difference below 0, a lower mean as well). *Decided win*: the fraction of trials "
+            "won by more than 0.1 % of the larger final pose trace, and in brackets the fraction within it (near "
+            "ties; `torchslam.evaluation.NEAR_TIE_RTOL`), means over the seed pairs: a learner that copies "
+            "PSDP-SVM's actions to a rounding wins about half its trials by 1e-6 and passes the sign test, but "
+            "decides none. Decision time: "
             "wall time of choosing the actions of one leg, per trial (batched over the trials, one thread). "
             "Training: the run's wall time on the shared 2-core machine and its simulated legs (PSDP: every action "
             "and the hand baseline on every training state, for every remaining leg; the others: the legs their "
@@ -305,9 +312,9 @@ def main() -> None:
             lines += [f"## {legs} leg{'s' if legs > 1 else ''}", ""]
             lines += [
                 "| side | seeds | pose trace | map trace | map SSE | win vs hand (pose / map / SSE) | "
-                "win vs svm (pose; per seed) | - svm (pose; per seed) | sign test p (won / both) | decision [ms/leg] | "
-                "training [s] | simulated legs |",
-                "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+                "win vs svm (pose; per seed) | - svm (pose; per seed) | sign test p (won / both) | "
+                "decided win vs svm (near ties) | decision [ms/leg] | training [s] | simulated legs |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
             ]
             for side in s["sides"]:
                 r = agg[side]
@@ -330,6 +337,9 @@ def main() -> None:
                     "-"
                     if vs is None
                     else f"{vs['sign_test_p']:.2g} ({vs['seed_pairs_won']} / {vs['seed_pairs_both']} of {r['seeds']})",
+                    "-"
+                    if vs is None or "decided_win_rate" not in vs
+                    else f"{vs['decided_win_rate'][0]:.3f} ({vs['near_tie_rate'][0]:.3f})",
                     f"{r['decision_ms_per_leg']:.3f}",
                     "-" if cost is None or cost[0] is None else f"{cost[0]:.0f}",
                     "-" if cost is None else f"{cost[1]:,.0f}",

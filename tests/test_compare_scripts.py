@@ -140,6 +140,12 @@ def test_compare_policies_aggregates_training_seeds(seed_runs, tmp_path):
     assert g["vs_svm"]["per_seed_win_rate"] == wins and g["vs_svm"]["win_rate"][0] == pytest.approx(
         sum(wins) / 2
     )
+    decided = [
+        b1["comparisons"][f"gradient#{i}_vs_svm#{i}"]["decided_win_rate"]["pose_trace"] for i in range(2)
+    ]
+    assert g["vs_svm"]["decided_win_rate"][0] == pytest.approx(sum(decided) / 2)
+    assert g["vs_svm"]["decided_win_rate"][0] <= g["vs_svm"]["win_rate"][0]
+    assert "decided win vs svm (near ties)" in text
     if "ppo_box1" in r:
         ppo = agg["ppo (box)"]
         assert ppo["seeds"] == 1 and len(ppo["vs_svm"]["per_seed_win_rate"]) == 1

@@ -336,6 +336,15 @@ def test_two_policies_on_the_same_trials_and_the_win_rate_definition():
     w = compare(side([1.0, 2.0, 3.0, 4.0]), side([2.0, 2.0, 1.0, 6.0]))
     assert w["win_rate"]["pose_trace"] == 0.5 and w["tie_rate"]["pose_trace"] == 0.25  # strictly lower wins
     assert w["difference_mean"]["map_sse"] == pytest.approx(-0.25)
+    # near ties: a policy within a rounding of the other "wins" every trial, but decides none
+    base = np.linspace(1.0, 3.0, 40)
+    near = compare(side(base * (1 - 1e-6)), side(base))
+    assert near["win_rate"]["pose_trace"] == 1.0 and near["sign_test_p"]["pose_trace"] < 1e-10
+    assert near["near_tie_rate"]["pose_trace"] == 1.0 and near["decided_win_rate"]["pose_trace"] == 0.0
+    assert near["decided_sign_test_p"]["pose_trace"] == 1.0
+    mixed = compare(side(np.r_[base[:30] * (1 - 1e-6), base[30:] * 0.9]), side(base))
+    assert mixed["near_tie_rate"]["pose_trace"] == 0.75 and mixed["decided_win_rate"]["pose_trace"] == 0.25
+    assert mixed["decided_sign_test_p"]["pose_trace"] == pytest.approx(2 * 0.5**10)
 
 
 def test_verdict_shows_median_paired_win_and_says_why_a_mean_can_disagree():

@@ -283,13 +283,22 @@ def summarize_side(res: SideResult, corridor_width: float | None = None) -> dict
     return out
 
 
+NEAR_TIE_RTOL = 1e-3  # [-] two final values within 0.1 % of the larger are a near tie (compare)
+
+
 def compare(a: SideResult, b: SideResult) -> dict[str, Any]:
     """Paired comparison of side ``a`` against side ``b`` on the same trials.
 
     Returns:
-        ``win_rate`` (fraction ``a < b``), ``tie_rate``, ``win_rate_sem`` (binomial), ``sign_test_p``
-        (two-sided sign test over the untied trials), ``per_leg_win_rate``, and the paired difference
-        ``a - b`` (``difference_mean``, ``difference_sem``) for every metric.
+        ``win_rate`` (fraction ``a < b``, strict: a tie is no win), ``tie_rate``, ``win_rate_sem``
+        (binomial), ``sign_test_p`` (two-sided sign test over the untied trials), ``per_leg_win_rate``,
+        and the paired difference ``a - b`` (``difference_mean``, ``difference_sem``) for every metric.
+        Beside them, what is decided by more than a rounding of the policy: ``near_tie_rate``, the
+        fraction of trials with ``|a - b| <= NEAR_TIE_RTOL * max(|a|, |b|)``; ``decided_win_rate``, the
+        fraction of all trials that ``a`` wins by more than that; ``decided_sign_test_p``, the sign test
+        over the trials that are not near ties. Two policies that choose almost the same actions win
+        about half of their trials each by differences of 1e-6, and the sign test calls that significant
+        at 300 trials; the decided columns do not.
     """
     from scipy.stats import binomtest  # imported here: scipy.stats is slow to import
 
@@ -303,6 +312,9 @@ def compare(a: SideResult, b: SideResult) -> dict[str, Any]:
             "per_leg_win_rate",
             "difference_mean",
             "difference_sem",
+            "near_tie_rate",
+            "decided_win_rate",
+            "decided_sign_test_p",
         )
     }
     for m in METRICS:
@@ -320,6 +332,13 @@ def compare(a: SideResult, b: SideResult) -> dict[str, Any]:
         untied = n - ties
         out["sign_test_p"][m] = float(binomtest(wins, untied, 0.5).pvalue) if untied > 0 else 1.0
         out["per_leg_win_rate"][m] = [float((u < v).mean()) for u, v in zip(a.per_leg[m], b.per_leg[m])]
+        near = np.abs(x - y) <= NEAR_TIE_RTOL * np.maximum(np.abs(x), np.abs(y))
+        decided_wins, decided = int(((x < y) & ~near).sum()), int((~near).sum())
+        out["near_tie_rate"][m] = float(near.mean())
+        out["decided_win_rate"][m] = decided_wins / n
+        out["decided_sign_test_p"][m] = (
+            float(binomtest(decided_wins, decided, 0.5).pvalue) if decided > 0 else 1.0
+        )
     return out
 
 
