@@ -27,7 +27,7 @@ import json
 import resource
 import shutil
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -552,3 +552,20 @@ def sweep_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
 
     lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
     return "\n".join(lines + ["| " + " | ".join(fmt(r.get(k)) for k in columns) + " |" for r in rows])
+
+
+def run_legs(manifest: Mapping[str, Any]) -> int:
+    """Legs simulated by a finished training run: a gradient or PPO run's own count
+    (``simulated_legs``, a warm start's included: ``init_from`` or ``init_policy``), or PSDP's ``sum_t m1 (m2 (A + 1) (T - t + 1) + w_t)``
+    (``A`` actions and the hand controller valued from ``m1`` states, ``m2`` draws, for ``T - t + 1``
+    legs; ``w_t`` the hand warm-up legs of step ``t``)."""
+    if "simulated_legs" in manifest:
+        src = manifest.get("init_from") or manifest.get("init_policy") or {}
+        return int(manifest["simulated_legs"]) + int(src.get("simulated_legs") or 0)
+    p, T = manifest["config"]["psdp"], int(manifest["horizon"])
+    warm = {"none": 0, "hand": 1}[p.get("warmup", "none")]
+    extra = int(p.get("warmup_extra", 0))
+    return sum(
+        p["m1"] * (p["m2"] * (p["num_actions"] + 1) * (T - t + 1) + warm * (t - 1) + extra)
+        for t in range(1, T + 1)
+    )

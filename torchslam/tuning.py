@@ -29,6 +29,7 @@ from .mdp import sample_start_states
 from .noise import derive_seed
 from .policy import Policy
 from .rollout import Simulator
+from .runs import run_legs  # noqa: F401  (re-exported: its former home)
 from .world import WorldSettings
 
 SCRIPTS = ("psdp", "gradient", "ppo")
@@ -104,23 +105,6 @@ def override(key: str, value: Any) -> str:
     else:
         v = repr(value) if isinstance(value, float) else str(value)
     return f"{key}={v}"
-
-
-def run_legs(manifest: Mapping[str, Any]) -> int:
-    """Legs simulated by a finished training run: a gradient or PPO run's own count
-    (``simulated_legs``, a warm start's included: ``init_from`` or ``init_policy``), or PSDP's ``sum_t m1 (m2 (A + 1) (T - t + 1) + w_t)``
-    (``A`` actions and the hand controller valued from ``m1`` states, ``m2`` draws, for ``T - t + 1``
-    legs; ``w_t`` the hand warm-up legs of step ``t``)."""
-    if "simulated_legs" in manifest:
-        src = manifest.get("init_from") or manifest.get("init_policy") or {}
-        return int(manifest["simulated_legs"]) + int(src.get("simulated_legs") or 0)
-    p, T = manifest["config"]["psdp"], int(manifest["horizon"])
-    warm = {"none": 0, "hand": 1}[p.get("warmup", "none")]
-    extra = int(p.get("warmup_extra", 0))
-    return sum(
-        p["m1"] * (p["m2"] * (p["num_actions"] + 1) * (T - t + 1) + warm * (t - 1) + extra)
-        for t in range(1, T + 1)
-    )
 
 
 def _actor(policy: Policy, t: int):

@@ -605,7 +605,7 @@ class GradientTraining:
 
     def _distilled(self, learner: GradientLearner, fit: bool) -> tuple[list | None, dict[str, Any] | None]:
         """``gradient.init_policy`` (:meth:`initial_actors`)."""
-        from ..tuning import run_legs
+        from ..runs import run_legs
 
         key, spec = "gradient.init_policy", self.cfg.gradient.init_policy
         ck = self._source(key, spec, "a PSDP run directory")
