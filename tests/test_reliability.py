@@ -102,8 +102,9 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp
 
 
 def test_ctrl_c_is_one_line_naming_the_resume_command(tmp_path):
+    # more states than RUN's, so that steps 2 and 1 outlast the interrupt's delivery on a loaded machine
     proc = subprocess.Popen(
-        _cmd([*RUN, f"hydra.run.dir={tmp_path}"]),
+        _cmd([*RUN, "psdp.m1=160", f"hydra.run.dir={tmp_path}"]),
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
