@@ -102,9 +102,10 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(reference_run, tmp
 
 
 def test_ctrl_c_is_one_line_naming_the_resume_command(tmp_path):
-    # more states than RUN's, so that steps 2 and 1 outlast the interrupt's delivery on a loaded machine
+    # more states than RUN's (step 3 about 1 s, steps 2 and 1 several): the interrupt arrives mid-run even on a
+    # loaded machine, where with RUN's 40 states the run could finish first and the test skip itself
     proc = subprocess.Popen(
-        _cmd([*RUN, "psdp.m1=160", f"hydra.run.dir={tmp_path}"]),
+        _cmd([*RUN, "psdp.m1=1000", f"hydra.run.dir={tmp_path}"]),
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
