@@ -41,7 +41,7 @@ from torchslam.config import build
 from torchslam.config.sim import FilterConfig, WorldConfig
 from torchslam.evaluation import TrialSettings, eval_seeds, evaluate, sample_trials
 from torchslam.policy import Policy
-from torchslam.runs import Checkpoint, flatten
+from torchslam.runs import Checkpoint, flatten, run_legs
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM_GROUPS = ("world", "noise", "sensor", "controller")  # a run's training config must match these
@@ -94,20 +94,15 @@ def open_run(path: str, world: dict, name: str) -> Checkpoint:
 
 
 def training_cost(c: Checkpoint) -> tuple[float | None, int]:
-    """``(wall seconds, simulated legs)`` of a run: PSDP values ``A`` actions and the hand controller on
-    ``m1 m2`` states per step, each for ``T - t + 1`` legs; a gradient or PPO run counts its own
-    (``simulated_legs``), plus its warm start's (``init_from``, or the PSDP run ``init_policy``)."""
+    """``(wall seconds, simulated legs)`` of a run: the legs of :func:`torchslam.runs.run_legs` (a warm
+    start's included); the wall time of a gradient or PPO run plus its warm start's (``init_from``, or the
+    PSDP run ``init_policy``; ``None`` for a run stopped early, which has none)."""
     m = c.manifest
-    if "simulated_legs" in m:  # a gradient or PPO run; one stopped early has no wall time
-        wall, legs = m.get("wall_seconds"), int(m["simulated_legs"])
-        src = m.get("init_from") or m.get("init_policy")  # a warm start: the source run's cost counts too
-        if src is not None:
-            wall = None if wall is None or src.get("wall_seconds") is None else wall + src["wall_seconds"]
-            legs += int(src["simulated_legs"] or 0)
-        return wall, legs
-    p, T = m["config"]["psdp"], int(m["horizon"])
-    legs = sum((T - t + 1) * (p["num_actions"] + 1) * p["m1"] * p["m2"] for t in range(1, T + 1))
-    return m["wall_seconds"], legs
+    wall = m.get("wall_seconds")
+    src = m.get("init_from") or m.get("init_policy")  # a warm start: the source run's cost counts too
+    if src is not None:
+        wall = None if wall is None or src.get("wall_seconds") is None else wall + src["wall_seconds"]
+    return wall, run_legs(m)
 
 
 def fingerprint(c: Checkpoint) -> str:

@@ -6,7 +6,7 @@
 Every evaluation directory holds a ``metrics.json`` of ``checkpoint=<learner> baseline=<reference>`` on
 the same trials (same eval seed, trials and legs: refused otherwise). A row per learner: its mean final
 pose trace +- SE, its win rate against the hand controller, the paired difference, win rate and sign test
-against the baseline, and its run's training wall time and simulated legs (``torchslam.tuning.run_legs``);
+against the baseline, and its run's training wall time and simulated legs (``torchslam.runs.run_legs``);
 then a row each for the baseline and the hand controller.
 """
 
@@ -16,8 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
-from torchslam.runs import read_manifest
-from torchslam.tuning import run_legs
+from torchslam.runs import read_manifest, run_legs
 
 
 def cost(path: str) -> tuple[str, str]:

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from torchslam.rollout import Simulator
-from torchslam.runs import read_manifest
-from torchslam.tuning import parse_space, run_legs
+from torchslam.runs import read_manifest, run_legs
+from torchslam.tuning import parse_space
 
 ROOT = Path(__file__).resolve().parents[1]
 PPO_TINY = [

@@ -11,7 +11,7 @@ stays held out.
 
 The search space is a mapping ``key -> spec`` (:func:`parse_space`); only learner keys may be tuned
 (:data:`FROZEN`: the world, the reward, the seed and the horizon define the objective). Leg accounting:
-:func:`run_legs` counts the legs a run simulated; a study's tuning legs are those of its trials plus
+:func:`torchslam.runs.run_legs` counts the legs a run simulated; a study's tuning legs are those of its trials plus
 their validations.
 """
 
@@ -29,7 +29,6 @@ from .mdp import sample_start_states
 from .noise import derive_seed
 from .policy import Policy
 from .rollout import Simulator
-from .runs import run_legs  # noqa: F401  (re-exported: its former home)
 from .world import WorldSettings
 
 SCRIPTS = ("psdp", "gradient", "ppo")

@@ -37,8 +37,8 @@ if str(ROOT) not in sys.path:  # the scripts are imported as train.<script>
 from torchslam.config import build, cli  # noqa: E402
 from torchslam.config import tune as schema  # noqa: E402
 from torchslam.policy.io import atomic_write_json  # noqa: E402
-from torchslam.runs import read_manifest  # noqa: E402
-from torchslam.tuning import override, parse_space, run_legs, validation_return  # noqa: E402
+from torchslam.runs import read_manifest, run_legs  # noqa: E402
+from torchslam.tuning import override, parse_space, validation_return  # noqa: E402
 
 log = logging.getLogger("tune")
 schema.register()
