@@ -542,6 +542,7 @@ class GradientTraining:
         self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
         self.pose_cov = pose_cov(cfg.filter)
         self.box = action_box(cfg.actions)
+        self._sources: dict[str, Checkpoint] = {}  # the warm-start runs checked so far, by config key
 
     @property
     def warm_start_key(self) -> str | None:
@@ -552,7 +553,10 @@ class GradientTraining:
         )
 
     def _source(self, key: str, spec: str, what: str) -> Checkpoint:
-        """The run ``spec`` of config key ``key``, checked to be of this run's world (every simulator group)."""
+        """The run ``spec`` of config key ``key``, checked to be of this run's world (every simulator group);
+        opened and checked once (``initial_actors`` checks the source before the run opens, then fits)."""
+        if key in self._sources:
+            return self._sources[key]
         ck = checkpoint(key, spec, torch.float64, torch.device("cpu"))
         if ck is None:
             raise ConfigError(f"{key}: must be {what}, got {spec}")
@@ -566,6 +570,7 @@ class GradientTraining:
                 f"{key}: {spec} was trained in another world ({k}: {flatten(theirs).get(k)} there, "
                 f"{flatten(mine).get(k)} here)"
             )
+        self._sources[key] = ck
         return ck
 
     def initial_actors(
