@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from test_gradient import TINY
 
 from torchslam import MotionModel, RangeBearingSensor
 from torchslam.gradient import (
@@ -20,21 +21,12 @@ from torchslam.gradient import (
 from torchslam.mdp import waypoint_features
 from torchslam.policy import ConstantClassifier, Policy, SplineActor, SVMClassifier
 from torchslam.rollout import Simulator
+from torchslam.runs import run_legs
 from torchslam.spline import ActionRanges, sample_action_set
-from torchslam.tuning import run_legs
 
 F64 = torch.float64
 P0 = torch.diag(torch.tensor([0.01, 0.01, 0.0025], dtype=F64))
-GRAD = [
-    "gradient.iterations=4",
-    "gradient.batch=6",
-    "gradient.validation_states=6",
-    "gradient.validate_every=2",
-    "gradient.checkpoint_every=2",
-    "gradient.hidden=[8]",
-    "horizon=2",
-    "example_episodes=0",
-]
+GRAD = [*(o for o in TINY if not o.startswith("example_episodes=")), "example_episodes=0"]  # test_gradient's
 FIT = ["gradient.distill_states=64", "gradient.distill_steps=30"]
 PSDP = ["horizon=2", "psdp.m1=12", "psdp.num_actions=4", "psdp.cv_folds=0", "example_episodes=0"]
 
