@@ -52,6 +52,10 @@ gradient:
   # log_ratio (the relative drop, p -> 0; docs/research/2026-12-25-gradient-objective.md)
   objective: power
   objective_power: 0.25  # p of objective=power (refused with any other objective unless 0.25)
+  # the paired term: each state also earns paired_weight * sigmoid((log u_ref - log u) / paired_temperature),
+  # u its final uncertainty, u_ref init_policy's on the same states and noise (needs init_policy)
+  paired_weight: 0.0
+  paired_temperature: 0.01  # [log uncertainty] differences of a few % are decided
   estimator: pathwise  # or zeroth_order: antithetic perturbations of one leg's action, scored in the unmodified simulator
   zo_sigma: 0.1      # [box widths] zeroth-order smoothing scale
   zo_pairs: 4        # antithetic pairs per state (zeroth_order)

@@ -34,7 +34,7 @@ from ..evaluation import TrialSettings
 from ..gradient import DistillSettings, GradientLearner, GradientSettings, distill_policy
 from ..motion import MotionModel
 from ..noise import derive_seed
-from ..policy import Classifier, MLPClassifier, SVMClassifier, ValueKernelRidge, ValueMLP
+from ..policy import Classifier, MLPClassifier, Policy, SVMClassifier, ValueKernelRidge, ValueMLP
 from ..policy.bagging import BaggedClassifier
 from ..policy.io import PolicyFileError
 from ..psdp import PSDP, PSDPSettings, param_grid
@@ -526,6 +526,11 @@ class GradientTraining:
                 f"gradient.train_legs: legs {frozen} are not trained and would stay at the box centre; "
                 "start them from a trained run with gradient.init_from=<run> (or gradient.init_policy=<PSDP run>)"
             )
+        if g.paired_weight and g.init_policy is None:
+            raise ConfigError(
+                f"gradient.paired_weight: the paired term compares against gradient.init_policy's policy "
+                f"(none is set), got {g.paired_weight}"
+            )
         if g.init_policy is not None and g.init_from is not None:
             raise ConfigError(
                 f"gradient.init_policy: cannot be combined with gradient.init_from ({g.init_from}; one warm "
@@ -612,6 +617,33 @@ class GradientTraining:
         """``gradient.init_policy`` (:meth:`initial_actors`)."""
         from ..runs import run_legs
 
+        spec = self.cfg.gradient.init_policy
+        ck = self._policy_source()
+        if not fit:
+            return None, None
+        actors, fitted = distill_policy(learner, self._on_device(ck), self.distill)
+        return actors, {
+            "path": str(spec),
+            "simulated_legs": run_legs(ck.manifest),
+            "wall_seconds": ck.manifest.get("wall_seconds"),
+            "distill": fitted,
+        }
+
+    def learner(self) -> GradientLearner:
+        """The learner; with ``gradient.paired_weight > 0`` its reference is ``gradient.init_policy``'s
+        policy (checked as the warm start's source)."""
+        return GradientLearner(
+            self.sim.to(self.device),
+            self.settings,
+            pose_cov=self.pose_cov,
+            box=self.box,
+            dtype=self.dtype,
+            device=self.device,
+            reference=self._reference() if self.settings.paired else None,
+        )
+
+    def _policy_source(self) -> Checkpoint:
+        """``gradient.init_policy``'s run, checked: this world, this horizon, steps over an action set."""
         key, spec = "gradient.init_policy", self.cfg.gradient.init_policy
         ck = self._source(key, spec, "a PSDP run directory")
         pol = ck.policy
@@ -623,30 +655,19 @@ class GradientTraining:
             raise ConfigError(
                 f"{key}: {spec} has horizon {pol.horizon}, this run {self.cfg.horizon} (distil a run of the same horizon)"
             )
-        if not fit:
-            return None, None
-        pol = (
+        return ck
+
+    def _on_device(self, ck: Checkpoint) -> Policy:
+        """``ck``'s policy on this run's device."""
+        return (
             ck.policy
             if self.device.type == "cpu"
             else Checkpoint.open(ck.path, device=str(self.device)).policy
         )
-        actors, fitted = distill_policy(learner, pol, self.distill)
-        return actors, {
-            "path": str(spec),
-            "simulated_legs": run_legs(ck.manifest),
-            "wall_seconds": ck.manifest.get("wall_seconds"),
-            "distill": fitted,
-        }
 
-    def learner(self) -> GradientLearner:
-        return GradientLearner(
-            self.sim.to(self.device),
-            self.settings,
-            pose_cov=self.pose_cov,
-            box=self.box,
-            dtype=self.dtype,
-            device=self.device,
-        )
+    def _reference(self) -> Policy:
+        """``gradient.init_policy``'s policy on this run's device (the paired term's reference)."""
+        return self._on_device(self._policy_source())
 
 
 # evaluation --------------------------------------------------------------------------------------------

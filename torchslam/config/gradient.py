@@ -48,6 +48,10 @@ class GradientConfig:
     zo_pairs: int = 4  # [-] zeroth-order antithetic pairs per state
     zo_shaping: str = "difference"  # "difference" or "sign" of each pair's returns
     train_legs: list[int] | None = None  # 1-based legs whose actors are trained (others fixed); null: all
+    # the paired term: each state also earns paired_weight * sigmoid((log u_ref - log u) / paired_temperature)
+    # of its final uncertainty u against init_policy's policy on the same states and noise (torchslam.gradient)
+    paired_weight: float = 0.0  # lambda [reward units]; 0: off (needs gradient.init_policy)
+    paired_temperature: float = 0.01  # tau [log uncertainty]: differences of a few % are decided
 
 
 @dataclass

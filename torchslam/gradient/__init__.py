@@ -14,7 +14,14 @@ The trainer state's files (``policy/trainer_state.npz``) are the run directory's
 """
 
 from .distill import HOLDOUT_STATES, DistillSettings, action_error, distill_policy
-from .estimators import ZerothOrder, episode_return, training_simulator, zeroth_order_gradient
+from .estimators import (
+    PolicyStep,
+    ZerothOrder,
+    episode_return,
+    paired_gain,
+    training_simulator,
+    zeroth_order_gradient,
+)
 from .learner import GradientLearner, TrainerState
 from .settings import ESTIMATORS, SHAPINGS, GradientSettings
 
@@ -25,11 +32,13 @@ __all__ = [
     "DistillSettings",
     "GradientLearner",
     "GradientSettings",
+    "PolicyStep",
     "TrainerState",
     "ZerothOrder",
     "action_error",
     "distill_policy",
     "episode_return",
+    "paired_gain",
     "training_simulator",
     "zeroth_order_gradient",
 ]

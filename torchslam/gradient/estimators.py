@@ -30,7 +30,37 @@ from ..types import Belief
 from ..world import WorldSettings
 from .settings import OBJECTIVES, SHAPINGS
 
-__all__ = ["ZerothOrder", "episode_return", "leg_gain", "training_simulator", "zeroth_order_gradient"]
+__all__ = [
+    "PolicyStep",
+    "ZerothOrder",
+    "episode_return",
+    "leg_gain",
+    "paired_gain",
+    "training_simulator",
+    "zeroth_order_gradient",
+]
+
+
+class PolicyStep:
+    """Step ``t`` (1-based) of a :class:`~torchslam.policy.Policy` as an actor of :func:`episode_return`:
+    it acts on the estimated pose and the waypoints (:meth:`Policy.act`), not on the actor's features, so
+    a policy over an action set (PSDP's, whatever its steps' features) drives the same legs as the actors.
+    """
+
+    def __init__(self, policy: Any, t: int) -> None:
+        self.policy, self.t = policy, t
+
+    def act_on(self, pose: Tensor, waypoints: Tensor) -> Tensor:
+        """``(B, 3)`` the step's actions for ``pose (B, 3)`` and ``waypoints (B, W, 2)``."""
+        return self.policy.act(self.t, pose, waypoints)
+
+
+def paired_gain(final: Tensor, reference: Tensor, weight: float, temperature: float) -> Tensor:
+    """``(B,)`` the paired term ``w sigmoid((log u_ref - log u) / tau)`` of final uncertainties ``final``
+    and ``reference`` (both ``(B,)``, > 0, the same states and noise): a smooth count of the states on
+    which the policy ends with less uncertainty than the reference (``w / 2`` on a tie; a state decided
+    by more than a few ``tau`` in relative terms adds ``w`` or nothing and no gradient)."""
+    return weight * torch.sigmoid((torch.log(reference) - torch.log(final)) / temperature)
 
 
 def leg_gain(u0: Tensor, u1: Tensor, objective: str = "return", power: float = 0.25) -> Tensor:
@@ -85,7 +115,8 @@ def episode_return(
 
     Args:
         sim: the simulator (the training one, or the unmodified one for scoring).
-        actors: ``T`` callables ``(B, 2T) features -> (B, 3) actions``; leg ``k`` uses ``actors[k]``.
+        actors: ``T`` callables ``(B, 2T) features -> (B, 3) actions`` (or :class:`PolicyStep` s); leg
+            ``k`` uses ``actors[k]``.
         states: ``B`` start states with ``T`` waypoints (after every leg the list shifts and a new
             waypoint is drawn, as in PSDP).
         noise_seed: leg ``k`` draws its noise from ``GroupedNoise.independent(B, (noise_seed, "leg", k))``
@@ -103,7 +134,8 @@ def episode_return(
 
     Returns:
         ``((B,) return, info)``; ``info`` holds ``capped_legs`` (legs stopped by the step cap),
-        ``actions`` (``(T, B, 3)``, detached) and ``penalty`` (``(B,)``, detached).
+        ``actions`` (``(T, B, 3)``, detached), ``penalty`` (``(B,)``, detached) and ``final`` (``(B,)``,
+        the uncertainty after the last leg, with its graph).
     """
     B, T = states.true_pose.shape[0], len(actors)
     if objective not in OBJECTIVES:
@@ -125,7 +157,11 @@ def episode_return(
             true_pose = true_pose.detach()
             belief = Belief(belief.mean.detach(), belief.cov.detach(), belief.initialized)
         u0 = uncertainty(belief, metric)
-        action = actors[k](waypoint_features(belief.pose, wps))
+        actor = actors[k]
+        if isinstance(actor, PolicyStep):
+            action = actor.act_on(belief.pose, wps)
+        else:
+            action = actor(waypoint_features(belief.pose, wps))
         acts.append(action.detach())
         gen = torch.Generator().manual_seed(derive_seed(noise_seed, "waypoints", k))
         res = sim.leg(
@@ -152,7 +188,12 @@ def episode_return(
                 size=world.size,
                 generator=gen,
             )
-    return total, {"capped_legs": capped, "actions": torch.stack(acts), "penalty": penalty}
+    return total, {
+        "capped_legs": capped,
+        "actions": torch.stack(acts),
+        "penalty": penalty,
+        "final": uncertainty(belief, metric),
+    }
 
 
 class ZerothOrder(NamedTuple):

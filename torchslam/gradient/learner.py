@@ -53,6 +53,22 @@ shaping that bounds the heavy-tailed differences). The surrogate ``-mean(g_u . u
 schedule are the pathwise estimator's. ``truncate`` and ``smooth_saturation`` do not apply (no gradient
 flows through the simulator).
 
+**The paired term** (``paired_weight = w > 0``, with a ``reference`` policy, e.g. the PSDP policy of
+the warm start ``gradient.init_policy``). The mean return is decided by a few heavy-tailed trials, the
+paired win rate against the reference by the typical one; a learner that should win both is trained on
+both. The reference drives the same ``batch`` states on the same noise and new waypoints (common random
+numbers, no graph), and every state earns, besides its return,
+
+.. math::
+
+    w\\, \\sigma\\big((\\log u^{\\mathrm{ref}}_{T+1} - \\log u_{T+1}) / \\tau\\big)
+
+of the two final uncertainties (:func:`~torchslam.gradient.estimators.paired_gain`; ``tau =
+paired_temperature`` in relative terms): a smooth count of the states on which the policy ends below the
+reference, ``w / 2`` on a tie. Validation scores the same sum against the reference on the validation
+states (its final uncertainties computed once per launch), so ``keep_best`` keeps the actors that trade
+the two best. The reference costs ``batch x T`` more legs per iteration, and ``validation_states x T``.
+
 Cost: ``iterations x batch x T`` simulated legs, plus ``validation_states x T`` per validation (the
 zeroth-order estimator: ``batch x (k - 1 + 2 pairs (T - k + 1))`` legs at an iteration of leg ``k``).
 """
@@ -77,7 +93,14 @@ from ..noise import derive_seed
 from ..policy import Policy, SplineActor
 from ..rollout import Simulator
 from ..spline import ActionRanges
-from .estimators import ZerothOrder, episode_return, training_simulator, zeroth_order_gradient
+from .estimators import (
+    PolicyStep,
+    ZerothOrder,
+    episode_return,
+    paired_gain,
+    training_simulator,
+    zeroth_order_gradient,
+)
 from .settings import GradientSettings
 
 __all__ = ["GradientLearner", "TrainerState"]
@@ -103,6 +126,8 @@ class GradientLearner:
         pose_cov: ``(3, 3)`` initial pose covariance of the start states.
         box: the action box (:class:`~torchslam.spline.ActionRanges`).
         dtype, device: of the simulation (the actors follow).
+        reference: with ``settings.paired_weight > 0``, the policy of the paired term (module docstring;
+            required then, ignored otherwise).
     """
 
     def __init__(
@@ -114,7 +139,19 @@ class GradientLearner:
         box: ActionRanges = ActionRanges(),
         dtype: torch.dtype = torch.float32,
         device: torch.device | str = "cpu",
+        reference: Policy | None = None,
     ) -> None:
+        if settings.paired and reference is None:
+            raise ValueError(
+                f"paired_weight: the paired term needs a reference policy (gradient.init_policy), got "
+                f"{settings.paired_weight} without one"
+            )
+        if reference is not None and reference.horizon != settings.horizon:
+            raise ValueError(
+                f"reference: has {reference.horizon} steps, the run's horizon is {settings.horizon}"
+            )
+        self.reference = reference if settings.paired else None
+        self._reference_validation: Tensor | None = None
         self.sim, self.settings, self.pose_cov, self.box = sim, settings, pose_cov, box
         self.train_sim = training_simulator(sim, settings.smooth_saturation)
         self.dtype, self.device = dtype, torch.device(device)
@@ -190,11 +227,12 @@ class GradientLearner:
         """``(B,)`` training returns of iteration ``iteration`` (its states and noise), with a graph."""
         s = self.settings
         states = self.states(s.batch, (s.seed, "grad", iteration))
-        return episode_return(
+        noise_seed = derive_seed(s.seed, "grad-noise", iteration)
+        ret, info = episode_return(
             self.train_sim,
             actors,
             states,
-            noise_seed=derive_seed(s.seed, "grad-noise", iteration),
+            noise_seed=noise_seed,
             world=s.world,
             metric=s.metric,
             truncate=s.truncate,
@@ -202,6 +240,32 @@ class GradientLearner:
             objective=s.objective,
             objective_power=s.objective_power,
         )
+        if s.paired:
+            ref = self.reference_final(self.train_sim, states, noise_seed, self.corridor_train)
+            ret = ret + self._paired(info, ref)
+        return ret, info
+
+    def reference_final(
+        self, sim: Simulator, states: StartStates, noise_seed: int, corridor: tuple
+    ) -> Tensor:
+        """``(B,)`` the reference policy's final uncertainties on ``states`` with the noise of
+        ``noise_seed`` (as :func:`episode_return` draws it), without a graph."""
+        assert self.reference is not None
+        s = self.settings
+        steps = [PolicyStep(self.reference, t) for t in range(1, s.horizon + 1)]
+        with torch.no_grad():
+            _, info = episode_return(
+                sim, steps, states, noise_seed=noise_seed, world=s.world, metric=s.metric, corridor=corridor
+            )
+        return info["final"]
+
+    def _paired(self, info: dict[str, Any], reference: Tensor) -> Tensor:
+        """``(B,)`` the paired term of an :func:`episode_return` ``info`` against ``reference`` finals;
+        records the fraction of states below the reference in ``info["paired_win"]``."""
+        s = self.settings
+        final = info["final"]
+        info["paired_win"] = float((final.detach() < reference).double().mean())
+        return paired_gain(final, reference, s.paired_weight, s.paired_temperature)
 
     def zeroth_order(self, actors: Sequence[SplineActor], iteration: int) -> tuple[int, ZerothOrder]:
         """``(leg, estimate)`` of iteration ``iteration`` with the zeroth-order estimator (its states and
@@ -229,18 +293,26 @@ class GradientLearner:
         """Mean return on the fixed validation states of the training seed, in the unmodified simulator
         with the exact corridor penalty, without a graph."""
         s = self.settings
+        states = self.states(s.validation_states, (s.seed, "grad-validation"))
+        noise_seed = derive_seed(s.seed, "grad-validation-noise")
         with torch.no_grad():
-            ret, _ = episode_return(
+            ret, info = episode_return(
                 self.sim,
                 actors,
-                self.states(s.validation_states, (s.seed, "grad-validation")),
-                noise_seed=derive_seed(s.seed, "grad-validation-noise"),
+                states,
+                noise_seed=noise_seed,
                 world=s.world,
                 metric=s.metric,
                 corridor=self.corridor_exact,
                 objective=s.objective,
                 objective_power=s.objective_power,
             )
+            if s.paired:
+                if self._reference_validation is None:  # fixed states, noise and reference: once
+                    self._reference_validation = self.reference_final(
+                        self.sim, states, noise_seed, self.corridor_exact
+                    )
+                ret = ret + self._paired(info, self._reference_validation)
         return float(ret.mean())
 
     # training -------------------------------------------------------------------------------------------
@@ -332,6 +404,7 @@ class GradientLearner:
                 "capped_legs": float(info["capped_legs"]),
                 "penalty": float(info["penalty"].mean()),
                 "seconds": time.perf_counter() - t0,
+                **({"paired_win": info["paired_win"]} if "paired_win" in info else {}),
                 **extra,
             }
             if s.validate_every > 0 and ((i + 1) % s.validate_every == 0 or i + 1 == s.iterations):

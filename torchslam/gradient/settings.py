@@ -21,6 +21,9 @@ ESTIMATORS = ("pathwise", "zeroth_order")
 SHAPINGS = ("difference", "sign")
 OBJECTIVES = ("return", "log_ratio", "power")  # what a leg earns (estimators.leg_gain)
 DEFAULT_POWER = 0.25  # p of objective="power" (docs/research/2026-12-25-gradient-power-objective.md)
+DEFAULT_PAIRED_TEMPERATURE = (
+    0.01  # tau of the paired term [log units]: a 1 % lower final uncertainty ~ sigma(1)
+)
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,10 @@ class GradientSettings:
     zo_pairs: int = 4  # [-] antithetic perturbation pairs per state
     zo_shaping: str = "difference"  # "difference" or "sign" of each pair's returns
     train_legs: tuple[int, ...] | None = None  # 1-based legs whose actors are trained; None: all
+    # the paired term against a reference policy (GradientLearner's ``reference``): each state earns
+    # paired_weight * sigmoid((log u_ref - log u) / paired_temperature) of its final uncertainties
+    paired_weight: float = 0.0  # [reward units] lambda; 0: off
+    paired_temperature: float = DEFAULT_PAIRED_TEMPERATURE  # [-] tau, in units of log uncertainty
     world: WorldSettings = WorldSettings()
     seed: int = 0
 
@@ -114,6 +121,19 @@ class GradientSettings:
                 f"objective: {self.objective!r} applies to the pathwise estimator only (the zeroth-order "
                 f"estimator scores returns: set objective to 'return' with it), got estimator {self.estimator!r}"
             )
+        w, tau = self.paired_weight, self.paired_temperature
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"paired_weight: must be finite and >= 0, got {w!r}")
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (math.isfinite(tau) and tau > 0):
+            raise ValueError(f"paired_temperature: must be finite and > 0, got {tau!r}")
+        if w == 0 and tau != DEFAULT_PAIRED_TEMPERATURE:
+            raise ValueError(
+                f"paired_temperature: applies to paired_weight > 0 only (the paired term is off), got {tau!r}"
+            )
+        if w > 0 and self.estimator != "pathwise":
+            raise ValueError(
+                f"paired_weight: applies to the pathwise estimator only, got estimator {self.estimator!r}"
+            )
         if self.train_legs is not None:
             legs = list(self.train_legs)
             if (
@@ -152,8 +172,15 @@ class GradientSettings:
         k = self.zo_leg(i)
         return self.batch * (k - 1 + 2 * self.zo_pairs * (self.horizon - k + 1))
 
+    @property
+    def paired(self) -> bool:
+        """Whether the objective has the paired term against a reference policy."""
+        return self.paired_weight > 0
+
     def simulated_legs(self, iterations: int | None = None) -> int:
-        """Legs simulated by ``iterations`` (default all) iterations and their validations."""
+        """Legs simulated by ``iterations`` (default all) iterations and their validations; with the paired
+        term also the reference policy's: the batch of every iteration, and the validation states once
+        (their states and noise are fixed)."""
         n = self.iterations if iterations is None else iterations
         ve = self.validate_every  # the initial actors, every ve-th iteration and the last one
         validations = 0 if ve == 0 else 1 + n // ve + int(n == self.iterations and n % ve != 0)
@@ -161,4 +188,9 @@ class GradientSettings:
             train = n * self.batch * self.horizon
         else:
             train = sum(self.legs_of_iteration(i) for i in range(n))
-        return train + validations * self.validation_states * self.horizon
+        legs = train + validations * self.validation_states * self.horizon
+        if self.paired:
+            legs += (
+                n * self.batch * self.horizon + int(validations > 0) * self.validation_states * self.horizon
+            )
+        return legs
