@@ -61,6 +61,10 @@ def _result(worst: float, error: str) -> dict:
         ({"retraction": "exponential"}, "retraction: expected one of additive, exponential (exponential "
          "with error=invariant), got 'exponential'"),
         ({"rule": "best"}, "rule: expected one of worst, targets, got 'best'"),
+        ({"protocol": "nested_inner", "tie_break": "safest"}, "tie_break: expected one of simpler, recovery "
+         "(recovery with protocol=nested_inner), got 'safest'"),
+        ({"protocol": "nested", "tie_break": "recovery"}, "tie_break: expected one of simpler, recovery "
+         "(recovery with protocol=nested_inner), got 'recovery'"),
     ],
 )  # fmt: skip
 def test_check_names_the_key(change: dict, message: str) -> None:
@@ -72,6 +76,7 @@ def test_check_names_the_key(change: dict, message: str) -> None:
 def test_check_leaves_the_search_keys_to_a_search() -> None:
     check(ReplayLoloConfig(protocol="nested", error="lie"))  # nested: the structures carry the error
     check(ReplayLoloConfig(protocol="nested_inner", error="lie"))
+    check(ReplayLoloConfig(protocol="nested_inner", tie_break="recovery"))
     check(ReplayLoloConfig(merge=["a.json"], rule="best"))  # a merge replays nothing
     with pytest.raises(ValueError, match=r"^logs: leave-one-log-out needs at least 2 logs, got 1$"):
         run(ReplayLoloConfig(logs=[LogRef(path="/d6", robot="Robot1")]))

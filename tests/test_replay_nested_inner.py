@@ -150,6 +150,31 @@ def test_the_choice_follows_the_rule_and_tables(runs) -> None:
     assert "| full-no-scale/invariant/logged/bias/recovery |" in text
 
 
+def test_the_safety_tie_break_prefers_the_lost_lock_rule(runs) -> None:
+    """``tie_break="recovery"`` (docs/research/2026-12-25-replay-safety-rule.md): the same objectives, and
+    each fold's choice is the rule's among the tied candidates with the lost-lock rule on; where the simpler
+    choice had it off and an equal one with it on ties, the choice differs (the test can fail)."""
+    clean, _, _, _ = runs
+    logs = Logs()
+    safe = nested_inner_leave_one_log_out(3, logs.fit, logs.load, groups=FEW, tie_break="recovery")
+    assert safe["tie_break"] == "recovery" and clean["tie_break"] == "simpler"
+    cands = [Structure(**c["structure"]) for c in safe["candidates"]]
+    comp = np.array([s.complexity for s in cands])
+    rec = np.array([s.recovery for s in cands])
+    changed = 0
+    for a, b in zip(clean["folds"], safe["folds"]):
+        assert a["objectives"] == b["objectives"]
+        obj = np.array(b["objectives"])
+        tied = obj <= obj.min() + max(0.01, 0.05 * obj.min())
+        assert rec[b["choice"]] == rec[tied].any()
+        pool = tied & (rec == rec[tied].any())
+        assert pool[b["choice"]] and comp[b["choice"]] == comp[pool].min()
+        changed += a["choice"] != b["choice"]
+    assert changed > 0
+    with pytest.raises(ValueError, match=r"^tie_break: must be one of simpler, recovery, got 'safest'$"):
+        nested_inner_leave_one_log_out(3, logs.fit, logs.load, groups=FEW, tie_break="safest")
+
+
 def test_inner_and_in_sample_objectives_choose_differently() -> None:
     """A fit that memorises each training log's own turn scale (and takes their mean for another log):
     in sample the fitted execution model looks exact and wins every fold; held out from the fits it is

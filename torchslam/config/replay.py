@@ -177,6 +177,9 @@ class ReplayLoloConfig:
     # (torchslam.replay.nested, docs/research/2026-12-21-nested-lolo.md); "nested_inner": the same with each
     # fold's objective by an inner leave-one-log-out (docs/research/2026-12-25-nested-lolo-inner.md)
     protocol: str = "search"
+    # protocol=nested_inner: among the candidates tied within noise, "simpler" (the registration's rule) or
+    # "recovery" (the lost-lock rule on first: docs/research/2026-12-25-replay-safety-rule.md)
+    tie_break: str = "simpler"
 
 
 def register() -> None:

@@ -44,7 +44,7 @@ from ..datasets import SlamLog, load_mrclam
 from ..datasets.mrclam_odometry import OdometryFit, fit_odometry_model
 from ..datasets.mrclam_sensor import RangeFit, fit_range_model
 from ..ekf import ERRORS, RETRACTIONS
-from .nested import Fit, nested_inner_leave_one_log_out, nested_leave_one_log_out, nested_tables
+from .nested import TIE_BREAKS, Fit, nested_inner_leave_one_log_out, nested_leave_one_log_out, nested_tables
 from .tuning import (
     METRICS,
     RULES,
@@ -310,10 +310,16 @@ def _paths(c: Any) -> list[tuple[str, str]]:
 
 
 def check(c: Any) -> None:
-    """One-line errors for the keys no library function owns: ``protocol``, and (a search that replays)
+    """One-line errors for the keys no library function owns: ``protocol``, ``tie_break``, and (a search that replays)
     ``error``, ``retraction``, ``rule``."""
     if c.protocol not in PROTOCOLS:
         raise ValueError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {c.protocol!r}")
+    tie_break = getattr(c, "tie_break", "simpler")
+    if tie_break not in TIE_BREAKS or (tie_break != "simpler" and c.protocol != "nested_inner"):
+        raise ValueError(
+            f"tie_break: expected one of {', '.join(TIE_BREAKS)} ({TIE_BREAKS[1]} with protocol=nested_inner), "
+            f"got {tie_break!r}"
+        )
     if c.protocol != "search" or c.merge:
         return
     if c.error not in ERRORS:
@@ -474,8 +480,12 @@ def run_nested(
         if out_dir is not None:
             (out_dir / "results.partial.json").write_text(json.dumps({**head, **partial}, indent=2) + "\n")
 
-    search = nested_inner_leave_one_log_out if c.protocol == "nested_inner" else nested_leave_one_log_out
-    res = search(len(paths), fit, load, progress=progress, on_fold=save)
+    if c.protocol == "nested_inner":
+        res = nested_inner_leave_one_log_out(
+            len(paths), fit, load, progress=progress, on_fold=save, tie_break=c.tie_break
+        )
+    else:
+        res = nested_leave_one_log_out(len(paths), fit, load, progress=progress, on_fold=save)
     return {**head, **res}
 
 

@@ -45,6 +45,7 @@ __all__ = [
     "INNER_GROUPS",
     "NEUTRAL",
     "RECOVERY",
+    "TIE_BREAKS",
     "TURN_SCALE",
     "VALUE_SETS",
     "Fit",
@@ -90,6 +91,8 @@ INNER_GROUPS: tuple[Group, ...] = (
         ("logged", "corrected"),
     ),
 )
+# the inner protocol's tie-breaks (nested_inner_leave_one_log_out tie_break)
+TIE_BREAKS = ("simpler", "recovery")
 BIAS = {"heading_bias.initial_std": 0.01, "heading_bias.walk": 0.0007}  # [rad/s], [rad/s per sqrt(s)]
 TURN_SCALE = {"heading_bias.turn_scale_std": 0.05, "heading_bias.turn_scale_walk": 0.001}  # [-], [1/sqrt(s)]
 RECOVERY = {"recovery.gated_run": 10, "recovery.position_std": 0.5, "recovery.heading_std": 0.2}
@@ -242,23 +245,31 @@ def choose(
     *,
     abs_tol: float = 0.01,
     rel_tol: float = 0.05,
+    preferred: np.ndarray | None = None,
 ) -> int:
     """The registration's rule: among the candidates whose objective (worst training log) is within
     ``max(abs_tol, rel_tol * best)`` of the best, the smallest ``complexity``, then the smaller objective,
     then the smaller ``means``, then the earlier index. All arrays ``(N,)``; infinite objectives never tie.
+    ``preferred`` ``(N,)`` bool (e.g. the lost-lock rule on: ``tie_break="recovery"`` of
+    :func:`nested_inner_leave_one_log_out`): among the tied, the preferred ones first, whatever their
+    complexity; the rest of the rule among them.
 
     Example:
         >>> choose(np.array([0.40, 0.41, 0.30]), np.zeros(3), np.array([0, 1, 5]))  # 0.40 is > 5 % off
         2
         >>> choose(np.array([0.31, 0.41, 0.30]), np.zeros(3), np.array([0, 1, 5]))  # 0.31 ties: simpler
         0
+        >>> choose(np.array([0.31, 0.41, 0.30]), np.zeros(3), np.array([0, 1, 5]),
+        ...        preferred=np.array([False, True, True]))  # 0.30 ties too, and is preferred
+        2
     """
     best = float(np.min(objectives))
     if not math.isfinite(best):
         return int(np.lexsort((np.arange(len(means)), means, objectives))[0])
     tied = objectives <= best + max(abs_tol, rel_tol * best)
     idx = np.flatnonzero(tied)
-    order = np.lexsort((idx, means[idx], objectives[idx], complexity[idx]))
+    first = np.zeros(len(idx), bool) if preferred is None else ~np.asarray(preferred, bool)[idx]
+    order = np.lexsort((idx, means[idx], objectives[idx], complexity[idx], first))
     return int(idx[order[0]])
 
 
@@ -383,12 +394,14 @@ def _search_space(
     return cands, by_group, complexity, head
 
 
-def _choose_fold(per_log: np.ndarray, complexity: np.ndarray) -> tuple[np.ndarray, int]:
+def _choose_fold(
+    per_log: np.ndarray, complexity: np.ndarray, preferred: np.ndarray | None = None
+) -> tuple[np.ndarray, int]:
     """``(objectives (N,), choice)`` of a fold from its ``(N, logs)`` scores: the worst log is the
     objective, the mean (a diverged replay counted as 1e9) breaks ties (:func:`choose`)."""
     objectives = per_log.max(axis=1)
     means = np.where(np.isfinite(per_log), per_log, 1e9).mean(axis=1)
-    return objectives, choose(objectives, means, complexity)
+    return objectives, choose(objectives, means, complexity, preferred=preferred)
 
 
 def _fold_record(
@@ -493,6 +506,7 @@ def nested_inner_leave_one_log_out(
     groups: Sequence[Group] = INNER_GROUPS,
     on_fold: Callable[[dict[str, Any]], None] | None = None,
     memo: bool = True,
+    tie_break: str = "simpler",
 ) -> dict[str, Any]:
     """The nested protocol with an inner leave-one-log-out in each fold (the registration:
     docs/research/2026-12-25-nested-lolo-inner.md).
@@ -509,6 +523,10 @@ def nested_inner_leave_one_log_out(
 
     Args:
         as :func:`nested_leave_one_log_out`; ``groups`` default :data:`INNER_GROUPS`.
+        tie_break: ``"simpler"`` (the registration's rule 4) or ``"recovery"`` (the amendment of
+            docs/research/2026-12-25-replay-safety-rule.md: among the tied, the candidates with the
+            lost-lock rule on first, then rule 4: a safety rule that never fires on the training logs
+            costs nothing there and is what protects an unseen log).
 
     Returns:
         As :func:`nested_leave_one_log_out` with ``"objective": "inner"`` and ``"batched_replays"``; each
@@ -516,7 +534,10 @@ def nested_inner_leave_one_log_out(
         choice's metrics on j} (in place of ``"train_scores"``) and ``"fit"`` the fit on ``L`` (the fold
         "all": the defaults' fit on every log).
     """
+    if tie_break not in TIE_BREAKS:
+        raise ValueError(f"tie_break: must be one of {', '.join(TIE_BREAKS)}, got {tie_break!r}")
     cands, by_group, complexity, space = _search_space(groups)
+    preferred = np.array([s.recovery for _, s, _ in cands]) if tie_break == "recovery" else None
     replays = _Replays(cands, load, progress, memo=memo)
     fits: dict[tuple[int, ...], Fit] = {}
 
@@ -526,7 +547,7 @@ def nested_inner_leave_one_log_out(
         return fits[train]
 
     folds: list[dict[str, Any]] = []
-    head: dict[str, Any] = {"objective": "inner", **space}
+    head: dict[str, Any] = {"objective": "inner", "tie_break": tie_break, **space}
     for held in [None, *range(num_logs)]:
         train = tuple(i for i in range(num_logs) if i != held)
         per_fold = np.full((len(cands), len(train)), math.inf)
@@ -540,7 +561,7 @@ def nested_inner_leave_one_log_out(
                 for n, m in zip(members, replays(j, f, members)):
                     per_fold[n, col] = _score(m)
                     metrics[n].append(m)
-        objectives, n = _choose_fold(per_fold, complexity)
+        objectives, n = _choose_fold(per_fold, complexity, preferred)
         g, structure, v = cands[n]
         f = fitted(train)
         held_metrics = None
