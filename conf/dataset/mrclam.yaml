@@ -36,7 +36,7 @@ heading_bias:  # a heading-rate bias [rad/s] as one more filter state, a random 
   turn_scale_std: null  # the logged turn's relative error as a second state; null: off (worse on the worst held-out log)
   turn_scale_walk: 0.0  # [1/sqrt(s)]
 recovery:  # the lost-lock rule; lost lock is detected and counted either way (docs/replay.md, "Losing lock")
-  gated_run: null  # null: off (it never fired on the training logs: the simpler structure); 10 turns it on
+  gated_run: 10  # readings of initialised landmarks gated in a row before each recovery; null: off. On: chosen by the nested search with the safety tie-break (docs/research/2026-12-25-replay-safety-rule.md)
   position_std: 0.5  # [m] added to the pose's x and y std per recovery
   heading_std: 0.2  # [rad] added to the heading std per recovery
 error: invariant  # the filter's error: additive (the standard EKF) or invariant (torchslam/ekf.py)
