@@ -25,6 +25,7 @@ fit_range: false  # true: each fold also fits the cameras' range distortion on i
 num_threads: 1
 protocol: search  # search (the noise search of docs/research/2026-12-17-replay-lolo.md), nested (structure and values chosen in each fold: docs/research/2026-12-21-nested-lolo.md) or nested_inner (each fold's objective by an inner leave-one-log-out: docs/research/2026-12-25-nested-lolo-inner.md)
 tie_break: simpler  # protocol=nested_inner: among candidates tied within noise, simpler (the simpler structure: the registration's rule) or recovery (the lost-lock rule on first: docs/research/2026-12-25-replay-safety-rule.md)
+groups: inner  # protocol=nested_inner: the candidates, inner (docs/research/2026-12-25-nested-lolo-inner.md) or inner_additive (with the additive error under every fitted execution level: docs/research/2026-12-25-replay-additive-fitted.md)
 
 hydra:
   run:

@@ -65,6 +65,8 @@ def _result(worst: float, error: str) -> dict:
          "(recovery with protocol=nested_inner), got 'safest'"),
         ({"protocol": "nested", "tie_break": "recovery"}, "tie_break: expected one of simpler, recovery "
          "(recovery with protocol=nested_inner), got 'recovery'"),
+        ({"protocol": "nested", "groups": "inner_additive"}, "groups: expected one of inner, inner_additive "
+         "(inner_additive with protocol=nested_inner), got 'inner_additive'"),
     ],
 )  # fmt: skip
 def test_check_names_the_key(change: dict, message: str) -> None:
@@ -77,6 +79,7 @@ def test_check_leaves_the_search_keys_to_a_search() -> None:
     check(ReplayLoloConfig(protocol="nested", error="lie"))  # nested: the structures carry the error
     check(ReplayLoloConfig(protocol="nested_inner", error="lie"))
     check(ReplayLoloConfig(protocol="nested_inner", tie_break="recovery"))
+    check(ReplayLoloConfig(protocol="nested_inner", groups="inner_additive"))
     check(ReplayLoloConfig(merge=["a.json"], rule="best"))  # a merge replays nothing
     with pytest.raises(ValueError, match=r"^logs: leave-one-log-out needs at least 2 logs, got 1$"):
         run(ReplayLoloConfig(logs=[LogRef(path="/d6", robot="Robot1")]))

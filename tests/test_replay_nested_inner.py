@@ -17,6 +17,7 @@ from tests.test_replay_nested import sim_log
 from torchslam.datasets import SlamLog
 from torchslam.replay import replay_batch
 from torchslam.replay.nested import (
+    GROUP_SETS,
     GROUPS,
     INNER_GROUPS,
     VALUE_SETS,
@@ -214,6 +215,16 @@ def test_the_registered_candidates() -> None:
         "none", "delay", "full", "full-no-scale", "full-no-slowdown", "full-no-drift"
     }  # fmt: skip
     assert {(s.execution, s.error) for _, s, _ in cands if s.error == "additive"} == {("none", "additive")}
+
+
+def test_the_additive_candidates() -> None:
+    """docs/research/2026-12-25-replay-additive-fitted.md: the 288 and the additive error under every fitted
+    execution level (240 more, one batch per log and fit)."""
+    cands = _candidates(GROUP_SETS["inner_additive"])
+    assert GROUP_SETS["inner"] == INNER_GROUPS and cands[:288] == _candidates(INNER_GROUPS)
+    assert len(cands) == 288 + 5 * 2 * 24
+    extra = {(s.execution, s.error, s.ranges) for _, s, _ in cands[288:]}
+    assert extra == {(e, "additive", r) for e in INNER_GROUPS[2][0] for r in ("logged", "corrected")}
 
 
 def test_the_parts_of_the_execution_model() -> None:

@@ -180,6 +180,9 @@ class ReplayLoloConfig:
     # protocol=nested_inner: among the candidates tied within noise, "simpler" (the registration's rule) or
     # "recovery" (the lost-lock rule on first: docs/research/2026-12-25-replay-safety-rule.md)
     tie_break: str = "simpler"
+    # protocol=nested_inner: the candidates' loading groups, "inner" (torchslam.replay.nested.INNER_GROUPS) or
+    # "inner_additive" (with the additive error under the fitted execution levels too)
+    groups: str = "inner"
 
 
 def register() -> None:

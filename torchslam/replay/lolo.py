@@ -44,7 +44,14 @@ from ..datasets import SlamLog, load_mrclam
 from ..datasets.mrclam_odometry import OdometryFit, fit_odometry_model
 from ..datasets.mrclam_sensor import RangeFit, fit_range_model
 from ..ekf import ERRORS, RETRACTIONS
-from .nested import TIE_BREAKS, Fit, nested_inner_leave_one_log_out, nested_leave_one_log_out, nested_tables
+from .nested import (
+    GROUP_SETS,
+    TIE_BREAKS,
+    Fit,
+    nested_inner_leave_one_log_out,
+    nested_leave_one_log_out,
+    nested_tables,
+)
 from .tuning import (
     METRICS,
     RULES,
@@ -310,7 +317,7 @@ def _paths(c: Any) -> list[tuple[str, str]]:
 
 
 def check(c: Any) -> None:
-    """One-line errors for the keys no library function owns: ``protocol``, ``tie_break``, and (a search that replays)
+    """One-line errors for the keys no library function owns: ``protocol``, ``tie_break``, ``groups``, and (a search that replays)
     ``error``, ``retraction``, ``rule``."""
     if c.protocol not in PROTOCOLS:
         raise ValueError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {c.protocol!r}")
@@ -319,6 +326,12 @@ def check(c: Any) -> None:
         raise ValueError(
             f"tie_break: expected one of {', '.join(TIE_BREAKS)} ({TIE_BREAKS[1]} with protocol=nested_inner), "
             f"got {tie_break!r}"
+        )
+    groups = getattr(c, "groups", "inner")
+    if groups not in GROUP_SETS or (groups != "inner" and c.protocol != "nested_inner"):
+        raise ValueError(
+            f"groups: expected one of {', '.join(GROUP_SETS)} (inner_additive with protocol=nested_inner), "
+            f"got {groups!r}"
         )
     if c.protocol != "search" or c.merge:
         return
@@ -482,7 +495,13 @@ def run_nested(
 
     if c.protocol == "nested_inner":
         res = nested_inner_leave_one_log_out(
-            len(paths), fit, load, progress=progress, on_fold=save, tie_break=c.tie_break
+            len(paths),
+            fit,
+            load,
+            progress=progress,
+            on_fold=save,
+            tie_break=c.tie_break,
+            groups=GROUP_SETS[c.groups],
         )
     else:
         res = nested_leave_one_log_out(len(paths), fit, load, progress=progress, on_fold=save)

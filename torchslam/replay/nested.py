@@ -42,6 +42,8 @@ from .tuning import batch_filter
 __all__ = [
     "BIAS",
     "GROUPS",
+    "GROUP_SETS",
+    "INNER_ADDITIVE_GROUPS",
     "INNER_GROUPS",
     "NEUTRAL",
     "RECOVERY",
@@ -93,6 +95,14 @@ INNER_GROUPS: tuple[Group, ...] = (
 )
 # the inner protocol's tie-breaks (nested_inner_leave_one_log_out tie_break)
 TIE_BREAKS = ("simpler", "recovery")
+# the inner protocol with the additive error under every fitted execution level as well (G3; dropped for
+# time from the 2026-12-25 registration; docs/research/2026-12-25-replay-additive-fitted.md)
+INNER_ADDITIVE_GROUPS: tuple[Group, ...] = (
+    *INNER_GROUPS,
+    (INNER_GROUPS[2][0], "additive", ("logged", "corrected")),
+)
+# train/replay_lolo.py protocol=nested_inner groups=<name>
+GROUP_SETS: dict[str, tuple[Group, ...]] = {"inner": INNER_GROUPS, "inner_additive": INNER_ADDITIVE_GROUPS}
 BIAS = {"heading_bias.initial_std": 0.01, "heading_bias.walk": 0.0007}  # [rad/s], [rad/s per sqrt(s)]
 TURN_SCALE = {"heading_bias.turn_scale_std": 0.05, "heading_bias.turn_scale_walk": 0.001}  # [-], [1/sqrt(s)]
 RECOVERY = {"recovery.gated_run": 10, "recovery.position_std": 0.5, "recovery.heading_std": 0.2}
