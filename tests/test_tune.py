@@ -5,6 +5,7 @@ simulator ran, counted at Simulator.leg)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -82,6 +83,23 @@ def test_every_learner_counts_the_legs_it_simulates(script, tiny, compose_config
     train = importlib.import_module(f"train.{script}").train
     train(compose_config(script, tiny), tmp_path / "run")
     assert run_legs(read_manifest(tmp_path / "run")[1]) == counted["legs"] > 0
+
+
+def test_validation_return_reads_each_steps_own_features(compose_config, tmp_path):
+    """A PSDP policy over the waypoints still to come (``psdp.features=remaining``, the default): its step
+    2 reads fewer columns than the episode's features; the tuner scores it by ``Policy.act`` (it raised a
+    shape error when the classifiers were fed every waypoint's features)."""
+    from torchslam.runs import Checkpoint
+    from train.psdp import train
+    from train.tune import scorer
+
+    cfg = compose_config("psdp", PSDP_TINY)
+    train(cfg, tmp_path / "run")
+    policy = Checkpoint.open(tmp_path / "run").policy
+    assert [c.input_width for c in policy.classifiers] == [4, 2]
+    score, horizon = scorer(cfg, states=6)
+    value = score(policy)
+    assert horizon == 2 and math.isfinite(value) and value == score(policy)  # seeded states and noise
 
 
 def _tune(compose_config, run_dir, extra=()):

@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 
-from .gradient import episode_return
+from .gradient import PolicyStep, episode_return
 from .mdp import sample_start_states
 from .noise import derive_seed
 from .policy import Policy
@@ -106,14 +106,6 @@ def override(key: str, value: Any) -> str:
     return f"{key}={v}"
 
 
-def _actor(policy: Policy, t: int):
-    """``features -> (B, 3)`` actions of step ``t`` (continuous steps act; classifiers index the set)."""
-    clf = policy.classifiers[t - 1]
-    if getattr(clf, "continuous", False):
-        return lambda f: clf.act_torch(f)
-    return lambda f: policy.actions.to(device=f.device, dtype=f.dtype)[clf.predict_torch(f).to(f.device)]
-
-
 def validation_return(
     policy: Policy,
     sim: Simulator,
@@ -134,7 +126,7 @@ def validation_return(
     with torch.no_grad():
         ret, _ = episode_return(
             sim,
-            [_actor(policy, t) for t in range(1, T + 1)],
+            [PolicyStep(policy, t) for t in range(1, T + 1)],  # Policy.act: each step's own features
             st,
             noise_seed=derive_seed(seed, "tune-validation-noise"),
             world=world,
