@@ -321,18 +321,12 @@ def check(c: Any) -> None:
     ``error``, ``retraction``, ``rule``."""
     if c.protocol not in PROTOCOLS:
         raise ValueError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {c.protocol!r}")
-    tie_break = getattr(c, "tie_break", "simpler")
-    if tie_break not in TIE_BREAKS or (tie_break != "simpler" and c.protocol != "nested_inner"):
-        raise ValueError(
-            f"tie_break: expected one of {', '.join(TIE_BREAKS)} ({TIE_BREAKS[1]} with protocol=nested_inner), "
-            f"got {tie_break!r}"
-        )
-    groups = getattr(c, "groups", "inner")
-    if groups not in GROUP_SETS or (groups != "inner" and c.protocol != "nested_inner"):
-        raise ValueError(
-            f"groups: expected one of {', '.join(GROUP_SETS)} (inner_additive with protocol=nested_inner), "
-            f"got {groups!r}"
-        )
+    for key, levels in (("tie_break", TIE_BREAKS), ("groups", tuple(GROUP_SETS))):  # the first: the default
+        v = getattr(c, key, levels[0])
+        if v not in levels or (v != levels[0] and c.protocol != "nested_inner"):
+            raise ValueError(
+                f"{key}: expected one of {', '.join(levels)} ({levels[1]} with protocol=nested_inner), got {v!r}"
+            )
     if c.protocol != "search" or c.merge:
         return
     if c.error not in ERRORS:
