@@ -548,6 +548,7 @@ class GradientTraining:
         self.pose_cov = pose_cov(cfg.filter)
         self.box = action_box(cfg.actions)
         self._sources: dict[str, Checkpoint] = {}  # the warm-start runs checked so far, by config key
+        self._device_policies: dict[Any, Policy] = {}  # their policies re-opened on a CUDA device, by path
 
     @property
     def warm_start_key(self) -> str | None:
@@ -658,12 +659,13 @@ class GradientTraining:
         return ck
 
     def _on_device(self, ck: Checkpoint) -> Policy:
-        """``ck``'s policy on this run's device."""
-        return (
-            ck.policy
-            if self.device.type == "cpu"
-            else Checkpoint.open(ck.path, device=str(self.device)).policy
-        )
+        """``ck``'s policy on this run's device (re-opened there once: the warm start and the paired
+        term's reference share it)."""
+        if self.device.type == "cpu":
+            return ck.policy
+        if ck.path not in self._device_policies:
+            self._device_policies[ck.path] = Checkpoint.open(ck.path, device=str(self.device)).policy
+        return self._device_policies[ck.path]
 
     def _reference(self) -> Policy:
         """``gradient.init_policy``'s policy on this run's device (the paired term's reference)."""
