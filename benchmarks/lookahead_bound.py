@@ -16,7 +16,7 @@ the per-draw oracle, the world-aware choice, the look-ahead policy of the 4 wayp
 smoothing, leave-one-out, bandwidth chosen on the choosing half of the draws), one action for all
 states (all scored on the other half, :func:`torchslam.bounds.multistep_bounds`), and the ``--grad4``
 runs' first actions (nothing chosen: all draws). The table replaces the section between
-``<!-- lookahead_bound:start -->`` and ``<!-- lookahead_bound:end -->`` of ``docs/differentiable.md``.
+``<!-- lookahead_bound:start -->`` and ``<!-- lookahead_bound:end -->`` of ``docs/research/2026-12-17-lookahead-bound.md``.
 
 Cost: ``states x draws x (163 + K) x 4`` legs (400 x 16 x 164 x 4 = 4.2 M, about 12-15 min on one core).
 """
@@ -39,7 +39,7 @@ from torchslam.mdp import sample_start_states
 from torchslam.noise import derive_seed
 
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "differentiable.md"
+DOC = ROOT / "docs" / "research" / "2026-12-17-lookahead-bound.md"
 T = 4
 
 
