@@ -56,6 +56,9 @@ gradient:
   # u its final uncertainty, u_ref init_policy's on the same states and noise (needs init_policy)
   paired_weight: 0.0
   paired_temperature: 0.01  # [log uncertainty] differences of a few % are decided
+  # the fallback: where the next waypoint's robot-frame bearing exceeds this [rad], init_policy's action is
+  # played (training, validation and the saved policy: torchslam/policy/gated.py); null: off (needs init_policy)
+  fallback_bearing: null
   estimator: pathwise  # or zeroth_order: antithetic perturbations of one leg's action, scored in the unmodified simulator
   zo_sigma: 0.1      # [box widths] zeroth-order smoothing scale
   zo_pairs: 4        # antithetic pairs per state (zeroth_order)

@@ -531,6 +531,11 @@ class GradientTraining:
                 f"gradient.paired_weight: the paired term compares against gradient.init_policy's policy "
                 f"(none is set), got {g.paired_weight}"
             )
+        if g.fallback_bearing is not None and g.init_policy is None:
+            raise ConfigError(
+                f"gradient.fallback_bearing: the fallback plays gradient.init_policy's actions (none is set), "
+                f"got {g.fallback_bearing}"
+            )
         if g.init_policy is not None and g.init_from is not None:
             raise ConfigError(
                 f"gradient.init_policy: cannot be combined with gradient.init_from ({g.init_from}; one warm "
@@ -631,8 +636,8 @@ class GradientTraining:
         }
 
     def learner(self) -> GradientLearner:
-        """The learner; with ``gradient.paired_weight > 0`` its reference is ``gradient.init_policy``'s
-        policy (checked as the warm start's source)."""
+        """The learner; with ``gradient.paired_weight > 0`` or ``gradient.fallback_bearing`` its reference
+        is ``gradient.init_policy``'s policy (checked as the warm start's source)."""
         return GradientLearner(
             self.sim.to(self.device),
             self.settings,
@@ -640,7 +645,7 @@ class GradientTraining:
             box=self.box,
             dtype=self.dtype,
             device=self.device,
-            reference=self._reference() if self.settings.paired else None,
+            reference=self._reference() if self.settings.needs_reference else None,
         )
 
     def _policy_source(self) -> Checkpoint:

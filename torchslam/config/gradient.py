@@ -52,6 +52,9 @@ class GradientConfig:
     # of its final uncertainty u against init_policy's policy on the same states and noise (torchslam.gradient)
     paired_weight: float = 0.0  # lambda [reward units]; 0: off (needs gradient.init_policy)
     paired_temperature: float = 0.01  # tau [log uncertainty]: differences of a few % are decided
+    # the fallback: where the next waypoint's robot-frame bearing exceeds this, init_policy's action is played
+    # (training, validation and the saved policy; torchslam.policy.gated); null: off (needs gradient.init_policy)
+    fallback_bearing: float | None = None  # [rad] in (0, pi]
 
 
 @dataclass

@@ -69,6 +69,12 @@ reference, ``w / 2`` on a tie. Validation scores the same sum against the refere
 states (its final uncertainties computed once per launch), so ``keep_best`` keeps the actors that trade
 the two best. The reference costs ``batch x T`` more legs per iteration, and ``validation_states x T``.
 
+**The fallback** (``fallback_bearing = beta``, with a ``reference`` policy). Where the next waypoint's
+robot-frame bearing exceeds ``beta`` (a U-turn), step ``t`` plays the reference's step ``t`` instead of
+its actor (:class:`~torchslam.policy.gated.GatedStep`), in training (those states give the actor no
+gradient), in validation and in the saved policy, whose step files then hold both. The reference's
+decisions are classifier predictions: no legs are added.
+
 Cost: ``iterations x batch x T`` simulated legs, plus ``validation_states x T`` per validation (the
 zeroth-order estimator: ``batch x (k - 1 + 2 pairs (T - k + 1))`` legs at an iteration of leg ``k``).
 """
@@ -90,7 +96,7 @@ from ..mdp import (
     waypoint_features,
 )
 from ..noise import derive_seed
-from ..policy import Policy, SplineActor
+from ..policy import GatedStep, Policy, SplineActor
 from ..rollout import Simulator
 from ..spline import ActionRanges
 from .estimators import (
@@ -126,8 +132,9 @@ class GradientLearner:
         pose_cov: ``(3, 3)`` initial pose covariance of the start states.
         box: the action box (:class:`~torchslam.spline.ActionRanges`).
         dtype, device: of the simulation (the actors follow).
-        reference: with ``settings.paired_weight > 0``, the policy of the paired term (module docstring;
-            required then, ignored otherwise).
+        reference: with ``settings.paired_weight > 0`` the policy of the paired term, with
+            ``settings.fallback_bearing`` the fallback's (module docstring; required then, ignored
+            otherwise).
     """
 
     def __init__(
@@ -146,11 +153,20 @@ class GradientLearner:
                 f"paired_weight: the paired term needs a reference policy (gradient.init_policy), got "
                 f"{settings.paired_weight} without one"
             )
+        if settings.fallback_bearing is not None and reference is None:
+            raise ValueError(
+                f"fallback_bearing: the fallback plays a reference policy's actions (gradient.init_policy), "
+                f"got {settings.fallback_bearing} without one"
+            )
         if reference is not None and reference.horizon != settings.horizon:
             raise ValueError(
                 f"reference: has {reference.horizon} steps, the run's horizon is {settings.horizon}"
             )
-        self.reference = reference if settings.paired else None
+        if settings.fallback_bearing is not None and any(
+            getattr(c, "continuous", False) for c in reference.classifiers
+        ):
+            raise ValueError("reference: the fallback needs a policy over an action set (a PSDP run)")
+        self.reference = reference if settings.needs_reference else None
         self._reference_validation: Tensor | None = None
         self.sim, self.settings, self.pose_cov, self.box = sim, settings, pose_cov, box
         self.train_sim = training_simulator(sim, settings.smooth_saturation)
@@ -222,6 +238,16 @@ class GradientLearner:
             for t in range(s.horizon)
         ]
 
+    def steps(self, actors: Sequence[SplineActor]) -> list[Any]:
+        """The ``T`` steps the actors play: themselves, or with ``fallback_bearing`` each gated to the
+        reference's step (:class:`~torchslam.policy.gated.GatedStep`)."""
+        b = self.settings.fallback_bearing
+        if b is None:
+            return list(actors)
+        assert self.reference is not None
+        ref = self.reference
+        return [GatedStep(a, ref.classifiers[t], ref.actions, b) for t, a in enumerate(actors)]
+
     # objective ------------------------------------------------------------------------------------------
     def objective(self, actors: Sequence[SplineActor], iteration: int) -> tuple[Tensor, dict[str, Any]]:
         """``(B,)`` training returns of iteration ``iteration`` (its states and noise), with a graph."""
@@ -230,7 +256,7 @@ class GradientLearner:
         noise_seed = derive_seed(s.seed, "grad-noise", iteration)
         ret, info = episode_return(
             self.train_sim,
-            actors,
+            self.steps(actors),
             states,
             noise_seed=noise_seed,
             world=s.world,
@@ -298,7 +324,7 @@ class GradientLearner:
         with torch.no_grad():
             ret, info = episode_return(
                 self.sim,
-                actors,
+                self.steps(actors),
                 states,
                 noise_seed=noise_seed,
                 world=s.world,
@@ -415,6 +441,6 @@ class GradientLearner:
             if on_iteration is not None:
                 on_iteration(i, stats)
             if on_checkpoint is not None and ((i + 1) % checkpoint_every == 0 or i + 1 == s.iterations):
-                on_checkpoint(state(i + 1), saved())
+                on_checkpoint(state(i + 1), self.steps(saved()))
         final = state(s.iterations)
-        return Policy(saved(), torch.zeros(0, 3, dtype=self.dtype, device=self.device)), final
+        return Policy(self.steps(saved()), torch.zeros(0, 3, dtype=self.dtype, device=self.device)), final

@@ -58,6 +58,9 @@ class GradientSettings:
     # paired_weight * sigmoid((log u_ref - log u) / paired_temperature) of its final uncertainties
     paired_weight: float = 0.0  # [reward units] lambda; 0: off
     paired_temperature: float = DEFAULT_PAIRED_TEMPERATURE  # [-] tau, in units of log uncertainty
+    # the fallback (torchslam.policy.gated): where the next waypoint's bearing exceeds this, the reference
+    # policy's action is played (in training, validation and the saved policy); None: off
+    fallback_bearing: float | None = None  # [rad] in (0, pi]
     world: WorldSettings = WorldSettings()
     seed: int = 0
 
@@ -134,6 +137,14 @@ class GradientSettings:
             raise ValueError(
                 f"paired_weight: applies to the pathwise estimator only, got estimator {self.estimator!r}"
             )
+        b = self.fallback_bearing
+        if b is not None:
+            if isinstance(b, bool) or not isinstance(b, (int, float)) or not (0 < b <= math.pi):
+                raise ValueError(f"fallback_bearing: must be in (0, pi] rad or null (off), got {b!r}")
+            if self.estimator != "pathwise":
+                raise ValueError(
+                    f"fallback_bearing: applies to the pathwise estimator only, got estimator {self.estimator!r}"
+                )
         if self.train_legs is not None:
             legs = list(self.train_legs)
             if (
@@ -176,6 +187,11 @@ class GradientSettings:
     def paired(self) -> bool:
         """Whether the objective has the paired term against a reference policy."""
         return self.paired_weight > 0
+
+    @property
+    def needs_reference(self) -> bool:
+        """Whether the learner needs a reference policy (the paired term or the fallback)."""
+        return self.paired or self.fallback_bearing is not None
 
     def simulated_legs(self, iterations: int | None = None) -> int:
         """Legs simulated by ``iterations`` (default all) iterations and their validations; with the paired

@@ -20,10 +20,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from .actor import SplineActor
 from .bagging import BaggedClassifier
 from .base import Classifier, ConstantClassifier
+from .gated import GatedStep
 from .mlp import MLPClassifier
 from .network import NetworkStep
 from .svm import SVMClassifier
@@ -126,6 +128,23 @@ def classifier_from_arrays(arrays: dict[str, np.ndarray], meta: dict[str, Any], 
         if not members:
             raise ValueError("a bagged ensemble without members")
         return BaggedClassifier.from_members(members, seed=int(meta["seed"]))
+    if kind == GatedStep.kind:  # an actor and its reference, arrays prefixed "actor." / "reference."
+        parts = {}
+        for part in ("actor", "reference"):
+            sub = meta[part]
+            if sub.get("kind") not in KINDS and sub.get("kind") != BaggedClassifier.kind:
+                raise ValueError(f"{part}: unknown classifier kind {sub.get('kind')!r}")
+            pre = f"{part}."
+            own = {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)}
+            parts[part] = classifier_from_arrays(own, sub, device)
+            if sub.get("input_width") is not None:
+                parts[part].input_width = int(sub["input_width"])
+        if not isinstance(parts["actor"], SplineActor):
+            raise ValueError(
+                f"actor: a gated step's actor must be an actor_mlp, got {meta['actor']['kind']!r}"
+            )
+        actions = torch.as_tensor(arrays["reference_actions"], device=device)
+        return GatedStep(parts["actor"], parts["reference"], actions, float(meta["max_bearing"]))
     if kind not in KINDS:
         raise ValueError(f"unknown classifier kind {kind!r}")
     if kind in ON_DEVICE:
@@ -158,7 +177,7 @@ def load_classifier(policy_dir: Path, entry: dict[str, Any], device: str = "cpu"
         raise PolicyFileError(f"{path}: not a readable npz file ({e})") from None
     meta = entry["classifier"]
     kind = meta.get("kind")
-    if kind not in KINDS and kind != BaggedClassifier.kind:
+    if kind not in KINDS and kind not in (BaggedClassifier.kind, GatedStep.kind):
         raise PolicyFileError(f"{path}: unknown classifier kind {kind!r}")
     width = meta.get("input_width")
     if width is not None and not (isinstance(width, int) and width >= 2 and width % 2 == 0):

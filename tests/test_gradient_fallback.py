@@ -1,0 +1,204 @@
+"""The gradient actor's fallback to a reference policy behind the robot (``gradient.fallback_bearing``,
+:class:`torchslam.policy.GatedStep`): which rows each side decides, where the gradient flows, the step
+file, the learner's exact ties with the reference, the legs, and the refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from test_gradient_distill import FIT, GRAD, P0, _learner, _policy, psdp_run  # noqa: F401 (a fixture)
+
+from torchslam import MotionModel, RangeBearingSensor
+from torchslam.gradient import GradientLearner, GradientSettings, PolicyStep, episode_return
+from torchslam.mdp import waypoint_features
+from torchslam.noise import derive_seed
+from torchslam.policy import GatedStep, Policy, SplineActor, SVMClassifier
+from torchslam.policy.io import PolicyFileError, load_classifier, save_step
+from torchslam.rollout import Simulator
+from torchslam.runs import load_policy
+
+F64 = torch.float64
+LOW = torch.tensor([0.2, -1.0, 0.2], dtype=F64)
+HIGH = torch.tensor([2.0, 1.0, 2.0], dtype=F64)
+
+
+def _actor(in_dim: int = 4, seed: int = 1) -> SplineActor:
+    """An actor whose output varies with its features (the last layer is not left at zero)."""
+    a = SplineActor(in_dim, LOW, HIGH, hidden=(8,), seed=seed)
+    with torch.no_grad():
+        g = torch.Generator().manual_seed(seed)
+        a.net[-1].weight.copy_(torch.randn(a.net[-1].weight.shape, generator=g, dtype=F64))
+    return a
+
+
+def _features(n: int = 200, seed: int = 0) -> torch.Tensor:
+    """``(n, 4)`` features of two waypoints, bearings uniform over the circle."""
+    g = torch.Generator().manual_seed(seed)
+    r = 1 + 9 * torch.rand(n, 2, generator=g, dtype=F64)
+    b = math.pi * (2 * torch.rand(n, 2, generator=g, dtype=F64) - 1)
+    return torch.stack((r, b), -1).flatten(1)
+
+
+def _reference(X: torch.Tensor) -> tuple[SVMClassifier, torch.Tensor]:
+    """An SVM over 4 actions that reads only the first waypoint (``input_width = 2``)."""
+    actions = torch.tensor([[0.3, -0.5, 0.3], [1.0, 0.0, 1.0], [1.8, 0.7, 0.5], [0.5, 0.9, 1.9]], dtype=F64)
+    x = X[:, :2].numpy()
+    y = (x[:, 1] > 0).astype(np.int64) + 2 * (x[:, 0] > 5)
+    clf = SVMClassifier(C=10, gamma=1.0).fit(x, y)
+    clf.input_width = 2
+    return clf, actions
+
+
+def test_gated_step_plays_the_reference_behind_and_the_actor_ahead_with_gradient_only_ahead():
+    X = _features()
+    actor = _actor()
+    ref, actions = _reference(X)
+    beta = 2.0
+    step = GatedStep(actor, ref, actions, beta)
+    out = step(X)
+    behind = X[:, 1].abs() > beta
+    assert 20 < int(behind.sum()) < 180  # both sides are exercised
+    want_ref = actions[ref.predict_torch(X[:, :2])]  # the reference reads its own two columns
+    torch.testing.assert_close(out[behind], want_ref[behind], rtol=0, atol=0)
+    torch.testing.assert_close(out[~behind], actor(X)[~behind], rtol=0, atol=0)
+    torch.testing.assert_close(step.act_torch(X), out.detach())
+    # the reference's rows carry no gradient into the actor; the actor's rows do
+    out[behind].sum().backward()
+    assert all(p.grad is None or not p.grad.any() for p in actor.parameters())
+    actor.zero_grad(set_to_none=True)
+    step(X)[~behind].sum().backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in actor.parameters())
+    # a larger beta hands fewer rows to the reference; pi hands none
+    assert torch.equal(GatedStep(actor, ref, actions, math.pi)(X), actor(X))
+
+
+@pytest.mark.parametrize("beta", [0.0, -1.0, 4.0, True, "2"])
+def test_gated_step_refuses_a_bearing_outside_zero_to_pi(beta):
+    ref, actions = _reference(_features())
+    with pytest.raises(ValueError, match=r"^max_bearing: must be in \(0, pi\] rad, got"):
+        GatedStep(_actor(), ref, actions, beta)
+
+
+def test_gated_step_round_trips_through_a_step_file_and_refuses_a_tampered_one(tmp_path):
+    X = _features()
+    ref, actions = _reference(X)
+    step = GatedStep(_actor(), ref, actions, 2.5)
+    entry = save_step(tmp_path, 1, step)
+    back = load_classifier(tmp_path, entry)
+    assert isinstance(back, GatedStep) and back.max_bearing == 2.5
+    assert back.reference.input_width == 2
+    torch.testing.assert_close(back.act_torch(X), step.act_torch(X), rtol=0, atol=1e-12)
+    bad = json.loads(json.dumps(entry))
+    bad["classifier"]["reference"]["kind"] = "nonsense"
+    with pytest.raises(
+        PolicyFileError, match=r"not a valid gated policy file \(reference: unknown classifier kind"
+    ):
+        load_classifier(tmp_path, bad)
+
+
+def _fallback(beta: float, horizon: int = 1) -> tuple[GradientLearner, Policy]:
+    full = _policy(_learner(horizon))  # its first step reads the first `horizon` waypoints
+    reference = Policy(full.classifiers[:horizon], full.actions)
+    s = GradientSettings(
+        horizon=horizon, hidden=(16,), seed=7, batch=48, validation_states=16, fallback_bearing=beta
+    )
+    sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
+    return GradientLearner(sim, s, pose_cov=P0, dtype=F64, reference=reference), reference
+
+
+def test_the_learner_ties_the_reference_exactly_beyond_the_gate_and_only_there():
+    """One leg on the same states and noise: every state whose next waypoint is behind ``beta`` ends with
+    the reference's uncertainty (to the rounding of a differently composed batch, ~1e-12); the others with the actor's."""
+    beta = 1.5
+    learner, reference = _fallback(beta)
+    s = learner.settings
+    actors = [_actor(2, seed=3)]
+    states = learner.states(s.batch, (s.seed, "grad", 0))
+    kw = dict(noise_seed=derive_seed(s.seed, "grad-noise", 0), world=s.world)
+    _, gated = episode_return(learner.sim, learner.steps(actors), states, **kw)
+    _, ref = episode_return(learner.sim, [PolicyStep(reference, 1)], states, **kw)
+    _, own = episode_return(learner.sim, actors, states, **kw)
+    behind = waypoint_features(states.belief.pose, states.waypoints)[:, 1].abs() > beta
+    assert 0 < int(behind.sum()) < s.batch
+    torch.testing.assert_close(gated["final"][behind], ref["final"][behind], rtol=1e-9, atol=0)
+    torch.testing.assert_close(gated["final"][~behind], own["final"][~behind], rtol=1e-9, atol=0)
+    assert not torch.allclose(ref["final"][~behind], own["final"][~behind])
+    # the objective and validation drive the gated steps; the trained policy's steps are gated
+    ret, _ = learner.objective(actors, 0)
+    assert ret.shape == (s.batch,)
+    short = GradientLearner(
+        learner.sim,
+        dataclasses.replace(s, iterations=2, validate_every=1),
+        pose_cov=P0,
+        dtype=F64,
+        reference=reference,
+    )
+    trained, _ = short.train()
+    assert all(isinstance(c, GatedStep) and c.max_bearing == beta for c in trained.classifiers)
+
+
+def test_fallback_settings_and_learner_refusals():
+    base = dict(horizon=1, batch=10, iterations=2, validation_states=4)
+    for bad in (0.0, 3.5, True):
+        with pytest.raises(ValueError, match=r"^fallback_bearing: must be in \(0, pi\] rad or null"):
+            GradientSettings(**base, fallback_bearing=bad)
+    with pytest.raises(ValueError, match=r"^fallback_bearing: applies to the pathwise estimator only"):
+        GradientSettings(**base, fallback_bearing=2.0, estimator="zeroth_order")
+    sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
+    with pytest.raises(
+        ValueError, match=r"^fallback_bearing: the fallback plays a reference policy's actions"
+    ):
+        GradientLearner(sim, GradientSettings(**base, fallback_bearing=2.0), pose_cov=P0)
+    continuous = Policy([_actor(2)], torch.zeros(0, 3, dtype=F64))
+    with pytest.raises(ValueError, match=r"^reference: the fallback needs a policy over an action set"):
+        GradientLearner(
+            sim, GradientSettings(**base, fallback_bearing=2.0), pose_cov=P0, reference=continuous
+        )
+    # the reference's decisions are predictions: no legs are added
+    assert (
+        GradientSettings(**base, fallback_bearing=2.0).simulated_legs()
+        == GradientSettings(**base).simulated_legs()
+    )
+
+
+def test_fallback_run_refuses_without_init_policy_and_saves_a_gated_policy(
+    compose_config,
+    psdp_run,  # noqa: F811
+    tmp_path,
+):
+    """``train/gradient.py gradient.fallback_bearing=...``: one line naming the key without a reference;
+    with ``gradient.init_policy`` a tiny run saves gated steps that ``load_policy`` reads back, and its
+    legs are those of the run without the fallback."""
+    from torchslam.config import build
+    from train.gradient import train
+
+    with pytest.raises(
+        build.ConfigError,
+        match=r"^gradient.fallback_bearing: the fallback plays gradient.init_policy's actions",
+    ):
+        train(compose_config("gradient", [*GRAD, "gradient.fallback_bearing=2.5"]), tmp_path / "no")
+    run = tmp_path / "gated"
+    train(
+        compose_config(
+            "gradient", [*GRAD, *FIT, f"gradient.init_policy={psdp_run}", "gradient.fallback_bearing=2.5"]
+        ),
+        run,
+    )
+    m = json.loads((run / "policy" / "manifest.json").read_text())
+    s = GradientSettings(horizon=2, iterations=4, batch=6, validation_states=6, validate_every=2)
+    assert m["complete"] and m["simulated_legs"] == s.simulated_legs()
+    policy = load_policy(run, dtype=F64)
+    source = load_policy(psdp_run, dtype=F64)
+    assert all(isinstance(c, GatedStep) and c.max_bearing == 2.5 for c in policy.classifiers)
+    # behind the robot the saved policy plays the PSDP run's actions, step by step
+    X = _features(300, seed=5)
+    pose = torch.zeros(300, 3, dtype=F64)
+    wps = torch.stack((X[:, 0::2] * X[:, 1::2].cos(), X[:, 0::2] * X[:, 1::2].sin()), -1)
+    behind = X[:, 1].abs() > 2.5
+    for t in (1, 2):
+        torch.testing.assert_close(policy.act(t, pose, wps)[behind], source.act(t, pose, wps)[behind])
