@@ -224,6 +224,7 @@ def main(cfg: DictConfig) -> None:
         init_noise_scale=c.dataset.init_noise_scale,
         error=c.dataset.error,
         retraction=c.dataset.retraction,
+        update_iterations=c.dataset.update_iterations,
         dtype=c.dtype,
         load_time_s=t_loaded - t_start,
         replay_time_s=t_replayed - t_loaded,

@@ -185,14 +185,15 @@ def replay_filter(cfg: ReplayConfig) -> tuple[EKFSLAM, HeadingBias | None, float
     value is a :class:`ConfigError` naming its key."""
     motion = motion_model(cfg.dataset.motion, prefix="dataset.motion")
     sensor = range_sensor(cfg.dataset.sensor, prefix="dataset.sensor")
-    names = {"gate_prob": "gate_prob", "error": "dataset.error", "retraction": "dataset.retraction"}
-    with keys("", names):
+    names = {f: f"dataset.{f}" for f in ("error", "retraction", "update_iterations")}
+    with keys("", {"gate_prob": "gate_prob", **names}):
         ekf = EKFSLAM(
             motion,
             sensor,
             gate_prob=cfg.gate_prob,
             error=cfg.dataset.error,
             retraction=cfg.dataset.retraction,
+            update_iterations=cfg.dataset.update_iterations,
         )
     bias, hb, init_scale = None, cfg.dataset.heading_bias, cfg.dataset.init_noise_scale
     if hb.initial_std is not None:  # HeadingBias names the key (heading_bias.*) and value when refused

@@ -84,6 +84,8 @@ class DatasetConfig:
     retraction: str = (
         "additive"  # error=invariant: "additive" or "exponential" mean correction (torchslam.ekf)
     )
+    # Gauss-Newton steps per fused reading: 1 the EKF, more the iterated EKF (torchslam.ekf.filter)
+    update_iterations: int = 1
 
 
 @dataclass

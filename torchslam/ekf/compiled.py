@@ -6,6 +6,7 @@ Compiled backend (``backend="auto"`` or ``"cpp"``): the filter written as one C+
 it. It is used only where it computes the same thing as the torch code: CPU, float32/float64, one dtype
 and contiguous tensors, no autograd (``torch.is_grad_enabled()`` and an input requiring grad sends the
 call to torch), ``joseph="expanded"``, ``update="sequential"`` (the other modes run torch throughout),
+``update_iterations=1`` for the updates (the iterated update runs torch; the prediction's writes stay compiled),
 either noise model (the kernels scale ``R`` to each landmark's range).
 The torch code stays the reference; the two agree to rounding (float64 to ~1e-12, tested). It assumes, as
 every step of the filter guarantees, a symmetric covariance. Where it applies:
@@ -60,6 +61,8 @@ def extension(ekf: EKFSLAM, mean: Tensor, cov: Tensor, *others: Tensor, updates:
     if ekf.backend == "torch" or ekf.update_mode != "sequential" or ekf.joseph != "expanded":
         return None
     if updates and ekf.error != "additive":  # the compiled updates implement the additive error only
+        return None
+    if updates and getattr(ekf, "update_iterations", 1) > 1:  # and the one-step (EKF) update only
         return None
     if csrc.disabled():
         return None

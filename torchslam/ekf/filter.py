@@ -43,6 +43,23 @@ Initialisation on first sight (inverse sensor model ``m = f(x, z)`` with Jacobia
 
 A landmark initialised at step ``k`` is not also updated with the same measurement.
 
+Iterated update (``update_iterations=n > 1``; Bell & Cathey, "The iterated Kalman filter update as a
+Gauss-Newton method", IEEE TAC 1993; Bar-Shalom, Li & Kirubarajan 2001, sec. 10.5): each reading's fusion
+takes ``n`` Gauss-Newton steps on its MAP cost ``|x - mu|^2_{Sigma^-1} + |z - h(x)|^2_{R^-1}`` instead of one,
+relinearising ``h`` (and the proportional ``R``) at each iterate ``x_i`` (``x_0 = mu``; ``H_i``, ``U_i``,
+``S_i``, ``K_i`` at ``x_i``, the prior ``Sigma`` throughout)::
+
+    x_{i+1} = mu + K_i (z - h(x_i) + H_i (x_i - mu)),   i = 0 .. n - 1      (bearing wrapped)
+    mu'     = x_n,   Sigma' = the Joseph form above with K_{n-1}, U_{n-1}, S_{n-1}
+
+so ``n = 1`` is the EKF above, operation for operation. The gate, the NIS and the innovation are those of
+the prior linearisation ``x_0`` (a reading is accepted or refused on the prediction alone, as in the
+EKF); a gated reading moves nothing at any step. A fixed number of steps, no convergence test (no branch
+on tensor values). With ``error="invariant"`` the steps are the same (the first-order prior of the
+additive retraction is the same quadratic in ``e``) and the transport takes the whole correction
+``x_n - mu``; the exponential retraction and ``update="joint"`` refuse ``n > 1``. ``n > 1`` runs the torch
+code (the compiled and the autograd-fused updates are the ``n = 1`` update).
+
 Measurement noise ``R`` (:class:`~torchslam.sensor.RangeBearingSensor`, ``noise_model``): the constant
 model's ``R`` is one ``(2, 2)`` matrix. The proportional model's range std is ``sigma_range * r``: the
 update evaluates ``R`` at the *predicted* range ``r = |m_hat - x_hat|`` of each landmark (at the
@@ -60,6 +77,7 @@ each with its equations.
 from __future__ import annotations
 
 import math
+import numbers
 
 import torch
 from torch import Tensor, nn
@@ -102,6 +120,8 @@ class EKFSLAM(nn.Module):
         retraction: with ``error="invariant"``, how the mean takes a correction: ``"additive"`` (the
             exponential map's first order, the default) or ``"exponential"`` (the group's exponential,
             exact for large heading corrections; module docstring; ``update="sequential"`` only).
+        update_iterations: Gauss-Newton steps per fused reading, an integer >= 1: 1 is the EKF, more the
+            iterated EKF (module docstring; ``update="sequential"`` and the additive retraction only).
 
     Example:
         >>> import torch
@@ -125,8 +145,17 @@ class EKFSLAM(nn.Module):
         backend: str = "auto",
         error: str = "additive",
         retraction: str = "additive",
+        update_iterations: int = 1,
     ) -> None:
         super().__init__()
+        n = update_iterations
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+            raise ValueError(f"update_iterations: must be an integer >= 1, got {n!r}")
+        if n > 1 and (update != "sequential" or retraction != "additive"):
+            raise ValueError(
+                f"update_iterations: {n} needs update='sequential' and retraction='additive', got "
+                f"update={update!r}, retraction={retraction!r}"
+            )
         if error not in ERRORS:
             raise ValueError(f"error: must be one of {', '.join(map(repr, ERRORS))}, got {error!r}")
         if retraction not in RETRACTIONS:
@@ -154,6 +183,7 @@ class EKFSLAM(nn.Module):
         self.backend = backend
         self.error = error
         self.retraction = retraction
+        self.update_iterations = int(n)
         self.motion = motion
         self.sensor = sensor
         self.joseph = joseph
@@ -381,8 +411,15 @@ class EKFSLAM(nn.Module):
             gated ``(b,)``.
         """
         b = mean.shape[0]
+        R0 = R
         _, R, Hx, Hm, U, S, nu, _, nis, g, w, K = self._gain(mean, cov, i, zj, R)
         delta = (K @ nu[..., None])[..., 0]
+        for _ in range(self.update_iterations - 1):
+            # the iterated update (module docstring): relinearise at x = mean + delta, the gate of x_0 kept
+            _, R, Hx, Hm, U, S, nu_x, S_inv, _, _, _, _ = self._gain(mean + delta, cov, i, zj, R0)
+            K = (U @ S_inv) * w[:, None, None]
+            moved = Hx @ delta[:, :POSE_DIM, None] + Hm @ delta[:, i : i + LANDMARK_DIM, None]
+            delta = (K @ (nu_x[..., None] + moved))[..., 0]
         if self.retraction == "additive":
             mean = mean + delta
         else:  # the transport takes what the mean moved by (module docstring)

@@ -29,7 +29,7 @@ overwrites the slot's rows and columns; its adjoint takes their gradient into ``
 pose and the reading.
 
 What it assumes (:func:`applies` checks each): the additive error, ``joseph="expanded"``, the additive
-retraction, the stock :class:`~torchslam.sensor.RangeBearingSensor`, ``R`` without gradient, and (as every
+retraction, one update iteration (the EKF's), the stock :class:`~torchslam.sensor.RangeBearingSensor`, ``R`` without gradient, and (as every
 step of the filter guarantees) a symmetric covariance whose uninitialised slots are zero. The diagnostics
 (:class:`~torchslam.ekf.belief.UpdateInfo`) are returned without gradient. The one difference from
 the reference's gradient: where a landmark lies within ``1e-6`` m of the estimated pose, the reference's
@@ -66,6 +66,8 @@ def applies(ekf: EKFSLAM, mean: Tensor, cov: Tensor, z: Tensor, R: Tensor) -> bo
     if not any(t.requires_grad for t in (mean, cov, z)) or R.requires_grad:
         return False
     if ekf.error != "additive" or ekf.retraction != "additive" or ekf.joseph != "expanded":
+        return False
+    if getattr(ekf, "update_iterations", 1) > 1:  # the backward is the one-step update's
         return False
     s = ekf.sensor
     if not isinstance(s, RangeBearingSensor) or any(

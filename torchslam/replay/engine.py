@@ -298,7 +298,13 @@ def _init_filter(ekf: EKFSLAM, scale: float | Tensor) -> EKFSLAM:
         noise_model=s.noise_model,
     )
     init = EKFSLAM(
-        ekf.motion, sensor, joseph=ekf.joseph, update=ekf.update_mode, backend=ekf.backend, error=ekf.error
+        ekf.motion,
+        sensor,
+        joseph=ekf.joseph,
+        update=ekf.update_mode,
+        backend=ekf.backend,
+        error=ekf.error,
+        update_iterations=ekf.update_iterations,
     )
     init.gate_prob, init.gate_threshold = ekf.gate_prob, ekf.gate_threshold
     return init
