@@ -142,13 +142,46 @@ def test_the_learner_ties_the_reference_exactly_beyond_the_gate_and_only_there()
     assert all(isinstance(c, GatedStep) and c.max_bearing == beta for c in trained.classifiers)
 
 
+def test_the_zeroth_order_estimate_does_not_perturb_the_states_the_reference_decides():
+    """With the zeroth-order estimator the copies of a state beyond the gate are one action (the
+    reference's), so their returns are equal and their estimate is exactly 0; the others get the
+    estimate of the actor's own action, as without the fallback."""
+    from torchslam.gradient import zeroth_order_gradient
+
+    beta = 1.5
+    learner, _ = _fallback(beta)
+    s = dataclasses.replace(
+        learner.settings, estimator="zeroth_order", objective="return", zo_shaping="sign", zo_pairs=3
+    )
+    zo_learner = GradientLearner(learner.sim, s, pose_cov=P0, dtype=F64, reference=learner.reference)
+    actors = [_actor(2, seed=3)]
+    k, zo = zo_learner.zeroth_order(actors, 0)
+    behind = zo.features[:, 1].abs() > beta
+    assert k == 1 and 0 < int(behind.sum()) < s.batch
+    assert torch.equal(zo.gradient[behind], torch.zeros_like(zo.gradient[behind]))
+    assert torch.equal(zo.returns[behind], zo.returns[behind][:, :1, :1].expand_as(zo.returns[behind]))
+    plain = zeroth_order_gradient(
+        learner.sim,
+        actors,
+        zo_learner.states(s.batch, (s.seed, "grad", 0)),
+        1,
+        sigma=s.zo_sigma,
+        pairs=3,
+        noise_seed=derive_seed(s.seed, "grad-noise", 0),
+        world=s.world,
+        low=LOW,
+        high=HIGH,
+        shaping="sign",
+    )
+    torch.testing.assert_close(zo.gradient[~behind], plain.gradient[~behind], rtol=0, atol=1e-12)
+    assert zo.gradient[~behind].abs().sum() > 0
+
+
 def test_fallback_settings_and_learner_refusals():
     base = dict(horizon=1, batch=10, iterations=2, validation_states=4)
     for bad in (0.0, 3.5, True):
         with pytest.raises(ValueError, match=r"^fallback_bearing: must be in \(0, pi\] rad or null"):
             GradientSettings(**base, fallback_bearing=bad)
-    with pytest.raises(ValueError, match=r"^fallback_bearing: applies to the pathwise estimator only"):
-        GradientSettings(**base, fallback_bearing=2.0, estimator="zeroth_order")
     sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
     with pytest.raises(
         ValueError, match=r"^fallback_bearing: the fallback plays a reference policy's actions"

@@ -237,7 +237,9 @@ def zeroth_order_gradient(
     draws it for the same ``noise_seed``); at leg ``leg`` the action ``a = actors[leg - 1](x)`` becomes
     ``2 pairs`` copies ``clip(a +- sigma (high - low) eps_p)``; the copies of one state share every noise
     draw and every new waypoint of legs ``leg..T`` (common random numbers), so a pair's difference is
-    the effect of its perturbation alone. Nothing here carries a graph.
+    the effect of its perturbation alone. A gated step (:class:`~torchslam.policy.gated.GatedStep`) is
+    not perturbed where its reference decides: those states' copies are one action, their estimate 0.
+    Nothing here carries a graph.
 
     Args:
         sim: the simulator (the unmodified one: the estimate sees its jumps).
@@ -270,6 +272,10 @@ def zeroth_order_gradient(
         eps = torch.randn(B, P, 3, generator=g, dtype=torch.float64).to(device=dev, dtype=dt)
         u = torch.stack((eps, -eps), 2) * sigma  # (B, P, 2, 3): copy (p, s) of state i -> column 2 p + s
         first = (base[:, None, None] + u * width).clamp(low, high).reshape(B, 2 * P, 3)
+        fallback = getattr(actors[leg - 1], "fallback", None)
+        if fallback is not None:  # a gated step (torchslam.policy.gated): its reference's rows stay put
+            keep = fallback(feats)
+            first = torch.where(keep[:, None, None], base[:, None], first)
         ret, penalty, capped = continuation_returns(
             sim, actors, at, leg, first, noise_seed=noise_seed, world=world, metric=metric, corridor=corridor
         )

@@ -72,7 +72,8 @@ the two best. The reference costs ``batch x T`` more legs per iteration, and ``v
 **The fallback** (``fallback_bearing = beta``, with a ``reference`` policy). Where the next waypoint's
 robot-frame bearing exceeds ``beta`` (a U-turn), step ``t`` plays the reference's step ``t`` instead of
 its actor (:class:`~torchslam.policy.gated.GatedStep`), in training (those states give the actor no
-gradient), in validation and in the saved policy, whose step files then hold both. The reference's
+gradient; the zeroth-order estimator does not perturb them), in validation and in the saved policy,
+whose step files then hold both. The reference's
 decisions are classifier predictions: no legs are added.
 
 Cost: ``iterations x batch x T`` simulated legs, plus ``validation_states x T`` per validation (the
@@ -300,7 +301,7 @@ class GradientLearner:
         k = s.zo_leg(iteration)
         zo = zeroth_order_gradient(
             self.sim,
-            actors,
+            self.steps(actors),
             self.states(s.batch, (s.seed, "grad", iteration)),
             k,
             sigma=s.zo_sigma,

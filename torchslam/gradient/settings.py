@@ -141,10 +141,6 @@ class GradientSettings:
         if b is not None:
             if isinstance(b, bool) or not isinstance(b, (int, float)) or not (0 < b <= math.pi):
                 raise ValueError(f"fallback_bearing: must be in (0, pi] rad or null (off), got {b!r}")
-            if self.estimator != "pathwise":
-                raise ValueError(
-                    f"fallback_bearing: applies to the pathwise estimator only, got estimator {self.estimator!r}"
-                )
         if self.train_legs is not None:
             legs = list(self.train_legs)
             if (
