@@ -235,3 +235,27 @@ def test_fallback_run_refuses_without_init_policy_and_saves_a_gated_policy(
     behind = X[:, 1].abs() > 2.5
     for t in (1, 2):
         torch.testing.assert_close(policy.act(t, pose, wps)[behind], source.act(t, pose, wps)[behind])
+
+
+def test_psdp_sign_preset_is_the_registered_choice_and_needs_a_psdp_run(compose_config):
+    """``gradient_experiment=psdp_sign`` holds candidate Z2 of
+    docs/research/2026-12-25-gradient-zo-fallback.md; without ``gradient.init_policy`` it is refused in one
+    line naming the fallback's key."""
+    from omegaconf import OmegaConf
+
+    from torchslam.config import build
+
+    with pytest.raises(build.ConfigError, match=r"^gradient.fallback_bearing: the fallback plays"):
+        build.GradientTraining(
+            OmegaConf.to_object(compose_config("gradient", ["gradient_experiment=psdp_sign"]))
+        )
+    cfg = compose_config("gradient", ["gradient_experiment=psdp_sign", "gradient.init_policy=some/run"])
+    s = build.GradientTraining(OmegaConf.to_object(cfg)).settings
+    assert (s.estimator, s.objective, s.zo_shaping, s.fallback_bearing) == (
+        "zeroth_order",
+        "return",
+        "sign",
+        2.8,
+    )
+    assert (s.batch, s.iterations, s.lr, s.validate_every, s.validation_states) == (256, 60, 0.001, 5, 1024)
+    assert (s.zo_pairs, s.zo_sigma, s.horizon) == (4, 0.1, 1)
