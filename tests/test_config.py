@@ -308,6 +308,25 @@ def test_a_mistyped_choice_is_one_line_naming_the_options(compose_config):
     )
 
 
+def test_a_value_hydra_cannot_merge_is_one_line_naming_the_key(compose_config):
+    """``cli.check_values``: the config composed once with the overrides; a float for an integer, a word
+    for a number, a key the schema lacks and an unquoted sweep without ``-m`` are one line naming the key;
+    good values, Hydra's own keys and a multirun (left to Hydra) pass."""
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    compose_config("psdp", [])  # registers every schema, as a script's imports do
+    for name, argv, needle in (
+        ("psdp", ["psdp.m1=2.5"], "psdp.m1: Value '2.5' of type 'float' could not be converted to Integer"),
+        ("replay", ["dataset.update_iterations=x"], "dataset.update_iterations: Value 'x' of type 'str'"),
+        ("gradient", ["gradient.nonsense=1"], "gradient.nonsense: Key 'nonsense' not in 'GradientConfig'"),
+        ("psdp", ["psdp.m1=1,2"], "Ambiguous value for argument 'psdp.m1=1,2'"),
+    ):
+        with pytest.raises(build.ConfigError) as e:
+            cli.check_values(argv, conf, name)
+        assert str(e.value).startswith(needle) and "\n" not in str(e.value), str(e.value)
+    cli.check_values(["psdp.m1=41", "policy=mlp", "hydra.run.dir=/tmp/x"], conf, "psdp")
+    cli.check_values(["-m", "psdp.m1=1,2"], conf, "psdp")
+
+
 def test_evaluation_run_directories_are_named_by_what_ran():
     from omegaconf import MISSING as M
 

@@ -319,5 +319,5 @@ def summary_line(metrics: dict, out_dir: Path) -> str:
 
 
 if __name__ == "__main__":
-    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf", "replay")
     main()

@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Tune the keys of a training script with Optuna, scored on the training seed only.
 
-    python train/tune.py script=ppo trials=20 'overrides=[horizon=1,ppo.total_legs=20000]'
-    python train/tune.py script=gradient 'overrides=[gradient.iterations=50]' '~space' \
+    python train/tune.py script=ppo trials=20 'overrides=["horizon=1","ppo.total_legs=20000"]'
+    python train/tune.py script=gradient 'overrides=["gradient.iterations=50"]' '~space' \
         '+space={gradient: {lr: {type: float, low: 0.0003, high: 0.01, log: true}}}'
     python train/tune.py resume=true hydra.run.dir=<study>
 
@@ -223,5 +223,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    cli.refuse_bad_choices(sys.argv[1:], ROOT / "conf")
+    cli.refuse_bad_choices(sys.argv[1:], ROOT / "conf", "tune")
     main()

@@ -2,7 +2,7 @@
 sets, and a refusal as one line on stderr with its exit status.
 
 A script's ``__main__`` calls :func:`refuse_bad_choices` before Hydra sees ``sys.argv`` (a mistyped
-``experiment=smok`` is one line, not Hydra's dozen), and its ``main`` runs the work inside
+``experiment=smok`` or ``psdp.m1=2.5`` is one line, not Hydra's dozen or five), and its ``main`` runs the work inside
 :func:`one_line_errors` (an analysis script) or :func:`training_errors` (a training script: also an
 existing run, a resume that does not match, a non-finite batch, Ctrl-C). :func:`given_keys` gives
 :func:`torchslam.config.build.resume_config` the keys the command line set.
@@ -23,7 +23,14 @@ from ..policy.io import PolicyFileError
 from ..runs import RunError, RunExistsError, discard_unused
 from .build import ConfigError
 
-__all__ = ["check_choices", "given_keys", "one_line_errors", "refuse_bad_choices", "training_errors"]
+__all__ = [
+    "check_choices",
+    "check_values",
+    "given_keys",
+    "one_line_errors",
+    "refuse_bad_choices",
+    "training_errors",
+]
 
 
 def check_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
@@ -54,6 +61,42 @@ def check_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
         for choice in value.split(","):
             if choice and choice != "null" and choice not in options:
                 raise ConfigError(f"{key}: no option {choice!r} (options: {', '.join(options)})")
+
+
+def check_values(argv: Sequence[str], conf_dir: str | Path, config_name: str) -> None:
+    """An override Hydra cannot merge into the composed config (``psdp.m1=2.5`` for an integer, a string
+    for a number, a key the schema lacks) as one line naming the key, before Hydra composes (whose own
+    error spans five lines and exits 1).
+
+    The config ``config_name`` of ``conf_dir`` is composed once with the command line's overrides (the
+    schemas registered, as a script's imports do). Left to Hydra: a multirun (``-m``, each job composes
+    its own), Hydra's flags (``--cfg``, ``--help``, ...), and a call while Hydra is already initialised.
+
+    Raises:
+        ConfigError: ``<key>: <what is wrong>``, on one line.
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if any(a.startswith("-") for a in argv) or GlobalHydra.instance().is_initialized():
+        return
+    overrides = [a for a in argv if "=" in a]
+    try:
+        with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base="1.3"):
+            compose(config_name=config_name, overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as e:
+        cause = e.__cause__ if isinstance(e.__cause__, OmegaConfBaseException) else e
+        key = getattr(cause, "full_key", None)
+        what = getattr(cause, "msg", None) or str(cause)
+        text = " ".join(str(what).split("\n")[0].split())
+        if not key:
+            raise ConfigError(" ".join(str(e).split())) from None
+        hint = f" (a new key needs a +: +{key}=...)" if "not in struct" in text else ""
+        raise ConfigError(f"{key}: {text}{hint}") from None
+    finally:
+        GlobalHydra.instance().clear()
 
 
 @contextmanager
@@ -99,10 +142,13 @@ def training_errors(run_dir: str | Path, interrupted: str) -> Iterator[None]:
         discard_unused(run_dir)  # a launch refused before any work leaves no empty run directory
 
 
-def refuse_bad_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
-    """:func:`check_choices` for a script's ``__main__``: a bad choice is one line on stderr, exit 2."""
+def refuse_bad_choices(argv: Sequence[str], conf_dir: str | Path, config_name: str | None = None) -> None:
+    """:func:`check_choices` (and with ``config_name`` :func:`check_values`) for a script's ``__main__``: a
+    bad choice or value is one line on stderr, exit 2."""
     try:
         check_choices(argv, conf_dir)
+        if config_name is not None:
+            check_values(argv, conf_dir, config_name)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
