@@ -59,6 +59,9 @@ gradient:
   # the fallback: where the next waypoint's robot-frame bearing exceeds this [rad], init_policy's action is
   # played (training, validation and the saved policy: torchslam/policy/gated.py); null: off (needs init_policy)
   fallback_bearing: null
+  # the residual: each actor adds its offset to init_policy's action (fresh actors play it exactly: no
+  # distillation); false: off (needs init_policy)
+  residual: false
   estimator: pathwise  # or zeroth_order: antithetic perturbations of one leg's action, scored in the unmodified simulator
   zo_sigma: 0.1      # [box widths] zeroth-order smoothing scale
   zo_pairs: 4        # antithetic pairs per state (zeroth_order)

@@ -143,7 +143,8 @@ def test_init_policy_refuses_a_missing_run_a_gradient_run_and_fit_keys_without_i
     with pytest.raises(build.ConfigError, match="^gradient.init_policy: .* is a gradient run"):
         job.initial_actors(job.learner(), fit=False)
     with pytest.raises(
-        build.ConfigError, match="^gradient.distill_steps: applies to gradient.init_policy only"
+        build.ConfigError,
+        match=r"^gradient.distill_steps: applies to gradient.init_policy.s distillation only \(none is set\)",
     ):
         _job(compose_config, ["gradient.distill_steps=5"])
     with pytest.raises(build.ConfigError, match="^gradient.distill_lr: must be finite and > 0, got 0"):

@@ -188,7 +188,9 @@ def test_fallback_settings_and_learner_refusals():
     ):
         GradientLearner(sim, GradientSettings(**base, fallback_bearing=2.0), pose_cov=P0)
     continuous = Policy([_actor(2)], torch.zeros(0, 3, dtype=F64))
-    with pytest.raises(ValueError, match=r"^reference: the fallback needs a policy over an action set"):
+    with pytest.raises(
+        ValueError, match=r"^reference: the fallback and the residual need a policy over an action set"
+    ):
         GradientLearner(
             sim, GradientSettings(**base, fallback_bearing=2.0), pose_cov=P0, reference=continuous
         )
@@ -259,3 +261,75 @@ def test_psdp_sign_preset_is_the_registered_choice_and_needs_a_psdp_run(compose_
     )
     assert (s.batch, s.iterations, s.lr, s.validate_every, s.validation_states) == (256, 60, 0.001, 5, 1024)
     assert (s.zo_pairs, s.zo_sigma, s.horizon) == (4, 0.1, 1)
+
+
+def test_a_residual_step_plays_the_reference_exactly_until_trained_and_adds_the_offset():
+    """``residual=True``: a fresh actor (zero output layer) adds nothing to the reference's action, to the
+    bit; a trained one adds its offset from the box centre, clipped to the box; the gate still hands the
+    U-turns to the reference; the file keeps the mode."""
+    X = _features()
+    ref, actions = _reference(X)
+    fresh = SplineActor(4, LOW, HIGH, hidden=(8,), seed=2)
+    want = actions[ref.predict_torch(X[:, :2])]
+    assert torch.equal(GatedStep(fresh, ref, actions, math.pi, residual=True)(X), want)
+    actor = _actor()
+    step = GatedStep(actor, ref, actions, 2.0, residual=True)
+    out = step(X)
+    behind = X[:, 1].abs() > 2.0
+    centre = LOW + (HIGH - LOW) * 0.5
+    expect = torch.minimum(torch.maximum(want + (actor(X) - centre), LOW), HIGH)
+    torch.testing.assert_close(out[~behind], expect[~behind], rtol=0, atol=1e-12)
+    torch.testing.assert_close(out[behind], want[behind], rtol=0, atol=0)
+    assert not torch.allclose(out[~behind], want[~behind])
+    out[~behind].sum().backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in actor.parameters())
+    with pytest.raises(ValueError, match=r"^residual: must be true or false, got 1"):
+        GatedStep(actor, ref, actions, 2.0, residual=1)
+
+
+def test_a_residual_learner_starts_at_the_reference_and_its_run_skips_the_distillation(
+    compose_config,
+    psdp_run,  # noqa: F811
+    tmp_path,
+):
+    """Fresh residual actors tie the reference on every state (two legs, the same states and noise); the
+    script's run fits nothing, records no distillation, and saves residual steps; refusals name the key."""
+    from torchslam.config import build
+    from train.gradient import train
+
+    reference = _policy(_learner())
+    s = GradientSettings(horizon=2, hidden=(16,), seed=7, batch=32, validation_states=8, residual=True)
+    sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
+    learner = GradientLearner(sim, s, pose_cov=P0, dtype=F64, reference=reference)
+    states = learner.states(s.batch, (s.seed, "grad", 0))
+    kw = dict(noise_seed=derive_seed(s.seed, "grad-noise", 0), world=s.world)
+    _, own = episode_return(sim, learner.steps(learner.make_actors()), states, **kw)
+    _, ref = episode_return(sim, [PolicyStep(reference, t) for t in (1, 2)], states, **kw)
+    torch.testing.assert_close(own["final"], ref["final"], rtol=1e-9, atol=0)
+    with pytest.raises(ValueError, match=r"^residual: the actors add offsets to a reference policy"):
+        GradientLearner(sim, s, pose_cov=P0, dtype=F64)
+    with pytest.raises(ValueError, match=r"^residual: must be true or false"):
+        GradientSettings(horizon=1, residual="yes")
+    with pytest.raises(
+        build.ConfigError, match=r"^gradient.residual: the actors add offsets to gradient.init_policy"
+    ):
+        train(compose_config("gradient", [*GRAD, "gradient.residual=true"]), tmp_path / "no")
+    with pytest.raises(
+        build.ConfigError, match=r"^gradient.distill_states: applies to .* \(with gradient.residual"
+    ):
+        train(
+            compose_config(
+                "gradient", [*GRAD, f"gradient.init_policy={psdp_run}", "gradient.residual=true", *FIT]
+            ),
+            tmp_path / "no2",
+        )
+    run = tmp_path / "residual"
+    train(
+        compose_config("gradient", [*GRAD, f"gradient.init_policy={psdp_run}", "gradient.residual=true"]), run
+    )
+    m = json.loads((run / "policy" / "manifest.json").read_text())
+    assert m["complete"] and m["init_policy"]["distill"] is None
+    policy = load_policy(run, dtype=F64)
+    assert all(
+        isinstance(c, GatedStep) and c.residual and c.max_bearing == math.pi for c in policy.classifiers
+    )

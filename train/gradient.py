@@ -81,7 +81,11 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     fit_seconds = 0.0  # the distillation's, part of this launch's wall time
     if resume is None and c.gradient.init_policy is not None:  # a resumed run continues from its state
         init_actors, init_record = job.initial_actors(learner)
-        fit = init_record["distill"]
+        fit = init_record["distill"] or {"action_rms_box_widths": {}, "seconds": 0.0}  # None: residual
+        if init_record["distill"] is None:
+            log.info(
+                "residual actors around %s: fresh actors play its actions exactly", c.gradient.init_policy
+            )
         for t, e in fit["action_rms_box_widths"].items():
             log.info(
                 "pi_%s distilled from %s: RMS action error [box widths] on %d held-out training-seed states "

@@ -537,6 +537,10 @@ class GradientTraining:
                 f"gradient.fallback_bearing: the fallback plays gradient.init_policy's actions (none is set), "
                 f"got {g.fallback_bearing}"
             )
+        if g.residual and g.init_policy is None:
+            raise ConfigError(
+                "gradient.residual: the actors add offsets to gradient.init_policy's actions (none is set), got true"
+            )
         if g.init_policy is not None and g.init_from is not None:
             raise ConfigError(
                 f"gradient.init_policy: cannot be combined with gradient.init_from ({g.init_from}; one warm "
@@ -544,11 +548,12 @@ class GradientTraining:
             )
         with keys("gradient"):
             self.distill = DistillSettings(**{v: getattr(g, k) for k, v in _DISTILL_KEYS.items()})
-        if g.init_policy is None:
+        if g.init_policy is None or g.residual:
             for k, v in _DISTILL_KEYS.items():
                 if getattr(self.distill, v) != getattr(DistillSettings(), v):
+                    why = "with gradient.residual the actors start fresh" if g.residual else "none is set"
                     raise ConfigError(
-                        f"gradient.{k}: applies to gradient.init_policy only (none is set), got {getattr(g, k)!r}"
+                        f"gradient.{k}: applies to gradient.init_policy's distillation only ({why}), got {getattr(g, k)!r}"
                     )
         self.sim = simulator(noise=cfg.noise, sensor=cfg.sensor, controller=cfg.controller, filter=cfg.filter)
         self.pose_cov = pose_cov(cfg.filter)
@@ -628,7 +633,10 @@ class GradientTraining:
         ck = self._policy_source()
         if not fit:
             return None, None
-        actors, fitted = distill_policy(learner, self._on_device(ck), self.distill)
+        if self.settings.residual:  # fresh actors play the reference exactly: nothing to fit
+            actors, fitted = learner.make_actors(), None
+        else:
+            actors, fitted = distill_policy(learner, self._on_device(ck), self.distill)
         return actors, {
             "path": str(spec),
             "simulated_legs": run_legs(ck.manifest),

@@ -55,6 +55,9 @@ class GradientConfig:
     # the fallback: where the next waypoint's robot-frame bearing exceeds this, init_policy's action is played
     # (training, validation and the saved policy; torchslam.policy.gated); null: off (needs gradient.init_policy)
     fallback_bearing: float | None = None  # [rad] in (0, pi]
+    # the residual: each actor adds its offset to init_policy's action; the actors start fresh (they then
+    # play init_policy exactly) instead of distilled (torchslam.policy.gated)
+    residual: bool = False
 
 
 @dataclass

@@ -74,7 +74,9 @@ robot-frame bearing exceeds ``beta`` (a U-turn), step ``t`` plays the reference'
 its actor (:class:`~torchslam.policy.gated.GatedStep`), in training (those states give the actor no
 gradient; the zeroth-order estimator does not perturb them), in validation and in the saved policy,
 whose step files then hold both. The reference's
-decisions are classifier predictions: no legs are added.
+decisions are classifier predictions: no legs are added. With ``residual`` each actor adds its offset
+from the box centre to the reference's action (the same step, ``residual=True``): fresh actors play the
+reference exactly and training learns corrections to it.
 
 Cost: ``iterations x batch x T`` simulated legs, plus ``validation_states x T`` per validation (the
 zeroth-order estimator: ``batch x (k - 1 + 2 pairs (T - k + 1))`` legs at an iteration of leg ``k``).
@@ -154,6 +156,10 @@ class GradientLearner:
                 f"paired_weight: the paired term needs a reference policy (gradient.init_policy), got "
                 f"{settings.paired_weight} without one"
             )
+        if settings.residual and reference is None:
+            raise ValueError(
+                "residual: the actors add offsets to a reference policy's actions (gradient.init_policy), got none"
+            )
         if settings.fallback_bearing is not None and reference is None:
             raise ValueError(
                 f"fallback_bearing: the fallback plays a reference policy's actions (gradient.init_policy), "
@@ -163,10 +169,12 @@ class GradientLearner:
             raise ValueError(
                 f"reference: has {reference.horizon} steps, the run's horizon is {settings.horizon}"
             )
-        if settings.fallback_bearing is not None and any(
+        if (settings.fallback_bearing is not None or settings.residual) and any(
             getattr(c, "continuous", False) for c in reference.classifiers
         ):
-            raise ValueError("reference: the fallback needs a policy over an action set (a PSDP run)")
+            raise ValueError(
+                "reference: the fallback and the residual need a policy over an action set (a PSDP run)"
+            )
         self.reference = reference if settings.needs_reference else None
         self._reference_validation: Tensor | None = None
         self.sim, self.settings, self.pose_cov, self.box = sim, settings, pose_cov, box
@@ -240,14 +248,14 @@ class GradientLearner:
         ]
 
     def steps(self, actors: Sequence[SplineActor]) -> list[Any]:
-        """The ``T`` steps the actors play: themselves, or with ``fallback_bearing`` each gated to the
-        reference's step (:class:`~torchslam.policy.gated.GatedStep`)."""
-        b = self.settings.fallback_bearing
-        if b is None:
+        """The ``T`` steps the actors play: themselves, or with ``fallback_bearing`` or ``residual`` each
+        around the reference's step (:class:`~torchslam.policy.gated.GatedStep`)."""
+        s = self.settings
+        if s.fallback_bearing is None and not s.residual:
             return list(actors)
         assert self.reference is not None
-        ref = self.reference
-        return [GatedStep(a, ref.classifiers[t], ref.actions, b) for t, a in enumerate(actors)]
+        ref, b = self.reference, math.pi if s.fallback_bearing is None else s.fallback_bearing
+        return [GatedStep(a, ref.classifiers[t], ref.actions, b, s.residual) for t, a in enumerate(actors)]
 
     # objective ------------------------------------------------------------------------------------------
     def objective(self, actors: Sequence[SplineActor], iteration: int) -> tuple[Tensor, dict[str, Any]]:

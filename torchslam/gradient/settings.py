@@ -61,6 +61,9 @@ class GradientSettings:
     # the fallback (torchslam.policy.gated): where the next waypoint's bearing exceeds this, the reference
     # policy's action is played (in training, validation and the saved policy); None: off
     fallback_bearing: float | None = None  # [rad] in (0, pi]
+    # the residual (torchslam.policy.gated): each actor adds its offset to the reference's action; fresh
+    # actors then play the reference exactly (no distillation)
+    residual: bool = False
     world: WorldSettings = WorldSettings()
     seed: int = 0
 
@@ -141,6 +144,8 @@ class GradientSettings:
         if b is not None:
             if isinstance(b, bool) or not isinstance(b, (int, float)) or not (0 < b <= math.pi):
                 raise ValueError(f"fallback_bearing: must be in (0, pi] rad or null (off), got {b!r}")
+        if not isinstance(self.residual, bool):
+            raise ValueError(f"residual: must be true or false, got {self.residual!r}")
         if self.train_legs is not None:
             legs = list(self.train_legs)
             if (
@@ -186,8 +191,8 @@ class GradientSettings:
 
     @property
     def needs_reference(self) -> bool:
-        """Whether the learner needs a reference policy (the paired term or the fallback)."""
-        return self.paired or self.fallback_bearing is not None
+        """Whether the learner needs a reference policy (the paired term, the fallback or the residual)."""
+        return self.paired or self.fallback_bearing is not None or self.residual
 
     def simulated_legs(self, iterations: int | None = None) -> int:
         """Legs simulated by ``iterations`` (default all) iterations and their validations; with the paired

@@ -19,6 +19,18 @@ with ``b_1`` the robot-frame bearing of the next waypoint (column 1 of
 :func:`torchslam.mdp.waypoint_features`) and ``beta = max_bearing`` [rad]. The reference is any
 step of a policy over an action set (PSDP's SVM, MLP, constant, ...), read through its own
 ``input_width``; its decision carries no gradient.
+
+**Residual** (``residual=True``; residual policy learning, Silver et al., arXiv:1812.06298, 2018): where
+the actor decides, it adds its offset from the box centre to the reference's action,
+
+.. math::
+
+    \\pi_\\text{actor}(x) = \\mathrm{clip}\\big(\\pi_\\text{ref}(x) + a(x) - c,\\ \\text{low},\\ \\text{high}\\big),
+    \\qquad c = \\text{low} + (\\text{high} - \\text{low}) / 2,
+
+so an actor whose output layer is zero (a fresh :class:`~torchslam.policy.actor.SplineActor`: ``a = c``
+to the bit) plays the reference exactly, however discontinuous the reference's decisions are (an SVM over
+160 actions, which an MLP fitted to it cannot reproduce), and training learns corrections to it.
 """
 
 from __future__ import annotations
@@ -41,19 +53,25 @@ class GatedStep:
         actor: the continuous step (features ``(B, actor.in_dim)``, the leading columns of the features).
         reference: a step over an action set (``predict_torch`` labels) or a continuous one (``act_torch``).
         actions: ``(A, 3)`` the reference's action set (``(0, 3)`` for a continuous reference).
-        max_bearing: ``beta`` in ``(0, pi]`` [rad].
+        max_bearing: ``beta`` in ``(0, pi]`` [rad] (``pi``: no state falls back).
+        residual: the actor's rows are the reference's action plus the actor's offset (module docstring).
     """
 
     kind = "gated"
     continuous = True  # Policy.act uses act_torch's output
 
-    def __init__(self, actor: SplineActor, reference: Any, actions: Tensor, max_bearing: float) -> None:
+    def __init__(
+        self, actor: SplineActor, reference: Any, actions: Tensor, max_bearing: float, residual: bool = False
+    ) -> None:
         b = max_bearing
         if isinstance(b, bool) or not isinstance(b, (int, float)) or not (0 < b <= math.pi):
             raise ValueError(f"max_bearing: must be in (0, pi] rad, got {b!r}")
         if getattr(reference, "continuous", False) is False and (actions.dim() != 2 or actions.shape[1] != 3):
             raise ValueError(f"actions: want the reference's (A, 3) action set, got {tuple(actions.shape)}")
+        if not isinstance(residual, bool):
+            raise ValueError(f"residual: must be true or false, got {residual!r}")
         self.actor, self.reference, self.actions, self.max_bearing = actor, reference, actions, float(b)
+        self.residual = residual
 
     @property
     def in_dim(self) -> int:
@@ -74,8 +92,13 @@ class GatedStep:
 
     def __call__(self, features: Tensor) -> Tensor:
         """``(B, 3)`` actions for ``features (B, F)``, differentiable through the actor's rows."""
-        own = self.actor(features[:, : self.actor.in_dim])
+        a = self.actor
+        own = a(features[:, : a.in_dim])
         gate = self.fallback(features)
+        if self.residual:  # the reference plus the actor's offset from the centre (0 for a fresh actor)
+            ref = self.reference_action(features).to(own.dtype)
+            own = torch.minimum(torch.maximum(ref + (own - (a.low + (a.high - a.low) * 0.5)), a.low), a.high)
+            return torch.where(gate[:, None], ref, own)
         if not bool(gate.any()):
             return own
         return torch.where(gate[:, None], self.reference_action(features).to(own.dtype), own)
@@ -100,5 +123,11 @@ class GatedStep:
         arrays = {f"actor.{k}": v for k, v in a_arr.items()}
         arrays.update({f"reference.{k}": v for k, v in r_arr.items()})
         arrays["reference_actions"] = self.actions.detach().double().cpu().numpy()
-        meta = {"kind": self.kind, "max_bearing": self.max_bearing, "actor": a_meta, "reference": r_meta}
+        meta = {
+            "kind": self.kind,
+            "max_bearing": self.max_bearing,
+            "residual": self.residual,
+            "actor": a_meta,
+            "reference": r_meta,
+        }
         return arrays, meta

@@ -144,7 +144,8 @@ def classifier_from_arrays(arrays: dict[str, np.ndarray], meta: dict[str, Any], 
                 f"actor: a gated step's actor must be an actor_mlp, got {meta['actor']['kind']!r}"
             )
         actions = torch.as_tensor(arrays["reference_actions"], device=device)
-        return GatedStep(parts["actor"], parts["reference"], actions, float(meta["max_bearing"]))
+        residual = meta.get("residual", False)  # files before the residual mode hold none
+        return GatedStep(parts["actor"], parts["reference"], actions, float(meta["max_bearing"]), residual)
     if kind not in KINDS:
         raise ValueError(f"unknown classifier kind {kind!r}")
     if kind in ON_DEVICE:
