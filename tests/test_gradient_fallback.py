@@ -240,14 +240,13 @@ def test_fallback_run_refuses_without_init_policy_and_saves_a_gated_policy(
 
 
 def test_psdp_sign_preset_is_the_registered_choice_and_needs_a_psdp_run(compose_config):
-    """``gradient_experiment=psdp_sign`` holds candidate Z2 of
-    docs/research/2026-12-25-gradient-zo-fallback.md; without ``gradient.init_policy`` it is refused in one
-    line naming the fallback's key."""
+    """``gradient_experiment=psdp_sign`` holds candidate R2 of docs/research/2026-12-25-gradient-residual.md;
+    without ``gradient.init_policy`` it is refused in one line naming the residual's key."""
     from omegaconf import OmegaConf
 
     from torchslam.config import build
 
-    with pytest.raises(build.ConfigError, match=r"^gradient.fallback_bearing: the fallback plays"):
+    with pytest.raises(build.ConfigError, match=r"^gradient.residual: the actors add offsets"):
         build.GradientTraining(
             OmegaConf.to_object(compose_config("gradient", ["gradient_experiment=psdp_sign"]))
         )
@@ -257,10 +256,10 @@ def test_psdp_sign_preset_is_the_registered_choice_and_needs_a_psdp_run(compose_
         "zeroth_order",
         "return",
         "sign",
-        2.8,
+        None,
     )
     assert (s.batch, s.iterations, s.lr, s.validate_every, s.validation_states) == (256, 60, 0.001, 5, 1024)
-    assert (s.zo_pairs, s.zo_sigma, s.horizon) == (4, 0.1, 1)
+    assert (s.zo_pairs, s.zo_sigma, s.horizon, s.residual) == (4, 0.1, 1, True)
 
 
 def test_a_residual_step_plays_the_reference_exactly_until_trained_and_adds_the_offset():

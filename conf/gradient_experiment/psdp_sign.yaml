@@ -1,8 +1,10 @@
 # @package _global_
-# The gradient actor fine-tuned from PSDP-SVM's decisions by the sign-shaped zeroth-order estimator, with
-# the fallback to PSDP-SVM behind the robot: the candidate Z2 chosen by the registered study
-# docs/research/2026-12-25-gradient-zo-fallback.md (its test evaluation and what it gives: there and in
-# docs/differentiable.md). About 40 s per one-leg run on one core, 60 x 256 x 8 legs plus validations.
+# The gradient actor fine-tuned from PSDP-SVM's decisions by the sign-shaped zeroth-order estimator, as
+# residual actors around PSDP-SVM (each adds an offset to its action; fresh ones play it exactly): the
+# candidate R2 chosen by docs/research/2026-12-25-gradient-residual.md, which replaced the fallback at 2.8 rad
+# of the first choice (Z2, docs/research/2026-12-25-gradient-zo-fallback.md); test evaluations and what they
+# give: there and in docs/differentiable.md. About 15 s per one-leg run on one core, 60 x 256 x 8 legs plus
+# validations.
 #   python train/psdp.py policy=svm horizon=1 seed=S hydra.run.dir=<psdp run>
 #   python train/gradient.py horizon=1 seed=S gradient_experiment=psdp_sign gradient.init_policy=<psdp run>
 gradient:
@@ -14,5 +16,6 @@ gradient:
   lr: 0.001
   validate_every: 5
   validation_states: 1024
-  fallback_bearing: 2.8  # [rad] beyond it the PSDP run's action is played
-  # gradient.init_policy=<PSDP run of the same world and horizon> is required (the warm start and the fallback)
+  residual: true        # the actors add offsets to the PSDP run's actions (no distillation)
+  fallback_bearing: null
+  # gradient.init_policy=<PSDP run of the same world and horizon> is required (the reference)
