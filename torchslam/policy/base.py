@@ -34,6 +34,18 @@ def step_features(clf: Any, features: Tensor) -> Tensor:
     return features[..., :width]
 
 
+def step_action(clf: Any, features: Tensor, actions: Tensor, dtype: torch.dtype | None = None) -> Tensor:
+    """``(B, 3)`` the spline actions of step ``clf`` for ``features (B, F)`` (it reads
+    :func:`step_features`): a continuous step's own (``act_torch``), else the rows of the ``(A, 3)`` action
+    set its labels index, on the features' device in ``dtype`` (default the features')."""
+    x = step_features(clf, features)
+    if getattr(clf, "continuous", False):
+        return clf.act_torch(x)
+    labels = clf.predict_torch(x)
+    dtype = features.dtype if dtype is None else dtype
+    return actions.to(device=features.device, dtype=dtype)[labels.to(features.device)]
+
+
 class Classifier(Protocol):
     kind: str
 

@@ -28,8 +28,8 @@ the actor decides, it adds its offset from the box centre to the reference's act
     \\pi_\\text{actor}(x) = \\mathrm{clip}\\big(\\pi_\\text{ref}(x) + a(x) - c,\\ \\text{low},\\ \\text{high}\\big),
     \\qquad c = \\text{low} + (\\text{high} - \\text{low}) / 2,
 
-so an actor whose output layer is zero (a fresh :class:`~torchslam.policy.actor.SplineActor`: ``a = c``
-to the bit) plays the reference exactly, however discontinuous the reference's decisions are (an SVM over
+so an actor whose output layer is zero (a fresh :class:`~torchslam.policy.actor.SplineActor`: ``a = c``,
+to the bit wherever torch's ``sigmoid(0)`` is ``1/2``) plays the reference exactly, however discontinuous the reference's decisions are (an SVM over
 160 actions, which an MLP fitted to it cannot reproduce), and training learns corrections to it.
 """
 
@@ -43,7 +43,7 @@ import torch
 from torch import Tensor
 
 from .actor import SplineActor
-from .base import step_features
+from .base import step_action
 
 
 class GatedStep:
@@ -73,22 +73,14 @@ class GatedStep:
         self.actor, self.reference, self.actions, self.max_bearing = actor, reference, actions, float(b)
         self.residual = residual
 
-    @property
-    def in_dim(self) -> int:
-        return self.actor.in_dim
-
     def fallback(self, features: Tensor) -> Tensor:
         """``(B,)`` bool: the rows of ``features (B, F)`` the reference decides (``|b_1| > beta``)."""
         return features[:, 1].abs() > self.max_bearing
 
     def reference_action(self, features: Tensor) -> Tensor:
         """``(B, 3)`` the reference's actions for ``features (B, F)``, without a graph."""
-        ref, f = self.reference, features.detach()
         with torch.no_grad():
-            if getattr(ref, "continuous", False):
-                return ref.act_torch(step_features(ref, f)).to(features.dtype)
-            labels = ref.predict_torch(step_features(ref, f))
-            return self.actions.to(device=features.device, dtype=features.dtype)[labels.to(features.device)]
+            return step_action(self.reference, features.detach(), self.actions)
 
     def __call__(self, features: Tensor) -> Tensor:
         """``(B, 3)`` actions for ``features (B, F)``, differentiable through the actor's rows."""

@@ -15,7 +15,7 @@ from torch import Tensor
 
 from ..mdp import waypoint_features
 from ..types import Belief
-from .base import Classifier, step_features
+from .base import Classifier, step_action, step_features
 
 
 class Policy:
@@ -71,7 +71,4 @@ class Policy:
     def act(self, t: int, pose: Tensor, waypoints: Tensor) -> Tensor:
         """``(B, 3)`` spline actions of ``pi_t`` (arguments as :meth:`labels`)."""
         clf = self._check(t, pose, waypoints)
-        if getattr(clf, "continuous", False):
-            return clf.act_torch(step_features(clf, waypoint_features(pose, waypoints)))
-        labels = clf.predict_torch(step_features(clf, waypoint_features(pose, waypoints)))
-        return self.actions.to(device=pose.device, dtype=pose.dtype)[labels.to(pose.device)]
+        return step_action(clf, waypoint_features(pose, waypoints), self.actions, dtype=pose.dtype)
