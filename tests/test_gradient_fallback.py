@@ -159,7 +159,10 @@ def test_the_zeroth_order_estimate_does_not_perturb_the_states_the_reference_dec
     behind = zo.features[:, 1].abs() > beta
     assert k == 1 and 0 < int(behind.sum()) < s.batch
     assert torch.equal(zo.gradient[behind], torch.zeros_like(zo.gradient[behind]))
-    assert torch.equal(zo.returns[behind], zo.returns[behind][:, :1, :1].expand_as(zo.returns[behind]))
+    # the copies are one action on the same noise; their returns agree to the rounding of batch rows
+    # (they sit at different rows of one batch), and the estimate is 0 by construction
+    R = zo.returns[behind]
+    torch.testing.assert_close(R, R[:, :1, :1].expand_as(R), rtol=1e-12, atol=0)
     plain = zeroth_order_gradient(
         learner.sim,
         actors,
@@ -270,7 +273,10 @@ def test_a_residual_step_plays_the_reference_exactly_until_trained_and_adds_the_
     ref, actions = _reference(X)
     fresh = SplineActor(4, LOW, HIGH, hidden=(8,), seed=2)
     want = actions[ref.predict_torch(X[:, :2])]
-    assert torch.equal(GatedStep(fresh, ref, actions, math.pi, residual=True)(X), want)
+    # the offset low + w sigmoid(0) - (low + w / 2) is 0 where torch's sigmoid(0) is 1/2 (it is here, to
+    # the bit); a vectorised sigmoid elsewhere may round it, so the promise tested is a double's rounding
+    got = GatedStep(fresh, ref, actions, math.pi, residual=True)(X)
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-15)
     actor = _actor()
     step = GatedStep(actor, ref, actions, 2.0, residual=True)
     out = step(X)

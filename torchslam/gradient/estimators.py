@@ -273,14 +273,16 @@ def zeroth_order_gradient(
         u = torch.stack((eps, -eps), 2) * sigma  # (B, P, 2, 3): copy (p, s) of state i -> column 2 p + s
         first = (base[:, None, None] + u * width).clamp(low, high).reshape(B, 2 * P, 3)
         fallback = getattr(actors[leg - 1], "fallback", None)
-        if fallback is not None:  # a gated step (torchslam.policy.gated): its reference's rows stay put
-            keep = fallback(feats)
+        keep = None if fallback is None else fallback(feats)  # a gated step's reference rows stay put
+        if keep is not None:
             first = torch.where(keep[:, None, None], base[:, None], first)
         ret, penalty, capped = continuation_returns(
             sim, actors, at, leg, first, noise_seed=noise_seed, world=world, metric=metric, corridor=corridor
         )
         R = ret.reshape(B, P, 2)
         d = R[..., 0] - R[..., 1]
+        if keep is not None:  # one action in every copy: 0 by construction, not by equal rounding of copies
+            d = torch.where(keep[:, None], torch.zeros_like(d), d)
         if shaping == "sign":
             d = torch.sign(d)
         grad = (d[..., None] * eps).mean(1) / (2 * sigma)

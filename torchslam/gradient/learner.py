@@ -72,9 +72,9 @@ the two best. The reference costs ``batch x T`` more legs per iteration, and ``v
 **The fallback** (``fallback_bearing = beta``, with a ``reference`` policy). Where the next waypoint's
 robot-frame bearing exceeds ``beta`` (a U-turn), step ``t`` plays the reference's step ``t`` instead of
 its actor (:class:`~torchslam.policy.gated.GatedStep`), in training (those states give the actor no
-gradient; the zeroth-order estimator does not perturb them), in validation and in the saved policy,
-whose step files then hold both. The reference's
-decisions are classifier predictions: no legs are added. With ``residual`` each actor adds its offset
+gradient; the zeroth-order estimator does not perturb them and their estimate is 0), in validation and
+in the saved policy, whose step files then hold both. The reference's decisions are classifier
+predictions: no legs are added. With ``residual`` each actor adds its offset
 from the box centre to the reference's action (the same step, ``residual=True``): fresh actors play the
 reference exactly and training learns corrections to it.
 
@@ -136,8 +136,8 @@ class GradientLearner:
         box: the action box (:class:`~torchslam.spline.ActionRanges`).
         dtype, device: of the simulation (the actors follow).
         reference: with ``settings.paired_weight > 0`` the policy of the paired term, with
-            ``settings.fallback_bearing`` the fallback's (module docstring; required then, ignored
-            otherwise).
+            ``settings.fallback_bearing`` the fallback's, with ``settings.residual`` the one the actors
+            add offsets to (module docstring; required then, ignored otherwise).
     """
 
     def __init__(
