@@ -81,26 +81,27 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
     fit_seconds = 0.0  # the distillation's, part of this launch's wall time
     if resume is None and c.gradient.init_policy is not None:  # a resumed run continues from its state
         init_actors, init_record = job.initial_actors(learner)
-        fit = init_record["distill"] or {"action_rms_box_widths": {}, "seconds": 0.0}  # None: residual
-        if init_record["distill"] is None:
+        fit = init_record["distill"]
+        if fit is None:  # gradient.residual: nothing is fitted
             log.info(
                 "residual actors around %s: fresh actors play its actions exactly", c.gradient.init_policy
             )
-        for t, e in fit["action_rms_box_widths"].items():
-            log.info(
-                "pi_%s distilled from %s: RMS action error [box widths] on %d held-out training-seed states "
-                "%.4f -> %.4f (on its %d fitting states %.4f), %d Adam steps, 0 simulated legs",
-                t,
-                c.gradient.init_policy,
-                fit["holdout_states"],
-                e["holdout_before"],
-                e["holdout_after"],
-                fit["states"],
-                e["train_after"],
-                fit["steps"],
-            )
-        fit_seconds = fit["seconds"]
-        log.info("distillation: %.1f s", fit_seconds)
+        else:
+            for t, e in fit["action_rms_box_widths"].items():
+                log.info(
+                    "pi_%s distilled from %s: RMS action error [box widths] on %d held-out training-seed "
+                    "states %.4f -> %.4f (on its %d fitting states %.4f), %d Adam steps, 0 simulated legs",
+                    t,
+                    c.gradient.init_policy,
+                    fit["holdout_states"],
+                    e["holdout_before"],
+                    e["holdout_after"],
+                    fit["states"],
+                    e["train_after"],
+                    fit["steps"],
+                )
+            fit_seconds = fit["seconds"]
+            log.info("distillation: %.1f s", fit_seconds)
     log.info(
         "gradient policy horizon=%d: %d iterations x %d states x %d legs (%d simulated legs with validation)%s -> %s",
         T,

@@ -645,8 +645,9 @@ class GradientTraining:
         }
 
     def learner(self) -> GradientLearner:
-        """The learner; with ``gradient.paired_weight > 0`` or ``gradient.fallback_bearing`` its reference
-        is ``gradient.init_policy``'s policy (checked as the warm start's source)."""
+        """The learner; with ``gradient.paired_weight > 0``, ``gradient.fallback_bearing`` or
+        ``gradient.residual`` its reference is ``gradient.init_policy``'s policy (checked as the warm
+        start's source)."""
         return GradientLearner(
             self.sim.to(self.device),
             self.settings,
