@@ -290,3 +290,24 @@ def test_turn_scale_predict_is_the_dense_linear_map() -> None:
         torch.testing.assert_close(out.cov[b], A @ cov[b] @ A.mT + Q, rtol=0, atol=1e-12)
         want = mean[b, 2] + dt * mean[b, i] + d_theta[b] * mean[b, i + 1]
         torch.testing.assert_close(out.mean[b, 2], torch.atan2(want.sin(), want.cos()), rtol=0, atol=1e-12)
+
+
+def test_the_initialising_filter_keeps_every_setting_but_the_noise() -> None:
+    # the filter of init_noise_scale is a copy of the replay's: only the sensor's noise std is scaled
+    from torchslam.replay.engine import _init_filter
+
+    f = EKFSLAM(
+        MotionModel(**MOTION),
+        RangeBearingSensor(**SENSOR, max_range=4.0),
+        gate_prob=0.99,
+        error="invariant",
+        retraction="exponential",
+        backend="torch",
+    )
+    g = _init_filter(f, 2.0)
+    for key in ("joseph", "update_mode", "backend", "error", "retraction", "update_iterations", "gate_prob"):
+        assert getattr(g, key) == getattr(f, key), key
+    assert g.gate_threshold == f.gate_threshold and g.motion is f.motion
+    assert g.sensor.max_range == f.sensor.max_range and g.sensor.noise_model == f.sensor.noise_model
+    assert float(g.sensor.sigma_range) == 2.0 * float(f.sensor.sigma_range)
+    assert float(g.sensor.sigma_bearing) == 2.0 * float(f.sensor.sigma_bearing)

@@ -304,6 +304,7 @@ def _init_filter(ekf: EKFSLAM, scale: float | Tensor) -> EKFSLAM:
         update=ekf.update_mode,
         backend=ekf.backend,
         error=ekf.error,
+        retraction=ekf.retraction,
         update_iterations=ekf.update_iterations,
     )
     init.gate_prob, init.gate_threshold = ekf.gate_prob, ekf.gate_threshold
