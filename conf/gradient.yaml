@@ -65,7 +65,8 @@ gradient:
   estimator: pathwise  # or zeroth_order: antithetic perturbations of one leg's action, scored in the unmodified simulator
   zo_sigma: 0.1      # [box widths] zeroth-order smoothing scale
   zo_pairs: 4        # antithetic pairs per state (zeroth_order)
-  zo_shaping: difference  # or sign (zeroth_order)
+  zo_shaping: difference  # or sign, or mixed: sign(d) + zo_mix d / mean|d| (zeroth_order)
+  zo_mix: 1.0        # kappa of zo_shaping=mixed
   train_legs: null   # e.g. [1, 2, 3]: only these legs' actors are trained, the others stay as they start
 reward:
   metric: trace

@@ -280,7 +280,15 @@ def test_look_ahead_preset_is_amendment_1_within_the_leg_budget(compose_config):
             "gradient.zo_sigma=0 gradient.estimator=zeroth_order",
             "gradient.zo_sigma: must be in (0, 1] box widths, got 0",
         ),
-        ("gradient.zo_shaping=rank", "gradient.zo_shaping: must be one of ['difference', 'sign']"),
+        ("gradient.zo_shaping=rank", "gradient.zo_shaping: must be one of ['difference', 'sign', 'mixed']"),
+        (
+            "gradient.estimator=zeroth_order gradient.objective=return gradient.zo_shaping=mixed gradient.zo_mix=-1",
+            "gradient.zo_mix: must be a finite number >= 0, got -1.0",
+        ),
+        (
+            "gradient.estimator=zeroth_order gradient.objective=return gradient.zo_shaping=sign gradient.zo_mix=2",
+            "gradient.zo_mix: applies to gradient.zo_shaping=mixed only (the shaping is 'sign'), got 2.0",
+        ),
         ("gradient.objective=log", "gradient.objective: must be one of ['return', 'log_ratio', 'power']"),
         (
             "gradient.objective=log_ratio gradient.estimator=zeroth_order",
@@ -356,6 +364,19 @@ def test_zeroth_order_estimate_matches_central_differences():
         )
         for sh in ("difference", "sign")
     }
+    # mixed: sign(d) + kappa d / mean|d| is linear in the shaped differences, so its estimate is the sign's
+    # plus kappa / mean|d| times the difference's, on the same copies (same returns)
+    d = zo["difference"].returns[..., 0] - zo["difference"].returns[..., 1]
+    for kappa in (0.0, 0.5, 3.0):
+        mixed = zeroth_order_gradient(
+            sim, [actor], states, 1, sigma=1e-4, pairs=400, noise_seed=8, world=world, low=LO, high=HI,
+            shaping="mixed", mix=kappa,
+        )  # fmt: skip
+        assert torch.equal(mixed.returns, zo["sign"].returns)
+        expected = zo["sign"].gradient + kappa / d.abs().mean() * zo["difference"].gradient
+        torch.testing.assert_close(mixed.gradient, expected, rtol=1e-10, atol=1e-12)
+        if kappa == 0.0:
+            assert torch.equal(mixed.gradient, zo["sign"].gradient)
 
     def R(a):  # the return on the noise stream the estimator's copies use (legs from 0: "zo-leg", 0)
         gen = torch.Generator().manual_seed(derive_seed(8, "zo-leg", 0))

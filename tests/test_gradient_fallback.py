@@ -338,3 +338,47 @@ def test_a_residual_learner_starts_at_the_reference_and_its_run_skips_the_distil
     assert all(
         isinstance(c, GatedStep) and c.residual and c.max_bearing == math.pi for c in policy.classifiers
     )
+
+
+def test_the_mixed_shaping_scales_by_the_pairs_the_gate_leaves_free():
+    """zo_shaping=mixed under the gate: the reference's rows stay exactly 0, and mean|d| of the shaping is
+    taken over the free rows only, so theirs is the ungated sign estimate plus kappa / (their mean|d|)
+    times the ungated difference estimate."""
+    from torchslam.gradient import zeroth_order_gradient
+
+    beta, kappa = 1.5, 2.0
+    learner, _ = _fallback(beta)
+    s = dataclasses.replace(
+        learner.settings,
+        estimator="zeroth_order",
+        objective="return",
+        zo_shaping="mixed",
+        zo_mix=kappa,
+        zo_pairs=3,
+    )
+    zo_learner = GradientLearner(learner.sim, s, pose_cov=P0, dtype=F64, reference=learner.reference)
+    actors = [_actor(2, seed=3)]
+    _, zo = zo_learner.zeroth_order(actors, 0)
+    behind = zo.features[:, 1].abs() > beta
+    assert 0 < int(behind.sum()) < s.batch
+    assert torch.equal(zo.gradient[behind], torch.zeros_like(zo.gradient[behind]))
+    plain = {
+        sh: zeroth_order_gradient(
+            learner.sim,
+            actors,
+            zo_learner.states(s.batch, (s.seed, "grad", 0)),
+            1,
+            sigma=s.zo_sigma,
+            pairs=3,
+            noise_seed=derive_seed(s.seed, "grad-noise", 0),
+            world=s.world,
+            low=LOW,
+            high=HIGH,
+            shaping=sh,
+        )
+        for sh in ("sign", "difference")
+    }
+    R = plain["difference"].returns[~behind]
+    scale = (R[..., 0] - R[..., 1]).abs().mean()
+    expected = plain["sign"].gradient + kappa / scale * plain["difference"].gradient
+    torch.testing.assert_close(zo.gradient[~behind], expected[~behind], rtol=1e-9, atol=1e-12)

@@ -46,7 +46,8 @@ class GradientConfig:
     estimator: str = "pathwise"  # "pathwise" (backpropagation) or "zeroth_order" (antithetic smoothing)
     zo_sigma: float = 0.1  # [box widths] zeroth-order smoothing scale
     zo_pairs: int = 4  # [-] zeroth-order antithetic pairs per state
-    zo_shaping: str = "difference"  # "difference" or "sign" of each pair's returns
+    zo_shaping: str = "difference"  # "difference", "sign" or "mixed" of each pair's returns
+    zo_mix: float = 1.0  # [-] kappa of zo_shaping=mixed: sign(d) + kappa d / mean|d| (docs/differentiable.md)
     train_legs: list[int] | None = None  # 1-based legs whose actors are trained (others fixed); null: all
     # the paired term: each state also earns paired_weight * sigmoid((log u_ref - log u) / paired_temperature)
     # of its final uncertainty u against init_policy's policy on the same states and noise (torchslam.gradient)

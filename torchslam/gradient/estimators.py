@@ -228,6 +228,7 @@ def zeroth_order_gradient(
     low: Tensor,
     high: Tensor,
     shaping: str = "difference",
+    mix: float = 1.0,
     metric: str = "trace",
     corridor: tuple[float | None, float, float | None] = (None, 0.0, None),
 ) -> ZerothOrder:
@@ -251,7 +252,11 @@ def zeroth_order_gradient(
             the copies' legs ``(noise_seed, "zo-leg", j)`` and ``(noise_seed, "zo-waypoints", j)``, the
             perturbations ``(noise_seed, "zo-eps")``.
         low, high: ``(3,)`` the action box.
-        shaping: ``"difference"`` (the estimator of the module docstring) or ``"sign"``.
+        shaping: ``"difference"`` (the estimator of the module docstring), ``"sign"``, or ``"mixed"``:
+            ``sign(d) + mix * d / mean|d|`` of each pair's difference ``d`` (the mean over the batch's pairs
+            that no gate holds), the sign's count of the typical pair plus the difference's weight of a
+            heavy-tailed one (``mix = 0`` is ``"sign"``; large ``mix`` the difference, rescaled).
+        mix: ``kappa >= 0`` of ``"mixed"``.
 
     Returns:
         :class:`ZerothOrder`.
@@ -285,5 +290,9 @@ def zeroth_order_gradient(
             d = torch.where(keep[:, None], torch.zeros_like(d), d)
         if shaping == "sign":
             d = torch.sign(d)
+        elif shaping == "mixed":
+            free = d if keep is None else d[~keep]
+            scale = free.abs().mean() if free.numel() else d.new_zeros(())
+            d = torch.sign(d) + (mix * d / scale if scale > 0 else 0.0)
         grad = (d[..., None] * eps).mean(1) / (2 * sigma)
     return ZerothOrder(feats, grad, R, capped, penalty.mean(1))

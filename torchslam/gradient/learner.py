@@ -48,7 +48,8 @@ and new waypoints (common random numbers), and
               - R(u - \\sigma\\varepsilon_p)\\big)\\, \\varepsilon_p
 
 (``R`` the return of legs ``k..T``; ``shaping="sign"`` replaces the difference by its sign: a rank
-shaping that bounds the heavy-tailed differences). The surrogate ``-mean(g_u . u(theta))`` then carries
+shaping that bounds the heavy-tailed differences; ``shaping="mixed"`` by ``sign(d) + kappa d / mean|d|``, the
+sign's count of the typical state plus the difference's weight of the tail, whose pairs decide the mean). The surrogate ``-mean(g_u . u(theta))`` then carries
 ``g_u`` into the actor's parameters by one backward pass through the actor alone; clipping, Adam and the
 schedule are the pathwise estimator's. ``truncate`` and ``smooth_saturation`` do not apply (no gradient
 flows through the simulator).
@@ -319,6 +320,7 @@ class GradientLearner:
             low=actors[k - 1].low,  # the action box, as the actor holds it
             high=actors[k - 1].high,
             shaping=s.zo_shaping,
+            mix=s.zo_mix,
             metric=s.metric,
             corridor=self.corridor_exact,
         )

@@ -18,7 +18,7 @@ from ..world import WorldSettings
 __all__ = ["ESTIMATORS", "OBJECTIVES", "SHAPINGS", "GradientSettings"]
 
 ESTIMATORS = ("pathwise", "zeroth_order")
-SHAPINGS = ("difference", "sign")
+SHAPINGS = ("difference", "sign", "mixed")
 OBJECTIVES = ("return", "log_ratio", "power")  # what a leg earns (estimators.leg_gain)
 DEFAULT_POWER = 0.25  # p of objective="power" (docs/research/2026-12-25-gradient-power-objective.md)
 DEFAULT_PAIRED_TEMPERATURE = (
@@ -52,7 +52,8 @@ class GradientSettings:
     estimator: str = "pathwise"  # "pathwise" (backpropagation) or "zeroth_order" (module docstring)
     zo_sigma: float = 0.1  # [box widths] smoothing scale of the zeroth-order estimator
     zo_pairs: int = 4  # [-] antithetic perturbation pairs per state
-    zo_shaping: str = "difference"  # "difference" or "sign" of each pair's returns
+    zo_shaping: str = "difference"  # "difference", "sign" or "mixed" of each pair's returns
+    zo_mix: float = 1.0  # [-] kappa of zo_shaping="mixed": sign(d) + kappa d / mean|d|
     train_legs: tuple[int, ...] | None = None  # 1-based legs whose actors are trained; None: all
     # the paired term against a reference policy (GradientLearner's ``reference``): each state earns
     # paired_weight * sigmoid((log u_ref - log u) / paired_temperature) of its final uncertainties
@@ -110,6 +111,12 @@ class GradientSettings:
             raise ValueError(f"zo_pairs: must be an integer >= 1, got {self.zo_pairs!r}")
         if self.zo_shaping not in SHAPINGS:
             raise ValueError(f"zo_shaping: must be one of {list(SHAPINGS)}, got {self.zo_shaping!r}")
+        if not (math.isfinite(self.zo_mix) and self.zo_mix >= 0):
+            raise ValueError(f"zo_mix: must be a finite number >= 0, got {self.zo_mix!r}")
+        if self.zo_shaping != "mixed" and self.zo_mix != 1.0:
+            raise ValueError(
+                f"zo_mix: applies to zo_shaping=mixed only (the shaping is {self.zo_shaping!r}), got {self.zo_mix!r}"
+            )
         if self.estimator == "pathwise":
             for f in dataclasses.fields(self):
                 if f.name.startswith("zo_") and getattr(self, f.name) != f.default:
