@@ -243,7 +243,7 @@ def test_fallback_run_refuses_without_init_policy_and_saves_a_gated_policy(
 
 
 def test_psdp_sign_preset_is_the_registered_choice_and_needs_a_psdp_run(compose_config):
-    """``gradient_experiment=psdp_sign`` holds candidate R2 of docs/research/2026-12-25-gradient-residual.md;
+    """``gradient_experiment=psdp_sign`` holds candidate M2 of docs/research/2026-12-25-gradient-mixed.md;
     without ``gradient.init_policy`` it is refused in one line naming the residual's key."""
     from omegaconf import OmegaConf
 
@@ -255,13 +255,14 @@ def test_psdp_sign_preset_is_the_registered_choice_and_needs_a_psdp_run(compose_
         )
     cfg = compose_config("gradient", ["gradient_experiment=psdp_sign", "gradient.init_policy=some/run"])
     s = build.GradientTraining(OmegaConf.to_object(cfg)).settings
-    assert (s.estimator, s.objective, s.zo_shaping, s.fallback_bearing) == (
+    assert (s.estimator, s.objective, s.zo_shaping, s.zo_mix, s.fallback_bearing) == (
         "zeroth_order",
         "return",
-        "sign",
+        "mixed",
+        1.0,
         None,
     )
-    assert (s.batch, s.iterations, s.lr, s.validate_every, s.validation_states) == (256, 60, 0.001, 5, 1024)
+    assert (s.batch, s.iterations, s.lr, s.validate_every, s.validation_states) == (1024, 240, 0.003, 10, 4096)
     assert (s.zo_pairs, s.zo_sigma, s.horizon, s.residual) == (4, 0.1, 1, True)
 
 
