@@ -262,7 +262,13 @@ def test_psdp_sign_preset_is_the_registered_choice_and_needs_a_psdp_run(compose_
         1.0,
         None,
     )
-    assert (s.batch, s.iterations, s.lr, s.validate_every, s.validation_states) == (1024, 240, 0.003, 10, 4096)
+    assert (s.batch, s.iterations, s.lr, s.validate_every, s.validation_states) == (
+        1024,
+        240,
+        0.003,
+        10,
+        4096,
+    )
     assert (s.zo_pairs, s.zo_sigma, s.horizon, s.residual) == (4, 0.1, 1, True)
 
 
