@@ -39,6 +39,7 @@ gradient:
   validation_states: 128
   validate_every: 2   # a validation (128 states, forward only) costs milliseconds
   keep_best: true
+  keep_best_win: null  # with keep_best: save an iterate only if it also beats init_policy on more than this fraction of the validation states
   checkpoint_every: 25
   init_from: null    # a gradient run of the same world: its actors start this run's (e.g. a one-step run for horizon=4)
   # a PSDP run of the same world and horizon: before the iterations the actors are fitted to its decisions

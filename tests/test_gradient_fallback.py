@@ -389,3 +389,75 @@ def test_the_mixed_shaping_scales_by_the_pairs_the_gate_leaves_free():
     scale = (R[..., 0] - R[..., 1]).abs().mean()
     expected = plain["sign"].gradient + kappa / scale * plain["difference"].gradient
     torch.testing.assert_close(zo.gradient[~behind], expected[~behind], rtol=1e-9, atol=1e-12)
+
+
+def test_keep_best_win_saves_the_best_mean_among_the_iterates_that_beat_the_reference_often_enough(
+    monkeypatch,
+):
+    """``keep_best_win=f``: a validated iterate replaces the saved one only if its mean is the best so far
+    *and* it ends below the reference on more than ``f`` of the validation states; without it the mean
+    alone decides. Validations scripted (value, win) per call; the saved actors are matched to the
+    iterate they were taken at."""
+    reference = _policy(_learner())
+    sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
+    script = [(0.0, 0.0), (1.0, 0.4), (2.0, 0.6), (3.0, 0.3)]  # the start, then iterations 1-3
+
+    def saved_iterate(keep_best_win):
+        s = GradientSettings(
+            horizon=2, hidden=(8,), seed=7, batch=4, iterations=3, validate_every=1, validation_states=4,
+            residual=True, lr=0.05, keep_best_win=keep_best_win,
+        )  # fmt: skip
+        learner = GradientLearner(sim, s, pose_cov=P0, dtype=F64, reference=reference)
+        seen = []
+
+        def validate(actors):
+            v, win = script[len(seen)]
+            seen.append([p.detach().clone() for a in actors for p in a.parameters()])
+            learner.validation_win = win
+            return v
+
+        monkeypatch.setattr(learner, "validate", validate)
+        policy, state = learner.train()
+        got = [p for c in policy.classifiers for p in c.actor.parameters()]
+        (i,) = [k for k, ps in enumerate(seen) if all(torch.equal(a, b) for a, b in zip(ps, got))]
+        return i, state.best_value
+
+    assert saved_iterate(None) == (3, 3.0)  # the mean alone: the last iterate
+    assert saved_iterate(0.5) == (2, 2.0)  # iterate 3 wins 0.3 of the states, iterate 2 0.6
+    assert saved_iterate(0.7) == (0, 0.0)  # none wins often enough: the start (the reference) is kept
+
+
+def test_keep_best_win_measures_against_the_reference_counts_its_legs_and_refuses_bad_values(
+    compose_config,
+    tmp_path,
+):
+    """The validation win is the fraction of validation states below the reference's finals (fresh
+    residual actors tie it everywhere: 0); the reference's validation pass is counted once; refusals name
+    the key."""
+    from torchslam.config import build
+    from train.gradient import train
+
+    reference = _policy(_learner())
+    sim = Simulator(MotionModel(0.05, 0.3), RangeBearingSensor(max_range=6.0))
+    s = GradientSettings(
+        horizon=2, hidden=(8,), seed=7, batch=4, iterations=3, validation_states=6, residual=True,
+        keep_best_win=0.5,
+    )  # fmt: skip
+    learner = GradientLearner(sim, s, pose_cov=P0, dtype=F64, reference=reference)
+    learner.validate(learner.make_actors())
+    assert learner.validation_win == 0.0
+    plain = dataclasses.replace(s, keep_best_win=None)
+    assert s.simulated_legs() == plain.simulated_legs() + 6 * 2
+    assert s.needs_reference and dataclasses.replace(plain, residual=False).needs_reference is False
+    for kw, needle in (
+        (dict(keep_best_win=1.0), r"^keep_best_win: must be in \[0, 1\) or null"),
+        (dict(keep_best_win=True), r"^keep_best_win: must be in \[0, 1\) or null"),
+        (dict(keep_best_win=0.5, keep_best=False), r"^keep_best_win: selects among validated iterates"),
+        (dict(keep_best_win=0.5, validate_every=0), r"^keep_best_win: selects among validated iterates"),
+    ):
+        with pytest.raises(ValueError, match=needle):
+            GradientSettings(horizon=1, **kw)
+    with pytest.raises(ValueError, match=r"^keep_best_win: compares the validated iterates with a reference"):
+        GradientLearner(sim, dataclasses.replace(s, residual=False), pose_cov=P0, dtype=F64)
+    with pytest.raises(build.ConfigError, match=r"^gradient.keep_best_win: compares the validated iterates"):
+        train(compose_config("gradient", [*GRAD, "gradient.keep_best_win=0.5"]), tmp_path / "no")

@@ -133,6 +133,8 @@ def train(cfg: DictConfig, run_dir: Path, given: list[str] | None = None) -> Tra
         for k, v in stats.items():
             if k == "validation":
                 writer.add_scalar("val/objective", v, step)
+            elif k == "validation_win":
+                writer.add_scalar("val/win", v, step)
             elif k == "seconds":
                 writer.add_scalar("time/iteration_s", v, step)
             else:

@@ -537,6 +537,11 @@ class GradientTraining:
                 f"gradient.fallback_bearing: the fallback plays gradient.init_policy's actions (none is set), "
                 f"got {g.fallback_bearing}"
             )
+        if g.keep_best_win is not None and g.init_policy is None:
+            raise ConfigError(
+                f"gradient.keep_best_win: compares the validated iterates with gradient.init_policy's policy "
+                f"(none is set), got {g.keep_best_win}"
+            )
         if g.residual and g.init_policy is None:
             raise ConfigError(
                 "gradient.residual: the actors add offsets to gradient.init_policy's actions (none is set), got true"

@@ -31,6 +31,9 @@ class GradientConfig:
     validation_states: int = 128  # [-] fixed training-seed states scored in the unmodified simulator
     validate_every: int = 2  # [iterations]; 0 disables validation and keep_best
     keep_best: bool = True  # save the best validated actors, not the last
+    # with keep_best, save an iterate only if it also ends below gradient.init_policy's policy on more than
+    # this fraction of the validation states (docs/differentiable.md); null: the validated mean alone decides
+    keep_best_win: float | None = None
     checkpoint_every: int = 25  # [iterations] policy files and resumable trainer state
     init_from: str | None = None  # a gradient run directory: its actors start this run's (warm start)
     # a PSDP run directory of the same world and horizon: the actors are first fitted to its decisions

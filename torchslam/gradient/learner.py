@@ -157,6 +157,11 @@ class GradientLearner:
                 f"paired_weight: the paired term needs a reference policy (gradient.init_policy), got "
                 f"{settings.paired_weight} without one"
             )
+        if settings.keep_best_win is not None and reference is None:
+            raise ValueError(
+                f"keep_best_win: compares the validated iterates with a reference policy (gradient.init_policy), "
+                f"got {settings.keep_best_win} without one"
+            )
         if settings.residual and reference is None:
             raise ValueError(
                 "residual: the actors add offsets to a reference policy's actions (gradient.init_policy), got none"
@@ -178,6 +183,7 @@ class GradientLearner:
             )
         self.reference = reference if settings.needs_reference else None
         self._reference_validation: Tensor | None = None
+        self.validation_win: float = math.nan  # the last validation's fraction below the reference
         self.sim, self.settings, self.pose_cov, self.box = sim, settings, pose_cov, box
         self.train_sim = training_simulator(sim, settings.smooth_saturation)
         self.dtype, self.device = dtype, torch.device(device)
@@ -328,7 +334,9 @@ class GradientLearner:
 
     def validate(self, actors: Sequence[SplineActor]) -> float:
         """Mean return on the fixed validation states of the training seed, in the unmodified simulator
-        with the exact corridor penalty, without a graph."""
+        with the exact corridor penalty, without a graph. With the paired term or ``keep_best_win`` the
+        fraction of those states on which the actors end below the reference (its finals computed once:
+        fixed states, noise and reference) is left in ``self.validation_win``."""
         s = self.settings
         states = self.states(s.validation_states, (s.seed, "grad-validation"))
         noise_seed = derive_seed(s.seed, "grad-validation-noise")
@@ -344,12 +352,15 @@ class GradientLearner:
                 objective=s.objective,
                 objective_power=s.objective_power,
             )
-            if s.paired:
+            if s.paired or s.keep_best_win is not None:
                 if self._reference_validation is None:  # fixed states, noise and reference: once
                     self._reference_validation = self.reference_final(
                         self.sim, states, noise_seed, self.corridor_exact
                     )
-                ret = ret + self._paired(info, self._reference_validation)
+                ref = self._reference_validation
+                self.validation_win = float((info["final"] < ref).double().mean())
+                if s.paired:
+                    ret = ret + self._paired(info, ref)
         return float(ret.mean())
 
     # training -------------------------------------------------------------------------------------------
@@ -447,7 +458,10 @@ class GradientLearner:
             if s.validate_every > 0 and ((i + 1) % s.validate_every == 0 or i + 1 == s.iterations):
                 v = self.validate(actors)
                 stats["validation"] = v
-                if v > best_value:
+                won = s.keep_best_win is None or self.validation_win > s.keep_best_win
+                if s.keep_best_win is not None:
+                    stats["validation_win"] = self.validation_win
+                if v > best_value and won:
                     best_value, best = v, snapshot()
             if on_iteration is not None:
                 on_iteration(i, stats)

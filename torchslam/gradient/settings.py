@@ -43,6 +43,9 @@ class GradientSettings:
     validation_states: int = 128  # [-] fixed states of the training seed, scored in the unmodified simulator
     validate_every: int = 2  # [iterations]; 0 disables validation (and keep_best)
     keep_best: bool = True  # the saved actors are the best validated ones
+    # with keep_best, an iterate is saved only if it also ends below the reference on more than this fraction
+    # of the validation states (the reference's finals: one pass, counted); None: the mean alone decides
+    keep_best_win: float | None = None
     metric: str = "trace"
     objective: str = "return"  # "return" (the drop in the metric), "log_ratio" (its relative drop) or "power"
     objective_power: float = DEFAULT_POWER  # [-] p in (0, 1] of "power": a leg earns (u_k^p - u_{k+1}^p) / p
@@ -153,6 +156,15 @@ class GradientSettings:
                 raise ValueError(f"fallback_bearing: must be in (0, pi] rad or null (off), got {b!r}")
         if not isinstance(self.residual, bool):
             raise ValueError(f"residual: must be true or false, got {self.residual!r}")
+        kw = self.keep_best_win
+        if kw is not None:
+            if isinstance(kw, bool) or not isinstance(kw, (int, float)) or not (0 <= kw < 1):
+                raise ValueError(f"keep_best_win: must be in [0, 1) or null (off), got {kw!r}")
+            if not self.keep_best or self.validate_every == 0:
+                raise ValueError(
+                    f"keep_best_win: selects among validated iterates (needs keep_best and validate_every > 0), "
+                    f"got {kw!r} with keep_best={self.keep_best}, validate_every={self.validate_every}"
+                )
         if self.train_legs is not None:
             legs = list(self.train_legs)
             if (
@@ -198,13 +210,19 @@ class GradientSettings:
 
     @property
     def needs_reference(self) -> bool:
-        """Whether the learner needs a reference policy (the paired term, the fallback or the residual)."""
-        return self.paired or self.fallback_bearing is not None or self.residual
+        """Whether the learner needs a reference policy (the paired term, the fallback, the residual or
+        ``keep_best_win``)."""
+        return (
+            self.paired
+            or self.fallback_bearing is not None
+            or self.residual
+            or self.keep_best_win is not None
+        )
 
     def simulated_legs(self, iterations: int | None = None) -> int:
         """Legs simulated by ``iterations`` (default all) iterations and their validations; with the paired
         term also the reference policy's: the batch of every iteration, and the validation states once
-        (their states and noise are fixed)."""
+        (their states and noise are fixed); with ``keep_best_win`` alone the reference's validation once."""
         n = self.iterations if iterations is None else iterations
         ve = self.validate_every  # the initial actors, every ve-th iteration and the last one
         validations = 0 if ve == 0 else 1 + n // ve + int(n == self.iterations and n % ve != 0)
@@ -217,4 +235,6 @@ class GradientSettings:
             legs += (
                 n * self.batch * self.horizon + int(validations > 0) * self.validation_states * self.horizon
             )
+        elif self.keep_best_win is not None:
+            legs += int(validations > 0) * self.validation_states * self.horizon
         return legs
