@@ -142,41 +142,49 @@ def test_the_learner_ties_the_reference_exactly_beyond_the_gate_and_only_there()
     assert all(isinstance(c, GatedStep) and c.max_bearing == beta for c in trained.classifiers)
 
 
+def _gated_zeroth_order(beta: float, **zo):
+    """Iteration 0's zeroth-order estimate of a one-leg learner gated at ``beta`` (settings ``zo``, 3
+    pairs), the rows the reference decides, and ``plain(shaping)``: the ungated estimate of the same
+    actor on the same states, perturbations and noise."""
+    from torchslam.gradient import zeroth_order_gradient
+
+    learner, _ = _fallback(beta)
+    s = dataclasses.replace(learner.settings, estimator="zeroth_order", objective="return", zo_pairs=3, **zo)
+    zo_learner = GradientLearner(learner.sim, s, pose_cov=P0, dtype=F64, reference=learner.reference)
+    actors = [_actor(2, seed=3)]
+    k, est = zo_learner.zeroth_order(actors, 0)
+    behind = est.features[:, 1].abs() > beta
+    assert k == 1 and 0 < int(behind.sum()) < s.batch
+
+    def plain(shaping: str):
+        return zeroth_order_gradient(
+            learner.sim,
+            actors,
+            zo_learner.states(s.batch, (s.seed, "grad", 0)),
+            1,
+            sigma=s.zo_sigma,
+            pairs=3,
+            noise_seed=derive_seed(s.seed, "grad-noise", 0),
+            world=s.world,
+            low=LOW,
+            high=HIGH,
+            shaping=shaping,
+        )
+
+    return est, behind, plain
+
+
 def test_the_zeroth_order_estimate_does_not_perturb_the_states_the_reference_decides():
     """With the zeroth-order estimator the copies of a state beyond the gate are one action (the
     reference's), so their returns are equal and their estimate is exactly 0; the others get the
     estimate of the actor's own action, as without the fallback."""
-    from torchslam.gradient import zeroth_order_gradient
-
-    beta = 1.5
-    learner, _ = _fallback(beta)
-    s = dataclasses.replace(
-        learner.settings, estimator="zeroth_order", objective="return", zo_shaping="sign", zo_pairs=3
-    )
-    zo_learner = GradientLearner(learner.sim, s, pose_cov=P0, dtype=F64, reference=learner.reference)
-    actors = [_actor(2, seed=3)]
-    k, zo = zo_learner.zeroth_order(actors, 0)
-    behind = zo.features[:, 1].abs() > beta
-    assert k == 1 and 0 < int(behind.sum()) < s.batch
+    zo, behind, plain = _gated_zeroth_order(1.5, zo_shaping="sign")
     assert torch.equal(zo.gradient[behind], torch.zeros_like(zo.gradient[behind]))
     # the copies are one action on the same noise; their returns agree to the rounding of batch rows
     # (they sit at different rows of one batch), and the estimate is 0 by construction
     R = zo.returns[behind]
     torch.testing.assert_close(R, R[:, :1, :1].expand_as(R), rtol=1e-12, atol=0)
-    plain = zeroth_order_gradient(
-        learner.sim,
-        actors,
-        zo_learner.states(s.batch, (s.seed, "grad", 0)),
-        1,
-        sigma=s.zo_sigma,
-        pairs=3,
-        noise_seed=derive_seed(s.seed, "grad-noise", 0),
-        world=s.world,
-        low=LOW,
-        high=HIGH,
-        shaping="sign",
-    )
-    torch.testing.assert_close(zo.gradient[~behind], plain.gradient[~behind], rtol=0, atol=1e-12)
+    torch.testing.assert_close(zo.gradient[~behind], plain("sign").gradient[~behind], rtol=0, atol=1e-12)
     assert zo.gradient[~behind].abs().sum() > 0
 
 
@@ -351,43 +359,13 @@ def test_the_mixed_shaping_scales_by_the_pairs_the_gate_leaves_free():
     """zo_shaping=mixed under the gate: the reference's rows stay exactly 0, and mean|d| of the shaping is
     taken over the free rows only, so theirs is the ungated sign estimate plus kappa / (their mean|d|)
     times the ungated difference estimate."""
-    from torchslam.gradient import zeroth_order_gradient
-
-    beta, kappa = 1.5, 2.0
-    learner, _ = _fallback(beta)
-    s = dataclasses.replace(
-        learner.settings,
-        estimator="zeroth_order",
-        objective="return",
-        zo_shaping="mixed",
-        zo_mix=kappa,
-        zo_pairs=3,
-    )
-    zo_learner = GradientLearner(learner.sim, s, pose_cov=P0, dtype=F64, reference=learner.reference)
-    actors = [_actor(2, seed=3)]
-    _, zo = zo_learner.zeroth_order(actors, 0)
-    behind = zo.features[:, 1].abs() > beta
-    assert 0 < int(behind.sum()) < s.batch
+    kappa = 2.0
+    zo, behind, plain = _gated_zeroth_order(1.5, zo_shaping="mixed", zo_mix=kappa)
     assert torch.equal(zo.gradient[behind], torch.zeros_like(zo.gradient[behind]))
-    plain = {
-        sh: zeroth_order_gradient(
-            learner.sim,
-            actors,
-            zo_learner.states(s.batch, (s.seed, "grad", 0)),
-            1,
-            sigma=s.zo_sigma,
-            pairs=3,
-            noise_seed=derive_seed(s.seed, "grad-noise", 0),
-            world=s.world,
-            low=LOW,
-            high=HIGH,
-            shaping=sh,
-        )
-        for sh in ("sign", "difference")
-    }
-    R = plain["difference"].returns[~behind]
+    sign, difference = plain("sign"), plain("difference")
+    R = difference.returns[~behind]
     scale = (R[..., 0] - R[..., 1]).abs().mean()
-    expected = plain["sign"].gradient + kappa / scale * plain["difference"].gradient
+    expected = sign.gradient + kappa / scale * difference.gradient
     torch.testing.assert_close(zo.gradient[~behind], expected[~behind], rtol=1e-9, atol=1e-12)
 
 
@@ -444,8 +422,16 @@ def test_keep_best_win_measures_against_the_reference_counts_its_legs_and_refuse
         keep_best_win=0.5,
     )  # fmt: skip
     learner = GradientLearner(sim, s, pose_cov=P0, dtype=F64, reference=reference)
-    learner.validate(learner.make_actors())
-    assert learner.validation_win == 0.0
+    actors = learner.make_actors()
+    learner.validate(actors)
+    states = learner.states(s.validation_states, (s.seed, "grad-validation"))
+    kw = dict(noise_seed=derive_seed(s.seed, "grad-validation-noise"), world=s.world)
+    _, own = episode_return(sim, learner.steps(actors), states, **kw)
+    _, ref = episode_return(sim, [PolicyStep(reference, t) for t in (1, 2)], states, **kw)
+    # fresh residual actors tie the reference to rounding (sigmoid(0) may round off 1/2 on some CPUs), and
+    # the win counts the states strictly below it, as computed from the same passes here
+    torch.testing.assert_close(own["final"], ref["final"], rtol=1e-9, atol=0)
+    assert learner.validation_win == float((own["final"] < ref["final"]).double().mean())
     plain = dataclasses.replace(s, keep_best_win=None)
     assert s.simulated_legs() == plain.simulated_legs() + 6 * 2
     assert s.needs_reference and dataclasses.replace(plain, residual=False).needs_reference is False
